@@ -1,0 +1,45 @@
+"""particleviz: Witkin's particle-system dynamics, made fast and inspectable.
+
+The public API (see README.md): build a :class:`ParticleSystem`, add forces and colliders, step it with
+a :class:`Simulation` and stream frames to sinks from :mod:`particleviz.record`.
+"""
+
+from . import record
+from .colliders import Box, Collider, Plane, Sphere
+from .emitters import Emitter, cone, point, uniform_box, uniform_disc
+from .errors import StabilityError
+from .forces import (
+    DampedSprings,
+    Force,
+    ForceField,
+    Gravity,
+    MouseSpring,
+    NBodyGravity,
+    SoftSpheres,
+    ViscousDrag,
+)
+from .integrators import (
+    INTEGRATORS,
+    RK4,
+    RK23,
+    RK45,
+    Euler,
+    ImplicitEuler,
+    Integrator,
+    Midpoint,
+    SymplecticEuler,
+    Verlet,
+    make_integrator,
+)
+from .simulation import RunSummary, Simulation
+from .system import ParticleSystem
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Box", "Collider", "DampedSprings", "Emitter", "Euler", "Force", "ForceField", "Gravity",
+    "INTEGRATORS", "ImplicitEuler", "Integrator", "Midpoint", "MouseSpring", "NBodyGravity",
+    "ParticleSystem", "Plane", "RK23", "RK4", "RK45", "RunSummary", "Simulation", "SoftSpheres",
+    "Sphere", "StabilityError", "SymplecticEuler", "Verlet", "ViscousDrag", "cone", "make_integrator",
+    "point", "record", "uniform_box", "uniform_disc",
+]

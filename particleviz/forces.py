@@ -1,0 +1,328 @@
+"""Force objects: black boxes that add their contribution into the force accumulator.
+
+Every force is vectorised over everything it acts on (one :class:`DampedSprings` holds all M springs).
+The internal protocol, used by :class:`~particleviz.system.ParticleSystem`:
+
+- ``bind(system)`` — called once by ``system.add_force``: validate against the system, precompute.
+- ``accumulate(X, V, t, F, n, system)`` — add forces (newtons) into ``F`` for the first ``n`` particles,
+  where ``X``, ``V``, ``F`` are ``(dim, capacity)`` coordinate-major buffers.
+- ``potential_energy(X, n, system)`` — joules, where the force is conservative.
+- ``folded()`` — optional: ``("gravity", g)`` or ``("drag", k)`` lets the system fold a uniform force
+  into per-step coefficients instead of looping over it in the force pass.
+- ``depends_on_velocity`` / ``depends_on_time`` — what the force reads.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from . import kernels
+from .validation import as_nonnegative_per_item, as_real, as_vector
+
+
+class Force:
+    """Base class for force objects."""
+
+    depends_on_velocity: bool = True
+    depends_on_time: bool = False
+
+    def bind(self, system) -> None:
+        self.dim = system.dim
+
+    def accumulate(self, X, V, t, F, n, system) -> None:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def folded(self):
+        return None
+
+
+class Gravity(Force):
+    """Uniform gravity f = m g.
+
+    Args:
+        g: acceleration vector in m/s^2, length ``dim`` (e.g. ``(0, 0, -9.81)``).
+    """
+
+    depends_on_velocity = False
+
+    def __init__(self, g=(0.0, 0.0, -9.81)) -> None:
+        self._g_raw = g
+
+    def bind(self, system) -> None:
+        super().bind(system)
+        self.g = as_vector(self._g_raw, system.dim, "g")
+
+    def accumulate(self, X, V, t, F, n, system) -> None:
+        kernels.accumulate_gravity(F, system._mass, self.g, n)
+
+    def potential_energy(self, X, n, system) -> float:
+        """-sum m g . x (zero at the origin), joules."""
+        return float(-(self.g @ X[:, :n]) @ system._mass[:n])
+
+    def folded(self):
+        return ("gravity", self.g)
+
+
+class ViscousDrag(Force):
+    """Viscous drag f = -k v, k in kg/s (the same k for every particle: heavier particles slow less)."""
+
+    def __init__(self, k: float = 0.1) -> None:
+        self.k = as_real(k, "k", nonnegative=True)
+
+    def accumulate(self, X, V, t, F, n, system) -> None:
+        kernels.accumulate_drag(F, V, self.k, n)
+
+    def folded(self):
+        return ("drag", self.k)
+
+
+class ForceField(Force):
+    """A user force field ``fn(x, v, t) -> (N, dim)`` newtons, with x, v ``(N, dim)`` views and t seconds.
+
+    Args:
+        fn: the field. It must not keep or modify ``x`` and ``v``.
+        depends_on_velocity: False if ``fn`` ignores ``v`` (lets integrators skip velocity work).
+        potential: optional ``potential(x) -> float`` joules, for energy reporting.
+    """
+
+    def __init__(self, fn: Callable, depends_on_velocity: bool = True, depends_on_time: bool = True,
+                 potential: Callable | None = None) -> None:
+        if not callable(fn):
+            raise TypeError("ForceField fn must be callable fn(x, v, t) -> (N, dim) array")
+        self.fn = fn
+        self.depends_on_velocity = bool(depends_on_velocity)
+        self.depends_on_time = bool(depends_on_time)
+        self._potential = potential
+
+    def accumulate(self, X, V, t, F, n, system) -> None:
+        out = np.asarray(self.fn(X[:, :n].T, V[:, :n].T, t), dtype=np.float64)
+        if out.shape != (n, X.shape[0]):
+            raise ValueError(f"ForceField fn returned shape {out.shape}, expected ({n}, {X.shape[0]})")
+        F[:, :n] += out.T
+
+    def potential_energy(self, X, n, system) -> float:
+        return float(self._potential(X[:, :n].T)) if self._potential is not None else 0.0
+
+
+class DampedSprings(Force):
+    """M damped springs (Witkin's model), held as index arrays.
+
+    f_a = -[ks (|dx| - r) + kd (dv . dx)/|dx|] dx/|dx|,  f_b = -f_a,  dx = x_a - x_b, dv = v_a - v_b.
+
+    Args:
+        pairs: ``(M, 2)`` particle indices (a, b), a != b, both already in the system.
+        stiffness: ks, N/m, scalar or ``(M,)``, >= 0.
+        damping: kd, kg/s, scalar or ``(M,)``, >= 0.
+        rest_lengths: r, metres, scalar or ``(M,)`` >= 0; None = the length when added.
+
+    ``rest`` may be changed between steps (e.g. muscles): assign a new ``(M,)`` array to ``rest``.
+    """
+
+    def __init__(self, pairs, stiffness=100.0, damping=1.0, rest_lengths=None) -> None:
+        arr = np.asarray(pairs)
+        if arr.size == 0:
+            arr = arr.reshape(0, 2)
+        if arr.ndim != 2 or arr.shape[1] != 2:
+            raise ValueError(f"pairs must have shape (M, 2), got {arr.shape}")
+        if not np.issubdtype(arr.dtype, np.integer):
+            raise TypeError(f"pairs must be integer particle indices, got {arr.dtype}")
+        self._pairs_raw = arr.astype(np.int64)
+        m = arr.shape[0]
+        self.ks = as_nonnegative_per_item(stiffness, m, "stiffness")
+        self.kd = as_nonnegative_per_item(damping, m, "damping")
+        self._rest_raw = None if rest_lengths is None else as_nonnegative_per_item(rest_lengths, m,
+                                                                                    "rest_lengths")
+
+    @property
+    def depends_on_velocity(self) -> bool:  # type: ignore[override]
+        return bool(np.any(self.kd > 0))
+
+    def bind(self, system) -> None:
+        super().bind(system)
+        p = self._pairs_raw
+        if p.size and (p.min() < 0 or p.max() >= system.n):
+            raise ValueError(f"spring index out of range 0..{system.n - 1}")
+        self_loops = np.flatnonzero(p[:, 0] == p[:, 1])
+        if self_loops.size:
+            raise ValueError(f"spring {self_loops[0]} connects particle {p[self_loops[0], 0]} to itself")
+        self.si = np.ascontiguousarray(p[:, 0])
+        self.sj = np.ascontiguousarray(p[:, 1])
+        if self._rest_raw is None:
+            X = system._y[0]
+            self.rest = np.sqrt(((X[:, self.si] - X[:, self.sj]) ** 2).sum(axis=0))
+        else:
+            self.rest = self._rest_raw.copy()
+        self._rebuild(system.n)
+        self._system = system
+
+    @property
+    def rest(self) -> np.ndarray:
+        """``(M,)`` rest lengths in metres; assign a new array to change them between steps."""
+        return self._rest
+
+    @rest.setter
+    def rest(self, value) -> None:
+        r = as_nonnegative_per_item(value, self.si.size, "rest")
+        self._rest = np.ascontiguousarray(r)
+        system = getattr(self, "_system", None)
+        if system is not None:
+            system.touch()
+
+    def _rebuild(self, n: int) -> None:
+        """CSR adjacency: for particle i, the springs at i and the sign (+1 for end a, -1 for end b)."""
+        m = self.si.size
+        ends = np.concatenate([self.si, self.sj])
+        springs = np.concatenate([np.arange(m), np.arange(m)])
+        signs = np.concatenate([np.ones(m), -np.ones(m)])
+        order = np.argsort(ends, kind="stable")
+        self.csr_spring = np.ascontiguousarray(springs[order])
+        self.csr_sign = np.ascontiguousarray(signs[order])
+        self.csr_ptr = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(np.bincount(ends, minlength=n), out=self.csr_ptr[1:])
+        self._fs = np.zeros((self.dim, m))
+        self._damped = bool(np.any(self.kd > 0))
+
+    @property
+    def pairs(self) -> np.ndarray:
+        """``(M, 2)`` current particle index pairs."""
+        return np.stack([self.si, self.sj], axis=1)
+
+    def __len__(self) -> int:
+        return int(self.si.size)
+
+    def on_reindex(self, old_to_new: np.ndarray) -> None:
+        a, b = old_to_new[self.si], old_to_new[self.sj]
+        keep = (a >= 0) & (b >= 0)
+        self.si, self.sj = np.ascontiguousarray(a[keep]), np.ascontiguousarray(b[keep])
+        self.ks, self.kd, self._rest = self.ks[keep], self.kd[keep], self._rest[keep]
+        self._rebuild(int((old_to_new >= 0).sum()))
+
+    def accumulate(self, X, V, t, F, n, system) -> None:
+        if self.csr_ptr.size != n + 1:  # particles were appended after the springs
+            self._rebuild(n)
+        kernels.spring_forces_per_spring(X, V, self.si, self.sj, self.ks, self.kd, self.rest, self._fs,
+                                         self._damped)
+        kernels.gather_spring_forces(self._fs, F, self.csr_ptr, self.csr_spring, self.csr_sign, n)
+
+    def potential_energy(self, X, n, system) -> float:
+        return float(kernels.spring_energy(X, self.si, self.sj, self.ks, self.rest))
+
+    def lengths(self, X) -> np.ndarray:
+        """``(M,)`` current spring lengths in metres for a ``(dim, capacity)`` position buffer."""
+        return np.sqrt(((X[:, self.si] - X[:, self.sj]) ** 2).sum(axis=0))
+
+
+class MouseSpring(Force):
+    """Witkin's mouse spring: one particle pulled towards a movable anchor point.
+
+    f = ks (anchor - x) - kd v on the grabbed particle; nothing when no particle is grabbed.
+    Thread-safe enough for a GUI thread to call :meth:`grab`, :meth:`move`, :meth:`release`.
+    """
+
+    depends_on_time = False
+
+    def __init__(self, stiffness: float = 50.0, damping: float = 2.0) -> None:
+        self.stiffness = as_real(stiffness, "stiffness", nonnegative=True)
+        self.damping = as_real(damping, "damping", nonnegative=True)
+        self._index: int | None = None
+        self._anchor: np.ndarray | None = None
+
+    def bind(self, system) -> None:
+        super().bind(system)
+        self._system = system
+
+    @property
+    def grabbed(self) -> int | None:
+        return self._index
+
+    @property
+    def anchor(self) -> np.ndarray | None:
+        return None if self._anchor is None else self._anchor.copy()
+
+    def grab(self, index: int, anchor) -> None:
+        index = int(index)
+        if not 0 <= index < self._system.n:
+            raise ValueError(f"particle index {index} out of range 0..{self._system.n - 1}")
+        self._anchor = as_vector(anchor, self.dim, "anchor")
+        self._index = index
+        self._system.touch()
+
+    def move(self, anchor) -> None:
+        self._anchor = as_vector(anchor, self.dim, "anchor")
+        self._system.touch()
+
+    def release(self) -> None:
+        self._index = None
+        self._system.touch()
+
+    def on_reindex(self, old_to_new: np.ndarray) -> None:
+        if self._index is not None:
+            new = int(old_to_new[self._index])
+            self._index = new if new >= 0 else None
+
+    def accumulate(self, X, V, t, F, n, system) -> None:
+        i, a = self._index, self._anchor
+        if i is None or a is None or i >= n:
+            return
+        F[:, i] += self.stiffness * (a - X[:, i]) - self.damping * V[:, i]
+
+
+class NBodyGravity(Force):
+    """Mutual gravitation with Plummer softening: f_i = sum_j G m_i m_j r_ij / (|r_ij|^2 + eps^2)^(3/2).
+
+    Args:
+        G: gravitational constant in scene units (N m^2 / kg^2).
+        softening: eps in metres (> 0 avoids the singularity at close encounters).
+
+    Long-range, so every pair interacts: O(N^2) per evaluation, compiled and gathered per particle
+    (deterministic). Use :class:`SoftSpheres` for local interactions, which are O(N).
+    """
+
+    depends_on_velocity = False
+
+    def __init__(self, G: float = 1.0, softening: float = 0.05) -> None:
+        self.G = as_real(G, "G", nonnegative=True)
+        self.softening = as_real(softening, "softening", nonnegative=True)
+
+    def accumulate(self, X, V, t, F, n, system) -> None:
+        kernels.nbody_gravity(X, system._mass, self.G, self.softening**2, F, n)
+
+    def potential_energy(self, X, n, system) -> float:
+        return float(kernels.nbody_energy(X, system._mass, self.G, self.softening**2, n))
+
+
+class SoftSpheres(Force):
+    """Local repulsion between particles of radius ``radius`` that overlap (penalty contact).
+
+    f_i = sum_j [k (2R - r) - c (dv . u)] u for r < 2R, u = (x_i - x_j)/r. Neighbours are found with a
+    spatial hash grid of cell size 2R rebuilt every evaluation: O(N) work for bounded density.
+
+    Args:
+        radius: R in metres (> 0). stiffness: k in N/m. damping: c in kg/s.
+    """
+
+    def __init__(self, radius: float, stiffness: float = 1e3, damping: float = 0.0) -> None:
+        self.radius = as_real(radius, "radius", positive=True)
+        self.stiffness = as_real(stiffness, "stiffness", nonnegative=True)
+        self.damping = as_real(damping, "damping", nonnegative=True)
+        self._last_energy = 0.0
+
+    @property
+    def depends_on_velocity(self) -> bool:  # type: ignore[override]
+        return self.damping > 0
+
+    def accumulate(self, X, V, t, F, n, system) -> None:
+        if n == 0:
+            return
+        cell = 2.0 * self.radius
+        table = 1 << max(4, int(np.ceil(np.log2(2 * n))))
+        start, order, keys = kernels.build_cell_list(X, n, cell, table)
+        self._last_energy = kernels.soft_sphere_forces(X, V, start, order, keys, cell, table,
+                                                       self.stiffness, self.damping, cell, F, n)
+
+    def potential_energy(self, X, n, system) -> float:
+        scratch = np.zeros((X.shape[0], max(n, 1)))
+        self.accumulate(X, np.zeros_like(X), 0.0, scratch, n, system)
+        return float(self._last_energy)

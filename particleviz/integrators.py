@@ -1,0 +1,421 @@
+"""ODE solvers behind Witkin's solver interface.
+
+Generic explicit methods (Euler, midpoint, RK4, the adaptive embedded pairs) only ever ask the system for
+the derivative of a phase-space state. The split methods (symplectic Euler, velocity Verlet) use the
+positions and the accelerations separately, and implicit Euler also uses the springs' Jacobian products.
+
+Each ``step(system, h)`` advances ``system`` by exactly ``h`` seconds (adaptive methods take as many
+internal substeps as their error control needs) and advances ``system.time``.
+
+| name               | order | stable on the undamped oscillator for |
+|--------------------|-------|---------------------------------------|
+| euler              | 1     | never (energy grows every step)       |
+| symplectic_euler   | 1     | omega * h < 2 (energy bounded)        |
+| midpoint           | 2     | never without damping (slow growth)   |
+| verlet             | 2     | omega * h < 2 (energy bounded)        |
+| rk4                | 4     | omega * h < 2 sqrt(2) ~ 2.83          |
+| implicit_euler     | 1     | any h (damps)                         |
+| rk23, rk45         | 3, 5  | error-controlled                      |
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import kernels
+from .validation import as_real
+
+
+class Integrator:
+    """Base class. Subclasses implement :meth:`step`."""
+
+    name: str = ""
+    order: int = 0
+    adaptive: bool = False
+    #: True when the integrator can take point-plane collisions into its own fused update
+    fuses_planes: bool = False
+
+    def __init__(self) -> None:
+        self._cap = -1
+        self._dim = -1
+
+    def _buffers(self, system, count: int) -> list[np.ndarray]:
+        """Scratch state buffers ``(2, dim, capacity)``, reallocated only when the capacity changes."""
+        if self._cap != system.capacity or self._dim != system.dim or len(self._bufs) != count:
+            self._bufs = [system.new_buffer() for _ in range(count)]
+            self._cap, self._dim = system.capacity, system.dim
+            self._on_realloc(system)
+        return self._bufs
+
+    def _on_realloc(self, system) -> None:
+        pass
+
+    def step(self, system, h: float, planes=None) -> None:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"
+
+
+class Euler(Integrator):
+    """Explicit (forward) Euler: y += h f(y). First order; gains energy on oscillators."""
+
+    name, order = "euler", 1
+
+    def step(self, system, h, planes=None) -> None:
+        (dy,) = self._buffers(system, 1)
+        Y, n = system._y, system.n
+        system.eval_derivative(Y, system.time, dy)
+        kernels.axpy_state(Y, dy, h, Y, n)
+        system.time += h
+
+
+class Midpoint(Integrator):
+    """Explicit midpoint (RK2): k1 = f(y); y += h f(y + h/2 k1). Second order."""
+
+    name, order = "midpoint", 2
+
+    def step(self, system, h, planes=None) -> None:
+        k1, ym = self._buffers(system, 2)
+        Y, n, t = system._y, system.n, system.time
+        system.eval_derivative(Y, t, k1)
+        kernels.axpy_state(Y, k1, 0.5 * h, ym, n)
+        system.eval_derivative(ym, t + 0.5 * h, k1)
+        kernels.axpy_state(Y, k1, h, Y, n)
+        system.time = t + h
+
+
+class RK4(Integrator):
+    """Classical fourth-order Runge–Kutta. Stable on the undamped oscillator for omega h < 2 sqrt(2)."""
+
+    name, order = "rk4", 4
+
+    def step(self, system, h, planes=None) -> None:
+        k1, k2, k3, k4, tmp = self._buffers(system, 5)
+        Y, n, t = system._y, system.n, system.time
+        system.eval_derivative(Y, t, k1)
+        kernels.axpy_state(Y, k1, 0.5 * h, tmp, n)
+        system.eval_derivative(tmp, t + 0.5 * h, k2)
+        kernels.axpy_state(Y, k2, 0.5 * h, tmp, n)
+        system.eval_derivative(tmp, t + 0.5 * h, k3)
+        kernels.axpy_state(Y, k3, h, tmp, n)
+        system.eval_derivative(tmp, t + h, k4)
+        kernels.rk4_combine(Y, k1, k2, k3, k4, h, n)
+        system.time = t + h
+
+
+class SymplecticEuler(Integrator):
+    """Semi-implicit (symplectic) Euler: v += h a(x, v, t); x += h v. First order, energy bounded.
+
+    Stable on the undamped oscillator for omega h < 2. Gravity and drag are folded into the update and
+    point-plane collisions can be fused into the same pass over memory (one read and one write of x and v
+    per particle per step).
+    """
+
+    name, order = "symplectic_euler", 1
+    fuses_planes = True
+    _no_planes = (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0), 0.0)
+
+    def step(self, system, h, planes=None) -> None:
+        plan = system.plan()
+        use_f = system.eval_forces(system._y, system.time)
+        pp, pn, kr, mu, rest = planes if planes is not None else self._no_planes
+        kernels.symplectic_euler_fused(system._y, system._f, system._inv_mass, system._free, plan.g,
+                                       plan.drag_k, h, system.n, use_f, plan.uniform, plan.inv_m0,
+                                       pp, pn, kr, mu, rest)
+        system.time += h
+
+
+class Verlet(Integrator):
+    """Velocity Verlet (kick–drift–kick): second order, time-reversible, energy bounded for omega h < 2.
+
+    With velocity-dependent forces the closing kick evaluates them at the half-step velocity.
+    """
+
+    name, order = "verlet", 2
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._a_stamp = None
+
+    def _on_realloc(self, system) -> None:
+        self._a = np.zeros((system.dim, system.capacity))
+        self._a_stamp = None
+
+    def _accel(self, system, t) -> None:
+        plan = system.plan()
+        use_f = system.eval_forces(system._y, t)
+        kernels.accelerations(system._y, system._f, system._inv_mass, system._free, plan.g, plan.drag_k,
+                              self._a, system.n, use_f)
+
+    def step(self, system, h, planes=None) -> None:
+        self._buffers(system, 0)
+        n, t = system.n, system.time
+        plan = system.plan()
+        stamp = (system.version, system.edits, t)
+        if self._a_stamp != stamp or plan.velocity_dependent:
+            self._accel(system, t)
+        kernels.velocity_verlet_kick_drift(system._y, self._a, system._free, h, n)
+        self._accel(system, t + h)
+        kernels.velocity_verlet_kick(system._y, self._a, h, n)
+        system.time = t + h
+        self._a_stamp = (system.version, system.edits, system.time)
+
+
+class ImplicitEuler(Integrator):
+    """Baraff & Witkin's linearised backward Euler, for stiff springs.
+
+    Solves (M - h df/dv - h^2 df/dx) dv = h (f0 + h df/dx v0) with preconditioned conjugate gradients on
+    matrix-free Jacobian products of the springs (and drag), then v += dv, x += h v. Fixed particles are
+    filtered out of the solve. Forces without Jacobians (fields, n-body, mouse spring) enter through f0
+    only. Unconditionally stable on the damped and undamped oscillator (it damps).
+
+    Args:
+        tol: relative residual at which CG stops. max_iter: CG iteration cap.
+    """
+
+    name, order = "implicit_euler", 1
+
+    def __init__(self, tol: float = 1e-8, max_iter: int = 500) -> None:
+        super().__init__()
+        self.tol = as_real(tol, "tol", positive=True)
+        self.max_iter = int(max_iter)
+        self.last_iterations = 0
+
+    def step(self, system, h, planes=None) -> None:
+        from .forces import DampedSprings
+
+        plan = system.plan()
+        n, dim, t = system.n, system.dim, system.time
+        Y = system._y
+        (acc,) = self._buffers(system, 1)
+        a = acc[0]
+        use_f = system.eval_forces(Y, t)
+        kernels.accelerations(Y, system._f, system._inv_mass, system._free, plan.g, plan.drag_k, a, n, use_f)
+        free = system._free[:n]
+        mass = system._mass[:n]
+        f0 = a[:, :n] * mass  # total force (fixed particles: 0)
+        springs = [s for s in system.forces if isinstance(s, DampedSprings) and len(s)]
+        caches = []
+        for s in springs:
+            if s.csr_ptr.size != n + 1:
+                s._rebuild(n)
+            U = np.empty((dim, len(s)))
+            C = np.empty(len(s))
+            kernels.spring_jacobian_cache(Y[0], s.si, s.sj, s.rest, U, C)
+            caches.append((s, U, C))
+        v0 = np.ascontiguousarray(Y[1, :, :n])
+
+        def jx_times(w: np.ndarray) -> np.ndarray:
+            """(-df/dx) w from the springs (the PSD stiffness part K_x w)."""
+            out = np.zeros((dim, n))
+            for s, U, C in caches:
+                kernels.spring_jacobian_matvec(w, out, s.csr_ptr, s.csr_spring, s.csr_sign, s.si, s.sj, U,
+                                               C, s.ks, np.zeros(len(s)), n)
+            return out
+
+        # rhs = h (f0 + h df/dx v0) = h (f0 - h Kx v0), filtered to free particles
+        rhs = f0 - h * jx_times(v0) if caches else f0.copy()
+        rhs *= h * free
+
+        diag = mass + h * plan.drag_k
+        precond = np.broadcast_to(diag, (dim, n)).copy()
+        for s, U, C in caches:
+            # block-diagonal entries of h^2 Kx + h Kv per particle (the diagonal of u u^T and I - u u^T)
+            w_along = (h * h * s.ks + h * s.kd)[None, :] * U * U
+            w_perp = (h * h * s.ks * C)[None, :] * (1.0 - U * U)
+            contrib = w_along + w_perp
+            for d in range(dim):
+                precond[d] += np.bincount(s.si, contrib[d], minlength=n) + np.bincount(s.sj, contrib[d],
+                                                                                       minlength=n)
+        inv_p = free / precond
+
+        def matvec(w: np.ndarray) -> np.ndarray:
+            out = w * diag
+            for s, U, C in caches:
+                kernels.spring_jacobian_matvec(w, out, s.csr_ptr, s.csr_spring, s.csr_sign, s.si, s.sj, U, C,
+                                               h * h * s.ks, h * s.kd, n)
+            return out * free
+
+        dv = _pcg(matvec, rhs, inv_p, self.tol, self.max_iter, self)
+        Y[1, :, :n] = v0 + dv * free
+        Y[0, :, :n] += h * Y[1, :, :n] * free
+        system.time = t + h
+
+
+def _pcg(matvec, b: np.ndarray, inv_p: np.ndarray, tol: float, max_iter: int, owner) -> np.ndarray:
+    """Jacobi-preconditioned conjugate gradients for an SPD operator; arrays are (dim, n)."""
+    x = np.zeros_like(b)
+    r = b.copy()
+    bnorm = np.sqrt(np.vdot(b, b))
+    if bnorm == 0.0:
+        owner.last_iterations = 0
+        return x
+    z = r * inv_p
+    p = z.copy()
+    rz = np.vdot(r, z)
+    it = 0
+    for it in range(1, max_iter + 1):  # noqa: B007
+        ap = matvec(p)
+        pap = np.vdot(p, ap)
+        if pap <= 0.0:
+            break
+        alpha = rz / pap
+        x += alpha * p
+        r -= alpha * ap
+        if np.sqrt(np.vdot(r, r)) <= tol * bnorm:
+            break
+        z = r * inv_p
+        rz_new = np.vdot(r, z)
+        p *= rz_new / rz
+        p += z
+        rz = rz_new
+    owner.last_iterations = it
+    return x
+
+
+class EmbeddedRK(Integrator):
+    """Adaptive explicit Runge–Kutta with an embedded error estimate (FSAL tableaux).
+
+    Each :meth:`step` advances exactly the frame interval ``h`` with as many internal substeps as the
+    error control needs: a substep is accepted when the RMS of error / (atol + rtol |y|) is <= 1, and the
+    next substep size follows the standard controller h_new = h * clip(0.9 err^(-1/q), 0.2, 5).
+
+    Args:
+        rtol, atol: relative and absolute tolerances (atol in the state's units: m and m/s).
+        max_substeps: per frame; exceeding it raises RuntimeError naming the time.
+    """
+
+    adaptive = True
+    A: np.ndarray
+    b: np.ndarray
+    e: np.ndarray
+    c: np.ndarray
+    error_order: int
+
+    def __init__(self, rtol: float = 1e-6, atol: float = 1e-9, max_substeps: int = 100_000) -> None:
+        super().__init__()
+        self.rtol = as_real(rtol, "rtol", positive=True)
+        self.atol = as_real(atol, "atol", positive=True)
+        self.max_substeps = int(max_substeps)
+        self._h: float | None = None
+        self._fsal_stamp = None
+        self.accepted = 0
+        self.rejected = 0
+
+    def _on_realloc(self, system) -> None:
+        self._K = np.zeros((len(self.c), 2, system.dim, system.capacity))
+        self._fsal_stamp = None
+
+    def step(self, system, h, planes=None) -> None:
+        tmp, y1 = self._buffers(system, 2)
+        K = self._K
+        Y, n = system._y, system.n
+        t = system.time
+        t_end = t + h
+        hs = self._h if self._h is not None else self._initial_step(system, h)
+        hs = min(hs, h)
+        stages = len(self.c)
+        if self._fsal_stamp != (system.version, system.edits, t):
+            system.eval_derivative(Y, t, K[0])
+        for _ in range(self.max_substeps):
+            last = t + hs >= t_end - 1e-12 * max(1.0, abs(t_end))
+            proposal = hs
+            if last:
+                hs = t_end - t
+            for s in range(1, stages):
+                kernels.rk_stage(Y, K, self.A[s, :s], hs, tmp, n)
+                system.eval_derivative(tmp, t + self.c[s] * hs, K[s])
+            kernels.rk_stage(Y, K, self.b, hs, y1, n)
+            err = kernels.rk_error_norm(Y, y1, K, self.e, hs, self.atol, self.rtol, n)
+            if not np.isfinite(err):
+                err = np.inf
+            if err <= 1.0:
+                Y[:, :, :n] = y1[:, :, :n]
+                t = t_end if last else t + hs
+                self.accepted += 1
+                factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** (-1.0 / self.error_order)))
+                K[0, :, :, :n] = K[stages - 1, :, :, :n]  # first same as last
+                if last:
+                    # a substep clipped to the frame end says little about the next one: keep the larger
+                    self._h = max(proposal, hs * factor)
+                    break
+                hs *= factor
+            else:
+                self.rejected += 1
+                if not np.isfinite(err):
+                    hs *= 0.2
+                else:
+                    hs *= max(0.2, 0.9 * err ** (-1.0 / self.error_order))
+                if hs < 1e-14 * max(1.0, abs(t)):
+                    raise RuntimeError(f"{self.name}: step size underflow at t = {t:.9g} s")
+        else:
+            raise RuntimeError(f"{self.name}: more than {self.max_substeps} substeps in one frame at t = {t}")
+        system.time = t_end
+        self._fsal_stamp = (system.version, system.edits, t_end)
+
+    def _initial_step(self, system, h: float) -> float:
+        """Hairer's starting step estimate from |y| and |f(y)|."""
+        Y, n = system._y, system.n
+        f0 = system.new_buffer()
+        system.eval_derivative(Y, system.time, f0)
+        y = Y[:, :, :n]
+        sc = self.atol + self.rtol * np.abs(y)
+        d0 = np.sqrt(np.mean((y / sc) ** 2)) if y.size else 0.0
+        d1 = np.sqrt(np.mean((f0[:, :, :n] / sc) ** 2)) if y.size else 0.0
+        h0 = h if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
+        return float(min(h, max(h0, 1e-10)))
+
+
+class RK45(EmbeddedRK):
+    """Dormand–Prince 5(4): fifth-order solution, fourth-order error estimate, FSAL (6 evaluations/substep)."""
+
+    name, order, error_order = "rk45", 5, 5
+    c = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0])
+    A = np.array([
+        [0, 0, 0, 0, 0, 0, 0],
+        [1 / 5, 0, 0, 0, 0, 0, 0],
+        [3 / 40, 9 / 40, 0, 0, 0, 0, 0],
+        [44 / 45, -56 / 15, 32 / 9, 0, 0, 0, 0],
+        [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0, 0, 0],
+        [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656, 0, 0],
+        [35 / 384, 0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0],
+    ])
+    b = np.array([35 / 384, 0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0])
+    e = b - np.array([5179 / 57600, 0, 7571 / 16695, 393 / 640, -92097 / 339200, 187 / 2100, 1 / 40])
+
+
+class RK23(EmbeddedRK):
+    """Bogacki–Shampine 3(2), FSAL: cheap error control for loose tolerances."""
+
+    name, order, error_order = "rk23", 3, 3
+    c = np.array([0.0, 1 / 2, 3 / 4, 1.0])
+    A = np.array([
+        [0, 0, 0, 0],
+        [1 / 2, 0, 0, 0],
+        [0, 3 / 4, 0, 0],
+        [2 / 9, 1 / 3, 4 / 9, 0],
+    ])
+    b = np.array([2 / 9, 1 / 3, 4 / 9, 0])
+    e = b - np.array([7 / 24, 1 / 4, 1 / 3, 1 / 8])
+
+
+INTEGRATORS: dict[str, type[Integrator]] = {
+    cls.name: cls for cls in (Euler, SymplecticEuler, Midpoint, RK4, Verlet, ImplicitEuler, RK23, RK45)
+}
+ALIASES = {"dopri5": "rk45", "dormand_prince": "rk45", "velocity_verlet": "verlet",
+           "semi_implicit_euler": "symplectic_euler", "backward_euler": "implicit_euler"}
+
+
+def make_integrator(spec) -> Integrator:
+    """An :class:`Integrator` from a name (see ``INTEGRATORS``) or an instance (returned as is)."""
+    if isinstance(spec, Integrator):
+        return spec
+    if isinstance(spec, type) and issubclass(spec, Integrator):
+        return spec()
+    if not isinstance(spec, str):
+        raise TypeError(f"integrator must be a name or an Integrator, got {type(spec).__name__}")
+    key = ALIASES.get(spec.lower(), spec.lower())
+    if key not in INTEGRATORS:
+        raise ValueError(f"unknown integrator {spec!r}; choose one of {', '.join(sorted(INTEGRATORS))}")
+    return INTEGRATORS[key]()

@@ -1,0 +1,121 @@
+"""The sink interface: what a simulation hands to a recorder or viewer.
+
+A sink never drives the physics. The simulation calls, in order:
+
+1. ``sink.bind(simulation)`` — optional hook, before anything is recorded (the live viewer uses it to add
+   its mouse-spring force and to reach ``simulation.reset()``);
+2. ``sink.open(scene)`` — once, with the static :class:`SceneInfo` (colliders, spring topology, colours,
+   radii: logged once, as static data);
+3. ``sink.write(frame)`` — every ``every``-th step, with a :class:`Frame`;
+4. ``sink.close()`` — always, also when the run raises (``StabilityError``, ``KeyboardInterrupt``), so
+   files are finalised and hold every frame written before the failure.
+
+Sinks import their third-party library lazily (inside ``open`` or the module that defines them), so a
+scene that records nothing never imports rerun, mcap or viser.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..simulation import Simulation
+
+
+@dataclass(frozen=True)
+class ColliderInfo:
+    """Static description of one collider, for drawing.
+
+    ``kind`` is ``"plane"`` (params ``point``, ``normal``), ``"sphere"`` (``center``, ``radius``,
+    ``inside``) or ``"box"`` (``lower``, ``upper``, ``inside``). All lengths in metres, vectors of
+    length ``dim``.
+    """
+
+    kind: str
+    params: dict[str, Any]
+
+
+@dataclass
+class SceneInfo:
+    """Static scene description, sent once when a sink opens.
+
+    Attributes:
+        name: scene name (used for the recording id / topic prefixes).
+        dim: 2 or 3.
+        springs: ``(M, 2)`` int array of particle index pairs drawn as line segments (may be empty).
+            Indices refer to the particle order of each frame's ``positions``.
+        colliders: static geometry.
+        radius: particle radius in metres used for drawing (scalar).
+        color: default RGB colour, 3 uint8.
+        colors: optional ``(N, 3)`` uint8 per-particle colours, when the particle count is fixed.
+        dt: integrator step in seconds; ``every``: frames are written every ``every`` steps.
+        extra: free-form metadata (integrator name, seed, ...), all JSON-serialisable.
+    """
+
+    name: str
+    dim: int
+    springs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
+    colliders: list[ColliderInfo] = field(default_factory=list)
+    radius: float = 0.02
+    color: tuple[int, int, int] = (70, 130, 230)
+    colors: np.ndarray | None = None
+    dt: float = 1e-3
+    every: int = 1
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class Frame:
+    """One recorded instant.
+
+    Attributes:
+        step: integrator step number (0 = initial state).
+        time: simulated time in seconds.
+        positions: ``(N, dim)`` float64, a copy owned by the frame (sinks may keep it).
+        velocities: ``(N, dim)`` float64 copy, or None when no sink asked for velocities.
+        kinetic_energy, potential_energy: joules.
+        step_seconds: wall-clock seconds the last step took (physics only, not recording).
+        springs: ``(M, 2)`` int array when the topology changed since the scene was opened, else None.
+    """
+
+    step: int
+    time: float
+    positions: np.ndarray
+    velocities: np.ndarray | None = None
+    kinetic_energy: float = 0.0
+    potential_energy: float = 0.0
+    step_seconds: float = 0.0
+    springs: np.ndarray | None = None
+
+    @property
+    def total_energy(self) -> float:
+        return self.kinetic_energy + self.potential_energy
+
+
+class Sink:
+    """Base class for recorders and viewers. Subclasses override ``open``, ``write`` and ``close``."""
+
+    #: set True by sinks that need ``Frame.velocities``
+    wants_velocities: bool = False
+
+    def bind(self, simulation: Simulation) -> None:
+        """Called once before ``open``; the default does nothing."""
+
+    def open(self, scene: SceneInfo) -> None:
+        raise NotImplementedError
+
+    def write(self, frame: Frame) -> None:
+        raise NotImplementedError
+
+    def flush(self) -> None:
+        """Make everything written so far durable on disk (default: nothing to do)."""
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def outputs(self) -> list[str]:
+        """Paths of files this sink wrote (for the run summary); viewers return []."""
+        return []

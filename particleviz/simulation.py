@@ -1,0 +1,314 @@
+"""Simulation: the step loop, clock, emitters, collision pass, stability watchdog and sinks."""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time as _time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import kernels
+from .colliders import Plane
+from .errors import StabilityError
+from .forces import DampedSprings
+from .integrators import Integrator, make_integrator
+from .record.base import Frame, SceneInfo, Sink
+from .system import ParticleSystem
+from .validation import as_real
+
+
+@dataclass
+class RunSummary:
+    """What :meth:`Simulation.run` did: steps taken, simulated and wall-clock seconds, frames, files."""
+
+    steps: int
+    sim_time: float
+    wall_time: float
+    frames: int
+    outputs: list[str] = field(default_factory=list)
+
+
+class Simulation:
+    """Steps a :class:`ParticleSystem` with an integrator and streams frames to sinks.
+
+    Args:
+        system: the particle system (forces and colliders already added, or added later).
+        integrator: a name (``euler``, ``symplectic_euler``, ``midpoint``, ``rk4``, ``verlet``,
+            ``implicit_euler``, ``rk23``, ``rk45``) or an :class:`~particleviz.integrators.Integrator`.
+        dt: step in seconds (for adaptive integrators the frame interval: each step advances exactly dt).
+        emitters: :class:`~particleviz.emitters.Emitter` objects run at the start of each step.
+        rest_speed: normal speed (m/s) below which a collision is resting contact rather than a bounce;
+            default ``2 * dt * |g|`` from the scene's gravity, which makes resting particles settle exactly.
+        name: scene name used by sinks.
+
+    Each step: controllers and emitters run, the integrator advances the state by ``dt``, colliders
+    respond, expired particles are removed, and the watchdog raises :class:`StabilityError` the moment
+    the state becomes non-finite (naming the step, the time and the particles).
+    """
+
+    def __init__(self, system: ParticleSystem, integrator: str | Integrator = "rk4", dt: float = 1e-3, *,
+                 emitters: Iterable = (), rest_speed: float | None = None, name: str = "scene") -> None:
+        if not isinstance(system, ParticleSystem):
+            raise TypeError(f"system must be a ParticleSystem, got {type(system).__name__}")
+        self.system = system
+        self.integrator = make_integrator(integrator)
+        self.dt = as_real(dt, "dt", positive=True)
+        self.emitters = list(emitters)
+        self._rest_speed = None if rest_speed is None else as_real(rest_speed, "rest_speed", nonnegative=True)
+        self.name = name
+        self.step_count = 0
+        self.controllers: list[Callable[[Simulation], None]] = []
+        # drawing hints for sinks
+        self.radius = 0.02
+        self.color: tuple[int, int, int] = (70, 130, 230)
+        self.colors: np.ndarray | None = None
+        self.extra: dict = {}
+        self.last_step_seconds = 0.0
+        self._prepared_version = -1
+        self._clock = (system.time, 0, self.dt)  # (time origin, step at origin, dt)
+        self._snapshot = None
+        self._reset_requested = threading.Event()
+        self._lock = threading.Lock()
+
+    # ------------------------------------------------------------------ planning
+    def add_controller(self, fn: Callable[[Simulation], None]) -> None:
+        """Call ``fn(simulation)`` before every step (e.g. to animate spring rest lengths)."""
+        self.controllers.append(fn)
+
+    def _prepare(self) -> None:
+        """Decide once per scene change what each step must do (pay only for what the scene uses)."""
+        system = self.system
+        plan = system.plan()
+        fuse = self.integrator.fuses_planes
+        planes = [c for c in system.colliders if isinstance(c, Plane)] if fuse else []
+        self._post_colliders = [c for c in system.colliders if c not in planes]
+        self._needs_prev = any(c.needs_previous_positions for c in self._post_colliders)
+        g = float(np.linalg.norm(plan.g))
+        self.rest_speed = self._rest_speed if self._rest_speed is not None else 2.0 * self.dt * g
+        if planes:
+            dim = system.dim
+            self._fused_planes = (
+                np.array([p.point for p in planes]).reshape(-1, dim),
+                np.array([p.normal for p in planes]).reshape(-1, dim),
+                np.array([p.restitution for p in planes]),
+                np.array([p.friction for p in planes]),
+                self.rest_speed,
+            )
+        else:
+            self._fused_planes = None
+        self._prepared_version = system.version
+
+    # ------------------------------------------------------------------ stepping
+    def step(self) -> None:
+        """Advance the simulation by one step of ``dt`` seconds."""
+        if self._snapshot is None:
+            self._snapshot = self._take_snapshot()
+        if self._clock[2] != self.dt:
+            self._clock = (self.system.time, self.step_count, self.dt)
+        if self._reset_requested.is_set():
+            self.reset()
+        system = self.system
+        for fn in self.controllers:
+            fn(self)
+        for em in self.emitters:
+            em.update(system, self.dt)
+        if system.version != self._prepared_version:
+            self._prepare()
+        n = system.n
+        t0 = system.time
+        start = _time.perf_counter()
+        if self._needs_prev:
+            xprev = system._y[0].copy()
+        self.integrator.step(system, self.dt, self._fused_planes)
+        contacts = 0
+        for collider in self._post_colliders:
+            contacts += collider.resolve(system._y[0], system._y[1], xprev if collider.needs_previous_positions
+                                         else None, system._free, n, self.rest_speed)
+        if contacts:
+            system.edits += 1
+        self.last_step_seconds = _time.perf_counter() - start
+        self.step_count += 1
+        # the clock is origin + steps * dt, not a running sum, so t has no accumulated round-off
+        system.time = self._clock[0] + (self.step_count - self._clock[1]) * self.dt
+        bad = kernels.first_nonfinite(system._y, n)
+        if bad >= 0:
+            y = system._y[:, :, :n]
+            idx = np.flatnonzero(~np.all(np.isfinite(y), axis=(0, 1)))
+            raise StabilityError(self.step_count, t0, idx,
+                                 hint=f"try a smaller dt than {self.dt:g} s or integrator='implicit_euler'")
+        if self.emitters:
+            if system.remove_expired():
+                self._prepare()
+
+    def run(self, steps: int | None = None, duration: float | None = None, sinks: Sequence[Sink] = (),
+            every: int = 1, progress: bool = False) -> RunSummary:
+        """Run ``steps`` steps (or ``duration`` seconds), writing every ``every``-th step to ``sinks``.
+
+        Frame 0 (the initial state) is written too. Sinks are always closed, also when the run raises,
+        so recordings hold every frame written before a failure.
+        """
+        if (steps is None) == (duration is None):
+            raise ValueError("give exactly one of steps or duration")
+        if steps is not None:
+            if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
+                raise ValueError(f"steps must be a non-negative integer, got {steps!r}")
+            total = int(steps)
+        else:
+            d = as_real(duration, "duration", nonnegative=True)
+            total = int(math.ceil(d / self.dt - 1e-9))
+        if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
+            raise ValueError(f"every must be a positive integer, got {every!r}")
+        every = int(every)
+        for sink in sinks:
+            if not isinstance(sink, Sink):
+                raise TypeError(f"sinks must be particleviz.record.Sink objects, got {type(sink).__name__}")
+        wall0 = _time.perf_counter()
+        frames = 0
+        opened: list[Sink] = []
+        bar = _Progress(total) if progress else None
+        try:
+            if sinks:
+                for sink in sinks:
+                    sink.bind(self)
+                info = self.scene_info(every)
+                for sink in sinks:
+                    sink.open(info)
+                    opened.append(sink)
+                self._spring_count = len(info.springs)
+                self._write(sinks)
+                frames += 1
+            for k in range(1, total + 1):
+                self.step()
+                if sinks and k % every == 0:
+                    self._write(sinks)
+                    frames += 1
+                if bar is not None:
+                    bar.update(k)
+        finally:
+            if bar is not None:
+                bar.close()
+            errors = []
+            for sink in opened:
+                try:
+                    sink.close()
+                except Exception as exc:  # keep closing the others
+                    errors.append(exc)
+            if errors and sys.exc_info()[0] is None:
+                raise errors[0]
+        outputs = [p for s in sinks for p in s.outputs()]
+        return RunSummary(total, total * self.dt, _time.perf_counter() - wall0, frames, outputs)
+
+    def _write(self, sinks: Sequence[Sink]) -> None:
+        system = self.system
+        want_v = any(s.wants_velocities for s in sinks)
+        springs = None
+        pairs = self.spring_pairs()
+        if len(pairs) != self._spring_count:
+            springs = pairs
+            self._spring_count = len(pairs)
+        frame = Frame(
+            step=self.step_count,
+            time=system.time,
+            positions=system.positions.copy(),
+            velocities=system.velocities.copy() if want_v else None,
+            kinetic_energy=system.kinetic_energy(),
+            potential_energy=system.potential_energy(),
+            step_seconds=self.last_step_seconds,
+            springs=springs,
+        )
+        for sink in sinks:
+            sink.write(frame)
+
+    # ------------------------------------------------------------------ scene description
+    def spring_pairs(self) -> np.ndarray:
+        """``(M, 2)`` all springs of the system, for drawing."""
+        sets = [f.pairs for f in self.system.forces if isinstance(f, DampedSprings)]
+        return np.concatenate(sets) if sets else np.zeros((0, 2), dtype=np.int64)
+
+    def scene_info(self, every: int = 1) -> SceneInfo:
+        """The static description sinks receive when they open."""
+        extra = {"integrator": self.integrator.name, **self.extra}
+        return SceneInfo(
+            name=self.name, dim=self.system.dim, springs=self.spring_pairs(),
+            colliders=[c.info() for c in self.system.colliders], radius=self.radius, color=self.color,
+            colors=self.colors, dt=self.dt, every=every, extra=extra,
+        )
+
+    # ------------------------------------------------------------------ reset
+    def request_reset(self) -> None:
+        """Ask for a reset to the initial state before the next step (safe from another thread)."""
+        self._reset_requested.set()
+
+    def _take_snapshot(self) -> dict:
+        s = self.system
+        n = s.n
+        return {
+            "n": n, "time": s.time, "step": self.step_count,
+            "y": s._y[:, :, :n].copy(), "mass": s._mass[:n].copy(), "free": s._free[:n].copy(),
+            "death": s._death[:n].copy(),
+            "springs": [(f, f.si.copy(), f.sj.copy(), f.ks.copy(), f.kd.copy(), f.rest.copy())
+                        for f in s.forces if isinstance(f, DampedSprings)],
+            "emitters": [(e, e.rng.bit_generator.state, e._carry, e.emitted) for e in self.emitters],
+        }
+
+    def reset(self) -> None:
+        """Restore the state the simulation had before its first step."""
+        self._reset_requested.clear()
+        snap = self._snapshot
+        if snap is None:
+            return
+        s = self.system
+        n = snap["n"]
+        s._ensure_capacity(n)
+        s._n = n
+        s._y[:, :, :n] = snap["y"]
+        s._mass[:n] = snap["mass"]
+        s._inv_mass[:n] = 1.0 / snap["mass"]
+        s._free[:n] = snap["free"]
+        s._death[:n] = snap["death"]
+        s.time = snap["time"]
+        self.step_count = snap["step"]
+        self._clock = (s.time, self.step_count, self.dt)
+        for f, si, sj, ks, kd, rest in snap["springs"]:
+            f.si, f.sj, f.ks, f.kd = si.copy(), sj.copy(), ks.copy(), kd.copy()
+            f._rest = rest.copy()
+            f._rebuild(n)
+        for e, state, carry, emitted in snap["emitters"]:
+            e.rng.bit_generator.state = state
+            e._carry, e.emitted = carry, emitted
+        for force in s.forces:
+            release = getattr(force, "release", None)
+            if callable(release):
+                release()
+        s.version += 1
+        s.edits += 1
+
+
+class _Progress:
+    """A minimal progress bar on stderr (only when stderr is a terminal or asked for)."""
+
+    def __init__(self, total: int) -> None:
+        self.total = max(total, 1)
+        self.t0 = _time.perf_counter()
+        self.last = 0.0
+
+    def update(self, k: int) -> None:
+        now = _time.perf_counter()
+        if now - self.last < 0.2 and k < self.total:
+            return
+        self.last = now
+        frac = k / self.total
+        width = 30
+        filled = int(width * frac)
+        rate = k / max(now - self.t0, 1e-9)
+        sys.stderr.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {k}/{self.total} steps "
+                         f"{rate:,.0f} steps/s")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        sys.stderr.write("\n")
+        sys.stderr.flush()

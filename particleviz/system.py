@@ -1,0 +1,387 @@
+"""ParticleSystem: the state arrays, the forces and colliders acting on them, and Witkin's solver interface.
+
+State is structure-of-arrays: one phase-space buffer ``(2, dim, capacity)`` float64 holding positions
+(``[0]``) and velocities (``[1]``), each coordinate a contiguous run. Only the first ``n`` columns are
+live; the capacity grows geometrically so adding particles between steps costs amortised O(1) per
+particle, and removal compacts in place (order preserved).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import kernels
+from .validation import as_points, as_positive_per_particle, as_bool_per_particle
+
+
+@dataclass
+class ForcePlan:
+    """What the force pass has to do, decided once per change of the scene (not per step).
+
+    Attributes:
+        g: (dim,) sum of all uniform gravitational accelerations, m/s^2 (folded out of the force loop).
+        drag_k: sum of all uniform viscous drag coefficients, kg/s (folded out of the force loop).
+        accumulating: the force objects that still add into the accumulator each evaluation.
+        velocity_dependent: True when any force reads velocities (drag, damped springs, fields...).
+        uniform: every live particle is free and all masses are equal (no per-particle reads needed).
+        inv_m0: the common inverse mass when ``uniform``.
+    """
+
+    g: np.ndarray
+    drag_k: float
+    accumulating: list
+    velocity_dependent: bool
+    uniform: bool
+    inv_m0: float
+
+
+class ParticleSystem:
+    """A set of point masses with the forces and colliders acting on them.
+
+    Args:
+        dim: spatial dimension, 2 or 3.
+        capacity: initial number of particle slots (grows automatically).
+
+    The public arrays are views into the state buffers: ``positions`` and ``velocities`` are
+    ``(N, dim)`` (metres, metres/second), ``masses`` ``(N,)`` kilograms (read-only view; change with
+    :meth:`set_masses`), ``fixed`` ``(N,)`` bool (read-only; change with :meth:`set_fixed`). ``time`` is
+    the simulated time in seconds.
+    """
+
+    def __init__(self, dim: int = 3, capacity: int = 16) -> None:
+        if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or int(dim) not in (2, 3):
+            raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+        self.dim = int(dim)
+        self.time = 0.0
+        self.forces: list = []
+        self.colliders: list = []
+        self._n = 0
+        self._alloc(max(int(capacity), 1))
+        # bumped whenever particles, forces or colliders change: the simulation re-plans on change
+        self.version = 0
+        # bumped whenever the state is overwritten from outside the integrator (set_state, setters,
+        # collision responses): integrators that cache derivatives check it
+        self.edits = 0
+        self._plan: ForcePlan | None = None
+        self._plan_version = -1
+        #: number of force-pass evaluations so far (for work–precision benchmarks)
+        self.force_evaluations = 0
+
+    # ------------------------------------------------------------------ storage
+    def _alloc(self, cap: int) -> None:
+        old_n = self._n
+        y = np.zeros((2, self.dim, cap))
+        f = np.zeros((self.dim, cap))
+        mass = np.ones(cap)
+        inv_mass = np.zeros(cap)
+        free = np.zeros(cap)
+        death = np.full(cap, np.inf)
+        if hasattr(self, "_y"):
+            y[:, :, :old_n] = self._y[:, :, :old_n]
+            mass[:old_n] = self._mass[:old_n]
+            inv_mass[:old_n] = self._inv_mass[:old_n]
+            free[:old_n] = self._free[:old_n]
+            death[:old_n] = self._death[:old_n]
+        self._y, self._f = y, f
+        self._mass, self._inv_mass, self._free, self._death = mass, inv_mass, free, death
+        self.capacity = cap
+
+    def _ensure_capacity(self, n: int) -> None:
+        if n > self.capacity:
+            self._alloc(max(n, 2 * self.capacity))
+
+    # ------------------------------------------------------------------ particles
+    @property
+    def n(self) -> int:
+        """Number of live particles."""
+        return self._n
+
+    def __len__(self) -> int:
+        return self._n
+
+    def add_particles(
+        self,
+        positions,
+        velocities=None,
+        masses=1.0,
+        fixed=False,
+        lifetime: float | np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Append particles and return their indices (int64 array).
+
+        Args:
+            positions: ``(K, dim)`` metres (a single ``(dim,)`` point is accepted).
+            velocities: ``(K, dim)`` m/s, default zero. Fixed particles always get zero velocity.
+            masses: scalar or ``(K,)`` kilograms, each > 0 and finite.
+            fixed: scalar or ``(K,)`` bool; fixed (pinned) particles never move.
+            lifetime: optional seconds from now after which the particles are removed (emitters).
+        """
+        x = as_points(positions, self.dim, "positions")
+        k = x.shape[0]
+        v = np.zeros_like(x) if velocities is None else as_points(velocities, self.dim, "velocities", k)
+        m = as_positive_per_particle(masses, k, "masses")
+        fx = as_bool_per_particle(fixed, k, "fixed")
+        start = self._n
+        self._ensure_capacity(start + k)
+        sl = slice(start, start + k)
+        self._y[0, :, sl] = x.T
+        self._y[1, :, sl] = np.where(fx[:, None], 0.0, v).T
+        self._mass[sl] = m
+        self._free[sl] = np.where(fx, 0.0, 1.0)
+        self._inv_mass[sl] = 1.0 / m
+        if lifetime is None:
+            self._death[sl] = np.inf
+        else:
+            life = np.broadcast_to(np.asarray(lifetime, dtype=np.float64), (k,))
+            if not np.all(np.isfinite(life)) or np.any(life <= 0):
+                raise ValueError("lifetime must be finite and > 0 seconds")
+            self._death[sl] = self.time + life
+        self._n = start + k
+        self.version += 1
+        return np.arange(start, start + k, dtype=np.int64)
+
+    def remove_particles(self, indices) -> None:
+        """Remove particles by index; the rest keep their order (indices above shift down).
+
+        Forces holding particle indices (springs) are told the new numbering; springs touching a removed
+        particle are removed with it.
+        """
+        idx = np.unique(np.asarray(indices, dtype=np.int64).ravel())
+        if idx.size == 0:
+            return
+        if idx[0] < 0 or idx[-1] >= self._n:
+            raise ValueError(f"particle index out of range 0..{self._n - 1}")
+        keep = np.ones(self._n, dtype=bool)
+        keep[idx] = False
+        self._compact(keep)
+
+    def remove_expired(self) -> int:
+        """Remove particles whose lifetime has ended (death time <= ``time``); returns how many."""
+        n = self._n
+        dead = self._death[:n] <= self.time
+        count = int(np.count_nonzero(dead))
+        if count:
+            self._compact(~dead)
+        return count
+
+    def _compact(self, keep: np.ndarray) -> None:
+        n = self._n
+        m = int(np.count_nonzero(keep))
+        old_to_new = np.full(n, -1, dtype=np.int64)
+        old_to_new[keep] = np.arange(m)
+        for arr in (self._mass, self._inv_mass, self._free, self._death):
+            arr[:m] = arr[:n][keep]
+        self._y[:, :, :m] = self._y[:, :, :n][:, :, keep]
+        self._n = m
+        for force in self.forces:
+            hook = getattr(force, "on_reindex", None)
+            if hook is not None:
+                hook(old_to_new)
+        self.version += 1
+
+    @property
+    def positions(self) -> np.ndarray:
+        """``(N, dim)`` view of the positions in metres (writes go to the state)."""
+        return self._y[0, :, : self._n].T
+
+    @positions.setter
+    def positions(self, value) -> None:
+        self._y[0, :, : self._n] = as_points(value, self.dim, "positions", self._n).T
+        self.edits += 1
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """``(N, dim)`` view of the velocities in m/s (writes go to the state)."""
+        return self._y[1, :, : self._n].T
+
+    @velocities.setter
+    def velocities(self, value) -> None:
+        self._y[1, :, : self._n] = as_points(value, self.dim, "velocities", self._n).T
+        self.edits += 1
+
+    @property
+    def masses(self) -> np.ndarray:
+        """``(N,)`` read-only view of the masses in kg."""
+        view = self._mass[: self._n]
+        view.flags.writeable = False
+        return view
+
+    def set_masses(self, masses, indices=None) -> None:
+        """Set masses (kg, > 0) of all particles or of ``indices``."""
+        idx = np.arange(self._n) if indices is None else np.asarray(indices, dtype=np.int64)
+        m = as_positive_per_particle(masses, idx.size, "masses")
+        self._mass[idx] = m
+        self._inv_mass[idx] = 1.0 / m
+        self.version += 1
+
+    @property
+    def fixed(self) -> np.ndarray:
+        """``(N,)`` read-only bool view: True for pinned particles."""
+        return self._free[: self._n] == 0.0
+
+    def set_fixed(self, indices, fixed: bool = True) -> None:
+        """Pin (``fixed=True``) or release particles; pinned particles get zero velocity."""
+        idx = np.asarray(indices, dtype=np.int64)
+        if idx.size and (idx.min() < 0 or idx.max() >= self._n):
+            raise ValueError(f"particle index out of range 0..{self._n - 1}")
+        self._free[idx] = 0.0 if fixed else 1.0
+        if fixed:
+            self._y[1, :, idx] = 0.0
+        self.version += 1
+
+    @property
+    def force_accumulator(self) -> np.ndarray:
+        """``(N, dim)`` view of the force accumulator (newtons) as left by the last :meth:`derivative`."""
+        return self._f[:, : self._n].T
+
+    def touch(self) -> None:
+        """Note that a force's parameters changed between steps (invalidates cached derivatives)."""
+        self.edits += 1
+
+    # ------------------------------------------------------------------ scene
+    def add_force(self, force):
+        """Add a force object (see :mod:`particleviz.forces`); returns it."""
+        bind = getattr(force, "bind", None)
+        if bind is None or not callable(getattr(force, "accumulate", None)):
+            raise TypeError(f"{type(force).__name__} is not a particleviz force (needs bind/accumulate)")
+        bind(self)
+        self.forces.append(force)
+        self.version += 1
+        return force
+
+    def remove_force(self, force) -> None:
+        self.forces.remove(force)
+        self.version += 1
+
+    def add_collider(self, collider):
+        """Add a collider (see :mod:`particleviz.colliders`); returns it."""
+        if not callable(getattr(collider, "resolve", None)):
+            raise TypeError(f"{type(collider).__name__} is not a particleviz collider (needs resolve)")
+        check = getattr(collider, "check_dim", None)
+        if check is not None:
+            check(self.dim)
+        self.colliders.append(collider)
+        self.version += 1
+        return collider
+
+    # ------------------------------------------------------------------ Witkin's solver interface
+    def state_size(self) -> int:
+        """Length of the phase-space vector: 2 * dim * N."""
+        return 2 * self.dim * self._n
+
+    def get_state(self) -> np.ndarray:
+        """Copy of the phase-space state, flat ``(2 * dim * N,)``: all x coordinates then all v."""
+        return self._y[:, :, : self._n].copy().reshape(-1)
+
+    def set_state(self, y) -> None:
+        """Overwrite positions and velocities from a flat state vector (see :meth:`get_state`)."""
+        y = np.asarray(y, dtype=np.float64)
+        if y.size != self.state_size():
+            raise ValueError(f"state must have {self.state_size()} entries, got {y.size}")
+        self._y[:, :, : self._n] = y.reshape(2, self.dim, self._n)
+        self.edits += 1
+
+    def derivative(self) -> np.ndarray:
+        """Witkin's derivEval: clear forces, let every force add in place, gather ``[v, f/m]``.
+
+        Returns a new flat array of the same layout as :meth:`get_state`. Fixed particles get zero.
+        """
+        n = self._n
+        self._f[:, :n] = 0.0
+        for force in self.forces:
+            force.accumulate(self._y[0], self._y[1], self.time, self._f, n, self)
+        self.force_evaluations += 1
+        out = np.empty((2, self.dim, n))
+        free = self._free[:n]
+        out[0] = self._y[1, :, :n] * free
+        out[1] = self._f[:, :n] * (self._inv_mass[:n] * free)
+        return out.reshape(-1)
+
+    # ------------------------------------------------------------------ fast internal evaluation
+    def plan(self) -> ForcePlan:
+        """The force plan for the current scene, rebuilt only when the scene changed."""
+        if self._plan is None or self._plan_version != self.version:
+            self._plan = self._make_plan()
+            self._plan_version = self.version
+        return self._plan
+
+    def _make_plan(self) -> ForcePlan:
+        g = np.zeros(self.dim)
+        drag_k = 0.0
+        accumulating = []
+        velocity_dependent = False
+        for force in self.forces:
+            fold = getattr(force, "folded", None)
+            folded = fold() if fold is not None else None
+            if folded is not None and folded[0] == "gravity":
+                g += folded[1]
+            elif folded is not None and folded[0] == "drag":
+                drag_k += folded[1]
+                velocity_dependent = True
+            else:
+                accumulating.append(force)
+                velocity_dependent |= bool(getattr(force, "depends_on_velocity", True))
+        n = self._n
+        uniform = bool(n == 0 or (np.all(self._free[:n] == 1.0) and np.all(self._mass[:n] == self._mass[0])))
+        inv_m0 = float(self._inv_mass[0]) if n else 1.0
+        return ForcePlan(g, drag_k, accumulating, velocity_dependent, uniform, inv_m0)
+
+    def eval_forces(self, Y: np.ndarray, t: float) -> bool:
+        """Clear the accumulator and add the non-folded forces at state buffer ``Y``; returns use_f."""
+        plan = self.plan()
+        self.force_evaluations += 1
+        if not plan.accumulating:
+            return False
+        n = self._n
+        self._f[:, :n] = 0.0
+        for force in plan.accumulating:
+            force.accumulate(Y[0], Y[1], t, self._f, n, self)
+        return True
+
+    def eval_derivative(self, Y: np.ndarray, t: float, DY: np.ndarray) -> None:
+        """DY = d/dt Y at time t for a ``(2, dim, capacity)`` state buffer, with folded forces."""
+        plan = self.plan()
+        use_f = self.eval_forces(Y, t)
+        kernels.gather_derivative(Y, self._f, self._inv_mass, self._free, plan.g, plan.drag_k, DY,
+                                  self._n, use_f)
+
+    def new_buffer(self) -> np.ndarray:
+        """A zeroed ``(2, dim, capacity)`` scratch state buffer."""
+        return np.zeros_like(self._y)
+
+    # ------------------------------------------------------------------ energy
+    def kinetic_energy(self) -> float:
+        """Sum of 1/2 m |v|^2 in joules."""
+        n = self._n
+        v = self._y[1, :, :n]
+        return float(0.5 * np.dot(self._mass[:n], np.einsum("dn,dn->n", v, v)))
+
+    def potential_energy(self) -> float:
+        """Sum of the potential energies of every force that has one, in joules."""
+        total = 0.0
+        for force in self.forces:
+            pe = getattr(force, "potential_energy", None)
+            if pe is not None:
+                total += float(pe(self._y[0], self._n, self))
+        return total
+
+    def total_energy(self) -> float:
+        return self.kinetic_energy() + self.potential_energy()
+
+    def momentum(self) -> np.ndarray:
+        """Total linear momentum (dim,) kg m/s."""
+        n = self._n
+        return self._y[1, :, :n] @ self._mass[:n]
+
+    def center_of_mass(self) -> np.ndarray:
+        n = self._n
+        return self._y[0, :, :n] @ self._mass[:n] / self._mass[:n].sum()
+
+    def fixed_indices(self) -> np.ndarray:
+        return np.flatnonzero(self._free[: self._n] == 0.0)
+
+    def iter_forces(self, kind: type) -> Iterable:
+        return (f for f in self.forces if isinstance(f, kind))

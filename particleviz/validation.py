@@ -1,0 +1,91 @@
+"""Argument checks shared by the public constructors: each error names the argument and the problem."""
+
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+
+
+def as_points(value, dim: int, name: str, count: int | None = None) -> np.ndarray:
+    """``(K, dim)`` float64 array from ``value`` (a single ``(dim,)`` point becomes ``(1, dim)``)."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{name} must be numeric, got {type(value).__name__}") from exc
+    if arr.ndim == 1 and arr.shape[0] == dim and count in (None, 1):
+        arr = arr[None, :]
+    if arr.ndim != 2 or arr.shape[1] != dim:
+        raise ValueError(f"{name} must have shape (N, {dim}), got {arr.shape}")
+    if count is not None and arr.shape[0] != count:
+        raise ValueError(f"{name} must have {count} rows, got {arr.shape[0]}")
+    if not np.all(np.isfinite(arr)):
+        bad = np.flatnonzero(~np.all(np.isfinite(arr), axis=1))
+        raise ValueError(f"{name} contains NaN or inf (rows {bad[:10].tolist()})")
+    return arr
+
+
+def as_vector(value, dim: int, name: str) -> np.ndarray:
+    """``(dim,)`` finite float64 vector."""
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != (dim,):
+        raise ValueError(f"{name} must have shape ({dim},), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains NaN or inf")
+    return arr
+
+
+def as_positive_per_particle(value, count: int, name: str) -> np.ndarray:
+    """``(count,)`` float64 array, every entry finite and > 0."""
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim == 0:
+        arr = np.full(count, float(arr))
+    if arr.shape != (count,):
+        raise ValueError(f"{name} must be a scalar or have shape ({count},), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains NaN or inf")
+    if np.any(arr <= 0):
+        bad = np.flatnonzero(arr <= 0)
+        raise ValueError(f"{name} must be > 0 (got {arr[bad[0]]} at index {bad[0]})")
+    return arr
+
+
+def as_nonnegative_per_item(value, count: int, name: str) -> np.ndarray:
+    """``(count,)`` float64 array, every entry finite and >= 0."""
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim == 0:
+        arr = np.full(count, float(arr))
+    if arr.shape != (count,):
+        raise ValueError(f"{name} must be a scalar or have shape ({count},), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains NaN or inf")
+    if np.any(arr < 0):
+        raise ValueError(f"{name} must be >= 0")
+    return arr
+
+
+def as_bool_per_particle(value, count: int, name: str) -> np.ndarray:
+    arr = np.asarray(value)
+    if arr.dtype != np.bool_:
+        raise TypeError(f"{name} must be bool or an array of bool, got {arr.dtype}")
+    return np.broadcast_to(arr, (count,)).copy() if arr.ndim == 0 else _checked_shape(arr, count, name)
+
+
+def _checked_shape(arr: np.ndarray, count: int, name: str) -> np.ndarray:
+    if arr.shape != (count,):
+        raise ValueError(f"{name} must be a scalar or have shape ({count},), got {arr.shape}")
+    return arr
+
+
+def as_real(value, name: str, *, positive: bool = False, nonnegative: bool = False) -> float:
+    """A finite Python float, optionally > 0 or >= 0."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
+    x = float(value)
+    if not np.isfinite(x):
+        raise ValueError(f"{name} must be finite, got {x}")
+    if positive and x <= 0:
+        raise ValueError(f"{name} must be > 0, got {x}")
+    if nonnegative and x < 0:
+        raise ValueError(f"{name} must be >= 0, got {x}")
+    return x
