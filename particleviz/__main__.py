@@ -1,0 +1,7 @@
+"""``python -m particleviz`` is the ``particleviz`` command."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())

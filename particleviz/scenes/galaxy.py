@@ -1,0 +1,37 @@
+"""Two disc galaxies on a collision course under softened mutual gravity (n-body)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+import particleviz as pv
+
+DESCRIPTION = "two disc galaxies colliding under softened n-body gravity (NBodyGravity, velocity Verlet)"
+DEFAULT_STEPS = 1500
+DEFAULT_EVERY = 5
+
+
+def disc(rng: np.random.Generator, count: int, core_mass: float, radius: float, G: float):
+    """Positions and velocities of ``count`` stars on circular orbits around a core at the origin."""
+    r = radius * np.sqrt(rng.uniform(0.04, 1.0, count))
+    phi = rng.uniform(0, 2 * np.pi, count)
+    pos = np.stack([r * np.cos(phi), r * np.sin(phi), rng.normal(0, 0.02 * radius, count)], axis=1)
+    speed = np.sqrt(G * core_mass / r)
+    vel = np.stack([-speed * np.sin(phi), speed * np.cos(phi), np.zeros(count)], axis=1)
+    return pos, vel
+
+
+def build(seed: int = 0, dt: float | None = None, integrator: str | None = None, stars: int = 400) -> pv.Simulation:
+    rng = np.random.default_rng(seed)
+    G, core = 1.0, 100.0
+    system = pv.ParticleSystem(dim=3)
+    for offset, drift, tilt in (((-4.0, -2.5, 0.0), (1.0, 0.0, 0.0), 0.0), ((4.0, 2.5, 0.0), (-1.0, 0.0, 0.0), 0.6)):
+        pos, vel = disc(rng, stars, core, 1.5, G)
+        c, s = np.cos(tilt), np.sin(tilt)
+        rot = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+        system.add_particles(pos @ rot.T + offset, vel @ rot.T + drift, masses=0.01)
+        system.add_particles(np.array([offset]), np.array([drift]), masses=core)
+    system.add_force(pv.NBodyGravity(G=G, softening=0.1))
+    sim = pv.Simulation(system, integrator or "verlet", dt or 2e-3, name="galaxy")
+    sim.radius, sim.color = 0.02, (250, 220, 150)
+    return sim
