@@ -1,0 +1,157 @@
+"""Fast protobuf encoding of the Foxglove messages the MCAP sink writes.
+
+The per-frame messages (``foxglove.PointCloud`` and the springs ``foxglove.SceneUpdate``) are assembled
+from a header serialised once with ``foxglove_schemas_protobuf`` plus the bulk arrays written straight into
+a preallocated byte buffer with numpy — protobuf accepts fields in any order, so the changing fields
+(timestamp, point data) simply follow the cached ones. No Python loop runs per point.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_FLOAT32 = 7  # foxglove.PackedElementField.NumericType.FLOAT32
+
+
+def varint(n: int) -> bytes:
+    """Protobuf base-128 varint of a non-negative int."""
+    out = bytearray()
+    while True:
+        b = n & 0x7F
+        n >>= 7
+        if n:
+            out.append(b | 0x80)
+        else:
+            out.append(b)
+            return bytes(out)
+
+
+def field_bytes(number: int, payload: bytes | bytearray | memoryview) -> bytes:
+    """A length-delimited field (wire type 2): tag, length, payload."""
+    return varint((number << 3) | 2) + varint(len(payload)) + bytes(payload)
+
+
+def timestamp_field(number: int, t_ns: int) -> bytes:
+    """A ``google.protobuf.Timestamp`` submessage field for ``t_ns`` nanoseconds (>= 0)."""
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    body = b""
+    if sec:
+        body += b"\x08" + varint(sec)
+    if nsec:
+        body += b"\x10" + varint(nsec)
+    return varint((number << 3) | 2) + varint(len(body)) + body
+
+
+def descriptor_set(name: str) -> bytes:
+    """Serialised ``FileDescriptorSet`` of ``foxglove.<name>`` (the MCAP protobuf schema data)."""
+    import importlib
+
+    from mcap_protobuf.schema import build_file_descriptor_set
+
+    mod = importlib.import_module(f"foxglove_schemas_protobuf.{name}_pb2")
+    return build_file_descriptor_set(getattr(mod, name)).SerializeToString()
+
+
+class PointCloudEncoder:
+    """Encodes ``(N, dim)`` positions as a ``foxglove.PointCloud`` with packed float32 x, y, z.
+
+    ``point_stride`` is 12 bytes, fields ``x``/``y``/``z`` at offsets 0/4/8; 2-D input packs z = 0.
+    The returned ``memoryview`` points into a reused buffer: consume (copy) it before the next call.
+    """
+
+    def __init__(self, frame_id: str = "world") -> None:
+        from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
+        from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
+
+        msg = PointCloud(frame_id=frame_id, point_stride=12)
+        msg.pose.orientation.w = 1.0
+        for i, n in enumerate("xyz"):
+            msg.fields.append(PackedElementField(name=n, offset=4 * i, type=_FLOAT32))
+        self._header = msg.SerializeToString()
+        self._n = -1
+        self._dim = -1
+        self._buf = bytearray()
+        self._xyz: np.ndarray = np.zeros((0, 3), np.float32)
+        self._ts_at = 0
+
+    def _layout(self, n: int, dim: int) -> None:
+        head = self._header + varint((6 << 3) | 2) + varint(12 * n)
+        self._ts_at = len(head) + 12 * n
+        self._buf = bytearray(self._ts_at + 32)  # zeroed: z stays 0 for 2-D input
+        self._buf[: len(head)] = head
+        self._xyz = np.frombuffer(self._buf, np.float32, count=3 * n, offset=len(head)).reshape(n, 3)
+        self._n, self._dim = n, dim
+
+    def encode(self, positions: np.ndarray, t_ns: int) -> memoryview:
+        """Positions in metres (any float dtype), time in ns; returns the encoded message bytes."""
+        n, dim = positions.shape
+        if n != self._n or dim != self._dim:
+            self._layout(n, dim)
+        if dim == 3:
+            self._xyz[...] = positions  # the single float64 -> float32 pass
+        else:
+            self._xyz[:, :dim] = positions
+        ts = timestamp_field(1, t_ns)
+        end = self._ts_at + len(ts)
+        self._buf[self._ts_at : end] = ts
+        return memoryview(self._buf)[:end]
+
+
+class LineListEncoder:
+    """Encodes spring segments as a ``foxglove.SceneUpdate`` with one ``LINE_LIST`` ``LinePrimitive``.
+
+    The primitive's ``points`` are the particles that take part in a spring (each once) and its
+    ``indices`` (cached) name the segment end points, so a frame costs 29 bytes per sprung particle.
+    """
+
+    #: ``Point3`` as a packed ``points`` field: tag, len, then x/y/z doubles each behind a tag
+    _DT = np.dtype(
+        [
+            ("tag", "u1"),
+            ("len", "u1"),
+            ("tx", "u1"),
+            ("x", "<f8"),
+            ("ty", "u1"),
+            ("y", "<f8"),
+            ("tz", "u1"),
+            ("z", "<f8"),
+        ]
+    )
+
+    def __init__(
+        self,
+        pairs: np.ndarray,
+        *,
+        entity_id: str = "springs",
+        frame_id: str = "world",
+        thickness: float = 0.005,
+        color: tuple[float, float, float, float] = (0.9, 0.9, 0.9, 1.0),
+    ) -> None:
+        from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
+        from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
+
+        pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        self.used, inverse = np.unique(pairs.ravel(), return_inverse=True)
+        line = LinePrimitive(type=LinePrimitive.LINE_LIST, thickness=thickness, scale_invariant=False)
+        line.pose.orientation.w = 1.0
+        line.color.r, line.color.g, line.color.b, line.color.a = color
+        line.indices.extend(inverse.astype(np.uint32).tolist())
+        self._line_head = line.SerializeToString()
+        self._entity_head = SceneEntity(frame_id=frame_id, id=entity_id).SerializeToString()
+        self._pts = np.zeros(len(self.used), self._DT)
+        self._pts["tag"] = (5 << 3) | 2
+        self._pts["len"] = 27
+        self._pts["tx"], self._pts["ty"], self._pts["tz"] = 0x09, 0x11, 0x19
+
+    def encode(self, positions: np.ndarray, t_ns: int) -> bytes:
+        """``positions``: ``(N, dim)`` metres of all particles; returns SceneUpdate bytes."""
+        p = positions[self.used]
+        self._pts["x"] = p[:, 0]
+        self._pts["y"] = p[:, 1]
+        if p.shape[1] > 2:
+            self._pts["z"] = p[:, 2]
+        line = self._line_head + self._pts.tobytes()
+        entity = b"".join(
+            (self._entity_head, timestamp_field(1, t_ns), varint((11 << 3) | 2), varint(len(line)), line)
+        )
+        return varint((2 << 3) | 2) + varint(len(entity)) + entity

@@ -1,0 +1,403 @@
+"""MCAP recorder for Foxglove: point clouds, spring lines, collider geometry and energy plots.
+
+Topics (log time = publish time = simulated time in ns, clamped at 0 and made non-decreasing; the step
+number is in the ``/energy`` message, and also in the MCAP ``sequence`` field with ``writer="mcap"`` — the
+SDK numbers messages itself):
+
+* ``/particles`` — ``foxglove.PointCloud`` (protobuf), packed float32 x, y, z (stride 12; 2-D: z = 0);
+* ``/springs`` — ``foxglove.SceneUpdate`` with one ``LINE_LIST`` line, every frame, only when the scene
+  has springs;
+* ``/colliders`` — ``foxglove.SceneUpdate`` with one entity per collider, once (at the first frame);
+* ``/energy`` — JSON (with a JSON schema): ``step``, ``time`` [s], ``kinetic``, ``potential``, ``total``
+  [J], ``step_ms`` [ms];
+* ``/spring_topology`` — JSON ``{"step", "pairs"}``, only when a frame carries a changed topology.
+
+The full :class:`SceneInfo` is stored as MCAP metadata ``particleviz.scene`` (key ``scene``: JSON), so
+:func:`particleviz.record.readers.load_recording` can rebuild it.
+
+Files are chunked (default lz4), with message indexes, a chunk index and statistics in the summary.
+Every ``flush_seconds`` of wall time the open chunk is finished and the file flushed, so a killed process
+leaves a file whose complete chunks a non-seeking reader can salvage; ``close()`` writes the summary.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from typing import Any
+
+import numpy as np
+
+from ._files import check_writable, open_error, quat_z_to, scene_to_json, unit, vec
+from .base import Frame, SceneInfo, Sink
+from .mcap_encode import LineListEncoder, PointCloudEncoder, descriptor_set
+
+COMPRESSIONS = ("lz4", "zstd", "none")
+WRITERS = ("mcap", "foxglove-sdk")
+
+ENERGY_SCHEMA = {
+    "title": "particleviz.Energy",
+    "type": "object",
+    "properties": {
+        "step": {"type": "integer"},
+        "time": {"type": "number", "description": "simulated time [s]"},
+        "kinetic": {"type": "number", "description": "J"},
+        "potential": {"type": "number", "description": "J"},
+        "total": {"type": "number", "description": "J"},
+        "step_ms": {"type": "number", "description": "wall time of the physics step [ms]"},
+    },
+}
+TOPOLOGY_SCHEMA = {
+    "title": "particleviz.SpringTopology",
+    "type": "object",
+    "properties": {"step": {"type": "integer"}, "pairs": {"type": "array", "items": {"type": "integer"}}},
+}
+
+
+class _McapBackend:
+    """``mcap.writer.Writer`` (pure Python) writing to an open binary file."""
+
+    def __init__(self, path: str, compression: str, chunk_size: int) -> None:
+        from mcap.writer import CompressionType, Writer
+
+        comp = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD, "none": CompressionType.NONE}
+        try:
+            self._file = open(path, "wb")  # noqa: SIM115 - closed in close()
+        except OSError as exc:
+            raise open_error(path, "McapSink", exc) from None
+        self._w = Writer(self._file, chunk_size=chunk_size, compression=comp[compression])
+        self._w.start(profile="", library="particleviz")
+
+    def channel(
+        self, topic: str, schema_name: str, schema_encoding: str, schema: bytes, encoding: str
+    ) -> int:
+        sid = self._w.register_schema(name=schema_name, encoding=schema_encoding, data=schema)
+        return self._w.register_channel(topic=topic, message_encoding=encoding, schema_id=sid)
+
+    def write(self, channel: int, data: bytes | memoryview, t_ns: int, seq: int) -> None:
+        self._w.add_message(channel, log_time=t_ns, data=data, publish_time=t_ns, sequence=seq)
+
+    def metadata(self, name: str, data: dict[str, str]) -> None:
+        self._w.add_metadata(name, data)
+
+    def flush(self) -> None:
+        self._w.flush()
+
+    def close(self) -> None:
+        try:
+            self._w.finish()
+        finally:
+            self._file.close()
+
+
+class _SdkBackend:
+    """``foxglove.open_mcap`` (Rust writer) in a private ``foxglove.Context``."""
+
+    def __init__(self, path: str, compression: str, chunk_size: int) -> None:
+        import foxglove
+        from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+
+        comp = {"lz4": MCAPCompression.Lz4, "zstd": MCAPCompression.Zstd, "none": None}[compression]
+        self._ctx = foxglove.Context()
+        opts = MCAPWriteOptions(compression=comp, chunk_size=chunk_size, profile="")
+        try:
+            self._w = foxglove.open_mcap(path, allow_overwrite=True, context=self._ctx, writer_options=opts)
+        except OSError as exc:
+            raise open_error(path, "McapSink", exc) from None
+        except Exception as exc:  # the SDK raises its own error types for I/O failures
+            raise OSError(f"McapSink: cannot write recording {path!r}: {exc}") from exc
+        self._channels: list[Any] = []
+
+    def channel(
+        self, topic: str, schema_name: str, schema_encoding: str, schema: bytes, encoding: str
+    ) -> int:
+        import foxglove
+
+        ch = foxglove.Channel(
+            topic,
+            schema=foxglove.Schema(name=schema_name, encoding=schema_encoding, data=schema),
+            message_encoding=encoding,
+            context=self._ctx,
+        )
+        self._channels.append(ch)
+        return len(self._channels) - 1
+
+    def write(self, channel: int, data: bytes | memoryview, t_ns: int, seq: int) -> None:
+        self._channels[channel].log(bytes(data), log_time=t_ns)
+
+    def metadata(self, name: str, data: dict[str, str]) -> None:
+        self._w.write_metadata(name, data)
+
+    def flush(self) -> None:
+        self._w.flush()
+
+    def close(self) -> None:
+        self._w.close()
+
+
+class McapSink(Sink):
+    """Record frames to an MCAP file that Foxglove opens (see the module docstring for the topics).
+
+    Args:
+        path: output ``.mcap`` file (overwritten). Its directory must exist.
+        compression: chunk compression, ``"lz4"`` (default; zstd saves ~8 % size at 2–3× the time),
+            ``"zstd"`` or ``"none"``.
+        chunk_size: target uncompressed chunk size in bytes.
+        flush_seconds: finish the open chunk and flush the file at most this often (wall seconds), so a
+            killed process loses at most the frames since the last flush.
+        writer: ``"foxglove-sdk"`` (the SDK's Rust writer; the default, measured ~2x faster here at
+            100k points, see ``particleviz.bench.mcap_writers``) or ``"mcap"`` (the pure-Python writer).
+        plane_size: edge length in metres of the square drawn for a plane collider.
+    """
+
+    wants_velocities = False
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        compression: str = "lz4",
+        chunk_size: int = 4 << 20,
+        flush_seconds: float = 1.0,
+        writer: str = "foxglove-sdk",
+        plane_size: float = 20.0,
+    ) -> None:
+        if compression not in COMPRESSIONS:
+            raise ValueError(f"compression must be one of {COMPRESSIONS}, got {compression!r}")
+        if writer not in WRITERS:
+            raise ValueError(f"writer must be one of {WRITERS}, got {writer!r}")
+        if chunk_size <= 0:
+            raise ValueError(f"chunk_size must be positive, got {chunk_size!r}")
+        self.path = str(check_writable(path, "McapSink"))
+        self.compression = compression
+        self.chunk_size = int(chunk_size)
+        self.flush_seconds = float(flush_seconds)
+        self.writer = writer
+        self.plane_size = float(plane_size)
+        self._backend: _McapBackend | _SdkBackend | None = None
+        self._scene: SceneInfo | None = None
+        self._last_t = 0
+        #: frames passed to ``write`` / frames in complete chunks flushed to the file
+        self.frames_written = 0
+        self.frames_flushed = 0
+
+    # -- Sink interface -------------------------------------------------------------------------------
+
+    def open(self, scene: SceneInfo) -> None:
+        backend_cls = _McapBackend if self.writer == "mcap" else _SdkBackend
+        b = backend_cls(self.path, self.compression, self.chunk_size)
+        self._backend, self._scene = b, scene
+        self.frames_written = self.frames_flushed = self._last_t = 0
+        self._colliders_written = False
+        b.metadata("particleviz.scene", {"scene": scene_to_json(scene)})
+        pc_schema = descriptor_set("PointCloud")
+        su_schema = descriptor_set("SceneUpdate")
+        self._ch_points = b.channel("/particles", "foxglove.PointCloud", "protobuf", pc_schema, "protobuf")
+        self._ch_energy = b.channel(
+            "/energy", "particleviz.Energy", "jsonschema", json.dumps(ENERGY_SCHEMA).encode(), "json"
+        )
+        self._ch_colliders = (
+            b.channel("/colliders", "foxglove.SceneUpdate", "protobuf", su_schema, "protobuf")
+            if scene.colliders
+            else None
+        )
+        self._ch_springs: int | None = None
+        self._ch_topology: int | None = None
+        self._points = PointCloudEncoder()
+        self._springs = self._spring_encoder(scene.springs)
+        self._last_flush = time.monotonic()
+
+    def _spring_encoder(self, pairs: np.ndarray | None) -> LineListEncoder | None:
+        if pairs is None or len(pairs) == 0:
+            return None
+        if self._ch_springs is None:
+            assert self._backend is not None
+            self._ch_springs = self._backend.channel(
+                "/springs", "foxglove.SceneUpdate", "protobuf", descriptor_set("SceneUpdate"), "protobuf"
+            )
+        radius = self._scene.radius if self._scene is not None else 0.02
+        return LineListEncoder(pairs, thickness=max(0.25 * radius, 1e-4))
+
+    def write(self, frame: Frame) -> None:
+        b = self._backend
+        if b is None:
+            raise RuntimeError("McapSink.write() before open() (or after close())")
+        t = max(int(round(frame.time * 1e9)), self._last_t)  # monotonic, >= 0
+        self._last_t = t
+        seq = int(frame.step) & 0xFFFFFFFF
+        if not self._colliders_written:
+            self._write_colliders(t)
+        pos = frame.positions
+        b.write(self._ch_points, self._points.encode(pos, t), t, seq)
+        if frame.springs is not None:
+            self._springs = self._spring_encoder(frame.springs)
+            self._write_topology(frame, t, seq)
+        if self._springs is not None and self._ch_springs is not None:
+            b.write(self._ch_springs, self._springs.encode(pos, t), t, seq)
+        ke, pe = float(frame.kinetic_energy), float(frame.potential_energy)
+        energy = (
+            f'{{"step":{int(frame.step)},"time":{float(frame.time)!r},"kinetic":{ke!r},'
+            f'"potential":{pe!r},"total":{ke + pe!r},"step_ms":{1e3 * float(frame.step_seconds)!r}}}'
+        )
+        b.write(self._ch_energy, energy.encode(), t, seq)
+        self.frames_written += 1
+        if time.monotonic() - self._last_flush >= self.flush_seconds:
+            self.flush()
+
+    def flush(self) -> None:
+        """Finish the open chunk and flush the file (complete chunks survive a killed process)."""
+        if self._backend is not None:
+            self._backend.flush()
+            self._last_flush = time.monotonic()
+            self.frames_flushed = self.frames_written
+
+    def close(self) -> None:
+        b, self._backend = self._backend, None
+        if b is None:
+            return
+        if not self._colliders_written:
+            self._backend = b
+            try:
+                self._write_colliders(self._last_t)
+            finally:
+                self._backend = None
+        b.close()
+        self.frames_flushed = self.frames_written
+
+    def outputs(self) -> list[str]:
+        return [self.path]
+
+    # -- static data ----------------------------------------------------------------------------------
+
+    def _write_topology(self, frame: Frame, t: int, seq: int) -> None:
+        assert self._backend is not None
+        if self._ch_topology is None:
+            self._ch_topology = self._backend.channel(
+                "/spring_topology",
+                "particleviz.SpringTopology",
+                "jsonschema",
+                json.dumps(TOPOLOGY_SCHEMA).encode(),
+                "json",
+            )
+        pairs = np.asarray(frame.springs, dtype=np.int64).ravel().tolist()
+        msg = json.dumps({"step": int(frame.step), "pairs": pairs}).encode()
+        self._backend.write(self._ch_topology, msg, t, seq)
+
+    def _write_colliders(self, t: int) -> None:
+        self._colliders_written = True
+        if self._ch_colliders is None or self._scene is None or self._backend is None:
+            return
+        update = collider_scene_update(self._scene, t, self.plane_size)
+        self._backend.write(self._ch_colliders, update.SerializeToString(), t, 0)
+
+
+def collider_scene_update(scene: SceneInfo, t_ns: int, plane_size: float = 20.0) -> Any:
+    """``foxglove.SceneUpdate`` (protobuf object) with one entity per collider of ``scene``.
+
+    Planes: a thin square ``CubePrimitive`` of edge ``plane_size`` plus an ``ArrowPrimitive`` along the
+    normal (2-D: a ``LINE_STRIP`` segment in the xy-plane); spheres: ``SpherePrimitive`` (2-D: a line loop
+    circle); boxes: ``CubePrimitive`` (2-D: a line loop rectangle). Inside-colliders are drawn translucent.
+    """
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+    update = SceneUpdate()
+    for i, c in enumerate(scene.colliders):
+        e = update.entities.add()
+        e.timestamp.FromNanoseconds(t_ns)
+        e.frame_id = "world"
+        e.id = f"collider_{i}_{c.kind}"
+        alpha = 0.25 if c.params.get("inside", False) else 0.6
+        if c.kind == "plane":
+            _plane(e, scene.dim, c.params, plane_size)
+        elif c.kind == "sphere":
+            _sphere(e, scene.dim, c.params, alpha)
+        elif c.kind == "box":
+            _box(e, scene.dim, c.params, alpha)
+        else:
+            raise ValueError(f"unknown collider kind {c.kind!r}")
+    return update
+
+
+def _color(msg: Any, rgba: tuple[float, float, float, float]) -> None:
+    msg.r, msg.g, msg.b, msg.a = rgba
+
+
+def _pose(pose: Any, pos: np.ndarray, quat: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)) -> None:
+    pose.position.x, pose.position.y, pose.position.z = (float(v) for v in pos)
+    pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = quat
+
+
+def _loop(e: Any, pts: np.ndarray, rgba: tuple[float, float, float, float], closed: bool = True) -> None:
+    from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
+
+    line = e.lines.add()
+    line.type = LinePrimitive.LINE_LOOP if closed else LinePrimitive.LINE_STRIP
+    line.thickness = 0.01
+    _pose(line.pose, np.zeros(3))
+    _color(line.color, rgba)
+    for p in pts:
+        q = line.points.add()
+        q.x, q.y, q.z = float(p[0]), float(p[1]), float(p[2]) if len(p) > 2 else 0.0
+
+
+def _plane(e: Any, dim: int, params: dict[str, Any], size: float) -> None:
+    p, n = vec(params, "point", dim), unit(vec(params, "normal", dim))
+    grey = (0.6, 0.6, 0.6, 0.6)
+    if dim == 2:
+        d = np.array([-n[1], n[0], 0.0])
+        _loop(e, np.array([p - 0.5 * size * d, p + 0.5 * size * d]), grey, closed=False)
+    else:
+        cube = e.cubes.add()
+        thin = 1e-3 * size
+        _pose(cube.pose, p - 0.5 * thin * n, quat_z_to(n))
+        cube.size.x, cube.size.y, cube.size.z = size, size, thin
+        _color(cube.color, grey)
+    arrow = e.arrows.add()
+    _pose(arrow.pose, p, _quat_x_to(n))
+    arrow.shaft_length, arrow.shaft_diameter = 0.8, 0.03
+    arrow.head_length, arrow.head_diameter = 0.2, 0.08
+    _color(arrow.color, (0.9, 0.3, 0.2, 1.0))
+
+
+def _quat_x_to(n: np.ndarray) -> tuple[float, float, float, float]:
+    """Quaternion rotating +x (the Foxglove arrow axis) onto ``n``."""
+    x = np.array([1.0, 0.0, 0.0])
+    c = float(np.dot(x, n))
+    if c < -1.0 + 1e-12:
+        return (0.0, 0.0, 1.0, 0.0)
+    a = np.cross(x, n)
+    q = np.array([a[0], a[1], a[2], 1.0 + c])
+    q /= np.linalg.norm(q)
+    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+
+
+def _sphere(e: Any, dim: int, params: dict[str, Any], alpha: float) -> None:
+    c, r = vec(params, "center", dim), float(params["radius"])
+    if dim == 2:
+        a = np.linspace(0.0, 2 * np.pi, 64, endpoint=False)
+        _loop(
+            e,
+            np.stack([c[0] + r * np.cos(a), c[1] + r * np.sin(a), np.zeros_like(a)], 1),
+            (0.4, 0.8, 0.5, 1.0),
+        )
+        return
+    s = e.spheres.add()
+    _pose(s.pose, c)
+    s.size.x = s.size.y = s.size.z = 2 * r
+    _color(s.color, (0.4, 0.8, 0.5, alpha))
+
+
+def _box(e: Any, dim: int, params: dict[str, Any], alpha: float) -> None:
+    lo, hi = vec(params, "lower", dim), vec(params, "upper", dim)
+    if dim == 2:
+        corners = np.array([[lo[0], lo[1], 0], [hi[0], lo[1], 0], [hi[0], hi[1], 0], [lo[0], hi[1], 0]])
+        _loop(e, corners, (0.8, 0.7, 0.3, 1.0))
+        return
+    cube = e.cubes.add()
+    _pose(cube.pose, 0.5 * (lo + hi))
+    cube.size.x, cube.size.y, cube.size.z = (float(v) for v in hi - lo)
+    _color(cube.color, (0.8, 0.7, 0.3, alpha))
+
+
+__all__ = ["McapSink", "collider_scene_update"]

@@ -1,0 +1,320 @@
+"""Read a recording written by :class:`RerunSink` (``.rrd``) or :class:`McapSink` (``.mcap``) back.
+
+``load_recording(path)`` returns the static :class:`SceneInfo` and the list of :class:`Frame` s (sorted by
+step) with step, time [s], positions ``(N, dim)`` float64 (holding float32 values: both formats store
+float32), energies [J], ``step_seconds`` and, where the topology changed, ``springs``.
+
+Truncated files (a killed writer) are salvaged: MCAP files without a summary are read front to back with
+the ``mcap`` stream reader up to the first incomplete record; ``.rrd`` files are streamed chunk by chunk
+with ``rerun.chunk.RrdReader`` and reading stops at the first damaged chunk.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._files import scene_from_json
+from .base import Frame, SceneInfo
+
+_RRD_MAGIC = b"RRF"
+_MCAP_MAGIC = b"\x89MCAP"
+
+
+def load_recording(path: str | os.PathLike[str]) -> tuple[SceneInfo, list[Frame]]:
+    """Load a ``.rrd`` or ``.mcap`` recording (chosen by its magic bytes, then its suffix)."""
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"no recording at {str(p)!r}")
+    with open(p, "rb") as f:
+        head = f.read(8)
+    if head.startswith(_MCAP_MAGIC) or (not head.startswith(_RRD_MAGIC) and p.suffix == ".mcap"):
+        return load_mcap(p)
+    if head.startswith(_RRD_MAGIC) or p.suffix == ".rrd":
+        return load_rrd(p)
+    raise ValueError(f"{str(p)!r} is neither an .rrd nor an .mcap recording")
+
+
+# -- MCAP --------------------------------------------------------------------------------------------
+
+
+def mcap_records(path: str | os.PathLike[str]) -> tuple[list[Any], bool]:
+    """``(records, complete)``: the schema/channel/message/metadata records of an MCAP file.
+
+    A file with a summary is read through ``mcap.reader.make_reader`` (seeking, indexed); otherwise the
+    ``mcap`` stream reader goes front to back and stops quietly at the first incomplete record, and
+    ``complete`` is False.
+    """
+    from mcap.reader import make_reader
+    from mcap.records import Channel, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+
+    with open(path, "rb") as f:
+        try:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+        except Exception:
+            summary = None
+        if summary is not None and summary.chunk_indexes is not None:
+            out: list[Any] = []
+            out.extend(summary.schemas.values())
+            out.extend(summary.channels.values())
+            out.extend(reader.iter_metadata())
+            out.extend(m for _s, _c, m in reader.iter_messages(log_time_order=False))
+            return out, True
+    out = []
+    with open(path, "rb") as f:
+        try:
+            for rec in StreamReader(f, skip_magic=False).records:
+                if isinstance(rec, Schema | Channel | Message | Metadata):
+                    out.append(rec)
+        except Exception:  # truncated: keep everything up to the last complete record / chunk
+            pass
+    return out, False
+
+
+def load_mcap(path: str | os.PathLike[str]) -> tuple[SceneInfo, list[Frame]]:
+    """Load an MCAP written by :class:`McapSink` (salvaging a truncated one)."""
+    from mcap.records import Channel, Message, Metadata, Schema
+    from mcap_protobuf.decoder import DecoderFactory
+
+    records, _complete = mcap_records(path)
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    scene: SceneInfo | None = None
+    by_topic: dict[str, list[Message]] = {}
+    for r in records:
+        if isinstance(r, Schema):
+            schemas[r.id] = r
+        elif isinstance(r, Channel):
+            channels[r.id] = r
+        elif isinstance(r, Metadata):
+            if r.name == "particleviz.scene" and "scene" in r.metadata:
+                scene = scene_from_json(r.metadata["scene"])
+        elif isinstance(r, Message):
+            ch = channels.get(r.channel_id)
+            if ch is not None:
+                by_topic.setdefault(ch.topic, []).append(r)
+    decoders = DecoderFactory()
+    clouds = by_topic.get("/particles", [])
+    energy = [json.loads(m.data) for m in by_topic.get("/energy", [])]
+    topo = {
+        int(d["step"]): d["pairs"] for d in (json.loads(m.data) for m in by_topic.get("/spring_topology", []))
+    }
+    dim = scene.dim if scene is not None else 3
+    decode = None
+    frames: list[Frame] = []
+    for i, m in enumerate(clouds):
+        if decode is None:
+            ch = channels[m.channel_id]
+            decode = decoders.decoder_for(ch.message_encoding, schemas.get(ch.schema_id))
+            if decode is None:
+                raise ValueError(f"{str(path)!r}: cannot decode /particles ({ch.message_encoding})")
+        cloud = decode(m.data)
+        pos = _cloud_positions(cloud, dim)
+        if i < len(energy):
+            e = energy[i]
+            step, t = int(e["step"]), float(e["time"])
+            ke, pe, ms = float(e["kinetic"]), float(e["potential"]), float(e["step_ms"])
+        else:  # energy message lost in a truncated file: fall back to the cloud's own fields
+            step, t, ke, pe, ms = int(m.sequence), m.log_time * 1e-9, 0.0, 0.0, 0.0
+        springs = topo.get(step)
+        frames.append(
+            Frame(
+                step=step,
+                time=t,
+                positions=pos,
+                kinetic_energy=ke,
+                potential_energy=pe,
+                step_seconds=1e-3 * ms,
+                springs=None if springs is None else np.asarray(springs, dtype=np.int64).reshape(-1, 2),
+            )
+        )
+    if scene is None:
+        scene = SceneInfo(name=Path(path).stem, dim=dim)
+    frames.sort(key=lambda fr: fr.step)
+    return scene, frames
+
+
+def _cloud_positions(cloud: Any, dim: int) -> np.ndarray:
+    """``(N, dim)`` float64 positions from a decoded ``foxglove.PointCloud`` (float32 x/y/z fields)."""
+    stride = int(cloud.point_stride)
+    raw = np.frombuffer(cloud.data, dtype=np.uint8)
+    n = raw.size // stride if stride else 0
+    offsets = {f.name: int(f.offset) for f in cloud.fields}
+    if stride == 12 and [offsets.get(k) for k in "xyz"] == [0, 4, 8]:
+        xyz = np.frombuffer(cloud.data, dtype=np.float32, count=3 * n).reshape(n, 3)
+        return xyz[:, :dim].astype(np.float64)
+    rows = raw[: n * stride].reshape(n, stride)
+    cols = [rows[:, offsets[k] : offsets[k] + 4].copy().view(np.float32).ravel() for k in "xyz"[:dim]]
+    return np.stack(cols, axis=1).astype(np.float64)
+
+
+# -- Rerun -------------------------------------------------------------------------------------------
+
+
+def rrd_chunks(path: str | os.PathLike[str]) -> tuple[list[Any], bool]:
+    """``(chunks, complete)``: the recording's chunks via ``rerun.chunk.RrdReader(...).stream()``.
+
+    rerun 0.41 refuses a file whose last message is cut short ("payload exceeds file size"), so a
+    truncated file is first cut back to its last whole message (in a temporary copy) and that is read;
+    ``complete`` is then False.
+    """
+    import tempfile
+    import warnings
+
+    from rerun.chunk import RrdReader
+
+    whole = _rrd_whole_prefix(path)
+    size = os.path.getsize(path)
+    complete = whole is None or whole == size
+    out: list[Any] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        src = str(path)
+        if not complete and whole:
+            src = os.path.join(tmp, "prefix.rrd")
+            with open(path, "rb") as f, open(src, "wb") as g:
+                g.write(f.read(whole))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "RRD file has no footer/manifest" for salvaged files
+            try:
+                for chunk in RrdReader(src).stream():
+                    out.append(chunk)
+            except Exception:
+                complete = False
+    return out, complete
+
+
+def _rrd_whole_prefix(path: str | os.PathLike[str]) -> int | None:
+    """Byte length of the leading whole messages of an ``.rrd`` (``RRF2`` framing: a 12-byte file
+    header, then messages of ``u64 kind, u64 length, payload``), or None when the framing is not
+    recognised. Equals the file size for an intact file."""
+    import struct
+
+    size = os.path.getsize(path)
+    with open(path, "rb") as f:
+        if f.read(4) != b"RRF2":
+            return None
+        off = 12
+        while off + 16 <= size:
+            f.seek(off)
+            kind, length = struct.unpack("<QQ", f.read(16))
+            if kind > 255:
+                return None
+            if off + 16 + length > size:
+                return off
+            off += 16 + length
+        return off
+
+
+def _list_values(col: Any) -> Iterator[np.ndarray]:
+    """Per-row numpy arrays of a pyarrow ``list<...>`` column, nested lists flattened to scalars."""
+    import pyarrow as pa
+
+    if isinstance(col, pa.ChunkedArray):
+        col = col.combine_chunks()
+    offs = col.offsets.to_numpy().astype(np.int64)  # absolute into col.values
+    flat = col.values
+    while True:
+        if pa.types.is_fixed_size_list(flat.type):
+            offs = (offs + flat.offset) * flat.type.list_size
+            flat = flat.values
+        elif pa.types.is_list(flat.type) or pa.types.is_large_list(flat.type):
+            offs = flat.offsets.to_numpy().astype(np.int64)[offs]
+            flat = flat.values
+        else:
+            break
+    values = flat.to_numpy(zero_copy_only=False)
+    for a, b in zip(offs[:-1], offs[1:], strict=True):
+        yield values[a:b]
+
+
+def _column(rb: Any, suffix: str) -> Any | None:
+    for name in rb.schema.names:
+        if name == suffix or name.endswith(":" + suffix):
+            return rb.column(name)
+    return None
+
+
+def load_rrd(path: str | os.PathLike[str]) -> tuple[SceneInfo, list[Frame]]:
+    """Load an ``.rrd`` written by :class:`RerunSink` (salvaging a truncated one)."""
+    chunks, complete = rrd_chunks(path)
+    scene: SceneInfo | None = None
+    positions: dict[int, tuple[float, np.ndarray]] = {}
+    scalars: dict[str, dict[int, float]] = {}
+    topo: dict[int, np.ndarray] = {}
+    dim = 3
+    for c in chunks:
+        ep = c.entity_path
+        rb = c.to_record_batch()
+        if ep == "/__properties/particleviz":
+            col = _column(rb, "scene")
+            if col is not None and len(col):
+                v = col[0].as_py()
+                scene = scene_from_json(v[0] if isinstance(v, list) else v)
+            continue
+        if c.is_static or "step" not in rb.schema.names:
+            continue
+        steps = rb.column("step").to_numpy()
+        if ep == "/particles":
+            col = _column(rb, "positions")
+            if col is None:
+                continue
+            if "Points2D" in str(rb.schema.names):
+                dim = 2
+            times = _seconds(rb.column("sim_time")) if "sim_time" in rb.schema.names else steps * 0.0
+            for s, t, v in zip(steps, times, _list_values(col), strict=True):
+                positions[int(s)] = (float(t), v)
+        elif ep in ("/energy/kinetic", "/energy/potential", "/timing/step_ms"):
+            col = _column(rb, "scalars")
+            if col is None:
+                continue
+            d = scalars.setdefault(ep, {})
+            for s, v in zip(steps, _list_values(col), strict=True):
+                d[int(s)] = float(v[0]) if len(v) else 0.0
+        elif ep == "/springs/topology":
+            col = _column(rb, "pairs")
+            if col is None:
+                continue
+            for s, v in zip(steps, _list_values(col), strict=True):
+                topo[int(s)] = np.asarray(v, dtype=np.int64).reshape(-1, 2)
+    if scene is not None:
+        dim = scene.dim
+    else:
+        scene = SceneInfo(name=Path(path).stem, dim=dim)
+    ke, pe, ms = (scalars.get(k, {}) for k in ("/energy/kinetic", "/energy/potential", "/timing/step_ms"))
+    if not complete:  # salvaged: keep only the frames whose every part survived
+        positions = {s: v for s, v in positions.items() if s in ke and s in pe and s in ms}
+    frames = [
+        Frame(
+            step=s,
+            time=t,
+            positions=v.reshape(-1, dim).astype(np.float64),
+            kinetic_energy=ke.get(s, 0.0),
+            potential_energy=pe.get(s, 0.0),
+            step_seconds=1e-3 * ms.get(s, 0.0),
+            springs=topo.get(s),
+        )
+        for s, (t, v) in sorted(positions.items())
+    ]
+    return scene, frames
+
+
+def _seconds(col: Any) -> np.ndarray:
+    """A pyarrow duration column as float64 seconds."""
+    import pyarrow as pa
+
+    return col.cast(pa.int64()).to_numpy().astype(np.float64) * 1e-9
+
+
+def describe(frames: Iterable[Frame]) -> str:
+    """One line: frame count, step range, time range (for CLI output and test messages)."""
+    fr = list(frames)
+    if not fr:
+        return "0 frames"
+    return f"{len(fr)} frames, steps {fr[0].step}..{fr[-1].step}, t = {fr[0].time:g}..{fr[-1].time:g} s"

@@ -1,0 +1,426 @@
+"""Rerun ``.rrd`` recorder (no viewer is spawned).
+
+Layout of the recording (application id ``particleviz``):
+
+* timelines ``step`` (sequence) and ``sim_time`` (duration, seconds);
+* ``/particles`` — ``Points3D`` (``Points2D`` for 2-D scenes): positions per frame; radii and colours
+  static;
+* ``/springs`` — ``LineStrips3D``/``2D``, one 2-point strip per spring and frame, only with springs;
+  ``/springs/topology`` — ``AnyValues(pairs=...)`` at the frames whose topology changed;
+* ``/colliders/<i>_<kind>`` — static geometry: planes as a grid of lines plus a normal arrow, spheres as
+  ``Ellipsoids3D``, boxes as ``Boxes3D`` (2-D: a line, ``Ellipses2D``, ``Boxes2D``);
+* ``/energy/kinetic``, ``/energy/potential``, ``/energy/total`` [J] and ``/timing/step_ms`` [ms] —
+  ``Scalars``;
+* recording property ``particleviz`` — ``AnyValues(scene=<SceneInfo as JSON>)``, for the reader;
+* a default blueprint: the spatial view beside time-series views of energy and timing.
+
+Frames are buffered (converted to float32 once) and sent with ``send_columns`` as one columnar batch of
+up to ``batch_frames`` frames / ``max_batch_bytes``; every ``flush_seconds`` of wall time the batch is sent
+and the stream flushed to the file, so a killed process loses at most the frames since the last flush.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from typing import Any
+
+import numpy as np
+
+from ._files import check_writable, open_error, plane_basis, scene_to_json, unit, vec
+from .base import Frame, SceneInfo, Sink
+
+MODES = ("columns", "log")
+
+
+class RerunSink(Sink):
+    """Record frames to a Rerun ``.rrd`` file.
+
+    Args:
+        path: output ``.rrd`` file (overwritten). Its directory must exist.
+        batch_frames: frames buffered before one columnar ``send_columns`` batch is sent.
+        flush_seconds: send the batch and flush the file at least this often (wall seconds).
+        max_batch_bytes: bound of the buffered positions (and, separately, spring points), float32
+            bytes. Rerun's encoder gets much slower per byte for big chunks (measured here at 100k
+            particles: 1.4 ms/frame at 1-2 frames per chunk, 4.9 at 8, 15.5 at 64), so the default keeps
+            chunks to a few MB: many frames per batch for small scenes, one or two for 100k particles.
+        mode: ``"columns"`` (batched ``send_columns``, the default, measured faster) or ``"log"``
+            (one ``rr.log`` per entity and frame; kept for comparison, see ``particleviz.bench.recording``).
+        plane_size: edge length in metres of the grid drawn for a plane collider.
+    """
+
+    wants_velocities = False
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        batch_frames: int = 64,
+        flush_seconds: float = 1.0,
+        max_batch_bytes: int = 3 << 20,
+        mode: str = "columns",
+        plane_size: float = 20.0,
+    ) -> None:
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        if batch_frames < 1:
+            raise ValueError(f"batch_frames must be >= 1, got {batch_frames!r}")
+        self.path = str(check_writable(path, "RerunSink"))
+        self.batch_frames = int(batch_frames)
+        self.flush_seconds = float(flush_seconds)
+        self.max_batch_bytes = int(max_batch_bytes)
+        self.mode = mode
+        self.plane_size = float(plane_size)
+        self._rec: Any = None
+        #: frames passed to ``write`` / frames known to be on disk (sent and flushed)
+        self.frames_written = 0
+        self.frames_flushed = 0
+
+    # -- Sink interface -------------------------------------------------------------------------------
+
+    def open(self, scene: SceneInfo) -> None:
+        import rerun as rr
+
+        if scene.dim not in (2, 3):
+            raise ValueError(f"scene.dim must be 2 or 3, got {scene.dim!r}")
+        self._rr = rr
+        self._scene = scene
+        self._dim = int(scene.dim)
+        self._Points = rr.Points3D if self._dim == 3 else rr.Points2D
+        self._Strips = rr.LineStrips3D if self._dim == 3 else rr.LineStrips2D
+        self._arrow = _ArrowColumns(rr, self._dim)
+        rec = rr.RecordingStream("particleviz", send_properties=True)
+        try:
+            rec.save(self.path, default_blueprint=self._blueprint())
+        except OSError as exc:
+            raise open_error(self.path, "RerunSink", exc) from None
+        except Exception as exc:
+            raise OSError(f"RerunSink: cannot write recording {self.path!r}: {exc}") from exc
+        self._rec = rec
+        if self.mode == "log":
+            rec.set_log_tick_enabled(False)
+            rec.set_log_time_enabled(False)
+        rec.send_property("particleviz", rr.AnyValues(scene=scene_to_json(scene)))
+        rec.send_recording_name(scene.name)
+        if self._dim == 3:
+            rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        colors = scene.colors if scene.colors is not None else [scene.color]
+        rec.log("particles", self._Points.from_fields(radii=[scene.radius], colors=colors), static=True)
+        self._pairs = np.asarray(scene.springs, dtype=np.int64).reshape(-1, 2)
+        if len(self._pairs):
+            self._log_spring_style()
+        self._log_colliders()
+        # static data goes through rerun's batcher, columns do not: flush now so the static chunks sit at
+        # the front of the file and survive a truncation
+        rec.flush()
+        self._reset_batch()
+        self._last_flush = time.monotonic()
+        self.frames_written = 0
+        self.frames_flushed = 0
+
+    def write(self, frame: Frame) -> None:
+        if self._rec is None:
+            raise RuntimeError("RerunSink.write() before open() (or after close())")
+        if frame.springs is not None:
+            self._topology_changed(frame)
+        if self.mode == "log":
+            self._log_frame(frame)
+        else:
+            self._buffer_frame(frame)
+        self.frames_written += 1
+        now = time.monotonic()
+        if now - self._last_flush >= self.flush_seconds:
+            self.flush()
+
+    def flush(self) -> None:
+        if self._rec is None:
+            return
+        self._send_batch()
+        self._rec.flush()
+        self._last_flush = time.monotonic()
+        self.frames_flushed = self.frames_written
+
+    def close(self) -> None:
+        rec = self._rec
+        if rec is None:
+            return
+        try:
+            self._send_batch()
+        finally:
+            self._rec = None
+            rec.flush()
+            rec.disconnect()
+            self.frames_flushed = self.frames_written
+
+    def outputs(self) -> list[str]:
+        return [self.path]
+
+    # -- per-frame data -------------------------------------------------------------------------------
+
+    def _reset_batch(self) -> None:
+        self._steps: list[int] = []
+        self._times: list[float] = []
+        self._ke: list[float] = []
+        self._pe: list[float] = []
+        self._ms: list[float] = []
+        self._lengths: list[int] = []
+        self._pos_buf: np.ndarray | None = None
+        self._pos_used = 0
+        self._spr_buf: np.ndarray | None = None
+        self._spr_used = 0
+        self._spr_rows: list[int] = []  # index of the frames that have springs
+        self._spr_counts: list[int] = []
+
+    def _new_buf(self, rows_per_frame: int, rows: int) -> np.ndarray:
+        bytes_per_row = 4 * self._dim
+        cap = max(rows, min(self.batch_frames * rows_per_frame, self.max_batch_bytes // bytes_per_row))
+        return np.empty((cap, self._dim), dtype=np.float32)
+
+    def _buffer_frame(self, frame: Frame) -> None:
+        pos = frame.positions
+        n = len(pos)
+        m = 2 * len(self._pairs)
+        fits = (
+            self._pos_buf is not None
+            and self._pos_used + n <= len(self._pos_buf)
+            and (m == 0 or (self._spr_buf is not None and self._spr_used + m <= len(self._spr_buf)))
+        )
+        if not fits and self._steps:
+            self._send_batch()
+        if self._pos_buf is None:
+            self._pos_buf = self._new_buf(n, n)
+        if m and self._spr_buf is None:
+            self._spr_buf = self._new_buf(m, m)
+        dst = self._pos_buf[self._pos_used : self._pos_used + n]
+        dst[...] = pos  # the single float64 -> float32 pass
+        self._pos_used += n
+        if m:
+            assert self._spr_buf is not None
+            np.take(dst, self._pairs.ravel(), axis=0, out=self._spr_buf[self._spr_used : self._spr_used + m])
+            self._spr_used += m
+            self._spr_rows.append(len(self._steps))
+            self._spr_counts.append(len(self._pairs))
+        self._lengths.append(n)
+        self._steps.append(int(frame.step))
+        self._times.append(float(frame.time))
+        self._ke.append(float(frame.kinetic_energy))
+        self._pe.append(float(frame.potential_energy))
+        self._ms.append(1e3 * float(frame.step_seconds))
+        if len(self._steps) >= self.batch_frames:
+            self._send_batch()
+
+    def _send_batch(self) -> None:
+        if not self._steps:
+            return
+        rr, rec = self._rr, self._rec
+        steps = np.asarray(self._steps, dtype=np.int64)
+        times = np.asarray(self._times, dtype=np.float64)
+        idx = [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=times)]
+        assert self._pos_buf is not None
+        rec.send_columns(
+            "particles",
+            indexes=idx,
+            columns=[self._arrow.points(self._pos_buf[: self._pos_used], self._lengths)],
+        )
+        if self._spr_rows:
+            assert self._spr_buf is not None
+            rows = np.asarray(self._spr_rows)
+            sidx = [
+                rr.TimeColumn("step", sequence=steps[rows]),
+                rr.TimeColumn("sim_time", duration=times[rows]),
+            ]
+            col = self._arrow.strips(self._spr_buf[: self._spr_used], self._spr_counts)
+            rec.send_columns("springs", indexes=sidx, columns=[col])
+        ke, pe = np.asarray(self._ke), np.asarray(self._pe)
+        for path, values in (
+            ("energy/kinetic", ke),
+            ("energy/potential", pe),
+            ("energy/total", ke + pe),
+            ("timing/step_ms", np.asarray(self._ms)),
+        ):
+            rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=values))
+        self._reset_batch()
+
+    def _log_frame(self, frame: Frame) -> None:
+        rr, rec = self._rr, self._rec
+        rec.set_time("step", sequence=int(frame.step))
+        rec.set_time("sim_time", duration=float(frame.time))
+        pos = np.asarray(frame.positions, dtype=np.float32)
+        rec.log("particles", self._Points.from_fields(positions=pos))
+        if len(self._pairs):
+            rec.log("springs", self._Strips.from_fields(strips=pos[self._pairs]))
+        ke, pe = float(frame.kinetic_energy), float(frame.potential_energy)
+        rec.log("energy/kinetic", rr.Scalars(ke))
+        rec.log("energy/potential", rr.Scalars(pe))
+        rec.log("energy/total", rr.Scalars(ke + pe))
+        rec.log("timing/step_ms", rr.Scalars(1e3 * float(frame.step_seconds)))
+
+    def _topology_changed(self, frame: Frame) -> None:
+        self._send_batch()  # strips of earlier frames use the old pairs
+        assert frame.springs is not None
+        new = np.asarray(frame.springs, dtype=np.int64).reshape(-1, 2)
+        if len(new) and not len(self._pairs):
+            self._log_spring_style()
+        self._pairs = new
+        self._spr_buf = None
+        rr = self._rr
+        idx = [
+            rr.TimeColumn("step", sequence=[int(frame.step)]),
+            rr.TimeColumn("sim_time", duration=[frame.time]),
+        ]
+        self._rec.send_columns(
+            "springs/topology",
+            indexes=idx,
+            columns=rr.AnyValues.columns(pairs=new.ravel()).partition([new.size]),
+        )
+
+    # -- static data ----------------------------------------------------------------------------------
+
+    def _log_spring_style(self) -> None:
+        radius = max(0.25 * self._scene.radius, 1e-4)
+        self._rec.log(
+            "springs", self._Strips.from_fields(radii=[radius], colors=[(200, 200, 200)]), static=True
+        )
+
+    def _blueprint(self) -> Any:
+        import rerun.blueprint as rrb
+
+        spatial = rrb.Spatial3DView if self._dim == 3 else rrb.Spatial2DView
+        return rrb.Blueprint(
+            rrb.Horizontal(
+                spatial(
+                    origin="/", contents=["/particles", "/springs", "/colliders/**"], name=self._scene.name
+                ),
+                rrb.Vertical(
+                    rrb.TimeSeriesView(origin="/energy", name="energy [J]"),
+                    rrb.TimeSeriesView(origin="/timing", name="step time [ms]"),
+                ),
+                column_shares=[3, 2],
+            ),
+            collapse_panels=False,
+        )
+
+    def _log_colliders(self) -> None:
+        rr, rec, dim = self._rr, self._rec, self._dim
+        grey, green, gold, red = (150, 150, 150), (100, 200, 130), (200, 180, 80), (230, 80, 50)
+        for i, c in enumerate(self._scene.colliders):
+            path = f"colliders/{i}_{c.kind}"
+            p = c.params
+            if c.kind == "plane":
+                point, n = vec(p, "point", dim), unit(vec(p, "normal", dim))
+                if dim == 2:
+                    d = np.array([-n[1], n[0]])
+                    seg = np.array(
+                        [point[:2] - 0.5 * self.plane_size * d, point[:2] + 0.5 * self.plane_size * d]
+                    )
+                    rec.log(path, rr.LineStrips2D([seg], colors=[grey]), static=True)
+                    rec.log(
+                        f"{path}/normal",
+                        rr.Arrows2D(origins=[point[:2]], vectors=[n[:2]], colors=[red]),
+                        static=True,
+                    )
+                else:
+                    rec.log(
+                        path,
+                        rr.LineStrips3D(_grid(point, n, self.plane_size), colors=[grey], radii=[0.005]),
+                        static=True,
+                    )
+                    rec.log(
+                        f"{path}/normal", rr.Arrows3D(origins=[point], vectors=[n], colors=[red]), static=True
+                    )
+            elif c.kind == "sphere":
+                center, r = vec(p, "center", dim), float(p["radius"])
+                if dim == 2:
+                    rec.log(
+                        path,
+                        rr.Ellipses2D(centers=[center[:2]], half_sizes=[(r, r)], colors=[green]),
+                        static=True,
+                    )
+                else:
+                    rec.log(
+                        path,
+                        rr.Ellipsoids3D(centers=[center], half_sizes=[(r, r, r)], colors=[green]),
+                        static=True,
+                    )
+            elif c.kind == "box":
+                lo, hi = vec(p, "lower", dim), vec(p, "upper", dim)
+                if dim == 2:
+                    rec.log(
+                        path, rr.Boxes2D(mins=[lo[:2]], sizes=[(hi - lo)[:2]], colors=[gold]), static=True
+                    )
+                else:
+                    rec.log(
+                        path,
+                        rr.Boxes3D(centers=[0.5 * (lo + hi)], half_sizes=[0.5 * (hi - lo)], colors=[gold]),
+                        static=True,
+                    )
+            else:
+                raise ValueError(f"unknown collider kind {c.kind!r}")
+
+
+class _ArrowBatch:
+    """A ready pyarrow array posing as a Rerun component batch (``ComponentBatchLike``)."""
+
+    def __init__(self, array: Any, descriptor: Any) -> None:
+        self._array, self._descriptor = array, descriptor
+
+    def as_arrow_array(self) -> Any:
+        return self._array
+
+    def component_descriptor(self) -> Any:
+        return self._descriptor
+
+
+class _ArrowColumns:
+    """Zero-copy ``ComponentColumn`` s of float32 positions / 2-point strips.
+
+    ``rr.Points3D.columns(positions=...)`` re-validates and copies the array (~2 ms per 100k points);
+    wrapping the float32 buffer as the component's own arrow type costs microseconds.
+    """
+
+    def __init__(self, rr: Any, dim: int) -> None:
+        import pyarrow as pa
+
+        self._rr, self._pa = rr, pa
+        if dim == 3:
+            self._pos_desc = rr.Points3D.descriptor_positions()
+            self._pos_type = rr.components.Position3DBatch(np.zeros((1, 3), np.float32)).as_arrow_array().type
+            self._strip_desc = rr.LineStrips3D.descriptor_strips()
+            self._strip_type = (
+                rr.components.LineStrip3DBatch([np.zeros((2, 3), np.float32)]).as_arrow_array().type
+            )
+        else:
+            self._pos_desc = rr.Points2D.descriptor_positions()
+            self._pos_type = rr.components.Position2DBatch(np.zeros((1, 2), np.float32)).as_arrow_array().type
+            self._strip_desc = rr.LineStrips2D.descriptor_strips()
+            self._strip_type = (
+                rr.components.LineStrip2DBatch([np.zeros((2, 2), np.float32)]).as_arrow_array().type
+            )
+
+    def points(self, xyz: np.ndarray, lengths: list[int]) -> Any:
+        """``xyz``: ``(sum(lengths), dim)`` float32 C-contiguous; one row per frame."""
+        pa = self._pa
+        arr = pa.FixedSizeListArray.from_arrays(pa.array(xyz.reshape(-1)), type=self._pos_type)
+        return self._rr.ComponentColumn(self._pos_desc, _ArrowBatch(arr, self._pos_desc), lengths=lengths)
+
+    def strips(self, ends: np.ndarray, counts: list[int]) -> Any:
+        """``ends``: ``(2 * sum(counts), dim)`` float32 segment end points; ``counts`` strips per frame."""
+        pa = self._pa
+        inner = pa.FixedSizeListArray.from_arrays(
+            pa.array(ends.reshape(-1)), type=self._strip_type.value_type
+        )
+        offsets = pa.array(np.arange(0, len(ends) + 1, 2, dtype=np.int32))
+        arr = pa.ListArray.from_arrays(offsets, inner, type=self._strip_type)
+        return self._rr.ComponentColumn(self._strip_desc, _ArrowBatch(arr, self._strip_desc), lengths=counts)
+
+
+def _grid(point: np.ndarray, n: np.ndarray, size: float, lines: int = 21) -> np.ndarray:
+    """``(2 * lines, 2, 3)`` segments of a square grid of edge ``size`` in the plane through ``point``."""
+    u, v = plane_basis(n)
+    s = np.linspace(-0.5 * size, 0.5 * size, lines)
+    a = point + s[:, None] * u
+    b = point + s[:, None] * v
+    h = 0.5 * size
+    return np.concatenate(
+        [np.stack([a - h * v, a + h * v], axis=1), np.stack([b - h * u, b + h * u], axis=1)], axis=0
+    )

@@ -1,0 +1,177 @@
+"""McapSink: round trip through the mcap library's own reader, crash safety, errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import record_cases as rc
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+from particleviz.record.mcap_sink import McapSink
+from particleviz.record.readers import load_recording, mcap_records
+
+WRITERS = ["foxglove-sdk", "mcap"]
+
+
+def write(path, scene, frames, **kw):
+    sink = McapSink(path, **kw)
+    sink.open(scene)
+    for f in frames:
+        sink.write(f)
+    sink.close()
+    return sink
+
+
+def decoded(path, topics=None):
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        out = []
+        for schema, channel, message in reader.iter_messages(topics=topics):
+            proto = None
+            if channel.message_encoding == "protobuf":
+                proto = DecoderFactory().decoder_for("protobuf", schema)(message.data)
+            out.append((channel.topic, message, proto))
+        meta = list(reader.iter_metadata())
+    return summary, out, meta
+
+
+@pytest.mark.parametrize("writer", WRITERS)
+@pytest.mark.parametrize("dim", [2, 3])
+def test_round_trip_with_mcap_reader(tmp_path, writer, dim):
+    path = tmp_path / "r.mcap"
+    scene, frames = rc.scene(dim), rc.frames(12, dim)
+    write(path, scene, frames, writer=writer)
+    summary, msgs, meta = decoded(path)
+    assert summary is not None and summary.chunk_indexes and summary.statistics is not None
+    topics = [t for t, _m, _p in msgs]
+    assert (
+        topics.count("/particles") == 12 and topics.count("/springs") == 12 and topics.count("/energy") == 12
+    )
+    assert topics.count("/colliders") == 1
+    clouds = [(m, p) for t, m, p in msgs if t == "/particles"]
+    for (m, p), f in zip(clouds, frames, strict=True):
+        assert m.log_time == m.publish_time == round(f.time * 1e9)
+        assert p.point_stride == 12 and [(x.name, x.offset) for x in p.fields] == [
+            ("x", 0),
+            ("y", 4),
+            ("z", 8),
+        ]
+        xyz = np.frombuffer(p.data, np.float32).reshape(-1, 3)
+        np.testing.assert_array_equal(xyz[:, :dim], f.positions.astype(np.float32))
+        if dim == 2:
+            assert not xyz[:, 2].any()
+        assert p.timestamp.ToNanoseconds() == m.log_time
+    energy = [json.loads(m.data) for t, m, _p in msgs if t == "/energy"]
+    assert [e["step"] for e in energy] == [f.step for f in frames]
+    assert [e["total"] for e in energy] == [f.total_energy for f in frames]
+    springs = [p for t, _m, p in msgs if t == "/springs"]
+    line = springs[-1].entities[0].lines[0]
+    assert line.type == 2  # LINE_LIST
+    pts = np.array([[q.x, q.y, q.z] for q in line.points])
+    ends = pts[np.asarray(line.indices)].reshape(-1, 2, 3)[:, :, :dim]
+    np.testing.assert_array_equal(ends, frames[-1].positions[scene.springs])
+    colliders = next(p for t, _m, p in msgs if t == "/colliders")
+    assert len(colliders.entities) == 3
+    assert [m.name for m in meta] == ["particleviz.scene"]
+    got_scene, got = load_recording(path)
+    rc.assert_scene_equal(got_scene, scene)
+    rc.assert_frames_equal(got, frames)
+
+
+def test_no_springs_no_colliders(tmp_path):
+    path = tmp_path / "plain.mcap"
+    write(path, rc.scene(3, springs=False, colliders=False), rc.frames(3, varying=False))
+    summary, msgs, _ = decoded(path)
+    assert {c.topic for c in summary.channels.values()} == {"/particles", "/energy"}
+    assert len(msgs) == 6
+
+
+@pytest.mark.parametrize("writer", WRITERS)
+@pytest.mark.parametrize("compression,tag", [("lz4", "lz4"), ("zstd", "zstd"), ("none", "")])
+def test_compression_and_chunk_index(tmp_path, writer, compression, tag):
+    path = tmp_path / f"c_{compression}.mcap"
+    frames = rc.frames(200, varying=False)
+    write(path, rc.scene(3), frames, compression=compression, chunk_size=4096, writer=writer)
+    summary, msgs, _ = decoded(path, topics=["/particles"])
+    assert len(summary.chunk_indexes) > 1, "small chunk_size must give several chunks"
+    assert {c.compression for c in summary.chunk_indexes} == {tag}
+    # every chunk holding messages has message indexes (the SDK may put only schemas in the first)
+    assert sum(c.message_index_length > 0 for c in summary.chunk_indexes) >= len(summary.chunk_indexes) - 1
+    assert len(msgs) == 200
+    # the index lets a reader seek: a time window yields only its frames
+    with open(path, "rb") as f:
+        window = list(
+            make_reader(f).iter_messages(
+                topics=["/particles"], starting_at=100_000_000, ending_before=200_000_000
+            )
+        )
+    assert len(window) == 50  # frames every 2 ms
+
+
+def test_topology_change(tmp_path):
+    path = tmp_path / "topo.mcap"
+    frames = rc.frames(4, varying=False)
+    frames[2].springs = np.array([[0, 3], [3, 4]])
+    write(path, rc.scene(3), frames)
+    _scene, got = load_recording(path)
+    assert got[2].springs.tolist() == [[0, 3], [3, 4]] and got[1].springs is None
+    summary, msgs, _ = decoded(path, topics=["/springs"])
+    line = msgs[-1][2].entities[0].lines[0]
+    assert len(line.indices) == 4
+
+
+def test_exception_in_loop_then_close_gives_complete_file(tmp_path):
+    path = tmp_path / "exc.mcap"
+    sink = McapSink(path)
+    sink.open(rc.scene(3))
+    frames = rc.frames(10)
+    with pytest.raises(RuntimeError, match="boom"):
+        try:
+            for k, f in enumerate(frames):
+                if k == 7:
+                    raise RuntimeError("boom")
+                sink.write(f)
+        finally:
+            sink.close()
+    summary, msgs, _ = decoded(path, topics=["/particles"])
+    assert summary is not None and summary.statistics is not None and len(msgs) == 7
+    _scene, got = load_recording(path)
+    rc.assert_frames_equal(got, frames[:7])
+    sink.close()  # idempotent
+
+
+def test_sigkill_salvage(tmp_path):
+    path = str(tmp_path / "killed.mcap")
+    flushed = rc.crash_run("mcap_sink", "McapSink", path)
+    records, complete = mcap_records(path)
+    assert not complete
+    with pytest.raises(Exception):  # noqa: B017 - the summary is gone; a seeking read must fail
+        with open(path, "rb") as f:
+            list(make_reader(f).iter_messages())
+    scene, got = load_recording(path)
+    assert scene.name == "synthetic" and len(scene.colliders) == 3
+    assert len(got) >= flushed
+    assert [f.step for f in got] == list(range(len(got)))
+    np.testing.assert_array_equal(got[-1].positions, rc.projectile(50, got[-1].time, 3).astype(np.float32))
+
+
+@pytest.mark.parametrize("bad", ["/nonexistent-dir-xyz/out.mcap", "/proc/nonexistent-xyz/out.mcap"])
+def test_unwritable_path_named(bad):
+    with pytest.raises(OSError, match="nonexistent-"):
+        McapSink(bad)
+
+
+def test_path_is_directory(tmp_path):
+    with pytest.raises(IsADirectoryError, match=str(tmp_path)):
+        McapSink(tmp_path)
+
+
+def test_bad_arguments(tmp_path):
+    with pytest.raises(ValueError, match="compression"):
+        McapSink(tmp_path / "x.mcap", compression="gzip")
+    with pytest.raises(ValueError, match="writer"):
+        McapSink(tmp_path / "x.mcap", writer="nope")
