@@ -1,0 +1,250 @@
+"""Drawing a particle scene in a viser server: shared by the live :class:`ViserSink` and the replay viewer.
+
+Only this module and its two users touch viser's scene API. Coordinates: particleviz positions are
+``(N, dim)`` metres; viser wants ``(N, 3)`` float32, so 2-D scenes are drawn in the plane z = 0.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from typing import Any
+
+import numpy as np
+
+from .base import ColliderInfo, SceneInfo
+
+#: colours (RGB uint8) of the static geometry
+COLLIDER_COLOR = (150, 150, 160)
+SPRING_COLOR = (90, 90, 100)
+MOUSE_COLOR = (240, 120, 20)
+
+
+def to_xyz32(positions: np.ndarray) -> np.ndarray:
+    """``(N, dim)`` positions (dim 2 or 3) → C-contiguous ``(N, 3)`` float32 (z = 0 for 2-D)."""
+    p = np.asarray(positions)
+    if p.ndim != 2 or p.shape[1] not in (2, 3):
+        raise ValueError(f"positions must have shape (N, 2) or (N, 3), got {p.shape}")
+    if p.shape[1] == 3:
+        return np.ascontiguousarray(p, dtype=np.float32)
+    out = np.zeros((p.shape[0], 3), dtype=np.float32)
+    out[:, :2] = p
+    return out
+
+
+def pad3(v: Any) -> np.ndarray:
+    """A length-2 or length-3 vector → float64 length 3 (z = 0 for 2-D)."""
+    a = np.asarray(v, dtype=np.float64).reshape(-1)
+    return a if a.size == 3 else np.array([a[0], a[1], 0.0])
+
+
+def spring_segments(xyz: np.ndarray, springs: np.ndarray) -> np.ndarray:
+    """``(N, 3)`` points and ``(M, 2)`` index pairs → ``(M, 2, 3)`` float32 segment end points."""
+    return xyz[np.asarray(springs, dtype=np.intp)]
+
+
+def bounds(xyz: np.ndarray) -> tuple[np.ndarray, float]:
+    """Centre (3,) and half-diagonal (metres, at least 0.5) of the finite points' bounding box."""
+    finite = xyz[np.isfinite(xyz).all(axis=1)] if xyz.size else xyz
+    if finite.shape[0] == 0:
+        return np.zeros(3), 1.0
+    lo, hi = finite.min(axis=0).astype(np.float64), finite.max(axis=0).astype(np.float64)
+    return (lo + hi) / 2.0, max(0.5 * float(np.linalg.norm(hi - lo)), 0.5)
+
+
+def quat_z_to(normal: Any) -> tuple[float, float, float, float]:
+    """Unit quaternion ``(w, x, y, z)`` rotating +z onto ``normal`` (3,)."""
+    n = np.asarray(normal, dtype=np.float64)
+    n = n / np.linalg.norm(n)
+    c = float(n[2])
+    if c < -1.0 + 1e-9:
+        return (0.0, 1.0, 0.0, 0.0)  # half turn about x
+    axis = np.cross([0.0, 0.0, 1.0], n)
+    s = float(np.linalg.norm(axis))
+    if s < 1e-12:
+        return (1.0, 0.0, 0.0, 0.0)
+    half = math.atan2(s, c) / 2.0
+    axis = axis / s * math.sin(half)
+    return (math.cos(half), float(axis[0]), float(axis[1]), float(axis[2]))
+
+
+def _circle(center: np.ndarray, radius: float, n: int = 64) -> np.ndarray:
+    a = np.linspace(0.0, 2.0 * math.pi, n + 1)
+    ring = np.stack(
+        [center[0] + radius * np.cos(a), center[1] + radius * np.sin(a), np.zeros_like(a)], axis=1
+    )
+    return np.stack([ring[:-1], ring[1:]], axis=1)
+
+
+def _rectangle(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    c = np.array(
+        [[lo[0], lo[1], 0], [hi[0], lo[1], 0], [hi[0], hi[1], 0], [lo[0], hi[1], 0]], dtype=np.float64
+    )
+    return np.stack([c, np.roll(c, -1, axis=0)], axis=1)
+
+
+def draw_collider(
+    scene: Any, name: str, info: ColliderInfo, dim: int, center: np.ndarray, extent: float
+) -> None:
+    """Draw one collider once (static). ``center``/``extent``: the particles' bounds, to size planes."""
+    p, thick = info.params, max(extent * 0.01, 1e-3)
+    inside = bool(p.get("inside", False))
+    if info.kind == "plane":
+        point, normal = pad3(p["point"]), pad3(p["normal"])
+        normal = normal / np.linalg.norm(normal)
+        foot = center - np.dot(center - point, normal) * normal  # scene centre projected on the plane
+        if dim == 2:
+            tangent = np.array([-normal[1], normal[0], 0.0])
+            seg = np.stack([foot - 3 * extent * tangent, foot + 3 * extent * tangent])[None]
+            scene.add_line_segments(name, seg.astype(np.float32), COLLIDER_COLOR, thickness=2 * thick)
+        else:
+            size = 4.0 * extent
+            scene.add_grid(
+                name,
+                size,
+                size,
+                cell_size=_nice_cell(extent),
+                section_size=5 * _nice_cell(extent),
+                plane_color=(215, 215, 222),
+                plane_opacity=0.35,
+                wxyz=quat_z_to(normal),
+                position=tuple(foot),
+            )
+    elif info.kind == "sphere":
+        c, r = pad3(p["center"]), float(p["radius"])
+        if dim == 2:
+            scene.add_line_segments(name, _circle(c, r).astype(np.float32), COLLIDER_COLOR, thickness=thick)
+        else:
+            scene.add_icosphere(
+                name,
+                radius=r,
+                color=COLLIDER_COLOR,
+                subdivisions=3,
+                position=tuple(c),
+                wireframe=inside,
+                opacity=None if inside else 0.8,
+            )
+    elif info.kind == "box":
+        lo, hi = pad3(p["lower"]), pad3(p["upper"])
+        if dim == 2:
+            scene.add_line_segments(
+                name, _rectangle(lo, hi).astype(np.float32), COLLIDER_COLOR, thickness=thick
+            )
+        else:
+            scene.add_box(
+                name,
+                color=COLLIDER_COLOR,
+                dimensions=tuple(hi - lo),
+                position=tuple((lo + hi) / 2),
+                wireframe=inside,
+                opacity=None if inside else 0.8,
+            )
+    # unknown kinds are not drawn: a viewer must not fail on a collider it cannot picture
+
+
+def _nice_cell(extent: float) -> float:
+    """A 1-2-5 grid cell size (metres) giving roughly ten cells across the scene."""
+    raw = max(extent / 5.0, 1e-6)
+    e = 10.0 ** math.floor(math.log10(raw))
+    return next(m * e for m in (1.0, 2.0, 5.0, 10.0) if m * e >= raw)
+
+
+class SceneDrawer:
+    """Owns the viser scene nodes of one particle scene and updates them in place.
+
+    The static part (reference grid, colliders, camera) is drawn once, on the first :meth:`update`,
+    when the particles' extent is known. Particles are one point cloud and springs one line-segments
+    node, both updated in place (``handle.points = ...``), never removed and re-added.
+
+    Args:
+        server: a ``viser.ViserServer``.
+        scene: static scene description.
+        point_shading: viser point shading, ``"gradient"`` (sphere look) or ``"flat"`` (exact colour).
+    """
+
+    def __init__(self, server: Any, scene: SceneInfo, *, point_shading: str = "gradient") -> None:
+        self.server = server
+        self.scene = scene
+        self.point_shading = point_shading
+        self.lock = threading.RLock()
+        self.points: Any = None
+        self.lines: Any = None
+        self.springs = np.asarray(scene.springs, dtype=np.intp).reshape(-1, 2)
+        self.center, self.extent = np.zeros(3), 1.0
+        self._n = -1
+
+    def _colors(self, n: int) -> np.ndarray | tuple[int, int, int]:
+        c = self.scene.colors
+        if c is not None and len(c) == n:
+            return np.asarray(c, dtype=np.uint8)
+        return tuple(int(v) for v in self.scene.color)  # type: ignore[return-value]
+
+    def _draw_static(self, xyz: np.ndarray) -> None:
+        s, scene = self.server.scene, self.scene
+        self.center, self.extent = bounds(xyz)
+        has_plane = any(c.kind == "plane" for c in scene.colliders)
+        if scene.dim == 2 or not has_plane:  # 3-D: a ground reference at z = 0 or below the particles
+            finite = xyz[np.isfinite(xyz).all(axis=1)]
+            z = -1e-3 if scene.dim == 2 else min(0.0, float(finite[:, 2].min()) if len(finite) else 0.0)
+            cell = _nice_cell(self.extent)
+            s.add_grid(
+                "/grid",
+                4 * self.extent,
+                4 * self.extent,
+                cell_size=cell,
+                section_size=5 * cell,
+                position=(float(self.center[0]), float(self.center[1]), z),
+            )
+        for i, info in enumerate(scene.colliders):
+            draw_collider(s, f"/colliders/{i}_{info.kind}", info, scene.dim, self.center, self.extent)
+        self.set_camera()
+
+    def set_camera(self) -> None:
+        """Point the initial camera (and 'Reset View') at the scene: oblique for 3-D, along -z for 2-D."""
+        cam, c, r = self.server.initial_camera, self.center, self.extent
+        if self.scene.dim == 2:
+            self.server.scene.set_up_direction("+y")
+            cam.position = (float(c[0]), float(c[1]), float(c[2] + 2.2 * r))
+            cam.up = (0.0, 1.0, 0.0)
+        else:
+            cam.position = tuple(float(v) for v in c + r * np.array([1.0, -1.5, 0.8]))
+        cam.look_at = tuple(float(v) for v in c)
+
+    def update(self, xyz: np.ndarray, springs: np.ndarray | None = None) -> None:
+        """Show ``(N, 3)`` float32 points; ``springs`` ``(M, 2)`` replaces the spring topology when given."""
+        with self.lock:
+            if springs is not None:
+                self.springs = np.asarray(springs, dtype=np.intp).reshape(-1, 2)
+            n = xyz.shape[0]
+            if self.points is None:
+                self._draw_static(xyz)
+                size = 2.0 * float(self.scene.radius)
+                self.points = self.server.scene.add_point_cloud(
+                    "/particles",
+                    xyz,
+                    self._colors(n),
+                    point_size=size,
+                    point_shape="circle",
+                    precision="float32",
+                    point_shading=self.point_shading,
+                )
+            elif n != self._n and self.points.colors.shape != (3,):
+                with self.server.atomic():  # count changed (emitters): per-point colours and points together
+                    colors = self._colors(n)
+                    self.points.colors = np.broadcast_to(np.asarray(colors, np.uint8), (n, 3)).copy()
+                    self.points.points = xyz
+            else:
+                self.points.points = xyz
+            self._n = n
+            m = self.springs.shape[0]
+            if m and self.lines is None:
+                self.lines = self.server.scene.add_line_segments(
+                    "/springs",
+                    spring_segments(xyz, self.springs),
+                    SPRING_COLOR,
+                    thickness=0.35 * float(self.scene.radius),
+                )
+            elif self.lines is not None:
+                self.lines.points = (
+                    spring_segments(xyz, self.springs) if m else np.zeros((0, 2, 3), np.float32)
+                )
