@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Callable
 
 import numpy as np
@@ -75,7 +76,7 @@ class Emitter:
         velocity: a sampler (see :func:`cone`) or a fixed vector; default zero.
         lifetime: seconds, a scalar or ``(min, max)`` for a uniform spread.
         mass: kg per particle.
-        max_particles: the emitter pauses while this many of its particles are alive.
+        max_particles: the emitter pauses while this many of its own particles are alive.
         seed: seed of the emitter's own random generator (runs are reproducible).
     """
 
@@ -89,20 +90,35 @@ class Emitter:
             raise ValueError("lifetime must be > 0 seconds, a scalar or (min, max)")
         self.lifetime = (float(life[0]), float(life[-1]))
         self.mass = as_real(mass, "mass", positive=True)
-        self.max_particles = max_particles
+        if max_particles is not None and (isinstance(max_particles, bool)
+                                          or not isinstance(max_particles, numbers.Integral)
+                                          or max_particles < 0):
+            raise ValueError(f"max_particles must be None or an integer >= 0, got {max_particles!r}")
+        self.max_particles = None if max_particles is None else int(max_particles)
         self.seed = seed
         self.rng = np.random.default_rng(seed)
         self._carry = 0.0
         self.emitted = 0
+        # death times of this emitter's particles still alive (only tracked when max_particles is set):
+        # the system removes a particle once its death time has passed, so counting the death times
+        # still ahead counts this emitter's live particles whatever the others do
+        self._deaths = np.zeros(0)
+
+    def alive(self, system) -> int:
+        """How many of this emitter's particles are alive (needs ``max_particles``; else all emitted)."""
+        if self.max_particles is None:
+            return self.emitted
+        self._deaths = self._deaths[self._deaths > system.time]
+        return int(self._deaths.size)
 
     def update(self, system, dt: float) -> int:
         """Spawn this step's particles into ``system``; returns how many were spawned."""
         self._carry += self.rate * dt
-        k = int(self._carry)
+        # the tolerance keeps accumulated round-off from losing a particle when rate * t is an integer
+        k = int(self._carry + 1e-9)
         self._carry -= k
         if self.max_particles is not None:
-            alive = int(np.count_nonzero(np.isfinite(system._death[: system.n])))
-            k = max(0, min(k, self.max_particles - alive))
+            k = max(0, min(k, self.max_particles - self.alive(system)))
         if k == 0:
             return 0
         x = np.asarray(self._position(self.rng, k), dtype=np.float64)
@@ -111,4 +127,6 @@ class Emitter:
         life = np.full(k, lo) if lo == hi else self.rng.uniform(lo, hi, k)
         system.add_particles(x, v, masses=self.mass, lifetime=life)
         self.emitted += k
+        if self.max_particles is not None:
+            self._deaths = np.concatenate([self._deaths, system.time + life])
         return k

@@ -143,10 +143,13 @@ class DampedSprings(Force):
         super().bind(system)
         p = self._pairs_raw
         if p.size and (p.min() < 0 or p.max() >= system.n):
-            raise ValueError(f"spring index out of range 0..{system.n - 1}")
+            bad = int(np.flatnonzero((p < 0).any(axis=1) | (p >= system.n).any(axis=1))[0])
+            raise ValueError(f"pairs: spring {bad} = {p[bad].tolist()} has a particle index out of range "
+                             f"0..{system.n - 1}")
         self_loops = np.flatnonzero(p[:, 0] == p[:, 1])
         if self_loops.size:
-            raise ValueError(f"spring {self_loops[0]} connects particle {p[self_loops[0], 0]} to itself")
+            raise ValueError(f"pairs: spring {self_loops[0]} connects particle {p[self_loops[0], 0]} "
+                             "to itself")
         self.si = np.ascontiguousarray(p[:, 0])
         self.sj = np.ascontiguousarray(p[:, 1])
         if self._rest_raw is None:

@@ -26,6 +26,16 @@ from . import kernels
 from .validation import as_real
 
 
+def _stamp_valid(cached, now) -> bool:
+    """Whether a derivative cached at stamp ``(version, edits, t)`` still holds for ``now``.
+
+    The simulation clock sets ``time = origin + steps * dt`` after each step, which can differ from the
+    integrator's ``t + h`` in the last bit: times within 1e-12 (relative) count as the same instant.
+    """
+    return (cached is not None and cached[0] == now[0] and cached[1] == now[1]
+            and abs(cached[2] - now[2]) <= 1e-12 * max(1.0, abs(now[2])))
+
+
 class Integrator:
     """Base class. Subclasses implement :meth:`step`."""
 
@@ -49,6 +59,9 @@ class Integrator:
 
     def _on_realloc(self, system) -> None:
         pass
+
+    def reset(self) -> None:
+        """Forget state carried between steps (cached derivatives, step-size guesses)."""
 
     def step(self, system, h: float, planes=None) -> None:  # pragma: no cover - interface
         raise NotImplementedError
@@ -129,13 +142,18 @@ class SymplecticEuler(Integrator):
 class Verlet(Integrator):
     """Velocity Verlet (kick–drift–kick): second order, time-reversible, energy bounded for omega h < 2.
 
-    With velocity-dependent forces the closing kick evaluates them at the half-step velocity.
+    Velocity-dependent forces (drag, damped springs, fields) are second order too: the closing kick
+    evaluates them at the Euler-predicted end velocity v0 + h a0 (a Heun corrector on v), which for
+    velocity-independent forces is exactly the usual a(x1). Two force evaluations per step either way.
     """
 
     name, order = "verlet", 2
 
     def __init__(self) -> None:
         super().__init__()
+        self._a_stamp = None
+
+    def reset(self) -> None:
         self._a_stamp = None
 
     def _on_realloc(self, system) -> None:
@@ -153,11 +171,18 @@ class Verlet(Integrator):
         n, t = system.n, system.time
         plan = system.plan()
         stamp = (system.version, system.edits, t)
-        if self._a_stamp != stamp or plan.velocity_dependent:
+        if not _stamp_valid(self._a_stamp, stamp) or plan.velocity_dependent:
             self._accel(system, t)
-        kernels.velocity_verlet_kick_drift(system._y, self._a, system._free, h, n)
-        self._accel(system, t + h)
-        kernels.velocity_verlet_kick(system._y, self._a, h, n)
+        Y = system._y
+        kernels.velocity_verlet_kick_drift(Y, self._a, system._free, h, n)
+        if plan.velocity_dependent:
+            v_half = Y[1, :, :n].copy()
+            kernels.velocity_verlet_kick(Y, self._a, h, n)  # predicted v1 = v0 + h a0
+            self._accel(system, t + h)
+            Y[1, :, :n] = v_half
+        else:
+            self._accel(system, t + h)
+        kernels.velocity_verlet_kick(Y, self._a, h, n)
         system.time = t + h
         self._a_stamp = (system.version, system.edits, system.time)
 
@@ -194,7 +219,15 @@ class ImplicitEuler(Integrator):
         kernels.accelerations(Y, system._f, system._inv_mass, system._free, plan.g, plan.drag_k, a, n, use_f)
         free = system._free[:n]
         mass = system._mass[:n]
-        f0 = a[:, :n] * mass  # total force (fixed particles: 0)
+        f0 = np.where(free > 0.0, a[:, :n] * mass, 0.0)  # total force (fixed particles: 0)
+        bad = ~np.all(np.isfinite(f0), axis=0)
+        if bad.any():
+            # a non-finite force poisons every CG dot product: take the explicit update instead, so the
+            # non-finite values stay with the particles they came from and the watchdog names those
+            Y[1, :, :n] += h * f0 / mass
+            Y[0, :, :n] += np.where(free > 0.0, h * Y[1, :, :n], 0.0)
+            system.time = t + h
+            return
         springs = [s for s in system.forces if isinstance(s, DampedSprings) and len(s)]
         caches = []
         for s in springs:
@@ -307,6 +340,10 @@ class EmbeddedRK(Integrator):
         self._K = np.zeros((len(self.c), 2, system.dim, system.capacity))
         self._fsal_stamp = None
 
+    def reset(self) -> None:
+        self._h = None
+        self._fsal_stamp = None
+
     def step(self, system, h, planes=None) -> None:
         tmp, y1 = self._buffers(system, 2)
         K = self._K
@@ -316,8 +353,9 @@ class EmbeddedRK(Integrator):
         hs = self._h if self._h is not None else self._initial_step(system, h)
         hs = min(hs, h)
         stages = len(self.c)
-        if self._fsal_stamp != (system.version, system.edits, t):
+        if not _stamp_valid(self._fsal_stamp, (system.version, system.edits, t)):
             system.eval_derivative(Y, t, K[0])
+        nonfinite = 0  # substeps rejected for a non-finite error estimate in this frame
         for _ in range(self.max_substeps):
             last = t + hs >= t_end - 1e-12 * max(1.0, abs(t_end))
             proposal = hs
@@ -345,9 +383,20 @@ class EmbeddedRK(Integrator):
                 self.rejected += 1
                 if not np.isfinite(err):
                     hs *= 0.2
+                    nonfinite += 1
                 else:
                     hs *= max(0.2, 0.9 * err ** (-1.0 / self.error_order))
-                if hs < 1e-14 * max(1.0, abs(t)):
+                if hs < 1e-14 * max(1.0, abs(t)) or nonfinite > 40:
+                    if not np.isfinite(err):
+                        # the derivative is non-finite however small the step: hand a non-finite
+                        # state on (NaN where any stage derivative was) so the simulation's watchdog
+                        # names the step and the particles
+                        Y[:, :, :n] = y1[:, :, :n]
+                        bad = ~np.all(np.isfinite(K[:, :, :, :n]), axis=(0, 1, 2))
+                        Y[:, :, :n][:, :, bad] = np.nan
+                        system.time = t_end
+                        self._fsal_stamp = None
+                        return
                     raise RuntimeError(f"{self.name}: step size underflow at t = {t:.9g} s")
         else:
             raise RuntimeError(f"{self.name}: more than {self.max_substeps} substeps in one frame at t = {t}")
@@ -368,7 +417,8 @@ class EmbeddedRK(Integrator):
 
 
 class RK45(EmbeddedRK):
-    """Dormand–Prince 5(4): fifth-order solution, fourth-order error estimate, FSAL (6 evaluations/substep)."""
+    """Dormand–Prince 5(4): fifth-order solution, fourth-order error estimate, FSAL (6 evaluations per
+    substep)."""
 
     name, order, error_order = "rk45", 5, 5
     c = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0])

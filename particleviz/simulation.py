@@ -68,16 +68,29 @@ class Simulation:
         self.colors: np.ndarray | None = None
         self.extra: dict = {}
         self.last_step_seconds = 0.0
-        self._prepared_version = -1
+        self._prepared_key: tuple | None = None
         self._clock = (system.time, 0, self.dt)  # (time origin, step at origin, dt)
         self._snapshot = None
         self._reset_requested = threading.Event()
         self._lock = threading.Lock()
 
+    @property
+    def dt(self) -> float:
+        """Step in seconds (> 0); may be changed between steps."""
+        return self._dt
+
+    @dt.setter
+    def dt(self, value: float) -> None:
+        self._dt = as_real(value, "dt", positive=True)
+
     # ------------------------------------------------------------------ planning
     def add_controller(self, fn: Callable[[Simulation], None]) -> None:
         """Call ``fn(simulation)`` before every step (e.g. to animate spring rest lengths)."""
         self.controllers.append(fn)
+
+    def _plan_key(self) -> tuple:
+        """What the per-step plan depends on: the scene, the integrator (fused planes) and dt (rest speed)."""
+        return (self.system.version, id(self.integrator), self.dt)
 
     def _prepare(self) -> None:
         """Decide once per scene change what each step must do (pay only for what the scene uses)."""
@@ -100,7 +113,7 @@ class Simulation:
             )
         else:
             self._fused_planes = None
-        self._prepared_version = system.version
+        self._prepared_key = self._plan_key()
 
     # ------------------------------------------------------------------ stepping
     def step(self) -> None:
@@ -114,9 +127,12 @@ class Simulation:
         system = self.system
         for fn in self.controllers:
             fn(self)
+        if self.controllers:
+            # controllers may write into the state views in place: cached derivatives are stale
+            system.edits += 1
         for em in self.emitters:
             em.update(system, self.dt)
-        if system.version != self._prepared_version:
+        if self._plan_key() != self._prepared_key:
             self._prepare()
         n = system.n
         t0 = system.time
@@ -126,8 +142,8 @@ class Simulation:
         self.integrator.step(system, self.dt, self._fused_planes)
         contacts = 0
         for collider in self._post_colliders:
-            contacts += collider.resolve(system._y[0], system._y[1], xprev if collider.needs_previous_positions
-                                         else None, system._free, n, self.rest_speed)
+            prev = xprev if collider.needs_previous_positions else None
+            contacts += collider.resolve(system._y[0], system._y[1], prev, system._free, n, self.rest_speed)
         if contacts:
             system.edits += 1
         self.last_step_seconds = _time.perf_counter() - start
@@ -252,7 +268,8 @@ class Simulation:
             "death": s._death[:n].copy(),
             "springs": [(f, f.si.copy(), f.sj.copy(), f.ks.copy(), f.kd.copy(), f.rest.copy())
                         for f in s.forces if isinstance(f, DampedSprings)],
-            "emitters": [(e, e.rng.bit_generator.state, e._carry, e.emitted) for e in self.emitters],
+            "emitters": [(e, e.rng.bit_generator.state, e._carry, e.emitted, e._deaths.copy())
+                         for e in self.emitters],
         }
 
     def reset(self) -> None:
@@ -277,13 +294,14 @@ class Simulation:
             f.si, f.sj, f.ks, f.kd = si.copy(), sj.copy(), ks.copy(), kd.copy()
             f._rest = rest.copy()
             f._rebuild(n)
-        for e, state, carry, emitted in snap["emitters"]:
+        for e, state, carry, emitted, deaths in snap["emitters"]:
             e.rng.bit_generator.state = state
-            e._carry, e.emitted = carry, emitted
+            e._carry, e.emitted, e._deaths = carry, emitted, deaths.copy()
         for force in s.forces:
             release = getattr(force, "release", None)
             if callable(release):
                 release()
+        self.integrator.reset()
         s.version += 1
         s.edits += 1
 

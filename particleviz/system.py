@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernels
-from .validation import as_points, as_positive_per_particle, as_bool_per_particle
+from .validation import as_bool_per_particle, as_points, as_positive_per_particle
 
 
 @dataclass
@@ -124,6 +124,12 @@ class ParticleSystem:
         v = np.zeros_like(x) if velocities is None else as_points(velocities, self.dim, "velocities", k)
         m = as_positive_per_particle(masses, k, "masses")
         fx = as_bool_per_particle(fixed, k, "fixed")
+        if lifetime is not None:
+            life = np.asarray(lifetime, dtype=np.float64)
+            if life.shape not in ((), (k,)):
+                raise ValueError(f"lifetime must be a scalar or have shape ({k},), got {life.shape}")
+            if not np.all(np.isfinite(life)) or np.any(life <= 0):
+                raise ValueError("lifetime must be finite and > 0 seconds")
         start = self._n
         self._ensure_capacity(start + k)
         sl = slice(start, start + k)
@@ -132,13 +138,7 @@ class ParticleSystem:
         self._mass[sl] = m
         self._free[sl] = np.where(fx, 0.0, 1.0)
         self._inv_mass[sl] = 1.0 / m
-        if lifetime is None:
-            self._death[sl] = np.inf
-        else:
-            life = np.broadcast_to(np.asarray(lifetime, dtype=np.float64), (k,))
-            if not np.all(np.isfinite(life)) or np.any(life <= 0):
-                raise ValueError("lifetime must be finite and > 0 seconds")
-            self._death[sl] = self.time + life
+        self._death[sl] = np.inf if lifetime is None else self.time + life
         self._n = start + k
         self.version += 1
         return np.arange(start, start + k, dtype=np.int64)
@@ -184,7 +184,12 @@ class ParticleSystem:
 
     @property
     def positions(self) -> np.ndarray:
-        """``(N, dim)`` view of the positions in metres (writes go to the state)."""
+        """``(N, dim)`` view of the positions in metres (writes go to the state).
+
+        Assigning ``system.positions = ...`` is always seen by the integrators. After writing into the
+        view in place between steps outside a simulation controller, call :meth:`touch` so integrators
+        that cache derivatives (Verlet, the adaptive ones) re-evaluate them.
+        """
         return self._y[0, :, : self._n].T
 
     @positions.setter
@@ -211,7 +216,9 @@ class ParticleSystem:
 
     def set_masses(self, masses, indices=None) -> None:
         """Set masses (kg, > 0) of all particles or of ``indices``."""
-        idx = np.arange(self._n) if indices is None else np.asarray(indices, dtype=np.int64)
+        idx = np.arange(self._n) if indices is None else np.asarray(indices, dtype=np.int64).ravel()
+        if idx.size and (idx.min() < 0 or idx.max() >= self._n):
+            raise ValueError(f"indices: particle index out of range 0..{self._n - 1}")
         m = as_positive_per_particle(masses, idx.size, "masses")
         self._mass[idx] = m
         self._inv_mass[idx] = 1.0 / m
@@ -219,8 +226,10 @@ class ParticleSystem:
 
     @property
     def fixed(self) -> np.ndarray:
-        """``(N,)`` read-only bool view: True for pinned particles."""
-        return self._free[: self._n] == 0.0
+        """``(N,)`` read-only bool array: True for pinned particles (change with :meth:`set_fixed`)."""
+        out = self._free[: self._n] == 0.0
+        out.flags.writeable = False
+        return out
 
     def set_fixed(self, indices, fixed: bool = True) -> None:
         """Pin (``fixed=True``) or release particles; pinned particles get zero velocity."""
@@ -295,9 +304,10 @@ class ParticleSystem:
             force.accumulate(self._y[0], self._y[1], self.time, self._f, n, self)
         self.force_evaluations += 1
         out = np.empty((2, self.dim, n))
-        free = self._free[:n]
-        out[0] = self._y[1, :, :n] * free
-        out[1] = self._f[:, :n] * (self._inv_mass[:n] * free)
+        free = self._free[:n] > 0.0
+        # a select, not a multiply by the mask: a fixed particle ignores even a non-finite force
+        out[0] = np.where(free, self._y[1, :, :n], 0.0)
+        out[1] = np.where(free, self._f[:, :n] * self._inv_mass[:n], 0.0)
         return out.reshape(-1)
 
     # ------------------------------------------------------------------ fast internal evaluation
