@@ -16,10 +16,116 @@ thread count. Loops marked ``prange`` run in parallel when numba's thread count 
 
 from __future__ import annotations
 
+import types
+
+import numba
 import numpy as np
 from numba import njit, prange
 
-_JIT = dict(cache=True, nogil=True)
+# error_model="numpy": no ZeroDivisionError checks inside loops (they block vectorisation; measured 3.7x on
+# the fused symplectic-Euler pass). Every division here is guarded or intended to give inf/nan.
+_JIT = dict(cache=True, nogil=True, error_model="numpy")
+
+#: particles (or springs) below which a kernel runs serially even when more threads are allowed: a
+#: parallel launch costs ~15 us with two threads here, the cost of ~20k particle updates
+PARALLEL_MIN = 20_000
+_threads = [1]
+
+
+def set_threads(count: int) -> None:
+    """Threads the compiled kernels may use (1 = serial). Results do not depend on it."""
+    count = int(count)
+    if count < 1:
+        raise ValueError(f"threads must be >= 1, got {count}")
+    count = min(count, numba.config.NUMBA_NUM_THREADS)
+    numba.set_num_threads(count)
+    _threads[0] = count
+
+
+def get_threads() -> int:
+    return _threads[0]
+
+
+def _renamed(fn, suffix: str):
+    """A copy of ``fn`` under another qualified name, so numba's on-disk cache keeps both variants."""
+    g = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__ + suffix, fn.__defaults__, fn.__closure__)
+    g.__qualname__ = fn.__qualname__ + suffix
+    g.__doc__ = fn.__doc__
+    return g
+
+
+class _DualKernel:
+    """A kernel compiled twice, serial and parallel; calls pick by the problem size and thread count."""
+
+    def __init__(self, fn, size) -> None:
+        self.py_func = fn
+        self.serial = njit(**_JIT)(fn)
+        self.parallel = njit(parallel=True, **_JIT)(_renamed(fn, "_parallel"))
+        self._size = size
+        self.__doc__ = fn.__doc__
+        self.__name__ = fn.__name__
+
+    def __call__(self, *args):
+        if _threads[0] > 1 and self._size(args) >= PARALLEL_MIN:
+            return self.parallel(*args)
+        return self.serial(*args)
+
+
+def dual(size):
+    """Decorator: compile ``fn`` serial and parallel; ``size(args)`` is the loop length."""
+    return lambda fn: _DualKernel(fn, size)
+
+
+class _SpecialisedKernel:
+    """A kernel whose boolean switches are compile-time constants (module-level names in its globals).
+
+    ``kernel[flags](*args)`` runs the variant for ``flags`` (a tuple of bools in the order of ``names``),
+    compiled on first use and cached on disk under its own name. Constant switches let LLVM drop the
+    unused branches and vectorise the straight-line rest (measured 1.5-2x over runtime switches).
+    """
+
+    def __init__(self, fn, names: tuple[str, ...], size) -> None:
+        self.py_func = fn
+        self.names = names
+        self._size = size
+        self._variants: dict[tuple[bool, ...], _DualKernel] = {}
+        self.__doc__ = fn.__doc__
+
+    def __getitem__(self, flags: tuple[bool, ...]) -> _DualKernel:
+        flags = tuple(bool(f) for f in flags)
+        kernel = self._variants.get(flags)
+        if kernel is None:
+            consts = dict(zip(self.names, flags, strict=True))
+            tag = "_" + "".join("1" if f else "0" for f in flags)
+            g = dict(self.py_func.__globals__)
+            g.update(consts)
+            fn = types.FunctionType(self.py_func.__code__, g, self.py_func.__name__ + tag,
+                                    self.py_func.__defaults__, self.py_func.__closure__)
+            fn.__qualname__ = self.py_func.__qualname__ + tag
+            kernel = self._variants[flags] = _DualKernel(fn, self._size)
+        return kernel
+
+
+def specialised(names: tuple[str, ...], size):
+    """Decorator: compile-time boolean switches ``names`` (read as globals inside the kernel)."""
+    return lambda fn: _SpecialisedKernel(fn, names, size)
+
+
+# default values of the compile-time switches (only for reading the source; variants override them)
+UNIFORM = USE_F = HAS_PLANE = True
+
+
+@dual(size=lambda a: a[1])
+def count_nonfinite(Y, n):
+    """Number of (particle, component) entries of the live state that are not finite (vectorises)."""
+    dim = Y.shape[1]
+    bad = 0
+    for s in range(2):
+        for d in range(dim):
+            for i in prange(n):
+                y = Y[s, d, i]
+                bad += 0 if y - y == 0.0 else 1
+    return bad
 
 
 @njit(**_JIT)
@@ -51,7 +157,7 @@ def accumulate_drag(F, V, k, n):
             F[d, i] -= k * V[d, i]
 
 
-@njit(**_JIT)
+@dual(size=lambda a: a[2].shape[0])
 def spring_forces_per_spring(X, V, si, sj, ks, kd, rest, FS, damped):
     """Pass 1: FS[:, s] = Witkin's damped spring force on particle si[s] (the force on sj[s] is -FS).
 
@@ -76,7 +182,7 @@ def spring_forces_per_spring(X, V, si, sj, ks, kd, rest, FS, damped):
             FS[d, s] = c * (X[d, a] - X[d, b])
 
 
-@njit(**_JIT)
+@dual(size=lambda a: a[5])
 def gather_spring_forces(FS, F, csr_ptr, csr_spring, csr_sign, n):
     """Pass 2: F[:, i] += sum of signed per-spring forces of the springs at i, in a fixed order."""
     dim = F.shape[0]
@@ -128,7 +234,7 @@ def spring_jacobian_cache(X, si, sj, rest, U, C):
             C[s] = 0.0
 
 
-@njit(**_JIT)
+@dual(size=lambda a: a[11])
 def spring_jacobian_matvec(W, OUT, csr_ptr, csr_spring, csr_sign, si, sj, U, C, alpha, beta, n):
     """OUT[:, i] += sum over springs of (alpha K_x + beta K_v) (w_a - w_b) with the sign for i.
 
@@ -158,7 +264,7 @@ def spring_jacobian_matvec(W, OUT, csr_ptr, csr_spring, csr_sign, si, sj, U, C, 
             OUT[d, i] += acc[d]
 
 
-@njit(**_JIT)
+@dual(size=lambda a: a[7])
 def gather_derivative(Y, F, inv_mass, free, g, drag_k, DY, n, use_f):
     """DY = [free * v, free * (g + (F - drag_k v) / m)] for the first n particles.
 
@@ -168,7 +274,7 @@ def gather_derivative(Y, F, inv_mass, free, g, drag_k, DY, n, use_f):
     dim = Y.shape[1]
     for d in range(dim):
         gd = g[d]
-        for i in range(n):
+        for i in prange(n):
             v = Y[1, d, i]
             w = free[i]
             f = -drag_k * v
@@ -178,24 +284,24 @@ def gather_derivative(Y, F, inv_mass, free, g, drag_k, DY, n, use_f):
             DY[1, d, i] = w * (gd + f * inv_mass[i])
 
 
-@njit(**_JIT)
+@dual(size=lambda a: a[4])
 def axpy_state(Y0, DY, h, OUT, n):
     """OUT = Y0 + h DY over the live part of (2, dim, cap) buffers."""
     dim = Y0.shape[1]
     for s in range(2):
         for d in range(dim):
-            for i in range(n):
+            for i in prange(n):
                 OUT[s, d, i] = Y0[s, d, i] + h * DY[s, d, i]
 
 
-@njit(**_JIT)
+@dual(size=lambda a: a[6])
 def rk4_combine(Y, K1, K2, K3, K4, h, n):
     """Y += h/6 (K1 + 2 K2 + 2 K3 + K4) in place."""
     dim = Y.shape[1]
     c = h / 6.0
     for s in range(2):
         for d in range(dim):
-            for i in range(n):
+            for i in prange(n):
                 Y[s, d, i] += c * (K1[s, d, i] + 2.0 * K2[s, d, i] + 2.0 * K3[s, d, i] + K4[s, d, i])
 
 
@@ -207,57 +313,71 @@ def symplectic_euler_fused(Y, F, inv_mass, free, g, drag_k, h, n, use_f, uniform
     v += h (g + (F - k v)/m);  x += h v;  then for each plane (point P, unit normal N): if (x-P).N < 0
     put x back on the plane and, if moving into it (v.N < 0), respond v' = v_T - k_r v_N with friction
     reducing |v_T| by mu |dv_N| (never reversing it); an inward normal speed below ``rest_speed`` is
-    zeroed instead of bounced (resting contact). Branch-free selects in the inner loop. ``uniform`` True
-    means every particle is free with inverse mass ``inv_m0`` (no per-particle array reads).
+    zeroed instead of bounced (resting contact). Branch-free selects, scalars in registers (dim 2 or 3),
+    one read and one write of x and v per particle. ``uniform`` True means every particle is free with
+    inverse mass ``inv_m0`` (no per-particle array reads).
     """
-    dim = Y.shape[1]
+    three = Y.shape[1] == 3
+    g0 = g[0]
+    g1 = g[1]
+    g2 = g[2] if three else 0.0
     n_planes = plane_p.shape[0]
     for i in prange(n):
-        if uniform:
-            w = 1.0
-            im = inv_m0
-        else:
-            w = free[i]
-            im = inv_mass[i]
-        x = np.empty(3)
-        v = np.empty(3)
-        for d in range(dim):
-            vd = Y[1, d, i]
-            f = -drag_k * vd
-            if use_f:
-                f += F[d, i]
-            vd = vd + w * h * (g[d] + f * im)
-            v[d] = vd
-            x[d] = Y[0, d, i] + w * h * vd
+        w = 1.0 if uniform else free[i]
+        im = inv_m0 if uniform else inv_mass[i]
+        hw = h * w
+        v0 = Y[1, 0, i]
+        v1 = Y[1, 1, i]
+        v2 = Y[1, 2, i] if three else 0.0
+        f0 = -drag_k * v0
+        f1 = -drag_k * v1
+        f2 = -drag_k * v2
+        if use_f:
+            f0 += F[0, i]
+            f1 += F[1, i]
+            if three:
+                f2 += F[2, i]
+        v0 += hw * (g0 + f0 * im)
+        v1 += hw * (g1 + f1 * im)
+        v2 += hw * (g2 + f2 * im)
+        x0 = Y[0, 0, i] + hw * v0
+        x1 = Y[0, 1, i] + hw * v1
+        x2 = (Y[0, 2, i] + hw * v2) if three else 0.0
         for p in range(n_planes):
-            dist = 0.0
-            vn = 0.0
-            for d in range(dim):
-                dist += (x[d] - plane_p[p, d]) * plane_n[p, d]
-                vn += v[d] * plane_n[p, d]
-            hit = dist < 0.0
-            pen = min(dist, 0.0)
-            into = hit and vn < 0.0
+            nx = plane_n[p, 0]
+            ny = plane_n[p, 1]
+            nz = plane_n[p, 2] if three else 0.0
+            px = plane_p[p, 0]
+            py = plane_p[p, 1]
+            pz = plane_p[p, 2] if three else 0.0
+            dist = (x0 - px) * nx + (x1 - py) * ny + (x2 - pz) * nz
+            vn = v0 * nx + v1 * ny + v2 * nz
+            pen = min(dist, 0.0) if w > 0.0 else 0.0  # fixed (pinned) particles are never moved
+            into = (dist < 0.0) & (vn < 0.0) & (w > 0.0)
             bounce = -plane_kr[p] * vn if -vn > rest_speed else 0.0
             new_vn = bounce if into else vn
-            dvn = new_vn - vn
-            vt2 = 0.0
-            for d in range(dim):
-                t = v[d] - vn * plane_n[p, d]
-                vt2 += t * t
-            vt = np.sqrt(vt2)
-            scale = max(0.0, 1.0 - plane_mu[p] * dvn / vt) if vt > 0.0 else 1.0
+            t0 = v0 - vn * nx
+            t1 = v1 - vn * ny
+            t2 = v2 - vn * nz
+            vt = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+            scale = max(0.0, 1.0 - plane_mu[p] * (new_vn - vn) / vt) if vt > 0.0 else 1.0
             scale = scale if into else 1.0
-            for d in range(dim):
-                x[d] -= pen * plane_n[p, d]
-                t = v[d] - vn * plane_n[p, d]
-                v[d] = t * scale + new_vn * plane_n[p, d]
-        for d in range(dim):
-            Y[0, d, i] = x[d]
-            Y[1, d, i] = v[d]
+            x0 -= pen * nx
+            x1 -= pen * ny
+            x2 -= pen * nz
+            v0 = t0 * scale + new_vn * nx
+            v1 = t1 * scale + new_vn * ny
+            v2 = t2 * scale + new_vn * nz
+        Y[0, 0, i] = x0
+        Y[0, 1, i] = x1
+        Y[1, 0, i] = v0
+        Y[1, 1, i] = v1
+        if three:
+            Y[0, 2, i] = x2
+            Y[1, 2, i] = v2
 
 
-@njit(**_JIT)
+@dual(size=lambda a: a[5] * 64)
 def nbody_gravity(X, mass, G, eps2, F, n):
     """F[:, i] += sum_j G m_i m_j (x_j - x_i) / (|x_j - x_i|^2 + eps^2)^(3/2) (Plummer softening).
 
@@ -325,7 +445,7 @@ def build_cell_list(X, n, cell, table_size):
     return start, order, keys
 
 
-@njit(**_JIT)
+@dual(size=lambda a: a[11] * 8)
 def soft_sphere_forces(X, V, start, order, keys, cell, table_size, stiffness, damping, diameter, F, n):
     """F += penalty contact forces between particles closer than ``diameter``; returns energy (J).
 
@@ -379,14 +499,14 @@ def soft_sphere_forces(X, V, start, order, keys, cell, table_size, stiffness, da
     return energy
 
 
-@njit(**_JIT)
+@dual(size=lambda a: a[5])
 def rk_stage(Y0, K, coeffs, h, OUT, n):
     """OUT = Y0 + h sum_j coeffs[j] K[j] (only nonzero coefficients are read). K: (stages, 2, dim, cap)."""
     dim = Y0.shape[1]
     ns = coeffs.shape[0]
     for s in range(2):
         for d in range(dim):
-            for i in range(n):
+            for i in prange(n):
                 acc = 0.0
                 for j in range(ns):
                     c = coeffs[j]
@@ -436,14 +556,91 @@ def velocity_verlet_kick(Y, A, h, n):
             Y[1, d, i] += 0.5 * h * A[d, i]
 
 
-@njit(**_JIT)
+@dual(size=lambda a: a[7])
 def accelerations(Y, F, inv_mass, free, g, drag_k, A, n, use_f):
     """A = free * (g + (F - drag_k v) / m)."""
     dim = Y.shape[1]
     for d in range(dim):
         gd = g[d]
-        for i in range(n):
+        for i in prange(n):
             f = -drag_k * Y[1, d, i]
             if use_f:
                 f += F[d, i]
             A[d, i] = free[i] * (gd + f * inv_mass[i])
+
+
+@specialised(("UNIFORM", "USE_F", "HAS_PLANE"), size=lambda a: a[7])
+def symplectic_euler_fused3(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, plane_p, plane_n, kr, mu,
+                            rest_speed):
+    """The 3-D, at-most-one-plane specialisation of :func:`symplectic_euler_fused` (the common case).
+
+    Compile-time switches: UNIFORM (every particle free, inverse mass ``inv_m0``: no per-particle
+    reads), USE_F (add the accumulator F), HAS_PLANE (one plane P, N with k_r, mu). Straight-line code
+    per particle so the loop vectorises. Returns the number of particles whose new state is not finite
+    (the watchdog then needs no extra pass; an integer count, because a floating-point reduction would
+    pin the loop to scalar order).
+    """
+    g0 = g[0]
+    g1 = g[1]
+    g2 = g[2]
+    px = plane_p[0]
+    py = plane_p[1]
+    pz = plane_p[2]
+    nx = plane_n[0]
+    ny = plane_n[1]
+    nz = plane_n[2]
+    bad = 0
+    for i in prange(n):
+        if UNIFORM:
+            hw = h
+            im = inv_m0
+        else:
+            hw = h * free[i]
+            im = inv_mass[i]
+        v0 = Y[1, 0, i]
+        v1 = Y[1, 1, i]
+        v2 = Y[1, 2, i]
+        f0 = -drag_k * v0
+        f1 = -drag_k * v1
+        f2 = -drag_k * v2
+        if USE_F:
+            f0 += F[0, i]
+            f1 += F[1, i]
+            f2 += F[2, i]
+        v0 += hw * (g0 + f0 * im)
+        v1 += hw * (g1 + f1 * im)
+        v2 += hw * (g2 + f2 * im)
+        x0 = Y[0, 0, i] + hw * v0
+        x1 = Y[0, 1, i] + hw * v1
+        x2 = Y[0, 2, i] + hw * v2
+        if HAS_PLANE:
+            dist = (x0 - px) * nx + (x1 - py) * ny + (x2 - pz) * nz
+            vn = v0 * nx + v1 * ny + v2 * nz
+            hit = dist < 0.0
+            if not UNIFORM:
+                hit = hit & (free[i] > 0.0)
+            pen = dist if hit else 0.0
+            into = hit & (vn < 0.0)
+            bounce = -kr * vn if -vn > rest_speed else 0.0
+            new_vn = bounce if into else vn
+            t0 = v0 - vn * nx
+            t1 = v1 - vn * ny
+            t2 = v2 - vn * nz
+            vt = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+            scale = max(0.0, 1.0 - mu * (new_vn - vn) / vt) if vt > 0.0 else 1.0
+            scale = scale if into else 1.0
+            x0 -= pen * nx
+            x1 -= pen * ny
+            x2 -= pen * nz
+            v0 = t0 * scale + new_vn * nx
+            v1 = t1 * scale + new_vn * ny
+            v2 = t2 * scale + new_vn * nz
+        Y[0, 0, i] = x0
+        Y[0, 1, i] = x1
+        Y[0, 2, i] = x2
+        Y[1, 0, i] = v0
+        Y[1, 1, i] = v1
+        Y[1, 2, i] = v2
+        total = x0 + x1 + x2 + v0 + v1 + v2  # inf or nan if any component is
+        bad += 0 if total - total == 0.0 else 1
+    return bad
