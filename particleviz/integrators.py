@@ -63,7 +63,9 @@ class Integrator:
     def reset(self) -> None:
         """Forget state carried between steps (cached derivatives, step-size guesses)."""
 
-    def step(self, system, h: float, planes=None) -> None:  # pragma: no cover - interface
+    def step(self, system, h: float, planes=None) -> int | None:  # pragma: no cover - interface
+        """Advance ``system`` by ``h`` seconds. May return the number of particles whose new state is
+        not finite when the update computed it anyway (the watchdog then skips its own pass)."""
         raise NotImplementedError
 
     def __repr__(self) -> str:
@@ -128,15 +130,28 @@ class SymplecticEuler(Integrator):
     name, order = "symplectic_euler", 1
     fuses_planes = True
     _no_planes = (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0), 0.0)
+    _origin, _up = np.zeros(3), np.array([0.0, 0.0, 1.0])
 
-    def step(self, system, h, planes=None) -> None:
+    def step(self, system, h, planes=None) -> int | None:
         plan = system.plan()
         use_f = system.eval_forces(system._y, system.time)
+        n = system.n
+        if system.dim == 3 and (planes is None or len(planes[0]) <= 1):
+            # the common case, specialised at compile time so the pass vectorises
+            has_plane = planes is not None and len(planes[0]) == 1
+            pp, pn, kr, mu, rest = planes if has_plane else self._no_planes
+            kernel = kernels.symplectic_euler_fused3[(plan.uniform, use_f, has_plane)]
+            bad = kernel(system._y, system._f, system._inv_mass, system._free, plan.g, plan.drag_k, h, n,
+                         plan.inv_m0, pp[0] if has_plane else self._origin, pn[0] if has_plane else self._up,
+                         float(kr[0]) if has_plane else 0.0, float(mu[0]) if has_plane else 0.0, rest)
+            system.time += h
+            return int(bad)
         pp, pn, kr, mu, rest = planes if planes is not None else self._no_planes
         kernels.symplectic_euler_fused(system._y, system._f, system._inv_mass, system._free, plan.g,
-                                       plan.drag_k, h, system.n, use_f, plan.uniform, plan.inv_m0,
+                                       plan.drag_k, h, n, use_f, plan.uniform, plan.inv_m0,
                                        pp, pn, kr, mu, rest)
         system.time += h
+        return None
 
 
 class Verlet(Integrator):

@@ -280,8 +280,9 @@ def gather_derivative(Y, F, inv_mass, free, g, drag_k, DY, n, use_f):
             f = -drag_k * v
             if use_f:
                 f += F[d, i]
-            DY[0, d, i] = w * v
-            DY[1, d, i] = w * (gd + f * inv_mass[i])
+            # select, not multiply: a fixed particle's derivative is 0 even if its force is inf/nan
+            DY[0, d, i] = v if w > 0.0 else 0.0
+            DY[1, d, i] = (gd + f * inv_mass[i]) if w > 0.0 else 0.0
 
 
 @dual(size=lambda a: a[4])
@@ -325,7 +326,6 @@ def symplectic_euler_fused(Y, F, inv_mass, free, g, drag_k, h, n, use_f, uniform
     for i in prange(n):
         w = 1.0 if uniform else free[i]
         im = inv_m0 if uniform else inv_mass[i]
-        hw = h * w
         v0 = Y[1, 0, i]
         v1 = Y[1, 1, i]
         v2 = Y[1, 2, i] if three else 0.0
@@ -337,12 +337,13 @@ def symplectic_euler_fused(Y, F, inv_mass, free, g, drag_k, h, n, use_f, uniform
             f1 += F[1, i]
             if three:
                 f2 += F[2, i]
-        v0 += hw * (g0 + f0 * im)
-        v1 += hw * (g1 + f1 * im)
-        v2 += hw * (g2 + f2 * im)
-        x0 = Y[0, 0, i] + hw * v0
-        x1 = Y[0, 1, i] + hw * v1
-        x2 = (Y[0, 2, i] + hw * v2) if three else 0.0
+        moving = w > 0.0  # select, not multiply: a fixed particle stays put even if its force is inf/nan
+        v0 = (v0 + h * (g0 + f0 * im)) if moving else v0
+        v1 = (v1 + h * (g1 + f1 * im)) if moving else v1
+        v2 = (v2 + h * (g2 + f2 * im)) if moving else v2
+        x0 = (Y[0, 0, i] + h * v0) if moving else Y[0, 0, i]
+        x1 = (Y[0, 1, i] + h * v1) if moving else Y[0, 1, i]
+        x2 = ((Y[0, 2, i] + h * v2) if moving else Y[0, 2, i]) if three else 0.0
         for p in range(n_planes):
             nx = plane_n[p, 0]
             ny = plane_n[p, 1]
@@ -365,9 +366,9 @@ def symplectic_euler_fused(Y, F, inv_mass, free, g, drag_k, h, n, use_f, uniform
             x0 -= pen * nx
             x1 -= pen * ny
             x2 -= pen * nz
-            v0 = t0 * scale + new_vn * nx
-            v1 = t1 * scale + new_vn * ny
-            v2 = t2 * scale + new_vn * nz
+            v0 = (t0 * scale + new_vn * nx) if into else v0  # untouched particles keep v bit for bit
+            v1 = (t1 * scale + new_vn * ny) if into else v1
+            v2 = (t2 * scale + new_vn * nz) if into else v2
         Y[0, 0, i] = x0
         Y[0, 1, i] = x1
         Y[1, 0, i] = v0
@@ -544,7 +545,8 @@ def velocity_verlet_kick_drift(Y, A, free, h, n):
         for i in range(n):
             v = Y[1, d, i] + 0.5 * h * A[d, i]
             Y[1, d, i] = v
-            Y[0, d, i] += h * free[i] * v
+            if free[i] > 0.0:
+                Y[0, d, i] += h * v
 
 
 @njit(**_JIT)
@@ -566,7 +568,7 @@ def accelerations(Y, F, inv_mass, free, g, drag_k, A, n, use_f):
             f = -drag_k * Y[1, d, i]
             if use_f:
                 f += F[d, i]
-            A[d, i] = free[i] * (gd + f * inv_mass[i])
+            A[d, i] = (gd + f * inv_mass[i]) if free[i] > 0.0 else 0.0
 
 
 @specialised(("UNIFORM", "USE_F", "HAS_PLANE"), size=lambda a: a[7])
@@ -592,10 +594,10 @@ def symplectic_euler_fused3(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, plane
     bad = 0
     for i in prange(n):
         if UNIFORM:
-            hw = h
+            moving = True
             im = inv_m0
         else:
-            hw = h * free[i]
+            moving = free[i] > 0.0  # select, not multiply (a pinned particle's force may be inf/nan)
             im = inv_mass[i]
         v0 = Y[1, 0, i]
         v1 = Y[1, 1, i]
@@ -607,18 +609,16 @@ def symplectic_euler_fused3(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, plane
             f0 += F[0, i]
             f1 += F[1, i]
             f2 += F[2, i]
-        v0 += hw * (g0 + f0 * im)
-        v1 += hw * (g1 + f1 * im)
-        v2 += hw * (g2 + f2 * im)
-        x0 = Y[0, 0, i] + hw * v0
-        x1 = Y[0, 1, i] + hw * v1
-        x2 = Y[0, 2, i] + hw * v2
+        v0 = (v0 + h * (g0 + f0 * im)) if moving else v0
+        v1 = (v1 + h * (g1 + f1 * im)) if moving else v1
+        v2 = (v2 + h * (g2 + f2 * im)) if moving else v2
+        x0 = (Y[0, 0, i] + h * v0) if moving else Y[0, 0, i]
+        x1 = (Y[0, 1, i] + h * v1) if moving else Y[0, 1, i]
+        x2 = (Y[0, 2, i] + h * v2) if moving else Y[0, 2, i]
         if HAS_PLANE:
             dist = (x0 - px) * nx + (x1 - py) * ny + (x2 - pz) * nz
             vn = v0 * nx + v1 * ny + v2 * nz
-            hit = dist < 0.0
-            if not UNIFORM:
-                hit = hit & (free[i] > 0.0)
+            hit = (dist < 0.0) & moving
             pen = dist if hit else 0.0
             into = hit & (vn < 0.0)
             bounce = -kr * vn if -vn > rest_speed else 0.0
@@ -632,9 +632,9 @@ def symplectic_euler_fused3(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, plane
             x0 -= pen * nx
             x1 -= pen * ny
             x2 -= pen * nz
-            v0 = t0 * scale + new_vn * nx
-            v1 = t1 * scale + new_vn * ny
-            v2 = t2 * scale + new_vn * nz
+            v0 = (t0 * scale + new_vn * nx) if into else v0  # untouched particles keep v bit for bit
+            v1 = (t1 * scale + new_vn * ny) if into else v1
+            v2 = (t2 * scale + new_vn * nz) if into else v2
         Y[0, 0, i] = x0
         Y[0, 1, i] = x1
         Y[0, 2, i] = x2

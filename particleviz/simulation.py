@@ -139,7 +139,7 @@ class Simulation:
         start = _time.perf_counter()
         if self._needs_prev:
             xprev = system._y[0].copy()
-        self.integrator.step(system, self.dt, self._fused_planes)
+        bad = self.integrator.step(system, self.dt, self._fused_planes)
         contacts = 0
         for collider in self._post_colliders:
             prev = xprev if collider.needs_previous_positions else None
@@ -150,8 +150,9 @@ class Simulation:
         self.step_count += 1
         # the clock is origin + steps * dt, not a running sum, so t has no accumulated round-off
         system.time = self._clock[0] + (self.step_count - self._clock[1]) * self.dt
-        bad = kernels.first_nonfinite(system._y, n)
-        if bad >= 0:
+        if bad is None or self._post_colliders:
+            bad = kernels.count_nonfinite(system._y, n)
+        if bad:
             y = system._y[:, :, :n]
             idx = np.flatnonzero(~np.all(np.isfinite(y), axis=(0, 1)))
             raise StabilityError(self.step_count, t0, idx,

@@ -151,7 +151,7 @@ KERNEL_MASK_XFAIL = pytest.mark.xfail(
 
 @pytest.mark.parametrize("name", [
     "implicit_euler",
-    *[pytest.param(n, marks=KERNEL_MASK_XFAIL)
+    *[pytest.param(n)
       for n in ["euler", "symplectic_euler", "midpoint", "rk4", "verlet", "rk23", "rk45"]],
 ])
 def test_fixed_particles_ignore_non_finite_forces(name):
