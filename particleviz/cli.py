@@ -1,16 +1,38 @@
-"""The ``particleviz`` command: list scenes, run one into recordings, view a recording, benchmarks."""
+"""The ``particleviz`` command: list scenes, run one into recordings, view a recording, benchmarks.
+
+Exit status: 0 success; 1 the run failed (``StabilityError``, an error raised by a scene); 2 a user error
+(bad arguments, unknown scene, unwritable path, unreadable recording); 128 + signal number when a run
+was stopped by Ctrl-C (SIGINT, 130) or SIGTERM (143). Errors are one line on stderr, never a traceback;
+set ``PARTICLEVIZ_DEBUG=1`` to see the traceback of an unexpected error.
+
+Crash safety of ``particleviz run``: the first Ctrl-C (or SIGTERM) stops the run at the next step
+boundary and closes every recording, so the files are complete and hold every frame written; a second
+Ctrl-C interrupts at once. A process killed outright (SIGKILL) loses at most the frames written since
+the last periodic flush (``--flush-seconds``, default 1 s); ``particleviz view`` opens such files.
+"""
 
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
+import threading
+import warnings
 from pathlib import Path
+from types import ModuleType
+from typing import Any
 
 from . import scenes
+from .record.base import Frame, SceneInfo, Sink
 
 
 class CliError(Exception):
     """A user error: printed as one line, exit status 2."""
+
+
+class RunFailed(Exception):
+    """The run itself failed (e.g. ``StabilityError``): printed as one line, exit status 1."""
 
 
 def _positive_int(text: str) -> int:
@@ -47,11 +69,16 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="particleviz", description="Particle-system simulator and recorder.")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="COMMAND")
 
-    sub.add_parser("list", help="list the built-in scenes")
+    sub.add_parser("list", help="list the built-in scenes, one a line: name, then a description")
 
-    run = sub.add_parser("run", help="run a scene and record it")
+    run = sub.add_parser(
+        "run",
+        help="run a scene and record it",
+        description="Run a scene and record it. With no --rrd/--mcap/--serve it records to "
+        "recordings/SCENE.rrd; with --serve alone it only serves the live view.",
+    )
     run.add_argument("scene", help="a built-in scene name (see `particleviz list`) or a path to a .py scene")
     length = run.add_mutually_exclusive_group()
     length.add_argument("--steps", type=_positive_int, help="number of steps (default: the scene's)")
@@ -65,39 +92,62 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--port", type=_port, default=8080, help="port for --serve (default 8080)")
     run.add_argument("--every", type=_positive_int, help="record every K-th step (default: the scene's)")
     run.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    run.add_argument("--flush-seconds", type=_positive_float, default=1.0,
+                     help="flush recordings to disk at least this often, in wall seconds (default 1); "
+                     "a killed process loses at most the frames since the last flush")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument("--keep-serving", action="store_true",
                      help="with --serve: keep the page up after the run until Ctrl-C")
 
     view = sub.add_parser("view", help="replay a recording (.rrd or .mcap) in the browser")
-    view.add_argument("recording")
-    view.add_argument("--host", default="127.0.0.1")
-    view.add_argument("--port", type=_port, default=8080)
+    view.add_argument("recording", help="a .rrd or .mcap file written by particleviz")
+    view.add_argument("--host", default="127.0.0.1", help="host to serve on (default 127.0.0.1)")
+    view.add_argument("--port", type=_port, default=8080, help="port (default 8080; busy: the next free one)")
 
+    sub.add_parser("record-review", help="regenerate the small review recordings in recordings/review/",
+                   add_help=False)
     sub.add_parser("bench", help="benchmarks: particleviz bench speed|accuracy|stability ...",
                    add_help=False)
     return parser
 
 
 def _check_writable(path: str, flag: str) -> Path:
+    """Fail early, in one line, when a recording cannot be written at ``path``.
+
+    Missing folders are not created here (only once the scene has been built, see :func:`_make_parents`),
+    so a command that fails leaves nothing behind.
+    """
     p = Path(path)
-    parent = p.parent if str(p.parent) else Path(".")
     if p.is_dir():
         raise CliError(f"{flag} {path}: is a directory")
+    parent = p.parent if str(p.parent) else Path(".")
     if not parent.exists():
-        try:
-            parent.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise CliError(f"{flag} {path}: cannot create folder {parent}: {exc.strerror}") from None
+        ancestor = parent
+        while not ancestor.exists() and ancestor != ancestor.parent:
+            ancestor = ancestor.parent
+        if not ancestor.is_dir():
+            raise CliError(f"{flag} {path}: cannot create folder {parent}: {ancestor} is not a directory")
+        if not os.access(ancestor, os.W_OK | os.X_OK):
+            raise CliError(f"{flag} {path}: cannot create folder {parent}: {ancestor} is not writable")
+        return p
+    if not parent.is_dir():
+        raise CliError(f"{flag} {path}: {parent} is not a directory")
     existed = p.exists()
     try:  # a real probe: permission bits say little to root or on special filesystems
         with open(p, "ab"):
             pass
     except OSError as exc:
-        raise CliError(f"{flag} {path}: not writable ({exc.strerror})") from None
+        raise CliError(f"{flag} {path}: not writable ({exc.strerror or exc})") from None
     if not existed:
         p.unlink()
     return p
+
+
+def _make_parents(path: Path, flag: str) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CliError(f"{flag} {path}: cannot create folder {path.parent}: {exc.strerror or exc}") from None
 
 
 def _human_size(n: int) -> str:
@@ -109,80 +159,188 @@ def _human_size(n: int) -> str:
     return f"{n} B"
 
 
+def _file_size(path: str | Path) -> str:
+    p = Path(path)
+    return _human_size(p.stat().st_size) if p.exists() else "missing"
+
+
 def cmd_list() -> int:
     for name, description in scenes.describe():
         print(f"{name:<10} {description}")
     return 0
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    from .integrators import make_integrator
-    from .record import McapSink, RerunSink
+class _Tally(Sink):
+    """Counts the frames handed to the sinks (for the messages after a failure or an interrupt)."""
 
+    def __init__(self) -> None:
+        self.frames = 0
+        self.last: Frame | None = None
+
+    def open(self, scene: SceneInfo) -> None:
+        self.frames, self.last = 0, None
+
+    def write(self, frame: Frame) -> None:
+        self.frames += 1
+        self.last = frame
+
+    def close(self) -> None:
+        pass
+
+    def describe(self) -> str:
+        if self.last is None:
+            return "no frame"
+        return f"{self.frames} frame{'s' * (self.frames != 1)} (steps 0..{self.last.step})"
+
+
+class _StopRequest:
+    """SIGINT/SIGTERM while a run is going: stop cleanly at the next step boundary.
+
+    The handler only sets a flag (and unpauses a paused live view); a controller that runs before every
+    step raises ``KeyboardInterrupt`` there, so no sink is ever interrupted half-way through a frame and
+    ``Simulation.run`` closes every recording. A second signal raises at once.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self, viewer: Any = None) -> None:
+        self.signum: int | None = None
+        self.viewer = viewer
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> _StopRequest:
+        if threading.current_thread() is threading.main_thread():
+            for s in self.SIGNALS:
+                self._previous[s] = signal.signal(s, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for s, handler in self._previous.items():
+            signal.signal(s, handler)
+        self._previous.clear()
+
+    def _handle(self, signum: int, _frame: Any) -> None:
+        if self.signum is not None:  # second signal: do not wait for the step boundary
+            raise KeyboardInterrupt
+        self.signum = signum
+        interrupt = getattr(self.viewer, "interrupt", None)
+        if callable(interrupt):
+            interrupt()
+
+    def check(self, _sim: Any) -> None:
+        """A simulation controller: raises ``KeyboardInterrupt`` once a stop was requested."""
+        if self.signum is not None:
+            raise KeyboardInterrupt
+
+
+def _load_scene(spec: str) -> ModuleType:
     try:
-        module = scenes.load_scene(args.scene)
+        return scenes.load_scene(spec)
     except scenes.SceneError as exc:
         raise CliError(str(exc)) from None
+    except Exception as exc:  # a user's scene file that fails to import (SyntaxError, ImportError, ...)
+        raise CliError(f"cannot load scene file {spec}: {type(exc).__name__}: {exc}") from None
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .errors import StabilityError
+    from .integrators import make_integrator
+    from .record import McapSink, RerunSink
+    from .simulation import Simulation
+
+    module = _load_scene(args.scene)
     name = scenes.scene_name(args.scene)
     if args.integrator is not None:
         try:
             make_integrator(args.integrator)
-        except ValueError as exc:
-            raise CliError(str(exc)) from None
-    outputs = []
+        except (ValueError, TypeError) as exc:
+            raise CliError(f"--integrator: {exc}") from None
+    outputs: list[tuple[str, Path, str]] = []
     if args.rrd:
-        outputs.append(("rrd", _check_writable(args.rrd, "--rrd")))
+        outputs.append(("rrd", _check_writable(args.rrd, "--rrd"), "--rrd"))
     if args.mcap:
-        outputs.append(("mcap", _check_writable(args.mcap, "--mcap")))
+        outputs.append(("mcap", _check_writable(args.mcap, "--mcap"), "--mcap"))
     if not outputs and not args.serve:
-        outputs.append(("rrd", _check_writable(str(Path("recordings") / f"{name}.rrd"), "recording")))
+        default = str(Path("recordings") / f"{name}.rrd")
+        outputs.append(("rrd", _check_writable(default, "recording"), "recording"))
+    if not args.serve and args.keep_serving:
+        raise CliError("--keep-serving needs --serve")
 
     try:
         sim = module.build(seed=args.seed, dt=args.dt, integrator=args.integrator)
     except (ValueError, TypeError) as exc:
         raise CliError(f"scene {name}: {exc}") from None
+    except Exception as exc:
+        raise RunFailed(f"scene {name}: build() failed: {type(exc).__name__}: {exc}") from None
+    if not isinstance(sim, Simulation):
+        got = type(sim).__name__
+        raise CliError(f"scene {name}: build() must return a particleviz.Simulation, got {got}")
     steps = args.steps
     if steps is None and args.duration is None:
         steps = int(getattr(module, "DEFAULT_STEPS", 1000))
     every = args.every or int(getattr(module, "DEFAULT_EVERY", 1))
 
-    sinks = []
-    for kind, path in outputs:
-        sinks.append(RerunSink(str(path)) if kind == "rrd" else McapSink(str(path)))
+    sinks: list[Sink] = []
+    for kind, path, flag in outputs:
+        _make_parents(path, flag)
+        cls = RerunSink if kind == "rrd" else McapSink
+        sinks.append(cls(str(path), flush_seconds=args.flush_seconds))
     viewer = None
     if args.serve:
         from .record import ViserSink
 
         viewer = ViserSink(host=args.host, port=args.port, keep_alive=args.keep_serving)
         sinks.append(viewer)
+    tally = _Tally()
+    sinks.append(tally)
+    files = [str(p) for _, p, _ in outputs]
 
-    print(f"{name}: {sim.system.n} particles, integrator {sim.integrator.name}, dt {sim.dt:g} s, "
-          f"{'%d steps' % steps if steps is not None else '%g s' % args.duration}, recording every {every}")
-    from .errors import StabilityError
+    length = f"{steps} steps" if steps is not None else f"{args.duration:g} s"
+    print(f"{name}: {sim.system.n} particles, integrator {sim.integrator.name}, dt {sim.dt:g} s, {length}, "
+          f"recording every {every}" + (f" to {', '.join(files)}" if files else ""), flush=True)
+
+    def written() -> str:
+        where = ", ".join(f"{p} ({_file_size(p)})" for p in files)
+        return f"{tally.describe()} to {where}" if files else tally.describe()
 
     progress = not args.no_progress and sys.stderr.isatty()
+    stop = _StopRequest(viewer)
+    sim.controllers.insert(0, stop.check)
     try:
-        summary = sim.run(steps=steps, duration=args.duration, sinks=sinks, every=every, progress=progress)
+        with stop, warnings.catch_warnings():
+            # a blowing-up state overflows float32 in the recorders: those values are stored as inf
+            warnings.filterwarnings("ignore", "overflow encountered in cast", RuntimeWarning)
+            summary = sim.run(steps=steps, duration=args.duration, sinks=sinks, every=every,
+                              progress=progress)
     except StabilityError as exc:
-        written = ", ".join(str(p) for _, p in outputs)
-        raise CliError(f"{exc} (recorded up to then: {written or 'nothing'})") from None
+        _stop_viewer(viewer)
+        raise RunFailed(f"{exc}; recorded {written()}") from None
     except KeyboardInterrupt:
-        print("interrupted; recordings closed", file=sys.stderr)
-        return 130
-    print(f"done: {summary.steps} steps, {summary.sim_time:.4g} s simulated in {summary.wall_time:.2f} s wall "
-          f"({summary.steps / max(summary.wall_time, 1e-9):,.0f} steps/s), {summary.frames} frames")
+        _stop_viewer(viewer)
+        signum = stop.signum or signal.SIGINT
+        what = "interrupted" if signum == signal.SIGINT else f"stopped by {signal.Signals(signum).name}"
+        print(f"particleviz: {what} after {sim.step_count} steps (t = {sim.system.time:.6g} s); recordings "
+              f"closed: {written()}", file=sys.stderr, flush=True)
+        return 128 + int(signum)
+    except BaseException:
+        _stop_viewer(viewer)
+        raise
+    rate = summary.steps / max(summary.wall_time, 1e-9)
+    print(f"done: {summary.steps} steps, {summary.sim_time:.4g} s simulated in {summary.wall_time:.2f} s "
+          f"wall ({rate:,.0f} steps/s), {summary.frames} frames", flush=True)
     for path in summary.outputs:
-        size = Path(path).stat().st_size if Path(path).exists() else 0
-        print(f"  wrote {path} ({_human_size(size)})")
+        print(f"  wrote {path} ({_file_size(path)})", flush=True)
     if viewer is not None and args.keep_serving:
-        print(f"serving {viewer.url} — Ctrl-C to stop")
-        try:
-            viewer.wait()
-        except KeyboardInterrupt:
-            pass
-        finally:
-            viewer.stop()
+        viewer.wait()  # prints the URL, serves until Ctrl-C, then stops the server
     return 0
+
+
+def _stop_viewer(viewer: Any) -> None:
+    if viewer is not None:
+        try:
+            viewer.stop()
+        except Exception:  # noqa: BLE001 - shutting down after a failure: report the failure, not this
+            pass
 
 
 def cmd_view(args: argparse.Namespace) -> int:
@@ -191,12 +349,22 @@ def cmd_view(args: argparse.Namespace) -> int:
         raise CliError(f"recording not found: {path}")
     if path.suffix not in (".rrd", ".mcap"):
         raise CliError(f"{path}: expected a .rrd or .mcap file")
-    from .viewer import view_main
+    from .record import load_recording
+    from .viewer import serve_recording
 
     try:
-        return int(view_main(str(path), host=args.host, port=args.port) or 0)
-    except KeyboardInterrupt:
-        return 0
+        scene, frames = load_recording(path)
+    except Exception as exc:
+        raise CliError(f"cannot read recording {path}: {type(exc).__name__}: {exc}") from None
+    if not frames:
+        raise CliError(f"recording {path} holds no frame (not a particleviz recording?)")
+    try:
+        viewer = serve_recording((scene, frames), host=args.host, port=args.port)
+    except OSError as exc:
+        raise CliError(f"cannot serve on {args.host}:{args.port}: {exc.strerror or exc}") from None
+    print("press Ctrl-C to stop", flush=True)
+    viewer.wait()  # returns on Ctrl-C
+    return 0
 
 
 def cmd_bench(argv: list[str]) -> int:
@@ -205,11 +373,24 @@ def cmd_bench(argv: list[str]) -> int:
     return int(bench_main(argv) or 0)
 
 
+def cmd_record_review(argv: list[str]) -> int:
+    from .review import main as review_main
+
+    return int(review_main(argv) or 0)
+
+
+def _error(message: str) -> None:
+    print(f"particleviz: error: {' '.join(str(message).split())}", file=sys.stderr, flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    debug = os.environ.get("PARTICLEVIZ_DEBUG", "") not in ("", "0")
     try:
         if argv and argv[0] == "bench":
             return cmd_bench(argv[1:])
+        if argv and argv[0] == "record-review":
+            return cmd_record_review(argv[1:])
         args = build_parser().parse_args(argv)
         if args.command == "list":
             return cmd_list()
@@ -219,8 +400,21 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_view(args)
         raise CliError(f"unknown command {args.command}")
     except CliError as exc:
-        print(f"particleviz: error: {exc}", file=sys.stderr)
+        _error(str(exc))
         return 2
+    except RunFailed as exc:
+        _error(str(exc))
+        return 1
+    except KeyboardInterrupt:
+        print("particleviz: interrupted", file=sys.stderr, flush=True)
+        return 130
     except OSError as exc:
-        print(f"particleviz: error: {exc}", file=sys.stderr)
+        if debug:
+            raise
+        _error(str(exc))
         return 2
+    except Exception as exc:
+        if debug:
+            raise
+        _error(f"{type(exc).__name__}: {exc} (PARTICLEVIZ_DEBUG=1 shows the traceback)")
+        return 1

@@ -306,6 +306,14 @@ class ViserSink(Sink):
         finally:
             self.stop()
 
+    def interrupt(self) -> None:
+        """Let a paused or real-time-paced ``write()`` return soon, so the run can be stopped.
+
+        Safe to call from a signal handler: it takes no lock, only clears flags that the waiting loops
+        re-check at least every 0.2 s (pause, and real-time pacing, are switched off).
+        """
+        self._paused, self._step_tokens, self._realtime = False, 0, False
+
     # ------------------------------------------------------------------------------------------- pushing
     def _push_loop(self) -> None:
         period = 1.0 / self.max_fps if 0.0 < self.max_fps < math.inf else 0.0

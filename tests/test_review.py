@@ -1,0 +1,80 @@
+"""The committed review set (recordings/review/) and the command that regenerates it."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from particleviz import review, scenes
+from particleviz.record import load_recording
+
+pytestmark = pytest.mark.timeout(120)
+
+ROOT = Path(__file__).resolve().parent.parent
+REVIEW_DIR = ROOT / "recordings" / "review"
+
+
+def expected_steps(name: str) -> list[int]:
+    r = review.REVIEW[name]
+    return list(range(0, r.steps + 1, r.every))
+
+
+def test_every_scene_has_a_review_entry():
+    assert list(review.REVIEW) == list(scenes.SCENES)
+
+
+@pytest.mark.parametrize("name", list(scenes.SCENES))
+def test_committed_review_file(name):
+    path = REVIEW_DIR / f"{name}.rrd"
+    assert path.is_file(), f"{path} missing: run `particleviz record-review` from the repository root"
+    assert path.stat().st_size < review.MAX_BYTES
+    scene, frames = load_recording(path)
+    assert scene.name == name and scene.extra.get("review") is True
+    assert [f.step for f in frames] == expected_steps(name), "regenerate: the review table changed"
+    centroids = np.array([f.positions.mean(axis=0) for f in frames if len(f.positions)])
+    assert len(frames) >= 30 and np.ptp(centroids, axis=0).max() > 0.02  # enough frames, and it moves
+
+
+def test_gitignore_allows_exactly_the_review_files():
+    names = [f"recordings/review/{n}.rrd" for n in scenes.SCENES]
+    others = ["recordings/fountain.rrd", "recordings/review/extra.rrd", "recordings/x.mcap",
+              "recordings/review/.cloth.rrd.partial"]
+    cmd = ["git", "check-ignore", "--no-index", "-v", "-n", *names, *others, "recordings/README.md"]
+    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    verdict = {}
+    for line in r.stdout.splitlines():
+        source, path = line.split("\t")
+        pattern = "" if source == "::" else source.split(":", 2)[2]
+        verdict[path] = bool(pattern) and not pattern.startswith("!")
+    assert all(not verdict[n] for n in names), verdict
+    assert all(verdict[o] for o in others), verdict
+    assert not verdict["recordings/README.md"]
+
+
+def test_regenerate_some_scenes(tmp_path):
+    out = tmp_path / "rev"
+    r = subprocess.run([sys.executable, "-m", "particleviz.review", "--out", str(out), "worm", "rope"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["rope.rrd", "worm.rrd"]  # no partial files left
+    for name in ("worm", "rope"):
+        assert f"{name} " in r.stdout and str(out / f"{name}.rrd") in r.stdout
+        _scene, frames = load_recording(out / f"{name}.rrd")
+        assert [f.step for f in frames] == expected_steps(name)
+
+
+def test_oversized_file_fails(tmp_path, capsys):
+    code = review.main(["--out", str(tmp_path), "--max-bytes", "1000", "worm"])
+    assert code == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "over 1,000 bytes" in err[0] and "worm.rrd" in err[0]
+
+
+def test_unknown_scene_is_rejected(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "particleviz", "record-review", "--out", str(tmp_path), "nope"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "unknown scene 'nope'" in r.stderr and "Traceback" not in r.stderr
