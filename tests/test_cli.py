@@ -331,7 +331,6 @@ def test_stability_error_exits_with_step_and_keeps_frames(tmp_path):
     np.testing.assert_allclose(frames[0].positions, [[0.0, 0.0, 1.0], [1.2, 0.0, 1.0]], rtol=1e-7)
 
 
-@pytest.mark.xfail(strict=True, reason="McapSink writes energies as bare 'inf' (not JSON): mcap_sink.py:240")
 def test_stability_error_mcap_is_readable(tmp_path):
     mcap = tmp_path / "stiff.mcap"
     step, _line = run_stiff(tmp_path, mcap)

@@ -87,10 +87,11 @@ class PointCloudEncoder:
         n, dim = positions.shape
         if n != self._n or dim != self._dim:
             self._layout(n, dim)
-        if dim == 3:
-            self._xyz[...] = positions  # the single float64 -> float32 pass
-        else:
-            self._xyz[:, :dim] = positions
+        with np.errstate(over="ignore", invalid="ignore"):  # a blowing-up run casts to inf: keep it
+            if dim == 3:
+                self._xyz[...] = positions  # the single float64 -> float32 pass
+            else:
+                self._xyz[:, :dim] = positions
         ts = timestamp_field(1, t_ns)
         end = self._ts_at + len(ts)
         self._buf[self._ts_at : end] = ts

@@ -23,6 +23,7 @@ leaves a file whose complete chunks a non-seeking reader can salvage; ``close()`
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from typing import Any
@@ -237,8 +238,9 @@ class McapSink(Sink):
             b.write(self._ch_springs, self._springs.encode(pos, t), t, seq)
         ke, pe = float(frame.kinetic_energy), float(frame.potential_energy)
         energy = (
-            f'{{"step":{int(frame.step)},"time":{float(frame.time)!r},"kinetic":{ke!r},'
-            f'"potential":{pe!r},"total":{ke + pe!r},"step_ms":{1e3 * float(frame.step_seconds)!r}}}'
+            f'{{"step":{int(frame.step)},"time":{_json_number(frame.time)},"kinetic":{_json_number(ke)},'
+            f'"potential":{_json_number(pe)},"total":{_json_number(ke + pe)},'
+            f'"step_ms":{_json_number(1e3 * float(frame.step_seconds))}}}'
         )
         b.write(self._ch_energy, energy.encode(), t, seq)
         self.frames_written += 1
@@ -401,3 +403,9 @@ def _box(e: Any, dim: int, params: dict[str, Any], alpha: float) -> None:
 
 
 __all__ = ["McapSink", "collider_scene_update"]
+
+
+def _json_number(x: float) -> str:
+    """A JSON number, or null for inf/nan (JSON has no non-finite numbers; Foxglove plots a gap)."""
+    x = float(x)
+    return repr(x) if math.isfinite(x) else "null"

@@ -102,7 +102,7 @@ def load_mcap(path: str | os.PathLike[str]) -> tuple[SceneInfo, list[Frame]]:
                 by_topic.setdefault(ch.topic, []).append(r)
     decoders = DecoderFactory()
     clouds = by_topic.get("/particles", [])
-    energy = [json.loads(m.data) for m in by_topic.get("/energy", [])]
+    energy = [_finite_or_nan(json.loads(m.data)) for m in by_topic.get("/energy", [])]
     topo = {
         int(d["step"]): d["pairs"] for d in (json.loads(m.data) for m in by_topic.get("/spring_topology", []))
     }
@@ -318,3 +318,8 @@ def describe(frames: Iterable[Frame]) -> str:
     if not fr:
         return "0 frames"
     return f"{len(fr)} frames, steps {fr[0].step}..{fr[-1].step}, t = {fr[0].time:g}..{fr[-1].time:g} s"
+
+
+def _finite_or_nan(record: dict) -> dict:
+    """JSON null (how McapSink writes a non-finite energy) back to nan."""
+    return {k: (float("nan") if v is None else v) for k, v in record.items()}

@@ -192,7 +192,8 @@ class RerunSink(Sink):
         if m and self._spr_buf is None:
             self._spr_buf = self._new_buf(m, m)
         dst = self._pos_buf[self._pos_used : self._pos_used + n]
-        dst[...] = pos  # the single float64 -> float32 pass
+        with np.errstate(over="ignore", invalid="ignore"):  # a blowing-up run casts to inf: keep it
+            dst[...] = pos  # the single float64 -> float32 pass
         self._pos_used += n
         if m:
             assert self._spr_buf is not None
