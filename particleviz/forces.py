@@ -169,6 +169,8 @@ class DampedSprings(Force):
     def rest(self, value) -> None:
         r = as_nonnegative_per_item(value, self.si.size, "rest")
         self._rest = np.ascontiguousarray(r)
+        if hasattr(self, "_entry_spring"):
+            self._rest_e = self._rest[self._entry_spring]
         system = getattr(self, "_system", None)
         if system is not None:
             system.touch()
@@ -186,6 +188,16 @@ class DampedSprings(Force):
         np.cumsum(np.bincount(ends, minlength=n), out=self.csr_ptr[1:])
         self._fs = np.zeros((self.dim, m))
         self._damped = bool(np.any(self.kd > 0))
+        # one-pass gather (3-D): each particle's neighbours and per-entry parameters, in CSR order
+        others = np.concatenate([self.sj, self.si])
+        self._nbr = np.ascontiguousarray(others[order].astype(np.int32))
+        self._entry_spring = self.csr_spring
+        self._rest_e = self._rest[self._entry_spring]
+        self._ks_e = self.ks[self._entry_spring]
+        self._kd_e = self.kd[self._entry_spring]
+        self._uniform_k = m == 0 or bool(np.all(self.ks == self.ks[0]) and np.all(self.kd == self.kd[0]))
+        self._ks0 = float(self.ks[0]) if m else 0.0
+        self._kd0 = float(self.kd[0]) if m else 0.0
 
     @property
     def pairs(self) -> np.ndarray:
@@ -203,8 +215,22 @@ class DampedSprings(Force):
         self._rebuild(int((old_to_new >= 0).sum()))
 
     def accumulate(self, X, V, t, F, n, system) -> None:
+        self._forces(X, V, F, n, assign=False)
+
+    def assign(self, X, V, t, F, n, system) -> None:
+        """Like :meth:`accumulate` but overwrites ``F[:, :n]`` (saves the accumulator's clearing pass)."""
+        self._forces(X, V, F, n, assign=True)
+
+    def _forces(self, X, V, F, n, assign: bool) -> None:
         if self.csr_ptr.size != n + 1:  # particles were appended after the springs
             self._rebuild(n)
+        if X.shape[0] == 3:
+            kernel = kernels.spring_forces_gather[(self._damped, self._uniform_k, assign)]
+            kernel(X, V, F, self.csr_ptr, self._nbr, self._rest_e, self._ks_e, self._kd_e, self._ks0, n,
+                   self._kd0)
+            return
+        if assign:
+            F[:, :n] = 0.0
         kernels.spring_forces_per_spring(X, V, self.si, self.sj, self.ks, self.kd, self.rest, self._fs,
                                          self._damped)
         kernels.gather_spring_forces(self._fs, F, self.csr_ptr, self.csr_spring, self.csr_sign, n)

@@ -644,3 +644,51 @@ def symplectic_euler_fused3(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, plane
         total = x0 + x1 + x2 + v0 + v1 + v2  # inf or nan if any component is
         bad += 0 if total - total == 0.0 else 1
     return bad
+
+
+@specialised(("DAMPED", "UNIFORM_K", "ASSIGN"), size=lambda a: a[9])
+def spring_forces_gather(X, V, F, ptr, nbr, rest, ks, kd, ks0, n, kd0):
+    """Damped spring forces summed per particle in one pass: F[:, i] (+)= sum over springs at i.
+
+    ``ptr`` (n+1,) and ``nbr`` (int32) list each particle's spring neighbours (each spring appears at both
+    ends); ``rest``, ``ks``, ``kd`` are per entry. Every spring is evaluated at both ends, in a fixed order,
+    so the sum is bit-identical whatever the thread count, and no per-spring scratch is written or read
+    back (measured faster than scatter or a two-pass gather: the pass is bound by memory, not flops).
+    Compile-time switches: DAMPED (read velocities), UNIFORM_K (scalars ``ks0``, ``kd0`` instead of the
+    per-entry arrays), ASSIGN (write F instead of adding: the accumulator needs no clearing pass).
+    """
+    for i in prange(n):
+        xi0 = X[0, i]
+        xi1 = X[1, i]
+        xi2 = X[2, i]
+        if DAMPED:
+            vi0 = V[0, i]
+            vi1 = V[1, i]
+            vi2 = V[2, i]
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        for p in range(ptr[i], ptr[i + 1]):
+            j = nbr[p]
+            d0 = xi0 - X[0, j]
+            d1 = xi1 - X[1, j]
+            d2 = xi2 - X[2, j]
+            l2 = d0 * d0 + d1 * d1 + d2 * d2
+            length = np.sqrt(l2)
+            # f = -[k (L - r) + kd (dv.dx)/L] dx/L = -[k (L - r) L + kd dv.dx] dx / L^2: one division
+            c = (ks0 if UNIFORM_K else ks[p]) * (length - rest[p]) * length
+            if DAMPED:
+                dvdx = (vi0 - V[0, j]) * d0 + (vi1 - V[1, j]) * d1 + (vi2 - V[2, j]) * d2
+                c += (kd0 if UNIFORM_K else kd[p]) * dvdx
+            s = -c / l2 if l2 > 0.0 else 0.0
+            a0 += s * d0
+            a1 += s * d1
+            a2 += s * d2
+        if ASSIGN:
+            F[0, i] = a0
+            F[1, i] = a1
+            F[2, i] = a2
+        else:
+            F[0, i] += a0
+            F[1, i] += a1
+            F[2, i] += a2

@@ -346,8 +346,14 @@ class ParticleSystem:
         if not plan.accumulating:
             return False
         n = self._n
-        self._f[:, :n] = 0.0
-        for force in plan.accumulating:
+        first = plan.accumulating[0]
+        assign = getattr(first, "assign", None)
+        if assign is not None:  # the first force overwrites the accumulator: no clearing pass
+            assign(Y[0], Y[1], t, self._f, n, self)
+        else:
+            self._f[:, :n] = 0.0
+            first.accumulate(Y[0], Y[1], t, self._f, n, self)
+        for force in plan.accumulating[1:]:
             force.accumulate(Y[0], Y[1], t, self._f, n, self)
         return True
 
