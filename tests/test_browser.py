@@ -100,6 +100,18 @@ def cloth_scene(n: int = 24) -> tuple[SceneInfo, np.ndarray]:
     return SceneInfo("cloth", 3, springs=springs, radius=0.03, color=PARTICLE_RGB), pos
 
 
+def analyse(png: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The screenshot, the mask of pixels unlike the background, and the mask of particle-coloured ones."""
+    img = read_png(png)[..., :3].astype(np.int32)
+    background = np.median(img.reshape(-1, 3), axis=0)
+    differs = np.abs(img - background).sum(axis=-1) > 30
+    # the renderer lightens the colour (tone mapping: (230, 20, 160) shows as about (239, 109, 196)),
+    # so look for its hue: strong red and blue, little green; the UI's blue and the grey grid do not match
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    magenta = (r > 180) & (b > 130) & (g < r - 80) & (g < b - 50)
+    return img, differs, magenta
+
+
 def test_browser_shows_particles(tmp_path):
     chromium = find_chromium()
     scene, pos = cloth_scene()
@@ -108,20 +120,19 @@ def test_browser_shows_particles(tmp_path):
     try:
         sink.write(Frame(0, 0.0, pos))
         sink.flush()
-        png = tmp_path / "view.png"
-        screenshot(chromium, sink.url + "/", png, tmp_path / "profile")
+        # software WebGL on a busy 2-core machine can need longer than the first budget to draw the scene:
+        # take the screenshot again with a longer virtual-time budget before judging it
+        for attempt, budget in enumerate((8000, 16000, 30000)):
+            png = tmp_path / f"view{attempt}.png"
+            screenshot(chromium, sink.url + "/", png, tmp_path / f"profile{attempt}", budget_ms=budget)
+            img, differs, magenta = analyse(png)
+            if differs.mean() > 0.02 and magenta.sum() > 2000:
+                break
     finally:
         sink.close()
     keep = os.environ.get("PARTICLEVIZ_SCREENSHOT")
     if keep:
         shutil.copyfile(png, keep)
-    img = read_png(png)[..., :3].astype(np.int32)
     assert img.shape[:2] == (800, 1280)
-    background = np.median(img.reshape(-1, 3), axis=0)
-    differs = np.abs(img - background).sum(axis=-1) > 30
     assert differs.mean() > 0.02, "the page looks blank"
-    # the renderer lightens the colour (tone mapping: (230, 20, 160) shows as about (239, 109, 196)),
-    # so look for its hue: strong red and blue, little green; the UI's blue and the grey grid do not match
-    r, g, b = img[..., 0], img[..., 1], img[..., 2]
-    magenta = (r > 180) & (b > 130) & (g < r - 80) & (g < b - 50)
     assert magenta.sum() > 2000, f"only {magenta.sum()} particle-coloured pixels"

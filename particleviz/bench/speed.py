@@ -1,0 +1,372 @@
+"""``particleviz bench speed``: particleviz against straightforward in-place numpy, measured in one run.
+
+Workloads (float64, deterministic):
+
+- **rain**: N particles under gravity and drag onto a ground plane (restitution and friction),
+  symplectic Euler — particle-steps per second, and the fraction of the memory-traffic bound
+  (96 B per particle-step: x and v read and written) given by a STREAM-style triad in the same run;
+- **cloth**: an n-by-n grid with structural, shear and bend springs and two pinned corners under
+  gravity, symplectic Euler — spring evaluations per second; the numpy peer scatters spring forces
+  with ``np.bincount``;
+- **marginal costs** on rain at 10^5: bare integration, + gravity, + drag, + plane, + springs, + each
+  sink, and ``Simulation.step`` against a direct kernel call (the framework's own overhead);
+- **JIT**: compile time of a cold on-disk cache against a warm one (fresh processes).
+
+Every ratio compares figures measured in the same run; each figure is the best of ``repeats``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from numba import njit, prange
+
+import particleviz as pv
+from particleviz import kernels
+from particleviz.scenes.cloth import grid_springs
+from particleviz.scenes.rain import make_rain
+
+#: fraction of the rain that rests on the ground in the "settled" benchmark state
+SETTLED_FRACTION = 0.5
+
+H = 1e-3
+G = -9.81
+DRAG = 0.1
+KR, MU = 0.3, 0.2
+
+
+# --------------------------------------------------------------------------- memory bandwidth
+@njit(cache=True, parallel=True, error_model="numpy")
+def _triad(a, b, c, s):
+    for i in prange(a.size):
+        a[i] = b[i] + s * c[i]
+
+
+def stream_triad(n: int, repeats: int) -> float:
+    """Best triad bandwidth a = b + s c in bytes/s (24 B per element, the STREAM convention)."""
+    a, b, c = np.zeros(n), np.random.default_rng(0).random(n), np.random.default_rng(1).random(n)
+    _triad(a, b, c, 3.0)
+    best = _best(lambda: _triad(a, b, c, 3.0), repeats)
+    return 24.0 * n / best
+
+
+# --------------------------------------------------------------------------- numpy peers
+class NumpyRain:
+    """Rain in hand-written in-place numpy on (3, N) arrays: the same physics as particleviz."""
+
+    def __init__(self, system: pv.ParticleSystem, rest_speed: float) -> None:
+        self.x = np.ascontiguousarray(system.positions.T)
+        self.v = np.ascontiguousarray(system.velocities.T)
+        self.tmp = np.empty_like(self.x)
+        self.rest = rest_speed
+
+    def step(self) -> None:
+        x, v, tmp = self.x, self.v, self.tmp
+        v *= 1.0 - H * DRAG  # drag, unit masses
+        v[2] += H * G
+        np.multiply(v, H, out=tmp)
+        x += tmp
+        idx = np.flatnonzero(x[2] < 0.0)
+        if idx.size:
+            x[2, idx] = 0.0
+            vn = v[2, idx]
+            into = vn < 0.0
+            new_vn = np.where(into, np.where(-vn > self.rest, -KR * vn, 0.0), vn)
+            vt = np.hypot(v[0, idx], v[1, idx])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                scale = np.where(into & (vt > 0), np.maximum(0.0, 1.0 - MU * (new_vn - vn) / vt), 1.0)
+            v[0, idx] *= scale
+            v[1, idx] *= scale
+            v[2, idx] = new_vn
+
+
+class NumpyCloth:
+    """Cloth springs in numpy: per-spring forces, ``np.bincount`` scatter, symplectic Euler update."""
+
+    def __init__(self, system: pv.ParticleSystem, springs: pv.DampedSprings) -> None:
+        self.x = np.ascontiguousarray(system.positions.T)
+        self.v = np.ascontiguousarray(system.velocities.T)
+        self.i, self.j = springs.si, springs.sj
+        self.ks, self.kd, self.rest = springs.ks, springs.kd, springs.rest
+        self.free = (~system.fixed).astype(np.float64)
+        self.n = system.n
+
+    def step(self) -> None:
+        x, v, i, j, n = self.x, self.v, self.i, self.j, self.n
+        dx = x[:, i] - x[:, j]
+        dv = v[:, i] - v[:, j]
+        length = np.sqrt(np.einsum("dm,dm->m", dx, dx))
+        c = -(self.ks * (length - self.rest) + self.kd * np.einsum("dm,dm->m", dv, dx) / length) / length
+        f = dx * c
+        for d in range(3):
+            force = np.bincount(i, f[d], minlength=n) - np.bincount(j, f[d], minlength=n)
+            if d == 2:
+                force += G  # unit masses
+            v[d] += H * force * self.free
+        x += H * v * self.free
+
+
+# --------------------------------------------------------------------------- scenes
+def make_cloth(n: int) -> tuple[pv.ParticleSystem, pv.DampedSprings]:
+    """An n-by-n unit-mass cloth, 1 cm spacing, all springs in one object, two pinned corners, gravity."""
+    system = pv.ParticleSystem(dim=3, capacity=n * n)
+    u = np.arange(n) * 0.01
+    gx, gy = np.meshgrid(u, u)
+    system.add_particles(np.stack([gx.ravel(), gy.ravel(), np.ones(n * n)], axis=1))
+    s = grid_springs(n, n)
+    springs = system.add_force(pv.DampedSprings(np.concatenate([s["structural"], s["shear"], s["bend"]]),
+                                                stiffness=50.0, damping=0.05))
+    system.add_force(pv.Gravity((0.0, 0.0, G)))
+    system.set_fixed([0, n - 1])
+    return system, springs
+
+
+# --------------------------------------------------------------------------- timing helpers
+def _best(fn: Callable[[], object], repeats: int, inner: int = 1) -> float:
+    best = np.inf
+    for _ in range(repeats):
+        t = time.perf_counter()
+        for _ in range(inner):
+            fn()
+        best = min(best, (time.perf_counter() - t) / inner)
+    return best
+
+
+def _inner_for(n: int) -> int:
+    return max(1, int(2e6 // max(n, 1)))
+
+
+def _sim_step_time(sim: pv.Simulation, repeats: int, inner: int) -> float:
+    sim.step()  # compile / plan
+    return _best(sim.step, repeats, inner)
+
+
+# --------------------------------------------------------------------------- sections
+def rain_state(n: int, settled: bool, seed: int = 1) -> pv.ParticleSystem:
+    """The rain scene, either all airborne or with ``SETTLED_FRACTION`` of the drops resting on the ground.
+
+    The numpy peer only touches particles below the plane, so its cost depends on how many are in
+    contact; both states are measured so neither side is flattered.
+    """
+    system = make_rain(n, seed=seed)
+    if settled:
+        k = int(SETTLED_FRACTION * n)
+        system._y[0, 2, :k] = 0.0
+        system._y[1, :, :k] = 0.0
+    return system
+
+
+def bench_rain(sizes: list[int], threads: list[int], repeats: int, bandwidth: dict[int, float]) -> list[dict]:
+    rows = []
+    for settled in (False, True):
+        for n in sizes:
+            inner = _inner_for(n)
+            kernels.set_threads(1)
+            peer = NumpyRain(rain_state(n, settled), rest_speed=2 * H * abs(G))
+            peer.step()
+            t_np = _best(peer.step, repeats, inner)
+            del peer
+            for th in threads:
+                kernels.set_threads(th)
+                sim = pv.Simulation(rain_state(n, settled), "symplectic_euler", H, name="rain")
+                t_pv = _sim_step_time(sim, repeats, inner)
+                bound = bandwidth[th] / 96.0
+                rows.append({"workload": "rain", "state": "settled" if settled else "airborne", "size": n,
+                             "threads": th, "numpy_per_s": n / t_np, "particleviz_per_s": n / t_pv,
+                             "speedup": t_np / t_pv, "bound_fraction": (n / t_pv) / bound})
+                del sim
+    kernels.set_threads(1)
+    return rows
+
+
+def bench_cloth(sizes: list[int], threads: list[int], repeats: int) -> list[dict]:
+    rows = []
+    for n in sizes:
+        system, springs = make_cloth(n)
+        m = len(springs)
+        inner = max(1, int(5e5 // m))
+        kernels.set_threads(1)
+        peer = NumpyCloth(system, springs)
+        peer.step()
+        t_np = _best(peer.step, repeats, inner)
+        for th in threads:
+            kernels.set_threads(th)
+            s2, _ = make_cloth(n)
+            sim = pv.Simulation(s2, "symplectic_euler", H, name="cloth")
+            t_pv = _sim_step_time(sim, repeats, inner)
+            rows.append({"workload": "cloth", "size": n * n, "grid": n, "springs": m, "threads": th,
+                         "numpy_per_s": m / t_np, "particleviz_per_s": m / t_pv, "speedup": t_np / t_pv})
+    kernels.set_threads(1)
+    return rows
+
+
+def bench_marginal(n: int, repeats: int, sinks: bool, tmp: Path) -> list[dict]:
+    """Per-step cost of rain at ``n`` as features are added, relative to the bare integration."""
+    inner = _inner_for(n)
+    kernels.set_threads(1)
+
+    def rain(gravity=True, drag=True, plane=True, springs=False) -> pv.ParticleSystem:
+        rng = np.random.default_rng(3)
+        system = pv.ParticleSystem(dim=3, capacity=n)
+        system.add_particles(rng.uniform((0, 0, 1), (10, 10, 10), (n, 3)), rng.normal(0, 1, (n, 3)))
+        if gravity:
+            system.add_force(pv.Gravity((0, 0, G)))
+        if drag:
+            system.add_force(pv.ViscousDrag(DRAG))
+        if plane:
+            system.add_collider(pv.Plane((0, 0, 0), (0, 0, 1), KR, MU))
+        if springs:
+            pairs = np.stack([np.arange(0, n - 1, 2), np.arange(1, n, 2)], axis=1)
+            system.add_force(pv.DampedSprings(pairs, stiffness=10.0, damping=0.01))
+        return system
+
+    configs = [
+        ("bare integration (no forces)", dict(gravity=False, drag=False, plane=False)),
+        ("+ gravity", dict(gravity=True, drag=False, plane=False)),
+        ("+ drag", dict(gravity=True, drag=True, plane=False)),
+        ("+ ground plane", dict(gravity=True, drag=True, plane=True)),
+        ("+ springs (n/2 pairs)", dict(gravity=True, drag=True, plane=True, springs=True)),
+    ]
+    rows = []
+    base = None
+    for label, cfg in configs:
+        sim = pv.Simulation(rain(**cfg), "symplectic_euler", H)
+        t = _sim_step_time(sim, repeats, inner)
+        base = t if base is None else base
+        rows.append({"config": label, "ms_per_step": t * 1e3, "relative": t / base})
+    # the framework's own overhead: Simulation.step against a direct call of the same kernel
+    sim = pv.Simulation(rain(), "symplectic_euler", H)
+    sim.step()
+    system, plan = sim.system, sim.system.plan()
+    flags = (plan.uniform, False, True)
+    fused = kernels.symplectic_euler_fused3[flags]
+    p = sim._fused_planes
+
+    def direct() -> None:
+        fused(system._y, system._f, system._inv_mass, system._free, plan.g, plan.drag_k, H, system.n,
+              plan.inv_m0, p[0][0], p[1][0], float(p[2][0]), float(p[3][0]), p[4])
+
+    t_direct = _best(direct, repeats, inner)
+    t_sim = _best(sim.step, repeats, inner)
+    rows.append({"config": "direct kernel call, same scene", "ms_per_step": t_direct * 1e3,
+                 "relative": t_direct / base})
+    rows.append({"config": "Simulation.step, same scene", "ms_per_step": t_sim * 1e3, "relative": t_sim / base})
+    if sinks:
+        from particleviz.record import McapSink, RerunSink
+
+        for label, make in (("+ RerunSink every step", lambda: RerunSink(str(tmp / "m.rrd"))),
+                            ("+ McapSink every step", lambda: McapSink(str(tmp / "m.mcap")))):
+            steps = 60
+            best = np.inf
+            for _ in range(max(1, repeats // 2)):
+                sim = pv.Simulation(rain(), "symplectic_euler", H)
+                sim.step()
+                t0 = time.perf_counter()
+                sim.run(steps=steps, sinks=[make()], every=1)
+                best = min(best, (time.perf_counter() - t0) / steps)
+            rows.append({"config": label, "ms_per_step": best * 1e3, "relative": best / base})
+    return rows
+
+
+def bench_jit() -> dict:
+    """Seconds for a fresh process to import and take one rain and one cloth step, cold vs warm cache."""
+    code = ("import time; t=time.perf_counter(); import particleviz as pv; "
+            "from particleviz.bench.speed import make_cloth; from particleviz.scenes.rain import make_rain; "
+            "pv.Simulation(make_rain(1000), 'symplectic_euler', 1e-3).step(); "
+            "pv.Simulation(make_cloth(8)[0], 'symplectic_euler', 1e-3).step(); "
+            "print(time.perf_counter()-t)")
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for label in ("cold_cache_s", "warm_cache_s"):
+            res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+            out[label] = float(res.stdout.strip().splitlines()[-1])
+    return out
+
+
+# --------------------------------------------------------------------------- report
+def _fmt_rate(x: float) -> str:
+    return f"{x / 1e6:,.1f} M"
+
+
+def markdown(result: dict) -> str:
+    lines = [f"Memory bandwidth (STREAM triad, {result['triad_elements']:,} doubles): "
+             + ", ".join(f"{th} thread(s) {bw / 1e9:.1f} GB/s" for th, bw in result["bandwidth"].items()),
+             "",
+             f"Rain: 'airborne' = every drop in the air; 'settled' = {SETTLED_FRACTION:.0%} resting on the ground.",
+             "",
+             "| workload | size | threads | numpy /s | particleviz /s | speed-up | of memory bound |",
+             "|---|---|---|---|---|---|---|"]
+    for r in result["rain"]:
+        lines.append(f"| rain {r['state']} (particle-steps) | {r['size']:,} | {r['threads']} | {_fmt_rate(r['numpy_per_s'])} | "
+                     f"{_fmt_rate(r['particleviz_per_s'])} | {r['speedup']:.1f}x | {100 * r['bound_fraction']:.0f}% |")
+    for r in result["cloth"]:
+        lines.append(f"| cloth {r['grid']}² (spring evals, {r['springs']:,} springs) | {r['size']:,} | "
+                     f"{r['threads']} | {_fmt_rate(r['numpy_per_s'])} | {_fmt_rate(r['particleviz_per_s'])} | "
+                     f"{r['speedup']:.1f}x | |")
+    if result.get("marginal"):
+        lines += ["", f"Marginal costs, rain at {result['marginal_n']:,} particles, 1 thread:", "",
+                  "| scene | ms/step | relative to bare |", "|---|---|---|"]
+        for r in result["marginal"]:
+            lines.append(f"| {r['config']} | {r['ms_per_step']:.3f} | {r['relative']:.2f} |")
+    if result.get("jit"):
+        j = result["jit"]
+        lines += ["", f"JIT: a fresh process imports and takes its first rain and cloth steps in "
+                  f"{j['cold_cache_s']:.1f} s with a cold numba cache, {j['warm_cache_s']:.1f} s with a warm one."]
+    return "\n".join(lines)
+
+
+def run(quick: bool = False, threads: list[int] | None = None, repeats: int = 5, sinks: bool = True,
+        jit: bool = True) -> dict:
+    threads = threads or [1, 2]
+    rain_sizes = [10_000, 100_000] if quick else [100_000, 1_000_000, 10_000_000]
+    cloth_sizes = [32, 64] if quick else [64, 128, 256]
+    triad_n = 2_000_000 if quick else 8_000_000
+    bandwidth = {}
+    for th in threads:
+        kernels.set_threads(th)
+        bandwidth[th] = stream_triad(triad_n, repeats)
+    kernels.set_threads(1)
+    result = {"triad_elements": triad_n, "bandwidth": bandwidth}
+    result["rain"] = bench_rain(rain_sizes, threads, repeats, bandwidth)
+    result["cloth"] = bench_cloth(cloth_sizes, threads, repeats)
+    with tempfile.TemporaryDirectory() as tmp:
+        result["marginal_n"] = 10_000 if quick else 100_000
+        result["marginal"] = bench_marginal(result["marginal_n"], repeats, sinks, Path(tmp))
+    if jit:
+        result["jit"] = bench_jit()
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="particleviz bench speed", description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="small sizes (seconds, for tests)")
+    parser.add_argument("--threads", default="1,2", help="comma-separated thread counts (default 1,2)")
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--no-sinks", action="store_true", help="skip the recording rows")
+    parser.add_argument("--no-jit", action="store_true", help="skip the compile-time measurement")
+    parser.add_argument("--out", help="folder for speed.json and speed.md")
+    args = parser.parse_args(argv)
+    threads = [int(t) for t in args.threads.split(",")]
+    result = run(args.quick, threads, args.repeats, not args.no_sinks, not args.no_jit)
+    text = markdown(result)
+    print(text)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "speed.json").write_text(json.dumps(result, indent=2, default=float))
+        (out / "speed.md").write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,174 @@
+"""Compiled kernels against independent numpy reference code, and bit-identical across runs and threads."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import particleviz as pv
+from particleviz import kernels
+from particleviz.scenes.cloth import grid_springs
+
+H = 1e-3
+
+
+@pytest.fixture(autouse=True)
+def _serial_after():
+    yield
+    kernels.set_threads(1)
+
+
+def rain_system(n: int, seed: int, masses=1.0, fixed_every: int = 0) -> pv.ParticleSystem:
+    rng = np.random.default_rng(seed)
+    s = pv.ParticleSystem(dim=3, capacity=n)
+    x = rng.uniform((-5, -5, -0.02), (5, 5, 0.05), (n, 3))  # many start at or below the ground
+    v = rng.normal(0.0, 2.0, (n, 3))
+    fixed = np.zeros(n, dtype=bool)
+    if fixed_every:
+        fixed[::fixed_every] = True
+    s.add_particles(x, v, masses=masses, fixed=fixed)
+    s.add_force(pv.Gravity((0.3, -0.2, -9.81)))
+    s.add_force(pv.ViscousDrag(0.15))
+    s.add_collider(pv.Plane((0.0, 0.0, 0.01), (0.1, 0.0, 1.0), restitution=0.4, friction=0.3))
+    return s
+
+
+def numpy_rain_step(x, v, m, fixed, g, k, p, nrm, kr, mu, rest):
+    """Reference symplectic Euler + point-plane response, written from the formulas with plain numpy."""
+    free = ~fixed
+    a = g[:, None] - k * v / m
+    v = np.where(free, v + H * a, v)
+    x = np.where(free, x + H * v, x)
+    dist = nrm @ (x - p[:, None])
+    vn = nrm @ v
+    hit = (dist < 0) & free
+    into = hit & (vn < 0)
+    x = np.where(hit, x - dist * nrm[:, None], x)
+    new_vn = np.where(-vn > rest, -kr * vn, 0.0)
+    vt = v - vn * nrm[:, None]
+    vt_mag = np.linalg.norm(vt, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(vt_mag > 0, np.maximum(0.0, 1.0 - mu * (new_vn - vn) / vt_mag), 1.0)
+    v = np.where(into, vt * scale + new_vn * nrm[:, None], v)
+    return x, v
+
+
+@pytest.mark.parametrize("uniform", [True, False])
+def test_fused_rain_matches_numpy_reference(uniform):
+    n = 3000
+    masses = 1.0 if uniform else np.random.default_rng(5).uniform(0.5, 2.0, n)
+    s = rain_system(n, seed=2, masses=masses, fixed_every=0 if uniform else 7)
+    sim = pv.Simulation(s, "symplectic_euler", H, rest_speed=0.05)
+    plane = s.colliders[0]
+    x = s.positions.T.copy()
+    v = s.velocities.T.copy()
+    m = s.masses.copy()
+    fixed = s.fixed.copy()
+    g = np.array([0.3, -0.2, -9.81])
+    for _ in range(200):
+        sim.step()
+        x, v = numpy_rain_step(x, v, m, fixed, g, 0.15, plane.point, plane.normal, 0.4, 0.3, 0.05)
+    assert s.plan().uniform is uniform
+    np.testing.assert_allclose(s.positions.T, x, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(s.velocities.T, v, rtol=1e-12, atol=1e-12)
+    assert np.any(plane.signed_distance(s.positions) < 1e-9)  # contacts really happened
+
+
+def cloth_system(n: int, seed: int) -> tuple[pv.ParticleSystem, pv.DampedSprings]:
+    rng = np.random.default_rng(seed)
+    s = pv.ParticleSystem(dim=3, capacity=n * n)
+    u = np.arange(n) * 0.05
+    gx, gy = np.meshgrid(u, u)
+    pos = np.stack([gx.ravel(), gy.ravel(), np.ones(n * n)], axis=1) + rng.normal(0, 0.004, (n * n, 3))
+    s.add_particles(pos, rng.normal(0, 0.05, (n * n, 3)), masses=rng.uniform(0.5, 1.5, n * n))
+    sp = grid_springs(n, n)
+    pairs = np.concatenate([sp["structural"], sp["shear"], sp["bend"]])
+    m = len(pairs)
+    springs = s.add_force(pv.DampedSprings(pairs, stiffness=rng.uniform(50, 150, m),
+                                           damping=rng.uniform(0.0, 0.5, m)))
+    s.add_force(pv.Gravity((0, 0, -9.81)))
+    s.set_fixed([0, n - 1])
+    return s, springs
+
+
+def numpy_spring_forces(x, v, i, j, ks, kd, rest):
+    dx = x[:, i] - x[:, j]
+    dv = v[:, i] - v[:, j]
+    length = np.linalg.norm(dx, axis=0)
+    f = -(ks * (length - rest) + kd * np.einsum("dm,dm->m", dv, dx) / length) / length * dx
+    out = np.zeros_like(x)
+    for d in range(3):
+        out[d] = np.bincount(i, f[d], minlength=x.shape[1]) - np.bincount(j, f[d], minlength=x.shape[1])
+    return out
+
+
+def test_cloth_springs_match_numpy_reference():
+    s, springs = cloth_system(20, seed=4)
+    sim = pv.Simulation(s, "symplectic_euler", H)
+    x, v = s.positions.T.copy(), s.velocities.T.copy()
+    m, free = s.masses.copy(), ~s.fixed
+    g = np.array([0.0, 0.0, -9.81])
+    for _ in range(100):
+        sim.step()
+        f = numpy_spring_forces(x, v, springs.si, springs.sj, springs.ks, springs.kd, springs.rest)
+        v = np.where(free, v + H * (g[:, None] + f / m), v)
+        x = np.where(free, x + H * v, x)
+    np.testing.assert_allclose(s.positions.T, x, rtol=1e-12, atol=1e-13)
+    np.testing.assert_allclose(s.velocities.T, v, rtol=1e-10, atol=1e-12)
+
+
+def test_uniform_spring_parameters_take_the_scalar_kernel_and_agree():
+    s1, sp1 = cloth_system(12, seed=1)
+    sp1.ks = np.full(len(sp1), 80.0)  # per-entry copies are refreshed by the rebuild below
+    sp1.kd = np.full(len(sp1), 0.2)
+    sp1._rebuild(s1.n)
+    assert sp1._uniform_k
+    f_fast = np.zeros((3, s1.capacity))
+    sp1.accumulate(s1._y[0], s1._y[1], 0.0, f_fast, s1.n, s1)
+    ref = numpy_spring_forces(s1.positions.T, s1.velocities.T, sp1.si, sp1.sj, sp1.ks, sp1.kd, sp1.rest)
+    np.testing.assert_allclose(f_fast[:, : s1.n], ref, rtol=1e-11, atol=1e-12)
+
+
+def trajectory(build, integrator: str, steps: int, threads: int) -> np.ndarray:
+    kernels.set_threads(threads)
+    sim = pv.Simulation(build(), integrator, H)
+    for _ in range(steps):
+        sim.step()
+    return sim.system.get_state()
+
+
+@pytest.mark.parametrize("integrator", ["symplectic_euler", "rk4", "verlet"])
+def test_one_and_two_threads_are_bit_identical(integrator):
+    n = kernels.PARALLEL_MIN + 5000  # large enough that the parallel variants really run
+
+    def build():
+        s = rain_system(n, seed=9, masses=np.linspace(0.5, 1.5, n), fixed_every=11)
+        pairs = np.stack([np.arange(0, n - 1, 2), np.arange(1, n, 2)], axis=1)
+        s.add_force(pv.DampedSprings(pairs, stiffness=20.0, damping=0.1))
+        return s
+
+    one = trajectory(build, integrator, 20, threads=1)
+    again = trajectory(build, integrator, 20, threads=1)
+    two = trajectory(build, integrator, 20, threads=2)
+    assert np.array_equal(one, again)
+    assert np.array_equal(one, two)
+
+
+def test_cloth_one_and_two_threads_bit_identical():
+    def build():
+        return cloth_system(160, seed=3)[0]  # 25,600 particles, ~150k springs: parallel gather
+
+    assert np.array_equal(trajectory(build, "symplectic_euler", 10, 1), trajectory(build, "symplectic_euler", 10, 2))
+
+
+def test_set_threads_rejects_zero():
+    with pytest.raises(ValueError, match="threads"):
+        kernels.set_threads(0)
+
+
+def test_count_nonfinite_counts_entries():
+    Y = np.zeros((2, 3, 10))
+    Y[0, 1, 3] = np.nan
+    Y[1, 2, 7] = np.inf
+    assert kernels.count_nonfinite(Y, 10) == 2
+    assert kernels.count_nonfinite(Y, 3) == 0
