@@ -112,7 +112,7 @@ def specialised(names: tuple[str, ...], size):
 
 
 # default values of the compile-time switches (only for reading the source; variants override them)
-UNIFORM = USE_F = HAS_PLANE = True
+UNIFORM = USE_F = HAS_PLANE = DAMPED = UNIFORM_K = ASSIGN = True
 
 
 @dual(size=lambda a: a[1])

@@ -84,8 +84,9 @@ def cloth_system(n: int, seed: int) -> tuple[pv.ParticleSystem, pv.DampedSprings
     sp = grid_springs(n, n)
     pairs = np.concatenate([sp["structural"], sp["shear"], sp["bend"]])
     m = len(pairs)
-    springs = s.add_force(pv.DampedSprings(pairs, stiffness=rng.uniform(50, 150, m),
-                                           damping=rng.uniform(0.0, 0.5, m)))
+    springs = s.add_force(
+        pv.DampedSprings(pairs, stiffness=rng.uniform(50, 150, m), damping=rng.uniform(0.0, 0.5, m))
+    )
     s.add_force(pv.Gravity((0, 0, -9.81)))
     s.set_fixed([0, n - 1])
     return s, springs
@@ -158,7 +159,9 @@ def test_cloth_one_and_two_threads_bit_identical():
     def build():
         return cloth_system(160, seed=3)[0]  # 25,600 particles, ~150k springs: parallel gather
 
-    assert np.array_equal(trajectory(build, "symplectic_euler", 10, 1), trajectory(build, "symplectic_euler", 10, 2))
+    assert np.array_equal(
+        trajectory(build, "symplectic_euler", 10, 1), trajectory(build, "symplectic_euler", 10, 2)
+    )
 
 
 def test_set_threads_rejects_zero():

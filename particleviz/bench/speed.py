@@ -123,8 +123,11 @@ def make_cloth(n: int) -> tuple[pv.ParticleSystem, pv.DampedSprings]:
     gx, gy = np.meshgrid(u, u)
     system.add_particles(np.stack([gx.ravel(), gy.ravel(), np.ones(n * n)], axis=1))
     s = grid_springs(n, n)
-    springs = system.add_force(pv.DampedSprings(np.concatenate([s["structural"], s["shear"], s["bend"]]),
-                                                stiffness=50.0, damping=0.05))
+    springs = system.add_force(
+        pv.DampedSprings(
+            np.concatenate([s["structural"], s["shear"], s["bend"]]), stiffness=50.0, damping=0.05
+        )
+    )
     system.add_force(pv.Gravity((0.0, 0.0, G)))
     system.set_fixed([0, n - 1])
     return system, springs
@@ -180,9 +183,18 @@ def bench_rain(sizes: list[int], threads: list[int], repeats: int, bandwidth: di
                 sim = pv.Simulation(rain_state(n, settled), "symplectic_euler", H, name="rain")
                 t_pv = _sim_step_time(sim, repeats, inner)
                 bound = bandwidth[th] / 96.0
-                rows.append({"workload": "rain", "state": "settled" if settled else "airborne", "size": n,
-                             "threads": th, "numpy_per_s": n / t_np, "particleviz_per_s": n / t_pv,
-                             "speedup": t_np / t_pv, "bound_fraction": (n / t_pv) / bound})
+                rows.append(
+                    {
+                        "workload": "rain",
+                        "state": "settled" if settled else "airborne",
+                        "size": n,
+                        "threads": th,
+                        "numpy_per_s": n / t_np,
+                        "particleviz_per_s": n / t_pv,
+                        "speedup": t_np / t_pv,
+                        "bound_fraction": (n / t_pv) / bound,
+                    }
+                )
                 del sim
     kernels.set_threads(1)
     return rows
@@ -203,8 +215,18 @@ def bench_cloth(sizes: list[int], threads: list[int], repeats: int) -> list[dict
             s2, _ = make_cloth(n)
             sim = pv.Simulation(s2, "symplectic_euler", H, name="cloth")
             t_pv = _sim_step_time(sim, repeats, inner)
-            rows.append({"workload": "cloth", "size": n * n, "grid": n, "springs": m, "threads": th,
-                         "numpy_per_s": m / t_np, "particleviz_per_s": m / t_pv, "speedup": t_np / t_pv})
+            rows.append(
+                {
+                    "workload": "cloth",
+                    "size": n * n,
+                    "grid": n,
+                    "springs": m,
+                    "threads": th,
+                    "numpy_per_s": m / t_np,
+                    "particleviz_per_s": m / t_pv,
+                    "speedup": t_np / t_pv,
+                }
+            )
     kernels.set_threads(1)
     return rows
 
@@ -252,19 +274,42 @@ def bench_marginal(n: int, repeats: int, sinks: bool, tmp: Path) -> list[dict]:
     p = sim._fused_planes
 
     def direct() -> None:
-        fused(system._y, system._f, system._inv_mass, system._free, plan.g, plan.drag_k, H, system.n,
-              plan.inv_m0, p[0][0], p[1][0], float(p[2][0]), float(p[3][0]), p[4])
+        fused(
+            system._y,
+            system._f,
+            system._inv_mass,
+            system._free,
+            plan.g,
+            plan.drag_k,
+            H,
+            system.n,
+            plan.inv_m0,
+            p[0][0],
+            p[1][0],
+            float(p[2][0]),
+            float(p[3][0]),
+            p[4],
+        )
 
     t_direct = _best(direct, repeats, inner)
     t_sim = _best(sim.step, repeats, inner)
-    rows.append({"config": "direct kernel call, same scene", "ms_per_step": t_direct * 1e3,
-                 "relative": t_direct / base})
-    rows.append({"config": "Simulation.step, same scene", "ms_per_step": t_sim * 1e3, "relative": t_sim / base})
+    rows.append(
+        {
+            "config": "direct kernel call, same scene",
+            "ms_per_step": t_direct * 1e3,
+            "relative": t_direct / base,
+        }
+    )
+    rows.append(
+        {"config": "Simulation.step, same scene", "ms_per_step": t_sim * 1e3, "relative": t_sim / base}
+    )
     if sinks:
         from particleviz.record import McapSink, RerunSink
 
-        for label, make in (("+ RerunSink every step", lambda: RerunSink(str(tmp / "m.rrd"))),
-                            ("+ McapSink every step", lambda: McapSink(str(tmp / "m.mcap")))):
+        for label, make in (
+            ("+ RerunSink every step", lambda: RerunSink(str(tmp / "m.rrd"))),
+            ("+ McapSink every step", lambda: McapSink(str(tmp / "m.mcap"))),
+        ):
             steps = 60
             best = np.inf
             for _ in range(max(1, repeats // 2)):
@@ -279,16 +324,20 @@ def bench_marginal(n: int, repeats: int, sinks: bool, tmp: Path) -> list[dict]:
 
 def bench_jit() -> dict:
     """Seconds for a fresh process to import and take one rain and one cloth step, cold vs warm cache."""
-    code = ("import time; t=time.perf_counter(); import particleviz as pv; "
-            "from particleviz.bench.speed import make_cloth; from particleviz.scenes.rain import make_rain; "
-            "pv.Simulation(make_rain(1000), 'symplectic_euler', 1e-3).step(); "
-            "pv.Simulation(make_cloth(8)[0], 'symplectic_euler', 1e-3).step(); "
-            "print(time.perf_counter()-t)")
+    code = (
+        "import time; t=time.perf_counter(); import particleviz as pv; "
+        "from particleviz.bench.speed import make_cloth; from particleviz.scenes.rain import make_rain; "
+        "pv.Simulation(make_rain(1000), 'symplectic_euler', 1e-3).step(); "
+        "pv.Simulation(make_cloth(8)[0], 'symplectic_euler', 1e-3).step(); "
+        "print(time.perf_counter()-t)"
+    )
     out = {}
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
         for label in ("cold_cache_s", "warm_cache_s"):
-            res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+            res = subprocess.run(
+                [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+            )
             out[label] = float(res.stdout.strip().splitlines()[-1])
     return out
 
@@ -299,34 +348,53 @@ def _fmt_rate(x: float) -> str:
 
 
 def markdown(result: dict) -> str:
-    lines = [f"Memory bandwidth (STREAM triad, {result['triad_elements']:,} doubles): "
-             + ", ".join(f"{th} thread(s) {bw / 1e9:.1f} GB/s" for th, bw in result["bandwidth"].items()),
-             "",
-             f"Rain: 'airborne' = every drop in the air; 'settled' = {SETTLED_FRACTION:.0%} resting on the ground.",
-             "",
-             "| workload | size | threads | numpy /s | particleviz /s | speed-up | of memory bound |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        f"Memory bandwidth (STREAM triad, {result['triad_elements']:,} doubles): "
+        + ", ".join(f"{th} thread(s) {bw / 1e9:.1f} GB/s" for th, bw in result["bandwidth"].items()),
+        "",
+        f"Rain: 'airborne' = every drop in the air; 'settled' = {SETTLED_FRACTION:.0%} resting on the ground.",
+        "",
+        "| workload | size | threads | numpy /s | particleviz /s | speed-up | of memory bound |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in result["rain"]:
-        lines.append(f"| rain {r['state']} (particle-steps) | {r['size']:,} | {r['threads']} | {_fmt_rate(r['numpy_per_s'])} | "
-                     f"{_fmt_rate(r['particleviz_per_s'])} | {r['speedup']:.1f}x | {100 * r['bound_fraction']:.0f}% |")
+        lines.append(
+            f"| rain {r['state']} (particle-steps) | {r['size']:,} | {r['threads']} | {_fmt_rate(r['numpy_per_s'])} | "
+            f"{_fmt_rate(r['particleviz_per_s'])} | {r['speedup']:.1f}x | {100 * r['bound_fraction']:.0f}% |"
+        )
     for r in result["cloth"]:
-        lines.append(f"| cloth {r['grid']}² (spring evals, {r['springs']:,} springs) | {r['size']:,} | "
-                     f"{r['threads']} | {_fmt_rate(r['numpy_per_s'])} | {_fmt_rate(r['particleviz_per_s'])} | "
-                     f"{r['speedup']:.1f}x | |")
+        lines.append(
+            f"| cloth {r['grid']}² (spring evals, {r['springs']:,} springs) | {r['size']:,} | "
+            f"{r['threads']} | {_fmt_rate(r['numpy_per_s'])} | {_fmt_rate(r['particleviz_per_s'])} | "
+            f"{r['speedup']:.1f}x | |"
+        )
     if result.get("marginal"):
-        lines += ["", f"Marginal costs, rain at {result['marginal_n']:,} particles, 1 thread:", "",
-                  "| scene | ms/step | relative to bare |", "|---|---|---|"]
+        lines += [
+            "",
+            f"Marginal costs, rain at {result['marginal_n']:,} particles, 1 thread:",
+            "",
+            "| scene | ms/step | relative to bare |",
+            "|---|---|---|",
+        ]
         for r in result["marginal"]:
             lines.append(f"| {r['config']} | {r['ms_per_step']:.3f} | {r['relative']:.2f} |")
     if result.get("jit"):
         j = result["jit"]
-        lines += ["", f"JIT: a fresh process imports and takes its first rain and cloth steps in "
-                  f"{j['cold_cache_s']:.1f} s with a cold numba cache, {j['warm_cache_s']:.1f} s with a warm one."]
+        lines += [
+            "",
+            f"JIT: a fresh process imports and takes its first rain and cloth steps in "
+            f"{j['cold_cache_s']:.1f} s with a cold numba cache, {j['warm_cache_s']:.1f} s with a warm one.",
+        ]
     return "\n".join(lines)
 
 
-def run(quick: bool = False, threads: list[int] | None = None, repeats: int = 5, sinks: bool = True,
-        jit: bool = True) -> dict:
+def run(
+    quick: bool = False,
+    threads: list[int] | None = None,
+    repeats: int = 5,
+    sinks: bool = True,
+    jit: bool = True,
+) -> dict:
     threads = threads or [1, 2]
     rain_sizes = [10_000, 100_000] if quick else [100_000, 1_000_000, 10_000_000]
     cloth_sizes = [32, 64] if quick else [64, 128, 256]
