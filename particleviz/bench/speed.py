@@ -352,14 +352,16 @@ def markdown(result: dict) -> str:
         f"Memory bandwidth (STREAM triad, {result['triad_elements']:,} doubles): "
         + ", ".join(f"{th} thread(s) {bw / 1e9:.1f} GB/s" for th, bw in result["bandwidth"].items()),
         "",
-        f"Rain: 'airborne' = every drop in the air; 'settled' = {SETTLED_FRACTION:.0%} resting on the ground.",
+        f"Rain: 'airborne' = every drop in the air; 'settled' = {SETTLED_FRACTION:.0%} resting on the "
+        "ground.",
         "",
         "| workload | size | threads | numpy /s | particleviz /s | speed-up | of memory bound |",
         "|---|---|---|---|---|---|---|",
     ]
     for r in result["rain"]:
         lines.append(
-            f"| rain {r['state']} (particle-steps) | {r['size']:,} | {r['threads']} | {_fmt_rate(r['numpy_per_s'])} | "
+            f"| rain {r['state']} (particle-steps) | {r['size']:,} | {r['threads']} | "
+            f"{_fmt_rate(r['numpy_per_s'])} | "
             f"{_fmt_rate(r['particleviz_per_s'])} | {r['speedup']:.1f}x | {100 * r['bound_fraction']:.0f}% |"
         )
     for r in result["cloth"]:

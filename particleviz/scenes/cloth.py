@@ -14,36 +14,54 @@ DEFAULT_EVERY = 2
 def grid_springs(nx: int, ny: int) -> dict[str, np.ndarray]:
     """Index pairs of a nx-by-ny particle grid (row-major): structural, shear and bend springs."""
     idx = np.arange(nx * ny).reshape(ny, nx)
-    structural = np.concatenate([
-        np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], axis=1),
-        np.stack([idx[:-1, :].ravel(), idx[1:, :].ravel()], axis=1),
-    ])
-    shear = np.concatenate([
-        np.stack([idx[:-1, :-1].ravel(), idx[1:, 1:].ravel()], axis=1),
-        np.stack([idx[:-1, 1:].ravel(), idx[1:, :-1].ravel()], axis=1),
-    ])
-    bend = np.concatenate([
-        np.stack([idx[:, :-2].ravel(), idx[:, 2:].ravel()], axis=1),
-        np.stack([idx[:-2, :].ravel(), idx[2:, :].ravel()], axis=1),
-    ])
+    structural = np.concatenate(
+        [
+            np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], axis=1),
+            np.stack([idx[:-1, :].ravel(), idx[1:, :].ravel()], axis=1),
+        ]
+    )
+    shear = np.concatenate(
+        [
+            np.stack([idx[:-1, :-1].ravel(), idx[1:, 1:].ravel()], axis=1),
+            np.stack([idx[:-1, 1:].ravel(), idx[1:, :-1].ravel()], axis=1),
+        ]
+    )
+    bend = np.concatenate(
+        [
+            np.stack([idx[:, :-2].ravel(), idx[:, 2:].ravel()], axis=1),
+            np.stack([idx[:-2, :].ravel(), idx[2:, :].ravel()], axis=1),
+        ]
+    )
     return {"structural": structural, "shear": shear, "bend": bend}
 
 
-def make_cloth(system: pv.ParticleSystem, n: int, size: float, height: float, stiffness: float,
-               damping: float, mass: float) -> np.ndarray:
+def make_cloth(
+    system: pv.ParticleSystem,
+    n: int,
+    size: float,
+    height: float,
+    stiffness: float,
+    damping: float,
+    mass: float,
+) -> np.ndarray:
     """Add an n-by-n horizontal cloth of side ``size`` metres at ``height``; returns its indices."""
     u = np.linspace(-size / 2, size / 2, n)
     gx, gy = np.meshgrid(u, u)
     pos = np.stack([gx.ravel(), gy.ravel(), np.full(n * n, height)], axis=1)
     idx = system.add_particles(pos, masses=mass / (n * n))
     springs = grid_springs(n, n)
-    system.add_force(pv.DampedSprings(np.concatenate([springs["structural"], springs["shear"]]),
-                                      stiffness=stiffness, damping=damping))
+    system.add_force(
+        pv.DampedSprings(
+            np.concatenate([springs["structural"], springs["shear"]]), stiffness=stiffness, damping=damping
+        )
+    )
     system.add_force(pv.DampedSprings(springs["bend"], stiffness=stiffness * 0.2, damping=damping * 0.2))
     return idx
 
 
-def build(seed: int = 0, dt: float | None = None, integrator: str | None = None, n: int = 24) -> pv.Simulation:
+def build(
+    seed: int = 0, dt: float | None = None, integrator: str | None = None, n: int = 24
+) -> pv.Simulation:
     system = pv.ParticleSystem(dim=3)
     idx = make_cloth(system, n, size=1.6, height=1.2, stiffness=800.0, damping=0.8, mass=0.5)
     system.set_fixed([idx[0], idx[n - 1]])  # two corners of the first row

@@ -20,7 +20,9 @@ def flow_velocity(x: np.ndarray, t: float) -> np.ndarray:
     return np.stack([u, v], axis=1) * 0.5
 
 
-def build(seed: int = 0, dt: float | None = None, integrator: str | None = None, count: int = 4000) -> pv.Simulation:
+def build(
+    seed: int = 0, dt: float | None = None, integrator: str | None = None, count: int = 4000
+) -> pv.Simulation:
     rng = np.random.default_rng(seed)
     system = pv.ParticleSystem(dim=2)
     system.add_particles(rng.uniform([-2.0, -1.0], [2.0, 1.0], size=(count, 2)), masses=0.01)

@@ -23,7 +23,8 @@ def build(seed: int = 0, dt: float | None = None, integrator: str | None = None)
         mass=0.01,
         seed=seed,
     )
-    sim = pv.Simulation(system, integrator or "symplectic_euler", dt or 1 / 240, emitters=[nozzle],
-                        name="fountain")
+    sim = pv.Simulation(
+        system, integrator or "symplectic_euler", dt or 1 / 240, emitters=[nozzle], name="fountain"
+    )
     sim.radius, sim.color = 0.012, (40, 140, 255)
     return sim

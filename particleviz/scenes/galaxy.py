@@ -21,11 +21,16 @@ def disc(rng: np.random.Generator, count: int, core_mass: float, radius: float, 
     return pos, vel
 
 
-def build(seed: int = 0, dt: float | None = None, integrator: str | None = None, stars: int = 400) -> pv.Simulation:
+def build(
+    seed: int = 0, dt: float | None = None, integrator: str | None = None, stars: int = 400
+) -> pv.Simulation:
     rng = np.random.default_rng(seed)
     G, core = 1.0, 100.0
     system = pv.ParticleSystem(dim=3)
-    for offset, drift, tilt in (((-4.0, -2.5, 0.0), (1.0, 0.0, 0.0), 0.0), ((4.0, 2.5, 0.0), (-1.0, 0.0, 0.0), 0.6)):
+    for offset, drift, tilt in (
+        ((-4.0, -2.5, 0.0), (1.0, 0.0, 0.0), 0.0),
+        ((4.0, 2.5, 0.0), (-1.0, 0.0, 0.0), 0.6),
+    ):
         pos, vel = disc(rng, stars, core, 1.5, G)
         c, s = np.cos(tilt), np.sin(tilt)
         rot = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])

@@ -29,7 +29,9 @@ def make_rain(count: int, seed: int = 0, dim: int = 3) -> pv.ParticleSystem:
     return system
 
 
-def build(seed: int = 0, dt: float | None = None, integrator: str | None = None, count: int = 100_000) -> pv.Simulation:
+def build(
+    seed: int = 0, dt: float | None = None, integrator: str | None = None, count: int = 100_000
+) -> pv.Simulation:
     sim = pv.Simulation(make_rain(count, seed), integrator or "symplectic_euler", dt or 1e-3, name="rain")
     sim.radius, sim.color = 0.02, (90, 150, 240)
     return sim

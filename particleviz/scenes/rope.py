@@ -11,7 +11,9 @@ DEFAULT_STEPS = 1500
 DEFAULT_EVERY = 3
 
 
-def build(seed: int = 0, dt: float | None = None, integrator: str | None = None, links: int = 40) -> pv.Simulation:
+def build(
+    seed: int = 0, dt: float | None = None, integrator: str | None = None, links: int = 40
+) -> pv.Simulation:
     system = pv.ParticleSystem(dim=3)
     x = np.linspace(0.0, 2.0, links + 1)
     pos = np.stack([x, np.zeros_like(x), np.full_like(x, 2.2)], axis=1)

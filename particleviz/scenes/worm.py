@@ -46,7 +46,9 @@ class DirectionalFriction(Force):
         F[:, :n] -= (along + self.c_side * side) * touching
 
 
-def build(seed: int = 0, dt: float | None = None, integrator: str | None = None, segments: int = 16) -> pv.Simulation:
+def build(
+    seed: int = 0, dt: float | None = None, integrator: str | None = None, segments: int = 16
+) -> pv.Simulation:
     system = pv.ParticleSystem(dim=3)
     r0 = 0.05
     x = -np.arange(segments + 1) * r0  # head at x = 0, body along -x
