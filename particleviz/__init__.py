@@ -31,15 +31,16 @@ from .integrators import (
     Verlet,
     make_integrator,
 )
+from .kernels import get_threads, set_threads
 from .simulation import RunSummary, Simulation
 from .system import ParticleSystem
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "Box", "Collider", "DampedSprings", "Emitter", "Euler", "Force", "ForceField", "Gravity",
-    "INTEGRATORS", "ImplicitEuler", "Integrator", "Midpoint", "MouseSpring", "NBodyGravity",
-    "ParticleSystem", "Plane", "RK23", "RK4", "RK45", "RunSummary", "Simulation", "SoftSpheres",
-    "Sphere", "StabilityError", "SymplecticEuler", "Verlet", "ViscousDrag", "cone", "make_integrator",
-    "point", "record", "uniform_box", "uniform_disc",
+    "Box", "Collider", "cone", "DampedSprings", "Emitter", "Euler", "Force", "ForceField", "get_threads",
+    "Gravity", "ImplicitEuler", "Integrator", "INTEGRATORS", "make_integrator", "Midpoint", "MouseSpring",
+    "NBodyGravity", "ParticleSystem", "Plane", "point", "record", "RK23", "RK4", "RK45", "RunSummary",
+    "set_threads", "Simulation", "SoftSpheres", "Sphere", "StabilityError", "SymplecticEuler",
+    "uniform_box", "uniform_disc", "Verlet", "ViscousDrag",
 ]

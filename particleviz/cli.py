@@ -92,6 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--port", type=_port, default=8080, help="port for --serve (default 8080)")
     run.add_argument("--every", type=_positive_int, help="record every K-th step (default: the scene's)")
     run.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    run.add_argument("--threads", type=_positive_int, default=1,
+                     help="threads for the compiled kernels (default 1; results are identical for any count)")
     run.add_argument("--flush-seconds", type=_positive_float, default=1.0,
                      help="flush recordings to disk at least this often, in wall seconds (default 1); "
                      "a killed process loses at most the frames since the last flush")
@@ -267,6 +269,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise CliError("--keep-serving needs --serve")
 
     try:
+        from .kernels import set_threads
+
+        set_threads(args.threads)
         sim = module.build(seed=args.seed, dt=args.dt, integrator=args.integrator)
     except (ValueError, TypeError) as exc:
         raise CliError(f"scene {name}: {exc}") from None
