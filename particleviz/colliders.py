@@ -89,11 +89,12 @@ class Plane(Collider):
 
     def signed_distance(self, points) -> np.ndarray:
         """``(K,)`` distances in metres of ``(K, dim)`` points; < 0 means on the wrong side."""
-        return (np.asarray(points) - self.point) @ self.normal
+        return np.einsum("kd,d->k", np.asarray(points, dtype=np.float64) - self.point, self.normal)
 
     def resolve(self, X, V, Xprev, free, n, rest_speed) -> int:
         x = X[:, :n]
-        dist = self.normal @ x - self.normal @ self.point
+        # written out rather than `normal @ x`: BLAS's threaded gemv is slow and erratic on a busy machine
+        dist = sum(self.normal[d] * (x[d] - self.point[d]) for d in range(x.shape[0]))
         idx = np.flatnonzero((dist < 0.0) & (free[:n] > 0))
         if idx.size == 0:
             return 0

@@ -59,7 +59,7 @@ class Gravity(Force):
 
     def potential_energy(self, X, n, system) -> float:
         """-sum m g . x (zero at the origin), joules."""
-        return float(-(self.g @ X[:, :n]) @ system._mass[:n])
+        return float(kernels.gravity_energy(X, system._mass, self.g, n))
 
     def folded(self):
         return ("gravity", self.g)

@@ -223,8 +223,6 @@ class ImplicitEuler(Integrator):
         self.last_iterations = 0
 
     def step(self, system, h, planes=None) -> None:
-        from .forces import DampedSprings
-
         plan = system.plan()
         n, dim, t = system.n, system.dim, system.time
         Y = system._y
@@ -243,83 +241,55 @@ class ImplicitEuler(Integrator):
             Y[0, :, :n] += np.where(free > 0.0, h * Y[1, :, :n], 0.0)
             system.time = t + h
             return
-        springs = [s for s in system.forces if isinstance(s, DampedSprings) and len(s)]
-        caches = []
-        for s in springs:
-            if s.csr_ptr.size != n + 1:
-                s._rebuild(n)
-            U = np.empty((dim, len(s)))
-            C = np.empty(len(s))
-            kernels.spring_jacobian_cache(Y[0], s.si, s.sj, s.rest, U, C)
-            caches.append((s, U, C))
+        si, sj, ptr, spr, sign, ks, kd, rest = self._merged_springs(system)
+        m = si.size
+        U = np.empty((dim, m))
+        C = np.empty(m)
+        kernels.spring_jacobian_cache(Y[0], si, sj, rest, U, C)
         v0 = np.ascontiguousarray(Y[1, :, :n])
-
-        def jx_times(w: np.ndarray) -> np.ndarray:
-            """(-df/dx) w from the springs (the PSD stiffness part K_x w)."""
-            out = np.zeros((dim, n))
-            for s, U, C in caches:
-                kernels.spring_jacobian_matvec(w, out, s.csr_ptr, s.csr_spring, s.csr_sign, s.si, s.sj, U,
-                                               C, s.ks, np.zeros(len(s)), n)
-            return out
-
+        alpha, beta = h * h * ks, h * kd
         # rhs = h (f0 + h df/dx v0) = h (f0 - h Kx v0), filtered to free particles
-        rhs = f0 - h * jx_times(v0) if caches else f0.copy()
-        rhs *= h * free
-
+        kxv = np.zeros((dim, n))
+        if m:
+            kernels.spring_jacobian_matvec(v0, kxv, ptr, spr, sign, si, sj, U, C, ks, np.zeros(m), n)
+        rhs = np.where(free > 0.0, h * (f0 - h * kxv), 0.0)
         diag = mass + h * plan.drag_k
-        precond = np.broadcast_to(diag, (dim, n)).copy()
-        for s, U, C in caches:
-            # block-diagonal entries of h^2 Kx + h Kv per particle (the diagonal of u u^T and I - u u^T)
-            w_along = (h * h * s.ks + h * s.kd)[None, :] * U * U
-            w_perp = (h * h * s.ks * C)[None, :] * (1.0 - U * U)
-            contrib = w_along + w_perp
-            for d in range(dim):
-                precond[d] += np.bincount(s.si, contrib[d], minlength=n) + np.bincount(s.sj, contrib[d],
-                                                                                       minlength=n)
-        inv_p = free / precond
-
-        def matvec(w: np.ndarray) -> np.ndarray:
-            out = w * diag
-            for s, U, C in caches:
-                kernels.spring_jacobian_matvec(w, out, s.csr_ptr, s.csr_spring, s.csr_sign, s.si, s.sj, U, C,
-                                               h * h * s.ks, h * s.kd, n)
-            return out * free
-
-        dv = _pcg(matvec, rhs, inv_p, self.tol, self.max_iter, self)
-        Y[1, :, :n] = v0 + dv * free
-        Y[0, :, :n] += h * Y[1, :, :n] * free
+        inv_p = np.empty((dim, n))
+        kernels.implicit_preconditioner(diag, free, si, sj, U, C, alpha, beta, n, inv_p)
+        dv = np.empty((dim, n))
+        self.last_iterations = kernels.implicit_pcg(rhs, inv_p, diag, np.ascontiguousarray(free), si, sj, U,
+                                                    C, alpha, beta, self.tol, self.max_iter, dv)
+        Y[1, :, :n] = np.where(free > 0.0, v0 + dv, v0)
+        Y[0, :, :n] += np.where(free > 0.0, h * Y[1, :, :n], 0.0)
         system.time = t + h
 
+    def _merged_springs(self, system):
+        """All spring sets as one (indices and CSR cached until the topology changes; parameters fresh)."""
+        from .forces import DampedSprings
 
-def _pcg(matvec, b: np.ndarray, inv_p: np.ndarray, tol: float, max_iter: int, owner) -> np.ndarray:
-    """Jacobi-preconditioned conjugate gradients for an SPD operator; arrays are (dim, n)."""
-    x = np.zeros_like(b)
-    r = b.copy()
-    bnorm = np.sqrt(np.vdot(b, b))
-    if bnorm == 0.0:
-        owner.last_iterations = 0
-        return x
-    z = r * inv_p
-    p = z.copy()
-    rz = np.vdot(r, z)
-    it = 0
-    for it in range(1, max_iter + 1):  # noqa: B007
-        ap = matvec(p)
-        pap = np.vdot(p, ap)
-        if pap <= 0.0:
-            break
-        alpha = rz / pap
-        x += alpha * p
-        r -= alpha * ap
-        if np.sqrt(np.vdot(r, r)) <= tol * bnorm:
-            break
-        z = r * inv_p
-        rz_new = np.vdot(r, z)
-        p *= rz_new / rz
-        p += z
-        rz = rz_new
-    owner.last_iterations = it
-    return x
+        sets = [s for s in system.forces if isinstance(s, DampedSprings) and len(s)]
+        key = (system.version, system.n, tuple((id(s), len(s)) for s in sets))
+        if getattr(self, "_merge_key", None) != key:
+            n = system.n
+            si = np.concatenate([s.si for s in sets]) if sets else np.zeros(0, dtype=np.int64)
+            sj = np.concatenate([s.sj for s in sets]) if sets else np.zeros(0, dtype=np.int64)
+            m = si.size
+            ends = np.concatenate([si, sj])
+            order = np.argsort(ends, kind="stable")
+            spr = np.ascontiguousarray(np.concatenate([np.arange(m), np.arange(m)])[order])
+            sign = np.ascontiguousarray(np.concatenate([np.ones(m), -np.ones(m)])[order])
+            ptr = np.zeros(n + 1, dtype=np.int64)
+            np.cumsum(np.bincount(ends, minlength=n), out=ptr[1:])
+            self._merged = (np.ascontiguousarray(si), np.ascontiguousarray(sj), ptr, spr, sign)
+            self._merge_key = key
+        if len(sets) == 1:
+            s = sets[0]
+            params = (s.ks, s.kd, s.rest)
+        elif sets:
+            params = tuple(np.concatenate([getattr(s, a) for s in sets]) for a in ("ks", "kd", "rest"))
+        else:
+            params = (np.zeros(0), np.zeros(0), np.zeros(0))
+        return (*self._merged, *params)
 
 
 class EmbeddedRK(Integrator):

@@ -692,3 +692,135 @@ def spring_forces_gather(X, V, F, ptr, nbr, rest, ks, kd, ks0, n, kd0):
             F[0, i] += a0
             F[1, i] += a1
             F[2, i] += a2
+
+
+@njit(**_JIT)
+def kinetic_energy(Y, mass, n):
+    """sum 1/2 m |v|^2 over the first n particles, joules (serial: a fixed summation order)."""
+    dim = Y.shape[1]
+    e = 0.0
+    for i in range(n):
+        v2 = 0.0
+        for d in range(dim):
+            v2 += Y[1, d, i] * Y[1, d, i]
+        e += mass[i] * v2
+    return 0.5 * e
+
+
+@njit(**_JIT)
+def gravity_energy(X, mass, g, n):
+    """-sum m g . x over the first n particles, joules (zero at the origin)."""
+    dim = X.shape[0]
+    e = 0.0
+    for i in range(n):
+        gx = 0.0
+        for d in range(dim):
+            gx += g[d] * X[d, i]
+        e -= mass[i] * gx
+    return e
+
+
+@njit(**_JIT)
+def _implicit_matvec(W, OUT, diag, free, si, sj, U, C, alpha, beta, n):
+    """OUT = filtered (M + h k_drag + h Kv + h^2 Kx) W (the Baraff–Witkin system), (dim, n) arrays.
+
+    Each spring's product is computed once and scattered to both ends in spring order (serial, so the
+    sums have a fixed order).
+    """
+    dim = W.shape[0]
+    for d in range(dim):
+        for i in range(n):
+            OUT[d, i] = diag[i] * W[d, i]
+    for s in range(si.shape[0]):
+        a = si[s]
+        b = sj[s]
+        udw = 0.0
+        for d in range(dim):
+            udw += U[d, s] * (W[d, a] - W[d, b])
+        ka = alpha[s]
+        kab = ka + beta[s]
+        kc = ka * C[s]
+        for d in range(dim):
+            along = udw * U[d, s]
+            f = kab * along + kc * ((W[d, a] - W[d, b]) - along)
+            OUT[d, a] += f
+            OUT[d, b] -= f
+    for i in range(n):
+        if free[i] == 0.0:
+            for d in range(dim):
+                OUT[d, i] = 0.0
+
+
+@njit(**_JIT)
+def _dot2(A, B, n):
+    dim = A.shape[0]
+    s = 0.0
+    for d in range(dim):
+        for i in range(n):
+            s += A[d, i] * B[d, i]
+    return s
+
+
+@njit(**_JIT)
+def implicit_pcg(b, inv_p, diag, free, si, sj, U, C, alpha, beta, tol, max_iter, x):
+    """Jacobi-preconditioned CG for the Baraff–Witkin system; solution into x (dim, n). Returns iterations.
+
+    Serial with fixed-order dot products: the solve is deterministic. Stops when |r| <= tol |b|.
+    """
+    dim, n = b.shape
+    r = b.copy()
+    for d in range(dim):
+        for i in range(n):
+            x[d, i] = 0.0
+    bnorm = np.sqrt(_dot2(b, b, n))
+    if bnorm == 0.0:
+        return 0
+    z = r * inv_p
+    p = z.copy()
+    ap = np.empty_like(b)
+    rz = _dot2(r, z, n)
+    it = 0
+    while it < max_iter:
+        it += 1
+        _implicit_matvec(p, ap, diag, free, si, sj, U, C, alpha, beta, n)
+        pap = _dot2(p, ap, n)
+        if pap <= 0.0:
+            break
+        a = rz / pap
+        rr = 0.0
+        for d in range(dim):
+            for i in range(n):
+                x[d, i] += a * p[d, i]
+                r[d, i] -= a * ap[d, i]
+                rr += r[d, i] * r[d, i]
+        if np.sqrt(rr) <= tol * bnorm:
+            break
+        rz_new = 0.0
+        for d in range(dim):
+            for i in range(n):
+                z[d, i] = r[d, i] * inv_p[d, i]
+                rz_new += r[d, i] * z[d, i]
+        beta_cg = rz_new / rz
+        for d in range(dim):
+            for i in range(n):
+                p[d, i] = z[d, i] + beta_cg * p[d, i]
+        rz = rz_new
+    return it
+
+
+@njit(**_JIT)
+def implicit_preconditioner(diag, free, si, sj, U, C, alpha, beta, n, out):
+    """Jacobi preconditioner 1 / diag(A) (0 for fixed particles) of the Baraff–Witkin matrix."""
+    dim = U.shape[0]
+    for d in range(dim):
+        for i in range(n):
+            out[d, i] = diag[i]
+    for s in range(si.shape[0]):
+        for d in range(dim):
+            uu = U[d, s] * U[d, s]
+            w = (alpha[s] + beta[s]) * uu + alpha[s] * C[s] * (1.0 - uu)
+            out[d, si[s]] += w
+            out[d, sj[s]] += w
+    for d in range(dim):
+        for i in range(n):
+            out[d, i] = 1.0 / out[d, i] if free[i] > 0.0 else 0.0

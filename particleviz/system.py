@@ -371,9 +371,7 @@ class ParticleSystem:
     # ------------------------------------------------------------------ energy
     def kinetic_energy(self) -> float:
         """Sum of 1/2 m |v|^2 in joules."""
-        n = self._n
-        v = self._y[1, :, :n]
-        return float(0.5 * np.dot(self._mass[:n], np.einsum("dn,dn->n", v, v)))
+        return float(kernels.kinetic_energy(self._y, self._mass, self._n))
 
     def potential_energy(self) -> float:
         """Sum of the potential energies of every force that has one, in joules."""
@@ -390,11 +388,11 @@ class ParticleSystem:
     def momentum(self) -> np.ndarray:
         """Total linear momentum (dim,) kg m/s."""
         n = self._n
-        return self._y[1, :, :n] @ self._mass[:n]
+        return (self._y[1, :, :n] * self._mass[:n]).sum(axis=1)
 
     def center_of_mass(self) -> np.ndarray:
         n = self._n
-        return self._y[0, :, :n] @ self._mass[:n] / self._mass[:n].sum()
+        return (self._y[0, :, :n] * self._mass[:n]).sum(axis=1) / self._mass[:n].sum()
 
     def fixed_indices(self) -> np.ndarray:
         return np.flatnonzero(self._free[: self._n] == 0.0)
