@@ -222,16 +222,22 @@ class Simulation:
     def _write(self, sinks: Sequence[Sink]) -> None:
         system = self.system
         want_v = any(s.wants_velocities for s in sinks)
+        copy = any(s.keeps_frames for s in sinks)
         springs = None
-        pairs = self.spring_pairs()
-        if len(pairs) != self._spring_count:
-            springs = pairs
-            self._spring_count = len(pairs)
+        count = sum(len(f) for f in system.forces if isinstance(f, DampedSprings))
+        if count != self._spring_count:  # the topology changed (particles removed with their springs)
+            springs = self.spring_pairs()
+            self._spring_count = count
+        positions, velocities = system.positions, system.velocities
+        if copy:
+            positions, velocities = positions.copy(), velocities.copy() if want_v else None
+        else:
+            positions, velocities = _read_only(positions), _read_only(velocities) if want_v else None
         frame = Frame(
             step=self.step_count,
             time=system.time,
-            positions=system.positions.copy(),
-            velocities=system.velocities.copy() if want_v else None,
+            positions=positions,
+            velocities=velocities,
             kinetic_energy=system.kinetic_energy(),
             potential_energy=system.potential_energy(),
             step_seconds=self.last_step_seconds,
@@ -305,6 +311,12 @@ class Simulation:
         self.integrator.reset()
         s.version += 1
         s.edits += 1
+
+
+def _read_only(view: np.ndarray) -> np.ndarray:
+    out = view.view()
+    out.flags.writeable = False
+    return out
 
 
 class _Progress:

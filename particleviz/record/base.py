@@ -74,8 +74,10 @@ class Frame:
     Attributes:
         step: integrator step number (0 = initial state).
         time: simulated time in seconds.
-        positions: ``(N, dim)`` float64, a copy owned by the frame (sinks may keep it).
-        velocities: ``(N, dim)`` float64 copy, or None when no sink asked for velocities.
+        positions: ``(N, dim)`` float64. A copy owned by the frame when any sink keeps frames
+            (``Sink.keeps_frames``, the default); otherwise a read-only view of the state, valid only
+            during ``write()`` (the file sinks encode it at once, so no copy is made for them).
+        velocities: ``(N, dim)`` float64 (copy or view as above), or None when no sink asked for them.
         kinetic_energy, potential_energy: joules.
         step_seconds: wall-clock seconds the last step took (physics only, not recording).
         springs: ``(M, 2)`` int array when the topology changed since the scene was opened, else None.
@@ -100,6 +102,9 @@ class Sink:
 
     #: set True by sinks that need ``Frame.velocities``
     wants_velocities: bool = False
+    #: False for sinks that consume a frame's arrays inside ``write()`` and never keep them: when no sink
+    #: keeps frames, the simulation hands out views of its state instead of copying it every frame
+    keeps_frames: bool = True
 
     def bind(self, simulation: Simulation) -> None:
         """Called once before ``open``; the default does nothing."""

@@ -152,6 +152,8 @@ class McapSink(Sink):
         plane_size: edge length in metres of the square drawn for a plane collider.
     """
 
+    keeps_frames = False  # write() encodes the arrays at once
+
     wants_velocities = False
 
     def __init__(

@@ -49,6 +49,8 @@ class RerunSink(Sink):
         plane_size: edge length in metres of the grid drawn for a plane collider.
     """
 
+    keeps_frames = False  # write() encodes the arrays at once
+
     wants_velocities = False
 
     def __init__(
