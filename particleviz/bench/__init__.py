@@ -1,0 +1,45 @@
+"""Benchmarks: ``particleviz bench accuracy|stability|speed|recording|mcap-writers [options]``.
+
+- ``accuracy``: work against error of every integrator and scipy's solve_ivp (:mod:`.accuracy`).
+- ``stability``: stability limits, stiffness sweeps, long-run drift, collision stress (:mod:`.stability`).
+- ``speed``: throughput (:mod:`.speed`).
+- ``recording``: cost of recording sinks against a physics step (:mod:`.recording`).
+- ``mcap-writers``: MCAP writer comparison (:mod:`.mcap_writers`).
+
+Each takes ``--help``. Modules are imported only when their benchmark runs.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+BENCHMARKS = {
+    "accuracy": "accuracy",
+    "stability": "stability",
+    "speed": "speed",
+    "recording": "recording",
+    "mcap-writers": "mcap_writers",
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Dispatch ``argv[0]`` to the benchmark module's ``main(argv[1:])``; returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print("usage: particleviz bench {" + ",".join(BENCHMARKS) + "} [options]\n\n" + (__doc__ or ""))
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    if name not in BENCHMARKS:
+        print(
+            f"particleviz bench: unknown benchmark {name!r}; choose one of {', '.join(BENCHMARKS)}",
+            file=sys.stderr,
+        )
+        return 2
+    module = importlib.import_module(f"{__name__}.{BENCHMARKS[name]}")
+    try:
+        status = module.main(rest)
+    except SystemExit as exc:  # argparse --help / errors inside a benchmark
+        code = exc.code
+        return code if isinstance(code, int) else (0 if code is None else 2)
+    return int(status or 0)
