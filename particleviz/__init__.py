@@ -19,6 +19,7 @@ from .forces import (
     ViscousDrag,
 )
 from .integrators import (
+    DOP853,
     INTEGRATORS,
     RK4,
     RK23,
@@ -38,9 +39,9 @@ from .system import ParticleSystem
 __version__ = "0.1.0"
 
 __all__ = [
-    "Box", "Collider", "cone", "DampedSprings", "Emitter", "Euler", "Force", "ForceField", "get_threads",
-    "Gravity", "ImplicitEuler", "Integrator", "INTEGRATORS", "make_integrator", "Midpoint", "MouseSpring",
-    "NBodyGravity", "ParticleSystem", "Plane", "point", "record", "RK23", "RK4", "RK45", "RunSummary",
-    "set_threads", "Simulation", "SoftSpheres", "Sphere", "StabilityError", "SymplecticEuler",
-    "uniform_box", "uniform_disc", "Verlet", "ViscousDrag",
+    "Box", "Collider", "cone", "DampedSprings", "DOP853", "Emitter", "Euler", "Force", "ForceField",
+    "get_threads", "Gravity", "ImplicitEuler", "Integrator", "INTEGRATORS", "make_integrator",
+    "Midpoint", "MouseSpring", "NBodyGravity", "ParticleSystem", "Plane", "point", "record", "RK23",
+    "RK4", "RK45", "RunSummary", "set_threads", "Simulation", "SoftSpheres", "Sphere",
+    "StabilityError", "SymplecticEuler", "uniform_box", "uniform_disc", "Verlet", "ViscousDrag",
 ]

@@ -108,6 +108,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("record-review", help="regenerate the small review recordings in recordings/review/",
                    add_help=False)
+    sub.add_parser("check", help="check a scene's dt against the integrator's stability limit",
+                   add_help=False)
     sub.add_parser("bench", help="benchmarks: particleviz bench speed|accuracy|stability ...",
                    add_help=False)
     return parser
@@ -280,6 +282,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not isinstance(sim, Simulation):
         got = type(sim).__name__
         raise CliError(f"scene {name}: build() must return a particleviz.Simulation, got {got}")
+    from .advisor import advise
+
+    advice = advise(sim)
+    if not advice.ok:  # warn before running, suggesting a dt or an integrator
+        print(f"particleviz: warning: {' '.join(advice.message.split())}", file=sys.stderr, flush=True)
     steps = args.steps
     if steps is None and args.duration is None:
         steps = int(getattr(module, "DEFAULT_STEPS", 1000))
@@ -396,6 +403,10 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_bench(argv[1:])
         if argv and argv[0] == "record-review":
             return cmd_record_review(argv[1:])
+        if argv and argv[0] == "check":
+            from .advisor import check_main
+
+            return check_main(argv[1:])
         args = build_parser().parse_args(argv)
         if args.command == "list":
             return cmd_list()

@@ -15,7 +15,7 @@ internal substeps as their error control needs) and advances ``system.time``.
 | verlet             | 2     | omega * h < 2 (energy bounded)        |
 | rk4                | 4     | omega * h < 2 sqrt(2) ~ 2.83          |
 | implicit_euler     | 1     | any h (damps)                         |
-| rk23, rk45         | 3, 5  | error-controlled                      |
+| rk23, rk45, dop853 | 3,5,8 | error-controlled                      |
 """
 
 from __future__ import annotations
@@ -435,8 +435,12 @@ class RK23(EmbeddedRK):
     e = b - np.array([7 / 24, 1 / 4, 1 / 3, 1 / 8])
 
 
+# the 8(5,3) pair lives in its own module (long tableau); it subclasses EmbeddedRK defined above
+from .integrators_high import DOP853  # noqa: E402
+
 INTEGRATORS: dict[str, type[Integrator]] = {
-    cls.name: cls for cls in (Euler, SymplecticEuler, Midpoint, RK4, Verlet, ImplicitEuler, RK23, RK45)
+    cls.name: cls
+    for cls in (Euler, SymplecticEuler, Midpoint, RK4, Verlet, ImplicitEuler, RK23, RK45, DOP853)
 }
 ALIASES = {"dopri5": "rk45", "dormand_prince": "rk45", "velocity_verlet": "verlet",
            "semi_implicit_euler": "symplectic_euler", "backward_euler": "implicit_euler"}
