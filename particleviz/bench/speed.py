@@ -52,11 +52,16 @@ def _triad(a, b, c, s):
 
 
 def stream_triad(n: int, repeats: int) -> float:
-    """Best triad bandwidth a = b + s c in bytes/s (24 B per element, the STREAM convention)."""
+    """Best triad bandwidth a = b + s c in bytes/s of real memory traffic.
+
+    Counted as 32 B per element, not STREAM's 24: the store to ``a`` first reads each cache line
+    (write-allocate). The rain update reads and rewrites x and v in place, so its 96 B per particle-step
+    have no such hidden read, and the two figures compare like with like.
+    """
     a, b, c = np.zeros(n), np.random.default_rng(0).random(n), np.random.default_rng(1).random(n)
     _triad(a, b, c, 3.0)
     best = _best(lambda: _triad(a, b, c, 3.0), repeats)
-    return 24.0 * n / best
+    return 32.0 * n / best
 
 
 # --------------------------------------------------------------------------- numpy peers
@@ -349,7 +354,8 @@ def _fmt_rate(x: float) -> str:
 
 def markdown(result: dict) -> str:
     lines = [
-        f"Memory bandwidth (STREAM triad, {result['triad_elements']:,} doubles): "
+        f"Memory bandwidth (triad a = b + s c, {result['triad_elements']:,} doubles, 32 B/element with "
+        "write-allocate): "
         + ", ".join(f"{th} thread(s) {bw / 1e9:.1f} GB/s" for th, bw in result["bandwidth"].items()),
         "",
         f"Rain: 'airborne' = every drop in the air; 'settled' = {SETTLED_FRACTION:.0%} resting on the "
