@@ -27,28 +27,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from . import kernels
 from .integrators import EmbeddedRK
-
-
-@njit(cache=True, nogil=True)
-def stage_combine(Y0, K, coeffs, h, OUT, n):
-    """OUT = Y0 + h sum_j coeffs[j] K[j] over the live part; K: (stages, 2, dim, cap).
-
-    Stage-outer loop order: one contiguous (SIMD) axpy pass per nonzero coefficient, ~8x faster than a
-    per-element reduction over the stages at a few hundred particles.
-    """
-    dim = Y0.shape[1]
-    for s in range(2):
-        for d in range(dim):
-            for i in range(n):
-                OUT[s, d, i] = Y0[s, d, i]
-    for j in range(coeffs.shape[0]):
-        c = coeffs[j] * h
-        if c != 0.0:
-            for s in range(2):
-                for d in range(dim):
-                    for i in range(n):
-                        OUT[s, d, i] += c * K[j, s, d, i]
 
 
 @njit(cache=True, nogil=True)
@@ -239,9 +219,9 @@ class DOP853(EmbeddedRK):
             if last:
                 hs = t_end - t
             for s in range(1, last_stage):
-                stage_combine(Y, K, rows[s], hs, tmp, n)
+                kernels.rk_stage(Y, K, rows[s], hs, tmp, n)
                 system.eval_derivative(tmp, t + c[s] * hs, K[s])
-            stage_combine(Y, K, rows[last_stage], hs, y1, n)  # the new state
+            kernels.rk_stage(Y, K, rows[last_stage], hs, y1, n)  # the new state
             r5, r3 = dual_error_norm(Y, y1, K, e5, e3, hs, self.atol, self.rtol, E5, E3, n)
             den = r5 * r5 + 0.01 * r3 * r3
             err = r5 * r5 / np.sqrt(den) if den > 0.0 else 0.0
