@@ -120,7 +120,7 @@ def test_run_tasks_serial_and_processes_keep_order():
 
 
 def test_run_tasks_on_a_local_dask_cluster():
-    distributed = pytest.importorskip("dask.distributed")
+    import dask.distributed as distributed
     # in-process workers on a real TCP scheduler at 127.0.0.1 (what --scheduler ADDRESS connects to)
     with distributed.LocalCluster(
         n_workers=1,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import time
 
 import numpy as np
@@ -132,12 +133,12 @@ def test_rejects_empty_and_missing(tmp_path):
 
 @pytest.mark.parametrize("kind", ["rrd", "mcap"])
 def test_replays_a_recorded_file(viewers, tmp_path, kind):
-    readers = pytest.importorskip("particleviz.record.readers")
+    readers = importlib.import_module("particleviz.record.readers")
     if kind == "rrd":
-        sink_mod = pytest.importorskip("particleviz.record.rerun_sink")
+        sink_mod = importlib.import_module("particleviz.record.rerun_sink")
         sink = sink_mod.RerunSink(tmp_path / "r.rrd")
     else:
-        sink_mod = pytest.importorskip("particleviz.record.mcap_sink")
+        sink_mod = importlib.import_module("particleviz.record.mcap_sink")
         sink = sink_mod.McapSink(tmp_path / "r.mcap")
     scene, frames = recording(n_frames=6)
     sink.open(scene)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import math
 import socket
 import threading
@@ -354,8 +355,8 @@ def test_click_grab_drag_release_and_reset(sink):
 
 
 def test_bind_adds_the_real_mouse_spring(sink):
-    forces = pytest.importorskip("particleviz.forces")
-    system_mod = pytest.importorskip("particleviz.system")
+    forces = importlib.import_module("particleviz.forces")
+    system_mod = importlib.import_module("particleviz.system")
     if not hasattr(forces, "MouseSpring"):
         pytest.fail("particleviz.forces.MouseSpring is missing")
     system = system_mod.ParticleSystem(dim=2)
