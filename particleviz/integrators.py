@@ -329,36 +329,54 @@ class EmbeddedRK(Integrator):
         self._h = None
         self._fsal_stamp = None
 
+    #: scratch state buffers the substep needs (tmp, y1, and what subclasses add)
+    _n_buffers = 2
+
+    def _attempt(self, system, Y, K, t: float, hs: float, n: int) -> float:
+        """One trial substep of size ``hs`` from (Y, t): stages into K, the new state into the y1 buffer;
+        returns the scaled error norm (<= 1 accepts)."""
+        tmp, y1 = self._bufs[0], self._bufs[1]
+        for s in range(1, len(self.c)):
+            kernels.rk_stage(Y, K, self.A[s, :s], hs, tmp, n)
+            system.eval_derivative(tmp, t + self.c[s] * hs, K[s])
+        kernels.rk_stage(Y, K, self.b, hs, y1, n)
+        return kernels.rk_error_norm(Y, y1, K, self.e, hs, self.atol, self.rtol, n)
+
+    def _first_stage_after(self, system, y1, K, t_new: float, n: int) -> None:
+        """K[0] = f(y1, t_new) for the next substep: first same as last (the last stage is f(y1))."""
+        K[0, :, :, :n] = K[len(self.c) - 1, :, :, :n]
+
     def step(self, system, h, planes=None) -> None:
-        tmp, y1 = self._buffers(system, 2)
+        self._buffers(system, self._n_buffers)
+        y1 = self._bufs[1]
         K = self._K
         Y, n = system._y, system.n
         t = system.time
         t_end = t + h
         hs = self._h if self._h is not None else self._initial_step(system, h)
         hs = min(hs, h)
-        stages = len(self.c)
         if not _stamp_valid(self._fsal_stamp, (system.version, system.edits, t)):
             system.eval_derivative(Y, t, K[0])
         nonfinite = 0  # substeps rejected for a non-finite error estimate in this frame
+        just_rejected = False
         for _ in range(self.max_substeps):
             last = t + hs >= t_end - 1e-12 * max(1.0, abs(t_end))
             proposal = hs
             if last:
                 hs = t_end - t
-            for s in range(1, stages):
-                kernels.rk_stage(Y, K, self.A[s, :s], hs, tmp, n)
-                system.eval_derivative(tmp, t + self.c[s] * hs, K[s])
-            kernels.rk_stage(Y, K, self.b, hs, y1, n)
-            err = kernels.rk_error_norm(Y, y1, K, self.e, hs, self.atol, self.rtol, n)
+            err = self._attempt(system, Y, K, t, hs, n)
             if not np.isfinite(err):
                 err = np.inf
             if err <= 1.0:
+                t_new = t_end if last else t + hs
+                self._first_stage_after(system, y1, K, t_new, n)
                 Y[:, :, :n] = y1[:, :, :n]
-                t = t_end if last else t + hs
+                t = t_new
                 self.accepted += 1
                 factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** (-1.0 / self.error_order)))
-                K[0, :, :, :n] = K[stages - 1, :, :, :n]  # first same as last
+                if just_rejected:  # no growth right after a rejection (Hairer's rule)
+                    factor = min(1.0, factor)
+                just_rejected = False
                 if last:
                     # a substep clipped to the frame end says little about the next one: keep the larger
                     self._h = max(proposal, hs * factor)
@@ -366,6 +384,7 @@ class EmbeddedRK(Integrator):
                 hs *= factor
             else:
                 self.rejected += 1
+                just_rejected = True
                 if not np.isfinite(err):
                     hs *= 0.2
                     nonfinite += 1

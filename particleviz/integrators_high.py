@@ -200,62 +200,22 @@ class DOP853(EmbeddedRK):
     _e5 = np.ascontiguousarray(_TABLEAU[3][:12])
     _e3 = np.ascontiguousarray(_TABLEAU[4][:12])
 
-    def step(self, system, h, planes=None) -> None:
-        tmp, y1, E5, E3 = self._buffers(system, 4)
-        K = self._K
-        Y, n = system._y, system.n
-        t = system.time
-        t_end = t + h
-        hs = self._h if self._h is not None else self._initial_step(system, h)
-        hs = min(hs, h)
+    _n_buffers = 4  # tmp, y1, and the two error vectors
+
+    def _attempt(self, system, Y, K, t: float, hs: float, n: int) -> float:
+        """Twelve stages, the eighth-order state, and Hairer's combined 5th/3rd-order error norm."""
+        tmp, y1, E5, E3 = self._bufs
         last_stage = len(self.c) - 1
-        rows, c, e5, e3 = self._rows, self.c, self._e5, self._e3
-        if self._fsal_stamp != (system.version, system.edits, t):
-            system.eval_derivative(Y, t, K[0])
-        just_rejected = False
-        for _ in range(self.max_substeps):
-            last = t + hs >= t_end - 1e-12 * max(1.0, abs(t_end))
-            proposal = hs
-            if last:
-                hs = t_end - t
-            for s in range(1, last_stage):
-                kernels.rk_stage(Y, K, rows[s], hs, tmp, n)
-                system.eval_derivative(tmp, t + c[s] * hs, K[s])
-            kernels.rk_stage(Y, K, rows[last_stage], hs, y1, n)  # the new state
-            r5, r3 = dual_error_norm(Y, y1, K, e5, e3, hs, self.atol, self.rtol, E5, E3, n)
-            den = r5 * r5 + 0.01 * r3 * r3
-            err = r5 * r5 / np.sqrt(den) if den > 0.0 else 0.0
-            if not np.isfinite(err):
-                err = np.inf
-            if err <= 1.0:
-                t_new = t_end if last else t + hs
-                system.eval_derivative(y1, t_new, K[0])  # FSAL: f(y1) is the next substep's first stage
-                Y[:, :, :n] = y1[:, :, :n]
-                t = t_new
-                self.accepted += 1
-                factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** (-1.0 / self.error_order)))
-                if just_rejected:  # no growth right after a rejection (Hairer's rule)
-                    factor = min(1.0, factor)
-                just_rejected = False
-                if last:
-                    self._h = max(proposal, hs * factor)
-                    break
-                hs *= factor
-            else:
-                self.rejected += 1
-                just_rejected = True
-                hs *= 0.2 if not np.isfinite(err) else max(0.2, 0.9 * err ** (-1.0 / self.error_order))
-                if hs < 1e-14 * max(1.0, abs(t)):
-                    if not np.isfinite(err):  # hand the non-finite state on to the watchdog
-                        Y[:, :, :n] = y1[:, :, :n]
-                        system.time = t_end
-                        self._fsal_stamp = None
-                        return
-                    raise RuntimeError(f"{self.name}: step size underflow at t = {t:.9g} s")
-        else:
-            raise RuntimeError(f"{self.name}: more than {self.max_substeps} substeps in one frame at t = {t}")
-        system.time = t_end
-        self._fsal_stamp = (system.version, system.edits, t_end)
+        for s in range(1, last_stage):
+            kernels.rk_stage(Y, K, self._rows[s], hs, tmp, n)
+            system.eval_derivative(tmp, t + self.c[s] * hs, K[s])
+        kernels.rk_stage(Y, K, self._rows[last_stage], hs, y1, n)  # the new state
+        r5, r3 = dual_error_norm(Y, y1, K, self._e5, self._e3, hs, self.atol, self.rtol, E5, E3, n)
+        den = r5 * r5 + 0.01 * r3 * r3
+        return r5 * r5 / np.sqrt(den) if den > 0.0 else 0.0
+
+    def _first_stage_after(self, system, y1, K, t_new: float, n: int) -> None:
+        system.eval_derivative(y1, t_new, K[0])  # the 13th evaluation: f(y1) starts the next substep
 
 
 # ---------------------------------------------------------------------- order conditions (verification)
