@@ -313,7 +313,10 @@ def run_stiff(tmp_path: Path, out: Path) -> tuple[int, str]:
     scene_file.write_text(STIFF_SCENE)
     r = run_cli("run", str(scene_file), f"--{out.suffix[1:]}", str(out))
     assert r.returncode == 1
-    line = assert_one_line_error(r.stderr, "non-finite", str(out))
+    warning, *rest = r.stderr.strip().splitlines()
+    # the step-size advisor saw it coming before the run started
+    assert warning.startswith("particleviz: warning:") and "unstable" in warning, warning
+    line = assert_one_line_error("\n".join(rest), "non-finite", str(out))
     m = re.search(r"at step (\d+) \(t = ([\d.e+-]+) s\)", line)
     assert m, line
     step, t = int(m.group(1)), float(m.group(2))
