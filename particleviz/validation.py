@@ -35,8 +35,8 @@ def as_vector(value, dim: int, name: str) -> np.ndarray:
     return arr
 
 
-def as_positive_per_particle(value, count: int, name: str) -> np.ndarray:
-    """``(count,)`` float64 array, every entry finite and > 0."""
+def _finite_per_item(value, count: int, name: str) -> np.ndarray:
+    """``(count,)`` finite float64 array from a scalar or a ``(count,)`` array."""
     arr = np.asarray(value, dtype=np.float64)
     if arr.ndim == 0:
         arr = np.full(count, float(arr))
@@ -44,6 +44,12 @@ def as_positive_per_particle(value, count: int, name: str) -> np.ndarray:
         raise ValueError(f"{name} must be a scalar or have shape ({count},), got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} contains NaN or inf")
+    return arr
+
+
+def as_positive_per_particle(value, count: int, name: str) -> np.ndarray:
+    """``(count,)`` float64 array, every entry finite and > 0."""
+    arr = _finite_per_item(value, count, name)
     if np.any(arr <= 0):
         bad = np.flatnonzero(arr <= 0)
         raise ValueError(f"{name} must be > 0 (got {arr[bad[0]]} at index {bad[0]})")
@@ -52,15 +58,10 @@ def as_positive_per_particle(value, count: int, name: str) -> np.ndarray:
 
 def as_nonnegative_per_item(value, count: int, name: str) -> np.ndarray:
     """``(count,)`` float64 array, every entry finite and >= 0."""
-    arr = np.asarray(value, dtype=np.float64)
-    if arr.ndim == 0:
-        arr = np.full(count, float(arr))
-    if arr.shape != (count,):
-        raise ValueError(f"{name} must be a scalar or have shape ({count},), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} contains NaN or inf")
+    arr = _finite_per_item(value, count, name)
     if np.any(arr < 0):
-        raise ValueError(f"{name} must be >= 0")
+        bad = np.flatnonzero(arr < 0)
+        raise ValueError(f"{name} must be >= 0 (got {arr[bad[0]]} at index {bad[0]})")
     return arr
 
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 import bisect
 import contextlib
 import io
-import math
 import threading
 import time
 from collections.abc import Sequence
@@ -19,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from .record._viser_scene import SceneDrawer, to_xyz32
+from .record._viser_scene import SceneDrawer, sleep_until_interrupted, to_xyz32
 from .record.base import Frame, SceneInfo
 from .record.viser_sink import browse_url, start_viser_server
 
@@ -220,12 +219,8 @@ class RecordingViewer:
 
     def wait(self, timeout: float | None = None) -> None:
         """Serve until Ctrl-C (or ``timeout`` seconds), then stop."""
-        deadline = math.inf if timeout is None else time.monotonic() + timeout
         try:
-            while time.monotonic() < deadline:
-                time.sleep(min(0.2, max(deadline - time.monotonic(), 0.0)))
-        except KeyboardInterrupt:
-            pass
+            sleep_until_interrupted(timeout)
         finally:
             self.stop()
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from typing import Any
 
 import numpy as np
@@ -248,3 +249,13 @@ class SceneDrawer:
                 self.lines.points = (
                     spring_segments(xyz, self.springs) if m else np.zeros((0, 2, 3), np.float32)
                 )
+
+
+def sleep_until_interrupted(timeout: float | None) -> None:
+    """Sleep ``timeout`` seconds (forever when None) or until Ctrl-C, whichever comes first."""
+    deadline = math.inf if timeout is None else time.monotonic() + timeout
+    try:
+        while time.monotonic() < deadline:
+            time.sleep(min(0.2, max(deadline - time.monotonic(), 0.0)))
+    except KeyboardInterrupt:
+        pass

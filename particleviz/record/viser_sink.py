@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ._viser_scene import MOUSE_COLOR, SceneDrawer, pad3, to_xyz32
+from ._viser_scene import MOUSE_COLOR, SceneDrawer, pad3, sleep_until_interrupted, to_xyz32
 from .base import Frame, SceneInfo, Sink
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -297,12 +297,8 @@ class ViserSink(Sink):
             return
         if self.open_message:
             print(f"particleviz: run finished; still serving {self.url} — press Ctrl-C to stop", flush=True)
-        deadline = math.inf if timeout is None else time.monotonic() + timeout
         try:
-            while time.monotonic() < deadline:
-                time.sleep(min(0.2, max(deadline - time.monotonic(), 0.0)))
-        except KeyboardInterrupt:
-            pass
+            sleep_until_interrupted(timeout)
         finally:
             self.stop()
 
