@@ -327,6 +327,37 @@ def bench_marginal(n: int, repeats: int, sinks: bool, tmp: Path) -> list[dict]:
     return rows
 
 
+def bench_busy(n: int, repeats: int) -> list[dict]:
+    """Rain at ``n`` with 1 and 2 threads, idle and while another process keeps one core busy.
+
+    This is the measurement behind the default of one thread: a parallel kernel waits for its slowest
+    thread, so on a shared machine it can fall below the serial one.
+    """
+    rows = []
+    inner = _inner_for(n)
+    for busy in (False, True):
+        hog = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if busy else None
+        try:
+            if hog is not None:
+                time.sleep(0.5)
+            for th in (1, 2):
+                kernels.set_threads(th)
+                sim = pv.Simulation(rain_state(n, True), "symplectic_euler", H)
+                rows.append(
+                    {
+                        "busy": busy,
+                        "threads": th,
+                        "particleviz_per_s": n / _sim_step_time(sim, repeats, inner),
+                    }
+                )
+        finally:
+            if hog is not None:
+                hog.kill()
+                hog.wait()
+    kernels.set_threads(1)
+    return rows
+
+
 def bench_jit() -> dict:
     """Seconds for a fresh process to import and take one rain and one cloth step, cold vs warm cache."""
     code = (
@@ -386,6 +417,18 @@ def markdown(result: dict) -> str:
         ]
         for r in result["marginal"]:
             lines.append(f"| {r['config']} | {r['ms_per_step']:.3f} | {r['relative']:.2f} |")
+    if result.get("busy"):
+        lines += [
+            "",
+            f"Threads on a shared machine, rain settled at {result['busy_n']:,} (particle-steps/s):",
+            "",
+            "| machine | 1 thread | 2 threads |",
+            "|---|---|---|",
+        ]
+        for busy in (False, True):
+            r = {row["threads"]: row["particleviz_per_s"] for row in result["busy"] if row["busy"] == busy}
+            label = "another process busy on one core" if busy else "idle"
+            lines.append(f"| {label} | {_fmt_rate(r[1])} | {_fmt_rate(r[2])} |")
     if result.get("jit"):
         j = result["jit"]
         lines += [
@@ -418,6 +461,8 @@ def run(
     with tempfile.TemporaryDirectory() as tmp:
         result["marginal_n"] = 10_000 if quick else 100_000
         result["marginal"] = bench_marginal(result["marginal_n"], repeats, sinks, Path(tmp))
+    result["busy_n"] = 100_000 if quick else 1_000_000
+    result["busy"] = bench_busy(result["busy_n"], repeats)
     if jit:
         result["jit"] = bench_jit()
     return result
