@@ -702,12 +702,12 @@ def spring_forces_gather(X, V, F, ptr, nbr, rest, ks, kd, ks0, n, kd0):
 @njit(**_JIT)
 def kinetic_energy(Y, mass, n):
     """sum 1/2 m |v|^2 over the first n particles, joules (serial: a fixed summation order)."""
-    dim = Y.shape[1]
+    three = Y.shape[1] == 3
     e = 0.0
     for i in range(n):
-        v2 = 0.0
-        for d in range(dim):
-            v2 += Y[1, d, i] * Y[1, d, i]
+        v2 = Y[1, 0, i] * Y[1, 0, i] + Y[1, 1, i] * Y[1, 1, i]
+        if three:
+            v2 += Y[1, 2, i] * Y[1, 2, i]
         e += mass[i] * v2
     return 0.5 * e
 
@@ -715,12 +715,15 @@ def kinetic_energy(Y, mass, n):
 @njit(**_JIT)
 def gravity_energy(X, mass, g, n):
     """-sum m g . x over the first n particles, joules (zero at the origin)."""
-    dim = X.shape[0]
+    three = X.shape[0] == 3
+    g0 = g[0]
+    g1 = g[1]
+    g2 = g[2] if three else 0.0
     e = 0.0
     for i in range(n):
-        gx = 0.0
-        for d in range(dim):
-            gx += g[d] * X[d, i]
+        gx = g0 * X[0, i] + g1 * X[1, i]
+        if three:
+            gx += g2 * X[2, i]
         e -= mass[i] * gx
     return e
 

@@ -34,7 +34,7 @@ from ._files import check_writable, open_error, quat_z_to, scene_to_json, unit, 
 from .base import Frame, SceneInfo, Sink
 from .mcap_encode import LineListEncoder, PointCloudEncoder, descriptor_set
 
-COMPRESSIONS = ("lz4", "zstd", "none")
+COMPRESSIONS = ("auto", "lz4", "zstd", "none")
 WRITERS = ("mcap", "foxglove-sdk")
 
 ENERGY_SCHEMA = {
@@ -142,8 +142,11 @@ class McapSink(Sink):
 
     Args:
         path: output ``.mcap`` file (overwritten). Its directory must exist.
-        compression: chunk compression, ``"lz4"`` (default; zstd saves ~8 % size at 2–3× the time),
-            ``"zstd"`` or ``"none"``.
+        compression: chunk compression: ``"auto"`` (default) picks lz4 when the scene has springs and
+            none otherwise, by measurement: 100 frames of a 24×24 cloth are 2.5 MB with lz4 against 5.1 MB
+            without, at about the same time (4.2 vs 4.0 ms/frame), while 10^5 bare particles shrink only
+            11 % (108 vs 121 MB) at 2.4x the time (4.9 vs 2.1 ms/frame). Also ``"lz4"``, ``"zstd"``
+            (smallest, slowest) or ``"none"``.
         chunk_size: target uncompressed chunk size in bytes.
         flush_seconds: finish the open chunk and flush the file at most this often (wall seconds), so a
             killed process loses at most the frames since the last flush.
@@ -160,7 +163,7 @@ class McapSink(Sink):
         self,
         path: str | os.PathLike[str],
         *,
-        compression: str = "lz4",
+        compression: str = "auto",
         chunk_size: int = 4 << 20,
         flush_seconds: float = 1.0,
         writer: str = "foxglove-sdk",
@@ -189,7 +192,11 @@ class McapSink(Sink):
 
     def open(self, scene: SceneInfo) -> None:
         backend_cls = _McapBackend if self.writer == "mcap" else _SdkBackend
-        b = backend_cls(self.path, self.compression, self.chunk_size)
+        compression = self.compression
+        if compression == "auto":  # float32 positions barely compress; repeated line lists do
+            compression = "lz4" if len(scene.springs) else "none"
+        self.chunk_compression = compression
+        b = backend_cls(self.path, compression, self.chunk_size)
         self._backend, self._scene = b, scene
         self.frames_written = self.frames_flushed = self._last_t = 0
         self._colliders_written = False
