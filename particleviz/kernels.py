@@ -129,18 +129,6 @@ def count_nonfinite(Y, n):
 
 
 @njit(**_JIT)
-def first_nonfinite(Y, n):
-    """Index of the first particle whose position or velocity is not finite, or -1."""
-    dim = Y.shape[1]
-    for i in range(n):
-        for s in range(2):
-            for d in range(dim):
-                if not np.isfinite(Y[s, d, i]):
-                    return i
-    return -1
-
-
-@njit(**_JIT)
 def accumulate_gravity(F, mass, g, n):
     """F += m g for the first n particles. g: (dim,) m/s^2."""
     for d in range(F.shape[0]):
