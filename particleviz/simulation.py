@@ -38,7 +38,8 @@ class Simulation:
     Args:
         system: the particle system (forces and colliders already added, or added later).
         integrator: a name (``euler``, ``symplectic_euler``, ``midpoint``, ``rk4``, ``verlet``,
-            ``implicit_euler``, ``rk23``, ``rk45``) or an :class:`~particleviz.integrators.Integrator`.
+            ``implicit_euler``, ``rk23``, ``rk45``, ``dop853``) or an
+            :class:`~particleviz.integrators.Integrator`.
         dt: step in seconds (for adaptive integrators the frame interval: each step advances exactly dt).
         emitters: :class:`~particleviz.emitters.Emitter` objects run at the start of each step.
         rest_speed: normal speed (m/s) below which a collision is resting contact rather than a bounce;
@@ -69,10 +70,10 @@ class Simulation:
         self.extra: dict = {}
         self.last_step_seconds = 0.0
         self._prepared_key: tuple | None = None
+        self._xprev: np.ndarray | None = None
         self._clock = (system.time, 0, self.dt)  # (time origin, step at origin, dt)
         self._snapshot = None
         self._reset_requested = threading.Event()
-        self._lock = threading.Lock()
 
     @property
     def dt(self) -> float:
@@ -137,8 +138,12 @@ class Simulation:
         n = system.n
         t0 = system.time
         start = _time.perf_counter()
-        if self._needs_prev:
-            xprev = system._y[0].copy()
+        xprev = None
+        if self._needs_prev:  # only continuous-detection colliders need where each particle came from
+            if self._xprev is None or self._xprev.shape != system._y[0].shape:
+                self._xprev = np.empty_like(system._y[0])
+            xprev = self._xprev
+            np.copyto(xprev[:, :n], system._y[0, :, :n])
         bad = self.integrator.step(system, self.dt, self._fused_planes)
         contacts = 0
         for collider in self._post_colliders:
