@@ -105,12 +105,20 @@ def assert_one_line_error(stderr: str, *needles: str) -> str:
     return line
 
 
+def _default_signals() -> None:
+    """In the child: SIGINT back to its default. A shell that starts a job in the background without job
+    control (as a CI runner may) passes SIGINT on ignored, and Python then never turns it into
+    KeyboardInterrupt, so the Ctrl-C the tests send would be lost."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 class Live:
     """A running ``particleviz`` subprocess whose stdout lines are collected by a thread."""
 
     def __init__(self, *args: str, cwd: Path | None = None) -> None:
         self.proc = subprocess.Popen(
-            [CONSOLE, *args], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+            [CONSOLE, *args], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            stdin=subprocess.DEVNULL, preexec_fn=_default_signals,
         )
         self.lines: queue.Queue[str] = queue.Queue()
         self.seen: list[str] = []
