@@ -282,7 +282,13 @@ def stability_limit(integrator: Integrator, omega: float, c: float = 0.0, hmax_f
     def unstable(h):
         return spectral_radius(one_step_matrix(integrator, omega, c, h)) > 1.0 + _RHO_TOL
 
-    grid = np.geomspace(1e-4 / scale, hmax_factor / scale, 57)
+    lo = _largest_stable_step(unstable, np.geomspace(1e-4 / scale, hmax_factor / scale, 57))
+    return 0.0 if lo * scale < _TINY else lo
+
+
+def _largest_stable_step(unstable, grid: np.ndarray) -> float:
+    """Scan the increasing ``grid`` for the first unstable h, then bisect between it and its
+    predecessor; inf when the whole grid is stable, 0 when its first point is already unstable."""
     prev = None
     for h in grid:
         if unstable(h):
@@ -291,11 +297,8 @@ def stability_limit(integrator: Integrator, omega: float, c: float = 0.0, hmax_f
             lo, hi = prev, h
             for _ in range(50):
                 mid = 0.5 * (lo + hi)
-                if unstable(mid):
-                    hi = mid
-                else:
-                    lo = mid
-            return 0.0 if lo * scale < _TINY else lo
+                lo, hi = (lo, mid) if unstable(mid) else (mid, hi)
+            return lo
         prev = h
     return math.inf
 
@@ -317,19 +320,7 @@ def rk_stability_limit(A, b, omega: float, c: float = 0.0) -> float:
     def unstable(h):
         return any(abs(rk_amplification(A, b, lam * h)) > 1.0 + _RK_TOL for lam in lams if lam != 0)
 
-    grid = np.geomspace(1e-4 / scale, 1e3 / scale, 57)
-    prev = None
-    for h in grid:
-        if unstable(h):
-            if prev is None:
-                return 0.0
-            lo, hi = prev, h
-            for _ in range(50):
-                mid = 0.5 * (lo + hi)
-                lo, hi = (lo, mid) if unstable(mid) else (mid, hi)
-            return lo
-        prev = h
-    return math.inf
+    return _largest_stable_step(unstable, np.geomspace(1e-4 / scale, 1e3 / scale, 57))
 
 
 def _nice_floor(x: float) -> float:

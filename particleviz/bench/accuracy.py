@@ -275,9 +275,9 @@ def accuracy_task(task: dict) -> dict:
 
 
 # ---------------------------------------------------------------------- references
-def chain_reference(problem: Problem, seed: int, cache_dir: Path | None) -> Truth:
-    """scipy DOP853 at rtol = atol = 1e-12 on the particleviz right-hand side (cached in ``cache_dir``)."""
-    tag = f"chain_seed{seed}_T{problem.T:g}"
+def _cached_reference(problem: Problem, seed: int, cache_dir: Path | None, tag: str, compute) -> Truth:
+    """The end state from ``cache_dir/reference_{tag}.npz`` when present, else ``compute()`` (which
+    returns ``(system, source)``) saved there."""
     path = cache_dir / f"reference_{tag}.npz" if cache_dir else None
     system = problem.build(seed)
     if path is not None and path.exists():
@@ -285,33 +285,35 @@ def chain_reference(problem: Problem, seed: int, cache_dir: Path | None) -> Trut
         if data["y"].size == system.state_size():
             system.set_state(data["y"])
             return Truth(system.positions.copy(), system_energy(system), source=str(data["source"]))
-    sys_end, seconds, nfev, status, kind = run_scipy(problem, seed, "DOP853", 1e-12)
-    if status != "ok":
-        raise RuntimeError(f"chain reference failed: {status}")
-    source = f"scipy DOP853 rtol=atol=1e-12 ({nfev} evaluations, {seconds:.1f} s, rhs: {kind})"
+    system, source = compute()
     if path is not None:
-        np.savez(path, y=sys_end.get_state(), source=source)
-    return Truth(sys_end.positions.copy(), system_energy(sys_end), source=source)
+        np.savez(path, y=system.get_state(), source=source)
+    return Truth(system.positions.copy(), system_energy(system), source=source)
+
+
+def chain_reference(problem: Problem, seed: int, cache_dir: Path | None) -> Truth:
+    """scipy DOP853 at rtol = atol = 1e-12 on the particleviz right-hand side (cached in ``cache_dir``)."""
+
+    def compute():
+        sys_end, seconds, nfev, status, kind = run_scipy(problem, seed, "DOP853", 1e-12)
+        if status != "ok":
+            raise RuntimeError(f"chain reference failed: {status}")
+        return sys_end, f"scipy DOP853 rtol=atol=1e-12 ({nfev} evaluations, {seconds:.1f} s, rhs: {kind})"
+
+    return _cached_reference(problem, seed, cache_dir, f"chain_seed{seed}_T{problem.T:g}", compute)
 
 
 def cloth_reference(problem: Problem, seed: int, cache_dir: Path | None) -> Truth:
     """RK4 at a step 8x smaller than the smallest benchmarked one."""
     steps = 8 * max(problem.steps)
-    tag = f"cloth_seed{seed}_steps{steps}"
-    path = cache_dir / f"reference_{tag}.npz" if cache_dir else None
-    system = problem.build(seed)
-    if path is not None and path.exists():
-        data = np.load(path)
-        if data["y"].size == system.state_size():
-            system.set_state(data["y"])
-            return Truth(system.positions.copy(), system_energy(system), source=str(data["source"]))
-    system, seconds, _, status = run_particleviz(problem, seed, "rk4", steps)
-    if status != "ok":
-        raise RuntimeError(f"cloth reference failed: {status}")
-    source = f"rk4, {steps} steps (dt = {problem.T / steps:.3g} s), {seconds:.1f} s"
-    if path is not None:
-        np.savez(path, y=system.get_state(), source=source)
-    return Truth(system.positions.copy(), system_energy(system), source=source)
+
+    def compute():
+        system, seconds, _, status = run_particleviz(problem, seed, "rk4", steps)
+        if status != "ok":
+            raise RuntimeError(f"cloth reference failed: {status}")
+        return system, f"rk4, {steps} steps (dt = {problem.T / steps:.3g} s), {seconds:.1f} s"
+
+    return _cached_reference(problem, seed, cache_dir, f"cloth_seed{seed}_steps{steps}", compute)
 
 
 def truth_for(problem: Problem, seed: int, cache_dir: Path | None) -> Truth:
