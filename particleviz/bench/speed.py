@@ -445,10 +445,14 @@ def run(
     repeats: int = 5,
     sinks: bool = True,
     jit: bool = True,
+    rain_sizes: list[int] | None = None,
+    cloth_sizes: list[int] | None = None,
 ) -> dict:
     threads = threads or [1, 2]
-    rain_sizes = [10_000, 100_000] if quick else [100_000, 1_000_000, 10_000_000]
-    cloth_sizes = [32, 64] if quick else [64, 128, 256]
+    if rain_sizes is None:
+        rain_sizes = [10_000, 100_000] if quick else [100_000, 200_000, 1_000_000, 10_000_000]
+    if cloth_sizes is None:
+        cloth_sizes = [32, 64] if quick else [64, 128, 256]
     triad_n = 2_000_000 if quick else 8_000_000
     bandwidth = {}
     for th in threads:
@@ -475,10 +479,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--no-sinks", action="store_true", help="skip the recording rows")
     parser.add_argument("--no-jit", action="store_true", help="skip the compile-time measurement")
+    parser.add_argument("--rain-sizes", help="comma-separated particle counts (default 1e5,2e5,1e6,1e7)")
+    parser.add_argument("--cloth-sizes", help="comma-separated grid sides (default 64,128,256)")
     parser.add_argument("--out", help="folder for speed.json and speed.md")
     args = parser.parse_args(argv)
     threads = [int(t) for t in args.threads.split(",")]
-    result = run(args.quick, threads, args.repeats, not args.no_sinks, not args.no_jit)
+
+    def sizes(text: str | None) -> list[int] | None:
+        return None if text is None else [int(float(x)) for x in text.split(",")]
+
+    result = run(args.quick, threads, args.repeats, not args.no_sinks, not args.no_jit,
+                 sizes(args.rain_sizes), sizes(args.cloth_sizes))
     text = markdown(result)
     print(text)
     if args.out:
