@@ -294,6 +294,37 @@ def rk4_combine(Y, K1, K2, K3, K4, h, n):
                 Y[s, d, i] += c * (K1[s, d, i] + 2.0 * K2[s, d, i] + 2.0 * K3[s, d, i] + K4[s, d, i])
 
 
+@njit(inline="always", **_JIT)
+def _plane_contact(x0, x1, x2, v0, v1, v2, px, py, pz, nx, ny, nz, kr, mu, rest_speed, moving):
+    """The notes' point-plane response for one particle, branch-free; returns the new (x, v) components.
+
+    If (x - P).N < 0 the particle is put back on the plane; if it also moves into it (v.N < 0) then
+    v' = v_T - k_r v_N, or v_N' = 0 below ``rest_speed`` (resting contact), and friction shrinks |v_T|
+    by mu |dv_N| without reversing it. Untouched particles keep x and v bit for bit.
+    """
+    dist = (x0 - px) * nx + (x1 - py) * ny + (x2 - pz) * nz
+    vn = v0 * nx + v1 * ny + v2 * nz
+    hit = (dist < 0.0) & moving
+    pen = dist if hit else 0.0
+    into = hit & (vn < 0.0)
+    bounce = -kr * vn if -vn > rest_speed else 0.0
+    new_vn = bounce if into else vn
+    t0 = v0 - vn * nx
+    t1 = v1 - vn * ny
+    t2 = v2 - vn * nz
+    vt = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+    scale = max(0.0, 1.0 - mu * (new_vn - vn) / vt) if vt > 0.0 else 1.0
+    scale = scale if into else 1.0
+    return (
+        x0 - pen * nx,
+        x1 - pen * ny,
+        x2 - pen * nz,
+        (t0 * scale + new_vn * nx) if into else v0,
+        (t1 * scale + new_vn * ny) if into else v1,
+        (t2 * scale + new_vn * nz) if into else v2,
+    )
+
+
 @njit(**_JIT)
 def symplectic_euler_fused(Y, F, inv_mass, free, g, drag_k, h, n, use_f, uniform, inv_m0,
                            plane_p, plane_n, plane_kr, plane_mu, rest_speed):
@@ -339,24 +370,8 @@ def symplectic_euler_fused(Y, F, inv_mass, free, g, drag_k, h, n, use_f, uniform
             px = plane_p[p, 0]
             py = plane_p[p, 1]
             pz = plane_p[p, 2] if three else 0.0
-            dist = (x0 - px) * nx + (x1 - py) * ny + (x2 - pz) * nz
-            vn = v0 * nx + v1 * ny + v2 * nz
-            pen = min(dist, 0.0) if w > 0.0 else 0.0  # fixed (pinned) particles are never moved
-            into = (dist < 0.0) & (vn < 0.0) & (w > 0.0)
-            bounce = -plane_kr[p] * vn if -vn > rest_speed else 0.0
-            new_vn = bounce if into else vn
-            t0 = v0 - vn * nx
-            t1 = v1 - vn * ny
-            t2 = v2 - vn * nz
-            vt = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
-            scale = max(0.0, 1.0 - plane_mu[p] * (new_vn - vn) / vt) if vt > 0.0 else 1.0
-            scale = scale if into else 1.0
-            x0 -= pen * nx
-            x1 -= pen * ny
-            x2 -= pen * nz
-            v0 = (t0 * scale + new_vn * nx) if into else v0  # untouched particles keep v bit for bit
-            v1 = (t1 * scale + new_vn * ny) if into else v1
-            v2 = (t2 * scale + new_vn * nz) if into else v2
+            x0, x1, x2, v0, v1, v2 = _plane_contact(x0, x1, x2, v0, v1, v2, px, py, pz, nx, ny, nz,
+                                                    plane_kr[p], plane_mu[p], rest_speed, moving)
         Y[0, 0, i] = x0
         Y[0, 1, i] = x1
         Y[1, 0, i] = v0
@@ -609,25 +624,8 @@ def symplectic_euler_fused3(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, plane
         x1 = (Y[0, 1, i] + h * v1) if moving else Y[0, 1, i]
         x2 = (Y[0, 2, i] + h * v2) if moving else Y[0, 2, i]
         if HAS_PLANE:
-            dist = (x0 - px) * nx + (x1 - py) * ny + (x2 - pz) * nz
-            vn = v0 * nx + v1 * ny + v2 * nz
-            hit = (dist < 0.0) & moving
-            pen = dist if hit else 0.0
-            into = hit & (vn < 0.0)
-            bounce = -kr * vn if -vn > rest_speed else 0.0
-            new_vn = bounce if into else vn
-            t0 = v0 - vn * nx
-            t1 = v1 - vn * ny
-            t2 = v2 - vn * nz
-            vt = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
-            scale = max(0.0, 1.0 - mu * (new_vn - vn) / vt) if vt > 0.0 else 1.0
-            scale = scale if into else 1.0
-            x0 -= pen * nx
-            x1 -= pen * ny
-            x2 -= pen * nz
-            v0 = (t0 * scale + new_vn * nx) if into else v0  # untouched particles keep v bit for bit
-            v1 = (t1 * scale + new_vn * ny) if into else v1
-            v2 = (t2 * scale + new_vn * nz) if into else v2
+            x0, x1, x2, v0, v1, v2 = _plane_contact(x0, x1, x2, v0, v1, v2, px, py, pz, nx, ny, nz, kr, mu,
+                                                    rest_speed, moving)
         Y[0, 0, i] = x0
         Y[0, 1, i] = x1
         Y[0, 2, i] = x2
