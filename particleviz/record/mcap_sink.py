@@ -15,7 +15,8 @@ SDK numbers messages itself):
 The full :class:`SceneInfo` is stored as MCAP metadata ``particleviz.scene`` (key ``scene``: JSON), so
 :func:`particleviz.record.readers.load_recording` can rebuild it.
 
-Files are chunked (default lz4), with message indexes, a chunk index and statistics in the summary.
+Files are chunked (lz4 for scenes with springs, else uncompressed: see ``McapSink``), with message indexes,
+a chunk index and statistics in the summary.
 Every ``flush_seconds`` of wall time the open chunk is finished and the file flushed, so a killed process
 leaves a file whose complete chunks a non-seeking reader can salvage; ``close()`` writes the summary.
 """
