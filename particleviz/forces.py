@@ -169,8 +169,6 @@ class DampedSprings(Force):
     def rest(self, value) -> None:
         r = as_nonnegative_per_item(value, self.si.size, "rest")
         self._rest = np.ascontiguousarray(r)
-        if hasattr(self, "_entry_spring"):
-            self._rest_e = self._rest[self._entry_spring]
         system = getattr(self, "_system", None)
         if system is not None:
             system.touch()
@@ -188,13 +186,11 @@ class DampedSprings(Force):
         np.cumsum(np.bincount(ends, minlength=n), out=self.csr_ptr[1:])
         self._fs = np.zeros((self.dim, m))
         self._damped = bool(np.any(self.kd > 0))
-        # one-pass gather (3-D): each particle's neighbours and per-entry parameters, in CSR order
+        # 3-D path: per-spring scalars, then a per-particle gather over (neighbour, spring) in CSR order
         others = np.concatenate([self.sj, self.si])
         self._nbr = np.ascontiguousarray(others[order].astype(np.int32))
-        self._entry_spring = self.csr_spring
-        self._rest_e = self._rest[self._entry_spring]
-        self._ks_e = self.ks[self._entry_spring]
-        self._kd_e = self.kd[self._entry_spring]
+        self._spr = np.ascontiguousarray(self.csr_spring.astype(np.int32))
+        self._scalars = np.zeros(m)
         self._uniform_k = m == 0 or bool(np.all(self.ks == self.ks[0]) and np.all(self.kd == self.kd[0]))
         self._ks0 = float(self.ks[0]) if m else 0.0
         self._kd0 = float(self.kd[0]) if m else 0.0
@@ -225,9 +221,10 @@ class DampedSprings(Force):
         if self.csr_ptr.size != n + 1:  # particles were appended after the springs
             self._rebuild(n)
         if X.shape[0] == 3:
-            kernel = kernels.spring_forces_gather[(self._damped, self._uniform_k, assign)]
-            kernel(X, V, F, self.csr_ptr, self._nbr, self._rest_e, self._ks_e, self._kd_e, self._ks0, n,
-                   self._kd0)
+            kernels.spring_scalars[(self._damped, self._uniform_k)](
+                X, V, self.si, self.sj, self._rest, self.ks, self.kd, self._ks0, self._kd0, self._scalars)
+            kernels.gather_spring_scalars[(assign,)](X, F, self.csr_ptr, self._nbr, self._spr,
+                                                     self._scalars, n)
             return
         if assign:
             F[:, :n] = 0.0
