@@ -63,6 +63,21 @@ def frames(count: int, dim: int = 3, varying: bool = True, dt: float = 1e-3, eve
     return out
 
 
+def write_until_failure(sink, dim: int = 3, count: int = 10, fail_at: int = 7) -> list[Frame]:
+    """Open ``sink``, write frames until an exception at frame ``fail_at``, close it in ``finally``
+    (as ``Simulation.run`` does); re-raises the ``RuntimeError("boom")``. Returns all the frames made."""
+    sink.open(scene(dim))
+    made = frames(count)
+    try:
+        for k, f in enumerate(made):
+            if k == fail_at:
+                raise RuntimeError("boom")
+            sink.write(f)
+    finally:
+        sink.close()
+    return made
+
+
 def assert_frames_equal(got: list[Frame], want: list[Frame], *, time_tol: float = 0.0) -> None:
     assert [f.step for f in got] == [f.step for f in want]
     np.testing.assert_allclose([f.time for f in got], [f.time for f in want], rtol=0, atol=time_tol)

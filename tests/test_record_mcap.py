@@ -127,16 +127,9 @@ def test_topology_change(tmp_path):
 def test_exception_in_loop_then_close_gives_complete_file(tmp_path):
     path = tmp_path / "exc.mcap"
     sink = McapSink(path)
-    sink.open(rc.scene(3))
-    frames = rc.frames(10)
     with pytest.raises(RuntimeError, match="boom"):
-        try:
-            for k, f in enumerate(frames):
-                if k == 7:
-                    raise RuntimeError("boom")
-                sink.write(f)
-        finally:
-            sink.close()
+        rc.write_until_failure(sink, count=10, fail_at=7)
+    frames = rc.frames(10)
     summary, msgs, _ = decoded(path, topics=["/particles"])
     assert summary is not None and summary.statistics is not None and len(msgs) == 7
     _scene, got = load_recording(path)

@@ -106,16 +106,9 @@ def test_topology_change(tmp_path):
 def test_exception_in_loop_then_close_gives_complete_file(tmp_path):
     path = tmp_path / "exc.rrd"
     sink = RerunSink(path)
-    sink.open(rc.scene(3))
-    frames = rc.frames(10)
     with pytest.raises(RuntimeError, match="boom"):
-        try:
-            for k, f in enumerate(frames):
-                if k == 7:
-                    raise RuntimeError("boom")
-                sink.write(f)
-        finally:
-            sink.close()
+        rc.write_until_failure(sink, count=10, fail_at=7)
+    frames = rc.frames(10)
     RrdReader(str(path)).store()  # footer present
     _scene, got = load_recording(path)
     rc.assert_frames_equal(got, frames[:7], time_tol=1e-9)

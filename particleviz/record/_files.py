@@ -105,15 +105,17 @@ def unit(v: np.ndarray) -> np.ndarray:
     return v / n
 
 
-def quat_z_to(n: np.ndarray) -> tuple[float, float, float, float]:
-    """Quaternion ``(x, y, z, w)`` rotating +z onto the unit vector ``n``."""
-    z = np.array([0.0, 0.0, 1.0])
-    c = float(np.dot(z, n))
-    if c < -1.0 + 1e-12:
-        return (1.0, 0.0, 0.0, 0.0)
-    axis = np.cross(z, n)
-    w = 1.0 + c
-    q = np.array([axis[0], axis[1], axis[2], w])
+def quat_between(a, n) -> tuple[float, float, float, float]:
+    """Unit quaternion ``(x, y, z, w)`` rotating the direction ``a`` onto the direction ``n`` (3-vectors)."""
+    a = np.asarray(a, dtype=np.float64) / np.linalg.norm(a)
+    n = np.asarray(n, dtype=np.float64) / np.linalg.norm(n)
+    c = float(np.dot(a, n))
+    if c < -1.0 + 1e-12:  # opposite: a half turn about any axis perpendicular to a
+        p = np.cross(a, np.eye(3)[int(np.argmin(np.abs(a)))])
+        p /= np.linalg.norm(p)
+        return (float(p[0]), float(p[1]), float(p[2]), 0.0)
+    axis = np.cross(a, n)
+    q = np.array([axis[0], axis[1], axis[2], 1.0 + c])
     q /= np.linalg.norm(q)
     return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
 

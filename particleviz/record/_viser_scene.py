@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from ._files import quat_between
 from .base import ColliderInfo, SceneInfo
 
 #: colours (RGB uint8) of the static geometry
@@ -54,19 +55,9 @@ def bounds(xyz: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def quat_z_to(normal: Any) -> tuple[float, float, float, float]:
-    """Unit quaternion ``(w, x, y, z)`` rotating +z onto ``normal`` (3,)."""
-    n = np.asarray(normal, dtype=np.float64)
-    n = n / np.linalg.norm(n)
-    c = float(n[2])
-    if c < -1.0 + 1e-9:
-        return (0.0, 1.0, 0.0, 0.0)  # half turn about x
-    axis = np.cross([0.0, 0.0, 1.0], n)
-    s = float(np.linalg.norm(axis))
-    if s < 1e-12:
-        return (1.0, 0.0, 0.0, 0.0)
-    half = math.atan2(s, c) / 2.0
-    axis = axis / s * math.sin(half)
-    return (math.cos(half), float(axis[0]), float(axis[1]), float(axis[2]))
+    """Unit quaternion ``(w, x, y, z)`` (viser's order) rotating +z onto ``normal`` (3,)."""
+    x, y, z, w = quat_between((0.0, 0.0, 1.0), normal)
+    return (w, x, y, z)
 
 
 def _circle(center: np.ndarray, radius: float, n: int = 64) -> np.ndarray:

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from ._files import check_writable, open_error, quat_z_to, scene_to_json, unit, vec
+from ._files import check_writable, open_error, quat_between, scene_to_json, unit, vec
 from .base import Frame, SceneInfo, Sink
 from .mcap_encode import LineListEncoder, PointCloudEncoder, descriptor_set
 
@@ -362,26 +362,14 @@ def _plane(e: Any, dim: int, params: dict[str, Any], size: float) -> None:
     else:
         cube = e.cubes.add()
         thin = 1e-3 * size
-        _pose(cube.pose, p - 0.5 * thin * n, quat_z_to(n))
+        _pose(cube.pose, p - 0.5 * thin * n, quat_between((0.0, 0.0, 1.0), n))
         cube.size.x, cube.size.y, cube.size.z = size, size, thin
         _color(cube.color, grey)
     arrow = e.arrows.add()
-    _pose(arrow.pose, p, _quat_x_to(n))
+    _pose(arrow.pose, p, quat_between((1.0, 0.0, 0.0), n))  # +x is the Foxglove arrow axis
     arrow.shaft_length, arrow.shaft_diameter = 0.8, 0.03
     arrow.head_length, arrow.head_diameter = 0.2, 0.08
     _color(arrow.color, (0.9, 0.3, 0.2, 1.0))
-
-
-def _quat_x_to(n: np.ndarray) -> tuple[float, float, float, float]:
-    """Quaternion rotating +x (the Foxglove arrow axis) onto ``n``."""
-    x = np.array([1.0, 0.0, 0.0])
-    c = float(np.dot(x, n))
-    if c < -1.0 + 1e-12:
-        return (0.0, 0.0, 1.0, 0.0)
-    a = np.cross(x, n)
-    q = np.array([a[0], a[1], a[2], 1.0 + c])
-    q /= np.linalg.norm(q)
-    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
 
 
 def _sphere(e: Any, dim: int, params: dict[str, Any], alpha: float) -> None:
