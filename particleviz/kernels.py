@@ -721,6 +721,70 @@ def gravity_energy(X, mass, g, n):
     return e
 
 
+#: partial sums per reduction in :func:`frame_pass`: independent lanes let the packing loop vectorise
+#: in spite of the float sums (which would otherwise pin it to scalar order), in a fixed order
+_LANES = 8
+
+
+@njit(**_JIT)
+def frame_pass(Y, mass, n, out):
+    """Everything a recorded frame needs from the state, in one pass over it.
+
+    Packs the positions of the first ``n`` particles into ``out`` ((>= n, 3) float32 C-contiguous, z = 0
+    in 2-D; out-of-range and non-finite values become +-inf / nan as a float32 cast does) and returns
+    ``(kinetic, mx, my, mz)``: the kinetic energy sum 1/2 m |v|^2 in joules and the mass moment
+    sum m x in kg m (uniform gravity's potential energy is -g . sum m x). Summed in ``_LANES``
+    interleaved partial sums, then the lanes in order: a fixed order, independent of the call.
+    """
+    three = Y.shape[1] == 3
+    ke = np.zeros(_LANES)
+    mx = np.zeros(_LANES)
+    my = np.zeros(_LANES)
+    mz = np.zeros(_LANES)
+    blocks = n // _LANES
+    for b in range(blocks + 1):
+        top = _LANES if b < blocks else n - blocks * _LANES
+        for k in range(top):
+            i = b * _LANES + k
+            x0 = Y[0, 0, i]
+            x1 = Y[0, 1, i]
+            x2 = Y[0, 2, i] if three else 0.0
+            v0 = Y[1, 0, i]
+            v1 = Y[1, 1, i]
+            v2 = Y[1, 2, i] if three else 0.0
+            out[i, 0] = np.float32(x0)
+            out[i, 1] = np.float32(x1)
+            out[i, 2] = np.float32(x2)
+            m = mass[i]
+            ke[k] += m * (v0 * v0 + v1 * v1 + v2 * v2)
+            mx[k] += m * x0
+            my[k] += m * x1
+            mz[k] += m * x2
+    e = 0.0
+    sx = 0.0
+    sy = 0.0
+    sz = 0.0
+    for k in range(_LANES):
+        e += ke[k]
+        sx += mx[k]
+        sy += my[k]
+        sz += mz[k]
+    return 0.5 * e, sx, sy, sz
+
+
+@njit(**_JIT)
+def pack_points_f32(P, out):
+    """Positions ``P`` (N, dim) float64, any strides, into ``out`` (N, 3) float32 C-contiguous (z = 0 in
+    2-D), for frames that did not come from :func:`frame_pass`. Casts as :func:`frame_pass` does.
+    """
+    n = P.shape[0]
+    three = P.shape[1] == 3
+    for i in range(n):
+        out[i, 0] = np.float32(P[i, 0])
+        out[i, 1] = np.float32(P[i, 1])
+        out[i, 2] = np.float32(P[i, 2]) if three else np.float32(0.0)
+
+
 @njit(**_JIT)
 def _implicit_matvec(W, OUT, diag, free, si, sj, U, C, alpha, beta, n):
     """OUT = filtered (M + h k_drag + h Kv + h^2 Kx) W (the Baraff–Witkin system), (dim, n) arrays.

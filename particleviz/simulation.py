@@ -71,6 +71,7 @@ class Simulation:
         self.last_step_seconds = 0.0
         self._prepared_key: tuple | None = None
         self._xprev: np.ndarray | None = None
+        self._points32 = np.zeros((0, 3), np.float32)  # float32 positions of the frame, reused
         self._clock = (system.time, 0, self.dt)  # (time origin, step at origin, dt)
         self._snapshot = None
         self._reset_requested = threading.Event()
@@ -233,20 +234,38 @@ class Simulation:
         if count != self._spring_count:  # the topology changed (particles removed with their springs)
             springs = self.spring_pairs()
             self._spring_count = count
+        n = system.n
+        points32 = None
+        for sink in sinks:  # a sink may offer its own buffer: then nothing is copied for it
+            points32 = sink.points_buffer(n)
+            if points32 is not None:
+                if (points32.shape != (n, 3) or points32.dtype != np.float32
+                        or not points32.flags.c_contiguous):
+                    raise ValueError(f"{type(sink).__name__}.points_buffer({n}) must return an ({n}, 3) "
+                                     f"C-contiguous float32 array, got {points32.dtype} {points32.shape}")
+                break
+        if points32 is None:
+            if len(self._points32) < n:
+                self._points32 = np.empty((max(n, system.capacity), 3), np.float32)
+            points32 = self._points32[:n]
+        kinetic, potential = system.frame_state(points32)
         positions, velocities = system.positions, system.velocities
         if copy:
             positions, velocities = positions.copy(), velocities.copy() if want_v else None
+            points32 = points32.copy()
         else:
             positions, velocities = _read_only(positions), _read_only(velocities) if want_v else None
+            points32 = _read_only(points32)
         frame = Frame(
             step=self.step_count,
             time=system.time,
             positions=positions,
             velocities=velocities,
-            kinetic_energy=system.kinetic_energy(),
-            potential_energy=system.potential_energy(),
+            kinetic_energy=kinetic,
+            potential_energy=potential,
             step_seconds=self.last_step_seconds,
             springs=springs,
+            points32=points32,
         )
         for sink in sinks:
             sink.write(frame)

@@ -175,3 +175,14 @@ def test_count_nonfinite_counts_entries():
     Y[1, 2, 7] = np.inf
     assert kernels.count_nonfinite(Y, 10) == 2
     assert kernels.count_nonfinite(Y, 3) == 0
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_pack_points_f32_matches_numpy_cast(dim):
+    rng = np.random.default_rng(4)
+    state = rng.normal(size=(2, dim, 517)) * 1e3
+    view = state[0, :, :500].T  # the transposed, strided view a frame hands out
+    out = np.full((500, 3), 9.0, np.float32)
+    kernels.pack_points_f32(view, out)
+    np.testing.assert_array_equal(out[:, :dim], view.astype(np.float32))
+    assert dim == 3 or not out[:, 2].any()

@@ -338,3 +338,40 @@ def test_add_force_and_collider_type_checks():
         s.add_force(object())
     with pytest.raises(TypeError):
         s.add_collider(object())
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_frame_state_matches_the_energies_and_packs_float32(dim):
+    """One pass for a recorded frame: the same energies as kinetic_energy()/potential_energy() (gravity
+    from the mass moment, springs from their own term) and the positions as float32."""
+    rng = np.random.default_rng(11)
+    n = 1003  # not a multiple of the lane count
+    s = pv.ParticleSystem(dim=dim)
+    x, v = rng.normal(size=(n, dim)) * 50.0, rng.normal(size=(n, dim))
+    s.add_particles(x, v, masses=rng.uniform(0.1, 3, n))
+    s.set_fixed([0, 5])
+    g = (0.0, -9.81) if dim == 2 else (0.3, 0.0, -9.81)
+    s.add_force(pv.Gravity(g))
+    s.add_force(pv.Gravity(g))  # two gravity forces: both folded into the moment
+    s.add_force(pv.DampedSprings(np.stack([np.arange(0, 100), np.arange(1, 101)], 1), stiffness=30.0))
+    out = np.full((n, 3), 7.0, np.float32)
+    ke, pe = s.frame_state(out)
+    assert ke == pytest.approx(s.kinetic_energy(), rel=1e-13)
+    assert pe == pytest.approx(s.potential_energy(), rel=1e-12)
+    x = s.positions
+    np.testing.assert_array_equal(out[:, :dim], x.astype(np.float32))
+    if dim == 2:
+        assert not out[:, 2].any()
+    # independent truth for the energies
+    m = s.masses
+    ke_ref = 0.5 * np.sum(m * np.sum(s.velocities**2, axis=1))
+    assert ke == pytest.approx(ke_ref, rel=1e-12)
+
+
+def test_frame_state_casts_like_float32():
+    s = pv.ParticleSystem(dim=3)
+    s.add_particles(np.array([[1e300, -1e300, 0.5]]))
+    s._y[0, 2, 0] = np.nan
+    out = np.empty((1, 3), np.float32)
+    ke, _pe = s.frame_state(out)
+    assert out[0, 0] == np.inf and out[0, 1] == -np.inf and np.isnan(out[0, 2]) and ke == 0.0

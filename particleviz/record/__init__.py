@@ -14,6 +14,7 @@ _LAZY = {
     "McapSink": ".mcap_sink",
     "ViserSink": ".viser_sink",
     "load_recording": ".readers",
+    "frame_points_f32": "._files",
 }
 
 __all__ = ["ColliderInfo", "Frame", "SceneInfo", "Sink", *_LAZY]

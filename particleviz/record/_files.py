@@ -1,4 +1,4 @@
-"""Helpers shared by the file sinks and the reader: path checks and the scene's JSON form."""
+"""Helpers shared by the file sinks and the reader: path checks, the scene's JSON form, float32 points."""
 
 from __future__ import annotations
 
@@ -9,10 +9,26 @@ from typing import Any
 
 import numpy as np
 
-from .base import ColliderInfo, SceneInfo
+from .base import ColliderInfo, Frame, SceneInfo
 
 #: format tag stored beside the scene description; bump when the layout changes
 FORMAT = "particleviz-recording/1"
+
+
+def frame_points_f32(frame: Frame, out: np.ndarray) -> np.ndarray:
+    """Fill ``out`` ((N, 3) float32 C-contiguous) with the frame's positions (z = 0 in 2-D); returns it.
+
+    A memory copy of ``frame.points32`` when the simulation packed it, else one compiled pass over
+    ``frame.positions`` (any strides): numpy's strided float64 -> float32 assignment took 0.42 ms at
+    10^5 points here, the compiled pass 0.14 ms.
+    """
+    if frame.points32 is not None:
+        np.copyto(out, frame.points32)
+    else:
+        from ..kernels import pack_points_f32
+
+        pack_points_f32(np.asarray(frame.positions, dtype=np.float64), out)
+    return out
 
 
 def check_writable(path: str | os.PathLike[str], what: str) -> Path:

@@ -81,6 +81,10 @@ class Frame:
         kinetic_energy, potential_energy: joules.
         step_seconds: wall-clock seconds the last step took (physics only, not recording).
         springs: ``(M, 2)`` int array when the topology changed since the scene was opened, else None.
+        points32: ``(N, 3)`` float32 C-contiguous copy of the positions (z = 0 in 2-D), as recorders
+            store them, when the simulation packed it (in the same pass over the state as the energies);
+            copy or view as ``positions``. None for frames built by hand: use
+            :func:`particleviz.record.frame_points_f32`, which handles both.
     """
 
     step: int
@@ -91,6 +95,7 @@ class Frame:
     potential_energy: float = 0.0
     step_seconds: float = 0.0
     springs: np.ndarray | None = None
+    points32: np.ndarray | None = None
 
     @property
     def total_energy(self) -> float:
@@ -114,6 +119,15 @@ class Sink:
 
     def write(self, frame: Frame) -> None:
         raise NotImplementedError
+
+    def points_buffer(self, n: int) -> np.ndarray | None:
+        """Optional: an ``(n, 3)`` float32 C-contiguous buffer for the next frame's positions.
+
+        The simulation packs the next frame's ``points32`` straight into the first sink's buffer (no copy)
+        and passes that same array as ``frame.points32`` to every sink. Only valid until that ``write()``.
+        The default, None, means the sink takes ``frame.points32`` as it comes.
+        """
+        return None
 
     def flush(self) -> None:
         """Make everything written so far durable on disk (default: nothing to do)."""

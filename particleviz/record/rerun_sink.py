@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from ._files import check_writable, open_error, plane_basis, scene_to_json, unit, vec
+from ._files import check_writable, frame_points_f32, open_error, plane_basis, scene_to_json, unit, vec
 from .base import Frame, SceneInfo, Sink
 
 MODES = ("columns", "log")
@@ -194,8 +194,11 @@ class RerunSink(Sink):
         if m and self._spr_buf is None:
             self._spr_buf = self._new_buf(m, m)
         dst = self._pos_buf[self._pos_used : self._pos_used + n]
-        with np.errstate(over="ignore", invalid="ignore"):  # a blowing-up run casts to inf: keep it
-            dst[...] = pos  # the single float64 -> float32 pass
+        if self._dim == 3:
+            frame_points_f32(frame, dst)  # the single float32 pass (or a copy of the simulation's)
+        else:
+            with np.errstate(over="ignore", invalid="ignore"):  # a blowing-up run casts to inf: keep it
+                dst[...] = pos if frame.points32 is None else frame.points32[:, :2]
         self._pos_used += n
         if m:
             assert self._spr_buf is not None
