@@ -105,8 +105,8 @@ import sys, time
 sys.path[:0] = [{root!r}, {tests!r}]
 import record_cases as rc
 from particleviz.record.{module} import {cls}
-sink = {cls}({path!r}, flush_seconds=0.1)
-sink.open(rc.scene(3))
+sink = {cls}({path!r}, flush_seconds=0.1{sink_args})
+sink.open(rc.scene(3, springs={springs}))
 last = -1
 for k in range(100000):
     sink.write(rc.frames(1)[0].__class__(step=k, time=k * 1e-3, positions=rc.projectile(50, k * 1e-3, 3),
@@ -118,8 +118,11 @@ for k in range(100000):
 """
 
 
-def crash_run(module: str, cls: str, path: str, min_flushed: int = 30, timeout: float = 30.0) -> int:
+def crash_run(module: str, cls: str, path: str, min_flushed: int = 30, timeout: float = 30.0,
+              sink_args: str = "", springs: bool = True) -> int:
     """Run a child writing frames through ``cls`` and SIGKILL it once ``min_flushed`` frames are flushed.
+
+    ``sink_args`` is appended to the sink's constructor call (e.g. ``", writer='stream'"``).
 
     Returns the child's last reported ``frames_flushed`` (frames that must survive the kill).
     """
@@ -130,7 +133,8 @@ def crash_run(module: str, cls: str, path: str, min_flushed: int = 30, timeout: 
     import time
 
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    code = CRASH_CHILD.format(root=root, tests=os.path.join(root, "tests"), module=module, cls=cls, path=path)
+    code = CRASH_CHILD.format(root=root, tests=os.path.join(root, "tests"), module=module, cls=cls, path=path,
+                              sink_args=sink_args, springs=springs)
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
     last, deadline = 0, time.monotonic() + timeout
     try:

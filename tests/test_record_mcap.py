@@ -13,7 +13,7 @@ from mcap_protobuf.decoder import DecoderFactory
 from particleviz.record.mcap_sink import McapSink
 from particleviz.record.readers import load_recording, mcap_records
 
-WRITERS = ["foxglove-sdk", "mcap"]
+WRITERS = ["stream", "foxglove-sdk", "mcap"]
 
 
 def write(path, scene, frames, **kw):
@@ -82,6 +82,21 @@ def test_round_trip_with_mcap_reader(tmp_path, writer, dim):
     rc.assert_frames_equal(got, frames)
 
 
+@pytest.mark.parametrize("background", [True, False])
+def test_auto_writer_choice_and_thread_give_the_same_file_contents(tmp_path, background):
+    """auto: the streaming writer without springs (uncompressed), the SDK with lz4 when springs repeat."""
+    plain, sprung = tmp_path / "plain.mcap", tmp_path / "sprung.mcap"
+    frames = rc.frames(30, varying=True)
+    a = write(plain, rc.scene(3, springs=False), frames, background=background)
+    b = write(sprung, rc.scene(3), frames, background=background)
+    assert (a.chunk_writer, a.chunk_compression) == ("stream", "none")
+    assert (b.chunk_writer, b.chunk_compression) == ("foxglove-sdk", "lz4")
+    for path in (plain, sprung):
+        _scene, got = load_recording(path)
+        rc.assert_frames_equal(got, frames)
+    assert a.frames_written == a.frames_flushed == 30
+
+
 def test_no_springs_no_colliders(tmp_path):
     path = tmp_path / "plain.mcap"
     write(path, rc.scene(3, springs=False, colliders=False), rc.frames(3, varying=False))
@@ -95,6 +110,10 @@ def test_no_springs_no_colliders(tmp_path):
 def test_compression_and_chunk_index(tmp_path, writer, compression, tag):
     path = tmp_path / f"c_{compression}.mcap"
     frames = rc.frames(200, varying=False)
+    if writer == "stream" and compression != "none":
+        with pytest.raises(ValueError, match="uncompressed"):
+            McapSink(path, compression=compression, writer=writer)
+        return
     write(path, rc.scene(3), frames, compression=compression, chunk_size=4096, writer=writer)
     summary, msgs, _ = decoded(path, topics=["/particles"])
     assert len(summary.chunk_indexes) > 1, "small chunk_size must give several chunks"
@@ -137,9 +156,11 @@ def test_exception_in_loop_then_close_gives_complete_file(tmp_path):
     sink.close()  # idempotent
 
 
-def test_sigkill_salvage(tmp_path):
+@pytest.mark.parametrize("writer", ["foxglove-sdk", "stream"])
+def test_sigkill_salvage(tmp_path, writer):
     path = str(tmp_path / "killed.mcap")
-    flushed = rc.crash_run("mcap_sink", "McapSink", path)
+    flushed = rc.crash_run("mcap_sink", "McapSink", path, sink_args=f", writer={writer!r}",
+                           springs=writer != "stream")
     records, complete = mcap_records(path)
     assert not complete
     with pytest.raises(Exception):  # noqa: B017 - the summary is gone; a seeking read must fail
@@ -168,3 +189,5 @@ def test_bad_arguments(tmp_path):
         McapSink(tmp_path / "x.mcap", compression="gzip")
     with pytest.raises(ValueError, match="writer"):
         McapSink(tmp_path / "x.mcap", writer="nope")
+    with pytest.raises(ValueError, match="slots"):
+        McapSink(tmp_path / "x.mcap", slots=0)

@@ -1,8 +1,8 @@
 """Fast protobuf encoding of the Foxglove messages the MCAP sink writes.
 
 The per-frame messages (``foxglove.PointCloud`` and the springs ``foxglove.SceneUpdate``) are assembled
-from a header serialised once with ``foxglove_schemas_protobuf`` plus the bulk arrays written straight into
-a preallocated byte buffer with numpy — protobuf accepts fields in any order, so the changing fields
+from a header serialised once with ``foxglove_schemas_protobuf`` plus the bulk arrays (float32 points,
+packed once by a compiled pass) — protobuf accepts fields in any order, so the changing fields
 (timestamp, point data) simply follow the cached ones. No Python loop runs per point.
 """
 
@@ -53,10 +53,11 @@ def descriptor_set(name: str) -> bytes:
 
 
 class PointCloudEncoder:
-    """Encodes ``(N, dim)`` positions as a ``foxglove.PointCloud`` with packed float32 x, y, z.
+    """Encodes positions as a ``foxglove.PointCloud`` with packed float32 x, y, z.
 
     ``point_stride`` is 12 bytes, fields ``x``/``y``/``z`` at offsets 0/4/8; 2-D input packs z = 0.
-    The returned ``memoryview`` points into a reused buffer: consume (copy) it before the next call.
+    :meth:`parts` returns the message as three pieces (header, the points themselves, timestamp) so a
+    streaming writer can send the points from the caller's buffer without joining them.
     """
 
     def __init__(self, frame_id: str = "world") -> None:
@@ -69,33 +70,31 @@ class PointCloudEncoder:
             msg.fields.append(PackedElementField(name=n, offset=4 * i, type=_FLOAT32))
         self._header = msg.SerializeToString()
         self._n = -1
-        self._dim = -1
-        self._buf = bytearray()
-        self._xyz: np.ndarray = np.zeros((0, 3), np.float32)
-        self._ts_at = 0
+        self._head = b""
+        self._xyz = np.zeros((0, 3), np.float32)
 
-    def _layout(self, n: int, dim: int) -> None:
-        head = self._header + varint((6 << 3) | 2) + varint(12 * n)
-        self._ts_at = len(head) + 12 * n
-        self._buf = bytearray(self._ts_at + 32)  # zeroed: z stays 0 for 2-D input
-        self._buf[: len(head)] = head
-        self._xyz = np.frombuffer(self._buf, np.float32, count=3 * n, offset=len(head)).reshape(n, 3)
-        self._n, self._dim = n, dim
+    def parts(self, xyz: np.ndarray, t_ns: int) -> tuple[bytes, np.ndarray, bytes]:
+        """``xyz``: ``(N, 3)`` float32 C-contiguous points in metres; time in ns. The message bytes are
+        ``b"".join(parts)`` (``xyz`` is returned as is, not copied)."""
+        if xyz.dtype != np.float32 or xyz.ndim != 2 or xyz.shape[1] != 3 or not xyz.flags.c_contiguous:
+            raise ValueError(f"xyz must be (N, 3) C-contiguous float32, got {xyz.dtype} {xyz.shape}")
+        n = len(xyz)
+        if n != self._n:
+            self._head = self._header + varint((6 << 3) | 2) + varint(12 * n)
+            self._n = n
+        return self._head, xyz, timestamp_field(1, t_ns)
 
-    def encode(self, positions: np.ndarray, t_ns: int) -> memoryview:
-        """Positions in metres (any float dtype), time in ns; returns the encoded message bytes."""
-        n, dim = positions.shape
-        if n != self._n or dim != self._dim:
-            self._layout(n, dim)
-        with np.errstate(over="ignore", invalid="ignore"):  # a blowing-up run casts to inf: keep it
-            if dim == 3:
-                self._xyz[...] = positions  # the single float64 -> float32 pass
-            else:
-                self._xyz[:, :dim] = positions
-        ts = timestamp_field(1, t_ns)
-        end = self._ts_at + len(ts)
-        self._buf[self._ts_at : end] = ts
-        return memoryview(self._buf)[:end]
+    def encode(self, positions: np.ndarray, t_ns: int) -> bytes:
+        """``(N, dim)`` positions in metres (any float dtype and strides); returns the message bytes."""
+        from ..kernels import pack_points_f32
+        from .mcap_stream import byte_view
+
+        n = len(positions)
+        if self._xyz.shape[0] != n:
+            self._xyz = np.empty((n, 3), np.float32)
+        pack_points_f32(np.asarray(positions, dtype=np.float64), self._xyz)
+        head, xyz, ts = self.parts(self._xyz, t_ns)
+        return b"".join((head, byte_view(xyz), ts))
 
 
 class LineListEncoder:

@@ -27,16 +27,19 @@ import json
 import math
 import os
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from ._files import check_writable, open_error, quat_between, scene_to_json, unit, vec
+from ._background import BackgroundWriter
+from ._files import check_writable, frame_points_f32, open_error, quat_between, scene_to_json, unit, vec
 from .base import Frame, SceneInfo, Sink
 from .mcap_encode import LineListEncoder, PointCloudEncoder, descriptor_set
+from .mcap_stream import byte_view
 
 COMPRESSIONS = ("auto", "lz4", "zstd", "none")
-WRITERS = ("mcap", "foxglove-sdk")
+WRITERS = ("auto", "stream", "foxglove-sdk", "mcap")
 
 ENERGY_SCHEMA = {
     "title": "particleviz.Energy",
@@ -55,6 +58,43 @@ TOPOLOGY_SCHEMA = {
     "type": "object",
     "properties": {"step": {"type": "integer"}, "pairs": {"type": "array", "items": {"type": "integer"}}},
 }
+
+
+def _joined(parts: Sequence[Any]) -> bytes:
+    return b"".join(byte_view(p) for p in parts)
+
+
+class _StreamBackend:
+    """:class:`~particleviz.record.mcap_stream.StreamingMcapWriter`: uncompressed chunks, payloads written
+    from the frame's buffers without a copy (the fastest here; see the module docstring)."""
+
+    def __init__(self, path: str, compression: str, chunk_size: int) -> None:
+        from .mcap_stream import StreamingMcapWriter
+
+        if compression != "none":
+            raise ValueError(f"writer 'stream' writes uncompressed chunks only, not {compression!r}")
+        try:
+            self._w = StreamingMcapWriter(path, chunk_size=chunk_size)
+        except OSError as exc:
+            raise open_error(path, "McapSink", exc) from None
+
+    def channel(
+        self, topic: str, schema_name: str, schema_encoding: str, schema: bytes, encoding: str
+    ) -> int:
+        sid = self._w.register_schema(schema_name, schema_encoding, schema)
+        return self._w.register_channel(topic, encoding, sid)
+
+    def write(self, channel: int, parts: Sequence[Any], t_ns: int, seq: int) -> None:
+        self._w.add_message(channel, t_ns, parts, sequence=seq)
+
+    def metadata(self, name: str, data: dict[str, str]) -> None:
+        self._w.add_metadata(name, data)
+
+    def flush(self) -> None:
+        self._w.flush()
+
+    def close(self) -> None:
+        self._w.finish()
 
 
 class _McapBackend:
@@ -77,8 +117,8 @@ class _McapBackend:
         sid = self._w.register_schema(name=schema_name, encoding=schema_encoding, data=schema)
         return self._w.register_channel(topic=topic, message_encoding=encoding, schema_id=sid)
 
-    def write(self, channel: int, data: bytes | memoryview, t_ns: int, seq: int) -> None:
-        self._w.add_message(channel, log_time=t_ns, data=data, publish_time=t_ns, sequence=seq)
+    def write(self, channel: int, parts: Sequence[Any], t_ns: int, seq: int) -> None:
+        self._w.add_message(channel, log_time=t_ns, data=_joined(parts), publish_time=t_ns, sequence=seq)
 
     def metadata(self, name: str, data: dict[str, str]) -> None:
         self._w.add_metadata(name, data)
@@ -125,8 +165,8 @@ class _SdkBackend:
         self._channels.append(ch)
         return len(self._channels) - 1
 
-    def write(self, channel: int, data: bytes | memoryview, t_ns: int, seq: int) -> None:
-        self._channels[channel].log(bytes(data), log_time=t_ns)
+    def write(self, channel: int, parts: Sequence[Any], t_ns: int, seq: int) -> None:
+        self._channels[channel].log(_joined(parts), log_time=t_ns)
 
     def metadata(self, name: str, data: dict[str, str]) -> None:
         self._w.write_metadata(name, data)
@@ -136,6 +176,22 @@ class _SdkBackend:
 
     def close(self) -> None:
         self._w.close()
+
+
+_BACKENDS = {"stream": _StreamBackend, "mcap": _McapBackend, "foxglove-sdk": _SdkBackend}
+
+
+class _Slot:
+    """One frame in flight to the writer thread: its float32 points and its small messages."""
+
+    def __init__(self) -> None:
+        self.xyz = np.zeros((0, 3), np.float32)
+        self.small: list[tuple[int, bytes]] = []
+
+    def points(self, n: int) -> np.ndarray:
+        if len(self.xyz) != n:
+            self.xyz = np.empty((n, 3), np.float32)
+        return self.xyz
 
 
 class McapSink(Sink):
@@ -150,13 +206,19 @@ class McapSink(Sink):
             (smallest, slowest) or ``"none"``.
         chunk_size: target uncompressed chunk size in bytes.
         flush_seconds: finish the open chunk and flush the file at most this often (wall seconds), so a
-            killed process loses at most the frames since the last flush.
-        writer: ``"foxglove-sdk"`` (the SDK's Rust writer; the default, measured ~2x faster here at
-            100k points, see ``particleviz.bench.mcap_writers``) or ``"mcap"`` (the pure-Python writer).
+            killed process loses at most the frames since the last flush (plus the frames still queued
+            for the writer thread, at most ``slots``).
+        writer: ``"auto"`` (default): ``"stream"`` for uncompressed chunks (payloads streamed from the
+            frame buffer, :mod:`particleviz.record.mcap_stream`; the fastest, see
+            ``python -m particleviz.bench.mcap_writers``), ``"foxglove-sdk"`` (the SDK's Rust writer) for
+            compressed ones; ``"mcap"`` is the pure-Python writer, kept for comparison.
+        background: encode and write on a worker thread, so file writing overlaps with the next steps
+            (default True); False writes inside ``write()``.
+        slots: frames that may be in flight to the worker at once (memory: 12 bytes per point each).
         plane_size: edge length in metres of the square drawn for a plane collider.
     """
 
-    keeps_frames = False  # write() encodes the arrays at once
+    keeps_frames = False  # write() copies what it needs before it returns
 
     wants_velocities = False
 
@@ -167,39 +229,52 @@ class McapSink(Sink):
         compression: str = "auto",
         chunk_size: int = 4 << 20,
         flush_seconds: float = 1.0,
-        writer: str = "foxglove-sdk",
+        writer: str = "auto",
+        background: bool = True,
+        slots: int = 3,
         plane_size: float = 20.0,
     ) -> None:
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression must be one of {COMPRESSIONS}, got {compression!r}")
         if writer not in WRITERS:
             raise ValueError(f"writer must be one of {WRITERS}, got {writer!r}")
+        if writer == "stream" and compression not in ("auto", "none"):
+            raise ValueError(f"writer 'stream' writes uncompressed chunks only, not {compression!r}")
         if chunk_size <= 0:
             raise ValueError(f"chunk_size must be positive, got {chunk_size!r}")
+        if isinstance(slots, bool) or not isinstance(slots, int) or slots < 1:
+            raise ValueError(f"slots must be a positive integer, got {slots!r}")
         self.path = str(check_writable(path, "McapSink"))
         self.compression = compression
         self.chunk_size = int(chunk_size)
         self.flush_seconds = float(flush_seconds)
         self.writer = writer
+        self.background = bool(background)
+        self.slots = slots
         self.plane_size = float(plane_size)
-        self._backend: _McapBackend | _SdkBackend | None = None
+        self._backend: _McapBackend | _SdkBackend | _StreamBackend | None = None
+        self._bg: BackgroundWriter | None = None
+        self._pending: _Slot | None = None
         self._scene: SceneInfo | None = None
         self._last_t = 0
         #: frames passed to ``write`` / frames in complete chunks flushed to the file
         self.frames_written = 0
         self.frames_flushed = 0
+        self._frames_done = 0  # frames the writer has written (worker thread)
 
     # -- Sink interface -------------------------------------------------------------------------------
 
     def open(self, scene: SceneInfo) -> None:
-        backend_cls = _McapBackend if self.writer == "mcap" else _SdkBackend
         compression = self.compression
         if compression == "auto":  # float32 positions barely compress; repeated line lists do
-            compression = "lz4" if len(scene.springs) else "none"
-        self.chunk_compression = compression
-        b = backend_cls(self.path, compression, self.chunk_size)
+            compression = "none" if self.writer == "stream" or not len(scene.springs) else "lz4"
+        writer = self.writer
+        if writer == "auto":
+            writer = "stream" if compression == "none" else "foxglove-sdk"
+        self.chunk_compression, self.chunk_writer = compression, writer
+        b = _BACKENDS[writer](self.path, compression, self.chunk_size)
         self._backend, self._scene = b, scene
-        self.frames_written = self.frames_flushed = self._last_t = 0
+        self.frames_written = self.frames_flushed = self._frames_done = self._last_t = 0
         self._colliders_written = False
         b.metadata("particleviz.scene", {"scene": scene_to_json(scene)})
         pc_schema = descriptor_set("PointCloud")
@@ -217,91 +292,148 @@ class McapSink(Sink):
         self._ch_topology: int | None = None
         self._points = PointCloudEncoder()
         self._springs = self._spring_encoder(scene.springs)
+        self._slot = _Slot()
+        self._pending: _Slot | None = None  # taken for the next frame, not yet submitted
+        slots = [_Slot() for _ in range(self.slots)]
+        self._bg = BackgroundWriter("particleviz-mcap", slots) if self.background else None
         self._last_flush = time.monotonic()
 
     def _spring_encoder(self, pairs: np.ndarray | None) -> LineListEncoder | None:
         if pairs is None or len(pairs) == 0:
             return None
         if self._ch_springs is None:
-            assert self._backend is not None
-            self._ch_springs = self._backend.channel(
-                "/springs", "foxglove.SceneUpdate", "protobuf", descriptor_set("SceneUpdate"), "protobuf"
+            self._ch_springs = self._call(
+                lambda b: b.channel(
+                    "/springs", "foxglove.SceneUpdate", "protobuf", descriptor_set("SceneUpdate"), "protobuf"
+                )
             )
         radius = self._scene.radius if self._scene is not None else 0.02
         return LineListEncoder(pairs, thickness=max(0.25 * radius, 1e-4))
 
     def write(self, frame: Frame) -> None:
-        b = self._backend
-        if b is None:
+        if self._backend is None:
             raise RuntimeError("McapSink.write() before open() (or after close())")
         t = max(int(round(frame.time * 1e9)), self._last_t)  # monotonic, >= 0
         self._last_t = t
         seq = int(frame.step) & 0xFFFFFFFF
         if not self._colliders_written:
             self._write_colliders(t)
-        pos = frame.positions
-        b.write(self._ch_points, self._points.encode(pos, t), t, seq)
+        bg = self._bg
+        slot = self._take_slot()
+        self._pending = None
+        xyz = slot.points(len(frame.positions))
+        p32 = frame.points32
+        if p32 is None or (p32 is not xyz and p32.base is not xyz):  # else packed into it: points_buffer
+            frame_points_f32(frame, xyz)
+        small = slot.small
+        small.clear()
         if frame.springs is not None:
             self._springs = self._spring_encoder(frame.springs)
-            self._write_topology(frame, t, seq)
+            small.append(self._topology_message(frame))
         if self._springs is not None and self._ch_springs is not None:
-            b.write(self._ch_springs, self._springs.encode(pos, t), t, seq)
+            small.append((self._ch_springs, self._springs.encode(frame.positions, t)))
         ke, pe = float(frame.kinetic_energy), float(frame.potential_energy)
         energy = (
             f'{{"step":{int(frame.step)},"time":{_json_number(frame.time)},"kinetic":{_json_number(ke)},'
             f'"potential":{_json_number(pe)},"total":{_json_number(ke + pe)},'
             f'"step_ms":{_json_number(1e3 * float(frame.step_seconds))}}}'
         )
-        b.write(self._ch_energy, energy.encode(), t, seq)
+        small.append((self._ch_energy, energy.encode()))
+        if bg is None:
+            self._write_slot(self._backend, slot, t, seq)
+        else:
+            backend = self._backend
+            bg.submit(lambda: self._write_slot(backend, slot, t, seq), slot)
         self.frames_written += 1
         if time.monotonic() - self._last_flush >= self.flush_seconds:
             self.flush()
 
+    def points_buffer(self, n: int) -> np.ndarray | None:
+        """The ``(n, 3)`` float32 buffer the next frame's positions go to (see :class:`Sink`)."""
+        if self._backend is None:
+            return None
+        return self._take_slot().points(n)
+
+    def _take_slot(self) -> _Slot:
+        """The slot for the next frame: the one handed out by points_buffer, else a free one."""
+        if self._pending is None:
+            self._pending = self._bg.acquire() if self._bg is not None else self._slot
+        return self._pending
+
     def flush(self) -> None:
         """Finish the open chunk and flush the file (complete chunks survive a killed process)."""
-        if self._backend is not None:
-            self._backend.flush()
-            self._last_flush = time.monotonic()
-            self.frames_flushed = self.frames_written
+        if self._backend is None:
+            return
+        self._last_flush = time.monotonic()
+        self._call(self._flush_now, wait=False)
 
     def close(self) -> None:
-        b, self._backend = self._backend, None
+        b, bg = self._backend, self._bg
         if b is None:
             return
-        if not self._colliders_written:
-            self._backend = b
-            try:
+        try:
+            if not self._colliders_written:
                 self._write_colliders(self._last_t)
+        finally:
+            self._backend, self._bg = None, None
+            try:
+                if bg is not None:
+                    bg.close()  # runs what is queued; raises a writer error
             finally:
-                self._backend = None
-        b.close()
-        self.frames_flushed = self.frames_written
+                b.close()
+        self.frames_flushed = self._frames_done
 
     def outputs(self) -> list[str]:
         return [self.path]
 
+    # -- writer side (the worker thread, or write() itself without one) ------------------------------
+
+    def _write_slot(self, b: Any, slot: _Slot, t: int, seq: int) -> None:
+        b.write(self._ch_points, self._points.parts(slot.xyz, t), t, seq)
+        for channel, data in slot.small:
+            b.write(channel, (data,), t, seq)
+        self._frames_done += 1
+
+    def _flush_now(self, b: Any) -> None:
+        done = self._frames_done
+        b.flush()
+        self.frames_flushed = done
+
+    def _call(self, fn: Any, wait: bool = True) -> Any:
+        """Run ``fn(backend)`` on the writer side, in order with the frames; wait for its result."""
+        b, bg = self._backend, self._bg
+        if bg is None:
+            return fn(b)
+        out: list[Any] = []
+        bg.submit(lambda: out.append(fn(b)))
+        if wait:
+            bg.wait()
+            return out[0]
+        return None
+
     # -- static data ----------------------------------------------------------------------------------
 
-    def _write_topology(self, frame: Frame, t: int, seq: int) -> None:
-        assert self._backend is not None
+    def _topology_message(self, frame: Frame) -> tuple[int, bytes]:
         if self._ch_topology is None:
-            self._ch_topology = self._backend.channel(
-                "/spring_topology",
-                "particleviz.SpringTopology",
-                "jsonschema",
-                json.dumps(TOPOLOGY_SCHEMA).encode(),
-                "json",
+            self._ch_topology = self._call(
+                lambda b: b.channel(
+                    "/spring_topology",
+                    "particleviz.SpringTopology",
+                    "jsonschema",
+                    json.dumps(TOPOLOGY_SCHEMA).encode(),
+                    "json",
+                )
             )
         pairs = np.asarray(frame.springs, dtype=np.int64).ravel().tolist()
-        msg = json.dumps({"step": int(frame.step), "pairs": pairs}).encode()
-        self._backend.write(self._ch_topology, msg, t, seq)
+        return self._ch_topology, json.dumps({"step": int(frame.step), "pairs": pairs}).encode()
 
     def _write_colliders(self, t: int) -> None:
         self._colliders_written = True
         if self._ch_colliders is None or self._scene is None or self._backend is None:
             return
-        update = collider_scene_update(self._scene, t, self.plane_size)
-        self._backend.write(self._ch_colliders, update.SerializeToString(), t, 0)
+        data = collider_scene_update(self._scene, t, self.plane_size).SerializeToString()
+        channel = self._ch_colliders
+        self._call(lambda b: b.write(channel, (data,), t, 0), wait=False)
 
 
 def collider_scene_update(scene: SceneInfo, t_ns: int, plane_size: float = 20.0) -> Any:
