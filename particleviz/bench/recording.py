@@ -1,129 +1,198 @@
-"""Benchmark: cost of recording every step, against the cost of one physics step.
+"""Benchmark: what recording every step costs inside a real run, against the step itself.
 
-For ``N`` particles (default 100 000, 3-D) it times
+The scene is the speed benchmark's rain at ``N`` particles (default 100 000, 3-D, gravity, drag, a ground
+plane, symplectic Euler, one kernel thread). Each round times ``steps`` steps of ``Simulation.run``
 
-* one fused numpy symplectic-Euler step on ``(N, 3)`` float64 (``v += h g; x += h v``, in place), and
-* ``sink.write(frame)`` of each file sink, amortised over ``frames`` frames including ``open`` and
-  ``close`` (so batching, compression and the final flush are all paid for),
+* with no sink (the step alone), then
+* with each sink recording every step (``every=1``), open and close included,
 
-and prints one table row per sink: milliseconds per frame and the ratio to one step (target: <= 1)::
+on a fresh copy of the same initial state. The rounds are paired: a sink's overhead is its run minus the
+sink-free run of the same round, so a machine that slows down between rounds (this one is shared) shifts
+both. Untimed before every run: the previous file is deleted and ``os.sync()`` flushes dirty pages, so no
+run pays for another's write-back. One untimed warm-up round first (imports, JIT, first-touch pages).
 
-    .venv/bin/python -m particleviz.bench.recording [--particles 100000] [--frames 100]
+Also timed, as floors: the one pass over the state a frame needs (``ParticleSystem.frame_state``:
+float32 positions and both energies), an ``os.write`` of the 12 bytes per particle a frame holds, and
+rerun's own encoder on ready float32 arrays (``send_columns`` + ``flush``, no simulation)::
+
+    .venv/bin/python -m particleviz.bench.recording [--particles 100000] [--steps 200] [--rounds 5]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import tempfile
 import time
 from collections.abc import Callable
 
 import numpy as np
 
-from ..record.base import Frame, SceneInfo, Sink
+from .. import kernels
+from ..record.base import Sink
+from ..simulation import Simulation
+from ..system import ParticleSystem
+
+G, DRAG, KR, MU, H = -9.81, 0.05, 0.5, 0.2, 1e-3
 
 
-def symplectic_step_seconds(n: int, repeat: int = 50) -> float:
-    """Best wall seconds of one in-place symplectic-Euler step of ``n`` 3-D particles under gravity."""
-    rng = np.random.default_rng(0)
-    x = rng.random((n, 3))
-    v = rng.random((n, 3))
-    tmp = np.empty_like(x)
-    hg = np.array([0.0, 0.0, -9.81e-3])
-    h = 1e-3
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        v += hg
-        np.multiply(v, h, out=tmp)
-        x += tmp
-        best = min(best, time.perf_counter() - t0)
-    return best
+def rain(n: int, seed: int = 3) -> Simulation:
+    """The benchmark scene: ``n`` drops in a 10 m box above a ground plane, symplectic Euler."""
+    from ..colliders import Plane
+    from ..forces import Gravity, ViscousDrag
 
-
-def projectile_frames(n: int, frames: int, distinct: int = 8) -> list[np.ndarray]:
-    """A few ``(n, 3)`` float64 position arrays of a particle cloud in free fall (reused cyclically)."""
-    rng = np.random.default_rng(1)
-    x0 = rng.normal(size=(n, 3))
-    v0 = rng.normal(size=(n, 3))
-    g = np.array([0.0, 0.0, -9.81])
-    return [x0 + v0 * t + 0.5 * g * t * t for t in np.linspace(0.0, 0.1, min(frames, distinct))]
-
-
-def time_sink(
-    make: Callable[[str], Sink], suffix: str, n: int, frames: int, repeat: int = 1
-) -> tuple[float, float]:
-    """``(seconds per frame, file MB)`` of ``make(path)`` writing ``frames`` frames (incl. open/close).
-
-    Best of ``repeat`` runs; dirty pages are synced (untimed) before each run so that one sink's
-    write-back does not throttle the next one's.
-    """
-    best = (float("inf"), 0.0)
-    for _ in range(repeat):
-        os.sync()
-        best = min(best, _time_sink_once(make, suffix, n, frames))
-    return best
-
-
-def _time_sink_once(make: Callable[[str], Sink], suffix: str, n: int, frames: int) -> tuple[float, float]:
-    positions = projectile_frames(n, frames)
-    scene = SceneInfo(name="bench", dim=3)
-    with tempfile.TemporaryDirectory() as tmp:
-        path = os.path.join(tmp, "bench" + suffix)
-        sink = make(path)
-        t0 = time.perf_counter()
-        sink.open(scene)
-        for k in range(frames):
-            sink.write(
-                Frame(
-                    step=k,
-                    time=k * 1e-3,
-                    positions=positions[k % len(positions)],
-                    kinetic_energy=1.0,
-                    potential_energy=2.0,
-                    step_seconds=1e-3,
-                )
-            )
-        sink.close()
-        dt = time.perf_counter() - t0
-        return dt / frames, os.path.getsize(path) / 1e6
+    rng = np.random.default_rng(seed)
+    system = ParticleSystem(dim=3, capacity=n)
+    system.add_particles(rng.uniform((0, 0, 1), (10, 10, 10), (n, 3)), rng.normal(0, 1, (n, 3)))
+    system.add_force(Gravity((0, 0, G)))
+    system.add_force(ViscousDrag(DRAG))
+    system.add_collider(Plane((0, 0, 0), (0, 0, 1), KR, MU))
+    sim = Simulation(system, "symplectic_euler", H, name="rain")
+    sim.step()  # plans and compiles
+    return sim
 
 
 def sinks() -> dict[str, tuple[Callable[[str], Sink], str]]:
+    """The recorders compared: name -> (factory taking a path, file suffix)."""
     from ..record.mcap_sink import McapSink
     from ..record.rerun_sink import RerunSink
 
     return {
-        "RerunSink (send_columns, <=3 MB batches)": (lambda p: RerunSink(p), ".rrd"),
-        "RerunSink (send_columns, 32-frame batches)": (
-            lambda p: RerunSink(p, batch_frames=32, max_batch_bytes=1 << 30),
-            ".rrd",
+        "RerunSink": (lambda p: RerunSink(p), ".rrd"),
+        "McapSink (default: stream writer, worker thread)": (lambda p: McapSink(p), ".mcap"),
+        "McapSink (stream writer, no thread)": (lambda p: McapSink(p, background=False), ".mcap"),
+        "McapSink (foxglove-sdk, uncompressed, thread)": (
+            lambda p: McapSink(p, writer="foxglove-sdk", compression="none"),
+            ".mcap",
         ),
-        "RerunSink (rr.log per frame)": (lambda p: RerunSink(p, mode="log"), ".rrd"),
-        "McapSink (foxglove-sdk, lz4)": (lambda p: McapSink(p), ".mcap"),
-        "McapSink (mcap, lz4)": (lambda p: McapSink(p, writer="mcap"), ".mcap"),
-        "McapSink (foxglove-sdk, zstd)": (lambda p: McapSink(p, compression="zstd"), ".mcap"),
-        "McapSink (foxglove-sdk, none)": (lambda p: McapSink(p, compression="none"), ".mcap"),
     }
 
 
-def main(argv: list[str] | None = None) -> None:
+def _timed_run(n: int, steps: int, sink: Sink | None) -> float:
+    sim = rain(n)
+    t0 = time.perf_counter()
+    sim.run(steps=steps, sinks=[sink] if sink is not None else [])
+    return (time.perf_counter() - t0) / steps
+
+
+def _fresh(path: str) -> str:
+    if os.path.exists(path):
+        os.unlink(path)
+    os.sync()
+    return path
+
+
+def paired_rounds(n: int, steps: int, rounds: int, tmp: str) -> dict[str, list[float]]:
+    """Seconds per step of every configuration, one entry per round (after one warm-up round)."""
+    configs: dict[str, tuple[Callable[[str], Sink], str] | None] = {"step alone (no sink)": None, **sinks()}
+    times: dict[str, list[float]] = {name: [] for name in configs}
+    for r in range(rounds + 1):
+        for name, made in configs.items():
+            sink = None
+            if made is not None:
+                make, suffix = made
+                sink = make(_fresh(os.path.join(tmp, "bench" + suffix)))
+            else:
+                os.sync()
+            t = _timed_run(n, steps, sink)
+            if r > 0:
+                times[name].append(t)
+    return times
+
+
+def floors(n: int, repeat: int, tmp: str) -> dict[str, float]:
+    """Seconds per frame of the parts every recorder of ``n`` points pays (best of ``repeat``)."""
+    sim = rain(n)
+    out = np.empty((n, 3), np.float32)
+    best_pass = min(_clock(lambda: sim.system.frame_state(out), 50) for _ in range(repeat))
+    path = _fresh(os.path.join(tmp, "floor.bin"))
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
+    try:
+        best_write = min(_clock(lambda: os.write(fd, out), 100) for _ in range(repeat))
+    finally:
+        os.close(fd)
+    return {
+        "frame pass (float32 positions + energies)": best_pass,
+        "os.write of one frame (12 B/particle)": best_write,
+        "rerun encoder alone (ready float32 arrays)": _rerun_alone(out, 100, tmp),
+    }
+
+
+def _clock(fn: Callable[[], object], k: int) -> float:
+    fn()
+    t0 = time.perf_counter()
+    for _ in range(k):
+        fn()
+    return (time.perf_counter() - t0) / k
+
+
+def _rerun_alone(points: np.ndarray, frames: int, tmp: str) -> float:
+    import rerun as rr
+
+    from ..record.rerun_sink import _ArrowColumns
+
+    rec = rr.RecordingStream("particleviz-bench")
+    rec.save(_fresh(os.path.join(tmp, "alone.rrd")))
+    cols = _ArrowColumns(rr, 3)
+    n = len(points)
+    t0 = time.perf_counter()
+    for k in range(frames):
+        idx = [rr.TimeColumn("step", sequence=[k])]
+        rec.send_columns("particles", indexes=idx, columns=[cols.points(points, [n])])
+    rec.flush()
+    t = (time.perf_counter() - t0) / frames
+    rec.disconnect()
+    return t
+
+
+def run(n: int = 100_000, steps: int = 200, rounds: int = 5) -> dict:
+    kernels.set_threads(1)
+    with tempfile.TemporaryDirectory() as tmp:
+        times = paired_rounds(n, steps, rounds, tmp)
+        floor = floors(n, 3, tmp)
+    bare = times["step alone (no sink)"]
+    rows = []
+    for name, ts in times.items():
+        over = [t - b for t, b in zip(ts, bare, strict=True)]
+        rows.append(
+            {
+                "config": name,
+                "ms_per_step": 1e3 * statistics.median(ts),
+                "overhead_ms": 1e3 * statistics.median(over),
+                "overhead_steps": statistics.median(o / b for o, b in zip(over, bare, strict=True)),
+            }
+        )
+    return {"particles": n, "steps": steps, "rounds": rounds, "rows": rows,
+            "floors_ms": {k: 1e3 * v for k, v in floor.items()}}
+
+
+def markdown(result: dict) -> str:
+    lines = [
+        f"Recording every step, rain at {result['particles']:,} particles, symplectic Euler, 1 kernel "
+        f"thread; median of {result['rounds']} paired rounds of {result['steps']} steps:",
+        "",
+        "| configuration | ms per step | overhead, ms per step | overhead, in steps |",
+        "|---|---|---|---|",
+    ]
+    for r in result["rows"]:
+        lines.append(
+            f"| {r['config']} | {r['ms_per_step']:.3f} | {r['overhead_ms']:.3f} | {r['overhead_steps']:.2f} |"
+        )
+    lines += ["", "Floors (ms per frame, best of 3):", ""]
+    lines += [f"- {k}: {v:.3f}" for k, v in result["floors_ms"].items()]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--particles", type=int, default=100_000)
-    p.add_argument("--frames", type=int, default=100)
-    p.add_argument("--repeat", type=int, default=3, help="best of this many runs per sink")
+    p.add_argument("--steps", type=int, default=200, help="steps per timed run")
+    p.add_argument("--rounds", type=int, default=5, help="paired rounds (medians are reported)")
     a = p.parse_args(argv)
-    step = symplectic_step_seconds(a.particles)
-    for make, suffix in sinks().values():  # warm up: library imports are not a per-frame cost
-        time_sink(make, suffix, 100, 3)
-    print(f"{a.particles} particles, {a.frames} frames, 3-D, best of {a.repeat}")
-    print(f"{'what':44s} {'ms/frame':>9s} {'x step':>7s} {'MB':>8s}")
-    print(f"{'numpy symplectic Euler step':44s} {1e3 * step:9.3f} {1.0:7.2f} {'':>8s}")
-    for name, (make, suffix) in sinks().items():
-        per_frame, mb = time_sink(make, suffix, a.particles, a.frames, a.repeat)
-        print(f"{name:44s} {1e3 * per_frame:9.3f} {per_frame / step:7.2f} {mb:8.1f}")
+    print(markdown(run(a.particles, a.steps, a.rounds)))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -8,8 +8,9 @@ Workloads (float64, deterministic):
 - **cloth**: an n-by-n grid with structural, shear and bend springs and two pinned corners under
   gravity, symplectic Euler — spring evaluations per second; the numpy peer scatters spring forces
   with ``np.bincount``;
-- **marginal costs** on rain at 10^5: bare integration, + gravity, + drag, + plane, + springs, + each
-  sink, and ``Simulation.step`` against a direct kernel call (the framework's own overhead);
+- **marginal costs** on rain at 10^5: bare integration, + gravity, + drag, + plane, + springs, and
+  ``Simulation.step`` against a direct kernel call (the framework's own overhead);
+- **recording every step** at 10^5: each sink's paired overhead (:mod:`particleviz.bench.recording`);
 - **JIT**: compile time of a cold on-disk cache against a warm one (fresh processes).
 
 Every ratio compares figures measured in the same run; each figure is the best of ``repeats``.
@@ -236,7 +237,7 @@ def bench_cloth(sizes: list[int], threads: list[int], repeats: int) -> list[dict
     return rows
 
 
-def bench_marginal(n: int, repeats: int, sinks: bool, tmp: Path) -> list[dict]:
+def bench_marginal(n: int, repeats: int) -> list[dict]:
     """Per-step cost of rain at ``n`` as features are added, relative to the bare integration."""
     inner = _inner_for(n)
     kernels.set_threads(1)
@@ -308,22 +309,6 @@ def bench_marginal(n: int, repeats: int, sinks: bool, tmp: Path) -> list[dict]:
     rows.append(
         {"config": "Simulation.step, same scene", "ms_per_step": t_sim * 1e3, "relative": t_sim / base}
     )
-    if sinks:
-        from particleviz.record import McapSink, RerunSink
-
-        for label, make in (
-            ("+ RerunSink every step", lambda: RerunSink(str(tmp / "m.rrd"))),
-            ("+ McapSink every step", lambda: McapSink(str(tmp / "m.mcap"))),
-        ):
-            steps = 60
-            best = np.inf
-            for _ in range(max(1, repeats // 2)):
-                sim = pv.Simulation(rain(), "symplectic_euler", H)
-                sim.step()
-                t0 = time.perf_counter()
-                sim.run(steps=steps, sinks=[make()], every=1)
-                best = min(best, (time.perf_counter() - t0) / steps)
-            rows.append({"config": label, "ms_per_step": best * 1e3, "relative": best / base})
     return rows
 
 
@@ -417,6 +402,10 @@ def markdown(result: dict) -> str:
         ]
         for r in result["marginal"]:
             lines.append(f"| {r['config']} | {r['ms_per_step']:.3f} | {r['relative']:.2f} |")
+    if result.get("recording"):
+        from . import recording
+
+        lines += ["", recording.markdown(result["recording"])]
     if result.get("busy"):
         lines += [
             "",
@@ -462,9 +451,12 @@ def run(
     result = {"triad_elements": triad_n, "bandwidth": bandwidth}
     result["rain"] = bench_rain(rain_sizes, threads, repeats, bandwidth)
     result["cloth"] = bench_cloth(cloth_sizes, threads, repeats)
-    with tempfile.TemporaryDirectory() as tmp:
-        result["marginal_n"] = 10_000 if quick else 100_000
-        result["marginal"] = bench_marginal(result["marginal_n"], repeats, sinks, Path(tmp))
+    result["marginal_n"] = 10_000 if quick else 100_000
+    result["marginal"] = bench_marginal(result["marginal_n"], repeats)
+    if sinks:  # recording every step: paired runs with and without each sink (bench.recording)
+        from . import recording
+
+        result["recording"] = recording.run(result["marginal_n"], steps=100, rounds=max(3, repeats))
     result["busy_n"] = 100_000 if quick else 1_000_000
     result["busy"] = bench_busy(result["busy_n"], repeats)
     if jit:
