@@ -1,12 +1,17 @@
 """Benchmark: which MCAP writer is faster for ``foxglove.PointCloud`` frames?
 
-Writes ``frames`` point clouds of ``points`` float32 (x, y, z) points with lz4 chunk compression through
+Writes ``frames`` point clouds of ``points`` float32 (x, y, z) points (chunks uncompressed by default,
+``--compression lz4`` to compare compressed writers) through
 
 * ``mcap-protobuf``: ``mcap_protobuf.writer.Writer`` + ``foxglove_schemas_protobuf`` messages
   (``SerializeToString`` per frame);
 * ``mcap-raw``: ``mcap.writer.Writer`` with the protobuf bytes assembled by hand (cached header + raw
-  point bytes; what :class:`particleviz.record.mcap_sink.McapSink` does);
+  point bytes);
 * ``foxglove-sdk``: ``foxglove.open_mcap`` + ``PointCloudChannel`` (Rust writer) in a private context;
+* ``stream``: :class:`particleviz.record.mcap_stream.StreamingMcapWriter` (uncompressed only), the points
+  written from their own buffer;
+* ``McapSink[...]``: the sink itself with each backend (frames handed over as float64, as a simulation
+  does), on its worker thread;
 
 then checks every file opens with ``mcap.reader.make_reader``, has a summary with a chunk index and the
 right message count, and decodes the last message. Prints wall seconds per writer (incl. close)::
@@ -32,14 +37,13 @@ def _frames(points: int, frames: int) -> list[np.ndarray]:
     return [base + np.float32(0.001 * k) for k in range(min(frames, 8))]
 
 
-def write_mcap_protobuf(path: str, clouds: list[np.ndarray], frames: int, chunk_size: int) -> None:
+def write_mcap_protobuf(path: str, clouds: list[np.ndarray], frames: int, chunk_size: int, comp: str) -> None:
     from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
     from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
-    from mcap.writer import CompressionType
     from mcap_protobuf.writer import Writer
 
     with open(path, "wb") as f:
-        w = Writer(f, chunk_size=chunk_size, compression=CompressionType.LZ4)
+        w = Writer(f, chunk_size=chunk_size, compression=_MCAP_COMP[comp]())
         fields = [
             PackedElementField(name=n, offset=4 * i, type=PackedElementField.FLOAT32)
             for i, n in enumerate("xyz")
@@ -54,13 +58,13 @@ def write_mcap_protobuf(path: str, clouds: list[np.ndarray], frames: int, chunk_
         w.finish()
 
 
-def write_mcap_raw(path: str, clouds: list[np.ndarray], frames: int, chunk_size: int) -> None:
-    from mcap.writer import CompressionType, Writer
+def write_mcap_raw(path: str, clouds: list[np.ndarray], frames: int, chunk_size: int, comp: str) -> None:
+    from mcap.writer import Writer
 
     from ..record.mcap_encode import PointCloudEncoder, descriptor_set
 
     with open(path, "wb") as f:
-        w = Writer(f, chunk_size=chunk_size, compression=CompressionType.LZ4)
+        w = Writer(f, chunk_size=chunk_size, compression=_MCAP_COMP[comp]())
         w.start(profile="", library="particleviz-bench")
         sid = w.register_schema("foxglove.PointCloud", "protobuf", descriptor_set("PointCloud"))
         cid = w.register_channel("/particles", "protobuf", sid)
@@ -71,7 +75,7 @@ def write_mcap_raw(path: str, clouds: list[np.ndarray], frames: int, chunk_size:
         w.finish()
 
 
-def write_foxglove_sdk(path: str, clouds: list[np.ndarray], frames: int, chunk_size: int) -> None:
+def write_foxglove_sdk(path: str, clouds: list[np.ndarray], frames: int, chunk_size: int, comp: str) -> None:
     import foxglove
     from foxglove.channels import PointCloudChannel
     from foxglove.mcap import MCAPCompression, MCAPWriteOptions
@@ -86,7 +90,7 @@ def write_foxglove_sdk(path: str, clouds: list[np.ndarray], frames: int, chunk_s
     )
 
     ctx = foxglove.Context()
-    opts = MCAPWriteOptions(compression=MCAPCompression.Lz4, chunk_size=chunk_size)
+    opts = MCAPWriteOptions(compression=MCAPCompression.Lz4 if comp == "lz4" else None, chunk_size=chunk_size)
     writer = foxglove.open_mcap(path, allow_overwrite=True, context=ctx, writer_options=opts)
     ch = PointCloudChannel("/particles", context=ctx)
     f32 = PackedElementFieldNumericType.Float32
@@ -106,12 +110,41 @@ def write_foxglove_sdk(path: str, clouds: list[np.ndarray], frames: int, chunk_s
     writer.close()
 
 
-def _sink(writer: str) -> Callable[[str, list[np.ndarray], int, int], None]:
-    def write(path: str, clouds: list[np.ndarray], frames: int, chunk_size: int) -> None:
+def write_stream(path: str, clouds: list[np.ndarray], frames: int, chunk_size: int, comp: str) -> None:
+    from ..record.mcap_encode import PointCloudEncoder, descriptor_set
+    from ..record.mcap_stream import StreamingMcapWriter
+
+    w = StreamingMcapWriter(path, chunk_size=chunk_size, library="particleviz-bench")
+    sid = w.register_schema("foxglove.PointCloud", "protobuf", descriptor_set("PointCloud"))
+    cid = w.register_channel("/particles", "protobuf", sid)
+    enc = PointCloudEncoder(frame_id="world")
+    for k in range(frames):
+        t = k * 1_000_000
+        w.add_message(cid, t, enc.parts(clouds[k % len(clouds)], t))
+    w.finish()
+
+
+def _mcap_none() -> object:
+    from mcap.writer import CompressionType
+
+    return CompressionType.NONE
+
+
+def _mcap_lz4() -> object:
+    from mcap.writer import CompressionType
+
+    return CompressionType.LZ4
+
+
+_MCAP_COMP = {"none": _mcap_none, "lz4": _mcap_lz4}
+
+
+def _sink(writer: str) -> Callable[[str, list[np.ndarray], int, int, str], None]:
+    def write(path: str, clouds: list[np.ndarray], frames: int, chunk_size: int, comp: str) -> None:
         from ..record.base import Frame, SceneInfo
         from ..record.mcap_sink import McapSink
 
-        sink = McapSink(path, chunk_size=chunk_size, writer=writer)
+        sink = McapSink(path, chunk_size=chunk_size, writer=writer, compression=comp)
         sink.open(SceneInfo(name="bench", dim=3))
         for k in range(frames):
             sink.write(Frame(step=k, time=k * 1e-3, positions=clouds[k % len(clouds)]))
@@ -120,13 +153,16 @@ def _sink(writer: str) -> Callable[[str, list[np.ndarray], int, int], None]:
     return write
 
 
-WRITERS: dict[str, Callable[[str, list[np.ndarray], int, int], None]] = {
+WRITERS: dict[str, Callable[[str, list[np.ndarray], int, int, str], None]] = {
     "mcap-protobuf": write_mcap_protobuf,
     "mcap-raw": write_mcap_raw,
     "foxglove-sdk": write_foxglove_sdk,
+    "stream": write_stream,
     "McapSink[mcap]": _sink("mcap"),
     "McapSink[sdk]": _sink("foxglove-sdk"),
+    "McapSink[stream]": _sink("stream"),
 }
+STREAMING = ("stream", "McapSink[stream]")  # uncompressed only
 
 
 def check_file(path: str, frames: int, points: int) -> str:
@@ -155,11 +191,20 @@ def check_file(path: str, frames: int, points: int) -> str:
         return f"{len(summary.chunk_indexes)} chunks, compression {sorted(comp)}"
 
 
-def run(points: int = 100_000, frames: int = 200, chunk_size: int = 4 << 20, repeat: int = 2) -> dict:
+def run(
+    points: int = 100_000,
+    frames: int = 200,
+    chunk_size: int = 4 << 20,
+    repeat: int = 2,
+    compression: str = "none",
+) -> dict:
     clouds = _frames(points, frames)
+    clouds64 = [c.astype(np.float64) for c in clouds]  # what a simulation hands a sink
     results: dict[str, float] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name, fn in WRITERS.items():
+            if compression != "none" and name in STREAMING:
+                continue
             path = os.path.join(tmp, f"{name}.mcap")
             best = float("inf")
             for _ in range(repeat):
@@ -167,12 +212,12 @@ def run(points: int = 100_000, frames: int = 200, chunk_size: int = 4 << 20, rep
                     os.unlink(path)
                 os.sync()  # untimed: earlier runs' write-back must not throttle this one
                 t0 = time.perf_counter()
-                fn(path, clouds, frames, chunk_size)
+                fn(path, clouds64 if name.startswith("McapSink") else clouds, frames, chunk_size, compression)
                 best = min(best, time.perf_counter() - t0)
             info = check_file(path, frames, points)
             results[name] = best
             mb = os.path.getsize(path) / 1e6
-            print(f"{name:14s} {best:7.3f} s  {1e3 * best / frames:6.2f} ms/frame  {mb:7.1f} MB  {info}")
+            print(f"{name:17s} {best:7.3f} s  {1e3 * best / frames:6.2f} ms/frame  {mb:7.1f} MB  {info}")
     return results
 
 
@@ -182,9 +227,13 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--frames", type=int, default=200)
     p.add_argument("--chunk-size", type=int, default=4 << 20, help="bytes, uncompressed")
     p.add_argument("--repeat", type=int, default=2, help="best of this many runs")
+    p.add_argument("--compression", choices=["none", "lz4"], default="none")
     a = p.parse_args(argv)
-    print(f"{a.points} points x {a.frames} frames, lz4, chunk_size {a.chunk_size} B (best of {a.repeat})")
-    run(a.points, a.frames, a.chunk_size, a.repeat)
+    print(
+        f"{a.points} points x {a.frames} frames, {a.compression}, chunk_size {a.chunk_size} B "
+        f"(best of {a.repeat})"
+    )
+    run(a.points, a.frames, a.chunk_size, a.repeat, a.compression)
 
 
 if __name__ == "__main__":
