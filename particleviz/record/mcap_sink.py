@@ -16,7 +16,10 @@ The full :class:`SceneInfo` is stored as MCAP metadata ``particleviz.scene`` (ke
 :func:`particleviz.record.readers.load_recording` can rebuild it.
 
 Files are chunked (lz4 for scenes with springs, else uncompressed: see ``McapSink``), with message indexes,
-a chunk index and statistics in the summary.
+a chunk index and statistics in the summary. Uncompressed files are written by
+:mod:`particleviz.record.mcap_stream` (the points go from the frame's float32 buffer to the file without a
+copy in Python), compressed ones by the Foxglove SDK. Encoding and writing run on a worker thread
+(:mod:`particleviz.record._background`), so the file is written while the next steps run.
 Every ``flush_seconds`` of wall time the open chunk is finished and the file flushed, so a killed process
 leaves a file whose complete chunks a non-seeking reader can salvage; ``close()`` writes the summary.
 """
