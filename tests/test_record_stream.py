@@ -259,3 +259,20 @@ def test_jobs_run_on_the_worker_while_the_caller_goes_on():
     release.set()
     bg.close()
     assert names == ["particleviz-test"]
+
+
+def test_flush_returns_with_every_frame_in_complete_chunks(tmp_path):
+    path = tmp_path / "f.mcap"
+    sink = McapSink(path, flush_seconds=1e9)
+    sink.open(rc.scene(3, springs=False))
+    frames = rc.frames(7, varying=False)
+    for f in frames:
+        sink.write(f)
+    sink.flush()
+    assert sink.frames_flushed == 7
+    records, complete = mcap_records(path)  # read while the sink is still open: no summary yet
+    assert not complete
+    assert sum(type(r).__name__ == "Message" for r in records) == 2 * 7 + 1  # points, energy; colliders once
+    sink.close()
+    _scene, got = load_recording(path)
+    rc.assert_frames_equal(got, frames)

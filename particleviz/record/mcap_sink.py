@@ -349,7 +349,8 @@ class McapSink(Sink):
             bg.submit(lambda: self._write_slot(backend, slot, t, seq), slot)
         self.frames_written += 1
         if time.monotonic() - self._last_flush >= self.flush_seconds:
-            self.flush()
+            self._last_flush = time.monotonic()
+            self._call(self._flush_now, wait=False)  # the worker flushes after the frames queued so far
 
     def points_buffer(self, n: int) -> np.ndarray | None:
         """The ``(n, 3)`` float32 buffer the next frame's positions go to (see :class:`Sink`)."""
@@ -364,11 +365,12 @@ class McapSink(Sink):
         return self._pending
 
     def flush(self) -> None:
-        """Finish the open chunk and flush the file (complete chunks survive a killed process)."""
+        """Write every frame passed so far, finish the open chunk and flush the file (complete chunks
+        survive a killed process); returns when that is done."""
         if self._backend is None:
             return
         self._last_flush = time.monotonic()
-        self._call(self._flush_now, wait=False)
+        self._call(self._flush_now)
 
     def close(self) -> None:
         b, bg = self._backend, self._bg
