@@ -272,8 +272,8 @@ class McapSink(Sink):
         if compression == "auto":  # float32 positions barely compress; repeated line lists do
             compression = "none" if self.writer == "stream" or not len(scene.springs) else "lz4"
         writer = self.writer
-        if writer == "auto":
-            writer = "stream" if compression == "none" else "foxglove-sdk"
+        if writer == "auto":  # the streaming writer needs POSIX writev/pwrite (not on Windows)
+            writer = "stream" if compression == "none" and hasattr(os, "writev") else "foxglove-sdk"
         self.chunk_compression, self.chunk_writer = compression, writer
         b = _BACKENDS[writer](self.path, compression, self.chunk_size)
         self._backend, self._scene = b, scene

@@ -96,6 +96,8 @@ class StreamingMcapWriter:
     ) -> None:
         if chunk_size <= 0:
             raise ValueError(f"chunk_size must be positive, got {chunk_size!r}")
+        if not (hasattr(os, "writev") and hasattr(os, "pwrite")):
+            raise OSError("StreamingMcapWriter needs os.writev and os.pwrite (POSIX); use the Foxglove SDK")
         self.path = os.fspath(path)
         self.chunk_size = int(chunk_size)
         self.crc = bool(crc)
