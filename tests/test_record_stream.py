@@ -276,3 +276,77 @@ def test_flush_returns_with_every_frame_in_complete_chunks(tmp_path):
     sink.close()
     _scene, got = load_recording(path)
     rc.assert_frames_equal(got, frames)
+
+
+def _rerun_clouds(path, **kw):
+    """{log_time: (N, 3) float32} of /particles as decoded by rerun's own (Rust) MCAP reader."""
+    import pyarrow as pa
+    from rerun.chunk import McapReader
+
+    out = {}
+    for chunk in McapReader(str(path), timeline_type="duration_ns", **kw).stream():
+        if chunk.entity_path != "/particles":
+            continue
+        rb = chunk.to_record_batch()
+        if "Points3D:positions" not in rb.schema.names:
+            continue
+        times = rb.column("message_log_time").cast(pa.int64()).to_pylist()  # duration[ns] -> ns
+        for t, cell in zip(times, rb.column("Points3D:positions").to_pylist(), strict=True):
+            out[t] = np.asarray(cell, dtype=np.float32)
+    return out
+
+
+def test_second_reader_rerun_decodes_the_streamed_point_clouds(tmp_path):
+    """An independent implementation (rerun's MCAP reader, with its Foxglove decoder) reads the summary,
+    the chunks and every point cloud the streaming writer wrote, also from a truncated copy."""
+    from rerun.chunk import McapReader
+
+    rng = np.random.default_rng(5)
+    system = pv.ParticleSystem(dim=3)
+    system.add_particles(rng.normal(size=(700, 3)), rng.normal(size=(700, 3)))
+    system.add_force(pv.Gravity((0, 0, -9.81)))
+    sim = pv.Simulation(system, "symplectic_euler", 1e-3)
+    path = tmp_path / "r.mcap"
+    sink = McapSink(path, chunk_size=40_000)
+    sim.run(steps=30, sinks=[sink], every=3)
+    assert sink.chunk_writer == "stream"
+    info = McapReader(str(path), timeline_type="duration_ns").info()
+    assert info.summary_source == "embedded" and info.statistics_present
+    assert info.chunks.count > 1 and info.message_count == 2 * 11
+    clouds = _rerun_clouds(path)
+    _scene, frames = load_recording(path)
+    assert sorted(clouds) == [round(f.time * 1e9) for f in frames]
+    for f in frames:
+        np.testing.assert_array_equal(clouds[round(f.time * 1e9)], f.positions)
+    np.testing.assert_array_equal(clouds[max(clouds)], system.positions.astype(np.float32))
+    # a file cut inside its last chunk (what SIGKILL leaves): rerun's recovery keeps the complete chunks
+    raw = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(raw[: len(raw) // 2])
+    recovered = _rerun_clouds(cut, recover=True)
+    assert 0 < len(recovered) < len(clouds)
+    for t, xyz in recovered.items():
+        np.testing.assert_array_equal(xyz, clouds[t])
+
+
+def test_rerun_recovers_the_flushed_chunks_of_a_file_with_an_open_chunk(tmp_path):
+    """What SIGKILL leaves mid-chunk (the open chunk's placeholder length): rerun's recovery keeps exactly
+    the frames flushed before, as mcap's stream reader does."""
+    path = tmp_path / "open.mcap"
+    sink = McapSink(path, flush_seconds=1e9, background=False)
+    sink.open(rc.scene(3, springs=False, colliders=False))
+    frames = rc.frames(9, varying=False)
+    for f in frames[:5]:
+        sink.write(f)
+    sink.flush()
+    for f in frames[5:]:
+        sink.write(f)
+    snapshot = tmp_path / "snapshot.mcap"
+    snapshot.write_bytes(path.read_bytes())
+    sink.close()
+    recovered = _rerun_clouds(snapshot, recover=True)
+    assert sorted(recovered) == [round(f.time * 1e9) for f in frames[:5]]
+    for f in frames[:5]:
+        np.testing.assert_array_equal(recovered[round(f.time * 1e9)], f.positions.astype(np.float32))
+    _scene, got = load_recording(snapshot)
+    rc.assert_frames_equal(got, frames[:5])
