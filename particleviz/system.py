@@ -392,18 +392,13 @@ class ParticleSystem:
         here against 0.66 ms for the two energies and a numpy float32 conversion.
         """
         ke, sx, sy, sz = kernels.frame_pass(self._y, self._mass, self._n, out)
+        plan = self.plan()  # folded gravity is plan.g; folded drag has no energy; the rest accumulate
         moment = (sx, sy, sz)
-        pe = 0.0
-        for force in self.forces:
-            fold = getattr(force, "folded", None)
-            folded = fold() if fold is not None else None
-            if folded is not None and folded[0] == "gravity":
-                g = folded[1]
-                pe -= sum(float(g[d]) * moment[d] for d in range(self.dim))
-            else:
-                energy = getattr(force, "potential_energy", None)
-                if energy is not None:
-                    pe += float(energy(self._y[0], self._n, self))
+        pe = -sum(float(plan.g[d]) * moment[d] for d in range(self.dim))
+        for force in plan.accumulating:
+            energy = getattr(force, "potential_energy", None)
+            if energy is not None:
+                pe += float(energy(self._y[0], self._n, self))
         return float(ke), pe
 
     def total_energy(self) -> float:

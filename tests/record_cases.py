@@ -30,6 +30,15 @@ def scene(dim: int = 3, springs: bool = True, colliders: bool = True, name: str 
     )
 
 
+def record(sink, scene: SceneInfo, frames: list[Frame]):
+    """Open ``sink`` on ``scene``, write ``frames``, close it; returns the sink."""
+    sink.open(scene)
+    for f in frames:
+        sink.write(f)
+    sink.close()
+    return sink
+
+
 def projectile(n: int, t: float, dim: int) -> np.ndarray:
     """Analytic free-fall positions of ``n`` particles launched from a line, at time ``t``."""
     i = np.arange(n, dtype=np.float64)

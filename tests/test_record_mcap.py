@@ -17,12 +17,7 @@ WRITERS = ["stream", "foxglove-sdk", "mcap"]
 
 
 def write(path, scene, frames, **kw):
-    sink = McapSink(path, **kw)
-    sink.open(scene)
-    for f in frames:
-        sink.write(f)
-    sink.close()
-    return sink
+    return rc.record(McapSink(path, **kw), scene, frames)
 
 
 def decoded(path, topics=None):

@@ -12,12 +12,7 @@ from particleviz.record.rerun_sink import RerunSink
 
 
 def write(path, scene, frames, **kw):
-    sink = RerunSink(path, **kw)
-    sink.open(scene)
-    for f in frames:
-        sink.write(f)
-    sink.close()
-    return sink
+    return rc.record(RerunSink(path, **kw), scene, frames)
 
 
 def entity_rows(path, entity):

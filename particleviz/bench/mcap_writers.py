@@ -43,7 +43,7 @@ def write_mcap_protobuf(path: str, clouds: list[np.ndarray], frames: int, chunk_
     from mcap_protobuf.writer import Writer
 
     with open(path, "wb") as f:
-        w = Writer(f, chunk_size=chunk_size, compression=_MCAP_COMP[comp]())
+        w = Writer(f, chunk_size=chunk_size, compression=_mcap_compression(comp))
         fields = [
             PackedElementField(name=n, offset=4 * i, type=PackedElementField.FLOAT32)
             for i, n in enumerate("xyz")
@@ -64,7 +64,7 @@ def write_mcap_raw(path: str, clouds: list[np.ndarray], frames: int, chunk_size:
     from ..record.mcap_encode import PointCloudEncoder, descriptor_set
 
     with open(path, "wb") as f:
-        w = Writer(f, chunk_size=chunk_size, compression=_MCAP_COMP[comp]())
+        w = Writer(f, chunk_size=chunk_size, compression=_mcap_compression(comp))
         w.start(profile="", library="particleviz-bench")
         sid = w.register_schema("foxglove.PointCloud", "protobuf", descriptor_set("PointCloud"))
         cid = w.register_channel("/particles", "protobuf", sid)
@@ -124,19 +124,10 @@ def write_stream(path: str, clouds: list[np.ndarray], frames: int, chunk_size: i
     w.finish()
 
 
-def _mcap_none() -> object:
+def _mcap_compression(comp: str) -> object:
     from mcap.writer import CompressionType
 
-    return CompressionType.NONE
-
-
-def _mcap_lz4() -> object:
-    from mcap.writer import CompressionType
-
-    return CompressionType.LZ4
-
-
-_MCAP_COMP = {"none": _mcap_none, "lz4": _mcap_lz4}
+    return CompressionType.LZ4 if comp == "lz4" else CompressionType.NONE
 
 
 def _sink(writer: str) -> Callable[[str, list[np.ndarray], int, int, str], None]:

@@ -74,8 +74,6 @@ class _StreamBackend:
     def __init__(self, path: str, compression: str, chunk_size: int) -> None:
         from .mcap_stream import StreamingMcapWriter
 
-        if compression != "none":
-            raise ValueError(f"writer 'stream' writes uncompressed chunks only, not {compression!r}")
         try:
             self._w = StreamingMcapWriter(path, chunk_size=chunk_size)
         except OSError as exc:

@@ -210,8 +210,6 @@ class StreamingMcapWriter:
             os.close(self._fd)
             self._fd = None
 
-    close = finish
-
     # -- chunks -----------------------------------------------------------------------------------
 
     def _open_chunk(self, t: int) -> None:
