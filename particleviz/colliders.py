@@ -20,14 +20,21 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import contact_kernels
 from .record.base import ColliderInfo
 from .validation import as_real, as_vector
 
-_INF = np.inf
+#: relative distance (of the collider's size and position) within which a step that starts at the surface
+#: counts as sustained contact rather than a new impact; placing a particle on a sphere rounds to ~1e-16
+_CONTACT_TOL = 1e-9
 
 
-def _respond(V: np.ndarray, idx: np.ndarray, normal: np.ndarray, kr: float, mu: float, rest: float) -> None:
-    """Velocity response for particles ``idx`` with unit normals ``normal`` (dim, k) pointing outward."""
+def _respond(V: np.ndarray, idx: np.ndarray, normal: np.ndarray, kr: float, mu: float,
+             rest: float) -> np.ndarray:
+    """Velocity response for particles ``idx`` with unit normals ``normal`` (dim, k) on the allowed side.
+
+    Returns the factor (k,) by which friction shrank each tangential velocity (1 where it did not act).
+    """
     v = V[:, idx]
     vn = np.einsum("dk,dk->k", v, normal)
     vt = v - vn * normal
@@ -38,6 +45,23 @@ def _respond(V: np.ndarray, idx: np.ndarray, normal: np.ndarray, kr: float, mu: 
     with np.errstate(divide="ignore", invalid="ignore"):
         scale = np.where((vt_mag > 0) & into, np.maximum(0.0, 1.0 - mu * dvn / vt_mag), 1.0)
     V[:, idx] = vt * scale + new_vn * normal
+    return scale
+
+
+def _friction_in_step(X: np.ndarray, Xprev: np.ndarray | None, idx: np.ndarray, normal: np.ndarray,
+                      scale: np.ndarray) -> None:
+    """Shrink the step's tangential displacement of ``idx`` by friction's factor ``scale`` (in place).
+
+    Friction acts within the step, so a particle that static friction holds must not creep: its
+    displacement along the surface shrinks by the same factor as its tangential velocity did.
+    """
+    acted = scale < 1.0
+    if Xprev is None or not np.any(acted):
+        return
+    idx, normal, scale = idx[acted], normal[:, acted], scale[acted]
+    disp = X[:, idx] - Xprev[:, idx]
+    disp -= np.einsum("dk,dk->k", disp, normal) * normal
+    X[:, idx] += (scale - 1.0) * disp
 
 
 class Collider:
@@ -83,6 +107,8 @@ class Plane(Collider):
         if length == 0:
             raise ValueError("normal must be non-zero")
         self.normal = nrm / length
+        # with friction, the step's start tells how far the particle slid during it (see resolve)
+        self.needs_previous_positions = self.friction > 0.0
 
     def _vectors(self):
         return {"point": self.point, "normal": self.normal}
@@ -99,8 +125,9 @@ class Plane(Collider):
         if idx.size == 0:
             return 0
         X[:, idx] -= dist[idx] * self.normal[:, None]
-        _respond(V, idx, np.repeat(self.normal[:, None], idx.size, axis=1), self.restitution, self.friction,
-                 rest_speed)
+        normal = np.repeat(self.normal[:, None], idx.size, axis=1)
+        scale = _respond(V, idx, normal, self.restitution, self.friction, rest_speed)
+        _friction_in_step(X, Xprev, idx, normal, scale)
         return int(idx.size)
 
     def info(self) -> ColliderInfo:
@@ -133,57 +160,10 @@ class Sphere(Collider):
         return self.radius - r if self.inside else r - self.radius
 
     def resolve(self, X, V, Xprev, free, n, rest_speed) -> int:
-        c, R = self.center[:, None], self.radius
-        x, xp = X[:, :n], Xprev[:, :n]
-        rel = x - c
-        r2 = np.einsum("dn,dn->n", rel, rel)
-        movable = free[:n] > 0
-        if self.inside:
-            cand = np.flatnonzero((r2 > R * R) & movable)
-        else:
-            relp = xp - c
-            rp2 = np.einsum("dn,dn->n", relp, relp)
-            # endpoint inside, or the segment dips into the ball although both ends are outside
-            D = x - xp
-            a = np.einsum("dn,dn->n", D, D)
-            b = np.einsum("dn,dn->n", relp, D)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                s_close = np.clip(-b / a, 0.0, 1.0)
-            s_close = np.where(a > 0, s_close, 0.0)
-            closest = relp + s_close * D
-            dmin2 = np.einsum("dn,dn->n", closest, closest)
-            cand = np.flatnonzero(((r2 < R * R) | ((dmin2 < R * R) & (rp2 >= R * R))) & movable)
-        if cand.size == 0:
-            return 0
-        xc, xpc = x[:, cand], xp[:, cand]
-        D = xc - xpc
-        relp = xpc - c
-        a = np.einsum("dk,dk->k", D, D)
-        b = np.einsum("dk,dk->k", relp, D)
-        cc = np.einsum("dk,dk->k", relp, relp) - R * R
-        disc = np.maximum(b * b - a * cc, 0.0)
-        sq = np.sqrt(disc)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            if self.inside:
-                s = (-b + sq) / a  # leaving the container through its wall
-                ok = (cc <= 0.0) & (a > 0)
-            else:
-                s = (-b - sq) / a  # entering the ball
-                ok = (cc >= 0.0) & (a > 0)
-        s = np.where(ok, np.clip(s, 0.0, 1.0), 1.0)
-        pos = xpc + s * D
-        # where the path start was already on the wrong side, project radially from the end point
-        pos = np.where(ok, pos, xc)
-        rel = pos - c
-        rl = np.sqrt(np.einsum("dk,dk->k", rel, rel))
-        degenerate = rl == 0.0  # exactly at the centre: any direction will do
-        rl[degenerate] = 1.0
-        outward = rel / rl
-        outward[0, degenerate] = 1.0
-        X[:, cand] = c + R * outward
-        normal = -outward if self.inside else outward
-        _respond(V, cand, normal, self.restitution, self.friction, rest_speed)
-        return int(cand.size)
+        tol = _CONTACT_TOL * (self.radius + float(np.max(np.abs(self.center))))
+        return int(contact_kernels.sphere_contact(X, V, X if Xprev is None else Xprev, free, n, self.center,
+                                                  self.radius, self.inside, self.restitution, self.friction,
+                                                  rest_speed, tol))
 
     def info(self) -> ColliderInfo:
         return ColliderInfo("sphere", {"center": self.center.tolist(), "radius": self.radius,
@@ -210,7 +190,8 @@ class Box(Collider):
         if np.any(self.upper <= self.lower):
             raise ValueError("Box upper must be greater than lower on every axis")
         self.inside = bool(inside)
-        self.needs_previous_positions = not self.inside
+        # solid: continuous detection; container: each face is a plane, which needs the start for friction
+        self.needs_previous_positions = not self.inside or self.friction > 0.0
 
     def _vectors(self):
         return {"lower": self.lower, "upper": self.upper}
@@ -226,10 +207,10 @@ class Box(Collider):
 
     def resolve(self, X, V, Xprev, free, n, rest_speed) -> int:
         if self.inside:
-            return self._resolve_container(X, V, free, n, rest_speed)
+            return self._resolve_container(X, V, Xprev, free, n, rest_speed)
         return self._resolve_solid(X, V, Xprev, free, n, rest_speed)
 
-    def _resolve_container(self, X, V, free, n, rest_speed) -> int:
+    def _resolve_container(self, X, V, Xprev, free, n, rest_speed) -> int:
         total = 0
         dim = self.lower.shape[0]
         movable = free[:n] > 0
@@ -241,51 +222,16 @@ class Box(Collider):
                 X[d, idx] = bound
                 normal = np.zeros((dim, idx.size))
                 normal[d] = sign
-                _respond(V, idx, normal, self.restitution, self.friction, rest_speed)
+                scale = _respond(V, idx, normal, self.restitution, self.friction, rest_speed)
+                _friction_in_step(X, Xprev, idx, normal, scale)
                 total += idx.size
         return total
 
     def _resolve_solid(self, X, V, Xprev, free, n, rest_speed) -> int:
-        lo, hi = self.lower[:, None], self.upper[:, None]
-        x, xp = X[:, :n], Xprev[:, :n]
-        movable = free[:n] > 0
-        inside_end = np.all((x > lo) & (x < hi), axis=0)
-        # slab test of the path segment
-        D = x - xp
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t1 = (lo - xp) / D
-            t2 = (hi - xp) / D
-        in_slab = (xp >= lo) & (xp <= hi)
-        t_near = np.where(D == 0, np.where(in_slab, -_INF, _INF), np.minimum(t1, t2))
-        t_far = np.where(D == 0, np.where(in_slab, _INF, -_INF), np.maximum(t1, t2))
-        t_enter = t_near.max(axis=0)
-        t_exit = t_far.min(axis=0)
-        start_outside = ~np.all((xp > lo) & (xp < hi), axis=0)
-        crossing = start_outside & (t_enter <= t_exit) & (t_enter >= 0.0) & (t_enter <= 1.0) & (t_exit > 0.0)
-        cand = np.flatnonzero((crossing | inside_end) & movable)
-        if cand.size == 0:
-            return 0
-        dim = self.lower.shape[0]
-        cross = crossing[cand]
-        axis = np.where(cross, t_near[:, cand].argmax(axis=0), 0)
-        pos = xp[:, cand] + np.clip(t_enter[cand], 0.0, 1.0) * D[:, cand]
-        sign = np.where(D[axis, cand] > 0, -1.0, 1.0)  # entering through the face facing the motion
-        # particles that started inside: leave through the nearest face
-        stuck = ~cross
-        if np.any(stuck):
-            xs = x[:, cand[stuck]]
-            gaps = np.concatenate([xs - lo, hi - xs])  # distance to each of the 2*dim faces
-            face = gaps.argmin(axis=0)
-            axis[stuck] = face % dim
-            sign[stuck] = np.where(face < dim, -1.0, 1.0)
-            pos[:, stuck] = xs
-        k = np.arange(cand.size)
-        pos[axis, k] = np.where(sign < 0, self.lower[axis], self.upper[axis])
-        X[:, cand] = pos
-        normal = np.zeros((dim, cand.size))
-        normal[axis, k] = sign
-        _respond(V, cand, normal, self.restitution, self.friction, rest_speed)
-        return int(cand.size)
+        tol = _CONTACT_TOL * float(max(np.max(np.abs(self.lower)), np.max(np.abs(self.upper))))
+        return int(contact_kernels.solid_box_contact(X, V, X if Xprev is None else Xprev, free, n, self.lower,
+                                                     self.upper, self.restitution, self.friction, rest_speed,
+                                                     tol))
 
     def info(self) -> ColliderInfo:
         return ColliderInfo("box", {"lower": self.lower.tolist(), "upper": self.upper.tolist(),

@@ -295,12 +295,14 @@ def rk4_combine(Y, K1, K2, K3, K4, h, n):
 
 
 @njit(inline="always", **_JIT)
-def _plane_contact(x0, x1, x2, v0, v1, v2, px, py, pz, nx, ny, nz, kr, mu, rest_speed, moving):
+def _plane_contact(x0, x1, x2, v0, v1, v2, px, py, pz, nx, ny, nz, kr, mu, rest_speed, moving, h):
     """The notes' point-plane response for one particle, branch-free; returns the new (x, v) components.
 
     If (x - P).N < 0 the particle is put back on the plane; if it also moves into it (v.N < 0) then
     v' = v_T - k_r v_N, or v_N' = 0 below ``rest_speed`` (resting contact), and friction shrinks |v_T|
-    by mu |dv_N| without reversing it. Untouched particles keep x and v bit for bit.
+    by mu |dv_N| without reversing it. Friction acts within the step: the step's tangential displacement
+    (h v_T, the drift of symplectic Euler) shrinks by the same factor as v_T, so a particle that static
+    friction holds does not creep. Untouched particles keep x and v bit for bit.
     """
     dist = (x0 - px) * nx + (x1 - py) * ny + (x2 - pz) * nz
     vn = v0 * nx + v1 * ny + v2 * nz
@@ -315,10 +317,11 @@ def _plane_contact(x0, x1, x2, v0, v1, v2, px, py, pz, nx, ny, nz, kr, mu, rest_
     vt = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
     scale = max(0.0, 1.0 - mu * (new_vn - vn) / vt) if vt > 0.0 else 1.0
     scale = scale if into else 1.0
+    creep = h * (scale - 1.0)  # 0 unless friction acted
     return (
-        x0 - pen * nx,
-        x1 - pen * ny,
-        x2 - pen * nz,
+        x0 - pen * nx + creep * t0,
+        x1 - pen * ny + creep * t1,
+        x2 - pen * nz + creep * t2,
         (t0 * scale + new_vn * nx) if into else v0,
         (t1 * scale + new_vn * ny) if into else v1,
         (t2 * scale + new_vn * nz) if into else v2,
@@ -371,7 +374,7 @@ def symplectic_euler_fused(Y, F, inv_mass, free, g, drag_k, h, n, use_f, uniform
             py = plane_p[p, 1]
             pz = plane_p[p, 2] if three else 0.0
             x0, x1, x2, v0, v1, v2 = _plane_contact(x0, x1, x2, v0, v1, v2, px, py, pz, nx, ny, nz,
-                                                    plane_kr[p], plane_mu[p], rest_speed, moving)
+                                                    plane_kr[p], plane_mu[p], rest_speed, moving, h)
         Y[0, 0, i] = x0
         Y[0, 1, i] = x1
         Y[1, 0, i] = v0
@@ -625,7 +628,7 @@ def symplectic_euler_fused3(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, plane
         x2 = (Y[0, 2, i] + h * v2) if moving else Y[0, 2, i]
         if HAS_PLANE:
             x0, x1, x2, v0, v1, v2 = _plane_contact(x0, x1, x2, v0, v1, v2, px, py, pz, nx, ny, nz, kr, mu,
-                                                    rest_speed, moving)
+                                                    rest_speed, moving, h)
         Y[0, 0, i] = x0
         Y[0, 1, i] = x1
         Y[0, 2, i] = x2

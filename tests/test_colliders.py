@@ -230,10 +230,18 @@ def test_fast_particles_do_not_tunnel_through_a_small_sphere(dim):
     s.add_particles(x, np.tile(np.eye(dim)[0] * 6e3, (7, 1)))
     ball = s.add_collider(pv.Sphere(np.zeros(dim), 0.01, restitution=0.0))
     pv.Simulation(s, "symplectic_euler", dt=1e-3).run(steps=1)
-    assert np.all(s.positions[:, 0] < 0)
-    np.testing.assert_allclose(ball.signed_distance(s.positions), 0.0, atol=1e-12)
-    # entry point by hand: x = -sqrt(R^2 - y^2)
-    np.testing.assert_allclose(s.positions[:, 0], -np.sqrt(0.01**2 - offsets**2), rtol=1e-9)
+    assert np.all(ball.signed_distance(s.positions) >= -1e-12)
+    # by hand: the path enters at e = (-sqrt(R^2 - y^2), y); the rest of the step, (3, y) - e, loses its
+    # part along the normal e / R there and goes on in the tangent plane (the particle slides off)
+    e = np.zeros((7, dim))
+    e[:, 0] = -np.sqrt(0.01**2 - offsets**2)
+    e[:, 1] = offsets
+    normal = e / 0.01
+    rest = x + np.eye(dim)[0] * 6.0 - e
+    expected = e + rest - np.sum(rest * normal, axis=1, keepdims=True) * normal
+    np.testing.assert_allclose(s.positions, expected, rtol=1e-9, atol=1e-12)
+    assert s.positions[3, 0] == pytest.approx(-0.01)  # head-on: stopped at the entry point
+    np.testing.assert_allclose(ball.signed_distance(s.positions[3:4]), 0.0, atol=1e-12)
     # a particle that misses the sphere flies on
     s2 = pv.ParticleSystem(dim=dim)
     s2.add_particles(np.eye(dim)[1] * 0.02 - 3 * np.eye(dim)[0], np.eye(dim)[0] * 6e3)
@@ -250,7 +258,9 @@ def test_sphere_response_uses_the_surface_normal():
     s.add_collider(pv.Sphere((0.0, 0.0), 1.0, restitution=1.0))
     pv.Simulation(s, "rk4", dt=1e-3).run(steps=1)
     contact = np.array([-np.sqrt(1.0 - p[1] ** 2), p[1]])  # where the horizontal path enters the circle
-    np.testing.assert_allclose(s.positions[0], contact, atol=1e-12)
+    # the rest of the step goes on in the tangent plane there (its normal part removed, as on a plane)
+    rest = p + np.array([2e-3, 0.0]) - contact
+    np.testing.assert_allclose(s.positions[0], contact + rest - (rest @ contact) * contact, atol=1e-12)
     np.testing.assert_allclose(s.velocities[0], hand_response(np.array([2.0, 0.0]), contact, 1.0, 0.0),
                                atol=1e-12)
     np.testing.assert_allclose(s.velocities[0], [0.0, -2.0], atol=2e-3)

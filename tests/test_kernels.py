@@ -49,6 +49,8 @@ def numpy_rain_step(x, v, m, fixed, g, k, p, nrm, kr, mu, rest):
     vt_mag = np.linalg.norm(vt, axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):
         scale = np.where(vt_mag > 0, np.maximum(0.0, 1.0 - mu * (new_vn - vn) / vt_mag), 1.0)
+    # friction acts within the step: the drift h v_T along the plane shrinks by the same factor as v_T
+    x = np.where(into, x + H * (scale - 1.0) * vt, x)
     v = np.where(into, vt * scale + new_vn * nrm[:, None], v)
     return x, v
 

@@ -2,6 +2,7 @@
 
 - ``accuracy``: work against error of every integrator and scipy's solve_ivp (:mod:`.accuracy`).
 - ``stability``: stability limits, stiffness sweeps, long-run drift, collision stress (:mod:`.stability`).
+- ``energy``: the energy audit: passive scenes never gain energy (:mod:`.energy`).
 - ``speed``: throughput (:mod:`.speed`).
 - ``recording``: cost of recording sinks against a physics step (:mod:`.recording`).
 - ``mcap-writers``: MCAP writer comparison (:mod:`.mcap_writers`).
@@ -17,6 +18,7 @@ import sys
 BENCHMARKS = {
     "accuracy": "accuracy",
     "stability": "stability",
+    "energy": "energy",
     "speed": "speed",
     "recording": "recording",
     "mcap-writers": "mcap_writers",

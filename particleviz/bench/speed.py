@@ -90,6 +90,9 @@ class NumpyRain:
             vt = np.hypot(v[0, idx], v[1, idx])
             with np.errstate(divide="ignore", invalid="ignore"):
                 scale = np.where(into & (vt > 0), np.maximum(0.0, 1.0 - MU * (new_vn - vn) / vt), 1.0)
+            # friction acts within the step: the drift along the ground shrinks with v_T
+            x[0, idx] += H * (scale - 1.0) * v[0, idx]
+            x[1, idx] += H * (scale - 1.0) * v[1, idx]
             v[0, idx] *= scale
             v[1, idx] *= scale
             v[2, idx] = new_vn

@@ -9,6 +9,8 @@ import particleviz as pv
 DESCRIPTION = "hanging cloth (structural/shear/bend springs, two pinned corners) falling onto a sphere"
 DEFAULT_STEPS = 600
 DEFAULT_EVERY = 2
+#: what the energy audit expects: "passive" (never gains energy), "conservative" or "driven"
+ENERGY = "passive"
 
 
 def grid_springs(nx: int, ny: int) -> dict[str, np.ndarray]:

@@ -9,6 +9,8 @@ import particleviz as pv
 DESCRIPTION = "2-D particles advected by a time-varying vortex field (ForceField, drag to the flow)"
 DEFAULT_STEPS = 800
 DEFAULT_EVERY = 2
+#: what the energy audit expects: "passive" (never gains energy), "conservative" or "driven"
+ENERGY = "driven"
 
 
 def flow_velocity(x: np.ndarray, t: float) -> np.ndarray:

@@ -7,6 +7,8 @@ import particleviz as pv
 DESCRIPTION = "particle fountain from an emitter (rate, lifetime) bouncing on a ground plane and a sphere"
 DEFAULT_STEPS = 1200
 DEFAULT_EVERY = 2
+#: what the energy audit expects: "passive" (never gains energy), "conservative" or "driven"
+ENERGY = "driven"
 
 
 def build(seed: int = 0, dt: float | None = None, integrator: str | None = None) -> pv.Simulation:

@@ -9,6 +9,8 @@ import particleviz as pv
 DESCRIPTION = "two disc galaxies colliding under softened n-body gravity (NBodyGravity, velocity Verlet)"
 DEFAULT_STEPS = 1500
 DEFAULT_EVERY = 5
+#: what the energy audit expects: "passive" (never gains energy), "conservative" or "driven"
+ENERGY = "conservative"
 
 
 def disc(rng: np.random.Generator, count: int, core_mass: float, radius: float, G: float):

@@ -9,6 +9,8 @@ import particleviz as pv
 DESCRIPTION = "rain of 100,000 particles under gravity and drag onto a ground plane (symplectic Euler)"
 DEFAULT_STEPS = 500
 DEFAULT_EVERY = 5
+#: what the energy audit expects: "passive" (never gains energy), "conservative" or "driven"
+ENERGY = "passive"
 
 
 def make_rain(count: int, seed: int = 0, dim: int = 3) -> pv.ParticleSystem:

@@ -9,6 +9,8 @@ import particleviz as pv
 DESCRIPTION = "spring chain (rope) pinned at one end, swinging down and draping on the ground"
 DEFAULT_STEPS = 1500
 DEFAULT_EVERY = 3
+#: what the energy audit expects: "passive" (never gains energy), "conservative" or "driven"
+ENERGY = "passive"
 
 
 def build(

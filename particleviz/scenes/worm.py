@@ -15,6 +15,8 @@ from particleviz.forces import Force
 DESCRIPTION = "Miller's crawling worm: rest lengths follow a travelling wave, directional ground friction"
 DEFAULT_STEPS = 3000
 DEFAULT_EVERY = 10
+#: what the energy audit expects: "passive" (never gains energy), "conservative" or "driven"
+ENERGY = "driven"
 
 
 class DirectionalFriction(Force):
