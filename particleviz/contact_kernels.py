@@ -137,15 +137,21 @@ def sphere_contact(X, V, Xprev, free, n, center, radius, inside, kr, mu, rest_sp
             e2 -= pen * nz
         elif not inside:
             continue  # above the tangent plane of a convex ball: the path never entered it
-        if inside and k_r == 0.0:
-            # sliding on a concave wall: respond with the normal where the particle is put back (radially
-            # from the tangent plane), so its velocity ends tangent to the wall there; the tangent plane's
-            # own normal would leave an inward velocity that lifts the particle (measured: energy gain)
+        vn_c = V[0, i] * nx + V[1, i] * ny + (V[2, i] * nz if three else 0.0)
+        if k_r > 0.0 and -vn_c > rest_speed:
+            pass  # a bounce: the normal at the point of impact
+        else:
+            k_r = 0.0
+            # contact, no bounce: respond with the surface normal under where the particle ends (radially),
+            # so its velocity ends tangent to the surface there. The tangent plane's own normal would leave a
+            # velocity across the surface at the end point, of (1 - s) h v^2 / R: inward on a concave wall
+            # (measured: the bead in a bowl gains energy), outward on a ball (measured: a sliding particle
+            # leaves a frictionless ball 0.6 % too high at any dt)
             rl = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
             if rl > 0.0:
-                nx = -e0 / rl
-                ny = -e1 / rl
-                nz = -e2 / rl
+                nx = sign * e0 / rl
+                ny = sign * e1 / rl
+                nz = sign * e2 / rl
         v0, v1, v2, scale = _respond(V[0, i], V[1, i], V[2, i] if three else 0.0, nx, ny, nz, k_r, mu,
                                      rest_speed)
         if scale < 1.0:

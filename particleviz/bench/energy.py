@@ -7,7 +7,7 @@ or dissipative, and the collision response removes (1 - e^2) of the normal kinet
 removes tangential energy, and putting a particle back on a surface changes its potential energy by at
 most m g (penetration depth). The audit reports each run's start, peak and end and its *rise*,
 
-    rise = (max_t E(t) - E(0)) / S,    S = E(0) - min_t U(t)
+    rise = (max_t E(t) - E(0)) / S,    S = max(E(0) - min_t U(t), max_t K(t))
 
 where S, the energy the scene has to spend (its initial kinetic energy plus the largest drop of
 potential energy along the run), makes the figure independent of where the potential's zero lies. The
@@ -52,8 +52,9 @@ class EnergyTrace:
 
     @property
     def scale(self) -> float:
-        """S = E(0) - min_t U(t): the energy the run has to spend (J)."""
-        return float(self.total[0] - self.potential.min())
+        """S = max(E(0) - min_t U(t), max_t K(t)): the energy the run has to spend (J); the second term
+        matters only for a driven run, whose kinetic energy may exceed what it started with."""
+        return float(max(self.total[0] - self.potential.min(), self.kinetic.max()))
 
     @property
     def rise(self) -> float:
