@@ -176,7 +176,8 @@ def test_restitution_keeps_e_squared_of_the_normal_kinetic_energy(shape):
     e = 0.6
     collider, x, v = {
         "sphere": (pv.Sphere((0, 0, 0), 0.5, restitution=e), [0.0, 0.0, 0.5015], [0.0, 0.0, -3.0]),
-        "bowl": (pv.Sphere((0, 0, 0), 0.5, inside=True, restitution=e), [0.0, 0.0, -0.4985], [0.0, 0.0, -3.0]),
+        "bowl": (pv.Sphere((0, 0, 0), 0.5, inside=True, restitution=e), [0.0, 0.0, -0.4985],
+                 [0.0, 0.0, -3.0]),
         "box": (pv.Box((-1, -1, -1), (1, 1, 0), restitution=e), [0.0, 0.0, 0.0015], [0.0, 0.0, -3.0]),
     }[shape]
     s = one(x, v, gravity=False)
