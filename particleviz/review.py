@@ -44,7 +44,7 @@ class Review:
 #: the review set; seed 0 and each scene's own dt and integrator throughout
 REVIEW: dict[str, Review] = {
     "fountain": Review(1200, 6, note="5 s, 40 frames/s (default every 2 writes 4.3 MB)"),
-    "cloth": Review(600, 8, {"n": 16}, note="16x16 cloth instead of 24x24: each frame stores every spring"),
+    "cloth": Review(1200, 16, {"n": 16}, note="16x16 cloth instead of 24x24: each frame stores every spring"),
     "flow": Review(800, 8, {"count": 2000}, note="2,000 of the default 4,000 particles, 15 frames/s"),
     "rope": Review(1500, 3, note="the scene's defaults"),
     "worm": Review(3000, 10, note="the scene's defaults"),

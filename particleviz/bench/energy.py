@@ -11,7 +11,10 @@ most m g (penetration depth). The audit reports each run's start, peak and end a
 
 where S, the energy the scene has to spend (its initial kinetic energy plus the largest drop of
 potential energy along the run), makes the figure independent of where the potential's zero lies. The
-bound is a rise of at most 1 % of S. Scenes declared ``"conservative"`` (the galaxy) report their drift
+bound is a rise of at most 1 % of S. The *rebound*, the largest local rise max_t (E(t) - min_{s<=t} E(s)),
+is reported too: putting particles back on a surface does work against the springs that pull them into
+it, O(dt^2) per step, so a cloth pressed onto a sphere at a frame-sized step can gain back some of the
+energy it lost while staying below its start. Scenes declared ``"conservative"`` (the galaxy) report their drift
 (E(end) - E(0)) / S instead. Also audited: a 16 x 16 damped cloth falling onto a sphere, a solid box and a
 plane under symplectic Euler, Verlet, RK4 and implicit Euler at dt = 5e-4 s.
 
@@ -62,6 +65,11 @@ class EnergyTrace:
         return float((self.total.max() - self.total[0]) / self.scale)
 
     @property
+    def rebound(self) -> float:
+        """max_t (E(t) - min_{s <= t} E(s)) / S: the largest local rise, even one that stays below E(0)."""
+        return float(np.max(self.total - np.minimum.accumulate(self.total)) / self.scale)
+
+    @property
     def drift(self) -> float:
         """(E(end) - E(0)) / S."""
         return float((self.total[-1] - self.total[0]) / self.scale)
@@ -84,7 +92,8 @@ def falling_cloth(collider: str, integrator: str, n: int = 16, dt: float = 5e-4)
     """A damped ``n`` x ``n`` cloth (1 m, 1 kg, ks = 500 N/m, kd = 0.1 N s/m) dropped free onto ``collider``.
 
     ``collider``: ``"sphere"`` (r = 0.3 m), ``"box"`` (a 0.6 m solid block) or ``"plane"`` (the ground),
-    each frictional (mu = 0.4) and non-bouncing; the cloth starts 0.3 m above the collider's top.
+    each frictional (mu = 0.4) and non-bouncing, with the ground (z = 0) under the sphere and the box;
+    the cloth starts 0.3 m above the collider's top.
     """
     from particleviz.scenes.cloth import make_cloth
 
@@ -100,6 +109,9 @@ def falling_cloth(collider: str, integrator: str, n: int = 16, dt: float = 5e-4)
     if collider not in shapes:
         raise ValueError(f"collider must be one of {', '.join(shapes)}, got {collider!r}")
     system.add_collider(shapes[collider]())
+    if collider != "plane":  # the ground, for what slides off
+        system.add_collider(pv.Plane(point=(0.0, 0.0, 0.0), normal=(0.0, 0.0, 1.0), restitution=0.0,
+                                     friction=0.4))
     return pv.Simulation(system, integrator, dt, name=f"cloth on {collider}")
 
 
@@ -133,12 +145,12 @@ def audit_cloths(quick: bool = False) -> list[EnergyTrace]:
 def _table(traces: list[EnergyTrace], conservative: bool = False) -> list[str]:
     head = "drift / S" if conservative else "rise / S"
     lines = [f"{'run':<18} {'integrator':<17} {'E start J':>11} {'E peak J':>11} {'E end J':>11} "
-             f"{'S J':>10} {head:>10}  verdict"]
+             f"{'S J':>10} {head:>10} {'rebound/S':>10}  verdict"]
     for tr in traces:
         figure = tr.drift if conservative else tr.rise
         verdict = "reported" if conservative else ("ok" if tr.rise <= RISE_BOUND else "GAINS ENERGY")
         lines.append(f"{tr.name:<18} {tr.integrator:<17} {tr.total[0]:>11.4g} {tr.total.max():>11.4g} "
-                     f"{tr.total[-1]:>11.4g} {tr.scale:>10.4g} {figure:>+10.2e}  {verdict}")
+                     f"{tr.total[-1]:>11.4g} {tr.scale:>10.4g} {figure:>+10.2e} {tr.rebound:>10.2e}  {verdict}")
     return lines
 
 

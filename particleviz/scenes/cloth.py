@@ -7,8 +7,8 @@ import numpy as np
 import particleviz as pv
 
 DESCRIPTION = "hanging cloth (structural/shear/bend springs, two pinned corners) falling onto a sphere"
-DEFAULT_STEPS = 600
-DEFAULT_EVERY = 2
+DEFAULT_STEPS = 1200
+DEFAULT_EVERY = 4
 #: what the energy audit expects: "passive" (never gains energy), "conservative" or "driven"
 ENERGY = "passive"
 
@@ -71,7 +71,9 @@ def build(
     system.add_force(pv.ViscousDrag(k=0.002))
     system.add_collider(pv.Sphere(center=(0.0, 0.25, 0.55), radius=0.35, restitution=0.0, friction=0.4))
     system.add_collider(pv.Plane(point=(0, 0, 0), normal=(0, 0, 1), restitution=0.0, friction=0.5))
-    # implicit Euler takes the stiff springs at a frame-sized step; a loose CG tolerance is plenty for cloth
-    sim = pv.Simulation(system, integrator or pv.ImplicitEuler(tol=1e-5), dt or 1 / 200, name="cloth")
+    # implicit Euler takes the stiff springs at large steps; a loose CG tolerance is plenty for cloth. At
+    # 1/400 s rather than a frame-sized 1/200 s: putting particles back on the sphere does work against
+    # the cloth's tension, O(dt^2) (bench energy: a local energy rebound of 0.44 J at 1/200, 0.12 J here)
+    sim = pv.Simulation(system, integrator or pv.ImplicitEuler(tol=1e-5), dt or 1 / 400, name="cloth")
     sim.radius, sim.color = 0.01, (230, 90, 60)
     return sim
