@@ -15,7 +15,7 @@ from . import kernels
 from .colliders import Plane
 from .errors import StabilityError
 from .forces import DampedSprings
-from .integrators import Integrator, make_integrator
+from .integrators import FusedPlanes, Integrator, make_integrator
 from .record.base import Frame, SceneInfo, Sink
 from .system import ParticleSystem
 from .validation import as_real
@@ -106,7 +106,7 @@ class Simulation:
         self.rest_speed = self._rest_speed if self._rest_speed is not None else 2.0 * self.dt * g
         if planes:
             dim = system.dim
-            self._fused_planes = (
+            self._fused_planes = FusedPlanes(
                 np.array([p.point for p in planes]).reshape(-1, dim),
                 np.array([p.normal for p in planes]).reshape(-1, dim),
                 np.array([p.restitution for p in planes]),

@@ -38,6 +38,36 @@ class ForcePlan:
     inv_m0: float
 
 
+@dataclass(frozen=True)
+class StateBuffers:
+    """The state buffers integrators and colliders work on (views, not copies; only ``[..., :n]`` live).
+
+    Attributes:
+        y: ``(2, dim, capacity)`` phase space, ``y[0]`` positions (m), ``y[1]`` velocities (m/s).
+        force: ``(dim, capacity)`` force accumulator (N), filled by ``eval_forces``.
+        mass, inv_mass: ``(capacity,)`` kg and 1/kg.
+        free: ``(capacity,)`` 1.0 for a moving particle, 0.0 for a pinned one.
+        n: live particles.
+    """
+
+    y: np.ndarray
+    force: np.ndarray
+    mass: np.ndarray
+    inv_mass: np.ndarray
+    free: np.ndarray
+    n: int
+
+    @property
+    def positions(self) -> np.ndarray:
+        """``(dim, capacity)`` positions buffer (``y[0]``)."""
+        return self.y[0]
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """``(dim, capacity)`` velocities buffer (``y[1]``)."""
+        return self.y[1]
+
+
 class ParticleSystem:
     """A set of point masses with the forces and colliders acting on them.
 
@@ -363,6 +393,10 @@ class ParticleSystem:
         use_f = self.eval_forces(Y, t)
         kernels.gather_derivative(Y, self._f, self._inv_mass, self._free, plan.g, plan.drag_k, DY,
                                   self._n, use_f)
+
+    def buffers(self) -> StateBuffers:
+        """The live state buffers (views; valid until particles are added beyond the capacity)."""
+        return StateBuffers(self._y, self._f, self._mass, self._inv_mass, self._free, self._n)
 
     def new_buffer(self) -> np.ndarray:
         """A zeroed ``(2, dim, capacity)`` scratch state buffer."""

@@ -8,10 +8,11 @@ import math
 
 import numpy as np
 import pytest
+from butcher import order_condition_residuals, rooted_trees
 
 import particleviz as pv
 from particleviz.bench import accuracy, problems, sweep
-from particleviz.integrators_high import DOP853, order_condition_residuals, rooted_trees
+from particleviz.integrators import DOP853
 
 
 # ---------------------------------------------------------------------- DOP853

@@ -433,7 +433,10 @@ def test_run_serve_keep_serving(tmp_path, live):
     assert any("live view at" in line for line in p.seen)
     assert any("done: 10 steps" in line for line in p.seen)
     check_served(port)
-    assert len(load_recording(rrd)[1]) == 6  # the file is complete while the page stays up
+    from particleviz.scenes import cloth
+
+    # the file is complete while the page stays up: frame 0 and every DEFAULT_EVERY-th of the 10 steps
+    assert len(load_recording(rrd)[1]) == 10 // cloth.DEFAULT_EVERY + 1
     code, err = p.stop(signal.SIGINT)
     assert code == 0 and "Traceback" not in err
 

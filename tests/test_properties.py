@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import particleviz as pv
-from particleviz.integrators_high import DOP853
+from particleviz.integrators import DOP853
 
 EXPLICIT = ["euler", "symplectic_euler", "midpoint", "verlet", "rk4", "rk23", "rk45", "dop853"]
 ALL = EXPLICIT + ["implicit_euler"]

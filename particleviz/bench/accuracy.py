@@ -48,8 +48,7 @@ class BudgetExceeded(Exception):
 
 
 def make_integrator(name: str, rtol: float | None = None):
-    from particleviz.integrators import INTEGRATORS
-    from particleviz.integrators_high import DOP853
+    from particleviz.integrators import DOP853, INTEGRATORS
 
     table = dict(INTEGRATORS)
     table.setdefault("dop853", DOP853)

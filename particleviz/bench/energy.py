@@ -14,9 +14,9 @@ potential energy along the run), makes the figure independent of where the poten
 bound is a rise of at most 1 % of S. The *rebound*, the largest local rise max_t (E(t) - min_{s<=t} E(s)),
 is reported too: putting particles back on a surface does work against the springs that pull them into
 it, O(dt^2) per step, so a cloth pressed onto a sphere at a frame-sized step can gain back some of the
-energy it lost while staying below its start. Scenes declared ``"conservative"`` (the galaxy) report their drift
-(E(end) - E(0)) / S instead. Also audited: a 16 x 16 damped cloth falling onto a sphere, a solid box and a
-plane under symplectic Euler, Verlet, RK4 and implicit Euler at dt = 5e-4 s.
+energy it lost while staying below its start. Scenes declared ``"conservative"`` (the galaxy) report
+their drift (E(end) - E(0)) / S instead. Also audited: a 16 x 16 damped cloth falling onto a sphere, a
+solid box and a plane under symplectic Euler, Verlet, RK4 and implicit Euler at dt = 5e-4 s.
 
 ``particleviz bench energy [--out DIR] [--quick]`` prints the table and writes one PNG of E(t) per run
 group (``energy_scenes.png``, ``energy_cloths.png``) into ``DIR`` (default ``bench-out/``).
@@ -150,7 +150,8 @@ def _table(traces: list[EnergyTrace], conservative: bool = False) -> list[str]:
         figure = tr.drift if conservative else tr.rise
         verdict = "reported" if conservative else ("ok" if tr.rise <= RISE_BOUND else "GAINS ENERGY")
         lines.append(f"{tr.name:<18} {tr.integrator:<17} {tr.total[0]:>11.4g} {tr.total.max():>11.4g} "
-                     f"{tr.total[-1]:>11.4g} {tr.scale:>10.4g} {figure:>+10.2e} {tr.rebound:>10.2e}  {verdict}")
+                     f"{tr.total[-1]:>11.4g} {tr.scale:>10.4g} {figure:>+10.2e} {tr.rebound:>10.2e}  "
+                     f"{verdict}")
     return lines
 
 

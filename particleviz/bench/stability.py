@@ -64,7 +64,7 @@ THEORY_TEXT = {
 
 
 def make(name: str):
-    from particleviz.integrators_high import DOP853
+    from particleviz.integrators import DOP853
 
     if name == "dop853":
         return DOP853(rtol=1e30, atol=1e30)

@@ -1,0 +1,131 @@
+"""The integrator contract, the registry of integrator names, and the fused-collider data type.
+
+Writing an integrator (a checklist, as scipy's ``OdeSolver`` has one):
+
+1. Subclass :class:`Integrator` in a module of this package and decorate it with :func:`register`; give it
+   a unique lower-case ``name`` and its ``order``. That is all: the package imports each of its modules,
+   so the name works in ``Simulation(integrator=...)``, ``particleviz run --integrator`` and every test
+   that runs all integrators.
+2. Implement ``step(system, h, planes=None)``. It must
+
+   - read the state only through ``system.buffers()`` (a :class:`~particleviz.system.StateBuffers`:
+     ``y`` the ``(2, dim, capacity)`` phase space, ``force``, ``mass``, ``inv_mass``, ``free``, ``n``) and
+     Witkin's derivative, ``system.eval_derivative(Y, t, out)`` (clear forces, apply forces, gather
+     ``[v, f/m]``; pinned particles get 0), or the split pair ``system.eval_forces(Y, t)`` +
+     ``system.plan()`` (gravity and drag folded into per-step coefficients);
+   - write the new state into ``system.buffers().y[:, :, :n]`` (pinned particles must not move);
+   - advance ``system.time`` by exactly ``h`` (adaptive methods take internal substeps, but each
+     ``step`` ends at ``t + h``);
+   - return ``None``, or the number of non-finite state entries when the update computed it anyway (the
+     watchdog then skips its own pass);
+   - if it caches anything between steps (a derivative, an acceleration), key it on
+     ``(system.version, system.edits, system.time)``: ``version`` changes with the scene (particles,
+     forces, colliders), ``edits`` with any write into the state between steps (controllers, collisions,
+     a mouse drag). :func:`stamp_valid` compares two such stamps.
+
+3. If it can take point-plane collisions into its own pass over memory, set ``fuses_planes = True`` and
+   honour the ``planes`` argument (a :class:`FusedPlanes`); otherwise the simulation resolves planes
+   after the step like every other collider.
+4. ``reset()`` forgets what is carried between steps; ``_buffers(system, k)`` gives ``k`` scratch state
+   buffers, reallocated only when the capacity changes (override ``_on_realloc`` for others).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+#: integrator name -> class, in registration order (see :func:`register`)
+INTEGRATORS: dict[str, type[Integrator]] = {}
+ALIASES = {"dopri5": "rk45", "dormand_prince": "rk45", "velocity_verlet": "verlet",
+           "semi_implicit_euler": "symplectic_euler", "backward_euler": "implicit_euler"}
+
+
+class FusedPlanes(NamedTuple):
+    """Point-plane colliders handed to an integrator that fuses them into its update.
+
+    ``points`` and ``normals`` ``(k, dim)`` (m; unit normals towards the allowed side), ``restitution``
+    and ``friction`` ``(k,)``, and ``rest_speed`` (m/s): approach speeds below it are resting contact.
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    restitution: np.ndarray
+    friction: np.ndarray
+    rest_speed: float
+
+    @classmethod
+    def none(cls, dim: int = 3) -> FusedPlanes:
+        """No planes (the arrays are empty)."""
+        return cls(np.zeros((0, dim)), np.zeros((0, dim)), np.zeros(0), np.zeros(0), 0.0)
+
+
+def stamp_valid(cached, now) -> bool:
+    """Whether something cached at stamp ``(version, edits, t)`` still holds for ``now``.
+
+    The simulation clock sets ``time = origin + steps * dt`` after each step, which can differ from the
+    integrator's ``t + h`` in the last bit: times within 1e-12 (relative) count as the same instant.
+    """
+    return (cached is not None and cached[0] == now[0] and cached[1] == now[1]
+            and abs(cached[2] - now[2]) <= 1e-12 * max(1.0, abs(now[2])))
+
+
+class Integrator:
+    """Base class: see the module docstring for the contract a subclass follows."""
+
+    name: str = ""
+    order: int = 0
+    adaptive: bool = False
+    #: True when the integrator can take point-plane collisions into its own fused update
+    fuses_planes: bool = False
+
+    def __init__(self) -> None:
+        self._cap = -1
+        self._dim = -1
+
+    def _buffers(self, system, count: int) -> list[np.ndarray]:
+        """Scratch state buffers ``(2, dim, capacity)``, reallocated only when the capacity changes."""
+        if self._cap != system.capacity or self._dim != system.dim or len(self._bufs) != count:
+            self._bufs = [system.new_buffer() for _ in range(count)]
+            self._cap, self._dim = system.capacity, system.dim
+            self._on_realloc(system)
+        return self._bufs
+
+    def _on_realloc(self, system) -> None:
+        pass
+
+    def reset(self) -> None:
+        """Forget state carried between steps (cached derivatives, step-size guesses)."""
+
+    def step(self, system, h: float, planes: FusedPlanes | None = None) -> int | None:  # pragma: no cover
+        """Advance ``system`` by ``h`` seconds. May return the number of non-finite state entries when
+        the update computed it anyway (the watchdog then skips its own pass)."""
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"
+
+
+def register(cls: type[Integrator]) -> type[Integrator]:
+    """Class decorator: make ``cls`` available under ``cls.name``."""
+    if not cls.name or cls.name != cls.name.lower():
+        raise ValueError(f"{cls.__name__}.name must be a non-empty lower-case name, got {cls.name!r}")
+    if cls.name in INTEGRATORS and INTEGRATORS[cls.name] is not cls:
+        raise ValueError(f"integrator name {cls.name!r} is taken by {INTEGRATORS[cls.name].__name__}")
+    INTEGRATORS[cls.name] = cls
+    return cls
+
+
+def make_integrator(spec) -> Integrator:
+    """An :class:`Integrator` from a name (see ``INTEGRATORS``), a class or an instance (returned as is)."""
+    if isinstance(spec, Integrator):
+        return spec
+    if isinstance(spec, type) and issubclass(spec, Integrator):
+        return spec()
+    if not isinstance(spec, str):
+        raise TypeError(f"integrator must be a name or an Integrator, got {type(spec).__name__}")
+    key = ALIASES.get(spec.lower(), spec.lower())
+    if key not in INTEGRATORS:
+        raise ValueError(f"unknown integrator {spec!r}; choose one of {', '.join(sorted(INTEGRATORS))}")
+    return INTEGRATORS[key]()
