@@ -19,6 +19,7 @@ from collections.abc import Callable
 import numpy as np
 
 from . import kernels
+from .indices import as_indices
 from .validation import as_nonnegative_per_item, as_real, as_vector
 
 
@@ -268,9 +269,9 @@ class MouseSpring(Force):
         return None if self._anchor is None else self._anchor.copy()
 
     def grab(self, index: int, anchor) -> None:
-        index = int(index)
-        if not 0 <= index < self._system.n:
-            raise ValueError(f"particle index {index} out of range 0..{self._system.n - 1}")
+        if np.ndim(index) != 0:
+            raise ValueError(f"index must be one particle index, got {index!r}")
+        index = int(as_indices(index, self._system.n, "index")[0])
         self._anchor = as_vector(anchor, self.dim, "anchor")
         self._index = index
         self._system.touch()

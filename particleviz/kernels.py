@@ -33,11 +33,14 @@ _threads = [1]
 
 
 def set_threads(count: int) -> None:
-    """Threads the compiled kernels may use (1 = serial). Results do not depend on it."""
+    """Threads the compiled kernels may use (1 = serial), at most ``NUMBA_NUM_THREADS`` (the cores numba
+    found). Results do not depend on it."""
+    if isinstance(count, bool) or not isinstance(count, (int, np.integer)):
+        raise TypeError(f"threads must be an integer, got {type(count).__name__} {count!r}")
     count = int(count)
-    if count < 1:
-        raise ValueError(f"threads must be >= 1, got {count}")
-    count = min(count, numba.config.NUMBA_NUM_THREADS)
+    limit = int(numba.config.NUMBA_NUM_THREADS)
+    if not 1 <= count <= limit:
+        raise ValueError(f"threads must be 1..{limit} (the cores numba may use here), got {count}")
     numba.set_num_threads(count)
     _threads[0] = count
 

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernels
-from .validation import as_bool_per_particle, as_points, as_positive_per_particle
+from .indices import as_indices
+from .validation import as_bool_per_particle, as_masses, as_points
 
 
 @dataclass
@@ -54,6 +55,8 @@ class ParticleSystem:
     def __init__(self, dim: int = 3, capacity: int = 16) -> None:
         if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or int(dim) not in (2, 3):
             raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+        if isinstance(capacity, bool) or not isinstance(capacity, (int, np.integer)) or capacity < 0:
+            raise ValueError(f"ParticleSystem: capacity must be an integer >= 0, got {capacity!r}")
         self.dim = int(dim)
         self.time = 0.0
         self.forces: list = []
@@ -122,7 +125,7 @@ class ParticleSystem:
         x = as_points(positions, self.dim, "positions")
         k = x.shape[0]
         v = np.zeros_like(x) if velocities is None else as_points(velocities, self.dim, "velocities", k)
-        m = as_positive_per_particle(masses, k, "masses")
+        m = as_masses(masses, k, "masses")
         fx = as_bool_per_particle(fixed, k, "fixed")
         if lifetime is not None:
             life = np.asarray(lifetime, dtype=np.float64)
@@ -144,16 +147,15 @@ class ParticleSystem:
         return np.arange(start, start + k, dtype=np.int64)
 
     def remove_particles(self, indices) -> None:
-        """Remove particles by index; the rest keep their order (indices above shift down).
+        """Remove particles by index or boolean mask of length N; the rest keep their order (indices above
+        shift down).
 
         Forces holding particle indices (springs) are told the new numbering; springs touching a removed
         particle are removed with it.
         """
-        idx = np.unique(np.asarray(indices, dtype=np.int64).ravel())
+        idx = as_indices(indices, self._n, "indices")
         if idx.size == 0:
             return
-        if idx[0] < 0 or idx[-1] >= self._n:
-            raise ValueError(f"particle index out of range 0..{self._n - 1}")
         keep = np.ones(self._n, dtype=bool)
         keep[idx] = False
         self._compact(keep)
@@ -215,11 +217,13 @@ class ParticleSystem:
         return view
 
     def set_masses(self, masses, indices=None) -> None:
-        """Set masses (kg, > 0) of all particles or of ``indices``."""
-        idx = np.arange(self._n) if indices is None else np.asarray(indices, dtype=np.int64).ravel()
-        if idx.size and (idx.min() < 0 or idx.max() >= self._n):
-            raise ValueError(f"indices: particle index out of range 0..{self._n - 1}")
-        m = as_positive_per_particle(masses, idx.size, "masses")
+        """Set masses (kg, > 0) of all particles or of ``indices`` (integer indices or a boolean mask of
+        length N); a per-particle ``masses`` array must not name a particle twice."""
+        if indices is None:
+            idx = np.arange(self._n)
+        else:
+            idx = as_indices(indices, self._n, "indices", unique=np.ndim(masses) > 0)
+        m = as_masses(masses, idx.size, "masses")
         self._mass[idx] = m
         self._inv_mass[idx] = 1.0 / m
         self.version += 1
@@ -232,10 +236,11 @@ class ParticleSystem:
         return out
 
     def set_fixed(self, indices, fixed: bool = True) -> None:
-        """Pin (``fixed=True``) or release particles; pinned particles get zero velocity."""
-        idx = np.asarray(indices, dtype=np.int64)
-        if idx.size and (idx.min() < 0 or idx.max() >= self._n):
-            raise ValueError(f"particle index out of range 0..{self._n - 1}")
+        """Pin (``fixed=True``) or release particles given by index or boolean mask of length N; pinned
+        particles get zero velocity."""
+        idx = as_indices(indices, self._n, "indices")
+        if not isinstance(fixed, (bool, np.bool_)):
+            raise TypeError(f"fixed must be True or False, got {type(fixed).__name__}")
         self._free[idx] = 0.0 if fixed else 1.0
         if fixed:
             self._y[1, :, idx] = 0.0
@@ -253,6 +258,12 @@ class ParticleSystem:
     # ------------------------------------------------------------------ scene
     def add_force(self, force):
         """Add a force object (see :mod:`particleviz.forces`); returns it."""
+        if isinstance(force, type):
+            raise TypeError(f"add_force: got the class {force.__name__}, not a force object; "
+                            f"call it first, e.g. add_force({force.__name__}(...))")
+        if any(f is force for f in self.forces):
+            raise ValueError(f"add_force: this {type(force).__name__} object is already in the system "
+                             "(adding it twice would apply it twice)")
         bind = getattr(force, "bind", None)
         if bind is None or not callable(getattr(force, "accumulate", None)):
             raise TypeError(f"{type(force).__name__} is not a particleviz force (needs bind/accumulate)")
@@ -267,6 +278,8 @@ class ParticleSystem:
 
     def add_collider(self, collider):
         """Add a collider (see :mod:`particleviz.colliders`); returns it."""
+        if isinstance(collider, type):
+            raise TypeError(f"add_collider: got the class {collider.__name__}, not a collider object")
         if not callable(getattr(collider, "resolve", None)):
             raise TypeError(f"{type(collider).__name__} is not a particleviz collider (needs resolve)")
         check = getattr(collider, "check_dim", None)
