@@ -2,19 +2,25 @@
 
 from __future__ import annotations
 
+import copy
 import numbers
+import os
 from collections.abc import Callable
 
 import numpy as np
 
-from .validation import as_real
+from .validation import as_float_array, as_real, as_seed
 
 Sampler = Callable[[np.random.Generator, int], np.ndarray]
 
 
-def point(p) -> Sampler:
+def point(p, name: str = "p") -> Sampler:
     """Every sample at the point ``p`` (dim,)."""
-    p = np.asarray(p, dtype=np.float64)
+    p = as_float_array(p, name)
+    if p.ndim != 1 or p.shape[0] not in (2, 3):
+        raise ValueError(f"{name} must be a point of 2 or 3 coordinates, got shape {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError(f"{name} contains NaN or inf: {p.tolist()}")
     return lambda rng, k: np.broadcast_to(p, (k, p.shape[0])).copy()
 
 
@@ -82,12 +88,15 @@ class Emitter:
 
     def __init__(self, rate: float, position, velocity=None, lifetime=2.0, mass: float = 1.0,
                  max_particles: int | None = None, seed: int | None = 0) -> None:
-        self.rate = as_real(rate, "rate", nonnegative=True)
-        self._position = position if callable(position) else point(position)
-        self._velocity = velocity if callable(velocity) or velocity is None else point(velocity)
-        life = np.atleast_1d(np.asarray(lifetime, dtype=np.float64))
-        if life.size not in (1, 2) or np.any(~np.isfinite(life)) or np.any(life <= 0):
-            raise ValueError("lifetime must be > 0 seconds, a scalar or (min, max)")
+        self.rate = as_real(rate, "Emitter rate", nonnegative=True)
+        self._position = position if callable(position) else point(position, "Emitter position")
+        self._velocity = (velocity if callable(velocity) or velocity is None
+                          else point(velocity, "Emitter velocity"))
+        life = np.atleast_1d(as_float_array(lifetime, "Emitter lifetime"))
+        if life.ndim != 1 or life.size not in (1, 2) or np.any(~np.isfinite(life)) or np.any(life <= 0):
+            raise ValueError(f"Emitter lifetime must be > 0 seconds, a scalar or (min, max), got {lifetime!r}")
+        if life[0] > life[-1]:
+            raise ValueError(f"Emitter lifetime (min, max) must have min <= max, got {lifetime!r}")
         self.lifetime = (float(life[0]), float(life[-1]))
         self.mass = as_real(mass, "mass", positive=True)
         if max_particles is not None and (isinstance(max_particles, bool)
@@ -95,7 +104,7 @@ class Emitter:
                                           or max_particles < 0):
             raise ValueError(f"max_particles must be None or an integer >= 0, got {max_particles!r}")
         self.max_particles = None if max_particles is None else int(max_particles)
-        self.seed = seed
+        self.seed = as_seed(seed, "Emitter seed")
         self.rng = np.random.default_rng(seed)
         self._carry = 0.0
         self.emitted = 0
@@ -103,6 +112,40 @@ class Emitter:
         # the system removes a particle once its death time has passed, so counting the death times
         # still ahead counts this emitter's live particles whatever the others do
         self._deaths = np.zeros(0)
+
+    def check(self, dim: int, dt: float) -> None:
+        """Validate the emitter against a system of dimension ``dim`` stepped by ``dt`` seconds, before
+        the first step: fixed points of the right length, samplers that return ``(k, dim)`` finite rows
+        (probed on a copy of the generator, so the emitted stream is unchanged), and a rate whose step
+        fits in memory."""
+        for what, sampler in (("position", self._position), ("velocity", self._velocity)):
+            if sampler is None:
+                continue
+            try:
+                out = sampler(copy.deepcopy(self.rng), 2)
+            except Exception:  # noqa: BLE001 - a sampler that needs the running simulation: checked per step
+                continue
+            self._sample(lambda _rng, _k, out=out: out, self.rng, 2, dim, what)
+        self._check_memory(int(self.rate * dt + 1.0), dim)
+
+    def _sample(self, sampler: Sampler, rng: np.random.Generator, k: int, dim: int, what: str) -> np.ndarray:
+        out = as_float_array(sampler(rng, k), f"Emitter {what}")
+        if out.shape != (k, dim):
+            raise ValueError(f"Emitter {what}: the sampler returned shape {out.shape} for {k} particles in "
+                             f"{dim}-D, expected ({k}, {dim})")
+        if not np.all(np.isfinite(out)):
+            raise ValueError(f"Emitter {what}: the sampler returned NaN or inf")
+        return out
+
+    def _check_memory(self, k: int, dim: int) -> None:
+        """Refuse a step that would spawn more particles than the free memory holds (before allocating)."""
+        need = k * _BYTES_PER_PARTICLE * (dim + 1)
+        free = available_memory()
+        if free is not None and need > free:
+            raise MemoryError(
+                f"Emitter(rate={self.rate:g}): one step would spawn {k:,} particles, needing about "
+                f"{need / 1e9:.3g} GB, but only {free / 1e9:.3g} GB of memory is available; lower the rate "
+                "or dt, or set max_particles")
 
     def alive(self, system) -> int:
         """How many of this emitter's particles are alive (needs ``max_particles``; else all emitted)."""
@@ -121,8 +164,10 @@ class Emitter:
             k = max(0, min(k, self.max_particles - self.alive(system)))
         if k == 0:
             return 0
-        x = np.asarray(self._position(self.rng, k), dtype=np.float64)
-        v = None if self._velocity is None else np.asarray(self._velocity(self.rng, k), dtype=np.float64)
+        dim = system.dim
+        self._check_memory(k, dim)
+        x = self._sample(self._position, self.rng, k, dim, "position")
+        v = None if self._velocity is None else self._sample(self._velocity, self.rng, k, dim, "velocity")
         lo, hi = self.lifetime
         life = np.full(k, lo) if lo == hi else self.rng.uniform(lo, hi, k)
         system.add_particles(x, v, masses=self.mass, lifetime=life)
@@ -130,3 +175,23 @@ class Emitter:
         if self.max_particles is not None:
             self._deaths = np.concatenate([self._deaths, system.time + life])
         return k
+
+
+#: bytes per spawned particle and coordinate, roughly: the state slots (x, v, f), the samples and the
+#: geometric growth of the arrays (a copy while they grow)
+_BYTES_PER_PARTICLE = 64
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (``MemAvailable``), or None when unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None

@@ -27,3 +27,35 @@ class StabilityError(RuntimeError):
         if hint:
             msg += f"; {hint}"
         super().__init__(msg)
+
+
+class RecordingError(OSError):
+    """Writing a recording failed (the disk is full, the file-size limit was reached, an I/O error).
+
+    The run stops at the first failed write; the file keeps every frame written before it (read it with
+    :func:`particleviz.record.load_recording`). ``errno`` is the failed write's (``ENOSPC``, ``EFBIG``,
+    ...), ``filename`` the recording's path.
+    """
+
+    def __init__(self, path: str, exc: OSError, what: str = "recording") -> None:
+        self.what = what
+        reason = describe_write_error(exc)
+        super().__init__(exc.errno, f"{what}: cannot write {str(path)!r}: {reason}")
+        self.filename = str(path)
+
+    def __str__(self) -> str:
+        return str(self.args[1]) if len(self.args) > 1 else super().__str__()
+
+
+def describe_write_error(exc: OSError) -> str:
+    """A short reason for a failed write; a full disk, a quota and a file-size limit all read
+    "no space left on device" (with which one in brackets)."""
+    import errno
+
+    if exc.errno == errno.ENOSPC:
+        return "no space left on device"
+    if exc.errno == errno.EFBIG:
+        return "no space left on device (file size limit reached)"
+    if exc.errno == getattr(errno, "EDQUOT", -1):
+        return "no space left on device (disk quota exceeded)"
+    return exc.strerror or str(exc)

@@ -58,8 +58,10 @@ class Simulation:
         self.system = system
         self.integrator = make_integrator(integrator)
         self.dt = as_real(dt, "dt", positive=True)
-        self.emitters = list(emitters)
+        self.emitters = self._checked_emitters(emitters)
         self._rest_speed = None if rest_speed is None else as_real(rest_speed, "rest_speed", nonnegative=True)
+        if not isinstance(name, str):
+            raise TypeError(f"Simulation name must be a string, got {type(name).__name__}")
         self.name = name
         self.step_count = 0
         self.controllers: list[Callable[[Simulation], None]] = []
@@ -75,6 +77,21 @@ class Simulation:
         self._clock = (system.time, 0, self.dt)  # (time origin, step at origin, dt)
         self._snapshot = None
         self._reset_requested = threading.Event()
+
+    def _checked_emitters(self, emitters: Iterable) -> list:
+        from .emitters import Emitter
+
+        if isinstance(emitters, (str, bytes)) or not isinstance(emitters, Iterable):
+            raise TypeError(f"Simulation emitters must be a list of Emitter objects, got {type(emitters).__name__}")
+        out = list(emitters)
+        for i, em in enumerate(out):
+            if not isinstance(em, Emitter):
+                raise TypeError(f"Simulation emitters[{i}] must be a particleviz Emitter, got "
+                                f"{type(em).__name__} {em!r}")
+            if any(e is em for e in out[:i]):
+                raise ValueError(f"Simulation emitters[{i}] is the same Emitter object as an earlier one")
+            em.check(self.system.dim, self.dt)
+        return out
 
     @property
     def dt(self) -> float:

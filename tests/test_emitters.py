@@ -179,8 +179,10 @@ def test_emitter_validation():
         pv.Emitter(rate=1.0, position=(0, 0, 0), max_particles=-3)
     s = pv.ParticleSystem(dim=2)
     em = pv.Emitter(rate=10.0, position=(0.0, 0.0, 0.0))  # 3-D emitter into a 2-D system
-    with pytest.raises(ValueError, match="positions"):
+    with pytest.raises(ValueError, match="Emitter position.*2-D"):
         em.update(s, 1.0)
+    with pytest.raises(ValueError, match="Emitter position.*2-D"):  # found at construction, not at a step
+        pv.Simulation(s, dt=0.01, emitters=[em])
 
 
 @pytest.mark.parametrize("integrator", list(pv.INTEGRATORS))

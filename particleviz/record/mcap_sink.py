@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from ._background import BackgroundWriter
+from ._guard import GuardedFile
 from ._files import check_writable, frame_points_f32, open_error, quat_between, scene_to_json, unit, vec
 from .base import Frame, SceneInfo, Sink
 from .mcap_encode import LineListEncoder, PointCloudEncoder, descriptor_set
@@ -106,10 +107,10 @@ class _McapBackend:
 
         comp = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD, "none": CompressionType.NONE}
         try:
-            self._file = open(path, "wb")  # noqa: SIM115 - closed in close()
+            self._file = GuardedFile(path, "McapSink")  # keeps the first failed write (see _SdkBackend)
         except OSError as exc:
             raise open_error(path, "McapSink", exc) from None
-        self._w = Writer(self._file, chunk_size=chunk_size, compression=comp[compression])
+        self._w = Writer(self._file, chunk_size=chunk_size, compression=comp[compression])  # type: ignore[arg-type]
         self._w.start(profile="", library="particleviz")
 
     def channel(
@@ -119,7 +120,9 @@ class _McapBackend:
         return self._w.register_channel(topic=topic, message_encoding=encoding, schema_id=sid)
 
     def write(self, channel: int, parts: Sequence[Any], t_ns: int, seq: int) -> None:
+        self._file.check()
         self._w.add_message(channel, log_time=t_ns, data=_joined(parts), publish_time=t_ns, sequence=seq)
+        self._file.check()
 
     def metadata(self, name: str, data: dict[str, str]) -> None:
         self._w.add_metadata(name, data)
@@ -132,6 +135,7 @@ class _McapBackend:
             self._w.finish()
         finally:
             self._file.close()
+        self._file.check()
 
 
 class _SdkBackend:
@@ -145,7 +149,10 @@ class _SdkBackend:
         self._ctx = foxglove.Context()
         opts = MCAPWriteOptions(compression=comp, chunk_size=chunk_size, profile="")
         try:
-            self._w = foxglove.open_mcap(path, allow_overwrite=True, context=self._ctx, writer_options=opts)
+            # the SDK writes into our file object: its first failed write (disk full) is kept and raised
+            # once by write(), later ones are dropped (the SDK logged an error for every message)
+            self._file = GuardedFile(path, "McapSink")
+            self._w = foxglove.open_mcap(self._file, context=self._ctx, writer_options=opts)
         except OSError as exc:
             raise open_error(path, "McapSink", exc) from None
         except Exception as exc:  # the SDK raises its own error types for I/O failures
@@ -167,16 +174,24 @@ class _SdkBackend:
         return len(self._channels) - 1
 
     def write(self, channel: int, parts: Sequence[Any], t_ns: int, seq: int) -> None:
+        self._file.check()
         self._channels[channel].log(_joined(parts), log_time=t_ns)
+        self._file.check()
 
     def metadata(self, name: str, data: dict[str, str]) -> None:
         self._w.write_metadata(name, data)
+        self._file.check()
 
     def flush(self) -> None:
         self._w.flush()
+        self._file.check()
 
     def close(self) -> None:
-        self._w.close()
+        try:
+            self._w.close()
+        finally:
+            self._file.close()
+        self._file.check()
 
 
 _BACKENDS = {"stream": _StreamBackend, "mcap": _McapBackend, "foxglove-sdk": _SdkBackend}

@@ -117,6 +117,7 @@ class StreamingMcapWriter:
         self._t_first: int | None = None
         self._t_last = 0
         self._chunk_at: int | None = None  # file offset of the open chunk's opcode
+        self.error: OSError | None = None  # the first failed write (the writer stops there)
         self._write(MAGIC + _serialise(Header(profile=profile, library=library)))
 
     # -- registration and data --------------------------------------------------------------------
@@ -173,10 +174,12 @@ class StreamingMcapWriter:
         if self._chunk_at is None:
             self._open_chunk(t)
         self._index[channel_id].append((t, self._records))
+        crc = self._chunk_crc
         if self.crc:
             for b in (head, *views):
-                self._chunk_crc = zlib.crc32(b, self._chunk_crc)
+                crc = zlib.crc32(b, crc)
         self._write(head, *views)
+        self._chunk_crc = crc
         self._records += len(head) + size
         self._chunk_t0 = min(self._chunk_t0, t)
         self._chunk_t1 = max(self._chunk_t1, t)
@@ -202,6 +205,10 @@ class StreamingMcapWriter:
         """End the data section, write the summary, footer and magic, and close the file."""
         if self._fd is None:
             return
+        if self.error is not None:  # the file was cut back to its last whole message: nothing more fits
+            os.close(self._fd)
+            self._fd = None
+            return
         try:
             self._end_chunk()
             self._write(_serialise(DataEnd(data_section_crc=0)))
@@ -226,12 +233,15 @@ class StreamingMcapWriter:
             return
         assert self._fd is not None
         n = self._records
-        os.pwrite(
-            self._fd,
-            _CHUNK.pack(Opcode.CHUNK, _CHUNK.size - 9 + n, self._chunk_t0, self._chunk_t1, n,
-                        self._chunk_crc, 0, n),
-            start,
-        )
+        try:
+            os.pwrite(
+                self._fd,
+                _CHUNK.pack(Opcode.CHUNK, _CHUNK.size - 9 + n, self._chunk_t0, self._chunk_t1, n,
+                            self._chunk_crc, 0, n),
+                start,
+            )
+        except OSError as exc:
+            self._failed(exc)
         self._chunk_at = None
         offsets: dict[int, int] = {}
         indexes = bytearray()
@@ -298,9 +308,41 @@ class StreamingMcapWriter:
 
     # -- file -------------------------------------------------------------------------------------
 
+    def _failed(self, exc: OSError) -> None:
+        """A write failed (disk full, file-size limit): cut the file back to its last whole record, end
+        the open chunk there, and raise a :class:`~particleviz.errors.RecordingError` naming the file
+        (and again at every later call). Every message written before the failure stays readable."""
+        from ..errors import RecordingError
+
+        if self.error is None:
+            self.error = exc if isinstance(exc, RecordingError) else RecordingError(self.path, exc, "McapSink")
+            fd = self._fd
+            try:
+                if fd is not None:
+                    start = self._chunk_at
+                    if start is not None and self._records == 0:  # an empty chunk: drop its header
+                        self._pos = start
+                    os.ftruncate(fd, self._pos)  # shrinking needs no space
+                    if start is not None and self._records:
+                        n = self._records  # the chunk's whole messages; the header's bytes exist already
+                        os.pwrite(fd, _CHUNK.pack(Opcode.CHUNK, _CHUNK.size - 9 + n, self._chunk_t0,
+                                                  self._chunk_t1, n, self._chunk_crc, 0, n), start)
+            except OSError:
+                pass
+            self._chunk_at = None
+        raise self.error
+
     def _write(self, *bufs: Buffer) -> None:
         if self._fd is None:
             raise ValueError("StreamingMcapWriter: write after finish()")
+        if self.error is not None:
+            raise self.error
+        try:
+            self._write_all(bufs)
+        except OSError as exc:
+            self._failed(exc)
+
+    def _write_all(self, bufs: Sequence[Buffer]) -> None:
         views = [byte_view(b) for b in bufs]
         size = sum(len(v) for v in views)
         left = size

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from ._guard import FifoPump
 from ._files import check_writable, frame_points_f32, open_error, plane_basis, scene_to_json, unit, vec
 from .base import Frame, SceneInfo, Sink
 
@@ -92,11 +93,20 @@ class RerunSink(Sink):
         self._Strips = rr.LineStrips3D if self._dim == 3 else rr.LineStrips2D
         self._arrow = _ArrowColumns(rr, self._dim)
         rec = rr.RecordingStream("particleviz", send_properties=True)
+        # rerun writes into a pipe whose bytes a thread copies to the file: a failed write (disk full)
+        # becomes one RecordingError at the next call instead of rerun's log lines and a late failure
+        self._pump: FifoPump | None = None
         try:
-            rec.save(self.path, default_blueprint=self._blueprint())
+            if FifoPump.available():
+                self._pump = FifoPump(self.path, "RerunSink")
+            rec.save(self._pump.fifo if self._pump else self.path, default_blueprint=self._blueprint())
         except OSError as exc:
+            if self._pump is not None:
+                self._pump.abandon()
             raise open_error(self.path, "RerunSink", exc) from None
         except Exception as exc:
+            if self._pump is not None:
+                self._pump.abandon()
             raise OSError(f"RerunSink: cannot write recording {self.path!r}: {exc}") from exc
         self._rec = rec
         if self.mode == "log":
@@ -123,6 +133,8 @@ class RerunSink(Sink):
     def write(self, frame: Frame) -> None:
         if self._rec is None:
             raise RuntimeError("RerunSink.write() before open() (or after close())")
+        if self._pump is not None:
+            self._pump.check()  # stop at the first failed write
         if frame.springs is not None:
             self._topology_changed(frame)
         if self.mode == "log":
@@ -139,6 +151,9 @@ class RerunSink(Sink):
             return
         self._send_batch()
         self._rec.flush()
+        if self._pump is not None:
+            self._pump.drain()
+            self._pump.check()
         self._last_flush = time.monotonic()
         self.frames_flushed = self.frames_written
 
@@ -152,7 +167,11 @@ class RerunSink(Sink):
             self._rec = None
             rec.flush()
             rec.disconnect()
+            if self._pump is not None:
+                self._pump.close()
             self.frames_flushed = self.frames_written
+        if self._pump is not None:
+            self._pump.check()
 
     def outputs(self) -> list[str]:
         return [self.path]
