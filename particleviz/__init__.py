@@ -7,7 +7,7 @@ a :class:`Simulation` and stream frames to sinks from :mod:`particleviz.record`.
 from . import record
 from .colliders import Box, Collider, Plane, Sphere
 from .emitters import Emitter, cone, point, uniform_box, uniform_disc
-from .errors import StabilityError
+from .errors import RecordingError, StabilityError
 from .forces import (
     DampedSprings,
     Force,
@@ -42,6 +42,6 @@ __all__ = [
     "Box", "Collider", "cone", "DampedSprings", "DOP853", "Emitter", "Euler", "Force", "ForceField",
     "get_threads", "Gravity", "ImplicitEuler", "Integrator", "INTEGRATORS", "make_integrator",
     "Midpoint", "MouseSpring", "NBodyGravity", "ParticleSystem", "Plane", "point", "record", "RK23",
-    "RK4", "RK45", "RunSummary", "set_threads", "Simulation", "SoftSpheres", "Sphere",
+    "RecordingError", "RK4", "RK45", "RunSummary", "set_threads", "Simulation", "SoftSpheres", "Sphere",
     "StabilityError", "SymplecticEuler", "uniform_box", "uniform_disc", "Verlet", "ViscousDrag",
 ]

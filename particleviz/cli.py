@@ -55,6 +55,16 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"a seed must be >= 0, got {value}")
+    return value
+
+
 def _port(text: str) -> int:
     value = _positive_int(text)
     if value > 65535:
@@ -91,12 +101,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--host", default="127.0.0.1", help="host for --serve (default 127.0.0.1)")
     run.add_argument("--port", type=_port, default=8080, help="port for --serve (default 8080)")
     run.add_argument("--every", type=_positive_int, help="record every K-th step (default: the scene's)")
-    run.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    run.add_argument("--seed", type=_seed, default=0, help="random seed, >= 0 (default 0)")
     run.add_argument("--threads", type=_positive_int, default=1,
                      help="threads for the compiled kernels (default 1; results are identical for any count)")
     run.add_argument("--flush-seconds", type=_positive_float, default=1.0,
                      help="flush recordings to disk at least this often, in wall seconds (default 1); "
                      "a killed process loses at most the frames since the last flush")
+    run.add_argument("--force", action="store_true",
+                     help="overwrite output files that exist and are not recordings of their format")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument("--keep-serving", action="store_true",
                      help="with --serve: keep the page up after the run until Ctrl-C")
@@ -198,14 +210,15 @@ class _Tally(Sink):
 
 
 class _StopRequest:
-    """SIGINT/SIGTERM while a run is going: stop cleanly at the next step boundary.
+    """SIGINT/SIGTERM/SIGHUP (the terminal or ssh session closed) while a run is going: stop cleanly at
+    the next step boundary.
 
     The handler only sets a flag (and unpauses a paused live view); a controller that runs before every
     step raises ``KeyboardInterrupt`` there, so no sink is ever interrupted half-way through a frame and
     ``Simulation.run`` closes every recording. A second signal raises at once.
     """
 
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+    SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
 
     def __init__(self, viewer: Any = None) -> None:
         self.signum: int | None = None
@@ -246,8 +259,87 @@ def _load_scene(spec: str) -> ModuleType:
         raise CliError(f"cannot load scene file {spec}: {type(exc).__name__}: {exc}") from None
 
 
+def _outputs(args: argparse.Namespace, name: str) -> list[tuple[str, Path, str]]:
+    """The run's output files ``(kind, path, flag)``, checked: non-empty, writable, distinct from each
+    other and from the scene file, and not a file of another kind unless ``--force``."""
+    from .paths import check_distinct, check_overwrite
+
+    outputs: list[tuple[str, Path, str]] = []
+    for kind, value, flag in (("rrd", args.rrd, "--rrd"), ("mcap", args.mcap, "--mcap")):
+        if value is None:
+            continue
+        if not value.strip():
+            raise CliError(f"{flag}: the output path is empty")
+        outputs.append((kind, _check_writable(value, flag), flag))
+    if not outputs and not args.serve:
+        default = str(Path("recordings") / f"{name}.rrd")
+        outputs.append(("rrd", _check_writable(default, "recording"), "recording"))
+    inputs = [("scene file", args.scene)] if Path(args.scene).is_file() else []
+    try:
+        check_distinct([(flag, path) for _, path, flag in outputs], inputs)
+        for kind, path, flag in outputs:
+            check_overwrite(path, kind, flag, overwrite=args.force)
+    except (ValueError, FileExistsError) as exc:
+        hint = "(pass overwrite=True, or --force on the command line, to replace it)"
+        raise CliError(str(exc).replace(hint, "(--force replaces it)")) from None
+    return outputs
+
+
+def _check_host(host: str) -> None:
+    from .hosts import HostError, check_host
+
+    try:
+        check_host(host)
+    except HostError as exc:
+        raise CliError(f"--host: {exc}") from None
+
+
+def _debug() -> bool:
+    return os.environ.get("PARTICLEVIZ_DEBUG", "") not in ("", "0")
+
+
+def _user_traceback(exc: BaseException) -> str:
+    """The traceback of ``exc`` cut to the frames outside particleviz (the user's code), or all of it
+    with ``PARTICLEVIZ_DEBUG=1``; ends with the exception line and its notes."""
+    import traceback
+
+    here = str(Path(__file__).resolve().parent)
+    frames = traceback.extract_tb(exc.__traceback__)
+    if not _debug():
+        user = [f for f in frames if not str(Path(f.filename).resolve()).startswith(here)
+                and "site-packages" not in f.filename and not f.filename.startswith("<frozen")]
+        frames = traceback.StackSummary.from_list(user) if user else frames
+    lines = ["Traceback (most recent call last):\n", *traceback.format_list(frames),
+             *traceback.format_exception_only(type(exc), exc)]
+    return "".join(lines).rstrip("\n")
+
+
+def _raised_in_user_code(exc: BaseException) -> bool:
+    """True when the innermost frame of ``exc``'s traceback is outside the particleviz package."""
+    import traceback
+
+    frames = traceback.extract_tb(exc.__traceback__)
+    if not frames:
+        return False
+    here = str(Path(__file__).resolve().parent)
+    return not str(Path(frames[-1].filename).resolve()).startswith(here)
+
+
+def _build(module: ModuleType, name: str, args: argparse.Namespace) -> Any:
+    """``module.build(...)``; an error in the scene's own code shows its traceback (exit 1), a bad
+    argument the scene passed to particleviz stays a one-line error (exit 2)."""
+    try:
+        return module.build(seed=args.seed, dt=args.dt, integrator=args.integrator)
+    except Exception as exc:
+        if isinstance(exc, (ValueError, TypeError)) and not _raised_in_user_code(exc) and not _debug():
+            raise CliError(f"scene {name}: {type(exc).__name__}: {exc}") from None
+        print(_user_traceback(exc), file=sys.stderr, flush=True)
+        raise RunFailed(f"scene {name}: build() raised {type(exc).__name__}: {exc} (the traceback above "
+                        "shows where; nothing was recorded)") from None
+
+
 def cmd_run(args: argparse.Namespace) -> int:
-    from .errors import StabilityError
+    from .errors import RecordingError, StabilityError
     from .integrators import make_integrator
     from .record import McapSink, RerunSink
     from .simulation import Simulation
@@ -259,26 +351,18 @@ def cmd_run(args: argparse.Namespace) -> int:
             make_integrator(args.integrator)
         except (ValueError, TypeError) as exc:
             raise CliError(f"--integrator: {exc}") from None
-    outputs: list[tuple[str, Path, str]] = []
-    if args.rrd:
-        outputs.append(("rrd", _check_writable(args.rrd, "--rrd"), "--rrd"))
-    if args.mcap:
-        outputs.append(("mcap", _check_writable(args.mcap, "--mcap"), "--mcap"))
-    if not outputs and not args.serve:
-        default = str(Path("recordings") / f"{name}.rrd")
-        outputs.append(("rrd", _check_writable(default, "recording"), "recording"))
+    outputs = _outputs(args, name)
     if not args.serve and args.keep_serving:
         raise CliError("--keep-serving needs --serve")
+    if args.serve:
+        _check_host(args.host)
+    from .kernels import set_threads
 
     try:
-        from .kernels import set_threads
-
         set_threads(args.threads)
-        sim = module.build(seed=args.seed, dt=args.dt, integrator=args.integrator)
     except (ValueError, TypeError) as exc:
-        raise CliError(f"scene {name}: {exc}") from None
-    except Exception as exc:
-        raise RunFailed(f"scene {name}: build() failed: {type(exc).__name__}: {exc}") from None
+        raise CliError(f"--threads: {exc}") from None
+    sim = _build(module, name, args)
     if not isinstance(sim, Simulation):
         got = type(sim).__name__
         raise CliError(f"scene {name}: build() must return a particleviz.Simulation, got {got}")
@@ -327,6 +411,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     except StabilityError as exc:
         _stop_viewer(viewer)
         raise RunFailed(f"{exc}; recorded {written()}") from None
+    except RecordingError as exc:
+        _stop_viewer(viewer)
+        raise RunFailed(f"{exc}; the run stopped at step {sim.step_count} (t = {sim.system.time:.6g} s); "
+                        f"recordings closed, the frames written before the failure stay readable: "
+                        f"{written()}") from None
     except KeyboardInterrupt:
         _stop_viewer(viewer)
         signum = stop.signum or signal.SIGINT
@@ -334,6 +423,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"particleviz: {what} after {sim.step_count} steps (t = {sim.system.time:.6g} s); recordings "
               f"closed: {written()}", file=sys.stderr, flush=True)
         return 128 + int(signum)
+    except Exception as exc:  # an error in the user's code (a force field, a controller) or ours
+        _stop_viewer(viewer)
+        print(_user_traceback(exc), file=sys.stderr, flush=True)
+        where = getattr(exc, "particleviz_step", None)
+        at = (f" at step {where[0]} (t = {where[1]:.6g} s)" if where else "")
+        raise RunFailed(f"{type(exc).__name__}{at}: {exc}; recordings closed: {written()}") from None
     except BaseException:
         _stop_viewer(viewer)
         raise
@@ -363,6 +458,8 @@ def cmd_view(args: argparse.Namespace) -> int:
         raise CliError(f"{path}: expected a .rrd or .mcap file")
     from .record import load_recording
     from .viewer import serve_recording
+
+    _check_host(args.host)
 
     try:
         scene, frames = load_recording(path)

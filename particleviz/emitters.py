@@ -94,7 +94,8 @@ class Emitter:
                           else point(velocity, "Emitter velocity"))
         life = np.atleast_1d(as_float_array(lifetime, "Emitter lifetime"))
         if life.ndim != 1 or life.size not in (1, 2) or np.any(~np.isfinite(life)) or np.any(life <= 0):
-            raise ValueError(f"Emitter lifetime must be > 0 seconds, a scalar or (min, max), got {lifetime!r}")
+            raise ValueError("Emitter lifetime must be > 0 seconds, a scalar or (min, max), "
+                             f"got {lifetime!r}")
         if life[0] > life[-1]:
             raise ValueError(f"Emitter lifetime (min, max) must have min <= max, got {lifetime!r}")
         self.lifetime = (float(life[0]), float(life[-1]))

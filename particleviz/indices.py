@@ -56,7 +56,8 @@ def as_indices(value, n: int, name: str = "indices", *, unique: bool = False) ->
                             + (f" (e.g. {arr.ravel()[0]!r})" if arr.size else ""))
         if arr.ndim > 1:
             raise ValueError(f"{name} must be one-dimensional, got shape {arr.shape}")
-        if np.issubdtype(arr.dtype, np.unsignedinteger) and arr.size and int(arr.max()) > np.iinfo(np.int64).max:
+        too_big = np.issubdtype(arr.dtype, np.unsignedinteger) and int(arr.max()) > np.iinfo(np.int64).max
+        if too_big:
             raise ValueError(f"{name}: particle index {int(arr.max())} out of range 0..{n - 1}")
         arr = arr.astype(np.int64).ravel()
     if arr.size:

@@ -16,6 +16,7 @@ from .colliders import Plane
 from .errors import StabilityError
 from .forces import DampedSprings
 from .integrators import Integrator, make_integrator
+from .paths import check_distinct
 from .record.base import Frame, SceneInfo, Sink
 from .system import ParticleSystem
 from .validation import as_real
@@ -82,7 +83,8 @@ class Simulation:
         from .emitters import Emitter
 
         if isinstance(emitters, (str, bytes)) or not isinstance(emitters, Iterable):
-            raise TypeError(f"Simulation emitters must be a list of Emitter objects, got {type(emitters).__name__}")
+            raise TypeError("Simulation emitters must be a list of Emitter objects, got "
+                            f"{type(emitters).__name__}")
         out = list(emitters)
         for i, em in enumerate(out):
             if not isinstance(em, Emitter):
@@ -203,9 +205,13 @@ class Simulation:
         if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
             raise ValueError(f"every must be a positive integer, got {every!r}")
         every = int(every)
-        for sink in sinks:
+        for i, sink in enumerate(sinks):
             if not isinstance(sink, Sink):
                 raise TypeError(f"sinks must be particleviz.record.Sink objects, got {type(sink).__name__}")
+            if any(s is sink for s in sinks[:i]):
+                raise ValueError(f"sinks[{i}]: the same {type(sink).__name__} object is given twice")
+        check_distinct([(f"sinks[{i}] ({type(s).__name__})", p)
+                        for i, s in enumerate(sinks) for p in s.outputs()])
         wall0 = _time.perf_counter()
         frames = 0
         opened: list[Sink] = []
@@ -222,7 +228,13 @@ class Simulation:
                 self._write(sinks)
                 frames += 1
             for k in range(1, total + 1):
-                self.step()
+                try:
+                    self.step()
+                except (StabilityError, KeyboardInterrupt):
+                    raise
+                except Exception as exc:  # the user's force field or controller: say when, keep the type
+                    _note_step(exc, self.step_count + 1, self.system.time)
+                    raise
                 if sinks and k % every == 0:
                     self._write(sinks)
                     frames += 1
@@ -352,6 +364,13 @@ class Simulation:
         self.integrator.reset()
         s.version += 1
         s.edits += 1
+
+
+def _note_step(exc: BaseException, step: int, t: float) -> None:
+    """Record on ``exc`` (type unchanged) the step and simulated time at which it was raised."""
+    if getattr(exc, "particleviz_step", None) is None:
+        exc.particleviz_step = (int(step), float(t))  # type: ignore[attr-defined]
+        exc.add_note(f"particleviz: raised during step {step} (t = {t:.6g} s at its start)")
 
 
 def _read_only(view: np.ndarray) -> np.ndarray:

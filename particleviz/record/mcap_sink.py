@@ -35,9 +35,11 @@ from typing import Any
 
 import numpy as np
 
+from ..paths import check_nonempty, check_overwrite
+from ..validation import as_real
 from ._background import BackgroundWriter
-from ._guard import GuardedFile
 from ._files import check_writable, frame_points_f32, open_error, quat_between, scene_to_json, unit, vec
+from ._guard import GuardedFile
 from .base import Frame, SceneInfo, Sink
 from .mcap_encode import LineListEncoder, PointCloudEncoder, descriptor_set
 from .mcap_stream import byte_view
@@ -231,6 +233,8 @@ class McapSink(Sink):
         background: encode and write on a worker thread, so file writing overlaps with the next steps
             (default True); False writes inside ``write()``.
         slots: frames that may be in flight to the worker at once (memory: 12 bytes per point each).
+        overwrite: replace an existing file that is not a recording of this format (by default such a
+            file is refused with ``FileExistsError``; an existing recording or an empty file is replaced).
         plane_size: edge length in metres of the square drawn for a plane collider.
     """
 
@@ -249,6 +253,7 @@ class McapSink(Sink):
         background: bool = True,
         slots: int = 3,
         plane_size: float = 20.0,
+        overwrite: bool = False,
     ) -> None:
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression must be one of {COMPRESSIONS}, got {compression!r}")
@@ -260,7 +265,10 @@ class McapSink(Sink):
             raise ValueError(f"chunk_size must be positive, got {chunk_size!r}")
         if isinstance(slots, bool) or not isinstance(slots, int) or slots < 1:
             raise ValueError(f"slots must be a positive integer, got {slots!r}")
+        check_nonempty(path, "McapSink path")
         self.path = str(check_writable(path, "McapSink"))
+        check_overwrite(self.path, "mcap", "McapSink", overwrite)
+        flush_seconds = as_real(flush_seconds, "McapSink flush_seconds", positive=True)
         self.compression = compression
         self.chunk_size = int(chunk_size)
         self.flush_seconds = float(flush_seconds)

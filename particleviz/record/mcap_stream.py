@@ -315,7 +315,8 @@ class StreamingMcapWriter:
         from ..errors import RecordingError
 
         if self.error is None:
-            self.error = exc if isinstance(exc, RecordingError) else RecordingError(self.path, exc, "McapSink")
+            ours = isinstance(exc, RecordingError)
+            self.error = exc if ours else RecordingError(self.path, exc, "McapSink")
             fd = self._fd
             try:
                 if fd is not None:

@@ -27,8 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from ._guard import FifoPump
+from ..paths import check_nonempty, check_overwrite
+from ..validation import as_real
 from ._files import check_writable, frame_points_f32, open_error, plane_basis, scene_to_json, unit, vec
+from ._guard import FifoPump
 from .base import Frame, SceneInfo, Sink
 
 MODES = ("columns", "log")
@@ -47,6 +49,8 @@ class RerunSink(Sink):
             chunks to a few MB: many frames per batch for small scenes, one or two for 100k particles.
         mode: ``"columns"`` (batched ``send_columns``, the default, measured faster) or ``"log"``
             (one ``rr.log`` per entity and frame; kept for comparison, see ``particleviz.bench.recording``).
+        overwrite: replace an existing file that is not a recording of this format (by default such a
+            file is refused with ``FileExistsError``; an existing recording or an empty file is replaced).
         plane_size: edge length in metres of the grid drawn for a plane collider.
     """
 
@@ -63,12 +67,16 @@ class RerunSink(Sink):
         max_batch_bytes: int = 3 << 20,
         mode: str = "columns",
         plane_size: float = 20.0,
+        overwrite: bool = False,
     ) -> None:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         if batch_frames < 1:
             raise ValueError(f"batch_frames must be >= 1, got {batch_frames!r}")
+        check_nonempty(path, "RerunSink path")
         self.path = str(check_writable(path, "RerunSink"))
+        check_overwrite(self.path, "rrd", "RerunSink", overwrite)
+        flush_seconds = as_real(flush_seconds, "RerunSink flush_seconds", positive=True)
         self.batch_frames = int(batch_frames)
         self.flush_seconds = float(flush_seconds)
         self.max_batch_bytes = int(max_batch_bytes)

@@ -39,11 +39,20 @@ def start_viser_server(host: str, port: int, *, quiet: bool = False) -> Any:
 
     ``quiet`` swallows viser's start-up banner. Read the real port with ``server.get_port()``.
     """
+    import sys
+
     import viser
 
+    from ..hosts import check_host, exposure_warning
+
+    addresses = check_host(host)  # fails in seconds, in one line, where viser would hang
     out = io.StringIO() if quiet else None
     with contextlib.redirect_stdout(out) if out is not None else contextlib.nullcontext():
-        return viser.ViserServer(host=host, port=port, verbose=False)
+        server = viser.ViserServer(host=host, port=port, verbose=False)
+    warning = exposure_warning(host, int(server.get_port()), addresses)
+    if warning:
+        print(warning, file=sys.stderr, flush=True)
+    return server
 
 
 def browse_url(host: str, port: int) -> str:
@@ -131,6 +140,10 @@ class ViserSink(Sink):
         pick_radius: float | None = None,
         point_shading: str = "gradient",
     ) -> None:
+        if point_shading not in ("gradient", "flat"):
+            raise ValueError(f"ViserSink point_shading must be 'gradient' or 'flat', got {point_shading!r}")
+        if not isinstance(host, str) or not host.strip():
+            raise ValueError(f"ViserSink host must be a non-empty string, got {host!r}")
         if not isinstance(port, int) or not 0 <= port <= 65535:
             raise ValueError(f"port must be an int in 0..65535, got {port!r}")
         if not max_fps >= 0:
