@@ -462,7 +462,12 @@ def cmd_view(args: argparse.Namespace) -> int:
     _check_host(args.host)
 
     try:
-        scene, frames = load_recording(path)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            scene, frames = load_recording(path)
+        for w in caught:  # a cut-short or damaged file: say so, then show what is intact
+            if issubclass(w.category, UserWarning) and "incomplete" in str(w.message):
+                print(f"particleviz: warning: {w.message}", file=sys.stderr, flush=True)
     except Exception as exc:
         raise CliError(f"cannot read recording {path}: {type(exc).__name__}: {exc}") from None
     if not frames:

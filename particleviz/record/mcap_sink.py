@@ -74,11 +74,11 @@ class _StreamBackend:
     """:class:`~particleviz.record.mcap_stream.StreamingMcapWriter`: uncompressed chunks, payloads written
     from the frame's buffers without a copy (the fastest here; see the module docstring)."""
 
-    def __init__(self, path: str, compression: str, chunk_size: int) -> None:
+    def __init__(self, path: str, compression: str, chunk_size: int, crc: bool = True) -> None:
         from .mcap_stream import StreamingMcapWriter
 
         try:
-            self._w = StreamingMcapWriter(path, chunk_size=chunk_size)
+            self._w = StreamingMcapWriter(path, chunk_size=chunk_size, crc=crc)
         except OSError as exc:
             raise open_error(path, "McapSink", exc) from None
 
@@ -233,6 +233,8 @@ class McapSink(Sink):
         background: encode and write on a worker thread, so file writing overlaps with the next steps
             (default True); False writes inside ``write()``.
         slots: frames that may be in flight to the worker at once (memory: 12 bytes per point each).
+        crc: write chunk CRCs with the streaming writer (default; the Foxglove SDK always does), so
+            a reader finds damaged chunks: 0.25 ms per 1.2 MB frame on the worker thread here.
         overwrite: replace an existing file that is not a recording of this format (by default such a
             file is refused with ``FileExistsError``; an existing recording or an empty file is replaced).
         plane_size: edge length in metres of the square drawn for a plane collider.
@@ -254,6 +256,7 @@ class McapSink(Sink):
         slots: int = 3,
         plane_size: float = 20.0,
         overwrite: bool = False,
+        crc: bool = True,
     ) -> None:
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression must be one of {COMPRESSIONS}, got {compression!r}")
@@ -276,6 +279,7 @@ class McapSink(Sink):
         self.background = bool(background)
         self.slots = slots
         self.plane_size = float(plane_size)
+        self.crc = bool(crc)
         self._backend: _McapBackend | _SdkBackend | _StreamBackend | None = None
         self._bg: BackgroundWriter | None = None
         self._pending: _Slot | None = None
@@ -296,7 +300,8 @@ class McapSink(Sink):
         if writer == "auto":  # the streaming writer needs POSIX writev/pwrite (not on Windows)
             writer = "stream" if compression == "none" and hasattr(os, "writev") else "foxglove-sdk"
         self.chunk_compression, self.chunk_writer = compression, writer
-        b = _BACKENDS[writer](self.path, compression, self.chunk_size)
+        b = (_StreamBackend(self.path, compression, self.chunk_size, self.crc) if writer == "stream"
+             else _BACKENDS[writer](self.path, compression, self.chunk_size))
         self._backend, self._scene = b, scene
         self.frames_written = self.frames_flushed = self._frames_done = self._last_t = 0
         self._colliders_written = False

@@ -26,64 +26,127 @@ _RRD_MAGIC = b"RRF"
 _MCAP_MAGIC = b"\x89MCAP"
 
 
-def load_recording(path: str | os.PathLike[str]) -> tuple[SceneInfo, list[Frame]]:
-    """Load a ``.rrd`` or ``.mcap`` recording (chosen by its magic bytes, then its suffix)."""
+class RecordingWarning(UserWarning):
+    """A recording was read only in part: cut short (a killed or failed writer) or damaged."""
+
+
+class Recording(tuple):
+    """What :func:`load_recording` returns: unpacks as ``scene, frames``, and says whether the file was
+    read whole.
+
+    Attributes:
+        scene: the static :class:`SceneInfo`.
+        frames: the :class:`Frame` s, sorted by step (every frame intact in the file, contiguous).
+        complete: False when the file was cut short or damaged and only its intact front was read.
+        problem: why it is incomplete (None when complete).
+    """
+
+    scene: SceneInfo
+    frames: list[Frame]
+    complete: bool
+    problem: str | None
+
+    def __new__(cls, scene: SceneInfo, frames: list[Frame], complete: bool = True,
+                problem: str | None = None) -> Recording:
+        self = super().__new__(cls, (scene, frames))
+        self.scene, self.frames, self.complete, self.problem = scene, frames, bool(complete), problem
+        return self
+
+
+def load_recording(path: str | os.PathLike[str]) -> Recording:
+    """Load a ``.rrd`` or ``.mcap`` recording (chosen by its magic bytes).
+
+    Returns a :class:`Recording` (``scene, frames = load_recording(p)`` works). A file cut short or
+    damaged (an MCAP chunk whose CRC does not match, an undecodable message) gives the frames before the
+    damage, ``complete=False`` and a :class:`RecordingWarning`; it never returns altered positions.
+
+    Raises:
+        FileNotFoundError: no file at ``path``.
+        ValueError: the file is not a recording (empty, or neither format's magic bytes).
+    """
+    import warnings
+
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"no recording at {str(p)!r}")
     with open(p, "rb") as f:
         head = f.read(8)
-    if head.startswith(_MCAP_MAGIC) or (not head.startswith(_RRD_MAGIC) and p.suffix == ".mcap"):
-        return load_mcap(p)
-    if head.startswith(_RRD_MAGIC) or p.suffix == ".rrd":
-        return load_rrd(p)
-    raise ValueError(f"{str(p)!r} is neither an .rrd nor an .mcap recording")
+    if not head:
+        raise ValueError(f"{str(p)!r} is not a recording: the file is empty")
+    if head.startswith(_MCAP_MAGIC):
+        rec = _load_mcap(p)
+    elif head.startswith(_RRD_MAGIC):
+        rec = _load_rrd(p)
+    else:
+        raise ValueError(f"{str(p)!r} is not a recording: it starts with {head[:8]!r}, neither an .rrd "
+                         "(RRF2) nor an .mcap (\\x89MCAP0) file")
+    if not rec.complete:
+        warnings.warn(f"{str(p)!r} is incomplete ({rec.problem}); read the intact part: "
+                      f"{describe(rec.frames)}", RecordingWarning, stacklevel=2)
+    return rec
 
 
 # -- MCAP --------------------------------------------------------------------------------------------
 
 
 def mcap_records(path: str | os.PathLike[str]) -> tuple[list[Any], bool]:
-    """``(records, complete)``: the schema/channel/message/metadata records of an MCAP file.
+    """``(records, complete)``: the schema/channel/message/metadata records of an MCAP file (see
+    :func:`mcap_read`)."""
+    records, complete, _problem = mcap_read(path)
+    return records, complete
 
-    A file with a summary is read through ``mcap.reader.make_reader`` (seeking, indexed); otherwise the
-    ``mcap`` stream reader goes front to back and stops quietly at the first incomplete record, and
-    ``complete`` is False.
+
+def mcap_read(path: str | os.PathLike[str]) -> tuple[list[Any], bool, str | None]:
+    """``(records, complete, problem)``: the schema/channel/message/metadata records of an MCAP file.
+
+    A file with a summary is read through ``mcap.reader.make_reader`` (seeking, indexed); otherwise, or
+    when a chunk is damaged, the ``mcap`` stream reader goes front to back and stops at the first
+    incomplete record or the first chunk whose CRC does not match; ``complete`` is then False and
+    ``problem`` says why. Chunk CRCs are checked on both paths (a CRC of 0 means "not written").
     """
     from mcap.reader import make_reader
     from mcap.records import Channel, Message, Metadata, Schema
     from mcap.stream_reader import StreamReader
 
+    problem = "cut short: no summary at the end"
     with open(path, "rb") as f:
         try:
-            reader = make_reader(f)
+            reader = make_reader(f, validate_crcs=True)
             summary = reader.get_summary()
         except Exception:
             summary = None
         if summary is not None and summary.chunk_indexes is not None:
             out: list[Any] = []
-            out.extend(summary.schemas.values())
-            out.extend(summary.channels.values())
-            out.extend(reader.iter_metadata())
-            out.extend(m for _s, _c, m in reader.iter_messages(log_time_order=False))
-            return out, True
+            try:
+                out.extend(summary.schemas.values())
+                out.extend(summary.channels.values())
+                out.extend(reader.iter_metadata())
+                out.extend(m for _s, _c, m in reader.iter_messages(log_time_order=False))
+                return out, True, None
+            except Exception as exc:  # a damaged chunk: read front to back up to it
+                problem = f"damaged: {exc}"
     out = []
     with open(path, "rb") as f:
         try:
-            for rec in StreamReader(f, skip_magic=False).records:
+            for rec in StreamReader(f, skip_magic=False, validate_crcs=True).records:
                 if isinstance(rec, Schema | Channel | Message | Metadata):
                     out.append(rec)
-        except Exception:  # truncated: keep everything up to the last complete record / chunk
-            pass
-    return out, False
+        except Exception as exc:  # truncated or damaged: keep everything up to the last intact chunk
+            if "crc" in str(exc).lower():
+                problem = f"damaged: {exc}"
+    return out, False, problem
 
 
 def load_mcap(path: str | os.PathLike[str]) -> tuple[SceneInfo, list[Frame]]:
     """Load an MCAP written by :class:`McapSink` (salvaging a truncated one)."""
+    return _load_mcap(path)
+
+
+def _load_mcap(path: str | os.PathLike[str]) -> Recording:
     from mcap.records import Channel, Message, Metadata, Schema
     from mcap_protobuf.decoder import DecoderFactory
 
-    records, _complete = mcap_records(path)
+    records, complete, problem = mcap_read(path)
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     scene: SceneInfo | None = None
@@ -109,14 +172,20 @@ def load_mcap(path: str | os.PathLike[str]) -> tuple[SceneInfo, list[Frame]]:
     dim = scene.dim if scene is not None else 3
     decode = None
     frames: list[Frame] = []
+    if not complete and len(clouds) > len(energy):  # the last frame was cut between its messages
+        clouds = clouds[: len(energy)]
     for i, m in enumerate(clouds):
         if decode is None:
             ch = channels[m.channel_id]
             decode = decoders.decoder_for(ch.message_encoding, schemas.get(ch.schema_id))
             if decode is None:
                 raise ValueError(f"{str(path)!r}: cannot decode /particles ({ch.message_encoding})")
-        cloud = decode(m.data)
-        pos = _cloud_positions(cloud, dim)
+        try:
+            cloud = decode(m.data)
+            pos = _cloud_positions(cloud, dim)
+        except Exception as exc:  # an undecodable point cloud: the file is damaged from here on
+            complete, problem = False, f"damaged: /particles message {i} does not decode ({exc})"
+            break
         if i < len(energy):
             e = energy[i]
             step, t = int(e["step"]), float(e["time"])
@@ -138,7 +207,7 @@ def load_mcap(path: str | os.PathLike[str]) -> tuple[SceneInfo, list[Frame]]:
     if scene is None:
         scene = SceneInfo(name=Path(path).stem, dim=dim)
     frames.sort(key=lambda fr: fr.step)
-    return scene, frames
+    return Recording(scene, frames, complete, problem)
 
 
 def _cloud_positions(cloud: Any, dim: int) -> np.ndarray:
@@ -159,6 +228,12 @@ def _cloud_positions(cloud: Any, dim: int) -> np.ndarray:
 
 
 def rrd_chunks(path: str | os.PathLike[str]) -> tuple[list[Any], bool]:
+    """``(chunks, complete)`` of an ``.rrd`` (see :func:`rrd_read`)."""
+    chunks, complete, _problem = rrd_read(path)
+    return chunks, complete
+
+
+def rrd_read(path: str | os.PathLike[str]) -> tuple[list[Any], bool, str | None]:
     """``(chunks, complete)``: the recording's chunks via ``rerun.chunk.RrdReader(...).stream()``.
 
     rerun 0.41 refuses a file whose last message is cut short ("payload exceeds file size"), so a
@@ -173,6 +248,7 @@ def rrd_chunks(path: str | os.PathLike[str]) -> tuple[list[Any], bool]:
     whole = _rrd_whole_prefix(path)
     size = os.path.getsize(path)
     complete = whole is None or whole == size
+    problem = None if complete else f"cut short: {size - (whole or 0)} bytes of a last message missing"
     out: list[Any] = []
     with tempfile.TemporaryDirectory() as tmp:
         src = str(path)
@@ -185,9 +261,10 @@ def rrd_chunks(path: str | os.PathLike[str]) -> tuple[list[Any], bool]:
             try:
                 for chunk in RrdReader(src).stream():
                     out.append(chunk)
-            except Exception:
+            except Exception as exc:
                 complete = False
-    return out, complete
+                problem = problem or f"damaged: {' '.join(str(exc).split())[:200]}"
+    return out, complete, problem
 
 
 def _rrd_whole_prefix(path: str | os.PathLike[str]) -> int | None:
@@ -243,7 +320,11 @@ def _column(rb: Any, suffix: str) -> Any | None:
 
 def load_rrd(path: str | os.PathLike[str]) -> tuple[SceneInfo, list[Frame]]:
     """Load an ``.rrd`` written by :class:`RerunSink` (salvaging a truncated one)."""
-    chunks, complete = rrd_chunks(path)
+    return _load_rrd(path)
+
+
+def _load_rrd(path: str | os.PathLike[str]) -> Recording:
+    chunks, complete, problem = rrd_read(path)
     scene: SceneInfo | None = None
     positions: dict[int, tuple[float, np.ndarray]] = {}
     scalars: dict[str, dict[int, float]] = {}
@@ -302,7 +383,7 @@ def load_rrd(path: str | os.PathLike[str]) -> tuple[SceneInfo, list[Frame]]:
         )
         for s, (t, v) in sorted(positions.items())
     ]
-    return scene, frames
+    return Recording(scene, frames, complete, problem)
 
 
 def _seconds(col: Any) -> np.ndarray:
