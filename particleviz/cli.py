@@ -413,9 +413,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise RunFailed(f"{exc}; recorded {written()}") from None
     except RecordingError as exc:
         _stop_viewer(viewer)
-        raise RunFailed(f"{exc}; the run stopped at step {sim.step_count} (t = {sim.system.time:.6g} s); "
-                        f"recordings closed, the frames written before the failure stay readable: "
-                        f"{written()}") from None
+        raise RunFailed(f"{exc}; the run stopped at step {sim.step_count} (t = {sim.system.time:.6g} s) "
+                        f"after handing {written()}; the files are closed and keep, readable, every frame "
+                        "that reached them before the failure") from None
     except KeyboardInterrupt:
         _stop_viewer(viewer)
         signum = stop.signum or signal.SIGINT

@@ -54,6 +54,8 @@ def _finite_per_item(value, count: int, name: str) -> np.ndarray:
     """``(count,)`` finite float64 array from a scalar or a ``(count,)`` array."""
     arr = as_float_array(value, name)
     if arr.ndim == 0:
+        if not np.isfinite(arr):  # checked even when count is 0
+            raise ValueError(f"{name} contains NaN or inf")
         arr = np.full(count, float(arr))
     if arr.shape != (count,):
         raise ValueError(f"{name} must be a scalar or have shape ({count},), got {arr.shape}")
@@ -62,32 +64,41 @@ def _finite_per_item(value, count: int, name: str) -> np.ndarray:
     return arr
 
 
+def _scalar_or(arr: np.ndarray, value) -> np.ndarray:
+    """``arr``, or the scalar ``value`` as a 1-element array when ``arr`` is empty (so a bad scalar is
+    refused even for zero items)."""
+    return arr if arr.size or np.ndim(value) else np.atleast_1d(np.asarray(value, dtype=np.float64))
+
+
 def as_positive_per_particle(value, count: int, name: str) -> np.ndarray:
     """``(count,)`` float64 array, every entry finite and > 0."""
     arr = _finite_per_item(value, count, name)
-    if np.any(arr <= 0):
-        bad = np.flatnonzero(arr <= 0)
-        raise ValueError(f"{name} must be > 0 (got {arr[bad[0]]} at index {bad[0]})")
+    probe = _scalar_or(arr, value)
+    if np.any(probe <= 0):
+        bad = np.flatnonzero(probe <= 0)
+        raise ValueError(f"{name} must be > 0 (got {probe[bad[0]]} at index {bad[0]})")
     return arr
 
 
 def as_masses(value, count: int, name: str = "masses") -> np.ndarray:
     """``(count,)`` masses in kg: finite, > 0 and large enough that the inverse mass is finite."""
     arr = as_positive_per_particle(value, count, name)
+    probe = _scalar_or(arr, value)
     tiny = np.finfo(np.float64).tiny
-    if np.any(arr < tiny):
-        bad = int(np.flatnonzero(arr < tiny)[0])
+    if np.any(probe < tiny):
+        bad = int(np.flatnonzero(probe < tiny)[0])
         raise ValueError(f"{name} must be >= {tiny:.3g} kg so that 1/mass is finite "
-                         f"(got {arr[bad]!r} at index {bad})")
+                         f"(got {probe[bad]!r} at index {bad})")
     return arr
 
 
 def as_nonnegative_per_item(value, count: int, name: str) -> np.ndarray:
     """``(count,)`` float64 array, every entry finite and >= 0."""
     arr = _finite_per_item(value, count, name)
-    if np.any(arr < 0):
-        bad = np.flatnonzero(arr < 0)
-        raise ValueError(f"{name} must be >= 0 (got {arr[bad[0]]} at index {bad[0]})")
+    probe = _scalar_or(arr, value)
+    if np.any(probe < 0):
+        bad = np.flatnonzero(probe < 0)
+        raise ValueError(f"{name} must be >= 0 (got {probe[bad[0]]} at index {bad[0]})")
     return arr
 
 

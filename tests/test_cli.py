@@ -460,7 +460,7 @@ def test_view_replays_with_a_timeline(tmp_path, live, suffix):
 # -- crash safety -----------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
 def test_interrupted_run_closes_its_files(tmp_path, live, sig):
     rrd, mcap = tmp_path / "i.rrd", tmp_path / "i.mcap"
     p = live("run", "fountain", "--steps", "1000000", "--every", "3", "--flush-seconds", "0.2",
@@ -469,7 +469,7 @@ def test_interrupted_run_closes_its_files(tmp_path, live, sig):
     code, err = p.stop(sig)
     assert code == 128 + sig
     line = assert_one_line_error(err, "recordings closed", str(rrd), str(mcap))
-    assert ("interrupted" if sig == signal.SIGINT else "stopped by SIGTERM") in line
+    assert ("interrupted" if sig == signal.SIGINT else f"stopped by {signal.Signals(sig).name}") in line
     m = re.search(r"after (\d+) steps .*: (\d+) frames \(steps 0\.\.(\d+)\)", line)
     assert m, line
     steps, count, last = map(int, m.groups())
