@@ -380,7 +380,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     for kind, path, flag in outputs:
         _make_parents(path, flag)
         cls = RerunSink if kind == "rrd" else McapSink
-        sinks.append(cls(str(path), flush_seconds=args.flush_seconds))
+        sinks.append(cls(str(path), flush_seconds=args.flush_seconds, overwrite=args.force))
     viewer = None
     if args.serve:
         from .record import ViserSink
