@@ -468,6 +468,8 @@ def cmd_view(args: argparse.Namespace) -> int:
         for w in caught:  # a cut-short or damaged file: say so, then show what is intact
             if issubclass(w.category, UserWarning) and "incomplete" in str(w.message):
                 print(f"particleviz: warning: {w.message}", file=sys.stderr, flush=True)
+    except ValueError as exc:  # not a recording: the message names the file and why
+        raise CliError(str(exc)) from None
     except Exception as exc:
         raise CliError(f"cannot read recording {path}: {type(exc).__name__}: {exc}") from None
     if not frames:

@@ -390,7 +390,7 @@ def _error_cases(tmp: Path) -> list[tuple[list[str], str]]:
         (["view"], "required"),
         (["view", str(tmp / "missing.rrd")], "recording not found"),
         (["view", str(tmp / "notes.txt")], "expected a .rrd or .mcap"),
-        (["view", str(tmp / "garbage.rrd")], "holds no frame"),
+        (["view", str(tmp / "garbage.rrd")], "is not a recording"),
         (["view", str(tmp / "x.rrd"), "--port", "0"], "--port"),
     ]
 
