@@ -2,10 +2,14 @@
 
 Exit status: 0 success; 1 the run failed (``StabilityError``, an error raised by a scene); 2 a user error
 (bad arguments, unknown scene, unwritable path, unreadable recording); 128 + signal number when a run
-was stopped by Ctrl-C (SIGINT, 130) or SIGTERM (143). Errors are one line on stderr, never a traceback;
-set ``PARTICLEVIZ_DEBUG=1`` to see the traceback of an unexpected error.
+was stopped by Ctrl-C (SIGINT, 130), SIGTERM (143) or SIGHUP (129). Errors are one line on stderr; an
+error in the user's own code (a scene's ``build()``, a force field, a controller) is preceded by the
+user's part of the traceback. Set ``PARTICLEVIZ_DEBUG=1`` to see whole tracebacks.
 
-Crash safety of ``particleviz run``: the first Ctrl-C (or SIGTERM) stops the run at the next step
+Outputs are never the scene file nor each other, and an existing file that is not a recording of its
+format is only replaced with ``--force``. A full disk stops the run at the first failed write (exit 1).
+
+Crash safety of ``particleviz run``: the first Ctrl-C (or SIGTERM, SIGHUP) stops the run at the next step
 boundary and closes every recording, so the files are complete and hold every frame written; a second
 Ctrl-C interrupts at once. A process killed outright (SIGKILL) loses at most the frames written since
 the last periodic flush (``--flush-seconds``, default 1 s); ``particleviz view`` opens such files.
