@@ -285,3 +285,25 @@ def test_an_error_in_a_force_field_keeps_its_type_names_the_step_and_closes_the_
     assert any("step 20" in note for note in info.value.__notes__)
     got = load_recording(out)
     assert got.complete and [f.step for f in got.frames] == list(range(20))
+
+
+def test_flipped_bytes_in_an_rrd_are_reported_never_read_as_positions(tmp_path):
+    path = tmp_path / "f.rrd"
+    s = pv.ParticleSystem(dim=3)
+    s.add_particles(np.random.default_rng(0).random((50, 3)))
+    s.add_force(pv.Gravity())
+    sink = RerunSink(path, flush_seconds=1e-6)  # a batch a frame: positions stored as they are
+    pv.Simulation(s, "symplectic_euler", dt=1e-3).run(steps=100, every=2, sinks=[sink])
+    whole = load_recording(path)
+    assert whole.complete and len(whole.frames) == 51
+    data = bytearray(path.read_bytes())
+    at = data.find(whole.frames[30].positions.astype(np.float32)[7].tobytes())
+    assert at > 0  # the frame's float32 positions, as stored
+    data[at + 1] ^= 0x04  # a small change of one coordinate: still a plausible number
+    bad = tmp_path / "flipped.rrd"
+    bad.write_bytes(bytes(data))
+    with pytest.warns(RecordingWarning, match="step 60 fail their CRC-32"):
+        got = load_recording(bad)
+    assert not got.complete and [f.step for f in got.frames] == list(range(0, 60, 2))
+    for a, b in zip(got.frames, whole.frames, strict=False):
+        np.testing.assert_array_equal(a.positions, b.positions)

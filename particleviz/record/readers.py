@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import zlib
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
@@ -261,7 +262,9 @@ def rrd_read(path: str | os.PathLike[str]) -> tuple[list[Any], bool, str | None]
             try:
                 for chunk in RrdReader(src).stream():
                     out.append(chunk)
-            except Exception as exc:
+            except (KeyboardInterrupt, SystemExit):
+                raise
+            except BaseException as exc:  # rerun's decoder may panic on damaged bytes (PanicException)
                 complete = False
                 problem = problem or f"damaged: {' '.join(str(exc).split())[:200]}"
     return out, complete, problem
@@ -329,6 +332,7 @@ def _load_rrd(path: str | os.PathLike[str]) -> Recording:
     positions: dict[int, tuple[float, np.ndarray]] = {}
     scalars: dict[str, dict[int, float]] = {}
     topo: dict[int, np.ndarray] = {}
+    crcs: dict[int, int] = {}
     dim = 3
     for c in chunks:
         ep = c.entity_path
@@ -358,6 +362,13 @@ def _load_rrd(path: str | os.PathLike[str]) -> Recording:
             d = scalars.setdefault(ep, {})
             for s, v in zip(steps, _list_values(col), strict=True):
                 d[int(s)] = float(v[0]) if len(v) else 0.0
+        elif ep == "/particleviz/checksum":
+            col = _column(rb, "positions_crc32")
+            if col is None:
+                continue
+            for s, v in zip(steps, _list_values(col), strict=True):
+                if len(v):
+                    crcs[int(s)] = int(v[0])
         elif ep == "/springs/topology":
             col = _column(rb, "pairs")
             if col is None:
@@ -371,6 +382,12 @@ def _load_rrd(path: str | os.PathLike[str]) -> Recording:
     ke, pe, ms = (scalars.get(k, {}) for k in ("/energy/kinetic", "/energy/potential", "/timing/step_ms"))
     if not complete:  # salvaged: keep only the frames whose every part survived
         positions = {s: v for s, v in positions.items() if s in ke and s in pe and s in ms}
+    for s in sorted(positions):  # damaged bytes: stop at the first frame that fails its checksum
+        want = crcs.get(s)
+        if want is not None and zlib.crc32(np.ascontiguousarray(positions[s][1], np.float32)) != want:
+            positions = {k: v for k, v in positions.items() if k < s}
+            complete, problem = False, f"damaged: the positions of step {s} fail their CRC-32"
+            break
     frames = [
         Frame(
             step=s,

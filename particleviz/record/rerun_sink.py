@@ -12,6 +12,8 @@ Layout of the recording (application id ``particleviz``):
 * ``/energy/kinetic``, ``/energy/potential``, ``/energy/total`` [J] and ``/timing/step_ms`` [ms] —
   ``Scalars``;
 * recording property ``particleviz`` — ``AnyValues(scene=<SceneInfo as JSON>)``, for the reader;
+* ``/particleviz/checksum`` — ``AnyValues(positions_crc32=...)``: CRC-32 of each frame's float32
+  positions, so the reader finds damaged bytes (rrd itself has no checksum);
 * a default blueprint: the spatial view beside time-series views of energy and timing.
 
 Frames are buffered (converted to float32 once) and sent with ``send_columns`` as one columnar batch of
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import os
 import time
+import zlib
 from typing import Any
 
 import numpy as np
@@ -199,6 +202,7 @@ class RerunSink(Sink):
         self._spr_used = 0
         self._spr_rows: list[int] = []  # index of the frames that have springs
         self._spr_counts: list[int] = []
+        self._crcs: list[int] = []  # CRC-32 of each frame's float32 positions (the reader checks them)
 
     def _new_buf(self, rows_per_frame: int, rows: int) -> np.ndarray:
         bytes_per_row = 4 * self._dim
@@ -227,6 +231,7 @@ class RerunSink(Sink):
             with np.errstate(over="ignore", invalid="ignore"):  # a blowing-up run casts to inf: keep it
                 dst[...] = pos if frame.points32 is None else frame.points32[:, :2]
         self._pos_used += n
+        self._crcs.append(zlib.crc32(dst))  # rrd has no checksum of its own: flipped bytes would pass
         if m:
             assert self._spr_buf is not None
             np.take(dst, self._pairs.ravel(), axis=0, out=self._spr_buf[self._spr_used : self._spr_used + m])
@@ -264,6 +269,8 @@ class RerunSink(Sink):
             ]
             col = self._arrow.strips(self._spr_buf[: self._spr_used], self._spr_counts)
             rec.send_columns("springs", indexes=sidx, columns=[col])
+        rec.send_columns("particleviz/checksum", indexes=idx,
+                         columns=rr.AnyValues.columns(positions_crc32=np.asarray(self._crcs, np.uint32)))
         ke, pe = np.asarray(self._ke), np.asarray(self._pe)
         for path, values in (
             ("energy/kinetic", ke),
