@@ -35,8 +35,11 @@ from typing import Any
 
 import numpy as np
 
+from ..paths import check_nonempty, check_overwrite
+from ..validation import as_real
 from ._background import BackgroundWriter
 from ._files import check_writable, frame_points_f32, open_error, quat_between, scene_to_json, unit, vec
+from ._guard import GuardedFile
 from .base import Frame, SceneInfo, Sink
 from .mcap_encode import LineListEncoder, PointCloudEncoder, descriptor_set
 from .mcap_stream import byte_view
@@ -71,11 +74,11 @@ class _StreamBackend:
     """:class:`~particleviz.record.mcap_stream.StreamingMcapWriter`: uncompressed chunks, payloads written
     from the frame's buffers without a copy (the fastest here; see the module docstring)."""
 
-    def __init__(self, path: str, compression: str, chunk_size: int) -> None:
+    def __init__(self, path: str, compression: str, chunk_size: int, crc: bool = True) -> None:
         from .mcap_stream import StreamingMcapWriter
 
         try:
-            self._w = StreamingMcapWriter(path, chunk_size=chunk_size)
+            self._w = StreamingMcapWriter(path, chunk_size=chunk_size, crc=crc)
         except OSError as exc:
             raise open_error(path, "McapSink", exc) from None
 
@@ -106,10 +109,10 @@ class _McapBackend:
 
         comp = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD, "none": CompressionType.NONE}
         try:
-            self._file = open(path, "wb")  # noqa: SIM115 - closed in close()
+            self._file = GuardedFile(path, "McapSink")  # keeps the first failed write (see _SdkBackend)
         except OSError as exc:
             raise open_error(path, "McapSink", exc) from None
-        self._w = Writer(self._file, chunk_size=chunk_size, compression=comp[compression])
+        self._w = Writer(self._file, chunk_size=chunk_size, compression=comp[compression])  # type: ignore[arg-type]
         self._w.start(profile="", library="particleviz")
 
     def channel(
@@ -119,7 +122,9 @@ class _McapBackend:
         return self._w.register_channel(topic=topic, message_encoding=encoding, schema_id=sid)
 
     def write(self, channel: int, parts: Sequence[Any], t_ns: int, seq: int) -> None:
+        self._file.check()
         self._w.add_message(channel, log_time=t_ns, data=_joined(parts), publish_time=t_ns, sequence=seq)
+        self._file.check()
 
     def metadata(self, name: str, data: dict[str, str]) -> None:
         self._w.add_metadata(name, data)
@@ -132,6 +137,7 @@ class _McapBackend:
             self._w.finish()
         finally:
             self._file.close()
+        self._file.check()
 
 
 class _SdkBackend:
@@ -145,7 +151,10 @@ class _SdkBackend:
         self._ctx = foxglove.Context()
         opts = MCAPWriteOptions(compression=comp, chunk_size=chunk_size, profile="")
         try:
-            self._w = foxglove.open_mcap(path, allow_overwrite=True, context=self._ctx, writer_options=opts)
+            # the SDK writes into our file object: its first failed write (disk full) is kept and raised
+            # once by write(), later ones are dropped (the SDK logged an error for every message)
+            self._file = GuardedFile(path, "McapSink")
+            self._w = foxglove.open_mcap(self._file, context=self._ctx, writer_options=opts)
         except OSError as exc:
             raise open_error(path, "McapSink", exc) from None
         except Exception as exc:  # the SDK raises its own error types for I/O failures
@@ -167,16 +176,24 @@ class _SdkBackend:
         return len(self._channels) - 1
 
     def write(self, channel: int, parts: Sequence[Any], t_ns: int, seq: int) -> None:
+        self._file.check()
         self._channels[channel].log(_joined(parts), log_time=t_ns)
+        self._file.check()
 
     def metadata(self, name: str, data: dict[str, str]) -> None:
         self._w.write_metadata(name, data)
+        self._file.check()
 
     def flush(self) -> None:
         self._w.flush()
+        self._file.check()
 
     def close(self) -> None:
-        self._w.close()
+        try:
+            self._w.close()
+        finally:
+            self._file.close()
+        self._file.check()
 
 
 _BACKENDS = {"stream": _StreamBackend, "mcap": _McapBackend, "foxglove-sdk": _SdkBackend}
@@ -216,6 +233,10 @@ class McapSink(Sink):
         background: encode and write on a worker thread, so file writing overlaps with the next steps
             (default True); False writes inside ``write()``.
         slots: frames that may be in flight to the worker at once (memory: 12 bytes per point each).
+        crc: write chunk CRCs with the streaming writer (default; the Foxglove SDK always does), so
+            a reader finds damaged chunks: 0.25 ms per 1.2 MB frame on the worker thread here.
+        overwrite: replace an existing file that is not a recording of this format (by default such a
+            file is refused with ``FileExistsError``; an existing recording or an empty file is replaced).
         plane_size: edge length in metres of the square drawn for a plane collider.
     """
 
@@ -234,6 +255,8 @@ class McapSink(Sink):
         background: bool = True,
         slots: int = 3,
         plane_size: float = 20.0,
+        overwrite: bool = False,
+        crc: bool = True,
     ) -> None:
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression must be one of {COMPRESSIONS}, got {compression!r}")
@@ -245,7 +268,10 @@ class McapSink(Sink):
             raise ValueError(f"chunk_size must be positive, got {chunk_size!r}")
         if isinstance(slots, bool) or not isinstance(slots, int) or slots < 1:
             raise ValueError(f"slots must be a positive integer, got {slots!r}")
+        check_nonempty(path, "McapSink path")
         self.path = str(check_writable(path, "McapSink"))
+        check_overwrite(self.path, "mcap", "McapSink", overwrite)
+        flush_seconds = as_real(flush_seconds, "McapSink flush_seconds", positive=True)
         self.compression = compression
         self.chunk_size = int(chunk_size)
         self.flush_seconds = float(flush_seconds)
@@ -253,6 +279,7 @@ class McapSink(Sink):
         self.background = bool(background)
         self.slots = slots
         self.plane_size = float(plane_size)
+        self.crc = bool(crc)
         self._backend: _McapBackend | _SdkBackend | _StreamBackend | None = None
         self._bg: BackgroundWriter | None = None
         self._pending: _Slot | None = None
@@ -273,7 +300,8 @@ class McapSink(Sink):
         if writer == "auto":  # the streaming writer needs POSIX writev/pwrite (not on Windows)
             writer = "stream" if compression == "none" and hasattr(os, "writev") else "foxglove-sdk"
         self.chunk_compression, self.chunk_writer = compression, writer
-        b = _BACKENDS[writer](self.path, compression, self.chunk_size)
+        b = (_StreamBackend(self.path, compression, self.chunk_size, self.crc) if writer == "stream"
+             else _BACKENDS[writer](self.path, compression, self.chunk_size))
         self._backend, self._scene = b, scene
         self.frames_written = self.frames_flushed = self._frames_done = self._last_t = 0
         self._colliders_written = False

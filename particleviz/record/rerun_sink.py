@@ -12,6 +12,8 @@ Layout of the recording (application id ``particleviz``):
 * ``/energy/kinetic``, ``/energy/potential``, ``/energy/total`` [J] and ``/timing/step_ms`` [ms] —
   ``Scalars``;
 * recording property ``particleviz`` — ``AnyValues(scene=<SceneInfo as JSON>)``, for the reader;
+* ``/particleviz/checksum`` — ``AnyValues(positions_crc32=...)``: CRC-32 of each frame's float32
+  positions, so the reader finds damaged bytes (rrd itself has no checksum);
 * a default blueprint: the spatial view beside time-series views of energy and timing.
 
 Frames are buffered (converted to float32 once) and sent with ``send_columns`` as one columnar batch of
@@ -23,11 +25,15 @@ from __future__ import annotations
 
 import os
 import time
+import zlib
 from typing import Any
 
 import numpy as np
 
+from ..paths import check_nonempty, check_overwrite
+from ..validation import as_real
 from ._files import check_writable, frame_points_f32, open_error, plane_basis, scene_to_json, unit, vec
+from ._guard import FifoPump
 from .base import Frame, SceneInfo, Sink
 
 MODES = ("columns", "log")
@@ -46,6 +52,8 @@ class RerunSink(Sink):
             chunks to a few MB: many frames per batch for small scenes, one or two for 100k particles.
         mode: ``"columns"`` (batched ``send_columns``, the default, measured faster) or ``"log"``
             (one ``rr.log`` per entity and frame; kept for comparison, see ``particleviz.bench.recording``).
+        overwrite: replace an existing file that is not a recording of this format (by default such a
+            file is refused with ``FileExistsError``; an existing recording or an empty file is replaced).
         plane_size: edge length in metres of the grid drawn for a plane collider.
     """
 
@@ -62,12 +70,16 @@ class RerunSink(Sink):
         max_batch_bytes: int = 3 << 20,
         mode: str = "columns",
         plane_size: float = 20.0,
+        overwrite: bool = False,
     ) -> None:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         if batch_frames < 1:
             raise ValueError(f"batch_frames must be >= 1, got {batch_frames!r}")
+        check_nonempty(path, "RerunSink path")
         self.path = str(check_writable(path, "RerunSink"))
+        check_overwrite(self.path, "rrd", "RerunSink", overwrite)
+        flush_seconds = as_real(flush_seconds, "RerunSink flush_seconds", positive=True)
         self.batch_frames = int(batch_frames)
         self.flush_seconds = float(flush_seconds)
         self.max_batch_bytes = int(max_batch_bytes)
@@ -92,11 +104,20 @@ class RerunSink(Sink):
         self._Strips = rr.LineStrips3D if self._dim == 3 else rr.LineStrips2D
         self._arrow = _ArrowColumns(rr, self._dim)
         rec = rr.RecordingStream("particleviz", send_properties=True)
+        # rerun writes into a pipe whose bytes a thread copies to the file: a failed write (disk full)
+        # becomes one RecordingError at the next call instead of rerun's log lines and a late failure
+        self._pump: FifoPump | None = None
         try:
-            rec.save(self.path, default_blueprint=self._blueprint())
+            if FifoPump.available():
+                self._pump = FifoPump(self.path, "RerunSink")
+            rec.save(self._pump.fifo if self._pump else self.path, default_blueprint=self._blueprint())
         except OSError as exc:
+            if self._pump is not None:
+                self._pump.abandon()
             raise open_error(self.path, "RerunSink", exc) from None
         except Exception as exc:
+            if self._pump is not None:
+                self._pump.abandon()
             raise OSError(f"RerunSink: cannot write recording {self.path!r}: {exc}") from exc
         self._rec = rec
         if self.mode == "log":
@@ -123,6 +144,8 @@ class RerunSink(Sink):
     def write(self, frame: Frame) -> None:
         if self._rec is None:
             raise RuntimeError("RerunSink.write() before open() (or after close())")
+        if self._pump is not None:
+            self._pump.check()  # stop at the first failed write
         if frame.springs is not None:
             self._topology_changed(frame)
         if self.mode == "log":
@@ -139,6 +162,9 @@ class RerunSink(Sink):
             return
         self._send_batch()
         self._rec.flush()
+        if self._pump is not None:
+            self._pump.drain()
+            self._pump.check()
         self._last_flush = time.monotonic()
         self.frames_flushed = self.frames_written
 
@@ -152,7 +178,11 @@ class RerunSink(Sink):
             self._rec = None
             rec.flush()
             rec.disconnect()
+            if self._pump is not None:
+                self._pump.close()
             self.frames_flushed = self.frames_written
+        if self._pump is not None:
+            self._pump.check()
 
     def outputs(self) -> list[str]:
         return [self.path]
@@ -172,6 +202,7 @@ class RerunSink(Sink):
         self._spr_used = 0
         self._spr_rows: list[int] = []  # index of the frames that have springs
         self._spr_counts: list[int] = []
+        self._crcs: list[int] = []  # CRC-32 of each frame's float32 positions (the reader checks them)
 
     def _new_buf(self, rows_per_frame: int, rows: int) -> np.ndarray:
         bytes_per_row = 4 * self._dim
@@ -200,6 +231,7 @@ class RerunSink(Sink):
             with np.errstate(over="ignore", invalid="ignore"):  # a blowing-up run casts to inf: keep it
                 dst[...] = pos if frame.points32 is None else frame.points32[:, :2]
         self._pos_used += n
+        self._crcs.append(zlib.crc32(dst))  # rrd has no checksum of its own: flipped bytes would pass
         if m:
             assert self._spr_buf is not None
             np.take(dst, self._pairs.ravel(), axis=0, out=self._spr_buf[self._spr_used : self._spr_used + m])
@@ -237,6 +269,8 @@ class RerunSink(Sink):
             ]
             col = self._arrow.strips(self._spr_buf[: self._spr_used], self._spr_counts)
             rec.send_columns("springs", indexes=sidx, columns=[col])
+        rec.send_columns("particleviz/checksum", indexes=idx,
+                         columns=rr.AnyValues.columns(positions_crc32=np.asarray(self._crcs, np.uint32)))
         ke, pe = np.asarray(self._ke), np.asarray(self._pe)
         for path, values in (
             ("energy/kinetic", ke),
