@@ -60,10 +60,17 @@ def make_cloth(
 
 
 def build(
-    seed: int = 0, dt: float | None = None, integrator: str | None = None, n: int = 24
+    seed: int = 0,
+    dt: float | None = None,
+    integrator: str | None = None,
+    n: int = 24,
+    ks: float = 800.0,
+    kd: float = 0.8,
 ) -> pv.Simulation:
+    """An ``n``-by-``n`` cloth of 0.5 kg; structural and shear springs of stiffness ``ks`` (N/m) and
+    damping ``kd`` (kg/s), bend springs at a fifth of both."""
     system = pv.ParticleSystem(dim=3)
-    idx = make_cloth(system, n, size=1.6, height=1.2, stiffness=800.0, damping=0.8, mass=0.5)
+    idx = make_cloth(system, n, size=1.6, height=1.2, stiffness=ks, damping=kd, mass=0.5)
     system.set_fixed([idx[0], idx[n - 1]])  # two corners of the first row
     system.add_force(pv.Gravity((0.0, 0.0, -9.81)))
     system.add_force(pv.ViscousDrag(k=0.002))
@@ -73,3 +80,20 @@ def build(
     sim = pv.Simulation(system, integrator or pv.ImplicitEuler(tol=1e-5), dt or 1 / 200, name="cloth")
     sim.radius, sim.color = 0.01, (230, 90, 60)
     return sim
+
+
+def metrics(sim: pv.Simulation) -> dict[str, float]:
+    """What a sweep reports for the cloth (metres; stretch is a fraction of the rest length).
+
+    - ``lowest_height``: lowest particle's height (how far the cloth sags past the sphere);
+    - ``mean_height``: mean particle height;
+    - ``max_stretch``: largest elongation of a structural or shear spring, (length - rest) / rest.
+    """
+    x = sim.system.positions
+    springs = next(f for f in sim.system.forces if isinstance(f, pv.DampedSprings))
+    length = np.linalg.norm(x[springs.si] - x[springs.sj], axis=1)
+    return {
+        "lowest_height": float(x[:, 2].min()),
+        "mean_height": float(x[:, 2].mean()),
+        "max_stretch": float(np.max(length / springs.rest - 1.0)),
+    }

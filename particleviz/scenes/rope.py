@@ -12,15 +12,21 @@ DEFAULT_EVERY = 3
 
 
 def build(
-    seed: int = 0, dt: float | None = None, integrator: str | None = None, links: int = 40
+    seed: int = 0,
+    dt: float | None = None,
+    integrator: str | None = None,
+    links: int = 40,
+    ks: float = 2000.0,
+    kd: float = 0.5,
 ) -> pv.Simulation:
+    """The rope: ``links`` springs over 2 m, link stiffness ``ks`` (N/m) and damping ``kd`` (kg/s)."""
     system = pv.ParticleSystem(dim=3)
     x = np.linspace(0.0, 2.0, links + 1)
     pos = np.stack([x, np.zeros_like(x), np.full_like(x, 2.2)], axis=1)
     idx = system.add_particles(pos, masses=0.05)
     system.set_fixed([idx[0]])
     pairs = np.stack([idx[:-1], idx[1:]], axis=1)
-    system.add_force(pv.DampedSprings(pairs, stiffness=2000.0, damping=0.5))
+    system.add_force(pv.DampedSprings(pairs, stiffness=ks, damping=kd))
     system.add_force(pv.DampedSprings(np.stack([idx[:-2], idx[2:]], axis=1), stiffness=5.0, damping=0.05))
     system.add_force(pv.Gravity((0.0, 0.0, -9.81)))
     system.add_force(pv.ViscousDrag(k=0.003))
@@ -28,3 +34,20 @@ def build(
     sim = pv.Simulation(system, integrator or "verlet", dt or 1 / 500, name="rope")
     sim.radius, sim.color = 0.02, (200, 160, 40)
     return sim
+
+
+def metrics(sim: pv.Simulation) -> dict[str, float]:
+    """What a sweep reports for the rope (metres; stretch is a fraction of the rest length).
+
+    - ``tip_height``: height of the free end;
+    - ``lowest_height``: lowest particle's height;
+    - ``max_stretch``: largest link elongation, (length - rest) / rest.
+    """
+    x = sim.system.positions
+    links = next(f for f in sim.system.forces if isinstance(f, pv.DampedSprings))
+    length = np.linalg.norm(x[links.si] - x[links.sj], axis=1)
+    return {
+        "tip_height": float(x[-1, 2]),
+        "lowest_height": float(x[:, 2].min()),
+        "max_stretch": float(np.max(length / links.rest - 1.0)),
+    }
