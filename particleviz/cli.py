@@ -71,7 +71,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="particleviz", description="Particle-system simulator and recorder.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="COMMAND")
 
-    sub.add_parser("list", help="list the built-in scenes, one a line: name, then a description")
+    lister = sub.add_parser("list", help="list the built-in scenes, one a line: name, then a description")
+    lister.add_argument("--params", metavar="SCENE",
+                        help="instead, print SCENE's parameters (for --set and --grid), one a line with "
+                        "its default")
 
     run = sub.add_parser(
         "run",
@@ -92,6 +95,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--port", type=_port, default=8080, help="port for --serve (default 8080)")
     run.add_argument("--every", type=_positive_int, help="record every K-th step (default: the scene's)")
     run.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    run.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                     help="a scene parameter passed to build() (a Python literal, else a string); "
+                     "repeatable; `particleviz list --params SCENE` lists them")
     run.add_argument("--threads", type=_positive_int, default=1,
                      help="threads for the compiled kernels (default 1; results are identical for any count)")
     run.add_argument("--flush-seconds", type=_positive_float, default=1.0,
@@ -100,6 +106,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument("--keep-serving", action="store_true",
                      help="with --serve: keep the page up after the run until Ctrl-C")
+
+    _add_sweep_parser(sub)
 
     view = sub.add_parser("view", help="replay a recording (.rrd or .mcap) in the browser")
     view.add_argument("recording", help="a .rrd or .mcap file written by particleviz")
@@ -113,6 +121,54 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("bench", help="benchmarks: particleviz bench speed|accuracy|stability ...",
                    add_help=False)
     return parser
+
+
+def _add_sweep_parser(sub: Any) -> None:
+    sweep = sub.add_parser(
+        "sweep",
+        help="run a scene over a grid of parameters, seeds and integrators; tabulate the results",
+        description="Run SCENE for every combination of the --grid values, integrators, dts and seeds, each "
+        "run in its own worker process (or Dask task), and write DIR/results.csv (one row per run, in grid "
+        "order), results.parquet and summary.png. Exit status 0 once every run has a row, also when some "
+        "are unstable or failed (see the outcome column); 130 when interrupted (continue with --resume).",
+    )
+    sweep.add_argument("scene", help="a built-in scene name or a path to a .py scene")
+    sweep.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
+                       help="a scene parameter and its values (Python literals); repeatable, the first is "
+                       "the plot's x axis and the second its lines")
+    sweep.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                       help="a scene parameter fixed for every run; repeatable")
+    sweep.add_argument("--seeds", default="0", help="seeds: 0-9, 0,3,5 or 0-4,10 (default 0)")
+    sweep.add_argument("--integrator", help="integrator name(s), comma-separated (default: the scene's)")
+    sweep.add_argument("--dt", help="step(s) in seconds, comma-separated (default: the scene's)")
+    length = sweep.add_mutually_exclusive_group()
+    length.add_argument("--steps", type=_positive_int, help="steps per run (default: the scene's)")
+    length.add_argument("--duration", type=_positive_float, help="simulated seconds per run")
+    sweep.add_argument("--every", type=_positive_int, default=1,
+                       help="read the total energy (and record a frame) every K steps (default 1)")
+    where = sweep.add_mutually_exclusive_group()
+    where.add_argument("--jobs", type=_positive_int, help="local worker processes (default: one per core)")
+    where.add_argument("--scheduler", metavar="ADDRESS",
+                       help="run on this existing Dask cluster: tcp://HOST:PORT or a scheduler file")
+    sweep.add_argument("--record", choices=("none", "every", "best"), default="none",
+                       help="an .rrd per run under DIR/runs/ (every), only the best run's (best) or none "
+                       "(default)")
+    sweep.add_argument("--metric", default="energy_final",
+                       help="the column that ranks the runs, for --record best, the table and the plot: a "
+                       "metric of the scene's metrics(sim) or energy_final (default), energy_peak, "
+                       "wall_time_s")
+    goal = sweep.add_mutually_exclusive_group()
+    goal.add_argument("--minimize", dest="maximize", action="store_false", help="best = smallest (default)")
+    goal.add_argument("--maximize", dest="maximize", action="store_true", help="best = largest --metric")
+    sweep.set_defaults(maximize=False)
+    sweep.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    again = sweep.add_mutually_exclusive_group()
+    again.add_argument("--resume", action="store_true",
+                       help="keep DIR's finished rows (matched by their parameters) and run only the others")
+    again.add_argument("--overwrite", action="store_true", help="start again in a DIR that holds a sweep")
+    sweep.add_argument("--threads", type=_positive_int, default=1, help="kernel threads per run (default 1)")
+    sweep.add_argument("--no-plot", action="store_true", help="no summary.png")
+    sweep.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _check_writable(path: str, flag: str) -> Path:
@@ -168,10 +224,35 @@ def _file_size(path: str | Path) -> str:
     return _human_size(p.stat().st_size) if p.exists() else "missing"
 
 
-def cmd_list() -> int:
+def cmd_list(args: argparse.Namespace) -> int:
+    if args.params is not None:
+        from .params import describe_parameters, scene_parameters
+
+        module = _load_scene(args.params)
+        lines = describe_parameters(module)
+        for line in lines:
+            print(line)
+        if scene_parameters(module)[1]:
+            print("**kwargs: build() also takes any other name")
+        if not lines:
+            print(f"particleviz: scene {scenes.scene_name(args.params)} has no parameters besides seed, dt "
+                  "and integrator", file=sys.stderr)
+        return 0
     for name, description in scenes.describe():
         print(f"{name:<10} {description}")
     return 0
+
+
+def _scene_params(module: ModuleType, spec: str, items: list[str]) -> dict[str, Any]:
+    """The ``--set NAME=VALUE`` items checked against the scene's ``build()``."""
+    from .params import ParameterError, check_parameters, parse_sets
+
+    try:
+        params = parse_sets(items)
+        check_parameters(module, scenes.scene_name(spec), params)
+    except ParameterError as exc:
+        raise CliError(str(exc)) from None
+    return params
 
 
 class _Tally(Sink):
@@ -254,6 +335,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     module = _load_scene(args.scene)
     name = scenes.scene_name(args.scene)
+    params = _scene_params(module, args.scene, args.set)
     if args.integrator is not None:
         try:
             make_integrator(args.integrator)
@@ -274,7 +356,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         from .kernels import set_threads
 
         set_threads(args.threads)
-        sim = module.build(seed=args.seed, dt=args.dt, integrator=args.integrator)
+        sim = module.build(seed=args.seed, dt=args.dt, integrator=args.integrator, **params)
     except (ValueError, TypeError) as exc:
         raise CliError(f"scene {name}: {exc}") from None
     except Exception as exc:
@@ -308,7 +390,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     files = [str(p) for _, p, _ in outputs]
 
     length = f"{steps} steps" if steps is not None else f"{args.duration:g} s"
-    print(f"{name}: {sim.system.n} particles, integrator {sim.integrator.name}, dt {sim.dt:g} s, {length}, "
+    given = "".join(f", {k}={v!r}" for k, v in params.items())
+    print(f"{name}{given}: {sim.system.n} particles, integrator {sim.integrator.name}, dt {sim.dt:g} s, "
+          f"{length}, "
           f"recording every {every}" + (f" to {', '.join(files)}" if files else ""), flush=True)
 
     def written() -> str:
@@ -353,6 +437,56 @@ def _stop_viewer(viewer: Any) -> None:
             viewer.stop()
         except Exception:  # noqa: BLE001 - shutting down after a failure: report the failure, not this
             pass
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .params import ParameterError, parse_grid, parse_sets
+    from .sweep import SweepError, parse_dts, parse_integrators, parse_seeds, run_sweep
+    from .sweep.engine import show_columns
+    from .sweep.report import summary_table
+
+    try:
+        grid = parse_grid(args.grid)
+        fixed = parse_sets(args.set)
+        seeds = parse_seeds(args.seeds)
+        integrators = parse_integrators(args.integrator) if args.integrator else [None]
+        dts = parse_dts(args.dt) if args.dt else [None]
+    except (ParameterError, SweepError) as exc:
+        raise CliError(str(exc)) from None
+
+    def terminate(signum: int, _frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        result = run_sweep(args.scene, grid, out=args.out, set_params=fixed, seeds=seeds,
+                           integrators=integrators, dts=dts, steps=args.steps, duration=args.duration,
+                           every=args.every, jobs=args.jobs, scheduler=args.scheduler, record=args.record,
+                           metric=args.metric, maximize=args.maximize, resume=args.resume,
+                           overwrite=args.overwrite, threads=args.threads, plot=not args.no_plot,
+                           progress=not args.no_progress)
+    except SweepError as exc:
+        raise CliError(str(exc)) from None
+    except KeyboardInterrupt:
+        print(f"particleviz: sweep interrupted; {Path(args.out) / 'results.csv'} holds every finished run: "
+              "continue with the same command and --resume", file=sys.stderr, flush=True)
+        return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    counts = result.counts
+    goal = "largest" if args.maximize else "smallest"
+    print(summary_table(result.rows, show_columns(result.rows, grid), args.metric, result.best,
+                        args.maximize))
+    print(f"{len(result.rows)} runs: {counts['ok']} ok, {counts['unstable']} unstable, {counts['error']} "
+          f"error ({result.executed} run now, {result.reused} finished before)")
+    if result.best is not None:
+        best = result.best
+        print(f"best ({goal} {args.metric}): run {best['run']}, {args.metric} = {best[args.metric]:.6g}"
+              + (f", recorded in {Path(args.out) / best['recording']}" if best.get("recording") else ""))
+    for path in (result.csv, result.parquet, result.plot):
+        if path is not None:
+            print(f"  wrote {path} ({_file_size(path)})")
+    return 0
 
 
 def cmd_view(args: argparse.Namespace) -> int:
@@ -409,9 +543,11 @@ def main(argv: list[str] | None = None) -> int:
             return check_main(argv[1:])
         args = build_parser().parse_args(argv)
         if args.command == "list":
-            return cmd_list()
+            return cmd_list(args)
         if args.command == "run":
             return cmd_run(args)
+        if args.command == "sweep":
+            return cmd_sweep(args)
         if args.command == "view":
             return cmd_view(args)
         raise CliError(f"unknown command {args.command}")

@@ -1,0 +1,22 @@
+"""Parameter sweeps of a scene (built-in or a user's file), locally or on a Dask cluster.
+
+``run_sweep(scene, grid, out=...)`` runs the product of the grid, the integrators, the dts and the seeds,
+each run in a worker process or a Dask task, and writes ``out/results.csv`` (one row per run, see
+:mod:`particleviz.sweep.results`), ``results.parquet`` and ``summary.png``. The modules:
+
+- :mod:`~particleviz.sweep.plan`: the runs and their order, parsing ``--seeds``/``--integrator``/``--dt``;
+- :mod:`~particleviz.sweep.worker`: one run (``run_one``), what is measured and when;
+- :mod:`~particleviz.sweep.execute`: local processes or Dask;
+- :mod:`~particleviz.sweep.results`: the table, CSV/Parquet, reading it back for ``--resume``;
+- :mod:`~particleviz.sweep.report`: progress bar, summary table, plot;
+- :mod:`~particleviz.sweep.engine`: :func:`run_sweep`, tying them together.
+"""
+
+from __future__ import annotations
+
+from .engine import RECORD_MODES, SweepResult, run_sweep
+from .plan import SweepError, SweepPlan, parse_dts, parse_integrators, parse_seeds
+from .worker import run_one
+
+__all__ = ["RECORD_MODES", "SweepError", "SweepPlan", "SweepResult", "parse_dts", "parse_integrators",
+           "parse_seeds", "run_one", "run_sweep"]

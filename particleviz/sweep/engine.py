@@ -1,0 +1,407 @@
+"""The sweep itself: :func:`run_sweep` plans the runs, executes them, keeps the table and reports."""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import hashlib
+import json
+import math
+import os
+import sys
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+from .. import scenes
+from ..params import ParameterError, check_parameters
+from . import execute, report, results
+from .plan import SweepError, SweepPlan
+
+RECORD_MODES = ("none", "every", "best")
+
+
+@dataclass
+class SweepResult:
+    """What :func:`run_sweep` did.
+
+    Attributes:
+        rows: one dict per run, in grid order (the columns of :mod:`particleviz.sweep.results`).
+        columns: the table's header.
+        executed: runs executed by this call; reused: finished rows taken over from ``--resume``.
+        best: the best ``ok`` row by the metric (None when no run has a numeric value).
+        csv, parquet, plot: the files written (parquet/plot None when not written).
+        notes: one-line remarks (why no Parquet or plot, determinism check of the best run, ...).
+    """
+
+    rows: list[dict[str, Any]]
+    columns: list[str]
+    executed: int
+    reused: int
+    best: dict[str, Any] | None
+    csv: Path
+    parquet: Path | None = None
+    plot: Path | None = None
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Rows per outcome: ``{"ok": …, "unstable": …, "error": …}``."""
+        out = {"ok": 0, "unstable": 0, "error": 0}
+        for r in self.rows:
+            out[r["outcome"]] = out.get(r["outcome"], 0) + 1
+        return out
+
+
+def _prepare_out(out: Path, resume: bool, overwrite: bool) -> None:
+    if out.exists() and not out.is_dir():
+        raise SweepError(f"--out {out}: exists and is not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".particleviz-write-probe"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise SweepError(f"--out {out}: not writable ({exc.strerror or exc})") from None
+    table = out / "results.csv"
+    if table.exists() and not resume:
+        if not overwrite:
+            raise SweepError(f"--out {out}: holds a sweep already (results.csv); pass --resume to continue "
+                             "it or --overwrite to start again")
+        for name in ("results.csv", "results.parquet", "summary.png", "results-unused.csv", "sweep.json"):
+            with contextlib.suppress(FileNotFoundError):
+                (out / name).unlink()
+        for rrd in (out / "runs").glob("*.rrd"):
+            rrd.unlink()
+
+
+def _scene_module(scene: str) -> tuple[Any, str, str | None]:
+    """(module, spec for the workers, source text or None) for a built-in name or a scene file."""
+    try:
+        module = scenes.load_scene(scene)
+    except scenes.SceneError as exc:
+        raise SweepError(str(exc)) from None
+    except Exception as exc:  # a user's scene file that fails to import
+        raise SweepError(f"cannot load scene file {scene}: {type(exc).__name__}: {exc}") from None
+    if scene in scenes.SCENES:
+        return module, scene, None
+    path = Path(scene).resolve()
+    return module, str(path), path.read_text()
+
+
+def _choose_best(rows: Sequence[dict[str, Any]], metric: str, maximize: bool) -> dict[str, Any] | None:
+    best, best_value = None, None
+    for r in rows:  # ties: the first in grid order
+        v = r.get(metric)
+        if r["outcome"] != "ok" or isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v):
+            continue
+        if best_value is None or (v > best_value if maximize else v < best_value):
+            best, best_value = r, v
+    return best
+
+
+def run_sweep(
+    scene: str,
+    grid: Mapping[str, Sequence[Any]] | None = None,
+    *,
+    out: str | os.PathLike[str],
+    set_params: Mapping[str, Any] | None = None,
+    seeds: Sequence[int] = (0,),
+    integrators: Sequence[str | None] = (None,),
+    dts: Sequence[float | None] = (None,),
+    steps: int | None = None,
+    duration: float | None = None,
+    every: int = 1,
+    jobs: int | None = None,
+    scheduler: Any = None,
+    record: str = "none",
+    metric: str = "energy_final",
+    maximize: bool = False,
+    resume: bool = False,
+    overwrite: bool = False,
+    threads: int = 1,
+    plot: bool = True,
+    progress: bool = True,
+    stream: TextIO | None = None,
+) -> SweepResult:
+    """Run ``scene`` over the product of ``grid`` × ``integrators`` × ``dts`` × ``seeds``; table in ``out``.
+
+    Args:
+        scene: a built-in scene name or the path of a ``.py`` scene file.
+        grid: ``{parameter: [values]}`` for ``build()``, swept in order (first = outermost).
+        out: output folder: ``results.csv``, ``results.parquet``, ``summary.png``, ``runs/*.rrd``,
+            ``sweep.json`` (the sweep's settings).
+        set_params: parameters passed unchanged to every run.
+        seeds, integrators, dts: swept too; None in ``integrators``/``dts`` = the scene's own.
+        steps, duration: run length (steps, or simulated seconds); both None = the scene's
+            ``DEFAULT_STEPS``.
+        every: total energy is sampled (and frames recorded) every ``every`` steps, frame 0 included.
+        jobs: local worker processes (default: one per core); ignored with ``scheduler``.
+        scheduler: a Dask scheduler address (``tcp://127.0.0.1:8786``), scheduler file or
+            ``dask.distributed.Client``: run on that existing cluster instead.
+        record: ``none``; ``every`` (an ``.rrd`` per run under ``out/runs/``); ``best`` (only the best run
+            by ``metric``, re-run with a recording after the sweep: runs are deterministic).
+        metric: the column that ranks runs (the best, the table, the plot): a scene metric or one of
+            ``energy_final`` (the default), ``energy_peak``, ``energy_initial``, ``wall_time_s``.
+        maximize: the best run has the largest ``metric`` (default: the smallest).
+        resume: keep the finished rows of ``out/results.csv`` and run only the others.
+        overwrite: start again in an ``out`` that holds a sweep (otherwise that is an error).
+        threads: kernel threads per run (results do not depend on it).
+        plot: write ``summary.png`` (needs matplotlib); progress: the bar on ``stream`` (stderr).
+
+    Returns:
+        A :class:`SweepResult`; ``rows`` are in grid order whatever the scheduler and job count, and equal
+        between two sweeps apart from ``wall_time_s``.
+
+    Raises:
+        SweepError: a bad argument or output folder (before anything runs). A failing run never raises:
+            it is a row with outcome ``unstable`` or ``error``.
+        KeyboardInterrupt: after stopping the workers; the table holds every run finished until then.
+    """
+    stream = stream if stream is not None else sys.stderr
+    grid = {str(k): list(v) for k, v in (grid or {}).items()}
+    fixed = dict(set_params or {})
+    if record not in RECORD_MODES:
+        raise SweepError(f"--record {record}: choose one of {', '.join(RECORD_MODES)}")
+    if steps is not None and duration is not None:
+        raise SweepError("--steps and --duration: give at most one")
+    if jobs is not None and int(jobs) < 1:
+        raise SweepError(f"--jobs {jobs}: expected a positive integer")
+    if int(every) < 1:
+        raise SweepError(f"--every {every}: expected a positive integer")
+    for name, values in grid.items():
+        if not values:
+            raise SweepError(f"--grid {name}: no values")
+    for name in fixed:
+        if name in grid:
+            raise SweepError(f"--set {name}: also swept by --grid {name}")
+    module, spec, source = _scene_module(scene)
+    name = scenes.scene_name(scene)
+    try:
+        check_parameters(module, name, grid, flag="--grid")
+        check_parameters(module, name, fixed, flag="--set")
+    except ParameterError as exc:
+        raise SweepError(str(exc)) from None
+    if metric not in results.BUILTIN_METRICS and not callable(getattr(module, "metrics", None)):
+        raise SweepError(f"--metric {metric}: scene {name} defines no metrics(sim); choose one of "
+                         f"{', '.join(results.BUILTIN_METRICS)}")
+    out = Path(out)
+    _prepare_out(out, resume, overwrite)
+
+    plan = SweepPlan(scene=spec, scene_source=source, grid=grid, fixed=fixed, seeds=list(seeds),
+                     integrators=list(integrators), dts=list(dts), steps=steps, duration=duration,
+                     every=int(every), threads=int(threads))
+    params = plan.param_names
+    tasks = plan.tasks()
+    notes: list[str] = []
+
+    def note(text: str) -> None:
+        notes.append(text)
+        if progress:
+            stream.write(f"particleviz: note: {text}\n")
+            stream.flush()
+
+    settings = {"scene": name, "scene_sha1": hashlib.sha1((source or "").encode()).hexdigest()
+                if source is not None else None, "grid": {k: [repr(v) for v in vs] for k, vs in grid.items()},
+                "set": {k: repr(v) for k, v in fixed.items()}, "seeds": plan.seeds,
+                "integrators": plan.integrators, "dts": plan.dts, "steps": steps, "duration": duration,
+                "every": plan.every, "record": record, "metric": metric, "maximize": maximize}
+    table = out / "results.csv"
+    done: dict[int, dict[str, Any]] = {}
+    if resume and table.exists():
+        previous = _read_settings(out)
+        if previous is not None and previous.get("scene") != name:
+            raise SweepError(f"--resume: {out} holds a sweep of scene {previous.get('scene')}, not {name}")
+        if previous is not None and previous.get("scene_sha1") != settings["scene_sha1"]:
+            note(f"the scene file changed since {out} was started: its finished rows are kept as they are")
+        try:
+            old = results.read_csv(table)
+        except (OSError, ValueError, csv.Error) as exc:
+            raise SweepError(f"--resume: cannot read {table}: {exc}") from None
+        by_key = {r["key"]: r for r in old}
+        unused = dict(by_key)
+        for t in tasks:
+            row = by_key.get(t["key"])
+            if row is None:
+                continue
+            if record == "every" and row["outcome"] != "error" and not (
+                    row.get("recording") and (out / row["recording"]).is_file()):
+                continue  # finished without its recording: run again to record it
+            row = dict(row, run=t["index"])
+            done[t["index"]] = row
+            unused.pop(t["key"], None)
+        if unused:
+            kept = [r for r in old if r["key"] in unused]
+            results.write_csv(out / "results-unused.csv", kept, [])
+            note(f"{len(kept)} finished row(s) of {table} are not in this sweep: moved to results-unused.csv")
+    (out / "sweep.json").write_text(json.dumps(settings, indent=1, default=repr) + "\n")
+
+    todo = [t for t in tasks if t["index"] not in done]
+    runs_dir = out / "runs"
+    if record == "every":
+        runs_dir.mkdir(exist_ok=True)
+        for t in todo:
+            t["record"] = str(runs_dir / t["recording_name"])
+    failed_before = sum(r["outcome"] != "ok" for r in done.values())
+    bar = report.Progress(len(tasks), len(done), failed_before, stream, enabled=progress)
+    if progress:
+        where = f"Dask cluster {scheduler}" if scheduler is not None else \
+            f"{_jobs(jobs, len(todo))} local process(es)"
+        stream.write(f"sweep {name}: {len(tasks)} runs ({len(done)} finished already, {len(todo)} to run) "
+                     f"on {where} -> {table}\n")
+        stream.flush()
+    executed = 0
+
+    def ordered() -> list[dict[str, Any]]:
+        return [done[i] for i in sorted(done)]
+
+    results.write_csv(table, ordered(), params)
+
+    def finish(task: dict[str, Any], result: dict[str, Any]) -> dict[str, Any]:
+        recording = ""
+        blob = result.pop("recording_bytes", None)
+        path = runs_dir / task["recording_name"]
+        if blob is not None:
+            runs_dir.mkdir(exist_ok=True)
+            tmp = path.with_name(f".{path.name}.tmp")
+            tmp.write_bytes(blob)
+            tmp.replace(path)
+        if task.get("record") and path.is_file():
+            recording = f"runs/{path.name}"
+        return results.make_row(task, result, recording)
+
+    try:
+        for task, result in _execute(todo, jobs, scheduler, note):
+            row = finish(task, result)
+            done[task["index"]] = row
+            executed += 1
+            results.write_csv(table, ordered(), params)
+            bar.update(row["outcome"], _label(row, params))
+    finally:
+        bar.close()
+
+    rows = ordered()
+    best = _choose_best(rows, metric, maximize)
+    if any(r["outcome"] == "ok" for r in rows) and metric not in results.columns(rows, params):
+        raise SweepError(f"--metric {metric}: not a column of {table} (its columns: "
+                         f"{', '.join(results.columns(rows, params))}); rerun with --resume --metric NAME: "
+                         "nothing runs again")
+    if record == "best" and best is not None:
+        best = _record_best(best, tasks, rows, runs_dir, jobs, scheduler, note, finish)
+        results.write_csv(table, rows, params)
+    parquet = out / "results.parquet"
+    why = results.write_parquet(parquet, rows, params)
+    if why:
+        note(f"no results.parquet: {why}")
+    plot_path = None
+    if plot:
+        plot_path = _plot(rows, plan, metric, out / "summary.png", name, note)
+    return SweepResult(rows=rows, columns=results.columns(rows, params), executed=executed,
+                       reused=len(tasks) - executed, best=best, csv=table,
+                       parquet=None if why else parquet, plot=plot_path, notes=notes)
+
+
+def _read_settings(out: Path) -> dict[str, Any] | None:
+    try:
+        return json.loads((out / "sweep.json").read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _jobs(jobs: int | None, todo: int) -> int:
+    return max(1, min(int(jobs) if jobs is not None else (os.cpu_count() or 1), max(todo, 1)))
+
+
+def _execute(tasks: list[dict[str, Any]], jobs: int | None, scheduler: Any,
+             note: Callable[[str], None]):
+    """``(task, result)`` pairs as runs finish, locally or on the Dask cluster."""
+    if not tasks:
+        return
+    if scheduler is None:
+        with contextlib.closing(execute.run_local(tasks, _jobs(jobs, len(tasks)))) as pairs:
+            yield from pairs
+        return
+    client, owned = execute.connect(scheduler)
+    try:
+        with contextlib.closing(execute.run_dask(tasks, client, note)) as pairs:
+            yield from pairs
+    finally:
+        if owned:
+            client.close()
+
+
+def _label(row: dict[str, Any], params: Sequence[str]) -> str:
+    parts = [f"{p}={row.get(p)!r}" for p in params] + [f"seed={row['seed']}"]
+    if row.get("integrator"):
+        parts.append(str(row["integrator"]))
+    return " ".join(parts)
+
+
+def _record_best(best: dict[str, Any], tasks: list[dict[str, Any]], rows: list[dict[str, Any]],
+                 runs_dir: Path, jobs: int | None, scheduler: Any, note: Callable[[str], None],
+                 finish: Callable[[dict, dict], dict]) -> dict[str, Any]:
+    """Record the best run (``--record best``): re-run it with a recording unless it has one already."""
+    task = dict(tasks[best["run"]])
+    target = runs_dir / task["recording_name"]
+    stale = [p for p in (runs_dir.glob("*.rrd") if runs_dir.is_dir() else []) if p != target]
+    for rrd in stale:  # recordings of other runs (an earlier best, an earlier --record every)
+        rrd.unlink()
+    if stale:
+        note(f"--record best: removed {len(stale)} other recording(s) from {runs_dir}")
+    for r in rows:
+        if r is not best and r.get("recording"):
+            r["recording"] = ""
+    if best.get("recording") and target.is_file():
+        return best
+    runs_dir.mkdir(exist_ok=True)
+    task["record"] = str(target)
+    pairs = list(_execute([task], 1, scheduler, note))
+    again = finish(*pairs[0])
+    same = all(_same(best.get(c), again.get(c)) for c in best if c not in ("wall_time_s", "recording"))
+    if not same:
+        note(f"the recorded re-run of the best run (run {best['run']}) did not reproduce its row: the scene "
+             "is not deterministic")
+    best["recording"] = again["recording"]
+    return best
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    return a == b
+
+
+def _plot(rows: list[dict[str, Any]], plan: SweepPlan, metric: str, path: Path, name: str,
+          note: Callable[[str], None]) -> Path | None:
+    """``summary.png``: metric against the first grid parameter, one line per value of the second."""
+    grid = list(plan.grid)
+    if grid:
+        x_name = grid[0]
+        lines = grid[1:2]
+    elif len(plan.seeds) > 1:
+        x_name, lines = "seed", []
+    else:
+        note("no summary.png: nothing is swept")
+        return None
+    if len(plan.integrators) > 1:
+        lines = [*lines, "integrator"]
+    if len(plan.dts) > 1:
+        lines = [*lines, "dt"]
+    spread = [n for n in grid[2:]] + (["seed"] if len(plan.seeds) > 1 and x_name != "seed" else [])
+    title = f"{name}: {metric}" + (f" (mean over {', '.join(spread)}; range shaded)" if spread else "")
+    why = report.plot_summary(rows, x_name, lines, metric, path, title)
+    if why:
+        note(f"no summary.png: {why}")
+        return None
+    return path
+
+
+def show_columns(rows: Sequence[dict[str, Any]], grid: Mapping[str, Any]) -> list[str]:
+    """The identifying columns of the summary table: the swept parameters, and seed/integrator/dt
+    where they vary."""
+    show = list(grid)
+    for column in ("seed", "integrator", "dt"):
+        if len({repr(r.get(column)) for r in rows}) > 1:
+            show.append(column)
+    return show

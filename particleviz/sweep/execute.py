@@ -1,0 +1,138 @@
+"""Where a sweep's runs execute: local worker processes or an existing Dask cluster.
+
+Both executors are generators of ``(task, result)`` pairs in completion order (the table puts them back
+in grid order); close them (``contextlib.closing``) to stop early, which cancels what has not run.
+
+- :func:`run_local`: a :class:`concurrent.futures.ProcessPoolExecutor` of ``jobs`` *spawned* processes
+  (a fresh interpreter, no state inherited from the caller), each taking runs one after another. A worker
+  that dies (a segfault, the OOM killer) breaks the pool: the unfinished runs are retried in a new pool,
+  and runs caught in two breakages are retried alone, so only the run that kills its process becomes an
+  ``error`` row.
+- :func:`run_dask`: tasks submitted to ``dask.distributed.Client(address)`` (or a scheduler file). Workers
+  must import particleviz (same version); a user's scene file travels with the task. Recordings are
+  written on the worker to a temporary file and sent back, so workers need not share the output folder.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+import os
+import signal
+import uuid
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any
+
+from .plan import SweepError
+from .worker import run_one
+
+Pair = tuple[dict[str, Any], dict[str, Any]]
+
+
+def failed(message: str) -> dict[str, Any]:
+    """A worker result for a run that could not be executed at all."""
+    return {"outcome": "error", "message": message, "metrics": {}}
+
+
+def _ignore_sigint() -> None:
+    """Worker initialiser: Ctrl-C goes to the sweep's process, which stops the workers itself."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _kill(pool: ProcessPoolExecutor) -> None:
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        with contextlib.suppress(Exception):
+            proc.terminate()
+
+
+def run_local(tasks: Sequence[dict[str, Any]], jobs: int) -> Iterator[Pair]:
+    """Run ``tasks`` in ``jobs`` spawned worker processes; yields ``(task, result)`` as runs finish."""
+    context = multiprocessing.get_context("spawn")
+    queue = list(tasks)
+    breakages = {t["index"]: 0 for t in queue}
+    while queue:
+        suspects = [t for t in queue if breakages[t["index"]] >= 2]
+        batch = suspects[:1] if suspects else queue
+        pool = ProcessPoolExecutor(max_workers=max(1, min(jobs, len(batch))), mp_context=context,
+                                   initializer=_ignore_sigint)
+        futures = {pool.submit(run_one, t): t for t in batch}
+        finished: set[int] = set()
+        broken = False
+        clean = False
+        try:
+            for fut in as_completed(futures):
+                task = futures[fut]
+                try:
+                    result = fut.result()
+                except BrokenProcessPool:
+                    broken = True
+                    break
+                except Exception as exc:  # e.g. a task that cannot be pickled
+                    result = failed(f"{type(exc).__name__}: {exc}")
+                finished.add(task["index"])
+                yield task, result
+            clean = True
+        finally:
+            if not clean or broken:
+                _kill(pool)
+            pool.shutdown(wait=True, cancel_futures=True)
+        if broken:
+            for t in batch:
+                if t["index"] not in finished:
+                    breakages[t["index"]] += 1
+            if suspects and suspects[0]["index"] not in finished:  # it broke a pool of its own
+                finished.add(suspects[0]["index"])
+                yield suspects[0], failed("the worker process running it died (killed, out of memory "
+                                          "or crashed)")
+        queue = [t for t in queue if t["index"] not in finished]
+
+
+def connect(scheduler: Any) -> tuple[Any, bool]:
+    """``(client, owned)`` for ``--scheduler``: a ``tcp://`` address, a scheduler JSON file or a Client."""
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise SweepError("--scheduler needs dask.distributed: pip install 'particleviz[dask]'") from None
+    if isinstance(scheduler, Client):
+        return scheduler, False
+    try:
+        if os.path.isfile(str(scheduler)):
+            return Client(scheduler_file=str(scheduler), timeout="15s"), True
+        return Client(str(scheduler), timeout="15s"), True
+    except Exception as exc:  # OSError, TimeoutError, ValueError for a malformed address
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        raise SweepError(f"--scheduler {scheduler}: cannot connect ({text})") from None
+
+
+def run_dask(tasks: Sequence[dict[str, Any]], client: Any,
+             note: Callable[[str], None] = lambda _: None) -> Iterator[Pair]:
+    """Run ``tasks`` as Dask tasks on ``client``'s cluster; yields ``(task, result)`` as they finish."""
+    from dask.distributed import as_completed as dask_completed
+
+    try:
+        workers = client.scheduler_info().get("workers", {})
+        if not workers:
+            note("the Dask cluster has no worker yet: the runs wait for one")
+    except Exception:  # noqa: BLE001 - only for the note
+        pass
+    prefix = f"particleviz-sweep-{uuid.uuid4().hex[:12]}"
+    futures = {}
+    for t in tasks:
+        shipped = dict(t, ship=bool(t.get("record")))
+        futures[client.submit(run_one, shipped, key=f"{prefix}-{t['index']}", pure=False)] = t
+    try:
+        for fut in dask_completed(list(futures)):
+            task = futures.pop(fut)
+            try:
+                result = fut.result()
+            except Exception as exc:  # the task could not run (worker lost, import error there, ...)
+                text = " ".join(str(exc).split())
+                result = failed(f"Dask task failed: {type(exc).__name__}: {text}"[:400])
+            fut.release()
+            yield task, result
+    finally:
+        if futures:
+            with contextlib.suppress(Exception):
+                client.cancel(list(futures))
