@@ -477,8 +477,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     goal = "largest" if args.maximize else "smallest"
     print(summary_table(result.rows, show_columns(result.rows, grid), args.metric, result.best,
                         args.maximize))
-    print(f"{len(result.rows)} runs: {counts['ok']} ok, {counts['unstable']} unstable, {counts['error']} "
-          f"error ({result.executed} run now, {result.reused} finished before)")
+    n = len(result.rows)
+    print(f"{n} run{'s' * (n != 1)}: {counts['ok']} ok, {counts['unstable']} unstable, "
+          f"{counts['error']} error ({result.executed} run now, {result.reused} finished before)")
     if result.best is not None:
         best = result.best
         print(f"best ({goal} {args.metric}): run {best['run']}, {args.metric} = {best[args.metric]:.6g}"

@@ -248,7 +248,7 @@ def run_sweep(
     if progress:
         where = f"Dask cluster {scheduler}" if scheduler is not None else \
             f"{_jobs(jobs, len(todo))} local process(es)"
-        stream.write(f"sweep {name}: {len(tasks)} runs ({len(done)} finished already, {len(todo)} to run) "
+        stream.write(f"sweep {name}: {_runs(len(tasks))} ({len(done)} finished already, {len(todo)} to run) "
                      f"on {where} -> {table}\n")
         stream.flush()
     executed = 0
@@ -307,6 +307,10 @@ def _read_settings(out: Path) -> dict[str, Any] | None:
         return json.loads((out / "sweep.json").read_text())
     except (OSError, ValueError):
         return None
+
+
+def _runs(n: int) -> str:
+    return f"{n} run{'s' * (n != 1)}"
 
 
 def _jobs(jobs: int | None, todo: int) -> int:

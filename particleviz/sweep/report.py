@@ -99,6 +99,10 @@ def summary_table(rows: Sequence[dict[str, Any]], show: Sequence[str], metric: s
         picked = [ranked[i] for i in order[:limit]]
         note = f"({len(picked)} best of {len(rows)} runs by {metric}; all of them are in results.csv)"
     cells = [[_fmt(r.get(c)) for c in cols] for r in picked]
+    if any(r.get("outcome") != "ok" for r in picked):
+        cols.append("note")
+        for r, row in zip(picked, cells, strict=True):
+            row.append(_failure(r))
     marks = ["*" if best is not None and r is best else " " for r in picked]
     widths = [max([len(c)] + [len(row[i]) for row in cells]) for i, c in enumerate(cols)]
     lines = ["  " + "  ".join(c.ljust(w) for c, w in zip(cols, widths, strict=True))]
@@ -107,6 +111,15 @@ def summary_table(rows: Sequence[dict[str, Any]], show: Sequence[str], metric: s
     if note:
         lines.append(note)
     return "\n".join(line.rstrip() for line in lines)
+
+
+def _failure(row: dict[str, Any]) -> str:
+    if row.get("outcome") == "unstable":
+        return f"non-finite at step {row.get('fail_step')} (t = {_fmt(row.get('fail_time'))} s)"
+    if row.get("outcome") == "error":
+        text = str(row.get("message") or "")
+        return text if len(text) <= 60 else text[:57] + "..."
+    return ""
 
 
 def _number(value: Any) -> float | None:

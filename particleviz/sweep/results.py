@@ -79,7 +79,7 @@ def _cell(value: Any) -> str:
     if value is None:
         return ""
     if isinstance(value, float):
-        return repr(value)  # round-trips exactly
+        return repr(float(value))  # round-trips exactly
     return str(value)
 
 

@@ -93,7 +93,7 @@ def _first_line(exc: BaseException) -> str:
 
 
 def _scalar(name: str, value: Any) -> float | int | bool | str:
-    if isinstance(value, (bool, int, float, str)):
+    if type(value) in (bool, int, float, str):
         return value
     try:  # numpy scalars and 0-d arrays
         item = value.item()
