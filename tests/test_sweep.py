@@ -280,7 +280,7 @@ def test_resume_redoes_nothing_finished(tmp_path, capsys):
     scene = tmp_path / "counting.py"
     scene.write_text(COUNTING.format(marker=str(marker)))
     out = tmp_path / "out"
-    args = [str(scene), "--grid", "ks=1000,2000", "--grid", "kd=0.1,1.0", "--seeds", "0-1", "--steps", "50",
+    args = [str(scene), "--grid", "ks=1000,2000", "--grid", "kd=0.1,1.0", "--seeds", "0,7", "--steps", "30",
             "--record", "every", "--jobs", "2", "--out", str(out)]
     assert sweep(*args) == 0
     capsys.readouterr()
@@ -369,3 +369,22 @@ def test_summary_plot(tmp_path, capsys):
                      "--steps", "30", "--jobs", "1", "--metric", "max_stretch", "--out", str(out)]) == 0
     assert f"wrote {out / 'summary.png'}" in capsys.readouterr().out
     assert (out / "summary.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.slow  # four pools of fresh processes: ~10 s
+def test_a_run_that_kills_its_worker_process_is_one_error_row(tmp_path, capsys):
+    scene = tmp_path / "fragile.py"
+    scene.write_text(
+        "import os, signal\n"
+        "from particleviz.scenes import rope\n"
+        "def build(seed=0, dt=None, integrator=None, k=1):\n"
+        "    if k == 2:\n"
+        "        os.kill(os.getpid(), signal.SIGKILL)  # like a segfault or the OOM killer\n"
+        "    return rope.build(seed, dt, integrator, links=4)\n"
+    )
+    out = tmp_path / "out"
+    assert sweep(str(scene), "--grid", "k=1,2,3", "--steps", "10", "--jobs", "2", "--out", str(out)) == 0
+    capsys.readouterr()
+    rows = table(out / "results.csv")
+    assert [r["outcome"] for r in rows] == ["ok", "error", "ok"]
+    assert "worker process running it died" in rows[1]["message"]

@@ -5,8 +5,12 @@ A scene is a module (or a user's ``.py`` file) that defines
 - ``DESCRIPTION``: one line;
 - ``DEFAULT_STEPS``: how many steps ``particleviz run`` takes by default (optional, 1000);
 - ``DEFAULT_EVERY``: record every k-th step by default (optional, 1);
-- ``build(seed=0, dt=None, integrator=None) -> particleviz.Simulation``: the scene, ready to run, with
-  the scene's own dt and integrator used where the arguments are None.
+- ``build(seed=0, dt=None, integrator=None, **parameters) -> particleviz.Simulation``: the scene, ready
+  to run, with the scene's own dt and integrator used where the arguments are None. Further keyword
+  arguments with defaults are the scene's parameters: ``particleviz run SCENE --set NAME=VALUE`` and
+  ``particleviz sweep SCENE --grid NAME=V1,V2`` set them, ``particleviz list --params SCENE`` lists them;
+- ``metrics(sim) -> dict[str, float]`` (optional): numbers that describe a finished run (e.g. the cloth's
+  lowest height), one column each in a sweep's ``results.csv``.
 """
 
 from __future__ import annotations

@@ -87,7 +87,8 @@ def metrics(sim: pv.Simulation) -> dict[str, float]:
 
     - ``lowest_height``: lowest particle's height (how far the cloth sags past the sphere);
     - ``mean_height``: mean particle height;
-    - ``max_stretch``: largest elongation of a structural or shear spring, (length - rest) / rest.
+    - ``max_stretch``: largest elongation of a structural or shear spring, (length - rest) / rest;
+    - ``mean_stretch``: mean of |length - rest| / rest over those springs.
     """
     x = sim.system.positions
     springs = next(f for f in sim.system.forces if isinstance(f, pv.DampedSprings))
@@ -96,4 +97,5 @@ def metrics(sim: pv.Simulation) -> dict[str, float]:
         "lowest_height": float(x[:, 2].min()),
         "mean_height": float(x[:, 2].mean()),
         "max_stretch": float(np.max(length / springs.rest - 1.0)),
+        "mean_stretch": float(np.mean(np.abs(length / springs.rest - 1.0))),
     }

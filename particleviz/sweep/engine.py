@@ -271,25 +271,39 @@ def run_sweep(
             recording = f"runs/{path.name}"
         return results.make_row(task, result, recording)
 
-    try:
-        for task, result in _execute(todo, jobs, scheduler, note):
-            row = finish(task, result)
-            done[task["index"]] = row
-            executed += 1
-            results.write_csv(table, ordered(), params)
-            bar.update(row["outcome"], _label(row, params))
-    finally:
-        bar.close()
+    executor: execute.Executor | None = None
 
-    rows = ordered()
-    best = _choose_best(rows, metric, maximize)
-    if any(r["outcome"] == "ok" for r in rows) and metric not in results.columns(rows, params):
-        raise SweepError(f"--metric {metric}: not a column of {table} (its columns: "
-                         f"{', '.join(results.columns(rows, params))}); rerun with --resume --metric NAME: "
-                         "nothing runs again")
-    if record == "best" and best is not None:
-        best = _record_best(best, tasks, rows, runs_dir, jobs, scheduler, note, finish)
-        results.write_csv(table, rows, params)
+    def runner() -> execute.Executor:  # connects or starts processes only when something runs
+        nonlocal executor
+        if executor is None:
+            executor = execute.Executor(_jobs(jobs, len(todo)), scheduler, note)
+        return executor
+
+    try:
+        try:
+            if todo:
+                with contextlib.closing(runner().run(todo)) as pairs:
+                    for task, result in pairs:
+                        row = finish(task, result)
+                        done[task["index"]] = row
+                        executed += 1
+                        results.write_csv(table, ordered(), params)
+                        bar.update(row["outcome"], _label(row, params))
+        finally:
+            bar.close()
+
+        rows = ordered()
+        best = _choose_best(rows, metric, maximize)
+        if any(r["outcome"] == "ok" for r in rows) and metric not in results.columns(rows, params):
+            raise SweepError(f"--metric {metric}: not a column of {table} (its columns: "
+                             f"{', '.join(results.columns(rows, params))}); rerun with --resume --metric "
+                             "NAME: nothing runs again")
+        if record == "best" and best is not None:
+            best = _record_best(best, tasks, rows, runs_dir, runner, note, finish)
+            results.write_csv(table, rows, params)
+    finally:
+        if executor is not None:
+            executor.close()
     parquet = out / "results.parquet"
     why = results.write_parquet(parquet, rows, params)
     if why:
@@ -317,24 +331,6 @@ def _jobs(jobs: int | None, todo: int) -> int:
     return max(1, min(int(jobs) if jobs is not None else (os.cpu_count() or 1), max(todo, 1)))
 
 
-def _execute(tasks: list[dict[str, Any]], jobs: int | None, scheduler: Any,
-             note: Callable[[str], None]):
-    """``(task, result)`` pairs as runs finish, locally or on the Dask cluster."""
-    if not tasks:
-        return
-    if scheduler is None:
-        with contextlib.closing(execute.run_local(tasks, _jobs(jobs, len(tasks)))) as pairs:
-            yield from pairs
-        return
-    client, owned = execute.connect(scheduler)
-    try:
-        with contextlib.closing(execute.run_dask(tasks, client, note)) as pairs:
-            yield from pairs
-    finally:
-        if owned:
-            client.close()
-
-
 def _label(row: dict[str, Any], params: Sequence[str]) -> str:
     parts = [f"{p}={row.get(p)!r}" for p in params] + [f"seed={row['seed']}"]
     if row.get("integrator"):
@@ -343,7 +339,7 @@ def _label(row: dict[str, Any], params: Sequence[str]) -> str:
 
 
 def _record_best(best: dict[str, Any], tasks: list[dict[str, Any]], rows: list[dict[str, Any]],
-                 runs_dir: Path, jobs: int | None, scheduler: Any, note: Callable[[str], None],
+                 runs_dir: Path, runner: Callable[[], execute.Executor], note: Callable[[str], None],
                  finish: Callable[[dict, dict], dict]) -> dict[str, Any]:
     """Record the best run (``--record best``): re-run it with a recording unless it has one already."""
     task = dict(tasks[best["run"]])
@@ -360,7 +356,7 @@ def _record_best(best: dict[str, Any], tasks: list[dict[str, Any]], rows: list[d
         return best
     runs_dir.mkdir(exist_ok=True)
     task["record"] = str(target)
-    pairs = list(_execute([task], 1, scheduler, note))
+    pairs = list(runner().run([task]))
     again = finish(*pairs[0])
     same = all(_same(best.get(c), again.get(c)) for c in best if c not in ("wall_time_s", "recording"))
     if not same:

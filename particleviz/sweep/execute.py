@@ -47,46 +47,111 @@ def _kill(pool: ProcessPoolExecutor) -> None:
             proc.terminate()
 
 
+class LocalPool:
+    """``jobs`` spawned worker processes, kept for several batches of runs; :meth:`close` at the end."""
+
+    def __init__(self, jobs: int) -> None:
+        self.jobs = max(1, int(jobs))
+        self._context = multiprocessing.get_context("spawn")
+        self._pool: ProcessPoolExecutor | None = None
+
+    def _new(self, workers: int) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(max_workers=workers, mp_context=self._context, initializer=_ignore_sigint)
+
+    def run(self, tasks: Sequence[dict[str, Any]]) -> Iterator[Pair]:
+        """Run ``tasks``; yields ``(task, result)`` as runs finish (see the module docstring on crashes)."""
+        queue = list(tasks)
+        breakages = {t["index"]: 0 for t in queue}
+        while queue:
+            suspects = [t for t in queue if breakages[t["index"]] >= 2]
+            batch = suspects[:1] if suspects else queue
+            if suspects:
+                pool = self._new(1)
+            else:
+                if self._pool is None:
+                    self._pool = self._new(min(self.jobs, len(batch)))
+                pool = self._pool
+            futures = {pool.submit(run_one, t): t for t in batch}
+            finished: set[int] = set()
+            broken = False
+            clean = False
+            try:
+                for fut in as_completed(futures):
+                    task = futures[fut]
+                    try:
+                        result = fut.result()
+                    except BrokenProcessPool:
+                        broken = True
+                        break
+                    except Exception as exc:  # e.g. a task that cannot be pickled
+                        result = failed(f"{type(exc).__name__}: {exc}")
+                    finished.add(task["index"])
+                    yield task, result
+                clean = True
+            finally:
+                if not clean or broken or suspects:
+                    if not clean or broken:
+                        _kill(pool)
+                    pool.shutdown(wait=True, cancel_futures=True)
+                    if pool is self._pool:
+                        self._pool = None
+            if broken:
+                for t in batch:
+                    if t["index"] not in finished:
+                        breakages[t["index"]] += 1
+                if suspects and suspects[0]["index"] not in finished:  # it broke a pool of its own
+                    finished.add(suspects[0]["index"])
+                    yield suspects[0], failed("the worker process running it died (killed, out of memory "
+                                              "or crashed)")
+            queue = [t for t in queue if t["index"] not in finished]
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+
 def run_local(tasks: Sequence[dict[str, Any]], jobs: int) -> Iterator[Pair]:
     """Run ``tasks`` in ``jobs`` spawned worker processes; yields ``(task, result)`` as runs finish."""
-    context = multiprocessing.get_context("spawn")
-    queue = list(tasks)
-    breakages = {t["index"]: 0 for t in queue}
-    while queue:
-        suspects = [t for t in queue if breakages[t["index"]] >= 2]
-        batch = suspects[:1] if suspects else queue
-        pool = ProcessPoolExecutor(max_workers=max(1, min(jobs, len(batch))), mp_context=context,
-                                   initializer=_ignore_sigint)
-        futures = {pool.submit(run_one, t): t for t in batch}
-        finished: set[int] = set()
-        broken = False
-        clean = False
-        try:
-            for fut in as_completed(futures):
-                task = futures[fut]
-                try:
-                    result = fut.result()
-                except BrokenProcessPool:
-                    broken = True
-                    break
-                except Exception as exc:  # e.g. a task that cannot be pickled
-                    result = failed(f"{type(exc).__name__}: {exc}")
-                finished.add(task["index"])
-                yield task, result
-            clean = True
-        finally:
-            if not clean or broken:
-                _kill(pool)
-            pool.shutdown(wait=True, cancel_futures=True)
-        if broken:
-            for t in batch:
-                if t["index"] not in finished:
-                    breakages[t["index"]] += 1
-            if suspects and suspects[0]["index"] not in finished:  # it broke a pool of its own
-                finished.add(suspects[0]["index"])
-                yield suspects[0], failed("the worker process running it died (killed, out of memory "
-                                          "or crashed)")
-        queue = [t for t in queue if t["index"] not in finished]
+    pool = LocalPool(jobs)
+    try:
+        yield from pool.run(tasks)
+    finally:
+        pool.close()
+
+
+class Executor:
+    """Where a sweep's batches run: a :class:`LocalPool`, or a Dask client (``scheduler`` not None).
+
+    Kept open for the sweep and the recorded re-run of its best run, so neither pays for new worker
+    processes or a new connection. Use as a context manager.
+    """
+
+    def __init__(self, jobs: int, scheduler: Any = None, note: Callable[[str], None] = lambda _: None):
+        self.note = note
+        self.local = LocalPool(jobs) if scheduler is None else None
+        self.client, self._owned = (None, False) if scheduler is None else connect(scheduler)
+
+    def run(self, tasks: Sequence[dict[str, Any]]) -> Iterator[Pair]:
+        """``(task, result)`` pairs as the runs finish."""
+        if not tasks:
+            return
+        pairs = self.local.run(tasks) if self.local is not None else run_dask(tasks, self.client, self.note)
+        with contextlib.closing(pairs):
+            yield from pairs
+
+    def close(self) -> None:
+        if self.local is not None:
+            self.local.close()
+        if self.client is not None and self._owned:
+            with contextlib.suppress(Exception):
+                self.client.close()
+
+    def __enter__(self) -> Executor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def connect(scheduler: Any) -> tuple[Any, bool]:

@@ -143,7 +143,7 @@ def plot_summary(rows: Sequence[dict[str, Any]], x_name: str, line_names: Sequen
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError:
-        return "matplotlib is not installed (pip install matplotlib)"
+        return "matplotlib is not installed (pip install 'particleviz[plot]')"
     good = [r for r in rows if r.get("outcome") == "ok" and _number(r.get(metric)) is not None]
     if not good:
         return f"no run finished with a numeric {metric}"
@@ -170,6 +170,9 @@ def plot_summary(rows: Sequence[dict[str, Any]], x_name: str, line_names: Sequen
         positive = [float(x) for x in xs if float(x) > 0]
         if len(positive) == len(xs) and max(positive) / min(positive) >= 50:
             ax.set_xscale("log")
+        if len(xs) <= 10:  # label the swept values themselves
+            ax.set_xticks([float(x) for x in xs], [_fmt(x) for x in xs])
+            ax.minorticks_off()
     else:
         ax.set_xticks(range(len(xs)), [_fmt(x) for x in xs])
     ax.set_xlabel(x_name)
