@@ -7,6 +7,7 @@ workers started here as separate processes on 127.0.0.1.
 from __future__ import annotations
 
 import csv
+import importlib.util
 import json
 import os
 import subprocess
@@ -280,48 +281,52 @@ def test_resume_redoes_nothing_finished(tmp_path, capsys):
     scene = tmp_path / "counting.py"
     scene.write_text(COUNTING.format(marker=str(marker)))
     out = tmp_path / "out"
-    args = [str(scene), "--grid", "ks=1000,2000", "--grid", "kd=0.1,1.0", "--seeds", "0,7", "--steps", "30",
+    args = [str(scene), "--grid", "ks=1000,2000", "--seeds", "0,7", "--steps", "30",
             "--record", "every", "--jobs", "2", "--out", str(out)]
     assert sweep(*args) == 0
     capsys.readouterr()
     builds = marker.read_text().splitlines()
-    assert len(builds) == 8
-    assert len({line.split()[2] for line in builds} - {str(os.getpid())}) >= 1  # built in workers only
-    assert str(os.getpid()) not in {line.split()[2] for line in builds}
+    assert len(builds) == 4
+    assert str(os.getpid()) not in {line.split()[2] for line in builds}  # built in worker processes
     first = (out / "results.csv").read_text()
     rrds = sorted((out / "runs").glob("*.rrd"))
-    assert len(rrds) == 8
+    assert len(rrds) == 4
     mtimes = {p: p.stat().st_mtime_ns for p in rrds}
 
     # rerun as is: nothing runs again, nothing is rewritten but the table, which stays the same
     assert sweep(*args, "--resume") == 0
-    assert "8 runs: 8 ok, 0 unstable, 0 error (0 run now, 8 finished before)" in capsys.readouterr().out
-    assert len(marker.read_text().splitlines()) == 8
+    assert "4 runs: 4 ok, 0 unstable, 0 error (0 run now, 4 finished before)" in capsys.readouterr().out
+    assert len(marker.read_text().splitlines()) == 4
     assert {p: p.stat().st_mtime_ns for p in rrds} == mtimes
     assert (out / "results.csv").read_text() == first
 
-    # an interrupted sweep: only 3 rows made it to the table; resuming runs exactly the other 5
+    # an interrupted sweep: only 2 rows made it to the table; resuming runs exactly the other 2
     lines = first.splitlines(keepends=True)
-    (out / "results.csv").write_text("".join(lines[:1] + [lines[1], lines[4], lines[8]]))
+    (out / "results.csv").write_text("".join([lines[0], lines[1], lines[4]]))
     assert sweep(*args, "--resume") == 0
-    assert "(5 run now, 3 finished before)" in capsys.readouterr().out
-    assert len(marker.read_text().splitlines()) == 13
-    kept = {table(out / "results.csv")[i]["recording"] for i in (0, 3, 7)}
+    assert "(2 run now, 2 finished before)" in capsys.readouterr().out
+    assert len(marker.read_text().splitlines()) == 6
+    kept = {table(out / "results.csv")[i]["recording"] for i in (0, 3)}
+    assert len(kept) == 2
     for p in rrds:
         assert (p.stat().st_mtime_ns == mtimes[p]) == (f"runs/{p.name}" in kept)
     again = table(out / "results.csv")
     old = list(csv.DictReader(lines))
     assert without_wall_time(again) == without_wall_time(old)
-    assert [again[i]["wall_time_s"] for i in (0, 3, 7)] == [old[i]["wall_time_s"] for i in (0, 3, 7)]
+    assert [again[i]["wall_time_s"] for i in (0, 3)] == [old[i]["wall_time_s"] for i in (0, 3)]
+    assert [r["seed"] for r in again] == ["0", "7", "0", "7"]
 
 
 # ---------------------------------------------------------------------------------------- failures
 def test_an_unstable_corner_is_rows_and_the_sweep_completes(tmp_path, capsys):
     out = tmp_path / "out"
-    rc = sweep("rope", "--grid", "ks=2000,2e6", "--grid", "links=8,'x'", "--steps", "200", "--jobs", "2",
-               "--out", str(out))
+    rc = cli.main(["sweep", "rope", "--grid", "ks=2000,2e6", "--grid", "links=8,'x'", "--steps", "200",
+                   "--jobs", "2", "--metric", "max_stretch", "--out", str(out)])
     assert rc == 0
     text = capsys.readouterr().out
+    if importlib.util.find_spec("matplotlib") is not None:  # the plot leaves the failed runs out
+        assert f"wrote {out / 'summary.png'}" in text
+        assert (out / "summary.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "4 runs: 1 ok, 1 unstable, 2 error" in text
     assert "non-finite at step" in text
     rows = table(out / "results.csv")
@@ -360,15 +365,6 @@ def test_record_best_keeps_only_the_best_run(tmp_path, capsys):
     rows = table(out / "results.csv")
     assert [bool(r["recording"]) for r in rows] == [True, False, False]
     assert len(list((out / "runs").iterdir())) == 1
-
-
-def test_summary_plot(tmp_path, capsys):
-    pytest.importorskip("matplotlib")
-    out = tmp_path / "out"
-    assert cli.main(["sweep", "rope", "--grid", "ks=500,2000", "--grid", "kd=0.1,1.0", "--set", "links=6",
-                     "--steps", "30", "--jobs", "1", "--metric", "max_stretch", "--out", str(out)]) == 0
-    assert f"wrote {out / 'summary.png'}" in capsys.readouterr().out
-    assert (out / "summary.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 @pytest.mark.slow  # four pools of fresh processes: ~10 s

@@ -186,84 +186,121 @@ def run_sweep(
     if metric not in results.BUILTIN_METRICS and not callable(getattr(module, "metrics", None)):
         raise SweepError(f"--metric {metric}: scene {name} defines no metrics(sim); choose one of "
                          f"{', '.join(results.BUILTIN_METRICS)}")
-    out = Path(out)
-    _prepare_out(out, resume, overwrite)
-
     plan = SweepPlan(scene=spec, scene_source=source, grid=grid, fixed=fixed, seeds=list(seeds),
                      integrators=list(integrators), dts=list(dts), steps=steps, duration=duration,
                      every=int(every), threads=int(threads))
-    params = plan.param_names
-    tasks = plan.tasks()
-    notes: list[str] = []
+    with contextlib.ExitStack() as stack:
+        if scheduler is not None:  # connect first: an unreachable cluster leaves no output folder behind
+            client, owned = execute.connect(scheduler)
+            if owned:
+                stack.callback(client.close)
+            where = f"Dask cluster {scheduler}"
+            scheduler = client
+        else:
+            where = ""
+        _prepare_out(Path(out), resume, overwrite)
+        sweep = _Sweep(plan, name, Path(out), record, metric, maximize, progress, stream)
+        stack.callback(sweep.close)
+        sweep.take_finished_rows(resume)
+        sweep.run(jobs, scheduler, where)
+        return sweep.conclude(plot)
 
-    def note(text: str) -> None:
-        notes.append(text)
-        if progress:
-            stream.write(f"particleviz: note: {text}\n")
-            stream.flush()
 
-    settings = {"scene": name, "scene_sha1": hashlib.sha1((source or "").encode()).hexdigest()
-                if source is not None else None, "grid": {k: [repr(v) for v in vs] for k, vs in grid.items()},
-                "set": {k: repr(v) for k, v in fixed.items()}, "seeds": plan.seeds,
-                "integrators": plan.integrators, "dts": plan.dts, "steps": steps, "duration": duration,
-                "every": plan.every, "record": record, "metric": metric, "maximize": maximize}
-    table = out / "results.csv"
-    done: dict[int, dict[str, Any]] = {}
-    if resume and table.exists():
-        previous = _read_settings(out)
-        if previous is not None and previous.get("scene") != name:
-            raise SweepError(f"--resume: {out} holds a sweep of scene {previous.get('scene')}, not {name}")
-        if previous is not None and previous.get("scene_sha1") != settings["scene_sha1"]:
-            note(f"the scene file changed since {out} was started: its finished rows are kept as they are")
-        try:
-            old = results.read_csv(table)
-        except (OSError, ValueError, csv.Error) as exc:
-            raise SweepError(f"--resume: cannot read {table}: {exc}") from None
-        by_key = {r["key"]: r for r in old}
-        unused = dict(by_key)
-        for t in tasks:
-            row = by_key.get(t["key"])
-            if row is None:
-                continue
-            if record == "every" and row["outcome"] != "error" and not (
-                    row.get("recording") and (out / row["recording"]).is_file()):
-                continue  # finished without its recording: run again to record it
-            row = dict(row, run=t["index"])
-            done[t["index"]] = row
-            unused.pop(t["key"], None)
-        if unused:
-            kept = [r for r in old if r["key"] in unused]
-            results.write_csv(out / "results-unused.csv", kept, [])
-            note(f"{len(kept)} finished row(s) of {table} are not in this sweep: moved to results-unused.csv")
-    (out / "sweep.json").write_text(json.dumps(settings, indent=1, default=repr) + "\n")
+class _Sweep:
+    """The state of one sweep while it runs: its tasks, the finished rows, the table, the executor."""
 
-    todo = [t for t in tasks if t["index"] not in done]
-    runs_dir = out / "runs"
-    if record == "every":
-        runs_dir.mkdir(exist_ok=True)
-        for t in todo:
-            t["record"] = str(runs_dir / t["recording_name"])
-    failed_before = sum(r["outcome"] != "ok" for r in done.values())
-    bar = report.Progress(len(tasks), len(done), failed_before, stream, enabled=progress)
-    if progress:
-        where = f"Dask cluster {scheduler}" if scheduler is not None else \
-            f"{_jobs(jobs, len(todo))} local process(es)"
-        stream.write(f"sweep {name}: {_runs(len(tasks))} ({len(done)} finished already, {len(todo)} to run) "
-                     f"on {where} -> {table}\n")
-        stream.flush()
-    executed = 0
+    def __init__(self, plan: SweepPlan, name: str, out: Path, record: str, metric: str, maximize: bool,
+                 progress: bool, stream: TextIO) -> None:
+        self.plan, self.name, self.out = plan, name, out
+        self.record, self.metric, self.maximize = record, metric, maximize
+        self.progress, self.stream = progress, stream
+        self.params = plan.param_names
+        self.tasks = plan.tasks()
+        self.table = out / "results.csv"
+        self.runs_dir = out / "runs"
+        self.done: dict[int, dict[str, Any]] = {}
+        self.executed = 0
+        self.notes: list[str] = []
+        self.executor: execute.Executor | None = None
+        self._executor_args: tuple[int, Any] = (1, None)
 
-    def ordered() -> list[dict[str, Any]]:
-        return [done[i] for i in sorted(done)]
+    def note(self, text: str) -> None:
+        self.notes.append(text)
+        if self.progress:
+            self.stream.write(f"particleviz: note: {text}\n")
+            self.stream.flush()
 
-    results.write_csv(table, ordered(), params)
+    def settings(self) -> dict[str, Any]:
+        """The sweep's settings, kept in ``sweep.json``."""
+        plan, source = self.plan, self.plan.scene_source
+        return {
+            "scene": self.name,
+            "scene_sha1": hashlib.sha1(source.encode()).hexdigest() if source is not None else None,
+            "grid": {k: [repr(v) for v in vs] for k, vs in plan.grid.items()},
+            "set": {k: repr(v) for k, v in plan.fixed.items()}, "seeds": plan.seeds,
+            "integrators": plan.integrators, "dts": plan.dts, "steps": plan.steps,
+            "duration": plan.duration, "every": plan.every, "record": self.record, "metric": self.metric,
+            "maximize": self.maximize,
+        }
 
-    def finish(task: dict[str, Any], result: dict[str, Any]) -> dict[str, Any]:
+    def take_finished_rows(self, resume: bool) -> None:
+        """With ``resume``: keep the rows of ``results.csv`` whose key is one of this sweep's runs."""
+        settings = self.settings()
+        if resume and self.table.exists():
+            previous = _read_settings(self.out)
+            if previous is not None and previous.get("scene") != self.name:
+                raise SweepError(f"--resume: {self.out} holds a sweep of scene {previous.get('scene')}, "
+                                 f"not {self.name}")
+            if previous is not None and previous.get("scene_sha1") != settings["scene_sha1"]:
+                self.note(f"the scene file changed since {self.out} was started: its finished rows are "
+                          "kept as they are")
+            try:
+                old = results.read_csv(self.table)
+            except (OSError, ValueError, csv.Error) as exc:
+                raise SweepError(f"--resume: cannot read {self.table}: {exc}") from None
+            by_key = {r["key"]: r for r in old}
+            used = set()
+            for t in self.tasks:
+                row = by_key.get(t["key"])
+                if row is None:
+                    continue
+                used.add(t["key"])
+                if self.record == "every" and row["outcome"] != "error" and not (
+                        row.get("recording") and (self.out / row["recording"]).is_file()):
+                    continue  # finished without its recording: run again to record it
+                self.done[t["index"]] = dict(row, run=t["index"])
+            unused = [r for r in old if r["key"] not in used]
+            if unused:
+                results.write_csv(self.out / "results-unused.csv", unused, [])
+                self.note(f"{len(unused)} finished row(s) of {self.table} are not in this sweep: moved to "
+                          "results-unused.csv")
+        (self.out / "sweep.json").write_text(json.dumps(settings, indent=1, default=repr) + "\n")
+        self.write()
+
+    def rows(self) -> list[dict[str, Any]]:
+        """The finished rows, in grid order."""
+        return [self.done[i] for i in sorted(self.done)]
+
+    def write(self) -> None:
+        results.write_csv(self.table, self.rows(), self.params)
+
+    def runner(self) -> execute.Executor:
+        """The executor, started (processes) on first use."""
+        if self.executor is None:
+            self.executor = execute.Executor(*self._executor_args, self.note)
+        return self.executor
+
+    def close(self) -> None:
+        if self.executor is not None:
+            self.executor.close()
+
+    def finish(self, task: dict[str, Any], result: dict[str, Any]) -> dict[str, Any]:
+        """The row of a finished run, its recording stored (shipped back by a Dask worker)."""
         recording = ""
         blob = result.pop("recording_bytes", None)
-        path = runs_dir / task["recording_name"]
+        path = self.runs_dir / task["recording_name"]
         if blob is not None:
-            runs_dir.mkdir(exist_ok=True)
+            self.runs_dir.mkdir(exist_ok=True)
             tmp = path.with_name(f".{path.name}.tmp")
             tmp.write_bytes(blob)
             tmp.replace(path)
@@ -271,49 +308,56 @@ def run_sweep(
             recording = f"runs/{path.name}"
         return results.make_row(task, result, recording)
 
-    executor: execute.Executor | None = None
-
-    def runner() -> execute.Executor:  # connects or starts processes only when something runs
-        nonlocal executor
-        if executor is None:
-            executor = execute.Executor(_jobs(jobs, len(todo)), scheduler, note)
-        return executor
-
-    try:
+    def run(self, jobs: int | None, scheduler: Any, where: str) -> None:
+        """Run every task without a row, rewriting the table as each finishes."""
+        todo = [t for t in self.tasks if t["index"] not in self.done]
+        self._executor_args = (_jobs(jobs, len(todo)), scheduler)
+        if self.record == "every":
+            self.runs_dir.mkdir(exist_ok=True)
+            for t in todo:
+                t["record"] = str(self.runs_dir / t["recording_name"])
+        failed_before = sum(r["outcome"] != "ok" for r in self.done.values())
+        bar = report.Progress(len(self.tasks), len(self.done), failed_before, self.stream,
+                              enabled=self.progress)
+        if self.progress:
+            where = where or f"{self._executor_args[0]} local process(es)"
+            self.stream.write(f"sweep {self.name}: {_runs(len(self.tasks))} ({len(self.done)} finished "
+                              f"already, {len(todo)} to run) on {where} -> {self.table}\n")
+            self.stream.flush()
+        if not todo:
+            return
         try:
-            if todo:
-                with contextlib.closing(runner().run(todo)) as pairs:
-                    for task, result in pairs:
-                        row = finish(task, result)
-                        done[task["index"]] = row
-                        executed += 1
-                        results.write_csv(table, ordered(), params)
-                        bar.update(row["outcome"], _label(row, params))
+            with contextlib.closing(self.runner().run(todo)) as pairs:
+                for task, result in pairs:
+                    row = self.finish(task, result)
+                    self.done[task["index"]] = row
+                    self.executed += 1
+                    self.write()
+                    bar.update(row["outcome"], _label(row, self.params))
         finally:
             bar.close()
 
-        rows = ordered()
-        best = _choose_best(rows, metric, maximize)
-        if any(r["outcome"] == "ok" for r in rows) and metric not in results.columns(rows, params):
-            raise SweepError(f"--metric {metric}: not a column of {table} (its columns: "
-                             f"{', '.join(results.columns(rows, params))}); rerun with --resume --metric "
-                             "NAME: nothing runs again")
-        if record == "best" and best is not None:
-            best = _record_best(best, tasks, rows, runs_dir, runner, note, finish)
-            results.write_csv(table, rows, params)
-    finally:
-        if executor is not None:
-            executor.close()
-    parquet = out / "results.parquet"
-    why = results.write_parquet(parquet, rows, params)
-    if why:
-        note(f"no results.parquet: {why}")
-    plot_path = None
-    if plot:
-        plot_path = _plot(rows, plan, metric, out / "summary.png", name, note)
-    return SweepResult(rows=rows, columns=results.columns(rows, params), executed=executed,
-                       reused=len(tasks) - executed, best=best, csv=table,
-                       parquet=None if why else parquet, plot=plot_path, notes=notes)
+    def conclude(self, plot: bool) -> SweepResult:
+        """The best run (recorded with ``--record best``), Parquet, the plot, the result."""
+        rows = self.rows()
+        metric = self.metric
+        header = results.columns(rows, self.params)
+        if any(r["outcome"] == "ok" for r in rows) and metric not in header:
+            raise SweepError(f"--metric {metric}: not a column of {self.table} (its columns: "
+                             f"{', '.join(header)}); rerun with --resume --metric NAME: nothing runs again")
+        best = _choose_best(rows, metric, self.maximize)
+        if self.record == "best" and best is not None:
+            best = _record_best(best, self.tasks, rows, self.runs_dir, self.runner, self.note, self.finish)
+            self.write()
+        parquet = self.out / "results.parquet"
+        why = results.write_parquet(parquet, rows, self.params)
+        if why:
+            self.note(f"no results.parquet: {why}")
+        plot_path = _plot(rows, self.plan, metric, self.out / "summary.png", self.name, self.note) \
+            if plot else None
+        return SweepResult(rows=rows, columns=header, executed=self.executed,
+                           reused=len(self.tasks) - self.executed, best=best, csv=self.table,
+                           parquet=None if why else parquet, plot=plot_path, notes=self.notes)
 
 
 def _read_settings(out: Path) -> dict[str, Any] | None:
