@@ -1,9 +1,11 @@
-"""The ``particleviz`` command: list scenes, run one into recordings, view a recording, benchmarks.
+"""The ``particleviz`` command: list scenes, run one into recordings, sweep one, view a recording, benchmarks.
 
 Exit status: 0 success; 1 the run failed (``StabilityError``, an error raised by a scene); 2 a user error
 (bad arguments, unknown scene, unwritable path, unreadable recording); 128 + signal number when a run
 was stopped by Ctrl-C (SIGINT, 130) or SIGTERM (143). Errors are one line on stderr, never a traceback;
-set ``PARTICLEVIZ_DEBUG=1`` to see the traceback of an unexpected error.
+set ``PARTICLEVIZ_DEBUG=1`` to see the traceback of an unexpected error. ``particleviz sweep`` exits 0 once
+every run has its row in ``results.csv``, also when runs were unstable or failed (their ``outcome``
+says so); the engine is :mod:`particleviz.sweep`.
 
 Crash safety of ``particleviz run``: the first Ctrl-C (or SIGTERM) stops the run at the next step
 boundary and closes every recording, so the files are complete and hold every frame written; a second
