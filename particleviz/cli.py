@@ -132,7 +132,8 @@ def _add_sweep_parser(sub: Any) -> None:
         description="Run SCENE for every combination of the --grid values, integrators, dts and seeds, each "
         "run in its own worker process (or Dask task), and write DIR/results.csv (one row per run, in grid "
         "order), results.parquet and summary.png. Exit status 0 once every run has a row, also when some "
-        "are unstable or failed (see the outcome column); 130 when interrupted (continue with --resume).",
+        "are unstable or failed (see the outcome column); 130 when interrupted, 143 on SIGTERM (continue "
+        "with --resume).",
     )
     sweep.add_argument("scene", help="a built-in scene name or a path to a .py scene")
     sweep.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
@@ -456,7 +457,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     except (ParameterError, SweepError) as exc:
         raise CliError(str(exc)) from None
 
+    stopped_by: list[int] = []
+
     def terminate(signum: int, _frame: Any) -> None:
+        stopped_by.append(signum)
         raise KeyboardInterrupt
 
     previous = signal.signal(signal.SIGTERM, terminate)
@@ -470,9 +474,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     except SweepError as exc:
         raise CliError(str(exc)) from None
     except KeyboardInterrupt:
-        print(f"particleviz: sweep interrupted; {Path(args.out) / 'results.csv'} holds every finished run: "
+        signum = stopped_by[0] if stopped_by else signal.SIGINT
+        what = "interrupted" if signum == signal.SIGINT else f"stopped by {signal.Signals(signum).name}"
+        print(f"particleviz: sweep {what}; {Path(args.out) / 'results.csv'} holds every finished run: "
               "continue with the same command and --resume", file=sys.stderr, flush=True)
-        return 130
+        return 128 + int(signum)
     finally:
         signal.signal(signal.SIGTERM, previous)
     counts = result.counts

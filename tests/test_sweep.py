@@ -384,3 +384,26 @@ def test_a_run_that_kills_its_worker_process_is_one_error_row(tmp_path, capsys):
     rows = table(out / "results.csv")
     assert [r["outcome"] for r in rows] == ["ok", "error", "ok"]
     assert "worker process running it died" in rows[1]["message"]
+
+
+@pytest.mark.slow  # real runs long enough to be stopped half-way: ~20 s
+def test_sigterm_stops_the_sweep_and_resume_finishes_it(tmp_path):
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "particleviz", "sweep", "rope", "--grid", "ks=500,1000,1500,2000,2500,3000",
+           "--steps", "10000", "--jobs", "1", "--no-plot", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:  # the table has a first finished row
+        if (out / "results.csv").exists() and len(table(out / "results.csv")) >= 1:
+            break
+        time.sleep(0.05)
+    proc.terminate()
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert "sweep stopped by SIGTERM" in err and "--resume" in err
+    finished = len(table(out / "results.csv"))
+    assert 1 <= finished < 6
+    rc = subprocess.run([*cmd, "--resume"], capture_output=True, text=True, timeout=300)
+    assert rc.returncode == 0, rc.stderr
+    assert f"({6 - finished} run now, {finished} finished before)" in rc.stdout
+    assert [r["outcome"] for r in table(out / "results.csv")] == ["ok"] * 6
