@@ -38,8 +38,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .forces import DampedSprings, Gravity, ViscousDrag
+from .forces import DampedSprings
 from .integrators import EmbeddedRK, Integrator, make_integrator
+from .jacobian import SpringJacobian
 
 #: safety factor between the stability limit and the suggested step
 SAFETY = 0.8
@@ -98,40 +99,9 @@ class Advice:
 
 
 # ---------------------------------------------------------------------- fastest mode
-def _spring_operators(system):
-    """Per spring set: (si, sj, U (dim, M), C (M,), ks, kd) at the current state, free endpoints only."""
-    X = system._y[0]
-    out = []
-    for f in system.forces:
-        if isinstance(f, DampedSprings) and len(f):
-            dx = X[:, f.si] - X[:, f.sj]
-            length = np.sqrt(np.einsum("dm,dm->m", dx, dx))
-            safe = np.where(length > 0, length, 1.0)
-            U = dx / safe
-            C = np.where(length > 0, np.maximum(0.0, 1.0 - f.rest / safe), 1.0)
-            out.append((f.si, f.sj, U, C, f.ks, f.kd))
-    return out
-
-
-def _apply(ops, w, n, damping: bool = False) -> np.ndarray:
-    """K w (or D w with ``damping``) for (dim, n) w: sum over springs of k [U U^T + C (I - U U^T)] dw."""
-    out = np.zeros_like(w)
-    dim = w.shape[0]
-    for si, sj, U, C, ks, kd in ops:
-        dw = w[:, si] - w[:, sj]
-        along = np.einsum("dm,dm->m", U, dw)
-        if damping:
-            fs = kd * along * U
-        else:
-            fs = ks * (along * U + C * (dw - along * U))
-        for d in range(dim):
-            out[d] += np.bincount(si, fs[d], minlength=n) - np.bincount(sj, fs[d], minlength=n)
-    return out
-
-
 def _other_forces(system):
-    """Accumulating forces that are neither springs nor folded gravity/drag (finite differences)."""
-    return [f for f in system.forces if not isinstance(f, (DampedSprings, Gravity, ViscousDrag))]
+    """Accumulating forces without spring terms (folded gravity and drag excluded): finite differences."""
+    return [f for f in system.plan().accumulating if f.spring_terms() is None]
 
 
 def _fd_apply(system, forces, u, velocity: bool = False) -> np.ndarray:
@@ -160,17 +130,19 @@ def fastest_mode(system, iterations: int = 120, seed: int = 0) -> Modes:
     n, dim = system.n, system.dim
     free = ~system.fixed
     mass = system.masses.copy()
-    drag_k = sum(f.k for f in system.forces if isinstance(f, ViscousDrag))
+    drag_k = system.plan().drag_k
     m_min = float(mass[free].min()) if np.any(free) else 1.0
     drag_rate = drag_k / m_min
-    ops = _spring_operators(system)
+    jac = SpringJacobian().update(system).at(system.buffers().positions)
+    ops = len(jac) > 0
     others = _other_forces(system)
     sources = []
     # Gershgorin bound and the stiffest single spring (its own two-body frequency)
     inv_m = np.where(free, 1.0 / mass, 0.0)
     rowsum = np.zeros(n)
     stiffest = None
-    for si, sj, _U, C, ks, _kd in ops:
+    if ops:
+        si, sj, C, ks = jac.si, jac.sj, jac.C, jac.ks
         ks_eff = ks * np.maximum(1.0, C)
         rowsum += np.bincount(si, ks_eff, minlength=n) + np.bincount(sj, ks_eff, minlength=n)
         w2 = ks * (inv_m[si] + inv_m[sj])
@@ -193,7 +165,7 @@ def fastest_mode(system, iterations: int = 120, seed: int = 0) -> Modes:
 
     def S(w):  # M^-1/2 K M^-1/2 w on free particles
         u = w * sqrt_inv_m
-        ku = _apply(ops, u, n) if ops else np.zeros_like(u)
+        ku = jac.apply(u, jac.ks, np.zeros(len(jac)), n)
         if others:
             ku = ku + _fd_apply(system, others, u)
         return ku * sqrt_inv_m
@@ -224,7 +196,7 @@ def fastest_mode(system, iterations: int = 120, seed: int = 0) -> Modes:
     if nrm > 0:
         v = w / nrm
         u = v * sqrt_inv_m
-        du = _apply(ops, u, n, damping=True) if ops else np.zeros_like(u)
+        du = jac.apply(u, np.zeros(len(jac)), jac.kd, n)
         if others:
             du = du + _fd_apply(system, others, u, velocity=True)
         c_mode = max(0.0, float(np.vdot(v, du * sqrt_inv_m)))
@@ -336,8 +308,6 @@ def _nice_floor(x: float) -> float:
 
 # ---------------------------------------------------------------------- colliders
 def _collider_note(system, dt: float) -> str | None:
-    from .colliders import Box, Plane, Sphere
-
     if not system.colliders or system.n == 0:
         return None
     free = ~system.fixed
@@ -346,10 +316,7 @@ def _collider_note(system, dt: float) -> str | None:
     x = system.positions[free]
     v = system.velocities[free]
     speed = float(np.max(np.linalg.norm(v, axis=1)))
-    g = np.zeros(system.dim)
-    for f in system.forces:
-        if isinstance(f, Gravity):
-            g += f.g
+    g = system.plan().g
     gn = float(np.linalg.norm(g))
     height = 0.0
     if gn > 0:
@@ -357,16 +324,12 @@ def _collider_note(system, dt: float) -> str | None:
         h_parts = x @ up
         floor = h_parts.min()
         for c in system.colliders:
-            if isinstance(c, Plane):
-                floor = min(floor, float(c.point @ up))
+            plane = c.fused_plane()
+            if plane is not None:
+                floor = min(floor, float(plane[0] @ up))
         height = float(h_parts.max() - floor)
     v_est = speed + math.sqrt(2.0 * gn * max(height, 0.0))
-    sizes = []
-    for c in system.colliders:
-        if isinstance(c, Sphere):
-            sizes.append(("sphere radius", c.radius))
-        elif isinstance(c, Box):
-            sizes.append(("box side", float(np.min(c.upper - c.lower))))
+    sizes = [size for size in (c.feature_size() for c in system.colliders) if size is not None]
     travel = v_est * dt
     if not sizes:
         return None

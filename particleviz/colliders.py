@@ -76,6 +76,27 @@ class Collider:
             raise ValueError(f"restitution must be in [0, 1], got {self.restitution}")
         self.friction = as_real(friction, "friction", nonnegative=True)
 
+    def resolve(self, X, V, Xprev, free, n, rest_speed) -> int:  # pragma: no cover - interface
+        """Put back every free particle among the first ``n`` that ended the step on the wrong side and
+        respond to its velocity; returns how many. ``X``, ``V``, ``Xprev`` are ``(dim, capacity)``
+        buffers (``Xprev``: where each particle started the step, or None unless
+        ``needs_previous_positions``)."""
+        raise NotImplementedError
+
+    def info(self) -> ColliderInfo:  # pragma: no cover - interface
+        """The static description sinks draw (kind and parameters)."""
+        raise NotImplementedError
+
+    def feature_size(self) -> tuple[str, float] | None:
+        """``(what, metres)``: the collider's smallest feature a fast particle could step over (the
+        stability advisor compares it with a step's travel); None for an unbounded one."""
+        return None
+
+    def fused_plane(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(point, normal)`` when this collider is a half-space that an integrator may fuse into its own
+        update (see ``Integrator.fuses_planes``); None otherwise (resolved after the step)."""
+        return None
+
     def check_dim(self, dim: int) -> None:
         for name, vec in self._vectors().items():
             if vec.shape != (dim,):
@@ -112,6 +133,9 @@ class Plane(Collider):
 
     def _vectors(self):
         return {"point": self.point, "normal": self.normal}
+
+    def fused_plane(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.point, self.normal
 
     def signed_distance(self, points) -> np.ndarray:
         """``(K,)`` distances in metres of ``(K, dim)`` points; < 0 means on the wrong side."""
@@ -155,6 +179,9 @@ class Sphere(Collider):
     def _vectors(self):
         return {"center": self.center}
 
+    def feature_size(self) -> tuple[str, float]:
+        return ("sphere radius", self.radius)
+
     def signed_distance(self, points) -> np.ndarray:
         r = np.linalg.norm(np.asarray(points) - self.center, axis=-1)
         return self.radius - r if self.inside else r - self.radius
@@ -195,6 +222,9 @@ class Box(Collider):
 
     def _vectors(self):
         return {"lower": self.lower, "upper": self.upper}
+
+    def feature_size(self) -> tuple[str, float]:
+        return ("box side", float(np.min(self.upper - self.lower)))
 
     def signed_distance(self, points) -> np.ndarray:
         p = np.asarray(points, dtype=np.float64)

@@ -1,20 +1,15 @@
 """Force objects: black boxes that add their contribution into the force accumulator.
 
 Every force is vectorised over everything it acts on (one :class:`DampedSprings` holds all M springs).
-The internal protocol, used by :class:`~particleviz.system.ParticleSystem`:
-
-- ``bind(system)`` — called once by ``system.add_force``: validate against the system, precompute.
-- ``accumulate(X, V, t, F, n, system)`` — add forces (newtons) into ``F`` for the first ``n`` particles,
-  where ``X``, ``V``, ``F`` are ``(dim, capacity)`` coordinate-major buffers.
-- ``potential_energy(X, n, system)`` — joules, where the force is conservative.
-- ``folded()`` — optional: ``("gravity", g)`` or ``("drag", k)`` lets the system fold a uniform force
-  into per-step coefficients instead of looping over it in the force pass.
-- ``depends_on_velocity`` / ``depends_on_time`` — what the force reads.
+Writing a force is writing one class: :class:`Force` lists the whole protocol, and every method but
+``accumulate`` has a default that does nothing, so a force implements only what it has. No other layer
+tests for a concrete force type.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -23,8 +18,40 @@ from .indices import as_indices
 from .validation import as_nonnegative_per_item, as_real, as_vector
 
 
+class SpringTerms(NamedTuple):
+    """A force's stiffness written as springs, for implicit Euler and the stability advisor.
+
+    ``si``, ``sj`` ``(M,)`` int64 endpoints; ``ks`` N/m, ``kd`` kg/s and ``rest`` m, ``(M,)`` each. The
+    force on ``si`` is Witkin's damped spring; its Jacobian (one implementation, in
+    :mod:`particleviz.jacobian`) is what the implicit solve and the fastest-mode estimate use.
+    """
+
+    si: np.ndarray
+    sj: np.ndarray
+    ks: np.ndarray
+    kd: np.ndarray
+    rest: np.ndarray
+
+
 class Force:
-    """Base class for force objects."""
+    """Base class for force objects: the protocol, with no-op defaults.
+
+    - ``bind(system)``: called once by ``system.add_force``: validate against the system, precompute.
+    - ``accumulate(X, V, t, F, n, system)`` (required): add forces (newtons) into ``F`` for the first
+      ``n`` particles; ``X``, ``V``, ``F`` are ``(dim, capacity)`` coordinate-major buffers.
+    - ``potential_energy(X, n, system)``: joules, where the force is conservative (default 0).
+    - ``folded()``: ``("gravity", g)`` or ``("drag", k)`` lets the system fold a uniform force into
+      per-step coefficients instead of looping over it in the force pass (default None).
+    - ``spring_terms()``: the force as :class:`SpringTerms`, if its Jacobian is that of springs (implicit
+      Euler solves with it; the stability advisor estimates the fastest mode from it). Default None:
+      implicit Euler takes the force explicitly, the advisor by finite differences.
+    - ``segments()``: ``(M, 2)`` particle index pairs to draw as lines (default None: nothing to draw).
+    - ``on_reindex(old_to_new)``: particles were removed; ``old_to_new`` maps old indices to new ones
+      (-1 for removed).
+    - ``snapshot()`` / ``restore(state, n)``: what ``Simulation.reset`` must put back (default: nothing).
+    - ``release()``: let go of whatever the user grabbed (called on reset).
+    - ``depends_on_velocity`` / ``depends_on_time``: what the force reads.
+    """
 
     depends_on_velocity: bool = True
     depends_on_time: bool = False
@@ -35,8 +62,29 @@ class Force:
     def accumulate(self, X, V, t, F, n, system) -> None:  # pragma: no cover - interface
         raise NotImplementedError
 
+    def potential_energy(self, X, n, system) -> float:
+        return 0.0
+
     def folded(self):
         return None
+
+    def spring_terms(self) -> SpringTerms | None:
+        return None
+
+    def segments(self) -> np.ndarray | None:
+        return None
+
+    def on_reindex(self, old_to_new: np.ndarray) -> None:
+        pass
+
+    def snapshot(self) -> Any:
+        return None
+
+    def restore(self, state: Any, n: int) -> None:
+        pass
+
+    def release(self) -> None:
+        pass
 
 
 class Gravity(Force):
@@ -177,6 +225,7 @@ class DampedSprings(Force):
     def _rebuild(self, n: int) -> None:
         """CSR adjacency: for particle i, the springs at i and the sign (+1 for end a, -1 for end b)."""
         m = self.si.size
+        self._segments = None
         ends = np.concatenate([self.si, self.sj])
         springs = np.concatenate([np.arange(m), np.arange(m)])
         signs = np.concatenate([np.ones(m), -np.ones(m)])
@@ -200,6 +249,23 @@ class DampedSprings(Force):
     def pairs(self) -> np.ndarray:
         """``(M, 2)`` current particle index pairs."""
         return np.stack([self.si, self.sj], axis=1)
+
+    def spring_terms(self) -> SpringTerms:
+        return SpringTerms(self.si, self.sj, self.ks, self.kd, self._rest)
+
+    def segments(self) -> np.ndarray:
+        if self._segments is None:  # cached: sinks ask every frame whether the topology changed
+            self._segments = self.pairs
+        return self._segments
+
+    def snapshot(self) -> tuple:
+        return (self.si.copy(), self.sj.copy(), self.ks.copy(), self.kd.copy(), self._rest.copy())
+
+    def restore(self, state: tuple, n: int) -> None:
+        si, sj, ks, kd, rest = state
+        self.si, self.sj, self.ks, self.kd = si.copy(), sj.copy(), ks.copy(), kd.copy()
+        self._rest = rest.copy()
+        self._rebuild(n)
 
     def __len__(self) -> int:
         return int(self.si.size)

@@ -12,9 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import kernels
-from .colliders import Plane
 from .errors import StabilityError
-from .forces import DampedSprings
 from .integrators import FusedPlanes, Integrator, make_integrator
 from .paths import check_distinct
 from .record.base import Frame, SceneInfo, Sink
@@ -118,7 +116,7 @@ class Simulation:
         system = self.system
         plan = system.plan()
         fuse = self.integrator.fuses_planes
-        planes = [c for c in system.colliders if isinstance(c, Plane)] if fuse else []
+        planes = [c for c in system.colliders if c.fused_plane() is not None] if fuse else []
         self._post_colliders = [c for c in system.colliders if c not in planes]
         self._needs_prev = any(c.needs_previous_positions for c in self._post_colliders)
         g = float(np.linalg.norm(plan.g))
@@ -126,8 +124,8 @@ class Simulation:
         if planes:
             dim = system.dim
             self._fused_planes = FusedPlanes(
-                np.array([p.point for p in planes]).reshape(-1, dim),
-                np.array([p.normal for p in planes]).reshape(-1, dim),
+                np.array([p.fused_plane()[0] for p in planes]).reshape(-1, dim),
+                np.array([p.fused_plane()[1] for p in planes]).reshape(-1, dim),
                 np.array([p.restitution for p in planes]),
                 np.array([p.friction for p in planes]),
                 self.rest_speed,
@@ -259,7 +257,7 @@ class Simulation:
         want_v = any(s.wants_velocities for s in sinks)
         copy = any(s.keeps_frames for s in sinks)
         springs = None
-        count = sum(len(f) for f in system.forces if isinstance(f, DampedSprings))
+        count = sum(len(seg) for seg in (f.segments() for f in system.forces) if seg is not None)
         if count != self._spring_count:  # the topology changed (particles removed with their springs)
             springs = self.spring_pairs()
             self._spring_count = count
@@ -302,7 +300,7 @@ class Simulation:
     # ------------------------------------------------------------------ scene description
     def spring_pairs(self) -> np.ndarray:
         """``(M, 2)`` all springs of the system, for drawing."""
-        sets = [f.pairs for f in self.system.forces if isinstance(f, DampedSprings)]
+        sets = [seg for seg in (f.segments() for f in self.system.forces) if seg is not None]
         return np.concatenate(sets) if sets else np.zeros((0, 2), dtype=np.int64)
 
     def scene_info(self, every: int = 1) -> SceneInfo:
@@ -326,8 +324,7 @@ class Simulation:
             "n": n, "time": s.time, "step": self.step_count,
             "y": s._y[:, :, :n].copy(), "mass": s._mass[:n].copy(), "free": s._free[:n].copy(),
             "death": s._death[:n].copy(),
-            "springs": [(f, f.si.copy(), f.sj.copy(), f.ks.copy(), f.kd.copy(), f.rest.copy())
-                        for f in s.forces if isinstance(f, DampedSprings)],
+            "forces": [(f, f.snapshot()) for f in s.forces],
             "emitters": [(e, e.rng.bit_generator.state, e._carry, e.emitted, e._deaths.copy())
                          for e in self.emitters],
         }
@@ -350,17 +347,13 @@ class Simulation:
         s.time = snap["time"]
         self.step_count = snap["step"]
         self._clock = (s.time, self.step_count, self.dt)
-        for f, si, sj, ks, kd, rest in snap["springs"]:
-            f.si, f.sj, f.ks, f.kd = si.copy(), sj.copy(), ks.copy(), kd.copy()
-            f._rest = rest.copy()
-            f._rebuild(n)
+        for f, state in snap["forces"]:
+            f.restore(state, n)
         for e, state, carry, emitted, deaths in snap["emitters"]:
             e.rng.bit_generator.state = state
             e._carry, e.emitted, e._deaths = carry, emitted, deaths.copy()
         for force in s.forces:
-            release = getattr(force, "release", None)
-            if callable(release):
-                release()
+            force.release()
         self.integrator.reset()
         s.version += 1
         s.edits += 1

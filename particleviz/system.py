@@ -209,9 +209,7 @@ class ParticleSystem:
         self._y[:, :, :m] = self._y[:, :, :n][:, :, keep]
         self._n = m
         for force in self.forces:
-            hook = getattr(force, "on_reindex", None)
-            if hook is not None:
-                hook(old_to_new)
+            force.on_reindex(old_to_new)
         self.version += 1
 
     @property
@@ -294,10 +292,12 @@ class ParticleSystem:
         if any(f is force for f in self.forces):
             raise ValueError(f"add_force: this {type(force).__name__} object is already in the system "
                              "(adding it twice would apply it twice)")
-        bind = getattr(force, "bind", None)
-        if bind is None or not callable(getattr(force, "accumulate", None)):
-            raise TypeError(f"{type(force).__name__} is not a particleviz force (needs bind/accumulate)")
-        bind(self)
+        from .forces import Force
+
+        if not isinstance(force, Force):
+            raise TypeError(f"{type(force).__name__} is not a particleviz force: subclass particleviz.Force "
+                            "(its docstring lists the protocol; only accumulate is required)")
+        force.bind(self)
         self.forces.append(force)
         self.version += 1
         return force
@@ -310,11 +310,12 @@ class ParticleSystem:
         """Add a collider (see :mod:`particleviz.colliders`); returns it."""
         if isinstance(collider, type):
             raise TypeError(f"add_collider: got the class {collider.__name__}, not a collider object")
-        if not callable(getattr(collider, "resolve", None)):
-            raise TypeError(f"{type(collider).__name__} is not a particleviz collider (needs resolve)")
-        check = getattr(collider, "check_dim", None)
-        if check is not None:
-            check(self.dim)
+        from .colliders import Collider
+
+        if not isinstance(collider, Collider):
+            raise TypeError(f"{type(collider).__name__} is not a particleviz collider: subclass "
+                            "particleviz.Collider")
+        collider.check_dim(self.dim)
         self.colliders.append(collider)
         self.version += 1
         return collider
@@ -367,8 +368,7 @@ class ParticleSystem:
         accumulating = []
         velocity_dependent = False
         for force in self.forces:
-            fold = getattr(force, "folded", None)
-            folded = fold() if fold is not None else None
+            folded = force.folded()
             if folded is not None and folded[0] == "gravity":
                 g += folded[1]
             elif folded is not None and folded[0] == "drag":
@@ -376,7 +376,7 @@ class ParticleSystem:
                 velocity_dependent = True
             else:
                 accumulating.append(force)
-                velocity_dependent |= bool(getattr(force, "depends_on_velocity", True))
+                velocity_dependent |= bool(force.depends_on_velocity)
         n = self._n
         uniform = bool(n == 0 or (np.all(self._free[:n] == 1.0) and np.all(self._mass[:n] == self._mass[0])))
         inv_m0 = float(self._inv_mass[0]) if n else 1.0
@@ -424,9 +424,7 @@ class ParticleSystem:
         """Sum of the potential energies of every force that has one, in joules."""
         total = 0.0
         for force in self.forces:
-            pe = getattr(force, "potential_energy", None)
-            if pe is not None:
-                total += float(pe(self._y[0], self._n, self))
+            total += float(force.potential_energy(self._y[0], self._n, self))
         return total
 
     def frame_state(self, out: np.ndarray) -> tuple[float, float]:
@@ -443,9 +441,7 @@ class ParticleSystem:
         moment = (sx, sy, sz)
         pe = -sum(float(plan.g[d]) * moment[d] for d in range(self.dim))
         for force in plan.accumulating:
-            energy = getattr(force, "potential_energy", None)
-            if energy is not None:
-                pe += float(energy(self._y[0], self._n, self))
+            pe += float(force.potential_energy(self._y[0], self._n, self))
         return float(ke), pe
 
     def total_energy(self) -> float:

@@ -20,18 +20,18 @@ import particleviz as pv
 G = 9.81
 
 
-class ContactProbe:
+class ContactProbe(pv.Collider):
     """Wraps a collider and remembers how many particles its last ``resolve`` put back."""
 
     def __init__(self, collider) -> None:
-        self.collider = collider
-        self.last = 0
+        self.__dict__["collider"] = collider
+        self.__dict__["last"] = 0
 
     def __getattr__(self, name):
         return getattr(self.collider, name)
 
     def resolve(self, *args):
-        self.last = self.collider.resolve(*args)
+        self.__dict__["last"] = self.collider.resolve(*args)
         return self.last
 
 

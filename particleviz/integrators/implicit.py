@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import kernels
+from ..jacobian import SpringJacobian
 from ..validation import as_real
 from .base import FusedPlanes, Integrator, register
 
@@ -14,9 +15,10 @@ class ImplicitEuler(Integrator):
     """Baraff & Witkin's linearised backward Euler, for stiff springs.
 
     Solves (M - h df/dv - h^2 df/dx) dv = h (f0 + h df/dx v0) with preconditioned conjugate gradients on
-    matrix-free Jacobian products of the springs (and drag), then v += dv, x += h v. Fixed particles are
-    filtered out of the solve. Forces without Jacobians (fields, n-body, mouse spring) enter through f0
-    only. Unconditionally stable on the damped and undamped oscillator (it damps).
+    matrix-free Jacobian products of the springs (every force's ``spring_terms()``, see
+    :mod:`particleviz.jacobian`) and drag, then v += dv, x += h v. Fixed particles are filtered out of
+    the solve. Forces without spring terms (fields, n-body, mouse spring) enter through f0 only.
+    Unconditionally stable on the damped and undamped oscillator (it damps).
 
     Args:
         tol: relative residual at which CG stops. max_iter: CG iteration cap.
@@ -29,6 +31,7 @@ class ImplicitEuler(Integrator):
         self.tol = as_real(tol, "tol", positive=True)
         self.max_iter = int(max_iter)
         self.last_iterations = 0
+        self._jacobian = SpringJacobian()
 
     def step(self, system, h, planes: FusedPlanes | None = None) -> None:
         b = system.buffers()
@@ -50,17 +53,12 @@ class ImplicitEuler(Integrator):
             Y[0, :, :n] += np.where(free > 0.0, h * Y[1, :, :n], 0.0)
             system.time = t + h
             return
-        si, sj, ptr, spr, sign, ks, kd, rest = self._merged_springs(system)
-        m = si.size
-        U = np.empty((dim, m))
-        C = np.empty(m)
-        kernels.spring_jacobian_cache(Y[0], si, sj, rest, U, C)
+        jac = self._jacobian.update(system).at(Y[0])
+        si, sj, U, C, m = jac.si, jac.sj, jac.U, jac.C, len(jac)
         v0 = np.ascontiguousarray(Y[1, :, :n])
-        alpha, beta = h * h * ks, h * kd
+        alpha, beta = h * h * jac.ks, h * jac.kd
         # rhs = h (f0 + h df/dx v0) = h (f0 - h Kx v0), filtered to free particles
-        kxv = np.zeros((dim, n))
-        if m:
-            kernels.spring_jacobian_matvec(v0, kxv, ptr, spr, sign, si, sj, U, C, ks, np.zeros(m), n)
+        kxv = jac.apply(v0, jac.ks, np.zeros(m), n)
         rhs = np.where(free > 0.0, h * (f0 - h * kxv), 0.0)
         diag = mass + h * plan.drag_k
         inv_p = np.empty((dim, n))
@@ -71,33 +69,3 @@ class ImplicitEuler(Integrator):
         Y[1, :, :n] = np.where(free > 0.0, v0 + dv, v0)
         Y[0, :, :n] += np.where(free > 0.0, h * Y[1, :, :n], 0.0)
         system.time = t + h
-
-    def _merged_springs(self, system):
-        """All spring sets as one (indices and CSR cached until the topology changes; parameters fresh)."""
-        from ..forces import DampedSprings
-
-        sets = [s for s in system.forces if isinstance(s, DampedSprings) and len(s)]
-        key = (system.version, system.n, tuple((id(s), len(s)) for s in sets))
-        if getattr(self, "_merge_key", None) != key:
-            n = system.n
-            si = np.concatenate([s.si for s in sets]) if sets else np.zeros(0, dtype=np.int64)
-            sj = np.concatenate([s.sj for s in sets]) if sets else np.zeros(0, dtype=np.int64)
-            m = si.size
-            ends = np.concatenate([si, sj])
-            order = np.argsort(ends, kind="stable")
-            spr = np.ascontiguousarray(np.concatenate([np.arange(m), np.arange(m)])[order])
-            sign = np.ascontiguousarray(np.concatenate([np.ones(m), -np.ones(m)])[order])
-            ptr = np.zeros(n + 1, dtype=np.int64)
-            np.cumsum(np.bincount(ends, minlength=n), out=ptr[1:])
-            self._merged = (np.ascontiguousarray(si), np.ascontiguousarray(sj), ptr, spr, sign)
-            self._merge_key = key
-        if len(sets) == 1:
-            s = sets[0]
-            params = (s.ks, s.kd, s.rest)
-        elif sets:
-            params = tuple(np.concatenate([getattr(s, a) for s in sets]) for a in ("ks", "kd", "rest"))
-        else:
-            params = (np.zeros(0), np.zeros(0), np.zeros(0))
-        return (*self._merged, *params)
-
-
