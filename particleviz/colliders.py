@@ -29,7 +29,7 @@ from .validation import as_real, as_vector
 _CONTACT_TOL = 1e-9
 
 
-def _respond(V: np.ndarray, idx: np.ndarray, normal: np.ndarray, kr: float, mu: float,
+def respond(V: np.ndarray, idx: np.ndarray, normal: np.ndarray, kr: float, mu: float,
              rest: float) -> np.ndarray:
     """Velocity response for particles ``idx`` with unit normals ``normal`` (dim, k) on the allowed side.
 
@@ -150,7 +150,7 @@ class Plane(Collider):
             return 0
         X[:, idx] -= dist[idx] * self.normal[:, None]
         normal = np.repeat(self.normal[:, None], idx.size, axis=1)
-        scale = _respond(V, idx, normal, self.restitution, self.friction, rest_speed)
+        scale = respond(V, idx, normal, self.restitution, self.friction, rest_speed)
         _friction_in_step(X, Xprev, idx, normal, scale)
         return int(idx.size)
 
@@ -252,7 +252,7 @@ class Box(Collider):
                 X[d, idx] = bound
                 normal = np.zeros((dim, idx.size))
                 normal[d] = sign
-                scale = _respond(V, idx, normal, self.restitution, self.friction, rest_speed)
+                scale = respond(V, idx, normal, self.restitution, self.friction, rest_speed)
                 _friction_in_step(X, Xprev, idx, normal, scale)
                 total += idx.size
         return total

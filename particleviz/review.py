@@ -41,16 +41,17 @@ class Review:
     note: str = ""
 
 
-#: the review set; seed 0 and each scene's own dt and integrator throughout
-REVIEW: dict[str, Review] = {
-    "fountain": Review(1200, 6, note="5 s, 40 frames/s (default every 2 writes 4.3 MB)"),
-    "cloth": Review(1200, 16, {"n": 16}, note="16x16 cloth instead of 24x24: each frame stores every spring"),
-    "flow": Review(800, 8, {"count": 2000}, note="2,000 of the default 4,000 particles, 15 frames/s"),
-    "rope": Review(1500, 3, note="the scene's defaults"),
-    "worm": Review(3000, 10, note="the scene's defaults"),
-    "galaxy": Review(1500, 10, note="3 s, 50 frames/s"),
-    "rain": Review(2000, 25, {"count": 1500}, note="1,500 of 100,000 drops (one full frame is 1.2 MB), 2 s"),
-}
+def _review_of(name: str) -> Review:
+    """A scene's ``REVIEW`` settings (its own steps and every where it gives none)."""
+    module = scenes.load_scene(name)
+    spec = dict(getattr(module, "REVIEW", {}))
+    return Review(int(spec.get("steps", getattr(module, "DEFAULT_STEPS", 1000))),
+                  int(spec.get("every", getattr(module, "DEFAULT_EVERY", 1))),
+                  dict(spec.get("options", {})), str(spec.get("note", "")))
+
+
+#: the review set, from each scene's ``REVIEW``; seed 0 and each scene's own dt and integrator throughout
+REVIEW: dict[str, Review] = {name: _review_of(name) for name in scenes.SCENES}
 
 
 def record(name: str, out: Path, review: Review | None = None) -> tuple[Path, int, int, float]:

@@ -1,36 +1,47 @@
-"""Built-in scenes, one module each, registered by name.
+"""Built-in scenes, one module each, found by their file: a scene is one file.
 
-A scene is a module (or a user's ``.py`` file) that defines
+A scene is a module of this package (or a user's ``.py`` file) that defines
 
 - ``DESCRIPTION``: one line;
-- ``DEFAULT_STEPS``: how many steps ``particleviz run`` takes by default (optional, 1000);
-- ``DEFAULT_EVERY``: record every k-th step by default (optional, 1);
-- ``build(seed=0, dt=None, integrator=None, **parameters) -> particleviz.Simulation``: the scene, ready
-  to run, with the scene's own dt and integrator used where the arguments are None. Further keyword
-  arguments with defaults are the scene's parameters: ``particleviz run SCENE --set NAME=VALUE`` and
-  ``particleviz sweep SCENE --grid NAME=V1,V2`` set them, ``particleviz list --params SCENE`` lists them;
-- ``metrics(sim) -> dict[str, float]`` (optional): numbers that describe a finished run (e.g. the cloth's
-  lowest height), one column each in a sweep's ``results.csv``.
+- ``build(seed=0, dt=None, integrator=None, **params) -> particleviz.Simulation``: the scene, ready to run,
+  with the scene's own dt and integrator used where the arguments are None; further keyword arguments
+  with defaults are its parameters (``particleviz run SCENE --set NAME=VALUE``);
+- optionally ``DEFAULT_STEPS`` (how many steps ``particleviz run`` takes, 1000), ``DEFAULT_EVERY``
+  (record every k-th step, 1), ``ENERGY`` (``"passive"``, ``"conservative"`` or ``"driven"``, for the
+  energy audit), ``REVIEW`` (how ``particleviz record-review`` records it: a dict with ``steps``,
+  ``every``, ``options`` for ``build()`` and a ``note``; default the scene's own steps and every) and
+  ``metrics(sim) -> dict`` (numbers a sweep reports).
+
+Dropping ``NAME.py`` with a ``DESCRIPTION`` and a ``build`` into this folder makes ``NAME`` a built-in
+scene everywhere: ``particleviz list``, ``run``, ``sweep``, ``record-review``, the demo launcher
+(``demos/launch.py NAME``) and the tests that run every scene. Modules whose name starts with ``_`` are
+not scenes.
 """
 
 from __future__ import annotations
 
 import importlib
 import importlib.util
+import pkgutil
 import sys
 from pathlib import Path
 from types import ModuleType
 
+
+def _discover() -> dict[str, str]:
+    """scene name -> module name for every scene module in this package, alphabetically."""
+    found = {}
+    for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
+        if info.name.startswith("_") or info.ispkg:
+            continue
+        module = importlib.import_module(f"{__name__}.{info.name}")
+        if isinstance(getattr(module, "DESCRIPTION", None), str) and callable(getattr(module, "build", None)):
+            found[info.name] = info.name
+    return found
+
+
 #: scene name -> module name, in the order `particleviz list` prints them
-SCENES = {
-    "fountain": "fountain",
-    "cloth": "cloth",
-    "flow": "flow",
-    "rope": "rope",
-    "worm": "worm",
-    "galaxy": "galaxy",
-    "rain": "rain",
-}
+SCENES = _discover()
 
 
 class SceneError(ValueError):

@@ -11,6 +11,9 @@ DEFAULT_STEPS = 1200
 DEFAULT_EVERY = 4
 #: what the energy audit expects: "passive" (never gains energy), "conservative" or "driven"
 ENERGY = "passive"
+#: how `particleviz record-review` records this scene for recordings/review/
+REVIEW = {"steps": 1200, "every": 16, "options": {"n": 16},
+          "note": "16x16 cloth instead of 24x24: each frame stores every spring"}
 
 
 def grid_springs(nx: int, ny: int) -> dict[str, np.ndarray]:

@@ -11,6 +11,9 @@ DEFAULT_STEPS = 800
 DEFAULT_EVERY = 2
 #: what the energy audit expects: "passive" (never gains energy), "conservative" or "driven"
 ENERGY = "driven"
+#: how `particleviz record-review` records this scene for recordings/review/
+REVIEW = {"steps": 800, "every": 8, "options": {"count": 2000},
+          "note": "2,000 of the default 4,000 particles, 15 frames/s"}
 
 
 def flow_velocity(x: np.ndarray, t: float) -> np.ndarray:

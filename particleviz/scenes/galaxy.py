@@ -11,6 +11,8 @@ DEFAULT_STEPS = 1500
 DEFAULT_EVERY = 5
 #: what the energy audit expects: "passive" (never gains energy), "conservative" or "driven"
 ENERGY = "conservative"
+#: how `particleviz record-review` records this scene for recordings/review/
+REVIEW = {"steps": 1500, "every": 10, "note": "3 s, 50 frames/s"}
 
 
 def disc(rng: np.random.Generator, count: int, core_mass: float, radius: float, G: float):

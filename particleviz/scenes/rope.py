@@ -11,6 +11,8 @@ DEFAULT_STEPS = 1500
 DEFAULT_EVERY = 3
 #: what the energy audit expects: "passive" (never gains energy), "conservative" or "driven"
 ENERGY = "passive"
+#: how `particleviz record-review` records this scene for recordings/review/
+REVIEW = {"note": "the scene's defaults"}
 
 
 def build(

@@ -17,6 +17,8 @@ DEFAULT_STEPS = 3000
 DEFAULT_EVERY = 10
 #: what the energy audit expects: "passive" (never gains energy), "conservative" or "driven"
 ENERGY = "driven"
+#: how `particleviz record-review` records this scene for recordings/review/
+REVIEW = {"note": "the scene's defaults"}
 
 
 class DirectionalFriction(Force):

@@ -1,0 +1,115 @@
+"""The package's layout: no import cycles, and every public name users' scripts rely on still works."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import numpy as np
+
+import particleviz
+import particleviz as pv
+
+PKG = Path(particleviz.__file__).parent
+
+
+def _module_name(path: Path) -> str:
+    rel = path.relative_to(PKG.parent).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def _top_level_imports(path: Path, modules: set[str]) -> set[str]:
+    """Modules of the package that ``path`` imports at import time (not inside functions or
+    ``if TYPE_CHECKING``)."""
+    name = _module_name(path)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    out: set[str] = set()
+    tree = ast.parse(path.read_text())
+    for node in tree.body:
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            continue
+        for sub in ([node] if not isinstance(node, ast.If | ast.Try) else list(ast.walk(node))):
+            if isinstance(sub, ast.Import):
+                out |= {a.name for a in sub.names if a.name in modules}
+            elif isinstance(sub, ast.ImportFrom):
+                if sub.level:
+                    base = package.rsplit(".", sub.level - 1)[0] if sub.level > 1 else package
+                    target = f"{base}.{sub.module}" if sub.module else base
+                else:
+                    target = sub.module or ""
+                for alias in sub.names:
+                    if f"{target}.{alias.name}" in modules:
+                        out.add(f"{target}.{alias.name}")
+                    elif target in modules:
+                        out.add(target)
+    out.discard(name)
+    return out
+
+
+def test_no_import_cycles_in_the_package():
+    files = [p for p in PKG.rglob("*.py") if "__pycache__" not in p.parts]
+    modules = {_module_name(p) for p in files}
+    graph = {_module_name(p): _top_level_imports(p, modules) for p in files}
+    # a package's __init__ importing its own submodules is how packages work, not a cycle
+    for mod, deps in graph.items():
+        graph[mod] = {d for d in deps if not (d.startswith(mod + ".") and (PKG.parent / mod.replace(".", "/")
+                                                                             / "__init__.py").exists())}
+    state: dict[str, int] = {}
+    stack: list[str] = []
+    cycles: list[list[str]] = []
+
+    def visit(m: str) -> None:
+        state[m] = 1
+        stack.append(m)
+        for d in sorted(graph.get(m, ())):
+            if state.get(d) == 1:
+                cycles.append(stack[stack.index(d):] + [d])
+            elif d not in state:
+                visit(d)
+        stack.pop()
+        state[m] = 2
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m)
+    assert not cycles, "import cycles: " + "; ".join(" -> ".join(c) for c in cycles)
+    assert graph["particleviz.integrators.base"] == set()  # the contract depends on nothing
+
+
+def test_design_public_api_still_works(tmp_path):
+    """Every name of shared/DESIGN.md section 3, exercised."""
+    system = pv.ParticleSystem(dim=3)
+    x = np.stack([np.linspace(0, 1, 5), np.zeros(5), np.full(5, 1.0)], axis=1)
+    idx = system.add_particles(x, velocities=None, masses=1.0, fixed=False)
+    system.add_force(pv.Gravity((0.0, 0.0, -9.81)))
+    system.add_force(pv.ViscousDrag(k=0.1))
+    system.add_force(pv.DampedSprings(np.stack([idx[:-1], idx[1:]], axis=1), stiffness=100.0, damping=1.0,
+                                      rest_lengths=None))
+    system.add_force(pv.ForceField(lambda x, v, t: np.zeros_like(x)))
+    system.add_collider(pv.Plane(point=(0, 0, 0), normal=(0, 0, 1), restitution=0.5, friction=0.0))
+    system.add_collider(pv.Sphere(center=(5, 0, 0), radius=0.5, inside=False))
+    system.add_collider(pv.Box(lower=(4, 4, 0), upper=(5, 5, 1), inside=False))
+    assert system.positions.shape == system.velocities.shape == (5, 3)
+    assert system.masses.shape == (5,)
+    y = system.get_state()
+    system.set_state(y)
+    assert system.derivative().shape == y.shape and isinstance(system.time, float)
+    e = system.kinetic_energy() + system.potential_energy()
+    for name in ["euler", "symplectic_euler", "midpoint", "rk4", "verlet", "implicit_euler", "rk45"]:
+        assert name in pv.INTEGRATORS
+    sim = pv.Simulation(system, integrator="rk4", dt=1e-3)
+    assert isinstance(pv.Simulation(system, integrator=pv.RK4(), dt=1e-3).integrator, pv.RK4)
+    sim.run(steps=10)
+    sim.step()
+    rrd = tmp_path / "a.rrd"
+    sim.run(duration=0.01, sinks=[pv.record.RerunSink(rrd), pv.record.McapSink(tmp_path / "a.mcap")], every=2)
+    assert issubclass(pv.StabilityError, RuntimeError)
+    assert pv.record.ViserSink is not None
+    assert len(pv.record.load_recording(rrd)[1]) == 6
+    assert np.isfinite(e)
+    mask = system.positions[:, 0] > 0.5
+    system.set_fixed(mask)  # boolean masks of length N are accepted wherever indices are
+    assert np.array_equal(system.fixed, mask)
