@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import contact_kernels
+from .kernels import contact as contact_kernels
 from .record.base import ColliderInfo
 from .validation import as_real, as_vector
 

@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from .kernels import _JIT, dual
+from ._compile import _JIT, dual
 
 
 @njit(inline="always", **_JIT)
@@ -52,7 +52,7 @@ def _respond(v0, v1, v2, nx, ny, nz, kr, mu, rest_speed):
     return t0 * scale + new_vn * nx, t1 * scale + new_vn * ny, t2 * scale + new_vn * nz, scale
 
 
-@dual(size=lambda a: a[4])
+@dual(size="n")
 def sphere_contact(X, V, Xprev, free, n, center, radius, inside, kr, mu, rest_speed, tol):
     """Contact with a sphere (a circle in 2-D) of ``radius`` (m) around ``center`` ``(dim,)``.
 
@@ -178,7 +178,7 @@ def sphere_contact(X, V, Xprev, free, n, center, radius, inside, kr, mu, rest_sp
     return count
 
 
-@dual(size=lambda a: a[4])
+@dual(size="n")
 def solid_box_contact(X, V, Xprev, free, n, lower, upper, kr, mu, rest_speed, tol):
     """Contact with a solid axis-aligned box ``[lower, upper]`` (``(dim,)`` each, m); particles stay out.
 

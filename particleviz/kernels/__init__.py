@@ -1,0 +1,69 @@
+"""Compiled array kernels (numba), one module per caller, re-exported here (``kernels.name``).
+
+Pure functions over arrays: no particleviz imports outside this package, so the layers above stay
+readable. A numba helper lives in the same module as every kernel that calls it: numba's on-disk cache
+does not see edits to a helper in another file.
+
+- ``_compile``: ``dual``, ``specialised`` (serial/parallel pairs, compile-time switches), ``set_threads``;
+- ``state``: derivative gather, RK stages, Verlet kicks, watchdog count, energies, the frame pass
+  (called by the system, the integrators and the simulation);
+- ``springs``: damped-spring forces and energy (``DampedSprings``);
+- ``jacobian``: spring Jacobian products and the implicit-Euler PCG (``SpringJacobian``, ``ImplicitEuler``);
+- ``symplectic``: the fused symplectic-Euler pass with point-plane contact (``SymplecticEuler``);
+- ``contact``: sphere and solid-box contact (``Sphere``, ``Box``);
+- ``interactions``: n-body gravity and soft spheres (``NBodyGravity``, ``SoftSpheres``).
+
+Conventions (all float64):
+- ``Y`` is a phase-space buffer of shape ``(2, dim, cap)``: ``Y[0]`` positions, ``Y[1]`` velocities, each
+  coordinate a contiguous run (structure of arrays). Only the first ``n`` columns are live.
+- ``F`` / ``A`` are ``(dim, cap)`` force / acceleration buffers.
+- ``free`` is ``(cap,)``: 1.0 for a moving particle, 0.0 for a fixed (pinned) one.
+- Springs are index arrays ``si, sj`` (int64, ``(M,)``) with per-spring ``ks, kd, rest`` (``(M,)``).
+
+Sums over particles or springs are gathered per particle in a fixed order, so results are bit-identical
+whatever the thread count. Loops marked ``prange`` run in parallel when numba's thread count is > 1 and
+the loop is longer than ``PARALLEL_MIN``.
+"""
+
+from __future__ import annotations
+
+from ._compile import PARALLEL_MIN, dual, get_threads, set_threads, specialised
+from .contact import solid_box_contact, sphere_contact
+from .interactions import build_cell_list, nbody_energy, nbody_gravity, soft_sphere_forces
+from .jacobian import implicit_pcg, implicit_preconditioner, spring_jacobian_cache, spring_jacobian_matvec
+from .springs import (
+    gather_spring_forces,
+    gather_spring_scalars,
+    spring_energy,
+    spring_forces_per_spring,
+    spring_scalars,
+)
+from .state import (
+    accelerations,
+    accumulate_drag,
+    accumulate_gravity,
+    axpy_state,
+    count_nonfinite,
+    frame_pass,
+    gather_derivative,
+    gravity_energy,
+    kinetic_energy,
+    pack_points_f32,
+    rk4_combine,
+    rk_error_norm,
+    rk_stage,
+    velocity_verlet_kick,
+    velocity_verlet_kick_drift,
+)
+from .symplectic import symplectic_euler_fused, symplectic_euler_fused3
+
+__all__ = [
+    "PARALLEL_MIN", "accelerations", "accumulate_drag", "accumulate_gravity", "axpy_state",
+    "build_cell_list", "count_nonfinite", "dual", "frame_pass", "gather_derivative", "gather_spring_forces",
+    "gather_spring_scalars", "get_threads", "gravity_energy", "implicit_pcg", "implicit_preconditioner",
+    "kinetic_energy", "nbody_energy", "nbody_gravity", "pack_points_f32", "rk4_combine", "rk_error_norm",
+    "rk_stage", "set_threads", "soft_sphere_forces", "solid_box_contact", "specialised", "sphere_contact",
+    "spring_energy", "spring_forces_per_spring", "spring_jacobian_cache", "spring_jacobian_matvec",
+    "spring_scalars", "symplectic_euler_fused", "symplectic_euler_fused3", "velocity_verlet_kick",
+    "velocity_verlet_kick_drift",
+]

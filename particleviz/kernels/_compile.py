@@ -1,0 +1,129 @@
+"""How the kernels are compiled: numba settings, serial/parallel pairs, compile-time switches, threads.
+
+Pure functions over arrays: no particleviz imports, so the layers above stay readable.
+
+Conventions (all float64):
+- ``Y`` is a phase-space buffer of shape ``(2, dim, cap)``: ``Y[0]`` positions, ``Y[1]`` velocities, each
+  coordinate a contiguous run (structure of arrays). Only the first ``n`` columns are live.
+- ``F`` / ``A`` are ``(dim, cap)`` force / acceleration buffers.
+- ``free`` is ``(cap,)``: 1.0 for a moving particle, 0.0 for a fixed (pinned) one.
+- Springs are index arrays ``si, sj`` (int64, ``(M,)``) with per-spring ``ks, kd, rest`` (``(M,)``).
+
+Spring forces are gathered per particle through a CSR adjacency (``csr_ptr``, ``csr_spring``,
+``csr_sign``) so every particle's force is a sum in a fixed order: results are bit-identical whatever the
+thread count. Loops marked ``prange`` run in parallel when numba's thread count is > 1.
+"""
+
+from __future__ import annotations
+
+import inspect
+import types
+
+import numba
+import numpy as np
+from numba import njit
+
+# error_model="numpy": no ZeroDivisionError checks inside loops (they block vectorisation; measured 3.7x on
+# the fused symplectic-Euler pass). Every division here is guarded or intended to give inf/nan.
+_JIT = dict(cache=True, nogil=True, error_model="numpy")
+
+#: particles (or springs) below which a kernel runs serially even when more threads are allowed: a
+#: parallel launch costs ~15 us with two threads here, the cost of ~20k particle updates
+PARALLEL_MIN = 20_000
+_threads = [1]
+
+
+def set_threads(count: int) -> None:
+    """Threads the compiled kernels may use (1 = serial), at most ``NUMBA_NUM_THREADS`` (the cores numba
+    found). Results do not depend on it."""
+    if isinstance(count, bool) or not isinstance(count, (int, np.integer)):
+        raise TypeError(f"threads must be an integer, got {type(count).__name__} {count!r}")
+    count = int(count)
+    limit = int(numba.config.NUMBA_NUM_THREADS)
+    if not 1 <= count <= limit:
+        raise ValueError(f"threads must be 1..{limit} (the cores numba may use here), got {count}")
+    numba.set_num_threads(count)
+    _threads[0] = count
+
+
+def get_threads() -> int:
+    return _threads[0]
+
+
+def _renamed(fn, suffix: str):
+    """A copy of ``fn`` under another qualified name, so numba's on-disk cache keeps both variants."""
+    g = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__ + suffix, fn.__defaults__, fn.__closure__)
+    g.__qualname__ = fn.__qualname__ + suffix
+    g.__doc__ = fn.__doc__
+    return g
+
+
+class _DualKernel:
+    """A kernel compiled twice, serial and parallel; calls pick by the problem size and thread count."""
+
+    def __init__(self, fn, size) -> None:
+        self.py_func = fn
+        self.serial = njit(**_JIT)(fn)
+        self.parallel = njit(parallel=True, **_JIT)(_renamed(fn, "_parallel"))
+        self._size = size
+        self.__doc__ = fn.__doc__
+        self.__name__ = fn.__name__
+
+    def __call__(self, *args):
+        if _threads[0] > 1 and self._size(args) >= PARALLEL_MIN:
+            return self.parallel(*args)
+        return self.serial(*args)
+
+
+def _loop_size(fn, size: str, weight: int):
+    """``args -> work`` for a kernel whose loop runs over its argument ``size``: that argument's value
+    when it is a count, its length when it is an array; times ``weight`` (work per iteration)."""
+    index = list(inspect.signature(fn).parameters).index(size)
+
+    def work(args) -> int:
+        value = args[index]
+        return weight * (value.shape[0] if hasattr(value, "shape") else int(value))
+
+    return work
+
+
+def dual(size: str, weight: int = 1):
+    """Decorator: compile ``fn`` serial and parallel; its loop runs over the argument named ``size`` (a
+    count, or an array whose length is the count), each iteration ``weight`` units of work."""
+    return lambda fn: _DualKernel(fn, _loop_size(fn, size, weight))
+
+
+class _SpecialisedKernel:
+    """A kernel whose boolean switches are compile-time constants (module-level names in its globals).
+
+    ``kernel[flags](*args)`` runs the variant for ``flags`` (a tuple of bools in the order of ``names``),
+    compiled on first use and cached on disk under its own name. Constant switches let LLVM drop the
+    unused branches and vectorise the straight-line rest (measured 1.5-2x over runtime switches).
+    """
+
+    def __init__(self, fn, names: tuple[str, ...], size) -> None:
+        self.py_func = fn
+        self.names = names
+        self._size = size
+        self._variants: dict[tuple[bool, ...], _DualKernel] = {}
+        self.__doc__ = fn.__doc__
+
+    def __getitem__(self, flags: tuple[bool, ...]) -> _DualKernel:
+        flags = tuple(bool(f) for f in flags)
+        kernel = self._variants.get(flags)
+        if kernel is None:
+            consts = dict(zip(self.names, flags, strict=True))
+            tag = "_" + "".join("1" if f else "0" for f in flags)
+            g = dict(self.py_func.__globals__)
+            g.update(consts)
+            fn = types.FunctionType(self.py_func.__code__, g, self.py_func.__name__ + tag,
+                                    self.py_func.__defaults__, self.py_func.__closure__)
+            fn.__qualname__ = self.py_func.__qualname__ + tag
+            kernel = self._variants[flags] = _DualKernel(fn, self._size)
+        return kernel
+
+
+def specialised(names: tuple[str, ...], size: str, weight: int = 1):
+    """Decorator: compile-time boolean switches ``names`` (read as globals inside the kernel); ``size``
+    and ``weight`` as for :func:`dual`."""
+    return lambda fn: _SpecialisedKernel(fn, names, _loop_size(fn, size, weight))

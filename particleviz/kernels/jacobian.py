@@ -1,0 +1,171 @@
+"""The springs' Jacobian products and the implicit-Euler solve (PCG on the matrix-free system). Called by
+:mod:`particleviz.jacobian` and :class:`particleviz.integrators.ImplicitEuler`."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from ._compile import _JIT, dual
+
+
+@njit(**_JIT)
+def spring_jacobian_cache(X, si, sj, rest, U, C):
+    """Per-spring unit direction U (dim, M) and geometric factor C = max(0, 1 - r/l) (M,).
+
+    The position Jacobian of spring (a, b) on a is  -ks [u u^T + (1 - r/l)(I - u u^T)]; the factor is
+    clamped at 0 for compressed springs so the implicit system stays symmetric positive definite
+    (Baraff & Witkin's usual definiteness fix). The damping term's position derivative is dropped.
+    """
+    dim = X.shape[0]
+    for s in range(si.shape[0]):
+        l2 = 0.0
+        for d in range(dim):
+            dx = X[d, si[s]] - X[d, sj[s]]
+            U[d, s] = dx
+            l2 += dx * dx
+        l = np.sqrt(l2)
+        if l > 0.0:
+            for d in range(dim):
+                U[d, s] /= l
+            C[s] = max(0.0, 1.0 - rest[s] / l)
+        else:
+            for d in range(dim):
+                U[d, s] = 0.0
+            C[s] = 0.0
+
+
+@dual(size="n")
+def spring_jacobian_matvec(W, OUT, csr_ptr, csr_spring, csr_sign, si, sj, U, C, alpha, beta, n):
+    """OUT[:, i] += sum over springs of (alpha K_x + beta K_v) (w_a - w_b) with the sign for i.
+
+    With K_x = ks [u u^T + c (I - u u^T)] and K_v = kd u u^T (the negated Jacobians, both PSD),
+    ``alpha = h^2, beta = h`` gives the spring part of (M - h df/dv - h^2 df/dx) w. ``ks`` and ``kd`` are
+    folded in by the caller through ``alpha`` / ``beta`` arrays of shape (M,).
+    """
+    dim = W.shape[0]
+    for i in prange(n):
+        acc = np.zeros(dim)
+        for p in range(csr_ptr[i], csr_ptr[i + 1]):
+            s = csr_spring[p]
+            a = si[s]
+            b = sj[s]
+            udw = 0.0
+            for d in range(dim):
+                udw += U[d, s] * (W[d, a] - W[d, b])
+            ka = alpha[s]
+            kb = beta[s]
+            c = C[s]
+            sign = csr_sign[p]
+            for d in range(dim):
+                dw = W[d, a] - W[d, b]
+                along = udw * U[d, s]
+                acc[d] += sign * ((ka + kb) * along + ka * c * (dw - along))
+        for d in range(dim):
+            OUT[d, i] += acc[d]
+
+
+@njit(**_JIT)
+def _implicit_matvec(W, OUT, diag, free, si, sj, U, C, alpha, beta, n):
+    """OUT = filtered (M + h k_drag + h Kv + h^2 Kx) W (the Baraff–Witkin system), (dim, n) arrays.
+
+    Each spring's product is computed once and scattered to both ends in spring order (serial, so the
+    sums have a fixed order).
+    """
+    dim = W.shape[0]
+    for d in range(dim):
+        for i in range(n):
+            OUT[d, i] = diag[i] * W[d, i]
+    for s in range(si.shape[0]):
+        a = si[s]
+        b = sj[s]
+        udw = 0.0
+        for d in range(dim):
+            udw += U[d, s] * (W[d, a] - W[d, b])
+        ka = alpha[s]
+        kab = ka + beta[s]
+        kc = ka * C[s]
+        for d in range(dim):
+            along = udw * U[d, s]
+            f = kab * along + kc * ((W[d, a] - W[d, b]) - along)
+            OUT[d, a] += f
+            OUT[d, b] -= f
+    for i in range(n):
+        if free[i] == 0.0:
+            for d in range(dim):
+                OUT[d, i] = 0.0
+
+
+@njit(**_JIT)
+def _dot2(A, B, n):
+    dim = A.shape[0]
+    s = 0.0
+    for d in range(dim):
+        for i in range(n):
+            s += A[d, i] * B[d, i]
+    return s
+
+
+@njit(**_JIT)
+def implicit_pcg(b, inv_p, diag, free, si, sj, U, C, alpha, beta, tol, max_iter, x):
+    """Jacobi-preconditioned CG for the Baraff–Witkin system; solution into x (dim, n). Returns iterations.
+
+    Serial with fixed-order dot products: the solve is deterministic. Stops when |r| <= tol |b|.
+    """
+    dim, n = b.shape
+    r = b.copy()
+    for d in range(dim):
+        for i in range(n):
+            x[d, i] = 0.0
+    bnorm = np.sqrt(_dot2(b, b, n))
+    if bnorm == 0.0:
+        return 0
+    z = r * inv_p
+    p = z.copy()
+    ap = np.empty_like(b)
+    rz = _dot2(r, z, n)
+    it = 0
+    while it < max_iter:
+        it += 1
+        _implicit_matvec(p, ap, diag, free, si, sj, U, C, alpha, beta, n)
+        pap = _dot2(p, ap, n)
+        if pap <= 0.0:
+            break
+        a = rz / pap
+        rr = 0.0
+        for d in range(dim):
+            for i in range(n):
+                x[d, i] += a * p[d, i]
+                r[d, i] -= a * ap[d, i]
+                rr += r[d, i] * r[d, i]
+        if np.sqrt(rr) <= tol * bnorm:
+            break
+        rz_new = 0.0
+        for d in range(dim):
+            for i in range(n):
+                z[d, i] = r[d, i] * inv_p[d, i]
+                rz_new += r[d, i] * z[d, i]
+        beta_cg = rz_new / rz
+        for d in range(dim):
+            for i in range(n):
+                p[d, i] = z[d, i] + beta_cg * p[d, i]
+        rz = rz_new
+    return it
+
+
+@njit(**_JIT)
+def implicit_preconditioner(diag, free, si, sj, U, C, alpha, beta, n, out):
+    """Jacobi preconditioner 1 / diag(A) (0 for fixed particles) of the Baraff–Witkin matrix."""
+    dim = U.shape[0]
+    for d in range(dim):
+        for i in range(n):
+            out[d, i] = diag[i]
+    for s in range(si.shape[0]):
+        for d in range(dim):
+            uu = U[d, s] * U[d, s]
+            w = (alpha[s] + beta[s]) * uu + alpha[s] * C[s] * (1.0 - uu)
+            out[d, si[s]] += w
+            out[d, sj[s]] += w
+    for d in range(dim):
+        for i in range(n):
+            out[d, i] = 1.0 / out[d, i] if free[i] > 0.0 else 0.0

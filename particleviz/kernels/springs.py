@@ -1,0 +1,118 @@
+"""Damped-spring forces (Witkin's model): per-spring passes and per-particle gathers in CSR order, and
+the springs' energy. Called by :class:`particleviz.forces.DampedSprings`."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from ._compile import _JIT, dual, specialised
+
+# default values of the compile-time switches (only for reading the source; variants override them)
+UNIFORM = DAMPED = UNIFORM_K = ASSIGN = True
+
+
+@dual(size="si")
+def spring_forces_per_spring(X, V, si, sj, ks, kd, rest, FS, damped):
+    """Pass 1: FS[:, s] = Witkin's damped spring force on particle si[s] (the force on sj[s] is -FS).
+
+    f_a = -[ks (|dx| - r) + kd (dv . dx) / |dx|] dx / |dx|, with dx = x_a - x_b, dv = v_a - v_b.
+    A zero-length spring exerts no force (its direction is undefined). ``damped`` False skips the
+    velocity reads (every kd is 0).
+    """
+    dim = X.shape[0]
+    for s in prange(si.shape[0]):
+        a = si[s]
+        b = sj[s]
+        l2 = 0.0
+        dvdx = 0.0
+        for d in range(dim):
+            dx = X[d, a] - X[d, b]
+            l2 += dx * dx
+            if damped:
+                dvdx += (V[d, a] - V[d, b]) * dx
+        l = np.sqrt(l2)
+        c = -(ks[s] * (l - rest[s]) + kd[s] * dvdx / l) / l if l > 0.0 else 0.0
+        for d in range(dim):
+            FS[d, s] = c * (X[d, a] - X[d, b])
+
+
+@dual(size="n")
+def gather_spring_forces(FS, F, csr_ptr, csr_spring, csr_sign, n):
+    """Pass 2: F[:, i] += sum of signed per-spring forces of the springs at i, in a fixed order."""
+    dim = F.shape[0]
+    for i in prange(n):
+        for d in range(dim):
+            acc = 0.0
+            for p in range(csr_ptr[i], csr_ptr[i + 1]):
+                acc += csr_sign[p] * FS[d, csr_spring[p]]
+            F[d, i] += acc
+
+
+@njit(**_JIT)
+def spring_energy(X, si, sj, ks, rest):
+    """Potential energy sum 1/2 ks (|x_a - x_b| - r)^2 in joules."""
+    dim = X.shape[0]
+    e = 0.0
+    for s in range(si.shape[0]):
+        l2 = 0.0
+        for d in range(dim):
+            dx = X[d, si[s]] - X[d, sj[s]]
+            l2 += dx * dx
+        e += 0.5 * ks[s] * (np.sqrt(l2) - rest[s]) ** 2
+    return e
+
+
+@specialised(("DAMPED", "UNIFORM_K"), size="si")
+def spring_scalars(X, V, si, sj, rest, ks, kd, ks0, kd0, S):
+    """Pass 1, per spring: S[s] with f_a = S[s] (x_a - x_b) and f_b = S[s] (x_b - x_a).
+
+    S = -[ks (L - r) L + kd (dv . dx)] / L^2 (Witkin's damped spring with one division), 0 for a
+    zero-length spring. Each spring's square root and division are done once, not at both ends.
+    Compile-time switches: DAMPED (read velocities), UNIFORM_K (scalars ``ks0``, ``kd0``).
+    """
+    for s in prange(si.shape[0]):
+        a = si[s]
+        b = sj[s]
+        d0 = X[0, a] - X[0, b]
+        d1 = X[1, a] - X[1, b]
+        d2 = X[2, a] - X[2, b]
+        l2 = d0 * d0 + d1 * d1 + d2 * d2
+        length = np.sqrt(l2)
+        c = (ks0 if UNIFORM_K else ks[s]) * (length - rest[s]) * length
+        if DAMPED:
+            dvdx = (V[0, a] - V[0, b]) * d0 + (V[1, a] - V[1, b]) * d1 + (V[2, a] - V[2, b]) * d2
+            c += (kd0 if UNIFORM_K else kd[s]) * dvdx
+        S[s] = -c / l2 if l2 > 0.0 else 0.0
+
+
+@specialised(("ASSIGN",), size="n")
+def gather_spring_scalars(X, F, ptr, nbr, spr, S, n):
+    """Pass 2, per particle: F[:, i] (+)= sum over its springs of S[s] (x_i - x_j), in CSR order.
+
+    ``ptr`` (n+1,), ``nbr`` and ``spr`` (int32) list each particle's neighbour and spring. A fixed
+    summation order per particle keeps results bit-identical whatever the thread count. Measured 1.24x the
+    one-pass gather that evaluated every spring at both ends (107 vs 86 M springs/s, 256^2 cloth).
+    ASSIGN writes F instead of adding (the accumulator then needs no clearing pass).
+    """
+    for i in prange(n):
+        xi0 = X[0, i]
+        xi1 = X[1, i]
+        xi2 = X[2, i]
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        for p in range(ptr[i], ptr[i + 1]):
+            j = nbr[p]
+            c = S[spr[p]]
+            a0 += c * (xi0 - X[0, j])
+            a1 += c * (xi1 - X[1, j])
+            a2 += c * (xi2 - X[2, j])
+        if ASSIGN:
+            F[0, i] = a0
+            F[1, i] = a1
+            F[2, i] = a2
+        else:
+            F[0, i] += a0
+            F[1, i] += a1
+            F[2, i] += a2
