@@ -92,6 +92,8 @@ class ForceField(Force):
         if not callable(fn):
             raise TypeError("ForceField fn must be callable fn(x, v, t) -> (N, dim) array")
         self.fn = fn
+        #: recorders plot a potential energy only when some force has one
+        self.has_potential = potential is not None
         self.depends_on_velocity = bool(depends_on_velocity)
         self.depends_on_time = bool(depends_on_time)
         self._potential = potential
@@ -248,6 +250,8 @@ class MouseSpring(Force):
     """
 
     depends_on_time = False
+    #: a scene's energy plots ignore the viewer's mouse spring (it is zero unless a particle is held)
+    has_potential = False
 
     def __init__(self, stiffness: float = 50.0, damping: float = 2.0) -> None:
         self.stiffness = as_real(stiffness, "stiffness", nonnegative=True)

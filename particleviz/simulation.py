@@ -67,6 +67,8 @@ class Simulation:
         self.radius = 0.02
         self.color: tuple[int, int, int] = (70, 130, 230)
         self.colors: np.ndarray | None = None
+        #: (2, dim) lower/upper corners (m) of the box viewers frame; None: the colliders and first state
+        self.view_bounds: np.ndarray | None = None
         self.extra: dict = {}
         self.last_step_seconds = 0.0
         self._prepared_key: tuple | None = None
@@ -278,11 +280,22 @@ class Simulation:
 
     def scene_info(self, every: int = 1) -> SceneInfo:
         """The static description sinks receive when they open."""
+        from .record.framing import auto_bounds, pad_bounds
+
         extra = {"integrator": self.integrator.name, **self.extra}
+        colliders = [c.info() for c in self.system.colliders]
+        if self.view_bounds is not None:
+            bounds = pad_bounds(self.view_bounds)
+        else:
+            bounds = auto_bounds(self.system.positions, colliders)
+        has_potential = any(
+            getattr(f, "has_potential", callable(getattr(f, "potential_energy", None)))
+            for f in self.system.forces
+        )
         return SceneInfo(
-            name=self.name, dim=self.system.dim, springs=self.spring_pairs(),
-            colliders=[c.info() for c in self.system.colliders], radius=self.radius, color=self.color,
-            colors=self.colors, dt=self.dt, every=every, extra=extra,
+            name=self.name, dim=self.system.dim, springs=self.spring_pairs(), colliders=colliders,
+            radius=self.radius, color=self.color, colors=self.colors, dt=self.dt, every=every, extra=extra,
+            bounds=bounds, has_potential=has_potential,
         )
 
     # ------------------------------------------------------------------ reset

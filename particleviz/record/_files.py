@@ -84,6 +84,8 @@ def scene_to_json(scene: SceneInfo) -> str:
         "dt": float(scene.dt),
         "every": int(scene.every),
         "extra": _jsonable(scene.extra),
+        "bounds": None if scene.bounds is None else np.asarray(scene.bounds, dtype=np.float64).tolist(),
+        "has_potential": bool(scene.has_potential),
     }
     return json.dumps(doc, separators=(",", ":"))
 
@@ -103,6 +105,8 @@ def scene_from_json(text: str) -> SceneInfo:
         dt=float(doc.get("dt", 1e-3)),
         every=int(doc.get("every", 1)),
         extra=dict(doc.get("extra", {})),
+        bounds=None if doc.get("bounds") is None else np.asarray(doc["bounds"], np.float64).reshape(2, 3),
+        has_potential=bool(doc.get("has_potential", True)),
     )
 
 

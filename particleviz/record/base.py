@@ -53,6 +53,11 @@ class SceneInfo:
         colors: optional ``(N, 3)`` uint8 per-particle colours, when the particle count is fixed.
         dt: integrator step in seconds; ``every``: frames are written every ``every`` steps.
         extra: free-form metadata (integrator name, seed, ...), all JSON-serialisable.
+        bounds: optional ``(2, 3)`` float64 ``[lower, upper]`` corners in metres of the box the scene's
+            motion fills (2-D: z = 0): what viewers frame their camera on and size ground planes by.
+            None: viewers use the colliders and the first frame.
+        has_potential: False when no force of the scene reports a potential energy (then recorders
+            plot no potential and no total, which would repeat the kinetic energy).
     """
 
     name: str
@@ -65,6 +70,8 @@ class SceneInfo:
     dt: float = 1e-3
     every: int = 1
     extra: dict[str, Any] = field(default_factory=dict)
+    bounds: np.ndarray | None = None
+    has_potential: bool = True
 
 
 @dataclass

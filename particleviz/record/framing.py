@@ -1,0 +1,116 @@
+"""Where a viewer's camera looks: the box a scene fills, a grid cell size, an eye position.
+
+Shared by the recorders (Rerun's blueprint, the MCAP ground plane) and the viser pages, so every viewer
+frames a scene the same way. All lengths in metres.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+import numpy as np
+
+from .base import ColliderInfo, SceneInfo
+
+#: the direction (from the scene's centre) an oblique 3-D camera looks from, before scaling
+EYE_DIRECTION = np.array([1.0, -1.5, 0.8])
+
+
+def _pad3(v: object) -> np.ndarray:
+    a = np.asarray(v, dtype=np.float64).reshape(-1)
+    out = np.zeros(3)
+    out[: min(a.size, 3)] = a[:3]
+    return out
+
+
+def auto_bounds(positions: np.ndarray, colliders: Iterable[ColliderInfo]) -> np.ndarray | None:
+    """``(2, 3)`` box around the finite ``positions`` ((N, dim), metres) and the finite colliders.
+
+    Planes are infinite and do not count; a container box (``inside``) bounds the scene by itself. None
+    when there is nothing finite to frame.
+    """
+    boxes: list[np.ndarray] = []
+    p = np.asarray(positions, dtype=np.float64)
+    if p.ndim == 2 and p.shape[0]:
+        p = p[np.isfinite(p).all(axis=1)]
+        if p.shape[0]:
+            boxes.append(np.stack([_pad3(p.min(axis=0)), _pad3(p.max(axis=0))]))
+    for c in colliders:
+        if c.kind == "sphere":
+            ctr, r = _pad3(c.params["center"]), float(c.params["radius"])
+            if len(np.asarray(c.params["center"]).ravel()) == 2:
+                boxes.append(np.stack([ctr - [r, r, 0], ctr + [r, r, 0]]))
+            else:
+                boxes.append(np.stack([ctr - r, ctr + r]))
+        elif c.kind == "box":
+            boxes.append(np.stack([_pad3(c.params["lower"]), _pad3(c.params["upper"])]))
+    if not boxes:
+        return None
+    b = np.stack(boxes)
+    return np.stack([b[:, 0].min(axis=0), b[:, 1].max(axis=0)])
+
+
+def scene_box(scene: SceneInfo, first: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(center, half_sizes)`` (3-vectors, metres) of what to frame: ``scene.bounds``, else the
+    colliders and the ``first`` frame's positions, else a unit box. Each half size is at least 2 % of
+    the largest (a flat scene still gets depth), and at least 0.05 m."""
+    b = scene.bounds
+    if b is None:
+        b = auto_bounds(first if first is not None else np.zeros((0, 3)), scene.colliders)
+    if b is None:
+        return np.zeros(3), np.full(3, 1.0)
+    b = np.asarray(b, dtype=np.float64).reshape(2, 3)
+    center, half = 0.5 * (b[0] + b[1]), 0.5 * np.abs(b[1] - b[0])
+    if scene.dim == 2:
+        center[2], half[2] = 0.0, 0.0
+        half[:2] = np.maximum(half[:2], max(0.02 * float(half[:2].max()), 0.05))
+    else:
+        half = np.maximum(half, max(0.02 * float(half.max()), 0.05))
+    return center, half
+
+
+def radius_of(half: np.ndarray) -> float:
+    """Half-diagonal (metres) of a box with ``half`` sizes: the radius a camera must see."""
+    return float(np.linalg.norm(half))
+
+
+def eye(center: np.ndarray, half: np.ndarray, fov_deg: float = 55.0) -> np.ndarray:
+    """An oblique camera position that sees a sphere around the box from :data:`EYE_DIRECTION`.
+
+    ``fov_deg`` is the camera's smaller field of view; the scene's bounding sphere fills ~85 % of it.
+    """
+    r = radius_of(half)
+    d = EYE_DIRECTION / np.linalg.norm(EYE_DIRECTION)
+    dist = r / math.sin(math.radians(0.5 * fov_deg)) / 1.15
+    return center + dist * d
+
+
+def nice_cell(extent: float, cells: float = 10.0) -> float:
+    """A 1-2-5 grid cell size (metres) giving about ``cells`` cells across ``extent`` metres."""
+    raw = max(extent / cells, 1e-6)
+    e = 10.0 ** math.floor(math.log10(raw))
+    return next(m * e for m in (1.0, 2.0, 5.0, 10.0) if m * e >= raw * (1 - 1e-9))
+
+
+def plane_patch(
+    point: np.ndarray, normal: np.ndarray, center: np.ndarray, half: np.ndarray, margin: float = 1.3
+) -> tuple[np.ndarray, float]:
+    """Centre (3,) and edge length (metres) of the square of a plane drawn under a scene: the scene's
+    centre projected onto the plane, ``margin`` × the scene's largest horizontal extent, rounded up to
+    whole grid cells."""
+    n = np.asarray(normal, dtype=np.float64)
+    n = n / np.linalg.norm(n)
+    foot = center - float(np.dot(center - point, n)) * n
+    across = 2.0 * float(np.max(np.abs(half - np.dot(half, np.abs(n)) * np.abs(n))))
+    size = margin * max(across, 2.0 * float(half.max()) * 0.5, 0.1)
+    cell = nice_cell(size)
+    return foot, cell * math.ceil(size / cell)
+
+
+def pad_bounds(bounds: object) -> np.ndarray:
+    """``(2, dim)`` lower/upper corners (dim 2 or 3) as ``(2, 3)`` float64 (z = 0 in 2-D)."""
+    b = np.asarray(bounds, dtype=np.float64)
+    if b.ndim != 2 or b.shape[0] != 2 or b.shape[1] not in (2, 3):
+        raise ValueError(f"view_bounds must have shape (2, dim), got {b.shape}")
+    return np.stack([_pad3(b[0]), _pad3(b[1])])
