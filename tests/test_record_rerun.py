@@ -45,7 +45,14 @@ def test_round_trip_with_rerun_reader(tmp_path, dim, mode):
     summary = reader.store().summary()  # needs the footer/manifest: the file is finalised
     kind = "Points3D" if dim == 3 else "Points2D"
     static, rows = entity_rows(path, "/particles")
-    assert len(static) == 1 and f"{kind}:radii" in static[0].schema.names
+    assert any(f"{kind}:radii" in rb.schema.names for rb in static)
+    if dim == 2:  # drawn +y up in Rerun's 2-D view (which puts +y down); the data stay as recorded
+        flips = [
+            rb.column("Transform3D:scale").to_pylist()
+            for rb in static
+            if "Transform3D:scale" in rb.schema.names
+        ]
+        assert flips == [[[[1.0, -1.0, 1.0]]]]
     assert [r[0] for r in rows] == [f.step for f in frames]
     assert [r[1] for r in rows] == [round(f.time * 1e9) for f in frames]
     for (_s, _t, v), f in zip(rows, frames, strict=True):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 _FLOAT32 = 7  # foxglove.PackedElementField.NumericType.FLOAT32
+_UINT8 = 1  # foxglove.PackedElementField.NumericType.UINT8
 
 
 def varint(n: int) -> bytes:
@@ -58,9 +59,14 @@ class PointCloudEncoder:
     ``point_stride`` is 12 bytes, fields ``x``/``y``/``z`` at offsets 0/4/8; 2-D input packs z = 0.
     :meth:`parts` returns the message as three pieces (header, the points themselves, timestamp) so a
     streaming writer can send the points from the caller's buffer without joining them.
+
+    ``colors`` (``(N, 3)`` uint8, per particle, e.g. one colour per galaxy) adds ``red``/``green``/
+    ``blue``/``alpha`` uint8 fields at offsets 12..15 (stride 16: Foxglove's "RGBA (separate fields)"
+    colour mode) to frames of exactly N points; other frames stay xyz-only. Those frames are interleaved
+    in one copy, so this is for scenes of fixed, moderate size (the colour costs 4 bytes per point).
     """
 
-    def __init__(self, frame_id: str = "world") -> None:
+    def __init__(self, frame_id: str = "world", colors: np.ndarray | None = None) -> None:
         from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
         from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
 
@@ -69,19 +75,35 @@ class PointCloudEncoder:
         for i, n in enumerate("xyz"):
             msg.fields.append(PackedElementField(name=n, offset=4 * i, type=_FLOAT32))
         self._header = msg.SerializeToString()
+        self._rgba: np.ndarray | None = None
+        if colors is not None and len(colors):
+            c = np.asarray(colors, dtype=np.uint8).reshape(-1, 3)
+            self._rgba = np.concatenate([c, np.full((len(c), 1), 255, np.uint8)], axis=1)
+            msg.point_stride = 16
+            for i, n in enumerate(("red", "green", "blue", "alpha")):
+                msg.fields.append(PackedElementField(name=n, offset=12 + i, type=_UINT8))
+            self._header_rgba = msg.SerializeToString()
+            self._rows = np.zeros(len(c), dtype=[("xyz", "<f4", (3,)), ("rgba", "u1", (4,))])
+            self._rows["rgba"] = self._rgba
         self._n = -1
         self._head = b""
         self._xyz = np.zeros((0, 3), np.float32)
 
     def parts(self, xyz: np.ndarray, t_ns: int) -> tuple[bytes, np.ndarray, bytes]:
         """``xyz``: ``(N, 3)`` float32 C-contiguous points in metres; time in ns. The message bytes are
-        ``b"".join(parts)`` (``xyz`` is returned as is, not copied)."""
+        ``b"".join(parts)`` (``xyz`` is returned as is, not copied, unless coloured: then the interleaved
+        rows, valid until the next call)."""
         if xyz.dtype != np.float32 or xyz.ndim != 2 or xyz.shape[1] != 3 or not xyz.flags.c_contiguous:
             raise ValueError(f"xyz must be (N, 3) C-contiguous float32, got {xyz.dtype} {xyz.shape}")
         n = len(xyz)
+        coloured = self._rgba is not None and n == len(self._rgba)
         if n != self._n:
-            self._head = self._header + varint((6 << 3) | 2) + varint(12 * n)
+            head = self._header_rgba if coloured else self._header
+            self._head = head + varint((6 << 3) | 2) + varint((16 if coloured else 12) * n)
             self._n = n
+        if coloured:
+            self._rows["xyz"] = xyz
+            return self._head, self._rows.view(np.uint8), timestamp_field(1, t_ns)
         return self._head, xyz, timestamp_field(1, t_ns)
 
     def encode(self, positions: np.ndarray, t_ns: int) -> bytes:

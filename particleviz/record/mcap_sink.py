@@ -5,6 +5,8 @@ number is in the ``/energy`` message, and also in the MCAP ``sequence`` field wi
 SDK numbers messages itself):
 
 * ``/particles`` — ``foxglove.PointCloud`` (protobuf), packed float32 x, y, z (stride 12; 2-D: z = 0);
+  a scene with per-particle colours (``SceneInfo.colors``, e.g. the galaxy's two discs) adds uint8
+  ``red``/``green``/``blue``/``alpha`` fields (stride 16) to every frame of that many points;
 * ``/springs`` — ``foxglove.SceneUpdate`` with one ``LINE_LIST`` line, every frame, only when the scene
   has springs;
 * ``/colliders`` — ``foxglove.SceneUpdate`` with one entity per collider, once (at the first frame);
@@ -216,7 +218,8 @@ class McapSink(Sink):
         background: encode and write on a worker thread, so file writing overlaps with the next steps
             (default True); False writes inside ``write()``.
         slots: frames that may be in flight to the worker at once (memory: 12 bytes per point each).
-        plane_size: edge length in metres of the square drawn for a plane collider.
+        plane_size: edge length in metres of the square drawn for a plane collider; None (default): sized
+            to the scene (``SceneInfo.bounds``, as in the Rerun recording).
     """
 
     keeps_frames = False  # write() copies what it needs before it returns
@@ -233,7 +236,7 @@ class McapSink(Sink):
         writer: str = "auto",
         background: bool = True,
         slots: int = 3,
-        plane_size: float = 20.0,
+        plane_size: float | None = None,
     ) -> None:
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression must be one of {COMPRESSIONS}, got {compression!r}")
@@ -252,7 +255,7 @@ class McapSink(Sink):
         self.writer = writer
         self.background = bool(background)
         self.slots = slots
-        self.plane_size = float(plane_size)
+        self.plane_size = None if plane_size is None else float(plane_size)
         self._backend: _McapBackend | _SdkBackend | _StreamBackend | None = None
         self._bg: BackgroundWriter | None = None
         self._pending: _Slot | None = None
@@ -291,7 +294,7 @@ class McapSink(Sink):
         )
         self._ch_springs: int | None = None
         self._ch_topology: int | None = None
-        self._points = PointCloudEncoder()
+        self._points = PointCloudEncoder(colors=scene.colors)
         self._springs = self._spring_encoder(scene.springs)
         self._slot = _Slot()
         self._pending: _Slot | None = None  # taken for the next frame, not yet submitted
@@ -439,15 +442,19 @@ class McapSink(Sink):
         self._call(lambda b: b.write(channel, (data,), t, 0), wait=False)
 
 
-def collider_scene_update(scene: SceneInfo, t_ns: int, plane_size: float = 20.0) -> Any:
+def collider_scene_update(scene: SceneInfo, t_ns: int, plane_size: float | None = None) -> Any:
     """``foxglove.SceneUpdate`` (protobuf object) with one entity per collider of ``scene``.
 
-    Planes: a thin square ``CubePrimitive`` of edge ``plane_size`` plus an ``ArrowPrimitive`` along the
-    normal (2-D: a ``LINE_STRIP`` segment in the xy-plane); spheres: ``SpherePrimitive`` (2-D: a line loop
-    circle); boxes: ``CubePrimitive`` (2-D: a line loop rectangle). Inside-colliders are drawn translucent.
+    Planes: a thin square ``CubePrimitive`` under the scene, of edge ``plane_size`` (None: sized to the
+    scene's bounds, :func:`particleviz.record.framing.plane_patch`), no normal arrow (2-D: a
+    ``LINE_STRIP`` segment in the xy-plane); spheres: ``SpherePrimitive`` (2-D: a line loop circle);
+    boxes: ``CubePrimitive`` (2-D: a line loop rectangle). Inside-colliders are drawn translucent.
     """
     from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
+    from .framing import scene_box
+
+    box = scene_box(scene)
     update = SceneUpdate()
     for i, c in enumerate(scene.colliders):
         e = update.entities.add()
@@ -456,7 +463,7 @@ def collider_scene_update(scene: SceneInfo, t_ns: int, plane_size: float = 20.0)
         e.id = f"collider_{i}_{c.kind}"
         alpha = 0.25 if c.params.get("inside", False) else 0.6
         if c.kind == "plane":
-            _plane(e, scene.dim, c.params, plane_size)
+            _plane(e, scene.dim, c.params, box, plane_size)
         elif c.kind == "sphere":
             _sphere(e, scene.dim, c.params, alpha)
         elif c.kind == "box":
@@ -488,8 +495,14 @@ def _loop(e: Any, pts: np.ndarray, rgba: tuple[float, float, float, float], clos
         q.x, q.y, q.z = float(p[0]), float(p[1]), float(p[2]) if len(p) > 2 else 0.0
 
 
-def _plane(e: Any, dim: int, params: dict[str, Any], size: float) -> None:
+def _plane(
+    e: Any, dim: int, params: dict[str, Any], box: tuple[np.ndarray, np.ndarray], size: float | None
+) -> None:
+    from .framing import plane_patch
+
     p, n = vec(params, "point", dim), unit(vec(params, "normal", dim))
+    foot, auto = plane_patch(p, n, *box)
+    p, size = foot, auto if size is None else size
     grey = (0.6, 0.6, 0.6, 0.6)
     if dim == 2:
         d = np.array([-n[1], n[0], 0.0])
@@ -500,11 +513,6 @@ def _plane(e: Any, dim: int, params: dict[str, Any], size: float) -> None:
         _pose(cube.pose, p - 0.5 * thin * n, quat_between((0.0, 0.0, 1.0), n))
         cube.size.x, cube.size.y, cube.size.z = size, size, thin
         _color(cube.color, grey)
-    arrow = e.arrows.add()
-    _pose(arrow.pose, p, quat_between((1.0, 0.0, 0.0), n))  # +x is the Foxglove arrow axis
-    arrow.shaft_length, arrow.shaft_diameter = 0.8, 0.03
-    arrow.head_length, arrow.head_diameter = 0.2, 0.08
-    _color(arrow.color, (0.9, 0.3, 0.2, 1.0))
 
 
 def _sphere(e: Any, dim: int, params: dict[str, Any], alpha: float) -> None:

@@ -7,12 +7,21 @@ Layout of the recording (application id ``particleviz``):
   static;
 * ``/springs`` — ``LineStrips3D``/``2D``, one 2-point strip per spring and frame, only with springs;
   ``/springs/topology`` — ``AnyValues(pairs=...)`` at the frames whose topology changed;
-* ``/colliders/<i>_<kind>`` — static geometry: planes as a grid of lines plus a normal arrow, spheres as
-  ``Ellipsoids3D``, boxes as ``Boxes3D`` (2-D: a line, ``Ellipses2D``, ``Boxes2D``);
+* ``/colliders/<i>_<kind>`` — static geometry: planes as a grid of lines sized to the scene (no normal
+  arrow), spheres as solid ``Ellipsoids3D``, boxes as ``Boxes3D`` (2-D: a line, ``Ellipses2D``,
+  ``Boxes2D``); containers (``inside``) as wireframes;
 * ``/energy/kinetic``, ``/energy/potential``, ``/energy/total`` [J] and ``/timing/step_ms`` [ms] —
-  ``Scalars``;
+  ``Scalars`` with fixed colours and names (``SeriesLines``, static). A scene without potential energy
+  (``SceneInfo.has_potential`` False) records only the kinetic series; the initial state (step 0, no
+  step timed yet) has no step-time sample;
 * recording property ``particleviz`` — ``AnyValues(scene=<SceneInfo as JSON>)``, for the reader;
-* a default blueprint: the spatial view beside time-series views of energy and timing.
+* a default blueprint, laid out for what a reviewer looks at first: the motion (the spatial view, framed
+  on ``SceneInfo.bounds`` by an initial eye / 2-D visual bounds), then the energy (a large plot with a
+  legend), then the step time (a small one); side panels collapsed, the ``sim_time`` timeline active.
+
+2-D scenes: Rerun's 2-D views draw +y downwards, so ``/particles``, ``/springs`` and ``/colliders`` carry
+a static ``Transform3D(scale=(1, -1, 1))``: the data stay in the scene's coordinates (the reader and a
+hover show them as recorded) and the picture has +y up, as in ``particleviz view``.
 
 Frames are buffered (converted to float32 once) and sent with ``send_columns`` as one columnar batch of
 up to ``batch_frames`` frames / ``max_batch_bytes``; every ``flush_seconds`` of wall time the batch is sent
@@ -32,6 +41,21 @@ from .base import Frame, SceneInfo, Sink
 
 MODES = ("columns", "log")
 
+#: fixed (colour, line width in UI points) of the plotted series: told apart at a glance, light or dark theme
+SERIES: dict[str, tuple[tuple[int, int, int], float]] = {
+    "kinetic": ((230, 85, 30), 2.0),
+    "potential": ((40, 120, 230), 2.0),
+    "total": ((110, 110, 110), 2.5),
+    "step_ms": ((150, 90, 200), 1.5),
+}
+#: collider colours: a grey ground, a green ball, a gold box
+PLANE_RGB, SPHERE_RGB, BOX_RGB = (140, 140, 150), (90, 190, 120), (200, 170, 70)
+
+
+def _ui_px(points: float) -> float:
+    """A radius in UI points (Rerun's convention: negative radii are screen-space)."""
+    return -abs(points)
+
 
 class RerunSink(Sink):
     """Record frames to a Rerun ``.rrd`` file.
@@ -46,7 +70,8 @@ class RerunSink(Sink):
             chunks to a few MB: many frames per batch for small scenes, one or two for 100k particles.
         mode: ``"columns"`` (batched ``send_columns``, the default, measured faster) or ``"log"``
             (one ``rr.log`` per entity and frame; kept for comparison, see ``particleviz.bench.recording``).
-        plane_size: edge length in metres of the grid drawn for a plane collider.
+        plane_size: edge length in metres of the grid drawn for a plane collider; None (default): sized
+            to the scene's bounds (``SceneInfo.bounds``, :func:`particleviz.record.framing.plane_patch`).
     """
 
     keeps_frames = False  # write() encodes the arrays at once
@@ -61,7 +86,7 @@ class RerunSink(Sink):
         flush_seconds: float = 1.0,
         max_batch_bytes: int = 3 << 20,
         mode: str = "columns",
-        plane_size: float = 20.0,
+        plane_size: float | None = None,
     ) -> None:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -72,7 +97,7 @@ class RerunSink(Sink):
         self.flush_seconds = float(flush_seconds)
         self.max_batch_bytes = int(max_batch_bytes)
         self.mode = mode
-        self.plane_size = float(plane_size)
+        self.plane_size = None if plane_size is None else float(plane_size)
         self._rec: Any = None
         #: frames passed to ``write`` / frames known to be on disk (sent and flushed)
         self.frames_written = 0
@@ -86,8 +111,11 @@ class RerunSink(Sink):
         if scene.dim not in (2, 3):
             raise ValueError(f"scene.dim must be 2 or 3, got {scene.dim!r}")
         self._rr = rr
+        from .framing import scene_box
+
         self._scene = scene
         self._dim = int(scene.dim)
+        self._center, self._half = scene_box(scene)
         self._Points = rr.Points3D if self._dim == 3 else rr.Points2D
         self._Strips = rr.LineStrips3D if self._dim == 3 else rr.LineStrips2D
         self._arrow = _ArrowColumns(rr, self._dim)
@@ -106,6 +134,10 @@ class RerunSink(Sink):
         rec.send_recording_name(scene.name)
         if self._dim == 3:
             rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        else:  # Rerun's 2-D views put +y down: flip the drawing, not the data
+            for entity in ("particles", "springs", "colliders"):
+                rec.log(entity, rr.Transform3D(scale=(1.0, -1.0, 1.0)), static=True)
+        self._log_series_style()
         colors = scene.colors if scene.colors is not None else [scene.color]
         rec.log("particles", self._Points.from_fields(radii=[scene.radius], colors=colors), static=True)
         self._pairs = np.asarray(scene.springs, dtype=np.int64).reshape(-1, 2)
@@ -237,14 +269,21 @@ class RerunSink(Sink):
             ]
             col = self._arrow.strips(self._spr_buf[: self._spr_used], self._spr_counts)
             rec.send_columns("springs", indexes=sidx, columns=[col])
-        ke, pe = np.asarray(self._ke), np.asarray(self._pe)
-        for path, values in (
-            ("energy/kinetic", ke),
-            ("energy/potential", pe),
-            ("energy/total", ke + pe),
-            ("timing/step_ms", np.asarray(self._ms)),
-        ):
+        ke = np.asarray(self._ke)
+        series = [("energy/kinetic", ke)]
+        if self._scene.has_potential:
+            pe = np.asarray(self._pe)
+            series += [("energy/potential", pe), ("energy/total", ke + pe)]
+        for path, values in series:
             rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=values))
+        ms = np.asarray(self._ms)
+        timed = ms > 0.0  # the initial state had no step: no 0 ms sample
+        if timed.any():
+            tidx = [
+                rr.TimeColumn("step", sequence=steps[timed]),
+                rr.TimeColumn("sim_time", duration=times[timed]),
+            ]
+            rec.send_columns("timing/step_ms", indexes=tidx, columns=rr.Scalars.columns(scalars=ms[timed]))
         self._reset_batch()
 
     def _log_frame(self, frame: Frame) -> None:
@@ -257,9 +296,11 @@ class RerunSink(Sink):
             rec.log("springs", self._Strips.from_fields(strips=pos[self._pairs]))
         ke, pe = float(frame.kinetic_energy), float(frame.potential_energy)
         rec.log("energy/kinetic", rr.Scalars(ke))
-        rec.log("energy/potential", rr.Scalars(pe))
-        rec.log("energy/total", rr.Scalars(ke + pe))
-        rec.log("timing/step_ms", rr.Scalars(1e3 * float(frame.step_seconds)))
+        if self._scene.has_potential:
+            rec.log("energy/potential", rr.Scalars(pe))
+            rec.log("energy/total", rr.Scalars(ke + pe))
+        if frame.step_seconds > 0.0:
+            rec.log("timing/step_ms", rr.Scalars(1e3 * float(frame.step_seconds)))
 
     def _topology_changed(self, frame: Frame) -> None:
         self._send_batch()  # strips of earlier frames use the old pairs
@@ -288,76 +329,138 @@ class RerunSink(Sink):
             "springs", self._Strips.from_fields(radii=[radius], colors=[(200, 200, 200)]), static=True
         )
 
+    def _log_series_style(self) -> None:
+        rr, rec = self._rr, self._rec
+        names = ["kinetic"] + (["potential", "total"] if self._scene.has_potential else [])
+        for name in names:
+            rgb, width = SERIES[name]
+            rec.log(
+                f"energy/{name}",
+                rr.SeriesLines(colors=[rgb], names=[f"{name} [J]"], widths=[width]),
+                static=True,
+            )
+        rgb, width = SERIES["step_ms"]
+        rec.log(
+            "timing/step_ms", rr.SeriesLines(colors=[rgb], names=["step [ms]"], widths=[width]), static=True
+        )
+
     def _blueprint(self) -> Any:
         import rerun.blueprint as rrb
 
-        spatial = rrb.Spatial3DView if self._dim == 3 else rrb.Spatial2DView
+        from .framing import eye, nice_cell
+
+        scene, center, half = self._scene, self._center, self._half
+        contents = ["/particles", "/springs", "/colliders/**"]
+        if self._dim == 3:
+            has_plane = any(c.kind == "plane" for c in scene.colliders)
+            spatial = rrb.Spatial3DView(
+                origin="/",
+                contents=contents,
+                name=scene.name,
+                eye_controls=rrb.EyeControls3D(
+                    kind=rrb.components.Eye3DKind.Orbital,
+                    position=eye(center, half).tolist(),
+                    look_target=center.tolist(),
+                    eye_up=(0.0, 0.0, 1.0),
+                ),
+                # a ground plane draws its own grid; else Rerun's, at the scene's scale
+                line_grid=rrb.LineGrid3D(visible=not has_plane, spacing=nice_cell(2.0 * float(half.max()))),
+            )
+        else:
+            pad = 0.08 * float(half[:2].max())
+            lo, hi = center[:2] - half[:2] - pad, center[:2] + half[:2] + pad
+            spatial = rrb.Spatial2DView(
+                origin="/",
+                contents=contents,
+                name=scene.name,
+                visual_bounds=rrb.VisualBounds2D(
+                    x_range=[lo[0], hi[0]], y_range=[-hi[1], -lo[1]]
+                ),  # y flipped
+            )
         return rrb.Blueprint(
             rrb.Horizontal(
-                spatial(
-                    origin="/", contents=["/particles", "/springs", "/colliders/**"], name=self._scene.name
-                ),
+                spatial,
                 rrb.Vertical(
-                    rrb.TimeSeriesView(origin="/energy", name="energy [J]"),
-                    rrb.TimeSeriesView(origin="/timing", name="step time [ms]"),
+                    rrb.TimeSeriesView(
+                        origin="/energy", name="energy [J]", plot_legend=rrb.PlotLegend(visible=True)
+                    ),
+                    rrb.TimeSeriesView(
+                        origin="/timing", name="step time [ms]", plot_legend=rrb.PlotLegend(visible=False)
+                    ),
+                    row_shares=[3, 1],
                 ),
                 column_shares=[3, 2],
             ),
+            rrb.BlueprintPanel(state="collapsed"),
+            rrb.SelectionPanel(state="collapsed"),
+            rrb.TimePanel(state="collapsed", timeline="sim_time"),
             collapse_panels=False,
         )
 
     def _log_colliders(self) -> None:
+        from .framing import nice_cell, plane_patch
+
         rr, rec, dim = self._rr, self._rec, self._dim
-        grey, green, gold, red = (150, 150, 150), (100, 200, 130), (200, 180, 80), (230, 80, 50)
         for i, c in enumerate(self._scene.colliders):
             path = f"colliders/{i}_{c.kind}"
             p = c.params
+            inside = bool(p.get("inside", False))
             if c.kind == "plane":
                 point, n = vec(p, "point", dim), unit(vec(p, "normal", dim))
+                foot, size = plane_patch(point, n, self._center, self._half)
+                if self.plane_size is not None:
+                    size = self.plane_size
                 if dim == 2:
                     d = np.array([-n[1], n[0]])
-                    seg = np.array(
-                        [point[:2] - 0.5 * self.plane_size * d, point[:2] + 0.5 * self.plane_size * d]
-                    )
-                    rec.log(path, rr.LineStrips2D([seg], colors=[grey]), static=True)
+                    seg = np.array([foot[:2] - 0.5 * size * d, foot[:2] + 0.5 * size * d])
                     rec.log(
-                        f"{path}/normal",
-                        rr.Arrows2D(origins=[point[:2]], vectors=[n[:2]], colors=[red]),
-                        static=True,
+                        path, rr.LineStrips2D([seg], colors=[PLANE_RGB], radii=[_ui_px(2.0)]), static=True
                     )
                 else:
+                    lines = int(min(round(size / nice_cell(size)), 40)) + 1
                     rec.log(
                         path,
-                        rr.LineStrips3D(_grid(point, n, self.plane_size), colors=[grey], radii=[0.005]),
+                        rr.LineStrips3D(_grid(foot, n, size, lines), colors=[PLANE_RGB], radii=[_ui_px(1.0)]),
                         static=True,
-                    )
-                    rec.log(
-                        f"{path}/normal", rr.Arrows3D(origins=[point], vectors=[n], colors=[red]), static=True
                     )
             elif c.kind == "sphere":
                 center, r = vec(p, "center", dim), float(p["radius"])
                 if dim == 2:
                     rec.log(
                         path,
-                        rr.Ellipses2D(centers=[center[:2]], half_sizes=[(r, r)], colors=[green]),
+                        rr.Ellipses2D(centers=[center[:2]], half_sizes=[(r, r)], colors=[SPHERE_RGB]),
                         static=True,
                     )
                 else:
                     rec.log(
                         path,
-                        rr.Ellipsoids3D(centers=[center], half_sizes=[(r, r, r)], colors=[green]),
+                        rr.Ellipsoids3D(
+                            centers=[center],
+                            half_sizes=[(r, r, r)],
+                            colors=[SPHERE_RGB],
+                            fill_mode="majorwireframe" if inside else "solid",
+                        ),
                         static=True,
                     )
             elif c.kind == "box":
                 lo, hi = vec(p, "lower", dim), vec(p, "upper", dim)
                 if dim == 2:
                     rec.log(
-                        path, rr.Boxes2D(mins=[lo[:2]], sizes=[(hi - lo)[:2]], colors=[gold]), static=True
+                        path,
+                        rr.Boxes2D(
+                            mins=[lo[:2]], sizes=[(hi - lo)[:2]], colors=[BOX_RGB], radii=[_ui_px(1.5)]
+                        ),
+                        static=True,
                     )
                 else:
                     rec.log(
                         path,
-                        rr.Boxes3D(centers=[0.5 * (lo + hi)], half_sizes=[0.5 * (hi - lo)], colors=[gold]),
+                        rr.Boxes3D(
+                            centers=[0.5 * (lo + hi)],
+                            half_sizes=[0.5 * (hi - lo)],
+                            colors=[BOX_RGB],
+                            fill_mode="majorwireframe" if inside else "solid",
+                        ),
                         static=True,
                     )
             else:
