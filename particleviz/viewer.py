@@ -1,34 +1,31 @@
 """Replay a saved recording (.rrd or .mcap) in the browser with viser: a timeline over the frames.
 
 ``serve_recording(path)`` starts the server and returns a :class:`RecordingViewer`; ``view_main(path)``
-does the same and blocks until Ctrl-C. The GUI has a frame slider, Play/Pause, a speed slider
-(× recorded time) and a loop toggle. Particles, springs and colliders are drawn as in the live view.
+does the same and blocks until Ctrl-C. The page is titled with the scene's name; its panel has the
+status line (time, step, and the frame number the slider shows), a frame slider, Play/Pause, "Replay
+from the start", a speed slider (× recorded time), a loop toggle, and the energy plot of the whole
+recording. Particles, springs and colliders are drawn as in the live view.
 """
 
 from __future__ import annotations
 
-import bisect
 import contextlib
 import io
-import threading
-import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .record._viser_scene import SceneDrawer, sleep_until_interrupted, to_xyz32
+from .record._viser_panel import EnergyPlot, Timeline, frame_times, set_page_title
+from .record._viser_scene import SceneDrawer, sleep_until_interrupted
 from .record.base import Frame, SceneInfo
 from .record.viser_sink import browse_url, start_viser_server
 
 
 def _frame_times(scene: SceneInfo, frames: Sequence[Frame]) -> np.ndarray:
     """Recorded times (s), or step-derived times when those are not non-decreasing."""
-    times = np.array([f.time for f in frames], dtype=np.float64)
-    if times.size and (not np.isfinite(times).all() or np.any(np.diff(times) < 0)):
-        times = np.arange(times.size, dtype=np.float64) * scene.dt * scene.every
-    return times
+    return frame_times(scene, frames)
 
 
 class RecordingViewer:
@@ -65,23 +62,27 @@ class RecordingViewer:
         if not speed > 0:
             raise ValueError(f"speed must be > 0, got {speed!r}")
         self.scene, self.frames, self.host = scene, list(frames), host
-        self.times = _frame_times(scene, self.frames)
-        self.loop, self.speed = bool(loop), float(speed)
-        self.max_fps = float(max_fps) if max_fps > 0 else 30.0
-        # spring topology changes: frame index -> springs in force from that frame on
-        self._topo_at = [i for i, f in enumerate(self.frames) if f.springs is not None]
         self.server = start_viser_server(host, port, quiet=True)
-        self._drawer = SceneDrawer(self.server, scene, point_shading=point_shading)
-        self._lock = threading.RLock()
-        self._index = -1
-        self._playing = False
-        self._ref: tuple[float, float] = (time.perf_counter(), float(self.times[0]))
-        self._stop_event = threading.Event()
         self._stopped = False
-        self._build_gui()
-        self.show(0)
-        self._thread = threading.Thread(target=self._play_loop, name="viser-replay", daemon=True)
-        self._thread.start()
+        gui = self.server.gui
+        gui.set_panel_label(f"particleviz replay: {scene.name}")
+        self._title = set_page_title(self.server, f"{scene.name} (replay) · particleviz")
+        self._status = gui.add_markdown("")
+        self._drawer = SceneDrawer(self.server, scene, point_shading=point_shading)
+        self.timeline = Timeline(
+            self.server,
+            self._drawer,
+            scene,
+            self.frames,
+            speed=speed,
+            loop=loop,
+            max_fps=max_fps,
+            on_draw=self._on_draw,
+        )
+        self.times = self.timeline.times
+        self.energy = EnergyPlot(self.server, has_potential=scene.has_potential)
+        self.energy.set_frames(self.times, self.frames)
+        self.timeline.show(0)
         if autoplay and len(self.frames) > 1:
             self.play()
         if open_message:
@@ -89,6 +90,9 @@ class RecordingViewer:
                 f"particleviz: replaying {len(self.frames)} frames of {scene.name!r} at {self.url}",
                 flush=True,
             )
+
+    def _on_draw(self, index: int, _frame: Frame) -> None:
+        self._status.content = self.timeline.label(index)
 
     # -------------------------------------------------------------------------------------------- access
     def get_port(self) -> int:
@@ -105,106 +109,33 @@ class RecordingViewer:
 
     @property
     def frame_index(self) -> int:
-        """Index of the frame on screen."""
-        return self._index
+        """Index of the frame on screen (the slider's value)."""
+        return self.timeline.index
 
     @property
     def playing(self) -> bool:
-        return self._playing
+        return self.timeline.playing
+
+    @property
+    def loop(self) -> bool:
+        return self.timeline.loop
+
+    @property
+    def status(self) -> str:
+        """The status line shown above the slider (markdown)."""
+        return str(self._status.content)
 
     # ------------------------------------------------------------------------------------------ timeline
     def show(self, index: int) -> None:
         """Draw frame ``index`` (clamped to the recording) and move the slider there."""
-        index = min(max(int(index), 0), len(self.frames) - 1)
-        with self._lock:
-            if index != self._index:
-                self._index = index
-                self._draw(index)
-            slider = self._gui.get("frame")
-            if slider is not None and slider.value != index:
-                slider.value = index  # calls _on_slider with client None: no redraw (index unchanged)
-
-    def _draw(self, index: int) -> None:
-        frame = self.frames[index]
-        k = bisect.bisect_right(self._topo_at, index) - 1
-        springs = self.frames[self._topo_at[k]].springs if k >= 0 else self.scene.springs
-        self._drawer.update(to_xyz32(frame.positions), springs)
-        status = self._gui.get("status")
-        if status is not None:
-            status.content = (
-                f"**t** = {frame.time:.4f} s &nbsp; **step** {frame.step} &nbsp; "
-                f"frame {index + 1}/{len(self.frames)}"
-            )
+        self.timeline.show(index)
 
     def play(self) -> None:
         """Play from the current frame (from the start when at the end)."""
-        with self._lock:
-            if self._index >= len(self.frames) - 1:
-                self.show(0)
-            self._ref = (time.perf_counter(), float(self.times[self._index]))
-            self._playing = True
-        self._sync_play_button()
+        self.timeline.play()
 
     def pause(self) -> None:
-        with self._lock:
-            self._playing = False
-        self._sync_play_button()
-
-    def _play_loop(self) -> None:
-        period = 1.0 / self.max_fps
-        while not self._stop_event.wait(period):
-            with self._lock:
-                if not self._playing:
-                    continue
-                t = self._ref[1] + (time.perf_counter() - self._ref[0]) * self.speed
-                last = len(self.frames) - 1
-                i = min(int(np.searchsorted(self.times, t, side="right")) - 1, last)
-                if t > self.times[last] and self._index == last:
-                    if self.loop:
-                        self.show(0)
-                        self._ref = (time.perf_counter(), float(self.times[0]))
-                    else:
-                        self._playing = False
-                        self._sync_play_button()
-                    continue
-                self.show(max(i, 0))
-
-    # ----------------------------------------------------------------------------------------------- GUI
-    def _build_gui(self) -> None:
-        gui = self.server.gui
-        gui.set_panel_label(f"particleviz replay: {self.scene.name}")
-        self._gui: dict[str, Any] = {}
-        g = self._gui
-        g["status"] = gui.add_markdown("")
-        g["frame"] = gui.add_slider("Frame", min=0, max=max(len(self.frames) - 1, 1), step=1, initial_value=0)
-        g["play"] = gui.add_button("Play")
-        g["speed"] = gui.add_slider(
-            "Speed (× recorded)", min=0.05, max=4.0, step=0.05, initial_value=self.speed
-        )
-        g["loop"] = gui.add_checkbox("Loop", self.loop)
-        g["frame"].on_update(self._on_slider)
-        g["play"].on_click(lambda _e: self.pause() if self._playing else self.play())
-        g["speed"].on_update(self._on_speed)
-        g["loop"].on_update(lambda e: setattr(self, "loop", bool(e.target.value)))
-
-    def _on_slider(self, event: Any) -> None:
-        with self._lock:
-            index = int(event.target.value)
-            if index != self._index:
-                self.show(index)
-            if event.client is not None:  # a person scrubbed: keep playing from there
-                self._ref = (time.perf_counter(), float(self.times[self._index]))
-
-    def _on_speed(self, event: Any) -> None:
-        with self._lock:
-            self.speed = max(float(event.target.value), 1e-3)
-            self._ref = (time.perf_counter(), float(self.times[max(self._index, 0)]))
-
-    def _sync_play_button(self) -> None:
-        button = self._gui.get("play")
-        if button is not None:
-            with contextlib.suppress(Exception):
-                button.label = "Pause" if self._playing else "Play"
+        self.timeline.pause()
 
     # ---------------------------------------------------------------------------------------- lifecycle
     def stop(self) -> None:
@@ -212,8 +143,7 @@ class RecordingViewer:
         if self._stopped:
             return
         self._stopped = True
-        self._stop_event.set()
-        self._thread.join(timeout=2.0)
+        self.timeline.stop()
         with contextlib.redirect_stdout(io.StringIO()):
             self.server.stop()
 

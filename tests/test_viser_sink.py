@@ -157,8 +157,8 @@ def test_write_is_throttled_and_cheap(sink):
     assert pushes <= max_fps * elapsed + 1, (pushes, elapsed)
     # the newest frame reaches the browser without another write
     deadline = time.monotonic() + 2.0
-    while s._pending is not None and time.monotonic() < deadline:
-        time.sleep(0.01)
+    while (s._pending is not None or s._push_lock.locked()) and time.monotonic() < deadline:
+        time.sleep(0.01)  # taken by the push thread, and its push finished
     assert s._pending is None
     np.testing.assert_array_equal(s._drawer.points.points, frames[-1].positions.astype(np.float32))
 

@@ -15,11 +15,16 @@ import numpy as np
 
 from ._files import quat_between
 from .base import ColliderInfo, SceneInfo
+from .framing import nice_cell, plane_patch, radius_of, scene_box
 
-#: colours (RGB uint8) of the static geometry
-COLLIDER_COLOR = (150, 150, 160)
+#: colours (RGB uint8) of the static geometry: each collider kind its own, none grey like the ground
+COLLIDER_COLOR = (150, 150, 160)  # planes (the ground's lines)
+SPHERE_COLOR = (60, 170, 100)  # a green ball, opaque: it stands out under a grey cloth and the ground
+BOX_COLOR = (210, 160, 40)
 SPRING_COLOR = (90, 90, 100)
 MOUSE_COLOR = (240, 120, 20)
+#: opacity of solid (not container) spheres and boxes
+SOLID_OPACITY = 0.95
 
 
 def to_xyz32(positions: np.ndarray) -> np.ndarray:
@@ -76,27 +81,34 @@ def _rectangle(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
 
 def draw_collider(
-    scene: Any, name: str, info: ColliderInfo, dim: int, center: np.ndarray, extent: float
+    scene: Any,
+    name: str,
+    info: ColliderInfo,
+    dim: int,
+    center: np.ndarray,
+    extent: float,
+    half: np.ndarray | None = None,
 ) -> None:
-    """Draw one collider once (static). ``center``/``extent``: the particles' bounds, to size planes."""
+    """Draw one collider once (static). ``center``/``extent``: the scene's box centre and half-diagonal
+    (metres); ``half``: its half sizes (3,), to size planes (default: ``extent`` each way)."""
     p, thick = info.params, max(extent * 0.01, 1e-3)
     inside = bool(p.get("inside", False))
     if info.kind == "plane":
         point, normal = pad3(p["point"]), pad3(p["normal"])
         normal = normal / np.linalg.norm(normal)
-        foot = center - np.dot(center - point, normal) * normal  # scene centre projected on the plane
+        foot, size = plane_patch(point, normal, center, np.full(3, extent) if half is None else half)
         if dim == 2:
             tangent = np.array([-normal[1], normal[0], 0.0])
-            seg = np.stack([foot - 3 * extent * tangent, foot + 3 * extent * tangent])[None]
+            seg = np.stack([foot - 0.5 * size * tangent, foot + 0.5 * size * tangent])[None]
             scene.add_line_segments(name, seg.astype(np.float32), COLLIDER_COLOR, thickness=2 * thick)
         else:
-            size = 4.0 * extent
+            cell = nice_cell(size)
             scene.add_grid(
                 name,
                 size,
                 size,
-                cell_size=_nice_cell(extent),
-                section_size=5 * _nice_cell(extent),
+                cell_size=cell,
+                section_size=5 * cell,
                 plane_color=(215, 215, 222),
                 plane_opacity=0.35,
                 wxyz=quat_z_to(normal),
@@ -105,40 +117,31 @@ def draw_collider(
     elif info.kind == "sphere":
         c, r = pad3(p["center"]), float(p["radius"])
         if dim == 2:
-            scene.add_line_segments(name, _circle(c, r).astype(np.float32), COLLIDER_COLOR, thickness=thick)
+            scene.add_line_segments(name, _circle(c, r).astype(np.float32), SPHERE_COLOR, thickness=thick)
         else:
             scene.add_icosphere(
                 name,
                 radius=r,
-                color=COLLIDER_COLOR,
+                color=SPHERE_COLOR,
                 subdivisions=3,
                 position=tuple(c),
                 wireframe=inside,
-                opacity=None if inside else 0.8,
+                opacity=None if inside else SOLID_OPACITY,
             )
     elif info.kind == "box":
         lo, hi = pad3(p["lower"]), pad3(p["upper"])
         if dim == 2:
-            scene.add_line_segments(
-                name, _rectangle(lo, hi).astype(np.float32), COLLIDER_COLOR, thickness=thick
-            )
+            scene.add_line_segments(name, _rectangle(lo, hi).astype(np.float32), BOX_COLOR, thickness=thick)
         else:
             scene.add_box(
                 name,
-                color=COLLIDER_COLOR,
+                color=BOX_COLOR,
                 dimensions=tuple(hi - lo),
                 position=tuple((lo + hi) / 2),
                 wireframe=inside,
-                opacity=None if inside else 0.8,
+                opacity=None if inside else SOLID_OPACITY,
             )
     # unknown kinds are not drawn: a viewer must not fail on a collider it cannot picture
-
-
-def _nice_cell(extent: float) -> float:
-    """A 1-2-5 grid cell size (metres) giving roughly ten cells across the scene."""
-    raw = max(extent / 5.0, 1e-6)
-    e = 10.0 ** math.floor(math.log10(raw))
-    return next(m * e for m in (1.0, 2.0, 5.0, 10.0) if m * e >= raw)
 
 
 class SceneDrawer:
@@ -163,6 +166,7 @@ class SceneDrawer:
         self.lines: Any = None
         self.springs = np.asarray(scene.springs, dtype=np.intp).reshape(-1, 2)
         self.center, self.extent = np.zeros(3), 1.0
+        self.half = np.full(3, 0.5)
         self._n = -1
 
     def _colors(self, n: int) -> np.ndarray | tuple[int, int, int]:
@@ -173,12 +177,12 @@ class SceneDrawer:
 
     def _draw_static(self, xyz: np.ndarray) -> None:
         s, scene = self.server.scene, self.scene
-        self.center, self.extent = bounds(xyz)
+        self.center, self.half = scene_box(scene, xyz)
+        self.extent = max(radius_of(self.half), 0.05)
         has_plane = any(c.kind == "plane" for c in scene.colliders)
-        if scene.dim == 2 or not has_plane:  # 3-D: a ground reference at z = 0 or below the particles
-            finite = xyz[np.isfinite(xyz).all(axis=1)]
-            z = -1e-3 if scene.dim == 2 else min(0.0, float(finite[:, 2].min()) if len(finite) else 0.0)
-            cell = _nice_cell(self.extent)
+        if scene.dim == 2 or not has_plane:  # 3-D: a ground reference at the bottom of the scene's box
+            z = -1e-3 if scene.dim == 2 else float(self.center[2] - self.half[2])
+            cell = nice_cell(2.0 * self.extent)
             s.add_grid(
                 "/grid",
                 4 * self.extent,
@@ -188,18 +192,24 @@ class SceneDrawer:
                 position=(float(self.center[0]), float(self.center[1]), z),
             )
         for i, info in enumerate(scene.colliders):
-            draw_collider(s, f"/colliders/{i}_{info.kind}", info, scene.dim, self.center, self.extent)
+            draw_collider(
+                s, f"/colliders/{i}_{info.kind}", info, scene.dim, self.center, self.extent, self.half
+            )
         self.set_camera()
 
     def set_camera(self) -> None:
         """Point the initial camera (and 'Reset View') at the scene: oblique for 3-D, along -z for 2-D."""
+        from .framing import eye
+
         cam, c, r = self.server.initial_camera, self.center, self.extent
-        if self.scene.dim == 2:
+        if self.scene.dim == 2:  # looking down -z with +y up: the scene the right way up
             self.server.scene.set_up_direction("+y")
-            cam.position = (float(c[0]), float(c[1]), float(c[2] + 2.2 * r))
+            cam.position = (float(c[0]), float(c[1]), float(c[2] + 2.0 * r))
             cam.up = (0.0, 1.0, 0.0)
         else:
-            cam.position = tuple(float(v) for v in c + r * np.array([1.0, -1.5, 0.8]))
+            self.server.scene.set_up_direction("+z")
+            cam.position = tuple(float(v) for v in eye(c, self.half, fov_deg=50.0))
+            cam.up = (0.0, 0.0, 1.0)
         cam.look_at = tuple(float(v) for v in c)
 
     def update(self, xyz: np.ndarray, springs: np.ndarray | None = None) -> None:

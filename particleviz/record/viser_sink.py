@@ -3,9 +3,15 @@
 ``ViserSink`` is a :class:`~particleviz.record.base.Sink`: add it to ``Simulation.run(sinks=[...])`` and
 open the printed URL. Frames are pushed to the browser at most ``max_fps`` times per wall-clock second
 from a background thread that always takes the newest frame, so ``write()`` costs microseconds and a
-watching browser never slows the physics down. The GUI panel has Pause/Resume, Single step, Reset,
-Release, a real-time toggle and a speed slider; clicking a particle grabs it with Witkin's mouse spring
-(``particleviz.forces.MouseSpring``) and a draggable handle moves the spring's anchor.
+watching browser never slows the physics down. The page is titled with the scene's name; the GUI panel
+has Pause/Resume, Single step, Reset, Release, a real-time toggle, a speed slider and the energy plot
+(kinetic, potential, total [J] against simulated time [s]); clicking a particle grabs it with Witkin's
+mouse spring (``particleviz.forces.MouseSpring``) and a draggable handle moves the spring's anchor.
+
+With ``keep_alive`` (the CLI's ``--keep-serving``) the sink keeps the recorded frames in memory (bounded:
+``history_bytes``, evenly thinned when full) and, when the run ends, the panel says the run is over,
+hides the controls that no longer act (pause, step, reset, real time, dragging) and offers a frame
+slider over the recorded frames, Play and "Replay from the start".
 
 viser is imported only when the sink opens.
 """
@@ -22,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ._viser_panel import EnergyPlot, FrameHistory, Timeline, set_page_title
 from ._viser_scene import MOUSE_COLOR, SceneDrawer, pad3, sleep_until_interrupted, to_xyz32
 from .base import Frame, SceneInfo, Sink
 
@@ -32,6 +39,8 @@ if TYPE_CHECKING:  # pragma: no cover
 _REALTIME_SLACK = 0.25
 #: scene clicks this soon (seconds) after dragging the handle are the drag's own release, not a pick
 _DRAG_CLICK_GUARD = 0.3
+#: the energy plot is re-sent at most this often (seconds)
+_PLOT_PERIOD = 0.25
 
 
 def start_viser_server(host: str, port: int, *, quiet: bool = False) -> Any:
@@ -113,6 +122,8 @@ class ViserSink(Sink):
         pick_radius: clicks farther than this (metres) from every particle pick nothing (release);
             None: 3 particle radii or 4 % of the scene size, whichever is larger.
         point_shading: ``"gradient"`` (sphere look) or ``"flat"`` (exact colours).
+        history_bytes: with ``keep_alive``, most bytes of float32 positions kept for the replay after
+            the run (12 bytes per particle and frame; default 256 MB: ~210 frames of 10^5 particles).
     """
 
     def __init__(
@@ -130,6 +141,7 @@ class ViserSink(Sink):
         mouse_damping: float = 2.0,
         pick_radius: float | None = None,
         point_shading: str = "gradient",
+        history_bytes: int = 256 << 20,
     ) -> None:
         if not isinstance(port, int) or not 0 <= port <= 65535:
             raise ValueError(f"port must be an int in 0..65535, got {port!r}")
@@ -168,6 +180,11 @@ class ViserSink(Sink):
         self._drag_active = False
         self._last_drag_end = -math.inf
         self._gui: dict[str, Any] = {}
+        self.energy: EnergyPlot | None = None
+        self.history: FrameHistory | None = FrameHistory(max_bytes=history_bytes) if keep_alive else None
+        self.timeline: Timeline | None = None  #: the replay controls, once the run is over
+        self.finished = False
+        self._last_plot = -math.inf
 
     # ----------------------------------------------------------------------------------------- properties
     @property
@@ -233,8 +250,10 @@ class ViserSink(Sink):
             raise RuntimeError("ViserSink is already open")
         self.scene_info = scene
         self.server = start_viser_server(self.host, self._requested_port, quiet=True)
+        set_page_title(self.server, f"{scene.name} (live) · particleviz")
         self._drawer = SceneDrawer(self.server, scene, point_shading=self.point_shading)
         self._build_gui()
+        self.energy = EnergyPlot(self.server, has_potential=scene.has_potential)
         self.server.scene.on_click()(self._on_scene_click)
         self._pusher = threading.Thread(target=self._push_loop, name="viser-sink-push", daemon=True)
         self._pusher.start()
@@ -246,6 +265,10 @@ class ViserSink(Sink):
         if self.server is None:
             raise RuntimeError("ViserSink.write() before open()")
         self.write_count += 1
+        if self.energy is not None:
+            self.energy.add(frame.time, frame.kinetic_energy, frame.potential_energy)
+        if self.history is not None:
+            self.history.add(frame)
         with self._cond:
             wake = self._pending is None  # else the push thread is throttling or busy: it will look again
             self._latest = self._pending = frame
@@ -275,14 +298,50 @@ class ViserSink(Sink):
         if self._pusher is not None:
             self._pusher.join(timeout=5.0)
         self.flush()
+        if self.energy is not None:
+            self.energy.show()
         if not self.keep_alive:
             self.stop()
+        else:
+            self._after_run()
+
+    def _after_run(self) -> None:
+        """The run is over: say so, hide the live controls, offer the recorded frames."""
+        self.finished = True
+        self.release()
+        for key in ("pause", "step", "reset", "release", "realtime", "speed", "help"):
+            handle = self._gui.get(key)
+            if handle is not None:
+                with contextlib.suppress(Exception):
+                    handle.visible = False
+        frames = self.history.snapshot() if self.history is not None else []
+        last = self._latest
+        status = self._gui.get("status")
+        if status is not None:
+            where = f" at step {last.step}, t = {last.time:.4f} s" if last is not None else ""
+            status.content = (
+                f"**The run is over**{where}. Scrub or replay the {len(frames)} recorded frames"
+                + (" (thinned to fit memory)" if self.history is not None and self.history.thinned else "")
+                + " below."
+            )
+        if not frames or self._drawer is None:
+            return
+        replay_status = self.server.gui.add_markdown("")
+
+        def on_draw(index: int, _frame: Frame) -> None:
+            assert self.timeline is not None
+            replay_status.content = self.timeline.label(index)
+
+        self.timeline = Timeline(self.server, self._drawer, self.scene_info, frames, on_draw=on_draw)
+        self.timeline.show(len(frames) - 1)  # where the run stopped
 
     def stop(self) -> None:
         """Stop the viser server (idempotent)."""
         with self._cond:
             self._stopping = self._closed = True
             self._cond.notify_all()
+        if self.timeline is not None:
+            self.timeline.stop()
         if self.server is not None and not self._server_stopped:
             self._server_stopped = True
             with contextlib.redirect_stdout(io.StringIO()):  # viser prints "Server stopped"
@@ -340,11 +399,14 @@ class ViserSink(Sink):
             self._drawer.update(xyz, frame.springs)
             self._update_mouse_line(xyz)
             status = self._gui.get("status")
-            if status is not None:
+            if status is not None and not self.finished:
                 status.content = (
                     f"**t** = {frame.time:.4f} s &nbsp; **step** {frame.step} &nbsp; "
                     f"**N** = {xyz.shape[0]}" + (" &nbsp; *paused*" if self._paused else "")
                 )
+        if self.energy is not None and self._last_push - self._last_plot >= _PLOT_PERIOD:
+            self._last_plot = self._last_push
+            self.energy.show()
         self.push_count += 1
 
     # --------------------------------------------------------------------------------- pause / pacing
@@ -431,6 +493,8 @@ class ViserSink(Sink):
         return max(3.0 * radius, 0.04 * extent)
 
     def _on_scene_click(self, event: Any) -> None:
+        if self.finished:  # nothing to pull once the run is over
+            return
         if self._drag_active or time.perf_counter() - self._last_drag_end < _DRAG_CLICK_GUARD:
             return
         frame = self._latest
@@ -567,7 +631,7 @@ class ViserSink(Sink):
     # ----------------------------------------------------------------------------------------------- GUI
     def _build_gui(self) -> None:
         gui = self.server.gui
-        gui.set_panel_label("particleviz")
+        gui.set_panel_label(f"particleviz: {self.scene_info.name}" if self.scene_info else "particleviz")
         g = self._gui
         g["status"] = gui.add_markdown("waiting for the first frame…")
         g["pause"] = gui.add_button("Resume" if self._paused else "Pause")
@@ -578,7 +642,9 @@ class ViserSink(Sink):
         g["speed"] = gui.add_slider(
             "Speed (× real time)", min=0.1, max=4.0, step=0.05, initial_value=min(max(self._speed, 0.1), 4.0)
         )
-        gui.add_markdown("Click a particle to grab it; drag the arrows to pull. Click empty space to let go.")
+        g["help"] = gui.add_markdown(
+            "Click a particle to grab it; drag the arrows to pull. Click empty space to let go."
+        )
         g["pause"].on_click(lambda _e: self._toggle_pause())
         g["step"].on_click(lambda _e: self._single_step())
         g["reset"].on_click(lambda _e: self._reset())

@@ -1,0 +1,177 @@
+"""The viser pages as a reviewer meets them: title, energy plot, visible colliders, the page after the
+run, frame numbering. Checked through the websocket messages the browser gets (viser's own protocol)."""
+
+from __future__ import annotations
+
+import re
+import time
+
+import numpy as np
+import pytest
+from _viser_helpers import ViserClient, free_port
+
+from particleviz.record._viser_panel import FrameHistory
+from particleviz.record._viser_scene import SPHERE_COLOR
+from particleviz.record.base import ColliderInfo, Frame, SceneInfo
+from particleviz.record.viser_sink import ViserSink
+from particleviz.viewer import serve_recording
+
+pytestmark = pytest.mark.timeout(60)
+
+
+def scene(has_potential: bool = True) -> SceneInfo:
+    return SceneInfo(
+        "cloth",
+        3,
+        colliders=[
+            ColliderInfo("sphere", {"center": (0.0, 0.0, 0.5), "radius": 0.3, "inside": False}),
+            ColliderInfo("plane", {"point": (0.0, 0.0, 0.0), "normal": (0.0, 0.0, 1.0)}),
+        ],
+        bounds=np.array([[-1.0, -1.0, 0.0], [1.0, 1.0, 1.2]]),
+        has_potential=has_potential,
+    )
+
+
+def frames(count: int = 12) -> list[Frame]:
+    base = np.array([[0.0, 0.0, 1.0], [0.5, 0.0, 1.0], [0.0, 0.5, 1.0]])
+    return [
+        Frame(2 * k, 0.01 * k, base - [0, 0, 0.02 * k], kinetic_energy=0.1 * k,
+              potential_energy=1.0 - 0.1 * k, step_seconds=1e-3 if k else 0.0)
+        for k in range(count)
+    ]  # fmt: skip
+
+
+def gui_props(client: ViserClient, kind: str) -> list[dict]:
+    return [m["props"] for m in client.messages if m["type"] == kind]
+
+
+def markdown_texts(client: ViserClient) -> str:
+    """Every markdown text the page shows or was updated to (viser keeps it as ``_markdown``)."""
+    out = [m["props"].get("_markdown", "") for m in client.messages if m["type"] == "GuiMarkdownMessage"]
+    out += [m["updates"]["_markdown"] for m in client.messages
+            if m["type"] == "GuiUpdateMessage" and "_markdown" in m.get("updates", {})]  # fmt: skip
+    return " ".join(out)
+
+
+def all_messages(client: ViserClient) -> list[dict]:
+    client.receive_until(lambda m: m["type"] == "ReplayDoneMessage")
+    return client.messages
+
+
+def test_live_page_title_energy_plot_and_visible_sphere():
+    s = ViserSink(port=free_port(), open_message=False)
+    s.open(scene())
+    try:
+        for f in frames():
+            s.write(f)
+        s.flush()
+        s.energy.show()
+        client = ViserClient(s.port)
+        try:
+            msgs = all_messages(client)
+            html = " ".join(p["content"] for p in gui_props(client, "GuiHtmlMessage"))
+            assert "document.title=" in html and "cloth (live)" in html
+            (plot,) = gui_props(client, "GuiUplotMessage")
+            labels = [ser.get("label") for ser in plot["series"]]
+            assert labels == ["t [s]", "kinetic [J]", "potential [J]", "total [J]"]
+            assert len({ser.get("stroke") for ser in plot["series"][1:]}) == 3
+            # the newest data: 12 samples, total = kinetic + potential
+            updates = [m for m in msgs if m["type"] == "GuiUpdateMessage" and "data" in m.get("updates", {})]
+            data = updates[-1]["updates"]["data"] if updates else plot["data"]
+            t, ke, pe, total = (np.asarray(a) for a in data)
+            assert len(t) == 12
+            np.testing.assert_allclose(total, ke + pe)
+            ball = next(m for m in msgs if m["type"] == "IcosphereMessage")
+            assert tuple(ball["props"]["color"]) == SPHERE_COLOR and ball["props"]["opacity"] >= 0.9
+            grid = next(m for m in msgs if m["type"] == "GridMessage")
+            assert grid["props"]["width"] <= 4.0  # sized to the 2 m scene, not 20 m
+        finally:
+            client.close()
+    finally:
+        s.close()
+
+
+def test_no_potential_no_potential_series():
+    s = ViserSink(port=free_port(), open_message=False)
+    s.open(scene(has_potential=False))
+    try:
+        client = ViserClient(s.port)
+        try:
+            all_messages(client)
+            (plot,) = gui_props(client, "GuiUplotMessage")
+            assert [ser.get("label") for ser in plot["series"]] == ["t [s]", "kinetic [J]"]
+        finally:
+            client.close()
+    finally:
+        s.close()
+
+
+def test_after_the_run_the_page_says_so_and_offers_the_recorded_frames():
+    s = ViserSink(port=free_port(), open_message=False, keep_alive=True)
+    s.open(scene())
+    recorded = frames()
+    try:
+        for f in recorded:
+            s.write(f)
+        s.close()  # the run ended; the page stays up
+        assert s.finished and s.timeline is not None
+        client = ViserClient(s.port)
+        try:
+            msgs = all_messages(client)
+            text = markdown_texts(client)
+            assert "The run is over" in text and "12 recorded frames" in text
+            sliders = {p["label"]: p for p in gui_props(client, "GuiSliderMessage")}
+            assert sliders["Frame"]["max"] == 11 and s.timeline.gui["frame"].value == 11  # where it stopped
+            buttons = {p["label"]: p for p in gui_props(client, "GuiButtonMessage")}
+            assert "Replay from the start" in buttons
+            hidden = {m["uuid"] for m in msgs if m["type"] == "GuiUpdateMessage"
+                      and m["updates"].get("visible") is False}  # fmt: skip
+            live = {s._gui[k]._impl.uuid for k in ("pause", "step", "reset", "realtime", "speed")}
+            assert live <= hidden, "the controls that no longer act are hidden"
+        finally:
+            client.close()
+        tl = s.timeline
+        tl.replay()
+        assert tl.index == 0 and tl.playing
+        deadline = time.monotonic() + 5
+        while tl.index < 3 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert tl.index >= 3, "replay advances"
+        tl.pause()
+        tl.show(5)
+        np.testing.assert_allclose(s._drawer.points.points, recorded[5].positions.astype(np.float32))
+        s._on_scene_click(None)  # after the run, clicks grab nothing (and do not fail)
+        assert s.grabbed is None
+    finally:
+        s.stop()
+
+
+def test_history_is_bounded_and_spans_the_run():
+    h = FrameHistory(max_bytes=10 * 3 * 12, max_frames=1000)  # ten frames of three points
+    for f in frames(100):
+        h.add(f)
+    kept = h.snapshot()
+    assert 5 <= len(kept) <= 10 and h.nbytes <= 10 * 3 * 12 and h.thinned
+    steps = [f.step for f in kept]
+    assert steps[0] == 0 and steps[-1] >= 2 * 100 - 2 * 16  # the whole run, evenly thinned
+    assert len(set(np.diff(steps))) == 1
+
+
+def test_replay_label_matches_the_slider():
+    v = serve_recording((scene(), frames()), "127.0.0.1", free_port(), autoplay=False, open_message=False)
+    try:
+        for i in (0, 5, 11):
+            v.show(i)
+            m = re.search(r"frame (\d+)/(\d+)", v.status)
+            assert m and int(m.group(1)) == i == v.timeline.gui["frame"].value and int(m.group(2)) == 11
+    finally:
+        v.stop()
+
+
+def test_view_help_describes_the_command():
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-c", "from particleviz.cli import main; main()", "view", "--help"]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=60, check=True).stdout
+    assert "Replay a recording written by particleviz" in out and "frame slider" in out
