@@ -101,7 +101,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--keep-serving", action="store_true",
                      help="with --serve: keep the page up after the run until Ctrl-C")
 
-    view = sub.add_parser("view", help="replay a recording (.rrd or .mcap) in the browser")
+    view = sub.add_parser(
+        "view",
+        help="replay a recording (.rrd or .mcap) in the browser",
+        description="Replay a recording written by particleviz (.rrd or .mcap, also one cut short by a "
+        "crash) in the browser: serves a viser page (default http://127.0.0.1:8080) with the scene framed, "
+        "a frame slider, Play and Replay from the start, speed, loop and the energy plot. Ctrl-C stops it.",
+    )
     view.add_argument("recording", help="a .rrd or .mcap file written by particleviz")
     view.add_argument("--host", default="127.0.0.1", help="host to serve on (default 127.0.0.1)")
     view.add_argument("--port", type=_port, default=8080, help="port (default 8080; busy: the next free one)")
