@@ -1,33 +1,52 @@
-"""End to end: headless Debian chromium loads the live view and draws the particles (WebGL via SwiftShader).
+"""End to end in a real browser (headless Debian chromium, software WebGL): every viewer shows the scene
+in frame, and 2-D scenes the right way up.
 
-Needs ``/usr/bin/chromium`` (Debian packages ``chromium`` + ``chromium-common``). Under CI (``CI=true``)
-a missing chromium fails the test; locally it skips. Set ``PARTICLEVIZ_SCREENSHOT=path.png`` to keep
-the screenshot.
+* Rerun's own web viewer (``rerun --serve-web``, shipped in rerun-sdk) serving a fresh ``.rrd``;
+* the live viser page after its run (``--keep-serving``) and the ``particleviz view`` replay page.
+
+Each test measures pixels of the view area: drawn share and drawn box, the particles' colour, and for
+2-D scenes where the particles are. Under CI (``CI=true``) a missing chromium fails; locally it skips.
+``PARTICLEVIZ_SCREENSHOT_DIR=dir`` keeps the screenshots.
 """
 
 from __future__ import annotations
 
 import os
-import shutil
-import struct
-import subprocess
-import zlib
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from _viser_helpers import free_port
 
-from particleviz.record.base import Frame, SceneInfo
+from particleviz import scenes
+from particleviz.record import RerunSink
+from particleviz.record.base import ColliderInfo, Frame, SceneInfo
 from particleviz.record.viser_sink import ViserSink
+from particleviz.shots.capture import (
+    capture,
+    capture_virtual,
+    near_colour,
+    rerun_ready,
+    rerun_view_region,
+    viser_ready,
+    viser_view_region,
+)
+from particleviz.shots.chromium import Browser, find_chromium
+from particleviz.shots.pixels import save_small
+from particleviz.viewer import serve_recording
 
-pytestmark = [pytest.mark.browser, pytest.mark.timeout(120)]
+pytestmark = [pytest.mark.browser, pytest.mark.timeout(180)]
 
-PARTICLE_RGB = (230, 20, 160)  # a magenta that no part of viser's page uses
+W, H = 1280, 800
+MAGENTA = (230, 20, 160)  # a colour no part of either viewer uses
+CLOTH = (230, 90, 60)  # the cloth scene's particles
+BALL = (60, 170, 100)  # viser's sphere; Rerun's is (90, 190, 120)
 
 
-def find_chromium() -> str:
-    path = shutil.which("chromium") or ("/usr/bin/chromium" if os.path.exists("/usr/bin/chromium") else None)
+@pytest.fixture(scope="module")
+def chromium() -> str:
+    path = find_chromium()
     if path is None:
         msg = "chromium not found (Debian: apt-get install -y chromium)"
         if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
@@ -36,103 +55,115 @@ def find_chromium() -> str:
     return path
 
 
-def read_png(path: Path) -> np.ndarray:
-    """Decode an 8-bit, non-interlaced RGB/RGBA PNG into an ``(H, W, C)`` uint8 array."""
-    data = path.read_bytes()
-    assert data[:8] == b"\x89PNG\r\n\x1a\n", "not a PNG"
-    pos, idat, header = 8, b"", None
-    while pos < len(data):
-        (length,) = struct.unpack(">I", data[pos : pos + 4])
-        kind, body = data[pos + 4 : pos + 8], data[pos + 8 : pos + 8 + length]
-        pos += 12 + length
-        if kind == b"IHDR":
-            header = struct.unpack(">IIBBBBB", body)
-        elif kind == b"IDAT":
-            idat += body
-    assert header is not None
-    w, h, depth, color_type, _, _, interlace = header
-    assert depth == 8 and interlace == 0 and color_type in (2, 6), header
-    c = 3 if color_type == 2 else 4
-    raw = np.frombuffer(zlib.decompress(idat), np.uint8).reshape(h, 1 + w * c)
-    out = np.zeros((h, w * c), np.int32)
-    for y in range(h):
-        f, line = raw[y, 0], raw[y, 1:].astype(np.int32)
-        prev = out[y - 1] if y else np.zeros(w * c, np.int32)
-        if f == 0:
-            out[y] = line
-        elif f == 2:
-            out[y] = (line + prev) & 255
-        else:  # 1 (sub), 3 (average), 4 (paeth) depend on the left neighbour: per byte
-            row = out[y]
-            for x in range(w * c):
-                a = row[x - c] if x >= c else 0
-                b = prev[x]
-                if f == 1:
-                    p = a
-                elif f == 3:
-                    p = (a + b) // 2
-                else:
-                    cc = prev[x - c] if x >= c else 0
-                    pa, pb, pc = abs(b - cc), abs(a - cc), abs(a + b - 2 * cc)
-                    p = a if pa <= pb and pa <= pc else (b if pb <= pc else cc)
-                row[x] = (line[x] + p) & 255
-    return out.reshape(h, w, c).astype(np.uint8)
+def keep(name: str, img: np.ndarray) -> None:
+    folder = os.environ.get("PARTICLEVIZ_SCREENSHOT_DIR")
+    if folder:
+        save_small(str(Path(folder) / f"{name}.png"), img)
 
 
-def screenshot(chromium: str, url: str, out: Path, profile: Path, budget_ms: int = 8000) -> None:
-    cmd = [
-        chromium, "--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
-        "--enable-unsafe-swiftshader", "--disable-quic", "--no-first-run", "--disable-background-networking",
-        "--disable-component-update", "--disable-sync", "--disable-extensions", "--mute-audio",
-        f"--user-data-dir={profile}", f"--screenshot={out}", "--window-size=1280,800",
-        "--hide-scrollbars", f"--virtual-time-budget={budget_ms}", url,
-    ]  # fmt: skip
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=90, stdin=subprocess.DEVNULL)
-    assert out.exists(), f"chromium wrote no screenshot (rc {proc.returncode}):\n{proc.stderr[-3000:]}"
+def hue_mask(img: np.ndarray, region, rgb, tol: int = 90) -> np.ndarray:
+    x0, y0, x1, y1 = region
+    sub = img[y0:y1, x0:x1].astype(np.int16)
+    return np.abs(sub - np.array(rgb, np.int16)).sum(axis=-1) <= tol
 
 
-def cloth_scene(n: int = 24) -> tuple[SceneInfo, np.ndarray]:
-    g = np.stack(np.meshgrid(np.linspace(-1, 1, n), np.linspace(-1, 1, n)), -1).reshape(-1, 2)
-    z = 0.8 + 0.25 * np.sin(2.0 * g[:, 0]) * np.cos(2.0 * g[:, 1])
-    pos = np.c_[g, z]
-    idx = np.arange(n * n).reshape(n, n)
-    springs = np.r_[np.c_[idx[:, :-1].ravel(), idx[:, 1:].ravel()], np.c_[idx[:-1].ravel(), idx[1:].ravel()]]
-    return SceneInfo("cloth", 3, springs=springs, radius=0.03, color=PARTICLE_RGB), pos
+def upper_left_scene() -> tuple[SceneInfo, list[Frame]]:
+    """A 2-D box [-2, 2] × [-1, 1] with magenta particles only in its upper-left quarter (x < 0, y > 0)."""
+    rng = np.random.default_rng(1)
+    pos = np.c_[rng.uniform(-1.8, -0.3, 300), rng.uniform(0.2, 0.9, 300)]
+    box = ColliderInfo("box", {"lower": (-2, -1), "upper": (2, 1), "inside": True})
+    bounds = np.array([[-2.0, -1.0, 0.0], [2.0, 1.0, 0.0]])
+    scene = SceneInfo(
+        "corner", 2, colliders=[box], radius=0.03, color=MAGENTA, bounds=bounds, has_potential=False
+    )
+    frames = [
+        Frame(k, 0.01 * k, pos + [0.0, 0.001 * k], kinetic_energy=1.0 + k, step_seconds=1e-3)
+        for k in range(4)
+    ]
+    return scene, frames
 
 
-def analyse(png: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The screenshot, the mask of pixels unlike the background, and the mask of particle-coloured ones."""
-    img = read_png(png)[..., :3].astype(np.int32)
-    background = np.median(img.reshape(-1, 3), axis=0)
-    differs = np.abs(img - background).sum(axis=-1) > 30
-    # the renderer lightens the colour (tone mapping: (230, 20, 160) shows as about (239, 109, 196)),
-    # so look for its hue: strong red and blue, little green; the UI's blue and the grey grid do not match
-    r, g, b = img[..., 0], img[..., 1], img[..., 2]
-    magenta = (r > 180) & (b > 130) & (g < r - 80) & (g < b - 50)
-    return img, differs, magenta
+def assert_upper_left(img: np.ndarray, region) -> None:
+    """The magenta particles sit left of and above the middle of the drawn scene (+y up)."""
+    mask = hue_mask(img, region, MAGENTA)
+    assert mask.sum() > 200, f"only {mask.sum()} particle pixels"
+    ys, xs = np.nonzero(mask)
+    drawn_x0, drawn_x1 = xs.min(), xs.max()
+    # the box's outline spans the whole scene; its centre is the region's drawn centre of the box colour
+    box = np.zeros_like(mask)
+    for rgb in ((200, 170, 70), (210, 160, 40)):  # Rerun's and viser's box colours
+        box |= hue_mask(img, region, rgb, tol=60)
+    bys, bxs = np.nonzero(box)
+    assert bxs.size > 100, "the box outline is not drawn"
+    cx, cy = 0.5 * (bxs.min() + bxs.max()), 0.5 * (bys.min() + bys.max())
+    assert drawn_x1 < cx and xs.mean() < cx, "particles must be left of the centre"
+    assert ys.mean() < cy, "particles must be above the centre: +y up"
+    assert drawn_x0 > bxs.min() - 2
 
 
-def test_browser_shows_particles(tmp_path):
-    chromium = find_chromium()
-    scene, pos = cloth_scene()
-    sink = ViserSink(port=free_port(), open_message=False, point_shading="flat")
+def test_rerun_web_viewer_frames_the_cloth_and_draws_2d_up(chromium, tmp_path):
+    cloth = tmp_path / "cloth.rrd"
+    scenes.load_scene("cloth").build(seed=0, n=12).run(steps=120, every=6, sinks=[RerunSink(cloth)])
+    corner = tmp_path / "corner.rrd"
+    scene, frames = upper_left_scene()
+    sink = RerunSink(corner)
     sink.open(scene)
+    for f in frames:
+        sink.write(f)
+    sink.close()
+    from particleviz.shots.rerun_web import RerunWebViewer
+
+    region, ready = rerun_view_region(W, H), rerun_ready(W, H)
+    with Browser(W, H) as browser:
+        with RerunWebViewer(cloth) as viewer:
+            img, cov = capture(browser, viewer.url, region, ready=ready, timeout=60.0)
+        browser.blank()
+        keep("rerun_cloth", img)
+        assert ready(img), "Rerun did not load the recording (no energy plot)"
+        assert cov.fraction > 0.03 and cov.bbox_fraction > 0.2, cov  # framed: not a speck in a 20 m grid
+        assert hue_mask(img, region, CLOTH).sum() > 150, "the cloth's particles are not visible"
+        assert hue_mask(img, region, (90, 190, 120)).sum() > 1500, "the sphere is not visible"
+        with RerunWebViewer(corner) as viewer:
+            img, cov = capture(browser, viewer.url, region, ready=ready, timeout=60.0)
+        browser.blank()
+    keep("rerun_corner", img)
+    assert ready(img)
+    assert_upper_left(img, region)
+
+
+def test_viser_live_page_after_the_run(chromium):
+    sim = scenes.load_scene("cloth").build(seed=0, n=12)
+    sink = ViserSink(port=free_port(), open_message=False, keep_alive=True)
     try:
-        sink.write(Frame(0, 0.0, pos))
-        sink.flush()
-        # software WebGL on a busy 2-core machine can need longer than the first budget to draw the scene:
-        # take the screenshot again with a longer virtual-time budget before judging it
-        for attempt, budget in enumerate((8000, 16000, 30000)):
-            png = tmp_path / f"view{attempt}.png"
-            screenshot(chromium, sink.url + "/", png, tmp_path / f"profile{attempt}", budget_ms=budget)
-            img, differs, magenta = analyse(png)
-            if differs.mean() > 0.02 and magenta.sum() > 2000:
-                break
+        sim.run(steps=60, every=6, sinks=[sink])
+        region, ready = viser_view_region(W, H), viser_ready(W, H)
+        img, cov = capture_virtual(sink.url + "/", region, W, H, ready=ready)
     finally:
-        sink.close()
-    keep = os.environ.get("PARTICLEVIZ_SCREENSHOT")
-    if keep:
-        shutil.copyfile(png, keep)
-    assert img.shape[:2] == (800, 1280)
-    assert differs.mean() > 0.02, "the page looks blank"
-    assert magenta.sum() > 2000, f"only {magenta.sum()} particle-coloured pixels"
+        sink.stop()
+    keep("viser_live_cloth", img)
+    assert ready(img), "page not drawn: no coloured scene, buttons or energy line"
+    assert cov.fraction > 0.03 and cov.bbox_fraction > 0.2, cov
+    assert hue_mask(img, region, CLOTH).sum() > 300
+    assert near_colour(img, region, BALL, tol=80) > 800, "the sphere under the cloth is not visible"
+
+
+def test_viser_replay_page_2d_up_and_titled(chromium):
+    scene, frames = upper_left_scene()
+    viewer = serve_recording((scene, frames), "127.0.0.1", free_port(), autoplay=False, open_message=False)
+    try:
+        region, ready = viser_view_region(W, H), viser_ready(W, H)
+        img, _cov = capture_virtual(viewer.url + "/", region, W, H, ready=ready)
+        with Browser(W, H) as browser:  # the tab's title, read from the page itself
+            browser.open(viewer.url + "/")
+            title = ""
+            for _ in range(40):
+                title = browser.evaluate("document.title")
+                if title != "Viser":
+                    break
+                time.sleep(0.25)
+    finally:
+        viewer.stop()
+    keep("viser_corner", img)
+    assert ready(img)
+    assert_upper_left(img, region)
+    assert title == "corner (replay) · particleviz"

@@ -23,6 +23,8 @@ SPHERE_COLOR = (60, 170, 100)  # a green ball, opaque: it stands out under a gre
 BOX_COLOR = (210, 160, 40)
 SPRING_COLOR = (90, 90, 100)
 MOUSE_COLOR = (240, 120, 20)
+#: share of the page's width the GUI panel covers (380 of 1280 px); cameras frame the rest
+PANEL_FRACTION = 0.3
 #: opacity of solid (not container) spheres and boxes
 SOLID_OPACITY = 0.95
 
@@ -198,19 +200,36 @@ class SceneDrawer:
         self.set_camera()
 
     def set_camera(self) -> None:
-        """Point the initial camera (and 'Reset View') at the scene: oblique for 3-D, along -z for 2-D."""
+        """Point the initial camera (and 'Reset View') at the scene: oblique for 3-D, along -z for 2-D.
+
+        The scene is framed in the canvas left of the GUI panel (viser's camera has a 75° vertical field
+        of view; the panel takes about :data:`PANEL_FRACTION` of a 1280 px wide page): the camera is
+        moved sideways so the scene's centre sits in the middle of the free part, not under the panel.
+        """
         from .framing import eye
 
-        cam, c, r = self.server.initial_camera, self.center, self.extent
+        cam, c = self.server.initial_camera, self.center
+        tan_v = math.tan(math.radians(37.5))
+        aspect = 1.6  # a 1280 x 800 page
+        free = 1.0 - PANEL_FRACTION
         if self.scene.dim == 2:  # looking down -z with +y up: the scene the right way up
             self.server.scene.set_up_direction("+y")
-            cam.position = (float(c[0]), float(c[1]), float(c[2] + 2.0 * r))
+            hx, hy = max(float(self.half[0]), 0.05), max(float(self.half[1]), 0.05)
+            d = max(1.15 * hy / tan_v, 1.15 * hx / (free * aspect * tan_v))
+            shift = np.array([PANEL_FRACTION * aspect * tan_v * d, 0.0, 0.0])
+            cam.position = tuple(float(v) for v in c + shift + np.array([0.0, 0.0, d]))
             cam.up = (0.0, 1.0, 0.0)
         else:
             self.server.scene.set_up_direction("+z")
-            cam.position = tuple(float(v) for v in eye(c, self.half, fov_deg=50.0))
+            position = eye(c, self.half, fov_deg=55.0)
+            forward = c - position
+            d = float(np.linalg.norm(forward))
+            right = np.cross(forward / d, (0.0, 0.0, 1.0))
+            right /= max(float(np.linalg.norm(right)), 1e-12)
+            shift = PANEL_FRACTION * aspect * tan_v * d * right
+            cam.position = tuple(float(v) for v in position + shift)
             cam.up = (0.0, 0.0, 1.0)
-        cam.look_at = tuple(float(v) for v in c)
+        cam.look_at = tuple(float(v) for v in c + shift)
 
     def update(self, xyz: np.ndarray, springs: np.ndarray | None = None) -> None:
         """Show ``(N, 3)`` float32 points; ``springs`` ``(M, 2)`` replaces the spring topology when given."""

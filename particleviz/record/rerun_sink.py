@@ -359,7 +359,7 @@ class RerunSink(Sink):
                 name=scene.name,
                 eye_controls=rrb.EyeControls3D(
                     kind=rrb.components.Eye3DKind.Orbital,
-                    position=eye(center, half).tolist(),
+                    position=eye(center, half, fov_deg=40.0).tolist(),  # with margin: the view is not square
                     look_target=center.tolist(),
                     eye_up=(0.0, 0.0, 1.0),
                 ),
