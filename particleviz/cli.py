@@ -114,6 +114,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("record-review", help="regenerate the small review recordings in recordings/review/",
                    add_help=False)
+    sub.add_parser("screenshots", help="regenerate docs/screens/: each scene in Rerun's web viewer and viser",
+                   add_help=False)
     sub.add_parser("check", help="check a scene's dt against the integrator's stability limit",
                    add_help=False)
     sub.add_parser("bench", help="benchmarks: particleviz bench speed|accuracy|stability ...",
@@ -409,6 +411,10 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_bench(argv[1:])
         if argv and argv[0] == "record-review":
             return cmd_record_review(argv[1:])
+        if argv and argv[0] == "screenshots":
+            from .shots.__main__ import main as screenshots_main
+
+            return int(screenshots_main(argv[1:]) or 0)
         if argv and argv[0] == "check":
             from .advisor import check_main
 

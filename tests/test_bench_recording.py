@@ -27,3 +27,14 @@ def test_recording_bench_rows():
         "rerun encoder alone (ready float32 arrays)",
     }
     assert "| McapSink (default: stream writer, worker thread) |" in recording.markdown(result)
+
+
+def test_recording_bench_reports_the_fraction_at_an_interval_and_with_a_busy_core():
+    result = recording.run(n=3000, steps=20, rounds=1, every=5, busy=True)
+    assert result["every"] == 5 and result["busy"]
+    bare = result["rows"][0]
+    assert bare["ratio"] == 1.0
+    for r in result["rows"][1:]:  # the ratio is the paired run time over the sink-free one
+        assert r["ratio"] > 0 and abs(r["ratio"] - (1 + r["overhead_steps"])) < 1e-9
+    text = recording.markdown(result)
+    assert "every 5th step" in text and "one core busy" in text and "run time vs no sink" in text

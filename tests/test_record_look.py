@@ -157,3 +157,15 @@ def test_mcap_plane_has_no_arrow_and_is_sized_to_the_scene(tmp_path):
     plane = next(e for e in update.entities if e.id.endswith("plane"))
     assert len(plane.arrows) == 0
     assert 1.6 <= plane.cubes[0].size.x <= 4.0  # the 1.6 m cloth, not a 20 m square
+
+
+@pytest.mark.parametrize("background", [True, False])
+def test_rerun_worker_thread_records_exactly_the_simulated_positions(tmp_path, background):
+    path = tmp_path / f"rain{background}.rrd"
+    sim = build("rain")
+    sink = RerunSink(path, background=background, max_batch_bytes=3 * 500 * 12)  # 3 frames a batch
+    sim.run(steps=50, every=5, sinks=[sink])
+    assert sink.frames_flushed == sink.frames_written == 11
+    _scene, frames = load_recording(path)
+    assert [f.step for f in frames] == list(range(0, 51, 5))
+    np.testing.assert_array_equal(frames[-1].positions, sim.system.positions.astype(np.float32))

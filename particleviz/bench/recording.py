@@ -1,10 +1,11 @@
-"""Benchmark: what recording every step costs inside a real run, against the step itself.
+"""Benchmark: what recording costs inside a real run, against the run without a sink.
 
 The scene is the speed benchmark's rain at ``N`` particles (default 100 000, 3-D, gravity, drag, a ground
 plane, symplectic Euler, one kernel thread). Each round times ``steps`` steps of ``Simulation.run``
 
 * with no sink (the step alone), then
-* with each sink recording every step (``every=1``), open and close included,
+* with each sink recording every ``every``-th step (default 5, the rain scene's ``DEFAULT_EVERY``;
+  ``--every 1`` records every step), open and close included,
 
 on a fresh copy of the same initial state. The rounds are paired: a sink's overhead is its run minus the
 sink-free run of the same round, so a machine that slows down between rounds (this one is shared) shifts
@@ -16,6 +17,12 @@ float32 positions and both energies), an ``os.write`` of the 12 bytes per partic
 rerun's own encoder on ready float32 arrays (``send_columns`` + ``flush``, no simulation)::
 
     .venv/bin/python -m particleviz.bench.recording [--particles 100000] [--steps 200] [--rounds 5]
+        [--every 5] [--busy]
+
+The overhead is reported per step, in steps, and as a fraction of the sink-free run of the same round
+(the issue's targets: at most 15 % for ``.rrd`` and 5 % for MCAP at the default interval on a quiet
+machine, at most 1.5x with another process keeping one core busy). ``--busy`` starts such a process (a
+Python busy loop) for the timed rounds.
 """
 
 from __future__ import annotations
@@ -23,6 +30,8 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -59,7 +68,8 @@ def sinks() -> dict[str, tuple[Callable[[str], Sink], str]]:
     from ..record.rerun_sink import RerunSink
 
     return {
-        "RerunSink": (lambda p: RerunSink(p), ".rrd"),
+        "RerunSink (default: worker thread)": (lambda p: RerunSink(p), ".rrd"),
+        "RerunSink (no thread)": (lambda p: RerunSink(p, background=False), ".rrd"),
         "McapSink (default: stream writer, worker thread)": (lambda p: McapSink(p), ".mcap"),
         "McapSink (stream writer, no thread)": (lambda p: McapSink(p, background=False), ".mcap"),
         "McapSink (foxglove-sdk, uncompressed, thread)": (
@@ -69,10 +79,10 @@ def sinks() -> dict[str, tuple[Callable[[str], Sink], str]]:
     }
 
 
-def _timed_run(n: int, steps: int, sink: Sink | None) -> float:
+def _timed_run(n: int, steps: int, sink: Sink | None, every: int = 1) -> float:
     sim = rain(n)
     t0 = time.perf_counter()
-    sim.run(steps=steps, sinks=[sink] if sink is not None else [])
+    sim.run(steps=steps, every=every, sinks=[sink] if sink is not None else [])
     return (time.perf_counter() - t0) / steps
 
 
@@ -83,7 +93,7 @@ def _fresh(path: str) -> str:
     return path
 
 
-def paired_rounds(n: int, steps: int, rounds: int, tmp: str) -> dict[str, list[float]]:
+def paired_rounds(n: int, steps: int, rounds: int, tmp: str, every: int = 1) -> dict[str, list[float]]:
     """Seconds per step of every configuration, one entry per round (after one warm-up round)."""
     configs: dict[str, tuple[Callable[[str], Sink], str] | None] = {"step alone (no sink)": None, **sinks()}
     times: dict[str, list[float]] = {name: [] for name in configs}
@@ -95,7 +105,7 @@ def paired_rounds(n: int, steps: int, rounds: int, tmp: str) -> dict[str, list[f
                 sink = make(_fresh(os.path.join(tmp, "bench" + suffix)))
             else:
                 os.sync()
-            t = _timed_run(n, steps, sink)
+            t = _timed_run(n, steps, sink, every)
             if r > 0:
                 times[name].append(t)
     return times
@@ -146,11 +156,22 @@ def _rerun_alone(points: np.ndarray, frames: int, tmp: str) -> float:
     return t
 
 
-def run(n: int = 100_000, steps: int = 200, rounds: int = 5) -> dict:
+def busy_process() -> subprocess.Popen:
+    """Another process keeping one core busy (a Python busy loop), as on a shared machine."""
+    return subprocess.Popen([sys.executable, "-c", "while True: pass"], stdin=subprocess.DEVNULL)
+
+
+def run(n: int = 100_000, steps: int = 200, rounds: int = 5, every: int = 1, busy: bool = False) -> dict:
     kernels.set_threads(1)
-    with tempfile.TemporaryDirectory() as tmp:
-        times = paired_rounds(n, steps, rounds, tmp)
-        floor = floors(n, 3, tmp)
+    hog = busy_process() if busy else None
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            times = paired_rounds(n, steps, rounds, tmp, every)
+            floor = floors(n, 3, tmp)
+    finally:
+        if hog is not None:
+            hog.terminate()
+            hog.wait()
     bare = times["step alone (no sink)"]
     rows = []
     for name, ts in times.items():
@@ -161,23 +182,29 @@ def run(n: int = 100_000, steps: int = 200, rounds: int = 5) -> dict:
                 "ms_per_step": 1e3 * statistics.median(ts),
                 "overhead_ms": 1e3 * statistics.median(over),
                 "overhead_steps": statistics.median(o / b for o, b in zip(over, bare, strict=True)),
+                #: the run with the sink over the run without, paired per round: 1.15 = 15 % overhead
+                "ratio": statistics.median(t / b for t, b in zip(ts, bare, strict=True)),
             }
         )
-    return {"particles": n, "steps": steps, "rounds": rounds, "rows": rows,
+    return {"particles": n, "steps": steps, "rounds": rounds, "every": every, "busy": busy, "rows": rows,
             "floors_ms": {k: 1e3 * v for k, v in floor.items()}}
 
 
 def markdown(result: dict) -> str:
+    every = result.get("every", 1)
+    what = "every step" if every == 1 else f"every {every}th step"
+    busy = ", another process keeping one core busy" if result.get("busy") else ""
     lines = [
-        f"Recording every step, rain at {result['particles']:,} particles, symplectic Euler, 1 kernel "
-        f"thread; median of {result['rounds']} paired rounds of {result['steps']} steps:",
+        f"Recording {what}, rain at {result['particles']:,} particles, symplectic Euler, 1 kernel "
+        f"thread{busy}; median of {result['rounds']} paired rounds of {result['steps']} steps:",
         "",
-        "| configuration | ms per step | overhead, ms per step | overhead, in steps |",
-        "|---|---|---|---|",
+        "| configuration | ms per step | overhead, ms per step | overhead, in steps | run time vs no sink |",
+        "|---|---|---|---|---|",
     ]
     for r in result["rows"]:
         lines.append(
-            f"| {r['config']} | {r['ms_per_step']:.3f} | {r['overhead_ms']:.3f} | {r['overhead_steps']:.2f} |"
+            f"| {r['config']} | {r['ms_per_step']:.3f} | {r['overhead_ms']:.3f} | {r['overhead_steps']:.2f} "
+            f"| {r['ratio']:.3f}x |"
         )
     lines += ["", "Floors (ms per frame, best of 3):", ""]
     lines += [f"- {k}: {v:.3f}" for k, v in result["floors_ms"].items()]
@@ -189,8 +216,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--particles", type=int, default=100_000)
     p.add_argument("--steps", type=int, default=200, help="steps per timed run")
     p.add_argument("--rounds", type=int, default=5, help="paired rounds (medians are reported)")
+    p.add_argument("--every", type=int, default=5, help="record every k-th step (default 5: rain's default)")
+    p.add_argument("--busy", action="store_true", help="keep one core busy with another process meanwhile")
     a = p.parse_args(argv)
-    print(markdown(run(a.particles, a.steps, a.rounds)))
+    print(markdown(run(a.particles, a.steps, a.rounds, a.every, a.busy)))
     return 0
 
 

@@ -23,19 +23,26 @@ Layout of the recording (application id ``particleviz``):
 a static ``Transform3D(scale=(1, -1, 1))``: the data stay in the scene's coordinates (the reader and a
 hover show them as recorded) and the picture has +y up, as in ``particleviz view``.
 
-Frames are buffered (converted to float32 once) and sent with ``send_columns`` as one columnar batch of
-up to ``batch_frames`` frames / ``max_batch_bytes``; every ``flush_seconds`` of wall time the batch is sent
+Frames are buffered (converted to float32 once; the simulation packs 3-D positions straight into the
+batch buffer, :meth:`RerunSink.points_buffer`) and sent with ``send_columns`` as one columnar batch of up
+to ``batch_frames`` frames / ``max_batch_bytes``; every ``flush_seconds`` of wall time the batch is sent
 and the stream flushed to the file, so a killed process loses at most the frames since the last flush.
+With ``background=True`` (the default) the batches are handed to a worker thread
+(:mod:`particleviz.record._background`) that calls Rerun, so Rerun's encoder runs beside the next steps
+instead of between them; at most ``inflight`` batches wait for it (memory stays bounded, and a slow disk
+slows the run instead of filling RAM).
 """
 
 from __future__ import annotations
 
 import os
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from ._background import BackgroundWriter
 from ._files import check_writable, frame_points_f32, open_error, plane_basis, scene_to_json, unit, vec
 from .base import Frame, SceneInfo, Sink
 
@@ -72,9 +79,11 @@ class RerunSink(Sink):
             (one ``rr.log`` per entity and frame; kept for comparison, see ``particleviz.bench.recording``).
         plane_size: edge length in metres of the grid drawn for a plane collider; None (default): sized
             to the scene's bounds (``SceneInfo.bounds``, :func:`particleviz.record.framing.plane_patch`).
+        background: send batches to Rerun from a worker thread (columns mode; default True).
+        inflight: batches that may wait for the worker at once (each up to ``max_batch_bytes``).
     """
 
-    keeps_frames = False  # write() encodes the arrays at once
+    keeps_frames = False  # write() copies what it keeps into its batch buffer
 
     wants_velocities = False
 
@@ -87,6 +96,8 @@ class RerunSink(Sink):
         max_batch_bytes: int = 3 << 20,
         mode: str = "columns",
         plane_size: float | None = None,
+        background: bool = True,
+        inflight: int = 2,
     ) -> None:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -98,6 +109,10 @@ class RerunSink(Sink):
         self.max_batch_bytes = int(max_batch_bytes)
         self.mode = mode
         self.plane_size = None if plane_size is None else float(plane_size)
+        if isinstance(inflight, bool) or not isinstance(inflight, int) or inflight < 1:
+            raise ValueError(f"inflight must be a positive integer, got {inflight!r}")
+        self.background, self.inflight = bool(background), inflight
+        self._bg: BackgroundWriter | None = None
         self._rec: Any = None
         #: frames passed to ``write`` / frames known to be on disk (sent and flushed)
         self.frames_written = 0
@@ -126,7 +141,7 @@ class RerunSink(Sink):
             raise open_error(self.path, "RerunSink", exc) from None
         except Exception as exc:
             raise OSError(f"RerunSink: cannot write recording {self.path!r}: {exc}") from exc
-        self._rec = rec
+        self._rec = self._rec_for_worker = rec
         if self.mode == "log":
             rec.set_log_tick_enabled(False)
             rec.set_log_time_enabled(False)
@@ -151,6 +166,8 @@ class RerunSink(Sink):
         self._last_flush = time.monotonic()
         self.frames_written = 0
         self.frames_flushed = 0
+        if self.background and self.mode == "columns":
+            self._bg = BackgroundWriter("particleviz-rerun", [object() for _ in range(self.inflight)])
 
     def write(self, frame: Frame) -> None:
         if self._rec is None:
@@ -164,27 +181,59 @@ class RerunSink(Sink):
         self.frames_written += 1
         now = time.monotonic()
         if now - self._last_flush >= self.flush_seconds:
-            self.flush()
+            self._flush(wait=False)
 
     def flush(self) -> None:
+        """Send the buffered frames and flush the file; returns when they are on disk."""
+        self._flush(wait=True)
+
+    def _flush(self, wait: bool) -> None:
         if self._rec is None:
             return
         self._send_batch()
-        self._rec.flush()
         self._last_flush = time.monotonic()
-        self.frames_flushed = self.frames_written
+        rec, count = self._rec, self.frames_written
+
+        def job() -> None:
+            rec.flush()
+            self.frames_flushed = count
+
+        self._run(job, wait=wait)
 
     def close(self) -> None:
-        rec = self._rec
+        rec, bg = self._rec, self._bg
         if rec is None:
             return
         try:
             self._send_batch()
         finally:
-            self._rec = None
-            rec.flush()
-            rec.disconnect()
+            self._rec, self._bg = None, None
+            try:
+                if bg is not None:
+                    bg.close()  # runs the queued batches; raises the worker's error
+            finally:
+                rec.flush()
+                rec.disconnect()
             self.frames_flushed = self.frames_written
+
+    def points_buffer(self, n: int) -> np.ndarray | None:
+        """The batch buffer's rows for the next 3-D frame: the simulation packs its float32 positions
+        there, so nothing is copied (see :class:`~particleviz.record.base.Sink`)."""
+        if self._rec is None or self.mode != "columns" or self._dim != 3:
+            return None
+        self._make_room(n)
+        assert self._pos_buf is not None
+        return self._pos_buf[self._pos_used : self._pos_used + n]
+
+    def _run(self, fn: Any, wait: bool = False) -> None:
+        """Call ``fn()`` on the worker after the batches queued so far (directly without a worker)."""
+        bg = self._bg
+        if bg is None:
+            fn()
+            return
+        bg.submit(fn)
+        if wait:
+            bg.wait()
 
     def outputs(self) -> list[str]:
         return [self.path]
@@ -210,9 +259,8 @@ class RerunSink(Sink):
         cap = max(rows, min(self.batch_frames * rows_per_frame, self.max_batch_bytes // bytes_per_row))
         return np.empty((cap, self._dim), dtype=np.float32)
 
-    def _buffer_frame(self, frame: Frame) -> None:
-        pos = frame.positions
-        n = len(pos)
+    def _make_room(self, n: int) -> None:
+        """Ensure the batch buffers take one more frame of ``n`` points (sending the batch if not)."""
         m = 2 * len(self._pairs)
         fits = (
             self._pos_buf is not None
@@ -221,13 +269,22 @@ class RerunSink(Sink):
         )
         if not fits and self._steps:
             self._send_batch()
-        if self._pos_buf is None:
-            self._pos_buf = self._new_buf(n, n)
+        if self._pos_buf is None or self._pos_used + n > len(self._pos_buf):
+            self._pos_buf, self._pos_used = self._new_buf(n, n), 0
         if m and self._spr_buf is None:
             self._spr_buf = self._new_buf(m, m)
+
+    def _buffer_frame(self, frame: Frame) -> None:
+        pos = frame.positions
+        n = len(pos)
+        m = 2 * len(self._pairs)
+        self._make_room(n)
+        assert self._pos_buf is not None
         dst = self._pos_buf[self._pos_used : self._pos_used + n]
+        p32 = frame.points32
         if self._dim == 3:
-            frame_points_f32(frame, dst)  # the single float32 pass (or a copy of the simulation's)
+            if not (p32 is not None and n and _same_data(p32, dst)):  # else packed there: points_buffer
+                frame_points_f32(frame, dst)  # the single float32 pass (or a copy of the simulation's)
         else:
             with np.errstate(over="ignore", invalid="ignore"):  # a blowing-up run casts to inf: keep it
                 dst[...] = pos if frame.points32 is None else frame.points32[:, :2]
@@ -248,35 +305,52 @@ class RerunSink(Sink):
             self._send_batch()
 
     def _send_batch(self) -> None:
+        """Hand the buffered frames to Rerun (on the worker when there is one) and start a new batch."""
         if not self._steps:
             return
-        rr, rec = self._rr, self._rec
-        steps = np.asarray(self._steps, dtype=np.int64)
-        times = np.asarray(self._times, dtype=np.float64)
-        idx = [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=times)]
         assert self._pos_buf is not None
-        rec.send_columns(
-            "particles",
-            indexes=idx,
-            columns=[self._arrow.points(self._pos_buf[: self._pos_used], self._lengths)],
+        batch = _Batch(
+            steps=np.asarray(self._steps, dtype=np.int64),
+            times=np.asarray(self._times, dtype=np.float64),
+            points=self._pos_buf[: self._pos_used],
+            lengths=self._lengths,
+            springs=None if not self._spr_rows or self._spr_buf is None else self._spr_buf[: self._spr_used],
+            spring_rows=np.asarray(self._spr_rows, dtype=np.intp),
+            spring_counts=self._spr_counts,
+            ke=np.asarray(self._ke),
+            pe=np.asarray(self._pe),
+            ms=np.asarray(self._ms),
         )
-        if self._spr_rows:
-            assert self._spr_buf is not None
-            rows = np.asarray(self._spr_rows)
+        # the buffers go with the batch (Rerun keeps zero-copy references until it has written them)
+        self._reset_batch()
+        bg = self._bg
+        if bg is None:
+            self._send(batch)
+        else:
+            token = bg.acquire()  # bounds the batches in flight
+            bg.submit(lambda: self._send(batch), token)
+
+    def _send(self, b: _Batch) -> None:
+        """Rerun's side of one batch (the worker thread, or the caller without one)."""
+        rr, rec = self._rr, self._rec_for_worker
+        steps, times = b.steps, b.times
+        idx = [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=times)]
+        rec.send_columns("particles", indexes=idx, columns=[self._arrow.points(b.points, b.lengths)])
+        if b.springs is not None:
+            rows = b.spring_rows
             sidx = [
                 rr.TimeColumn("step", sequence=steps[rows]),
                 rr.TimeColumn("sim_time", duration=times[rows]),
             ]
-            col = self._arrow.strips(self._spr_buf[: self._spr_used], self._spr_counts)
+            col = self._arrow.strips(b.springs, b.spring_counts)
             rec.send_columns("springs", indexes=sidx, columns=[col])
-        ke = np.asarray(self._ke)
+        ke = b.ke
         series = [("energy/kinetic", ke)]
         if self._scene.has_potential:
-            pe = np.asarray(self._pe)
-            series += [("energy/potential", pe), ("energy/total", ke + pe)]
+            series += [("energy/potential", b.pe), ("energy/total", ke + b.pe)]
         for path, values in series:
             rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=values))
-        ms = np.asarray(self._ms)
+        ms = b.ms
         timed = ms > 0.0  # the initial state had no step: no 0 ms sample
         if timed.any():
             tidx = [
@@ -284,7 +358,6 @@ class RerunSink(Sink):
                 rr.TimeColumn("sim_time", duration=times[timed]),
             ]
             rec.send_columns("timing/step_ms", indexes=tidx, columns=rr.Scalars.columns(scalars=ms[timed]))
-        self._reset_batch()
 
     def _log_frame(self, frame: Frame) -> None:
         rr, rec = self._rr, self._rec
@@ -307,25 +380,22 @@ class RerunSink(Sink):
         assert frame.springs is not None
         new = np.asarray(frame.springs, dtype=np.int64).reshape(-1, 2)
         if len(new) and not len(self._pairs):
-            self._log_spring_style()
+            self._run(self._log_spring_style)
         self._pairs = new
         self._spr_buf = None
-        rr = self._rr
+        rr, rec = self._rr, self._rec
         idx = [
             rr.TimeColumn("step", sequence=[int(frame.step)]),
             rr.TimeColumn("sim_time", duration=[frame.time]),
         ]
-        self._rec.send_columns(
-            "springs/topology",
-            indexes=idx,
-            columns=rr.AnyValues.columns(pairs=new.ravel()).partition([new.size]),
-        )
+        column = rr.AnyValues.columns(pairs=new.ravel()).partition([new.size])
+        self._run(lambda: rec.send_columns("springs/topology", indexes=idx, columns=column))
 
     # -- static data ----------------------------------------------------------------------------------
 
     def _log_spring_style(self) -> None:
         radius = max(0.25 * self._scene.radius, 1e-4)
-        self._rec.log(
+        self._rec_for_worker.log(
             "springs", self._Strips.from_fields(radii=[radius], colors=[(200, 200, 200)]), static=True
         )
 
@@ -465,6 +535,27 @@ class RerunSink(Sink):
                     )
             else:
                 raise ValueError(f"unknown collider kind {c.kind!r}")
+
+
+@dataclass
+class _Batch:
+    """One columnar batch on its way to Rerun: time columns, float32 points, strips and scalars."""
+
+    steps: np.ndarray
+    times: np.ndarray
+    points: np.ndarray
+    lengths: list[int]
+    springs: np.ndarray | None
+    spring_rows: np.ndarray
+    spring_counts: list[int]
+    ke: np.ndarray
+    pe: np.ndarray
+    ms: np.ndarray
+
+
+def _same_data(a: np.ndarray, b: np.ndarray) -> bool:
+    """True when ``a`` is ``b``'s memory (the simulation packed the frame into the offered buffer)."""
+    return a.shape == b.shape and a.__array_interface__["data"][0] == b.__array_interface__["data"][0]
 
 
 class _ArrowBatch:
