@@ -169,3 +169,25 @@ def test_rerun_worker_thread_records_exactly_the_simulated_positions(tmp_path, b
     _scene, frames = load_recording(path)
     assert [f.step for f in frames] == list(range(0, 51, 5))
     np.testing.assert_array_equal(frames[-1].positions, sim.system.positions.astype(np.float32))
+
+
+def test_tiny_particles_get_a_visible_on_screen_size(tmp_path):
+    rain, galaxy = tmp_path / "rain.rrd", tmp_path / "galaxy.rrd"
+    build("rain").run(steps=1, sinks=[RerunSink(rain)])  # 0.02 m drops in a 10 m box: under a pixel
+    build("galaxy").run(steps=1, sinks=[RerunSink(galaxy)])  # 0.05 m stars in a 13 m frame: drawn as is
+    assert static_columns(rain)["/particles"]["Points3D:radii"] == [-2.5]  # UI points
+    assert static_columns(galaxy)["/particles"]["Points3D:radii"] == [pytest.approx(0.05)]
+
+
+def test_rerun_batch_buffers_live_in_arrow_memory(tmp_path):
+    """Rerun's threads release what they were sent without waiting for the GIL (see arrow_buffer_array)."""
+    from particleviz.record.rerun_sink import _arrow_owner
+
+    sim = build("rain")
+    sink = RerunSink(tmp_path / "a.rrd")
+    sink.open(sim.scene_info(5))
+    try:
+        buf = sink.points_buffer(500)
+        assert buf.shape == (500, 3) and buf.dtype == np.float32 and _arrow_owner(buf) is not None
+    finally:
+        sink.close()

@@ -55,6 +55,8 @@ SERIES: dict[str, tuple[tuple[int, int, int], float]] = {
     "total": ((110, 110, 110), 2.5),
     "step_ms": ((150, 90, 200), 1.5),
 }
+#: particles smaller than this share of the scene's extent are drawn at a fixed on-screen size instead
+MIN_RADIUS_SHARE = 0.003
 #: collider colours: a grey ground, a green ball, a gold box
 PLANE_RGB, SPHERE_RGB, BOX_RGB = (140, 140, 150), (90, 190, 120), (200, 170, 70)
 
@@ -154,7 +156,9 @@ class RerunSink(Sink):
                 rec.log(entity, rr.Transform3D(scale=(1.0, -1.0, 1.0)), static=True)
         self._log_series_style()
         colors = scene.colors if scene.colors is not None else [scene.color]
-        rec.log("particles", self._Points.from_fields(radii=[scene.radius], colors=colors), static=True)
+        rec.log(
+            "particles", self._Points.from_fields(radii=[self._point_radius()], colors=colors), static=True
+        )
         self._pairs = np.asarray(scene.springs, dtype=np.int64).reshape(-1, 2)
         if len(self._pairs):
             self._log_spring_style()
@@ -255,9 +259,10 @@ class RerunSink(Sink):
         self._spr_counts: list[int] = []
 
     def _new_buf(self, rows_per_frame: int, rows: int) -> np.ndarray:
+        """A float32 ``(cap, dim)`` batch buffer in memory Arrow owns (see :func:`arrow_buffer_array`)."""
         bytes_per_row = 4 * self._dim
         cap = max(rows, min(self.batch_frames * rows_per_frame, self.max_batch_bytes // bytes_per_row))
-        return np.empty((cap, self._dim), dtype=np.float32)
+        return arrow_buffer_array(cap, self._dim)
 
     def _make_room(self, n: int) -> None:
         """Ensure the batch buffers take one more frame of ``n`` points (sending the batch if not)."""
@@ -398,6 +403,12 @@ class RerunSink(Sink):
         self._rec_for_worker.log(
             "springs", self._Strips.from_fields(radii=[radius], colors=[(200, 200, 200)]), static=True
         )
+
+    def _point_radius(self) -> float:
+        """The particles' drawn radius: the scene's (metres), or 2.5 UI points when that would be under
+        ~1 pixel in a view of the whole scene (rain: 0.02 m drops in a 10 m box)."""
+        extent = 2.0 * float(self._half.max())
+        return float(self._scene.radius) if self._scene.radius >= MIN_RADIUS_SHARE * extent else _ui_px(2.5)
 
     def _log_series_style(self) -> None:
         rr, rec = self._rr, self._rec
@@ -553,6 +564,33 @@ class _Batch:
     ms: np.ndarray
 
 
+def arrow_buffer_array(rows: int, dim: int) -> np.ndarray:
+    """An uninitialised ``(rows, dim)`` float32 numpy array whose memory is an Arrow buffer.
+
+    Rerun keeps the arrays it is sent (zero copy) until its own threads have encoded and written them,
+    then releases them there. Memory numpy owns can only be released holding Python's GIL, so each
+    release waited for the simulation thread (measured: 10^5 particles every 5th step, 0.98-1.03 ms per
+    step against 0.65-0.71 with Arrow-owned buffers, same run, 0.35 without a sink); memory Arrow's
+    allocator owns is released without it.
+    """
+    import pyarrow as pa
+
+    buf = pa.allocate_buffer(max(rows * dim * 4, 4))
+    return np.frombuffer(buf, dtype=np.float32, count=rows * dim).reshape(rows, dim)
+
+
+def _arrow_owner(a: np.ndarray) -> Any:
+    """The ``pyarrow.Buffer`` ``a``'s memory belongs to, or None."""
+    import pyarrow as pa
+
+    base = a
+    while isinstance(base, np.ndarray):
+        base = base.base
+    if isinstance(base, memoryview):
+        base = base.obj
+    return base if isinstance(base, pa.Buffer) else None
+
+
 def _same_data(a: np.ndarray, b: np.ndarray) -> bool:
     """True when ``a`` is ``b``'s memory (the simulation packed the frame into the offered buffer)."""
     return a.shape == b.shape and a.__array_interface__["data"][0] == b.__array_interface__["data"][0]
@@ -597,18 +635,26 @@ class _ArrowColumns:
                 rr.components.LineStrip2DBatch([np.zeros((2, 2), np.float32)]).as_arrow_array().type
             )
 
+    def _flat(self, xyz: np.ndarray) -> Any:
+        """A float32 Arrow array over ``xyz``'s memory, without a copy: a slice of its Arrow buffer when
+        it lives in one (:func:`arrow_buffer_array`), else wrapping the numpy memory."""
+        pa = self._pa
+        owner = _arrow_owner(xyz)
+        if owner is None:
+            return pa.array(xyz.reshape(-1))
+        offset = xyz.__array_interface__["data"][0] - owner.address
+        return pa.Array.from_buffers(pa.float32(), xyz.size, [None, owner.slice(offset, xyz.nbytes)])
+
     def points(self, xyz: np.ndarray, lengths: list[int]) -> Any:
         """``xyz``: ``(sum(lengths), dim)`` float32 C-contiguous; one row per frame."""
         pa = self._pa
-        arr = pa.FixedSizeListArray.from_arrays(pa.array(xyz.reshape(-1)), type=self._pos_type)
+        arr = pa.FixedSizeListArray.from_arrays(self._flat(xyz), type=self._pos_type)
         return self._rr.ComponentColumn(self._pos_desc, _ArrowBatch(arr, self._pos_desc), lengths=lengths)
 
     def strips(self, ends: np.ndarray, counts: list[int]) -> Any:
         """``ends``: ``(2 * sum(counts), dim)`` float32 segment end points; ``counts`` strips per frame."""
         pa = self._pa
-        inner = pa.FixedSizeListArray.from_arrays(
-            pa.array(ends.reshape(-1)), type=self._strip_type.value_type
-        )
+        inner = pa.FixedSizeListArray.from_arrays(self._flat(ends), type=self._strip_type.value_type)
         offsets = pa.array(np.arange(0, len(ends) + 1, 2, dtype=np.int32))
         arr = pa.ListArray.from_arrays(offsets, inner, type=self._strip_type)
         return self._rr.ComponentColumn(self._strip_desc, _ArrowBatch(arr, self._strip_desc), lengths=counts)
