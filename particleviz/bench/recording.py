@@ -68,8 +68,8 @@ def sinks() -> dict[str, tuple[Callable[[str], Sink], str]]:
     from ..record.rerun_sink import RerunSink
 
     return {
-        "RerunSink (default: worker thread)": (lambda p: RerunSink(p), ".rrd"),
-        "RerunSink (no thread)": (lambda p: RerunSink(p, background=False), ".rrd"),
+        "RerunSink (default)": (lambda p: RerunSink(p), ".rrd"),
+        "RerunSink (Python worker thread)": (lambda p: RerunSink(p, background=True), ".rrd"),
         "McapSink (default: stream writer, worker thread)": (lambda p: McapSink(p), ".mcap"),
         "McapSink (stream writer, no thread)": (lambda p: McapSink(p, background=False), ".mcap"),
         "McapSink (foxglove-sdk, uncompressed, thread)": (

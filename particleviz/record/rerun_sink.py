@@ -27,10 +27,12 @@ Frames are buffered (converted to float32 once; the simulation packs 3-D positio
 batch buffer, :meth:`RerunSink.points_buffer`) and sent with ``send_columns`` as one columnar batch of up
 to ``batch_frames`` frames / ``max_batch_bytes``; every ``flush_seconds`` of wall time the batch is sent
 and the stream flushed to the file, so a killed process loses at most the frames since the last flush.
-With ``background=True`` (the default) the batches are handed to a worker thread
-(:mod:`particleviz.record._background`) that calls Rerun, so Rerun's encoder runs beside the next steps
-instead of between them; at most ``inflight`` batches wait for it (memory stays bounded, and a slow disk
-slows the run instead of filling RAM).
+``send_columns`` itself returns in ~0.2 ms per 10^5-point frame: Rerun encodes and writes on its own
+threads. The batch buffers live in Arrow-owned memory so those threads release them without Python's
+GIL (:func:`arrow_buffer_array`). ``background=True`` additionally hands the batches to a Python worker
+thread (:mod:`particleviz.record._background`, at most ``inflight`` waiting); measured here it costs more
+than it saves (rain, 10^5 particles every 5th step: 2.36x against 1.85x the sink-free run time, same
+rounds), because that thread only adds GIL hand-offs, so it is off by default.
 """
 
 from __future__ import annotations
@@ -81,7 +83,8 @@ class RerunSink(Sink):
             (one ``rr.log`` per entity and frame; kept for comparison, see ``particleviz.bench.recording``).
         plane_size: edge length in metres of the grid drawn for a plane collider; None (default): sized
             to the scene's bounds (``SceneInfo.bounds``, :func:`particleviz.record.framing.plane_patch`).
-        background: send batches to Rerun from a worker thread (columns mode; default True).
+        background: send batches to Rerun from a Python worker thread (columns mode; default False,
+            see the module docstring).
         inflight: batches that may wait for the worker at once (each up to ``max_batch_bytes``).
     """
 
@@ -98,7 +101,7 @@ class RerunSink(Sink):
         max_batch_bytes: int = 3 << 20,
         mode: str = "columns",
         plane_size: float | None = None,
-        background: bool = True,
+        background: bool = False,
         inflight: int = 2,
     ) -> None:
         if mode not in MODES:
