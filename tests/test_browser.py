@@ -136,7 +136,11 @@ def test_viser_live_page_after_the_run(chromium):
     sink = ViserSink(port=free_port(), open_message=False, keep_alive=True)
     try:
         sim.run(steps=60, every=6, sinks=[sink])
-        region, ready = viser_view_region(W, H), viser_ready(W, H)
+        region, page_ready = viser_view_region(W, H), viser_ready(W, H)
+
+        def ready(img: np.ndarray) -> bool:  # drawn, connected (a lost connection greys the scene out)
+            return page_ready(img) and hue_mask(img, region, CLOTH).sum() > 300
+
         img, cov = capture_virtual(sink.url + "/", region, W, H, ready=ready)
     finally:
         sink.stop()
@@ -151,7 +155,11 @@ def test_viser_replay_page_2d_up_and_titled(chromium):
     scene, frames = upper_left_scene()
     viewer = serve_recording((scene, frames), "127.0.0.1", free_port(), autoplay=False, open_message=False)
     try:
-        region, ready = viser_view_region(W, H), viser_ready(W, H)
+        region, page_ready = viser_view_region(W, H), viser_ready(W, H)
+
+        def ready(img: np.ndarray) -> bool:  # drawn, connected (a lost connection greys the scene out)
+            return page_ready(img) and hue_mask(img, region, MAGENTA).sum() > 200
+
         img, _cov = capture_virtual(viewer.url + "/", region, W, H, ready=ready)
         with Browser(W, H) as browser:  # the tab's title, read from the page itself
             browser.open(viewer.url + "/")
