@@ -127,12 +127,20 @@ def build_parser() -> argparse.ArgumentParser:
 
     _add_sweep_parser(sub)
 
-    view = sub.add_parser("view", help="replay a recording (.rrd or .mcap) in the browser")
+    view = sub.add_parser(
+        "view",
+        help="replay a recording (.rrd or .mcap) in the browser",
+        description="Replay a recording written by particleviz (.rrd or .mcap, also one cut short by a "
+        "crash) in the browser: serves a viser page (default http://127.0.0.1:8080) with the scene framed, "
+        "a frame slider, Play and Replay from the start, speed, loop and the energy plot. Ctrl-C stops it.",
+    )
     view.add_argument("recording", help="a .rrd or .mcap file written by particleviz")
     view.add_argument("--host", default="127.0.0.1", help="host to serve on (default 127.0.0.1)")
     view.add_argument("--port", type=_port, default=8080, help="port (default 8080; busy: the next free one)")
 
     sub.add_parser("record-review", help="regenerate the small review recordings in recordings/review/",
+                   add_help=False)
+    sub.add_parser("screenshots", help="regenerate docs/screens/: each scene in Rerun's web viewer and viser",
                    add_help=False)
     sub.add_parser("check", help="check a scene's dt against the integrator's stability limit",
                    add_help=False)
@@ -654,6 +662,10 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_bench(argv[1:])
         if argv and argv[0] == "record-review":
             return cmd_record_review(argv[1:])
+        if argv and argv[0] == "screenshots":
+            from .shots.__main__ import main as screenshots_main
+
+            return int(screenshots_main(argv[1:]) or 0)
         if argv and argv[0] == "check":
             from .advisor import check_main
 

@@ -381,7 +381,11 @@ def _load_rrd(path: str | os.PathLike[str]) -> Recording:
         scene = SceneInfo(name=Path(path).stem, dim=dim)
     ke, pe, ms = (scalars.get(k, {}) for k in ("/energy/kinetic", "/energy/potential", "/timing/step_ms"))
     if not complete:  # salvaged: keep only the frames whose every part survived
-        positions = {s: v for s, v in positions.items() if s in ke and s in pe and s in ms}
+        # (kinetic energy and the checksum go with every frame; potential energy only where the scene has
+        # one, the step time from the first step on)
+        want_pe = bool(pe) and getattr(scene, "has_potential", True)
+        positions = {s: v for s, v in positions.items()
+                     if s in ke and (s in crcs or not crcs) and (s in pe or not want_pe)}
     for s in sorted(positions):  # damaged bytes: stop at the first frame that fails its checksum
         want = crcs.get(s)
         if want is not None and zlib.crc32(np.ascontiguousarray(positions[s][1], np.float32)) != want:

@@ -7,18 +7,34 @@ Layout of the recording (application id ``particleviz``):
   static;
 * ``/springs`` — ``LineStrips3D``/``2D``, one 2-point strip per spring and frame, only with springs;
   ``/springs/topology`` — ``AnyValues(pairs=...)`` at the frames whose topology changed;
-* ``/colliders/<i>_<kind>`` — static geometry: planes as a grid of lines plus a normal arrow, spheres as
-  ``Ellipsoids3D``, boxes as ``Boxes3D`` (2-D: a line, ``Ellipses2D``, ``Boxes2D``);
+* ``/colliders/<i>_<kind>`` — static geometry: planes as a grid of lines sized to the scene (no normal
+  arrow), spheres as solid ``Ellipsoids3D``, boxes as ``Boxes3D`` (2-D: a line, ``Ellipses2D``,
+  ``Boxes2D``); containers (``inside``) as wireframes;
 * ``/energy/kinetic``, ``/energy/potential``, ``/energy/total`` [J] and ``/timing/step_ms`` [ms] —
-  ``Scalars``;
+  ``Scalars`` with fixed colours and names (``SeriesLines``, static). A scene without potential energy
+  (``SceneInfo.has_potential`` False) records only the kinetic series; the initial state (step 0, no
+  step timed yet) has no step-time sample;
 * recording property ``particleviz`` — ``AnyValues(scene=<SceneInfo as JSON>)``, for the reader;
 * ``/particleviz/checksum`` — ``AnyValues(positions_crc32=...)``: CRC-32 of each frame's float32
   positions, so the reader finds damaged bytes (rrd itself has no checksum);
-* a default blueprint: the spatial view beside time-series views of energy and timing.
+* a default blueprint, laid out for what a reviewer looks at first: the motion (the spatial view, framed
+  on ``SceneInfo.bounds`` by an initial eye / 2-D visual bounds), then the energy (a large plot with a
+  legend), then the step time (a small one); side panels collapsed, the ``sim_time`` timeline active.
 
-Frames are buffered (converted to float32 once) and sent with ``send_columns`` as one columnar batch of
-up to ``batch_frames`` frames / ``max_batch_bytes``; every ``flush_seconds`` of wall time the batch is sent
+2-D scenes: Rerun's 2-D views draw +y downwards, so ``/particles``, ``/springs`` and ``/colliders`` carry
+a static ``Transform3D(scale=(1, -1, 1))``: the data stay in the scene's coordinates (the reader and a
+hover show them as recorded) and the picture has +y up, as in ``particleviz view``.
+
+Frames are buffered (converted to float32 once; the simulation packs 3-D positions straight into the
+batch buffer, :meth:`RerunSink.points_buffer`) and sent with ``send_columns`` as one columnar batch of up
+to ``batch_frames`` frames / ``max_batch_bytes``; every ``flush_seconds`` of wall time the batch is sent
 and the stream flushed to the file, so a killed process loses at most the frames since the last flush.
+``send_columns`` itself returns in ~0.2 ms per 10^5-point frame: Rerun encodes and writes on its own
+threads. The batch buffers live in Arrow-owned memory so those threads release them without Python's
+GIL (:func:`arrow_buffer_array`). ``background=True`` additionally hands the batches to a Python worker
+thread (:mod:`particleviz.record._background`, at most ``inflight`` waiting); measured here it costs more
+than it saves (rain, 10^5 particles every 5th step: 2.36x against 1.85x the sink-free run time, same
+rounds), because that thread only adds GIL hand-offs, so it is off by default.
 """
 
 from __future__ import annotations
@@ -26,17 +42,36 @@ from __future__ import annotations
 import os
 import time
 import zlib
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ..paths import check_nonempty, check_overwrite
 from ..validation import as_real
+from ._background import BackgroundWriter
 from ._files import check_writable, frame_points_f32, open_error, plane_basis, scene_to_json, unit, vec
 from ._guard import FifoPump
 from .base import Frame, SceneInfo, Sink
 
 MODES = ("columns", "log")
+
+#: fixed (colour, line width in UI points) of the plotted series: told apart at a glance, light or dark theme
+SERIES: dict[str, tuple[tuple[int, int, int], float]] = {
+    "kinetic": ((230, 85, 30), 2.0),
+    "potential": ((40, 120, 230), 2.0),
+    "total": ((110, 110, 110), 2.5),
+    "step_ms": ((150, 90, 200), 1.5),
+}
+#: particles smaller than this share of the scene's extent are drawn at a fixed on-screen size instead
+MIN_RADIUS_SHARE = 0.003
+#: collider colours: a grey ground, a green ball, a gold box
+PLANE_RGB, SPHERE_RGB, BOX_RGB = (140, 140, 150), (90, 190, 120), (200, 170, 70)
+
+
+def _ui_px(points: float) -> float:
+    """A radius in UI points (Rerun's convention: negative radii are screen-space)."""
+    return -abs(points)
 
 
 class RerunSink(Sink):
@@ -54,10 +89,14 @@ class RerunSink(Sink):
             (one ``rr.log`` per entity and frame; kept for comparison, see ``particleviz.bench.recording``).
         overwrite: replace an existing file that is not a recording of this format (by default such a
             file is refused with ``FileExistsError``; an existing recording or an empty file is replaced).
-        plane_size: edge length in metres of the grid drawn for a plane collider.
+        plane_size: edge length in metres of the grid drawn for a plane collider; None (default): sized
+            to the scene's bounds (``SceneInfo.bounds``, :func:`particleviz.record.framing.plane_patch`).
+        background: send batches to Rerun from a Python worker thread (columns mode; default False,
+            see the module docstring).
+        inflight: batches that may wait for the worker at once (each up to ``max_batch_bytes``).
     """
 
-    keeps_frames = False  # write() encodes the arrays at once
+    keeps_frames = False  # write() copies what it keeps into its batch buffer
 
     wants_velocities = False
 
@@ -69,8 +108,10 @@ class RerunSink(Sink):
         flush_seconds: float = 1.0,
         max_batch_bytes: int = 3 << 20,
         mode: str = "columns",
-        plane_size: float = 20.0,
+        plane_size: float | None = None,
         overwrite: bool = False,
+        background: bool = False,
+        inflight: int = 2,
     ) -> None:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -84,7 +125,11 @@ class RerunSink(Sink):
         self.flush_seconds = float(flush_seconds)
         self.max_batch_bytes = int(max_batch_bytes)
         self.mode = mode
-        self.plane_size = float(plane_size)
+        self.plane_size = None if plane_size is None else float(plane_size)
+        if isinstance(inflight, bool) or not isinstance(inflight, int) or inflight < 1:
+            raise ValueError(f"inflight must be a positive integer, got {inflight!r}")
+        self.background, self.inflight = bool(background), inflight
+        self._bg: BackgroundWriter | None = None
         self._rec: Any = None
         #: frames passed to ``write`` / frames known to be on disk (sent and flushed)
         self.frames_written = 0
@@ -98,8 +143,11 @@ class RerunSink(Sink):
         if scene.dim not in (2, 3):
             raise ValueError(f"scene.dim must be 2 or 3, got {scene.dim!r}")
         self._rr = rr
+        from .framing import scene_box
+
         self._scene = scene
         self._dim = int(scene.dim)
+        self._center, self._half = scene_box(scene)
         self._Points = rr.Points3D if self._dim == 3 else rr.Points2D
         self._Strips = rr.LineStrips3D if self._dim == 3 else rr.LineStrips2D
         self._arrow = _ArrowColumns(rr, self._dim)
@@ -119,7 +167,7 @@ class RerunSink(Sink):
             if self._pump is not None:
                 self._pump.abandon()
             raise OSError(f"RerunSink: cannot write recording {self.path!r}: {exc}") from exc
-        self._rec = rec
+        self._rec = self._rec_for_worker = rec
         if self.mode == "log":
             rec.set_log_tick_enabled(False)
             rec.set_log_time_enabled(False)
@@ -127,8 +175,14 @@ class RerunSink(Sink):
         rec.send_recording_name(scene.name)
         if self._dim == 3:
             rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        else:  # Rerun's 2-D views put +y down: flip the drawing, not the data
+            for entity in ("particles", "springs", "colliders"):
+                rec.log(entity, rr.Transform3D(scale=(1.0, -1.0, 1.0)), static=True)
+        self._log_series_style()
         colors = scene.colors if scene.colors is not None else [scene.color]
-        rec.log("particles", self._Points.from_fields(radii=[scene.radius], colors=colors), static=True)
+        rec.log(
+            "particles", self._Points.from_fields(radii=[self._point_radius()], colors=colors), static=True
+        )
         self._pairs = np.asarray(scene.springs, dtype=np.int64).reshape(-1, 2)
         if len(self._pairs):
             self._log_spring_style()
@@ -140,6 +194,8 @@ class RerunSink(Sink):
         self._last_flush = time.monotonic()
         self.frames_written = 0
         self.frames_flushed = 0
+        if self.background and self.mode == "columns":
+            self._bg = BackgroundWriter("particleviz-rerun", [object() for _ in range(self.inflight)])
 
     def write(self, frame: Frame) -> None:
         if self._rec is None:
@@ -155,34 +211,67 @@ class RerunSink(Sink):
         self.frames_written += 1
         now = time.monotonic()
         if now - self._last_flush >= self.flush_seconds:
-            self.flush()
+            self._flush(wait=False)
 
     def flush(self) -> None:
+        """Send the buffered frames and flush the file; returns when they are on disk."""
+        self._flush(wait=True)
+
+    def _flush(self, wait: bool) -> None:
         if self._rec is None:
             return
         self._send_batch()
-        self._rec.flush()
-        if self._pump is not None:
-            self._pump.drain()
-            self._pump.check()
         self._last_flush = time.monotonic()
-        self.frames_flushed = self.frames_written
+        rec, count, pump = self._rec, self.frames_written, self._pump
+
+        def job() -> None:
+            rec.flush()
+            if pump is not None:
+                pump.drain()
+            self.frames_flushed = count
+
+        self._run(job, wait=wait)
+        if pump is not None:
+            pump.check()
 
     def close(self) -> None:
-        rec = self._rec
+        rec, bg = self._rec, self._bg
         if rec is None:
             return
         try:
             self._send_batch()
         finally:
-            self._rec = None
-            rec.flush()
-            rec.disconnect()
-            if self._pump is not None:
-                self._pump.close()
+            self._rec, self._bg = None, None
+            try:
+                if bg is not None:
+                    bg.close()  # runs the queued batches; raises the worker's error
+            finally:
+                rec.flush()
+                rec.disconnect()
+                if self._pump is not None:
+                    self._pump.close()
             self.frames_flushed = self.frames_written
         if self._pump is not None:
             self._pump.check()
+
+    def points_buffer(self, n: int) -> np.ndarray | None:
+        """The batch buffer's rows for the next 3-D frame: the simulation packs its float32 positions
+        there, so nothing is copied (see :class:`~particleviz.record.base.Sink`)."""
+        if self._rec is None or self.mode != "columns" or self._dim != 3:
+            return None
+        self._make_room(n)
+        assert self._pos_buf is not None
+        return self._pos_buf[self._pos_used : self._pos_used + n]
+
+    def _run(self, fn: Any, wait: bool = False) -> None:
+        """Call ``fn()`` on the worker after the batches queued so far (directly without a worker)."""
+        bg = self._bg
+        if bg is None:
+            fn()
+            return
+        bg.submit(fn)
+        if wait:
+            bg.wait()
 
     def outputs(self) -> list[str]:
         return [self.path]
@@ -205,13 +294,13 @@ class RerunSink(Sink):
         self._crcs: list[int] = []  # CRC-32 of each frame's float32 positions (the reader checks them)
 
     def _new_buf(self, rows_per_frame: int, rows: int) -> np.ndarray:
+        """A float32 ``(cap, dim)`` batch buffer in memory Arrow owns (see :func:`arrow_buffer_array`)."""
         bytes_per_row = 4 * self._dim
         cap = max(rows, min(self.batch_frames * rows_per_frame, self.max_batch_bytes // bytes_per_row))
-        return np.empty((cap, self._dim), dtype=np.float32)
+        return arrow_buffer_array(cap, self._dim)
 
-    def _buffer_frame(self, frame: Frame) -> None:
-        pos = frame.positions
-        n = len(pos)
+    def _make_room(self, n: int) -> None:
+        """Ensure the batch buffers take one more frame of ``n`` points (sending the batch if not)."""
         m = 2 * len(self._pairs)
         fits = (
             self._pos_buf is not None
@@ -220,13 +309,22 @@ class RerunSink(Sink):
         )
         if not fits and self._steps:
             self._send_batch()
-        if self._pos_buf is None:
-            self._pos_buf = self._new_buf(n, n)
+        if self._pos_buf is None or self._pos_used + n > len(self._pos_buf):
+            self._pos_buf, self._pos_used = self._new_buf(n, n), 0
         if m and self._spr_buf is None:
             self._spr_buf = self._new_buf(m, m)
+
+    def _buffer_frame(self, frame: Frame) -> None:
+        pos = frame.positions
+        n = len(pos)
+        m = 2 * len(self._pairs)
+        self._make_room(n)
+        assert self._pos_buf is not None
         dst = self._pos_buf[self._pos_used : self._pos_used + n]
+        p32 = frame.points32
         if self._dim == 3:
-            frame_points_f32(frame, dst)  # the single float32 pass (or a copy of the simulation's)
+            if not (p32 is not None and n and _same_data(p32, dst)):  # else packed there: points_buffer
+                frame_points_f32(frame, dst)  # the single float32 pass (or a copy of the simulation's)
         else:
             with np.errstate(over="ignore", invalid="ignore"):  # a blowing-up run casts to inf: keep it
                 dst[...] = pos if frame.points32 is None else frame.points32[:, :2]
@@ -248,38 +346,62 @@ class RerunSink(Sink):
             self._send_batch()
 
     def _send_batch(self) -> None:
+        """Hand the buffered frames to Rerun (on the worker when there is one) and start a new batch."""
         if not self._steps:
             return
-        rr, rec = self._rr, self._rec
-        steps = np.asarray(self._steps, dtype=np.int64)
-        times = np.asarray(self._times, dtype=np.float64)
-        idx = [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=times)]
         assert self._pos_buf is not None
-        rec.send_columns(
-            "particles",
-            indexes=idx,
-            columns=[self._arrow.points(self._pos_buf[: self._pos_used], self._lengths)],
+        batch = _Batch(
+            steps=np.asarray(self._steps, dtype=np.int64),
+            times=np.asarray(self._times, dtype=np.float64),
+            points=self._pos_buf[: self._pos_used],
+            lengths=self._lengths,
+            springs=None if not self._spr_rows or self._spr_buf is None else self._spr_buf[: self._spr_used],
+            spring_rows=np.asarray(self._spr_rows, dtype=np.intp),
+            spring_counts=self._spr_counts,
+            ke=np.asarray(self._ke),
+            pe=np.asarray(self._pe),
+            ms=np.asarray(self._ms),
+            crcs=np.asarray(self._crcs, dtype=np.uint32),
         )
-        if self._spr_rows:
-            assert self._spr_buf is not None
-            rows = np.asarray(self._spr_rows)
+        # the buffers go with the batch (Rerun keeps zero-copy references until it has written them)
+        self._reset_batch()
+        bg = self._bg
+        if bg is None:
+            self._send(batch)
+        else:
+            token = bg.acquire()  # bounds the batches in flight
+            bg.submit(lambda: self._send(batch), token)
+
+    def _send(self, b: _Batch) -> None:
+        """Rerun's side of one batch (the worker thread, or the caller without one)."""
+        rr, rec = self._rr, self._rec_for_worker
+        steps, times = b.steps, b.times
+        idx = [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=times)]
+        rec.send_columns("particles", indexes=idx, columns=[self._arrow.points(b.points, b.lengths)])
+        if b.springs is not None:
+            rows = b.spring_rows
             sidx = [
                 rr.TimeColumn("step", sequence=steps[rows]),
                 rr.TimeColumn("sim_time", duration=times[rows]),
             ]
-            col = self._arrow.strips(self._spr_buf[: self._spr_used], self._spr_counts)
+            col = self._arrow.strips(b.springs, b.spring_counts)
             rec.send_columns("springs", indexes=sidx, columns=[col])
         rec.send_columns("particleviz/checksum", indexes=idx,
-                         columns=rr.AnyValues.columns(positions_crc32=np.asarray(self._crcs, np.uint32)))
-        ke, pe = np.asarray(self._ke), np.asarray(self._pe)
-        for path, values in (
-            ("energy/kinetic", ke),
-            ("energy/potential", pe),
-            ("energy/total", ke + pe),
-            ("timing/step_ms", np.asarray(self._ms)),
-        ):
+                         columns=rr.AnyValues.columns(positions_crc32=b.crcs))
+        ke = b.ke
+        series = [("energy/kinetic", ke)]
+        if self._scene.has_potential:
+            series += [("energy/potential", b.pe), ("energy/total", ke + b.pe)]
+        for path, values in series:
             rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=values))
-        self._reset_batch()
+        ms = b.ms
+        timed = ms > 0.0  # the initial state had no step: no 0 ms sample
+        if timed.any():
+            tidx = [
+                rr.TimeColumn("step", sequence=steps[timed]),
+                rr.TimeColumn("sim_time", duration=times[timed]),
+            ]
+            rec.send_columns("timing/step_ms", indexes=tidx, columns=rr.Scalars.columns(scalars=ms[timed]))
 
     def _log_frame(self, frame: Frame) -> None:
         rr, rec = self._rr, self._rec
@@ -291,111 +413,227 @@ class RerunSink(Sink):
             rec.log("springs", self._Strips.from_fields(strips=pos[self._pairs]))
         ke, pe = float(frame.kinetic_energy), float(frame.potential_energy)
         rec.log("energy/kinetic", rr.Scalars(ke))
-        rec.log("energy/potential", rr.Scalars(pe))
-        rec.log("energy/total", rr.Scalars(ke + pe))
-        rec.log("timing/step_ms", rr.Scalars(1e3 * float(frame.step_seconds)))
+        if self._scene.has_potential:
+            rec.log("energy/potential", rr.Scalars(pe))
+            rec.log("energy/total", rr.Scalars(ke + pe))
+        if frame.step_seconds > 0.0:
+            rec.log("timing/step_ms", rr.Scalars(1e3 * float(frame.step_seconds)))
 
     def _topology_changed(self, frame: Frame) -> None:
         self._send_batch()  # strips of earlier frames use the old pairs
         assert frame.springs is not None
         new = np.asarray(frame.springs, dtype=np.int64).reshape(-1, 2)
         if len(new) and not len(self._pairs):
-            self._log_spring_style()
+            self._run(self._log_spring_style)
         self._pairs = new
         self._spr_buf = None
-        rr = self._rr
+        rr, rec = self._rr, self._rec
         idx = [
             rr.TimeColumn("step", sequence=[int(frame.step)]),
             rr.TimeColumn("sim_time", duration=[frame.time]),
         ]
-        self._rec.send_columns(
-            "springs/topology",
-            indexes=idx,
-            columns=rr.AnyValues.columns(pairs=new.ravel()).partition([new.size]),
-        )
+        column = rr.AnyValues.columns(pairs=new.ravel()).partition([new.size])
+        self._run(lambda: rec.send_columns("springs/topology", indexes=idx, columns=column))
 
     # -- static data ----------------------------------------------------------------------------------
 
     def _log_spring_style(self) -> None:
         radius = max(0.25 * self._scene.radius, 1e-4)
-        self._rec.log(
+        self._rec_for_worker.log(
             "springs", self._Strips.from_fields(radii=[radius], colors=[(200, 200, 200)]), static=True
+        )
+
+    def _point_radius(self) -> float:
+        """The particles' drawn radius: the scene's (metres), or 2.5 UI points when that would be under
+        ~1 pixel in a view of the whole scene (rain: 0.02 m drops in a 10 m box)."""
+        extent = 2.0 * float(self._half.max())
+        return float(self._scene.radius) if self._scene.radius >= MIN_RADIUS_SHARE * extent else _ui_px(2.5)
+
+    def _log_series_style(self) -> None:
+        rr, rec = self._rr, self._rec
+        names = ["kinetic"] + (["potential", "total"] if self._scene.has_potential else [])
+        for name in names:
+            rgb, width = SERIES[name]
+            rec.log(
+                f"energy/{name}",
+                rr.SeriesLines(colors=[rgb], names=[f"{name} [J]"], widths=[width]),
+                static=True,
+            )
+        rgb, width = SERIES["step_ms"]
+        rec.log(
+            "timing/step_ms", rr.SeriesLines(colors=[rgb], names=["step [ms]"], widths=[width]), static=True
         )
 
     def _blueprint(self) -> Any:
         import rerun.blueprint as rrb
 
-        spatial = rrb.Spatial3DView if self._dim == 3 else rrb.Spatial2DView
+        from .framing import eye, nice_cell
+
+        scene, center, half = self._scene, self._center, self._half
+        contents = ["/particles", "/springs", "/colliders/**"]
+        if self._dim == 3:
+            has_plane = any(c.kind == "plane" for c in scene.colliders)
+            spatial = rrb.Spatial3DView(
+                origin="/",
+                contents=contents,
+                name=scene.name,
+                eye_controls=rrb.EyeControls3D(
+                    kind=rrb.components.Eye3DKind.Orbital,
+                    position=eye(center, half, fov_deg=40.0).tolist(),  # with margin: the view is not square
+                    look_target=center.tolist(),
+                    eye_up=(0.0, 0.0, 1.0),
+                ),
+                # a ground plane draws its own grid; else Rerun's, at the scene's scale
+                line_grid=rrb.LineGrid3D(visible=not has_plane, spacing=nice_cell(2.0 * float(half.max()))),
+            )
+        else:
+            pad = 0.08 * float(half[:2].max())
+            lo, hi = center[:2] - half[:2] - pad, center[:2] + half[:2] + pad
+            spatial = rrb.Spatial2DView(
+                origin="/",
+                contents=contents,
+                name=scene.name,
+                visual_bounds=rrb.VisualBounds2D(
+                    x_range=[lo[0], hi[0]], y_range=[-hi[1], -lo[1]]
+                ),  # y flipped
+            )
         return rrb.Blueprint(
             rrb.Horizontal(
-                spatial(
-                    origin="/", contents=["/particles", "/springs", "/colliders/**"], name=self._scene.name
-                ),
+                spatial,
                 rrb.Vertical(
-                    rrb.TimeSeriesView(origin="/energy", name="energy [J]"),
-                    rrb.TimeSeriesView(origin="/timing", name="step time [ms]"),
+                    rrb.TimeSeriesView(
+                        origin="/energy", name="energy [J]", plot_legend=rrb.PlotLegend(visible=True)
+                    ),
+                    rrb.TimeSeriesView(
+                        origin="/timing", name="step time [ms]", plot_legend=rrb.PlotLegend(visible=False)
+                    ),
+                    row_shares=[3, 1],
                 ),
                 column_shares=[3, 2],
             ),
+            rrb.BlueprintPanel(state="collapsed"),
+            rrb.SelectionPanel(state="collapsed"),
+            rrb.TimePanel(state="collapsed", timeline="sim_time"),
             collapse_panels=False,
         )
 
     def _log_colliders(self) -> None:
+        from .framing import nice_cell, plane_patch
+
         rr, rec, dim = self._rr, self._rec, self._dim
-        grey, green, gold, red = (150, 150, 150), (100, 200, 130), (200, 180, 80), (230, 80, 50)
         for i, c in enumerate(self._scene.colliders):
             path = f"colliders/{i}_{c.kind}"
             p = c.params
+            inside = bool(p.get("inside", False))
             if c.kind == "plane":
                 point, n = vec(p, "point", dim), unit(vec(p, "normal", dim))
+                foot, size = plane_patch(point, n, self._center, self._half)
+                if self.plane_size is not None:
+                    size = self.plane_size
                 if dim == 2:
                     d = np.array([-n[1], n[0]])
-                    seg = np.array(
-                        [point[:2] - 0.5 * self.plane_size * d, point[:2] + 0.5 * self.plane_size * d]
-                    )
-                    rec.log(path, rr.LineStrips2D([seg], colors=[grey]), static=True)
+                    seg = np.array([foot[:2] - 0.5 * size * d, foot[:2] + 0.5 * size * d])
                     rec.log(
-                        f"{path}/normal",
-                        rr.Arrows2D(origins=[point[:2]], vectors=[n[:2]], colors=[red]),
-                        static=True,
+                        path, rr.LineStrips2D([seg], colors=[PLANE_RGB], radii=[_ui_px(2.0)]), static=True
                     )
                 else:
+                    lines = int(min(round(size / nice_cell(size)), 40)) + 1
                     rec.log(
                         path,
-                        rr.LineStrips3D(_grid(point, n, self.plane_size), colors=[grey], radii=[0.005]),
+                        rr.LineStrips3D(_grid(foot, n, size, lines), colors=[PLANE_RGB], radii=[_ui_px(1.0)]),
                         static=True,
-                    )
-                    rec.log(
-                        f"{path}/normal", rr.Arrows3D(origins=[point], vectors=[n], colors=[red]), static=True
                     )
             elif c.kind == "sphere":
                 center, r = vec(p, "center", dim), float(p["radius"])
                 if dim == 2:
                     rec.log(
                         path,
-                        rr.Ellipses2D(centers=[center[:2]], half_sizes=[(r, r)], colors=[green]),
+                        rr.Ellipses2D(centers=[center[:2]], half_sizes=[(r, r)], colors=[SPHERE_RGB]),
                         static=True,
                     )
                 else:
                     rec.log(
                         path,
-                        rr.Ellipsoids3D(centers=[center], half_sizes=[(r, r, r)], colors=[green]),
+                        rr.Ellipsoids3D(
+                            centers=[center],
+                            half_sizes=[(r, r, r)],
+                            colors=[SPHERE_RGB],
+                            fill_mode="majorwireframe" if inside else "solid",
+                        ),
                         static=True,
                     )
             elif c.kind == "box":
                 lo, hi = vec(p, "lower", dim), vec(p, "upper", dim)
                 if dim == 2:
                     rec.log(
-                        path, rr.Boxes2D(mins=[lo[:2]], sizes=[(hi - lo)[:2]], colors=[gold]), static=True
+                        path,
+                        rr.Boxes2D(
+                            mins=[lo[:2]], sizes=[(hi - lo)[:2]], colors=[BOX_RGB], radii=[_ui_px(1.5)]
+                        ),
+                        static=True,
                     )
                 else:
                     rec.log(
                         path,
-                        rr.Boxes3D(centers=[0.5 * (lo + hi)], half_sizes=[0.5 * (hi - lo)], colors=[gold]),
+                        rr.Boxes3D(
+                            centers=[0.5 * (lo + hi)],
+                            half_sizes=[0.5 * (hi - lo)],
+                            colors=[BOX_RGB],
+                            fill_mode="majorwireframe" if inside else "solid",
+                        ),
                         static=True,
                     )
             else:
                 raise ValueError(f"unknown collider kind {c.kind!r}")
+
+
+@dataclass
+class _Batch:
+    """One columnar batch on its way to Rerun: time columns, float32 points, strips and scalars."""
+
+    steps: np.ndarray
+    times: np.ndarray
+    points: np.ndarray
+    lengths: list[int]
+    springs: np.ndarray | None
+    spring_rows: np.ndarray
+    spring_counts: list[int]
+    ke: np.ndarray
+    pe: np.ndarray
+    ms: np.ndarray
+    crcs: np.ndarray  # (frames,) uint32: CRC-32 of each frame's float32 positions
+
+
+def arrow_buffer_array(rows: int, dim: int) -> np.ndarray:
+    """An uninitialised ``(rows, dim)`` float32 numpy array whose memory is an Arrow buffer.
+
+    Rerun keeps the arrays it is sent (zero copy) until its own threads have encoded and written them,
+    then releases them there. Memory numpy owns can only be released holding Python's GIL, so each
+    release waited for the simulation thread (measured: 10^5 particles every 5th step, 0.98-1.03 ms per
+    step against 0.65-0.71 with Arrow-owned buffers, same run, 0.35 without a sink); memory Arrow's
+    allocator owns is released without it.
+    """
+    import pyarrow as pa
+
+    buf = pa.allocate_buffer(max(rows * dim * 4, 4))
+    return np.frombuffer(buf, dtype=np.float32, count=rows * dim).reshape(rows, dim)
+
+
+def _arrow_owner(a: np.ndarray) -> Any:
+    """The ``pyarrow.Buffer`` ``a``'s memory belongs to, or None."""
+    import pyarrow as pa
+
+    base = a
+    while isinstance(base, np.ndarray):
+        base = base.base
+    if isinstance(base, memoryview):
+        base = base.obj
+    return base if isinstance(base, pa.Buffer) else None
+
+
+def _same_data(a: np.ndarray, b: np.ndarray) -> bool:
+    """True when ``a`` is ``b``'s memory (the simulation packed the frame into the offered buffer)."""
+    return a.shape == b.shape and a.__array_interface__["data"][0] == b.__array_interface__["data"][0]
 
 
 class _ArrowBatch:
@@ -437,18 +675,26 @@ class _ArrowColumns:
                 rr.components.LineStrip2DBatch([np.zeros((2, 2), np.float32)]).as_arrow_array().type
             )
 
+    def _flat(self, xyz: np.ndarray) -> Any:
+        """A float32 Arrow array over ``xyz``'s memory, without a copy: a slice of its Arrow buffer when
+        it lives in one (:func:`arrow_buffer_array`), else wrapping the numpy memory."""
+        pa = self._pa
+        owner = _arrow_owner(xyz)
+        if owner is None:
+            return pa.array(xyz.reshape(-1))
+        offset = xyz.__array_interface__["data"][0] - owner.address
+        return pa.Array.from_buffers(pa.float32(), xyz.size, [None, owner.slice(offset, xyz.nbytes)])
+
     def points(self, xyz: np.ndarray, lengths: list[int]) -> Any:
         """``xyz``: ``(sum(lengths), dim)`` float32 C-contiguous; one row per frame."""
         pa = self._pa
-        arr = pa.FixedSizeListArray.from_arrays(pa.array(xyz.reshape(-1)), type=self._pos_type)
+        arr = pa.FixedSizeListArray.from_arrays(self._flat(xyz), type=self._pos_type)
         return self._rr.ComponentColumn(self._pos_desc, _ArrowBatch(arr, self._pos_desc), lengths=lengths)
 
     def strips(self, ends: np.ndarray, counts: list[int]) -> Any:
         """``ends``: ``(2 * sum(counts), dim)`` float32 segment end points; ``counts`` strips per frame."""
         pa = self._pa
-        inner = pa.FixedSizeListArray.from_arrays(
-            pa.array(ends.reshape(-1)), type=self._strip_type.value_type
-        )
+        inner = pa.FixedSizeListArray.from_arrays(self._flat(ends), type=self._strip_type.value_type)
         offsets = pa.array(np.arange(0, len(ends) + 1, 2, dtype=np.int32))
         arr = pa.ListArray.from_arrays(offsets, inner, type=self._strip_type)
         return self._rr.ComponentColumn(self._strip_desc, _ArrowBatch(arr, self._strip_desc), lengths=counts)
