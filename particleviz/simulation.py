@@ -8,6 +8,7 @@ import threading
 import time as _time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -17,6 +18,9 @@ from .integrators import FusedPlanes, Integrator, make_integrator
 from .paths import check_distinct
 from .record.base import Frame, SceneInfo, Sink
 from .system import ParticleSystem
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .interaction import MouseGrab
 from .validation import as_real
 
 
@@ -324,6 +328,20 @@ class Simulation:
             radius=self.radius, color=self.color, colors=self.colors, dt=self.dt, every=every, extra=extra,
             bounds=bounds, has_potential=has_potential,
         )
+
+    # ------------------------------------------------------------------ interaction
+    def mouse_grab(self, stiffness: float = 50.0, damping: float = 2.0) -> MouseGrab:
+        """The simulation's mouse interaction (created on first use, with its spring in the system):
+        grab a particle with Witkin's mouse spring, move the anchor, release. Viewers call it; the
+        constants are updated on later calls."""
+        from .interaction import MouseGrab
+
+        grab = getattr(self, "_mouse_grab", None)
+        if grab is None:
+            grab = self._mouse_grab = MouseGrab(self, stiffness, damping)
+        else:
+            grab.stiffness, grab.damping = float(stiffness), float(damping)
+        return grab
 
     # ------------------------------------------------------------------ reset
     def request_reset(self) -> None:

@@ -85,3 +85,33 @@ def test_a_scene_is_one_file(tmp_path):
         assert np.all(frames[-1].positions[:, 2] >= -1e-6)
     finally:
         scene_file.unlink()
+
+
+def test_a_collider_of_an_unknown_kind_is_simulated_and_skipped_with_one_warning_by_every_sink(tmp_path):
+    import warnings
+
+    import particleviz as pv
+    from particleviz.record import McapSink, RerunSink
+    from particleviz.record.base import ColliderInfo, drawable_colliders
+
+    class Funnel(pv.Plane):
+        def info(self) -> ColliderInfo:
+            return ColliderInfo("funnel", {"apex": [0.0, 0.0, 0.0]})
+
+    s = pv.ParticleSystem(dim=3)
+    s.add_particles(np.array([[0.0, 0.0, 1.0]]))
+    s.add_force(pv.Gravity())
+    s.add_collider(Funnel())
+    s.add_collider(pv.Sphere((3.0, 0.0, 0.0), 0.5))
+    sinks = [RerunSink(tmp_path / "f.rrd"), McapSink(tmp_path / "f.mcap")]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        pv.Simulation(s, "symplectic_euler", dt=1e-3).run(steps=600, every=100, sinks=sinks)
+        drawable = drawable_colliders(pv.Simulation(s, "rk4").scene_info().colliders, "viser")
+    assert s.positions[0, 2] >= 0.0  # the funnel (a plane underneath) still holds the particle
+    mine = [str(w.message) for w in caught if "funnel" in str(w.message)]
+    assert len(mine) == 3 and {m.split(":")[0] for m in mine} == {"RerunSink", "McapSink", "viser"}, mine
+    assert [i for i, _ in drawable] == [1]  # the sphere is still drawn
+    for name in ("f.rrd", "f.mcap"):
+        scene, frames = load_recording(tmp_path / name)
+        assert len(frames) == 7 and [c.kind for c in scene.colliders] == ["funnel", "sphere"]

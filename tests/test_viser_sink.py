@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib
 import math
 import socket
 import threading
@@ -354,27 +353,27 @@ def test_click_grab_drag_release_and_reset(sink):
     assert resets == [1] and s.grabbed is None
 
 
-def test_bind_adds_the_real_mouse_spring(sink):
-    forces = importlib.import_module("particleviz.forces")
-    system_mod = importlib.import_module("particleviz.system")
-    if not hasattr(forces, "MouseSpring"):
-        pytest.fail("particleviz.forces.MouseSpring is missing")
-    system = system_mod.ParticleSystem(dim=2)
+def test_bind_takes_the_simulations_mouse_grab(sink):
+    import particleviz as pv
+    from particleviz.interaction import MouseGrab
+
+    system = pv.ParticleSystem(dim=2)
     pos, _ = cloth(n=3, dim=2)
     system.add_particles(pos)
-    sim = types.SimpleNamespace(system=system, request_reset=lambda: None)
+    sim = pv.Simulation(system, "implicit_euler", dt=1e-3)
     s = sink()
     s.bind(sim)
-    spring = s._spring
-    assert isinstance(spring, forces.MouseSpring) and spring in system.forces
+    grab = s._spring
+    # the spring is the simulation's (its control layer), not the sink's
+    assert isinstance(grab, MouseGrab) and grab is sim.mouse_grab() and grab.spring in system.forces
     s.open(SceneInfo("t", 2))
     s.write(Frame(0, 0.0, pos))
     s.grab(4)
-    assert spring.grabbed == 4
+    assert grab.grabbed == 4
     s.move_anchor((0.3, 0.9, 5.0))  # z of a 2-D scene is dropped
-    np.testing.assert_allclose(spring.anchor, (0.3, 0.9))
+    np.testing.assert_allclose(grab.anchor, (0.3, 0.9))
     s.release()
-    assert spring.grabbed is None
+    assert grab.grabbed is None
 
 
 def test_keep_alive_then_wait(sink):
@@ -400,22 +399,18 @@ def test_bad_arguments():
         ViserSink().write(Frame(0, 0.0, np.zeros((1, 3))))
 
 
-def test_mouse_spring_is_capped_for_explicit_integrators(sink):
-    spring = types.SimpleNamespace(stiffness=50.0, damping=2.0, grabbed=None)
-    spring.grab = lambda i, a: setattr(spring, "grabbed", i)
+def test_mouse_spring_is_capped_for_explicit_integrators():
+    import particleviz as pv
+
     m, dt = 1e-3, 5e-3
-    system = types.SimpleNamespace(masses=np.full(4, m), fixed=np.zeros(4, bool), touch=lambda: None)
-    sim = types.SimpleNamespace(system=system, dt=dt, integrator=types.SimpleNamespace(name="rk4"))
-    s = sink()
-    s._simulation, s._spring = sim, spring
-    s.open(SceneInfo("t", 3))
-    s.write(Frame(0, 0.0, np.zeros((4, 3))))
-    s.grab(2)
-    assert spring.grabbed == 2
-    assert spring.stiffness == pytest.approx(0.25 * m / dt**2) and spring.damping == pytest.approx(
-        0.5 * m / dt
-    )
-    sim.integrator.name = "implicit_euler"
-    spring.stiffness, spring.damping = 50.0, 2.0
-    s.grab(1)
-    assert (spring.stiffness, spring.damping) == (50.0, 2.0)
+    system = pv.ParticleSystem(dim=3)
+    system.add_particles(np.zeros((4, 3)), masses=m)
+    sim = pv.Simulation(system, "rk4", dt=dt)
+    grab = sim.mouse_grab(stiffness=50.0, damping=2.0)
+    grab.grab(2, (0.0, 0.0, 1.0))
+    assert grab.grabbed == 2
+    assert grab.spring.stiffness == pytest.approx(0.25 * m / dt**2)
+    assert grab.spring.damping == pytest.approx(0.5 * m / dt)
+    sim.integrator = pv.make_integrator("implicit_euler")
+    grab.grab(1, (0.0, 0.0, 1.0))
+    assert (grab.spring.stiffness, grab.spring.damping) == (50.0, 2.0)

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from ._files import quat_between
-from .base import ColliderInfo, SceneInfo
+from .base import ColliderInfo, SceneInfo, drawable_colliders
 from .framing import nice_cell, plane_patch, radius_of, scene_box
 
 #: colours (RGB uint8) of the static geometry: each collider kind its own, none grey like the ground
@@ -143,7 +143,6 @@ def draw_collider(
                 wireframe=inside,
                 opacity=None if inside else SOLID_OPACITY,
             )
-    # unknown kinds are not drawn: a viewer must not fail on a collider it cannot picture
 
 
 class SceneDrawer:
@@ -193,7 +192,7 @@ class SceneDrawer:
                 section_size=5 * cell,
                 position=(float(self.center[0]), float(self.center[1]), z),
             )
-        for i, info in enumerate(scene.colliders):
+        for i, info in drawable_colliders(scene.colliders, "viser"):
             draw_collider(
                 s, f"/colliders/{i}_{info.kind}", info, scene.dim, self.center, self.extent, self.half
             )

@@ -16,6 +16,7 @@ scene that records nothing never imports rerun, mcap or viser.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -27,15 +28,35 @@ if TYPE_CHECKING:  # pragma: no cover
 
 @dataclass(frozen=True)
 class ColliderInfo:
-    """Static description of one collider, for drawing.
+    """Static description of one collider, for drawing: one of the drawing primitives every sink maps.
 
     ``kind`` is ``"plane"`` (params ``point``, ``normal``), ``"sphere"`` (``center``, ``radius``,
     ``inside``) or ``"box"`` (``lower``, ``upper``, ``inside``). All lengths in metres, vectors of
-    length ``dim``.
+    length ``dim``. A new collider describes itself with these primitives and needs no sink edits; a sink
+    given any other kind warns once and skips it (:func:`drawable_colliders`).
     """
 
     kind: str
     params: dict[str, Any]
+
+
+#: the collider drawing primitives every sink draws
+PRIMITIVES = ("plane", "sphere", "box")
+_warned_kinds: set[tuple[str, str]] = set()
+
+
+def drawable_colliders(colliders: list[ColliderInfo], sink: str) -> list[tuple[int, ColliderInfo]]:
+    """``(index, info)`` of the colliders a sink can draw; an unknown kind is skipped with one warning
+    per sink class and kind (a recording must not fail on a collider it cannot picture)."""
+    out = []
+    for i, c in enumerate(colliders):
+        if c.kind in PRIMITIVES:
+            out.append((i, c))
+        elif (sink, c.kind) not in _warned_kinds:
+            _warned_kinds.add((sink, c.kind))
+            warnings.warn(f"{sink}: collider kind {c.kind!r} is not a drawing primitive "
+                          f"({', '.join(PRIMITIVES)}); it is simulated but not drawn", stacklevel=3)
+    return out
 
 
 @dataclass

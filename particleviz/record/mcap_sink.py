@@ -42,7 +42,7 @@ from ..validation import as_real
 from ._background import BackgroundWriter
 from ._files import check_writable, frame_points_f32, open_error, quat_between, scene_to_json, unit, vec
 from ._guard import GuardedFile
-from .base import Frame, SceneInfo, Sink
+from .base import Frame, SceneInfo, Sink, drawable_colliders
 from .mcap_encode import LineListEncoder, PointCloudEncoder, descriptor_set
 from .mcap_stream import byte_view
 
@@ -484,7 +484,7 @@ def collider_scene_update(scene: SceneInfo, t_ns: int, plane_size: float | None 
 
     box = scene_box(scene)
     update = SceneUpdate()
-    for i, c in enumerate(scene.colliders):
+    for i, c in drawable_colliders(scene.colliders, "McapSink"):
         e = update.entities.add()
         e.timestamp.FromNanoseconds(t_ns)
         e.frame_id = "world"
@@ -494,10 +494,8 @@ def collider_scene_update(scene: SceneInfo, t_ns: int, plane_size: float | None 
             _plane(e, scene.dim, c.params, box, plane_size)
         elif c.kind == "sphere":
             _sphere(e, scene.dim, c.params, alpha)
-        elif c.kind == "box":
-            _box(e, scene.dim, c.params, alpha)
         else:
-            raise ValueError(f"unknown collider kind {c.kind!r}")
+            _box(e, scene.dim, c.params, alpha)
     return update
 
 

@@ -52,7 +52,7 @@ from ..validation import as_real
 from ._background import BackgroundWriter
 from ._files import check_writable, frame_points_f32, open_error, plane_basis, scene_to_json, unit, vec
 from ._guard import FifoPump
-from .base import Frame, SceneInfo, Sink
+from .base import Frame, SceneInfo, Sink, drawable_colliders
 
 MODES = ("columns", "log")
 
@@ -521,7 +521,7 @@ class RerunSink(Sink):
         from .framing import nice_cell, plane_patch
 
         rr, rec, dim = self._rr, self._rec, self._dim
-        for i, c in enumerate(self._scene.colliders):
+        for i, c in drawable_colliders(self._scene.colliders, "RerunSink"):
             path = f"colliders/{i}_{c.kind}"
             p = c.params
             inside = bool(p.get("inside", False))
@@ -583,8 +583,6 @@ class RerunSink(Sink):
                         ),
                         static=True,
                     )
-            else:
-                raise ValueError(f"unknown collider kind {c.kind!r}")
 
 
 @dataclass

@@ -125,7 +125,8 @@ class ViserSink(Sink):
         open_message: print the URL when the server starts.
         keep_alive: ``close()`` keeps the page served after the run (see :meth:`wait`); the CLI's ``--serve``.
         start_paused: the first ``write()`` waits for Resume / Single step.
-        mouse_stiffness, mouse_damping: the mouse spring's constants (N/m, N·s/m); at each grab they are
+        mouse_stiffness, mouse_damping: the mouse spring's constants (N/m, N·s/m), passed to the
+            simulation's ``mouse_grab()``; at each grab they are
             capped to 0.25 m/dt² and 0.5 m/dt for the grabbed particle's mass m (explicit integrators
             only), so that light particles stay stable.
         pick_radius: clicks farther than this (metres) from every particle pick nothing (release);
@@ -243,19 +244,10 @@ class ViserSink(Sink):
 
     # ---------------------------------------------------------------------------------------- sink hooks
     def bind(self, simulation: Simulation) -> None:
-        """Remember the simulation (for Reset) and add the mouse-spring force to its system."""
+        """Remember the simulation (for Reset) and take its mouse interaction (``Simulation.mouse_grab``):
+        the spring is the simulation's; the page only turns clicks and drags into grab/move/release."""
         self._simulation = simulation
-        try:
-            from ..forces import MouseSpring  # type: ignore[attr-defined]
-        except ImportError:
-            warnings.warn(
-                "particleviz.forces.MouseSpring unavailable: dragging particles is disabled",
-                RuntimeWarning,
-                stacklevel=2,
-            )
-            return
-        self._spring = MouseSpring(stiffness=self.mouse_stiffness, damping=self.mouse_damping)
-        simulation.system.add_force(self._spring)
+        self._spring = simulation.mouse_grab(self.mouse_stiffness, self.mouse_damping)
 
     def open(self, scene: SceneInfo) -> None:
         """Start the server (printing its URL), build the GUI and start the push thread."""
@@ -540,7 +532,6 @@ class ViserSink(Sink):
         a3 = pad3(anchor)
         self._grabbed, self._anchor = int(index), a3
         if self._spring is not None:
-            self._tune_spring(int(index))
             self._spring.grab(int(index), a3[:dim].copy())
             self._touch()
         self._show_handle(a3)
@@ -574,25 +565,6 @@ class ViserSink(Sink):
                     with contextlib.suppress(Exception):
                         h.remove()
                     setattr(self, name, None)
-
-    def _tune_spring(self, index: int) -> None:
-        """Cap the mouse spring's constants for particle ``index`` so explicit integrators stay stable.
-
-        With mass m and step dt: stiffness ≤ 0.25 m/dt² (ω·dt ≤ 0.5) and damping ≤ 0.5 m/dt. Light
-        particles (a 576-particle, 0.5 kg cloth at dt = 5 ms) otherwise blow up RK4 and symplectic Euler.
-        """
-        sim, spring = self._simulation, self._spring
-        if str(getattr(getattr(sim, "integrator", None), "name", "")).startswith("implicit"):
-            return  # implicit steps are stable at the full constants (measured on the cloth scene)
-        try:
-            m = float(sim.system.masses[index])  # type: ignore[union-attr]
-            dt = float(sim.dt)  # type: ignore[union-attr]
-        except (AttributeError, IndexError, TypeError, ValueError):
-            return
-        if not (m > 0 and dt > 0 and hasattr(spring, "stiffness") and hasattr(spring, "damping")):
-            return
-        spring.stiffness = min(self.mouse_stiffness, 0.25 * m / dt**2)
-        spring.damping = min(self.mouse_damping, 0.5 * m / dt)
 
     def _touch(self) -> None:
         """Tell the system a force changed between steps (integrators caching derivatives re-evaluate)."""
