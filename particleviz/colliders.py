@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .frames import ColliderInfo
 from .kernels import contact as contact_kernels
-from .record.base import ColliderInfo
 from .validation import as_real, as_vector
 
 #: relative distance (of the collider's size and position) within which a step that starts at the surface

@@ -14,9 +14,10 @@ import numpy as np
 
 from . import kernels
 from .errors import StabilityError
+from .frames import Frame, SceneInfo
 from .integrators import FusedPlanes, Integrator, make_integrator
 from .paths import check_distinct
-from .record.base import Frame, SceneInfo, Sink
+from .record.base import Sink
 from .system import ParticleSystem
 
 if TYPE_CHECKING:  # pragma: no cover
