@@ -83,6 +83,11 @@ def upper_left_scene() -> tuple[SceneInfo, list[Frame]]:
     return scene, frames
 
 
+def box_pixels(img: np.ndarray, region) -> int:
+    """Pixels in the box collider's colour (Rerun's or viser's) inside ``region``."""
+    return int(sum(hue_mask(img, region, rgb, tol=60) for rgb in ((200, 170, 70), (210, 160, 40))).sum())
+
+
 def assert_upper_left(img: np.ndarray, region) -> None:
     """The magenta particles sit left of and above the middle of the drawn scene (+y up)."""
     mask = hue_mask(img, region, MAGENTA)
@@ -158,7 +163,9 @@ def test_viser_replay_page_2d_up_and_titled(chromium):
         region, page_ready = viser_view_region(W, H), viser_ready(W, H)
 
         def ready(img: np.ndarray) -> bool:  # drawn, connected (a lost connection greys the scene out)
-            return page_ready(img) and hue_mask(img, region, MAGENTA).sum() > 200
+            # and the box's wireframe too: in virtual time it can arrive a frame after the particles
+            return (page_ready(img) and hue_mask(img, region, MAGENTA).sum() > 200
+                    and box_pixels(img, region) > 100)
 
         img, _cov = capture_virtual(viewer.url + "/", region, W, H, ready=ready)
         with Browser(W, H) as browser:  # the tab's title, read from the page itself
