@@ -1,17 +1,8 @@
 """How the kernels are compiled: numba settings, serial/parallel pairs, compile-time switches, threads.
 
-Pure functions over arrays: no particleviz imports, so the layers above stay readable.
-
-Conventions (all float64):
-- ``Y`` is a phase-space buffer of shape ``(2, dim, cap)``: ``Y[0]`` positions, ``Y[1]`` velocities, each
-  coordinate a contiguous run (structure of arrays). Only the first ``n`` columns are live.
-- ``F`` / ``A`` are ``(dim, cap)`` force / acceleration buffers.
-- ``free`` is ``(cap,)``: 1.0 for a moving particle, 0.0 for a fixed (pinned) one.
-- Springs are index arrays ``si, sj`` (int64, ``(M,)``) with per-spring ``ks, kd, rest`` (``(M,)``).
-
-Spring forces are gathered per particle through a CSR adjacency (``csr_ptr``, ``csr_spring``,
-``csr_sign``) so every particle's force is a sum in a fixed order: results are bit-identical whatever the
-thread count. Loops marked ``prange`` run in parallel when numba's thread count is > 1.
+:func:`dual` compiles a kernel twice (serial and ``parallel=True``) and picks by the loop's length and the
+thread count; :func:`specialised` compiles a kernel per combination of boolean switches that are
+compile-time constants. The conventions of the kernels themselves are in :mod:`particleviz.kernels`.
 """
 
 from __future__ import annotations

@@ -15,6 +15,8 @@ import urllib.parse
 import urllib.request
 from pathlib import Path
 
+from .chromium import stop_process
+
 
 def rerun_binary() -> str:
     """The ``rerun`` viewer binary shipped in rerun-sdk's wheel (``rerun_cli/rerun``), else the one on PATH.
@@ -81,13 +83,7 @@ class RerunWebViewer:
         return f"http://127.0.0.1:{self.web_port}/?url={urllib.parse.quote(source, safe='')}"
 
     def close(self) -> None:
-        if self._proc.poll() is None:
-            self._proc.terminate()
-            try:
-                self._proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self._proc.kill()
-                self._proc.wait()
+        stop_process(self._proc)
 
     def __enter__(self) -> RerunWebViewer:
         return self
