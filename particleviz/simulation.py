@@ -19,10 +19,10 @@ from .integrators import FusedPlanes, Integrator, make_integrator
 from .paths import check_distinct
 from .record.base import Sink
 from .system import ParticleSystem
+from .validation import as_real
 
 if TYPE_CHECKING:  # pragma: no cover
     from .interaction import MouseGrab
-from .validation import as_real
 
 
 @dataclass
@@ -130,9 +130,10 @@ class Simulation:
         self.rest_speed = self._rest_speed if self._rest_speed is not None else 2.0 * self.dt * g
         if planes:
             dim = system.dim
+            geometry = [p.fused_plane() for p in planes]
             self._fused_planes = FusedPlanes(
-                np.array([p.fused_plane()[0] for p in planes]).reshape(-1, dim),
-                np.array([p.fused_plane()[1] for p in planes]).reshape(-1, dim),
+                np.array([point for point, _ in geometry]).reshape(-1, dim),
+                np.array([normal for _, normal in geometry]).reshape(-1, dim),
                 np.array([p.restitution for p in planes]),
                 np.array([p.friction for p in planes]),
                 self.rest_speed,
