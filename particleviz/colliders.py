@@ -128,11 +128,14 @@ class Plane(Collider):
         if length == 0:
             raise ValueError("normal must be non-zero")
         self.normal = nrm / length
-        # with friction, the step's start tells how far the particle slid during it (see resolve)
-        self.needs_previous_positions = self.friction > 0.0
 
     def _vectors(self):
         return {"point": self.point, "normal": self.normal}
+
+    @property
+    def needs_previous_positions(self) -> bool:  # type: ignore[override]
+        """With friction, the step's start tells how far the particle slid during it (see resolve)."""
+        return self.friction > 0.0
 
     def fused_plane(self) -> tuple[np.ndarray, np.ndarray]:
         return self.point, self.normal
@@ -206,7 +209,6 @@ class Box(Collider):
     """
 
     kind = "box"
-    needs_previous_positions = True
 
     def __init__(self, lower=(-1.0, -1.0, -1.0), upper=(1.0, 1.0, 1.0), inside: bool = False,
                  restitution: float = 0.5, friction: float = 0.0) -> None:
@@ -217,11 +219,15 @@ class Box(Collider):
         if np.any(self.upper <= self.lower):
             raise ValueError("Box upper must be greater than lower on every axis")
         self.inside = bool(inside)
-        # solid: continuous detection; container: each face is a plane, which needs the start for friction
-        self.needs_previous_positions = not self.inside or self.friction > 0.0
 
     def _vectors(self):
         return {"lower": self.lower, "upper": self.upper}
+
+    @property
+    def needs_previous_positions(self) -> bool:  # type: ignore[override]
+        """Solid: continuous detection; container: each face is a plane, which needs the start for
+        friction."""
+        return not self.inside or self.friction > 0.0
 
     def feature_size(self) -> tuple[str, float]:
         return ("box side", float(np.min(self.upper - self.lower)))

@@ -39,7 +39,8 @@ class Force:
     - ``bind(system)``: called once by ``system.add_force``: validate against the system, precompute.
     - ``accumulate(X, V, t, F, n, system)`` (required): add forces (newtons) into ``F`` for the first
       ``n`` particles; ``X``, ``V``, ``F`` are ``(dim, capacity)`` coordinate-major buffers.
-    - ``potential_energy(X, n, system)``: joules, where the force is conservative (default 0).
+    - ``potential_energy(X, n, system)``: joules, where the force is conservative (default 0); set
+      ``has_potential = True`` when it has one (recorders plot a potential only then).
     - ``folded()``: ``("gravity", g)`` or ``("drag", k)`` lets the system fold a uniform force into
       per-step coefficients instead of looping over it in the force pass (default None).
     - ``spring_terms()``: the force as :class:`SpringTerms`, if its Jacobian is that of springs (implicit
@@ -55,6 +56,8 @@ class Force:
 
     depends_on_velocity: bool = True
     depends_on_time: bool = False
+    #: True when ``potential_energy`` reports one (recorders plot potential and total energy only then)
+    has_potential: bool = False
 
     def bind(self, system) -> None:
         self.dim = system.dim
@@ -93,6 +96,8 @@ class Gravity(Force):
     Args:
         g: acceleration vector in m/s^2, length ``dim`` (e.g. ``(0, 0, -9.81)``).
     """
+
+    has_potential = True
 
     depends_on_velocity = False
 
@@ -170,6 +175,8 @@ class DampedSprings(Force):
 
     ``rest`` may be changed between steps (e.g. muscles): assign a new ``(M,)`` array to ``rest``.
     """
+
+    has_potential = True
 
     def __init__(self, pairs, stiffness=100.0, damping=1.0, rest_lengths=None) -> None:
         arr = np.asarray(pairs)
@@ -317,8 +324,6 @@ class MouseSpring(Force):
     """
 
     depends_on_time = False
-    #: a scene's energy plots ignore the viewer's mouse spring (it is zero unless a particle is held)
-    has_potential = False
 
     def __init__(self, stiffness: float = 50.0, damping: float = 2.0) -> None:
         self.stiffness = as_real(stiffness, "stiffness", nonnegative=True)
@@ -377,6 +382,8 @@ class NBodyGravity(Force):
     (deterministic). Use :class:`SoftSpheres` for local interactions, which are O(N).
     """
 
+    has_potential = True
+
     depends_on_velocity = False
 
     def __init__(self, G: float = 1.0, softening: float = 0.05) -> None:
@@ -399,6 +406,8 @@ class SoftSpheres(Force):
     Args:
         radius: R in metres (> 0). stiffness: k in N/m. damping: c in kg/s.
     """
+
+    has_potential = True
 
     def __init__(self, radius: float, stiffness: float = 1e3, damping: float = 0.0) -> None:
         self.radius = as_real(radius, "radius", positive=True)

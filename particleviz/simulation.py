@@ -321,10 +321,7 @@ class Simulation:
             bounds = pad_bounds(self.view_bounds)
         else:
             bounds = auto_bounds(self.system.positions, colliders)
-        has_potential = any(
-            getattr(f, "has_potential", callable(getattr(f, "potential_energy", None)))
-            for f in self.system.forces
-        )
+        has_potential = any(f.has_potential for f in self.system.forces)
         return SceneInfo(
             name=self.name, dim=self.system.dim, springs=self.spring_pairs(), colliders=colliders,
             radius=self.radius, color=self.color, colors=self.colors, dt=self.dt, every=every, extra=extra,

@@ -100,6 +100,7 @@ class ParticleSystem:
         self.edits = 0
         self._plan: ForcePlan | None = None
         self._plan_version = -1
+        self._state_buffers: StateBuffers | None = None
         #: number of force-pass evaluations so far (for work–precision benchmarks)
         self.force_evaluations = 0
 
@@ -409,7 +410,12 @@ class ParticleSystem:
 
     def buffers(self) -> StateBuffers:
         """The live state buffers (views; valid until particles are added beyond the capacity)."""
-        return StateBuffers(self._y, self._f, self._mass, self._inv_mass, self._free, self._n)
+        b = self._state_buffers
+        # every buffer is reallocated together with _y (see _alloc), so (_y, n) identifies the view
+        if b is None or b.y is not self._y or b.n != self._n:
+            b = self._state_buffers = StateBuffers(self._y, self._f, self._mass, self._inv_mass, self._free,
+                                                   self._n)
+        return b
 
     def new_buffer(self) -> np.ndarray:
         """A zeroed ``(2, dim, capacity)`` scratch state buffer."""

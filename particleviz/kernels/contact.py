@@ -138,9 +138,7 @@ def sphere_contact(X, V, Xprev, free, n, center, radius, inside, kr, mu, rest_sp
         elif not inside:
             continue  # above the tangent plane of a convex ball: the path never entered it
         vn_c = V[0, i] * nx + V[1, i] * ny + (V[2, i] * nz if three else 0.0)
-        if k_r > 0.0 and -vn_c > rest_speed:
-            pass  # a bounce: the normal at the point of impact
-        else:
+        if not (k_r > 0.0 and -vn_c > rest_speed):  # a bounce keeps the normal at the point of impact
             k_r = 0.0
             # contact, no bounce: respond with the surface normal under where the particle ends (radially),
             # so its velocity ends tangent to the surface there. The tangent plane's own normal would leave a
