@@ -6,6 +6,7 @@ a :class:`Simulation` and stream frames to sinks from :mod:`particleviz.record`.
 
 from . import record
 from .colliders import Box, Collider, Plane, Sphere
+from .constraints import Constraint, ConstraintSolver, OnCircle, Pins, Rods
 from .emitters import Emitter, cone, point, uniform_box, uniform_disc
 from .errors import RecordingError, StabilityError
 from .forces import (
@@ -39,9 +40,10 @@ from .system import ParticleSystem
 __version__ = "0.1.0"
 
 __all__ = [
-    "Box", "Collider", "cone", "DampedSprings", "DOP853", "Emitter", "Euler", "Force", "ForceField",
-    "get_threads", "Gravity", "ImplicitEuler", "Integrator", "INTEGRATORS", "make_integrator",
-    "Midpoint", "MouseSpring", "NBodyGravity", "ParticleSystem", "Plane", "point", "record", "RK23",
-    "RecordingError", "RK4", "RK45", "RunSummary", "set_threads", "Simulation", "SoftSpheres", "Sphere",
-    "StabilityError", "SymplecticEuler", "uniform_box", "uniform_disc", "Verlet", "ViscousDrag",
+    "Box", "Collider", "cone", "Constraint", "ConstraintSolver", "DampedSprings", "DOP853", "Emitter",
+    "Euler", "Force", "ForceField", "get_threads", "Gravity", "ImplicitEuler", "Integrator",
+    "INTEGRATORS", "make_integrator", "Midpoint", "MouseSpring", "NBodyGravity", "OnCircle",
+    "ParticleSystem", "Pins", "Plane", "point", "record", "RK23", "RecordingError", "RK4", "RK45",
+    "Rods", "RunSummary", "set_threads", "Simulation", "SoftSpheres", "Sphere", "StabilityError",
+    "SymplecticEuler", "uniform_box", "uniform_disc", "Verlet", "ViscousDrag",
 ]

@@ -19,17 +19,19 @@ class ColliderInfo:
     """Static description of one collider, for drawing: one of the drawing primitives every sink maps.
 
     ``kind`` is ``"plane"`` (params ``point``, ``normal``), ``"sphere"`` (``center``, ``radius``,
-    ``inside``) or ``"box"`` (``lower``, ``upper``, ``inside``). All lengths in metres, vectors of
-    length ``dim``. A new collider describes itself with these primitives and needs no sink edits; a sink
-    given any other kind warns once and skips it (:func:`drawable_colliders`).
+    ``inside``) or ``"box"`` (``lower``, ``upper``, ``inside``); constraints draw their guides with
+    ``"polyline"`` (``points`` ``(K, dim)``, ``closed``: a wire) and ``"markers"`` (``points``
+    ``(K, dim)``: pins). All lengths in metres, vectors of length ``dim``. A new collider describes
+    itself with these primitives and needs no sink edits; a sink given any other kind warns once and
+    skips it (:func:`drawable_colliders`).
     """
 
     kind: str
     params: dict[str, Any]
 
 
-#: the collider drawing primitives every sink draws
-PRIMITIVES = ("plane", "sphere", "box")
+#: the drawing primitives every sink draws (colliders, and the guides of constraints)
+PRIMITIVES = ("plane", "sphere", "box", "polyline", "markers")
 _warned_kinds: set[tuple[str, str]] = set()
 
 
@@ -56,7 +58,7 @@ class SceneInfo:
         dim: 2 or 3.
         springs: ``(M, 2)`` int array of particle index pairs drawn as line segments (may be empty).
             Indices refer to the particle order of each frame's ``positions``.
-        colliders: static geometry.
+        colliders: static geometry: colliders, then the constraints' guides (wires, pins).
         radius: particle radius in metres used for drawing (scalar).
         color: default RGB colour, 3 uint8.
         colors: optional ``(N, 3)`` uint8 per-particle colours, when the particle count is fixed.

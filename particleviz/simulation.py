@@ -265,7 +265,7 @@ class Simulation:
         want_v = any(s.wants_velocities for s in sinks)
         copy = any(s.keeps_frames for s in sinks)
         springs = None
-        count = sum(len(seg) for seg in (f.segments() for f in system.forces) if seg is not None)
+        count = sum(len(seg) for seg in self._segment_sets())
         if count != self._spring_count:  # the topology changed (particles removed with their springs)
             springs = self.spring_pairs()
             self._spring_count = count
@@ -306,9 +306,14 @@ class Simulation:
             sink.write(frame)
 
     # ------------------------------------------------------------------ scene description
+    def _segment_sets(self) -> list[np.ndarray]:
+        """What forces and constraints (rods) draw as lines, one ``(M, 2)`` array each."""
+        owners = [*self.system.forces, *self.system.constraints]
+        return [seg for seg in (o.segments() for o in owners) if seg is not None]
+
     def spring_pairs(self) -> np.ndarray:
-        """``(M, 2)`` all springs of the system, for drawing."""
-        sets = [seg for seg in (f.segments() for f in self.system.forces) if seg is not None]
+        """``(M, 2)`` all springs and rods of the system, for drawing."""
+        sets = self._segment_sets()
         return np.concatenate(sets) if sets else np.zeros((0, 2), dtype=np.int64)
 
     def scene_info(self, every: int = 1) -> SceneInfo:
@@ -317,6 +322,7 @@ class Simulation:
 
         extra = {"integrator": self.integrator.name, **self.extra}
         colliders = [c.info() for c in self.system.colliders]
+        colliders += [g for c in self.system.constraints for g in c.guides()]  # wires, pins
         if self.view_bounds is not None:
             bounds = pad_bounds(self.view_bounds)
         else:

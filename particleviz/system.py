@@ -29,6 +29,10 @@ class ForcePlan:
         velocity_dependent: True when any force reads velocities (drag, damped springs, fields...).
         uniform: every live particle is free and all masses are equal (no per-particle reads needed).
         inv_m0: the common inverse mass when ``uniform``.
+        constrained: the system has constraints: every force evaluation ends with the constraint solve,
+            which adds the constraint forces into the accumulator (so ``eval_forces`` always returns
+            True), and the forces are velocity dependent (J-dot q-dot, kd C-dot). A compiled path that
+            bypasses ``eval_forces`` must fall back to it when this is set.
     """
 
     g: np.ndarray
@@ -37,6 +41,7 @@ class ForcePlan:
     velocity_dependent: bool
     uniform: bool
     inv_m0: float
+    constrained: bool = False
 
 
 @dataclass(frozen=True)
@@ -91,6 +96,9 @@ class ParticleSystem:
         self.time = 0.0
         self.forces: list = []
         self.colliders: list = []
+        #: constraint objects (see :mod:`particleviz.constraints`), solved in every force evaluation
+        self.constraints: list = []
+        self._constraint_solver = None
         self._n = 0
         self._alloc(max(int(capacity), 1))
         # bumped whenever particles, forces or colliders change: the simulation re-plans on change
@@ -211,6 +219,8 @@ class ParticleSystem:
         self._n = m
         for force in self.forces:
             force.on_reindex(old_to_new)
+        for constraint in self.constraints:
+            constraint.on_reindex(old_to_new)
         self.version += 1
 
     @property
@@ -321,6 +331,55 @@ class ParticleSystem:
         self.version += 1
         return collider
 
+    def add_constraint(self, constraint):
+        """Add a constraint object (:class:`~particleviz.Rods`, :class:`~particleviz.OnCircle`,
+        :class:`~particleviz.Pins` or a :class:`~particleviz.Constraint` subclass); returns it.
+
+        From then on every force evaluation solves for the constraint forces (see
+        :attr:`constraint_solver` for the tolerance, the iteration cap and the last solve's figures).
+        """
+        from .constraints import Constraint
+
+        if isinstance(constraint, type):
+            raise TypeError(f"add_constraint: got the class {constraint.__name__}, not a constraint object")
+        if not isinstance(constraint, Constraint):
+            raise TypeError(f"{type(constraint).__name__} is not a particleviz constraint: subclass "
+                            "particleviz.Constraint")
+        if any(c is constraint for c in self.constraints):
+            raise ValueError(f"add_constraint: this {type(constraint).__name__} object is already in the "
+                             "system")
+        constraint.bind(self)
+        self.constraints.append(constraint)
+        self.version += 1
+        return constraint
+
+    def remove_constraint(self, constraint) -> None:
+        """Remove a constraint object added with :meth:`add_constraint`."""
+        if not any(c is constraint for c in self.constraints):
+            raise ValueError("remove_constraint: this constraint is not in the system")
+        self.constraints = [c for c in self.constraints if c is not constraint]
+        self.version += 1
+
+    @property
+    def constraint_solver(self):
+        """The :class:`~particleviz.constraints.ConstraintSolver` (settings ``tolerance``,
+        ``max_iterations``, ``warm_start``; the last solve's ``iterations``, ``residual``,
+        ``max_violation``)."""
+        if self._constraint_solver is None:
+            from .constraints import ConstraintSolver
+
+            self._constraint_solver = ConstraintSolver()
+        return self._constraint_solver
+
+    @constraint_solver.setter
+    def constraint_solver(self, solver) -> None:
+        from .constraints import ConstraintSolver
+
+        if not isinstance(solver, ConstraintSolver):
+            raise TypeError(f"constraint_solver must be a ConstraintSolver, got {type(solver).__name__}")
+        self._constraint_solver = solver
+        self.edits += 1
+
     # ------------------------------------------------------------------ Witkin's solver interface
     def state_size(self) -> int:
         """Length of the phase-space vector: 2 * dim * N."""
@@ -347,6 +406,8 @@ class ParticleSystem:
         self._f[:, :n] = 0.0
         for force in self.forces:
             force.accumulate(self._y[0], self._y[1], self.time, self._f, n, self)
+        if self.constraints:  # nothing folded here: the applied force Q is all in the accumulator
+            self.constraint_solver.solve(self, self._y, self._f, np.zeros(self.dim), 0.0)
         self.force_evaluations += 1
         out = np.empty((2, self.dim, n))
         free = self._free[:n] > 0.0
@@ -381,12 +442,23 @@ class ParticleSystem:
         n = self._n
         uniform = bool(n == 0 or (np.all(self._free[:n] == 1.0) and np.all(self._mass[:n] == self._mass[0])))
         inv_m0 = float(self._inv_mass[0]) if n else 1.0
-        return ForcePlan(g, drag_k, accumulating, velocity_dependent, uniform, inv_m0)
+        constrained = bool(self.constraints)
+        # constraint forces read velocities (J-dot q-dot, kd C-dot): cached accelerations would be stale
+        return ForcePlan(g, drag_k, accumulating, velocity_dependent or constrained, uniform, inv_m0,
+                         constrained)
 
     def eval_forces(self, Y: np.ndarray, t: float) -> bool:
-        """Clear the accumulator and add the non-folded forces at state buffer ``Y``; returns use_f."""
+        """Clear the accumulator and add the non-folded forces at state buffer ``Y``, then (with
+        constraints) the constraint forces, solved against all applied forces including the folded
+        gravity and drag; returns use_f (whether the accumulator was written)."""
         plan = self.plan()
         self.force_evaluations += 1
+        if plan.constrained:
+            self._f[:, : self._n] = 0.0
+            for force in plan.accumulating:
+                force.accumulate(Y[0], Y[1], t, self._f, self._n, self)
+            self.constraint_solver.solve(self, Y, self._f, plan.g, plan.drag_k)
+            return True
         if not plan.accumulating:
             return False
         n = self._n

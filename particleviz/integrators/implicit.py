@@ -20,6 +20,10 @@ class ImplicitEuler(Integrator):
     the solve. Forces without spring terms (fields, n-body, mouse spring) enter through f0 only.
     Unconditionally stable on the damped and undamped oscillator (it damps).
 
+    Constraints (``system.add_constraint``) enter through f0 like any explicit force, which is exact
+    enough when no force has spring terms (the step is then symplectic Euler's). With springs the
+    implicit spring response would bypass the constraint solve, so that combination raises ValueError.
+
     Args:
         tol: relative residual at which CG stops. max_iter: CG iteration cap.
     """
@@ -55,6 +59,10 @@ class ImplicitEuler(Integrator):
             return
         jac = self._jacobian.update(system).at(Y[0])
         si, sj, U, C, m = jac.si, jac.sj, jac.U, jac.C, len(jac)
+        if m and plan.constrained:
+            raise ValueError("implicit_euler cannot honour constraints together with spring forces (the "
+                             "implicit spring response is not projected onto the constraints); use rk4, "
+                             "verlet or symplectic_euler, or pin particles with set_fixed")
         v0 = np.ascontiguousarray(Y[1, :, :n])
         alpha, beta = h * h * jac.ks, h * jac.kd
         # rhs = h (f0 + h df/dx v0) = h (f0 - h Kx v0), filtered to free particles

@@ -11,7 +11,9 @@ does not see edits to a helper in another file.
 - ``jacobian``: spring Jacobian products and the implicit-Euler PCG (``SpringJacobian``, ``ImplicitEuler``);
 - ``symplectic``: the fused symplectic-Euler pass with point-plane contact (``SymplecticEuler``);
 - ``contact``: sphere and solid-box contact (``Sphere``, ``Box``);
-- ``interactions``: n-body gravity and soft spheres (``NBodyGravity``, ``SoftSpheres``).
+- ``interactions``: n-body gravity and soft spheres (``NBodyGravity``, ``SoftSpheres``);
+- ``constraints``: constraint rows and the Lagrange-multiplier CG (``Rods``, ``OnCircle``, ``Pins``,
+  ``ConstraintSolver``).
 
 Conventions (all float64):
 - ``Y`` is a phase-space buffer of shape ``(2, dim, cap)``: ``Y[0]`` positions, ``Y[1]`` velocities, each
@@ -28,6 +30,7 @@ the loop is longer than ``PARALLEL_MIN``.
 from __future__ import annotations
 
 from ._compile import PARALLEL_MIN, dual, get_threads, set_threads, specialised
+from .constraints import apply_constraint_forces, circle_rows, constraint_pcg, pin_rows, rod_rows
 from .contact import solid_box_contact, sphere_contact
 from .interactions import build_cell_list, nbody_energy, nbody_gravity, soft_sphere_forces
 from .jacobian import implicit_pcg, implicit_preconditioner, spring_jacobian_cache, spring_jacobian_matvec
@@ -58,12 +61,13 @@ from .state import (
 from .symplectic import symplectic_euler_fused, symplectic_euler_fused3
 
 __all__ = [
-    "PARALLEL_MIN", "accelerations", "accumulate_drag", "accumulate_gravity", "axpy_state",
-    "build_cell_list", "count_nonfinite", "dual", "frame_pass", "gather_derivative", "gather_spring_forces",
-    "gather_spring_scalars", "get_threads", "gravity_energy", "implicit_pcg", "implicit_preconditioner",
-    "kinetic_energy", "nbody_energy", "nbody_gravity", "pack_points_f32", "rk4_combine", "rk_error_norm",
-    "rk_stage", "set_threads", "soft_sphere_forces", "solid_box_contact", "specialised", "sphere_contact",
-    "spring_energy", "spring_forces_per_spring", "spring_jacobian_cache", "spring_jacobian_matvec",
-    "spring_scalars", "symplectic_euler_fused", "symplectic_euler_fused3", "velocity_verlet_kick",
-    "velocity_verlet_kick_drift",
+    "PARALLEL_MIN", "accelerations", "accumulate_drag", "accumulate_gravity", "apply_constraint_forces",
+    "axpy_state", "build_cell_list", "circle_rows", "constraint_pcg", "count_nonfinite", "dual",
+    "frame_pass", "gather_derivative", "gather_spring_forces", "gather_spring_scalars", "get_threads",
+    "gravity_energy", "implicit_pcg", "implicit_preconditioner", "kinetic_energy", "nbody_energy",
+    "nbody_gravity", "pack_points_f32", "pin_rows", "rk4_combine", "rk_error_norm", "rk_stage",
+    "rod_rows", "set_threads", "soft_sphere_forces", "solid_box_contact", "specialised",
+    "sphere_contact", "spring_energy", "spring_forces_per_spring", "spring_jacobian_cache",
+    "spring_jacobian_matvec", "spring_scalars", "symplectic_euler_fused", "symplectic_euler_fused3",
+    "velocity_verlet_kick", "velocity_verlet_kick_drift",
 ]

@@ -22,6 +22,7 @@ COLLIDER_COLOR = (150, 150, 160)  # planes (the ground's lines)
 SPHERE_COLOR = (60, 170, 100)  # a green ball, opaque: it stands out under a grey cloth and the ground
 BOX_COLOR = (210, 160, 40)
 SPRING_COLOR = (90, 90, 100)
+WIRE_COLOR, PIN_COLOR = (90, 90, 110), (210, 50, 50)  # constraint guides: wires and pins
 MOUSE_COLOR = (240, 120, 20)
 #: share of the page's width the GUI panel covers (380 of 1280 px); cameras frame the rest
 PANEL_FRACTION = 0.3
@@ -130,6 +131,16 @@ def draw_collider(
                 wireframe=inside,
                 opacity=None if inside else SOLID_OPACITY,
             )
+    elif info.kind == "polyline":
+        pts = np.array([pad3(q) for q in p["points"]]).reshape(-1, 3)
+        if p.get("closed", False) and len(pts):
+            pts = np.vstack([pts, pts[:1]])
+        seg = np.stack([pts[:-1], pts[1:]], axis=1)
+        scene.add_line_segments(name, seg.astype(np.float32), WIRE_COLOR, thickness=thick)
+    elif info.kind == "markers":
+        pts = np.array([pad3(q) for q in p["points"]]).reshape(-1, 3)
+        scene.add_point_cloud(name, pts.astype(np.float32), PIN_COLOR, point_size=3 * thick,
+                              point_shape="circle")
     elif info.kind == "box":
         lo, hi = pad3(p["lower"]), pad3(p["upper"])
         if dim == 2:

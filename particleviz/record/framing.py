@@ -45,6 +45,9 @@ def auto_bounds(positions: np.ndarray, colliders: Iterable[ColliderInfo]) -> np.
                 boxes.append(np.stack([ctr - r, ctr + r]))
         elif c.kind == "box":
             boxes.append(np.stack([_pad3(c.params["lower"]), _pad3(c.params["upper"])]))
+        elif c.kind in ("polyline", "markers") and len(c.params["points"]):
+            pts = np.array([_pad3(q) for q in c.params["points"]])
+            boxes.append(np.stack([pts.min(axis=0), pts.max(axis=0)]))
     if not boxes:
         return None
     b = np.stack(boxes)

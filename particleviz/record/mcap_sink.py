@@ -494,6 +494,11 @@ def collider_scene_update(scene: SceneInfo, t_ns: int, plane_size: float | None 
             _plane(e, scene.dim, c.params, box, plane_size)
         elif c.kind == "sphere":
             _sphere(e, scene.dim, c.params, alpha)
+        elif c.kind == "polyline":
+            pts = np.array([vec({"p": q}, "p", scene.dim) for q in c.params["points"]]).reshape(-1, 3)
+            _loop(e, pts, (0.35, 0.35, 0.43, 1.0), closed=bool(c.params.get("closed", False)))
+        elif c.kind == "markers":
+            _markers(e, scene.dim, c.params, 0.04 * float(np.max(box[1])))
         else:
             _box(e, scene.dim, c.params, alpha)
     return update
@@ -555,6 +560,15 @@ def _sphere(e: Any, dim: int, params: dict[str, Any], alpha: float) -> None:
     _pose(s.pose, c)
     s.size.x = s.size.y = s.size.z = 2 * r
     _color(s.color, (0.4, 0.8, 0.5, alpha))
+
+
+def _markers(e: Any, dim: int, params: dict[str, Any], size: float) -> None:
+    """Pins: a red ``SpherePrimitive`` of diameter ``size`` (metres) at each point."""
+    for q in params["points"]:
+        s = e.spheres.add()
+        _pose(s.pose, vec({"p": q}, "p", dim))
+        s.size.x = s.size.y = s.size.z = size
+        _color(s.color, (0.82, 0.2, 0.2, 1.0))
 
 
 def _box(e: Any, dim: int, params: dict[str, Any], alpha: float) -> None:

@@ -67,6 +67,8 @@ SERIES: dict[str, tuple[tuple[int, int, int], float]] = {
 MIN_RADIUS_SHARE = 0.003
 #: collider colours: a grey ground, a green ball, a gold box
 PLANE_RGB, SPHERE_RGB, BOX_RGB = (140, 140, 150), (90, 190, 120), (200, 170, 70)
+#: constraint guides: a dark wire, red pins
+WIRE_RGB, PIN_RGB = (90, 90, 110), (210, 50, 50)
 
 
 def _ui_px(points: float) -> float:
@@ -562,6 +564,8 @@ class RerunSink(Sink):
                         ),
                         static=True,
                     )
+            elif c.kind in ("polyline", "markers"):
+                self._log_guide(path, c)
             elif c.kind == "box":
                 lo, hi = vec(p, "lower", dim), vec(p, "upper", dim)
                 if dim == 2:
@@ -583,6 +587,20 @@ class RerunSink(Sink):
                         ),
                         static=True,
                     )
+
+    def _log_guide(self, path: str, c: Any) -> None:
+        """A constraint's guide: a wire as a line strip (closed when asked), pins as points."""
+        rr, dim = self._rr, self._dim
+        pts = np.array([vec({"p": q}, "p", dim) for q in c.params["points"]]).reshape(-1, 3)[:, :dim]
+        if c.kind == "polyline":
+            if c.params.get("closed", False) and len(pts):
+                pts = np.vstack([pts, pts[:1]])
+            strips = rr.LineStrips3D if dim == 3 else rr.LineStrips2D
+            self._rec.log(path, strips([pts], colors=[WIRE_RGB], radii=[_ui_px(1.5)]), static=True)
+        else:
+            points = rr.Points3D if dim == 3 else rr.Points2D
+            radius = 1.5 * self._point_radius()  # metres, or UI points when negative
+            self._rec.log(path, points(pts, colors=[PIN_RGB], radii=[radius]), static=True)
 
 
 @dataclass

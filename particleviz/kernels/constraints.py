@@ -1,0 +1,242 @@
+"""Constraint rows and the Lagrange-multiplier solve (Witkin's *Constrained Dynamics*). Called by
+:class:`particleviz.constraints.ConstraintSolver`.
+
+A constraint row ``r`` touches at most two particles ``idx[r, 0]`` and ``idx[r, 1]`` (-1: none), with
+Jacobian blocks ``J[r, k, :dim]`` = dC_r/dx_{idx[r, k]}. The row kernels write ``idx``, ``J``, the value
+``C[r]`` and ``rhs[r] = -Jdot qdot - ks C - kd Cdot``; :func:`constraint_pcg` subtracts ``J W Q`` and solves
+``J W J^T lam = rhs`` by Jacobi-preconditioned conjugate gradients on the matrix-free product, and
+:func:`apply_constraint_forces` adds ``J^T lam`` into the force accumulator.
+
+Everything runs serially: the products scatter into particles and the dot products sum in row order, so
+the result is bit-identical for any thread count (a parallel scatter or reduction would not be).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ._compile import _JIT
+
+
+@njit(**_JIT)
+def rod_rows(X, V, a, b, length, ks, kd, off, idx, J, C, rhs):
+    """Rows ``off .. off + M`` for rods ``|x_a - x_b| = L``: C = |d| - L, J_a = u = d/|d|, J_b = -u,
+    Jdot qdot = (|dv|^2 - (u . dv)^2) / |d| (d = x_a - x_b, dv = v_a - v_b). Lengths in metres."""
+    dim = X.shape[0]
+    for r in range(a.shape[0]):
+        i, j = a[r], b[r]
+        row = off + r
+        dd = 0.0
+        for k in range(dim):
+            dk = X[k, i] - X[k, j]
+            dd += dk * dk
+        ln = math.sqrt(dd)
+        inv = 1.0 / ln
+        cd = 0.0
+        vv = 0.0
+        for k in range(dim):
+            u = (X[k, i] - X[k, j]) * inv
+            dv = V[k, i] - V[k, j]
+            cd += u * dv
+            vv += dv * dv
+            J[row, 0, k] = u
+            J[row, 1, k] = -u
+        idx[row, 0] = i
+        idx[row, 1] = j
+        c = ln - length[r]
+        C[row] = c
+        rhs[row] = -(vv - cd * cd) * inv - ks * c - kd * cd
+
+
+@njit(**_JIT)
+def circle_rows(X, V, p, center, normal, radius, ks, kd, off, idx, J, C, rhs):
+    """Rows for particles ``p`` on the circle of ``radius`` about ``center`` (in 3-D in the plane through
+    it with unit ``normal``): a sphere row C = |r| - R (r = x - c, J = r/|r|, Jdot qdot = (|v|^2 -
+    (r^ . v)^2)/|r|) per particle, and in 3-D a plane row C = n . r (J = n, Jdot qdot = 0) after it."""
+    dim = X.shape[0]
+    per = 2 if dim == 3 else 1
+    for q in range(p.shape[0]):
+        i = p[q]
+        row = off + per * q
+        rr = 0.0
+        for k in range(dim):
+            rk = X[k, i] - center[k]
+            rr += rk * rk
+        ln = math.sqrt(rr)
+        inv = 1.0 / ln
+        cd = 0.0
+        vv = 0.0
+        for k in range(dim):
+            u = (X[k, i] - center[k]) * inv
+            v = V[k, i]
+            cd += u * v
+            vv += v * v
+            J[row, 0, k] = u
+            J[row, 1, k] = 0.0
+        idx[row, 0] = i
+        idx[row, 1] = -1
+        c = ln - radius
+        C[row] = c
+        rhs[row] = -(vv - cd * cd) * inv - ks * c - kd * cd
+        if dim == 3:
+            row += 1
+            c = 0.0
+            cd = 0.0
+            for k in range(3):
+                c += normal[k] * (X[k, i] - center[k])
+                cd += normal[k] * V[k, i]
+                J[row, 0, k] = normal[k]
+                J[row, 1, k] = 0.0
+            idx[row, 0] = i
+            idx[row, 1] = -1
+            C[row] = c
+            rhs[row] = -ks * c - kd * cd
+
+
+@njit(**_JIT)
+def pin_rows(X, V, p, points, ks, kd, off, idx, J, C, rhs):
+    """``dim`` rows per pinned particle ``p[q]``: C = x_k - point_k, J = e_k, Jdot qdot = 0.
+    ``points`` is ``(dim, K)``, metres."""
+    dim = X.shape[0]
+    for q in range(p.shape[0]):
+        i = p[q]
+        for k in range(dim):
+            row = off + dim * q + k
+            for m in range(dim):
+                J[row, 0, m] = 0.0
+                J[row, 1, m] = 0.0
+            J[row, 0, k] = 1.0
+            idx[row, 0] = i
+            idx[row, 1] = -1
+            c = X[k, i] - points[k, q]
+            C[row] = c
+            rhs[row] = -ks * c - kd * V[k, i]
+
+
+@njit(**_JIT)
+def _matvec(J, idx, w, x, U, out, m, dim):
+    """out = J W J^T x (U: (dim, cap) scratch, zeroed here only where rows touch it)."""
+    for r in range(m):
+        for s in range(2):
+            i = idx[r, s]
+            if i >= 0:
+                for k in range(dim):
+                    U[k, i] = 0.0
+    for r in range(m):
+        xr = x[r]
+        for s in range(2):
+            i = idx[r, s]
+            if i >= 0:
+                for k in range(dim):
+                    U[k, i] += J[r, s, k] * xr
+    for r in range(m):
+        acc = 0.0
+        for s in range(2):
+            i = idx[r, s]
+            if i >= 0:
+                wi = w[i]
+                for k in range(dim):
+                    acc += J[r, s, k] * wi * U[k, i]
+        out[r] = acc
+
+
+@njit(**_JIT)
+def constraint_pcg(J, idx, rhs, Y, F, inv_mass, free, g, drag_k, lam, tol, max_iter, m, U, work):
+    """Solve ``J W J^T lam = rhs - J W Q`` in place (``lam`` holds the initial guess) and return
+    ``(iterations, |residual|, |b|)``.
+
+    ``W Q`` is each free particle's applied acceleration ``g + (F - drag_k v) / m`` (folded gravity and
+    drag included), 0 for a fixed one, whose inverse mass in ``W`` is 0 too. Rows that touch only fixed
+    particles (zero diagonal) are dropped (lam = 0). Stops when ``|r| <= tol |b|`` (2-norms) or after
+    ``max_iter`` iterations. ``work`` is ``(5, m)`` scratch: b, r, z, p, Ap.
+    """
+    dim = J.shape[2]
+    b, res, z, p, ap = work[0], work[1], work[2], work[3], work[4]
+    # rhs - J W Q and the Jacobi diagonal (kept in z until the loop)
+    nb = 0.0
+    for r in range(m):
+        acc = rhs[r]
+        dg = 0.0
+        for s in range(2):
+            i = idx[r, s]
+            if i >= 0 and free[i] > 0.0:
+                wi = inv_mass[i]
+                for k in range(dim):
+                    jk = J[r, s, k]
+                    acc -= jk * (g[k] + (F[k, i] - drag_k * Y[1, k, i]) * wi)
+                    dg += jk * jk * wi
+        if dg > 0.0:
+            b[r] = acc
+            z[r] = 1.0 / dg
+        else:
+            b[r] = 0.0
+            z[r] = 0.0
+            lam[r] = 0.0
+        nb += b[r] * b[r]
+    nb = math.sqrt(nb)
+    if nb == 0.0:
+        for r in range(m):
+            lam[r] = 0.0
+        return 0, 0.0, 0.0
+    w = np.empty(inv_mass.shape[0])  # W's diagonal per particle: 1/m, 0 for a fixed particle
+    for r in range(m):
+        for s in range(2):
+            i = idx[r, s]
+            if i >= 0:
+                w[i] = inv_mass[i] if free[i] > 0.0 else 0.0
+    inv_diag = z.copy()
+    _matvec(J, idx, w, lam, U, ap, m, dim)
+    rr = 0.0
+    for r in range(m):
+        res[r] = b[r] - ap[r]
+        rr += res[r] * res[r]
+    target = tol * nb
+    it = 0
+    if math.sqrt(rr) <= target:
+        return 0, math.sqrt(rr), nb
+    rz = 0.0
+    for r in range(m):
+        z[r] = inv_diag[r] * res[r]
+        p[r] = z[r]
+        rz += res[r] * z[r]
+    while it < max_iter:
+        it += 1
+        _matvec(J, idx, w, p, U, ap, m, dim)
+        pap = 0.0
+        for r in range(m):
+            pap += p[r] * ap[r]
+        if not pap > 0.0:
+            break
+        alpha = rz / pap
+        rr = 0.0
+        for r in range(m):
+            lam[r] += alpha * p[r]
+            res[r] -= alpha * ap[r]
+            rr += res[r] * res[r]
+        if math.sqrt(rr) <= target:
+            break
+        rz_new = 0.0
+        for r in range(m):
+            z[r] = inv_diag[r] * res[r]
+            rz_new += res[r] * z[r]
+        beta = rz_new / rz
+        rz = rz_new
+        for r in range(m):
+            p[r] = z[r] + beta * p[r]
+    return it, math.sqrt(rr), nb
+
+
+@njit(**_JIT)
+def apply_constraint_forces(J, idx, lam, F, m):
+    """F += J^T lam (newtons), row by row in order."""
+    dim = J.shape[2]
+    for r in range(m):
+        lr = lam[r]
+        for s in range(2):
+            i = idx[r, s]
+            if i >= 0:
+                for k in range(dim):
+                    F[k, i] += J[r, s, k] * lr
