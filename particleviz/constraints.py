@@ -23,7 +23,7 @@ import numpy as np
 from . import kernels
 from .frames import ColliderInfo
 from .indices import as_indices
-from .validation import as_int, as_nonnegative_per_item, as_points, as_real, as_vector
+from .validation import as_int, as_points, as_positive_per_particle, as_real, as_vector
 
 
 def _feedback(value) -> tuple[float, float]:
@@ -122,11 +122,7 @@ class Rods(Constraint):
 
     @staticmethod
     def _checked_lengths(value, m: int) -> np.ndarray:
-        arr = as_nonnegative_per_item(value, m, "Rods lengths")
-        if np.any(arr <= 0):
-            bad = int(np.flatnonzero(arr <= 0)[0])
-            raise ValueError(f"Rods lengths must be > 0 metres (rod {bad} has {arr[bad]})")
-        return np.ascontiguousarray(arr)
+        return np.ascontiguousarray(as_positive_per_particle(value, m, "Rods lengths"))
 
     def bind(self, system) -> None:
         super().bind(system)

@@ -3,6 +3,7 @@
 - ``accuracy``: work against error of every integrator and scipy's solve_ivp (:mod:`.accuracy`).
 - ``stability``: stability limits, stiffness sweeps, long-run drift, collision stress (:mod:`.stability`).
 - ``energy``: the energy audit: passive scenes never gain energy (:mod:`.energy`).
+- ``constraints``: rigid rods against stiff springs, work against accuracy; solve cost (:mod:`.constraints`).
 - ``speed``: throughput (:mod:`.speed`).
 - ``recording``: cost of recording sinks against a physics step (:mod:`.recording`).
 - ``mcap-writers``: MCAP writer comparison (:mod:`.mcap_writers`).
@@ -19,6 +20,7 @@ BENCHMARKS = {
     "accuracy": "accuracy",
     "stability": "stability",
     "energy": "energy",
+    "constraints": "constraints",
     "speed": "speed",
     "recording": "recording",
     "mcap-writers": "mcap_writers",

@@ -1,0 +1,271 @@
+"""Rigid rods (Lagrange-multiplier constraints) against stiff springs: work against accuracy, and the
+solve's cost as the number of constraints grows.
+
+Two problems, each released at rest and run for a fixed time:
+
+- **rope**: 20 links of 5 cm (1 m, 1 kg in all), one end fixed, released horizontal under gravity;
+- **cloth**: a 10 x 10 grid (structural links of 10 cm, 1 kg), two opposite corners fixed, released
+  horizontal.
+
+Each is modelled by :class:`particleviz.Rods` (feedback (ks, kd) = (400, 40)) under RK4, Verlet and
+symplectic Euler, and by :class:`particleviz.DampedSprings` of stiffness ks (swept; damping 2 % of
+critical per link) under implicit Euler and, where stable, Verlet and RK4. For every run: wall time
+(min of ``repeats``), the largest stretch ``max |len / L - 1|`` over the run (sampled every step) and the
+largest distance at the end from a fine reference (rods, RK4 at ``REFERENCE_DT``; metres). Then the solve
+alone: a symplectic-Euler step (one force evaluation) with and without the rods, one cold solve, and
+the CG iterations, for cloths of rods with 10^2 ... 10^5 constraints.
+
+``particleviz bench constraints [--quick] [--out DIR]`` prints the tables and writes
+``constraints_work_accuracy.png`` and ``constraints_scaling.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+import particleviz as pv
+
+G = 9.81
+ROD_FEEDBACK = (400.0, 40.0)
+REFERENCE_DT = 2.5e-5
+
+
+@dataclass
+class Problem:
+    """Particles ``x`` ``(N, 3)`` m, links ``pairs`` ``(M, 2)``, fixed mask, mass per particle (kg), and
+    the simulated time ``duration`` (s)."""
+
+    name: str
+    x: np.ndarray
+    pairs: np.ndarray
+    fixed: np.ndarray
+    mass: float
+    duration: float
+
+
+def rope(links: int = 20, duration: float = 1.0) -> Problem:
+    x = np.stack([np.linspace(0.0, 1.0, links + 1), np.zeros(links + 1), np.zeros(links + 1)], axis=1)
+    pairs = np.stack([np.arange(links), np.arange(1, links + 1)], axis=1)
+    fixed = np.zeros(links + 1, bool)
+    fixed[0] = True
+    return Problem("rope", x, pairs, fixed, 1.0 / (links + 1), duration)
+
+
+def cloth(n: int = 10, duration: float = 0.5, spacing: float = 0.1) -> Problem:
+    """An ``n`` x ``n`` grid in the horizontal plane, structural links only, diagonally opposite corners
+    fixed (two corners of one edge would make that edge a taut chain of rods: infinite tension)."""
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    x = np.stack([i.ravel() * spacing, j.ravel() * spacing, np.zeros(n * n)], axis=1)
+    ids = np.arange(n * n).reshape(n, n)
+    pairs = np.concatenate([np.stack([ids[:-1].ravel(), ids[1:].ravel()], 1),
+                            np.stack([ids[:, :-1].ravel(), ids[:, 1:].ravel()], 1)])
+    fixed = np.zeros(n * n, bool)
+    fixed[[ids[0, 0], ids[n - 1, n - 1]]] = True
+    return Problem("cloth", x, pairs, fixed, 1.0 / (n * n), duration)
+
+
+def build(problem: Problem, model: str, integrator: str, dt: float, ks: float = 0.0) -> pv.Simulation:
+    """``model`` ``"rods"`` or ``"springs"`` (stiffness ``ks`` N/m, 2 % of critical damping per link)."""
+    s = pv.ParticleSystem(dim=3)
+    s.add_particles(problem.x, masses=problem.mass, fixed=problem.fixed)
+    s.add_force(pv.Gravity((0.0, 0.0, -G)))
+    if model == "rods":
+        s.add_constraint(pv.Rods(problem.pairs, feedback=ROD_FEEDBACK))
+    else:
+        kd = 0.02 * 2.0 * np.sqrt(ks * problem.mass / 2.0)
+        s.add_force(pv.DampedSprings(problem.pairs, stiffness=ks, damping=kd))
+    return pv.Simulation(s, integrator, dt, name=problem.name)
+
+
+@dataclass
+class Run:
+    problem: str
+    model: str
+    integrator: str
+    dt: float
+    ks: float
+    seconds: float
+    stretch: float
+    error: float
+
+
+def _lengths(s: pv.ParticleSystem, pairs: np.ndarray) -> np.ndarray:
+    x = s.positions
+    return np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1)
+
+
+def run_once(problem: Problem, model: str, integrator: str, dt: float, ks: float = 0.0
+             ) -> tuple[float, float, np.ndarray]:
+    """``(wall seconds, max stretch, final positions)``; raises StabilityError when it blows up."""
+    sim = build(problem, model, integrator, dt, ks)
+    rest = _lengths(sim.system, problem.pairs)
+    steps = int(round(problem.duration / dt))
+    sim.step()  # compile and plan outside the timing
+    sim.reset()
+    stretch, seconds = 0.0, 0.0
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        sim.step()
+        seconds += time.perf_counter() - t0
+        stretch = max(stretch, float(np.abs(_lengths(sim.system, problem.pairs) / rest - 1.0).max()))
+    return seconds, stretch, sim.system.positions.copy()
+
+
+def reference(problem: Problem, dt: float) -> np.ndarray:
+    return run_once(problem, "rods", "rk4", dt)[2]
+
+
+def sweep(problem: Problem, quick: bool, repeats: int) -> list[Run]:
+    """Every (model, integrator, dt, ks) of the work-accuracy plot that stays stable."""
+    ref = reference(problem, 1e-4 if quick else REFERENCE_DT)
+    dts = (4e-3, 1e-3) if quick else (4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4)
+    stiff = (1e3, 1e5) if quick else (1e3, 1e4, 1e5, 1e6)
+    plans = [("rods", i, dt, 0.0) for i in ("rk4", "verlet", "symplectic_euler") for dt in dts]
+    for ks in stiff:
+        omega = 2.0 * np.sqrt(ks / problem.mass) * 2.0  # a link between two light ends, grid: x2
+        for integrator, limit in (("implicit_euler", np.inf), ("verlet", 2.0), ("rk4", 2.8)):
+            sdts = [dt for dt in dts + ((1e-4, 5e-5, 2.5e-5) if not quick else (1e-4,)) if omega * dt < limit]
+            plans += [("springs", integrator, dt, ks) for dt in sdts[:4]]
+    runs = []
+    for model, integrator, dt, ks in plans:
+        try:
+            best, stretch, x = np.inf, 0.0, None
+            for _ in range(repeats):
+                sec, stretch, x = run_once(problem, model, integrator, dt, ks)
+                best = min(best, sec)
+        except pv.StabilityError:
+            continue
+        error = float(np.linalg.norm(x - ref, axis=1).max())
+        if not np.isfinite(error) or error > 1.0:
+            continue
+        runs.append(Run(problem.name, model, integrator, dt, ks, best, stretch, error))
+    return runs
+
+
+@dataclass
+class Scaling:
+    """Per symplectic-Euler step (one force evaluation) of an n x n cloth of rods: seconds with the rods
+    (warm-started solve) and without them, seconds of one cold solve, and the CG iterations of each."""
+
+    constraints: int
+    particles: int
+    step_seconds: float
+    free_step_seconds: float
+    cold_solve_seconds: float
+    warm_iterations: float
+    cold_iterations: int
+
+
+def scaling(sizes: tuple[int, ...], steps: int = 5) -> list[Scaling]:
+    """:class:`Scaling` for n x n cloths of rods (2 n (n - 1) constraints), ``steps`` steps each (min)."""
+    out = []
+    for n in sizes:
+        problem = cloth(n, duration=1.0, spacing=1.0 / n)
+        sim = build(problem, "rods", "symplectic_euler", 1e-3)
+        s, solver = sim.system, sim.system.constraint_solver
+        sim.run(steps=2)  # compile, warm start
+        it0, solves0 = solver.total_iterations, solver.solves
+        with_c = min(_timed(sim.step) for _ in range(steps))
+        warm = (solver.total_iterations - it0) / max(1, solver.solves - solves0)
+        solver.warm_start = False
+        plan = s.plan()
+        cold = min(_timed(solver.solve, s, s._y, s._f, plan.g, plan.drag_k) for _ in range(2))
+        cold_iterations = solver.iterations
+        saved, s.constraints = s.constraints, []
+        s.version += 1
+        sim.step()
+        without = min(_timed(sim.step) for _ in range(steps))
+        s.constraints = saved
+        s.version += 1
+        out.append(Scaling(len(problem.pairs), len(problem.x), with_c, without, cold, warm, cold_iterations))
+    return out
+
+
+def _timed(fn, *args) -> float:
+    t0 = time.perf_counter()
+    fn(*args)
+    return time.perf_counter() - t0
+
+
+def _label(r: Run) -> str:
+    return f"{r.model} {r.integrator}" + (f" ks={r.ks:.0e}" if r.model == "springs" else "")
+
+
+def _plot(runs: list[Run], scale: list[Scaling], out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    problems = list(dict.fromkeys(r.problem for r in runs))
+    fig, axes = plt.subplots(2, len(problems), figsize=(5.2 * len(problems), 7.0), squeeze=False)
+    for col, name in enumerate(problems):
+        mine = [r for r in runs if r.problem == name]
+        for label in dict.fromkeys(_label(r) for r in mine):
+            group = sorted((r for r in mine if _label(r) == label), key=lambda r: r.seconds)
+            style = "o-" if group[0].model == "rods" else "s--"
+            for row, key in enumerate(("error", "stretch")):
+                values = [max(getattr(r, key), 1e-16) for r in group]
+                axes[row, col].loglog([r.seconds for r in group], values, style, ms=4, lw=1, label=label)
+        axes[0, col].set_title(f"{name}: position error at the end")
+        axes[1, col].set_title(f"{name}: largest stretch during the run")
+        for row, ylabel in enumerate(("max |x - x_ref| (m)", "max |len/L - 1|")):
+            ax = axes[row, col]
+            ax.set_xlabel("wall time (s)")
+            ax.set_ylabel(ylabel)
+            ax.grid(alpha=0.3, which="both")
+        axes[0, col].legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    paths = [out / "constraints_work_accuracy.png", out / "constraints_scaling.png"]
+    fig.savefig(paths[0], dpi=72)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(5.0, 3.4))
+    m = [c.constraints for c in scale]
+    ax.loglog(m, [c.step_seconds * 1e3 for c in scale], "o-", label="step with rods, warm start (ms)")
+    ax.loglog(m, [c.free_step_seconds * 1e3 for c in scale], "^:", label="step without rods (ms)")
+    ax.loglog(m, [c.cold_solve_seconds * 1e3 for c in scale], "d-", label="one cold solve (ms)")
+    ax.loglog(m, [c.warm_iterations for c in scale], "s--", label="CG iterations, warm")
+    ax.loglog(m, [c.cold_iterations for c in scale], "x--", label="CG iterations, cold")
+    ax.set_xlabel("constraints (rods of an n x n cloth)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(paths[1], dpi=72)
+    plt.close(fig)
+    return paths
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="particleviz bench constraints",
+                                     description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", default="bench-out", help="folder for the PNG plots (default bench-out/)")
+    parser.add_argument("--quick", action="store_true", help="a few seconds: fewer runs, coarse reference")
+    parser.add_argument("--repeats", type=int, default=None, help="timing repeats per run (min is kept)")
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    repeats = args.repeats or (1 if args.quick else 2)
+    problems = [rope(10, 0.3), cloth(5, 0.2)] if args.quick else [rope(), cloth()]
+    runs = [r for p in problems for r in sweep(p, args.quick, repeats)]
+    print(f"{'problem':<6} {'model':<8} {'integrator':<17} {'ks N/m':>8} {'dt s':>8} {'wall s':>8} "
+          f"{'stretch':>9} {'error m':>9}")
+    for r in runs:
+        ks = f"{r.ks:.0e}" if r.model == "springs" else "-"
+        print(f"{r.problem:<6} {r.model:<8} {r.integrator:<17} {ks:>8} {r.dt:>8.1e} {r.seconds:>8.3f} "
+              f"{r.stretch:>9.2e} {r.error:>9.2e}")
+    sizes = (8, 23) if args.quick else (8, 23, 71, 224)
+    scale = scaling(sizes, steps=3 if args.quick else 5)
+    print(f"\n{'constraints':>11} {'particles':>9} {'step ms':>9} {'no rods ms':>10} {'cold ms':>9} "
+          f"{'CG warm':>8} {'CG cold':>8}")
+    for c in scale:
+        print(f"{c.constraints:>11} {c.particles:>9} {c.step_seconds * 1e3:>9.3f} "
+              f"{c.free_step_seconds * 1e3:>10.3f} {c.cold_solve_seconds * 1e3:>9.3f} "
+              f"{c.warm_iterations:>8.1f} {c.cold_iterations:>8d}")
+    paths = _plot(runs, scale, out)
+    print(f"\nwrote {paths[0]} and {paths[1]}")
+    return 0
