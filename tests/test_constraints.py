@@ -508,3 +508,21 @@ def test_viser_draws_wires_as_segments_and_pins_as_points():
     assert seg.shape == (96, 2, 3)  # a closed loop of 96 points: 96 segments
     np.testing.assert_allclose(seg[-1, 1], seg[0, 0], atol=1e-6)
     np.testing.assert_allclose(pts, chain.system.positions[[0, -1]], atol=1e-6)
+
+
+def test_readme_constraints_example_runs_and_keeps_the_rods(capsys):
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    section = text[text.index("## Constraints"):]
+    section = section[: section.index("\n## ", 10)]
+    code = re.search(r"```python\n(.*?)\n```", section, re.S).group(1)
+    namespace: dict = {}
+    exec(compile(code, "README.md", "exec"), namespace)
+    system, rods = namespace["system"], namespace["rods"]
+    assert system.time == pytest.approx(2.0)
+    lengths = np.linalg.norm(np.diff(system.positions, axis=0), axis=1)
+    np.testing.assert_allclose(lengths, 1.0, atol=1e-10)  # "[1. 1.] to ~1e-11"
+    assert np.abs(rods.stretch(system._y[0])).max() < 1e-10
+    assert "iterations" in capsys.readouterr().out

@@ -3,9 +3,10 @@ solve's cost as the number of constraints grows.
 
 Two problems, each released at rest and run for a fixed time:
 
-- **rope**: 20 links of 5 cm (1 m, 1 kg in all), one end fixed, released horizontal under gravity;
+- **rope**: 20 links of 5 cm (1 m, 1 kg in all), one end fixed, released horizontal under gravity, 1 s;
 - **cloth**: a 10 x 10 grid (structural links of 10 cm, 1 kg), two opposite corners fixed, released
-  horizontal.
+  horizontal, 0.25 s (a sheet of rods alone is a mechanism: once it folds, after ~0.4 s, its motion is
+  so sensitive that no step size converges to the reference).
 
 Each is modelled by :class:`particleviz.Rods` (feedback (ks, kd) = (400, 40)) under RK4, Verlet and
 symplectic Euler, and by :class:`particleviz.DampedSprings` of stiffness ks (swept; damping 2 % of
@@ -56,7 +57,7 @@ def rope(links: int = 20, duration: float = 1.0) -> Problem:
     return Problem("rope", x, pairs, fixed, 1.0 / (links + 1), duration)
 
 
-def cloth(n: int = 10, duration: float = 0.5, spacing: float = 0.1) -> Problem:
+def cloth(n: int = 10, duration: float = 0.25, spacing: float = 0.1) -> Problem:
     """An ``n`` x ``n`` grid in the horizontal plane, structural links only, diagonally opposite corners
     fixed (two corners of one edge would make that edge a taut chain of rods: infinite tension)."""
     i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
@@ -196,6 +197,12 @@ def _label(r: Run) -> str:
     return f"{r.model} {r.integrator}" + (f" ks={r.ks:.0e}" if r.model == "springs" else "")
 
 
+#: colour per model (rods) or spring stiffness, marker and line per integrator
+_COLORS = {0.0: "#1f4fd8", 1e3: "#f0a020", 1e4: "#e0602a", 1e5: "#c02050", 1e6: "#701070"}
+_STYLE = {"rk4": ("o", "-"), "verlet": ("^", "--"), "symplectic_euler": ("v", ":"),
+          "implicit_euler": ("s", "-.")}
+
+
 def _plot(runs: list[Run], scale: list[Scaling], out: Path) -> list[Path]:
     import matplotlib
 
@@ -203,15 +210,18 @@ def _plot(runs: list[Run], scale: list[Scaling], out: Path) -> list[Path]:
     import matplotlib.pyplot as plt
 
     problems = list(dict.fromkeys(r.problem for r in runs))
-    fig, axes = plt.subplots(2, len(problems), figsize=(5.2 * len(problems), 7.0), squeeze=False)
+    fig, axes = plt.subplots(2, len(problems), figsize=(5.0 * len(problems), 7.6), squeeze=False)
     for col, name in enumerate(problems):
         mine = [r for r in runs if r.problem == name]
         for label in dict.fromkeys(_label(r) for r in mine):
-            group = sorted((r for r in mine if _label(r) == label), key=lambda r: r.seconds)
-            style = "o-" if group[0].model == "rods" else "s--"
+            group = sorted((r for r in mine if _label(r) == label), key=lambda r: -r.dt)
+            marker, line = _STYLE.get(group[0].integrator, ("x", "-"))
+            color = _COLORS.get(group[0].ks, "grey")
+            width = 2.0 if group[0].model == "rods" else 1.0
             for row, key in enumerate(("error", "stretch")):
                 values = [max(getattr(r, key), 1e-16) for r in group]
-                axes[row, col].loglog([r.seconds for r in group], values, style, ms=4, lw=1, label=label)
+                axes[row, col].loglog([r.seconds for r in group], values, marker=marker, ls=line, color=color,
+                                      ms=4, lw=width, label=label)
         axes[0, col].set_title(f"{name}: position error at the end")
         axes[1, col].set_title(f"{name}: largest stretch during the run")
         for row, ylabel in enumerate(("max |x - x_ref| (m)", "max |len/L - 1|")):
@@ -219,8 +229,9 @@ def _plot(runs: list[Run], scale: list[Scaling], out: Path) -> list[Path]:
             ax.set_xlabel("wall time (s)")
             ax.set_ylabel(ylabel)
             ax.grid(alpha=0.3, which="both")
-        axes[0, col].legend(fontsize=6, ncol=2)
-    fig.tight_layout()
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0.12, 1, 1))
     paths = [out / "constraints_work_accuracy.png", out / "constraints_scaling.png"]
     fig.savefig(paths[0], dpi=72)
     plt.close(fig)
