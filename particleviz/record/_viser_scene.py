@@ -139,7 +139,8 @@ def draw_collider(
         scene.add_line_segments(name, seg.astype(np.float32), WIRE_COLOR, thickness=thick)
     elif info.kind == "markers":
         pts = np.array([pad3(q) for q in p["points"]]).reshape(-1, 3)
-        scene.add_point_cloud(name, pts.astype(np.float32), PIN_COLOR, point_size=3 * thick,
+        # larger than a particle: a pin sits where its particle is
+        scene.add_point_cloud(name, pts.astype(np.float32), PIN_COLOR, point_size=8 * thick,
                               point_shape="circle")
     elif info.kind == "box":
         lo, hi = pad3(p["lower"]), pad3(p["upper"])
