@@ -526,3 +526,33 @@ def test_readme_constraints_example_runs_and_keeps_the_rods(capsys):
     np.testing.assert_allclose(lengths, 1.0, atol=1e-10)  # "[1. 1.] to ~1e-11"
     assert np.abs(rods.stretch(system._y[0])).max() < 1e-10
     assert "iterations" in capsys.readouterr().out
+
+
+def test_a_user_constraint_subclass_works_through_the_protocol():
+    """A constraint written in numpy from the base class's docstring (a particle on the plane z = x tan a,
+    C = n . x with J = n, Jdot qdot = 0) slides down that incline: its acceleration along the slope is
+    g sin a (the free-fall answer for a frictionless incline)."""
+
+    class OnIncline(pv.Constraint):
+        def __init__(self, particle, angle):
+            super().__init__(feedback=(100.0, 20.0))
+            self.particle, self.n = particle, np.array([-np.sin(angle), 0.0, np.cos(angle)])
+
+        rows = 1
+
+        def fill(self, X, V, off, idx, J, C, rhs):
+            i = self.particle
+            idx[off] = (i, -1)
+            J[off, 0], J[off, 1] = self.n, 0.0
+            C[off] = self.n @ X[:, i]
+            rhs[off] = -self.feedback[0] * C[off] - self.feedback[1] * (self.n @ V[:, i])
+
+    a = np.radians(30.0)
+    s = pv.ParticleSystem(dim=3)
+    s.add_particles(np.zeros(3))
+    s.add_force(pv.Gravity((0.0, 0.0, -G)))
+    c = s.add_constraint(OnIncline(0, a))
+    pv.Simulation(s, "rk4", 1e-3).run(duration=1.0)
+    along = np.array([-np.cos(a), 0.0, -np.sin(a)])  # down the slope
+    np.testing.assert_allclose(s.positions[0], 0.5 * G * np.sin(a) * along, rtol=1e-9, atol=1e-12)
+    assert abs(c.values(s._y[0])[0]) < 1e-12
