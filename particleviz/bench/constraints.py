@@ -261,7 +261,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     repeats = args.repeats or (1 if args.quick else 2)
-    problems = [rope(10, 0.3), cloth(5, 0.2)] if args.quick else [rope(), cloth()]
+    problems = [rope(10, 0.2), cloth(5, 0.15)] if args.quick else [rope(), cloth()]
     runs = [r for p in problems for r in sweep(p, args.quick, repeats)]
     print(f"{'problem':<6} {'model':<8} {'integrator':<17} {'ks N/m':>8} {'dt s':>8} {'wall s':>8} "
           f"{'stretch':>9} {'error m':>9}")
