@@ -199,7 +199,7 @@ def test_bead_on_a_vertical_wire_has_the_elliptic_integral_period(theta_deg):
     crossings = upward_crossings(t, xs)
     assert len(crossings) >= 10
     measured = np.diff(crossings)
-    np.testing.assert_allclose(measured, period, rtol=2e-6)
+    np.testing.assert_allclose(measured, period, rtol=5e-8)  # measured: 3e-10 (10, 90 deg), 8e-9 (170)
     assert worst < 1e-8 * radius
 
 
@@ -213,7 +213,7 @@ def test_bead_period_in_2d_matches_too():
     for k in range(steps):
         sim.step()
         t[k], xs[k] = s.time, s.positions[0, 0]
-    np.testing.assert_allclose(np.diff(upward_crossings(t, xs)), period, rtol=2e-6)
+    np.testing.assert_allclose(np.diff(upward_crossings(t, xs)), period, rtol=5e-8)
 
 
 def run_double_pendulum(duration: float):
@@ -556,3 +556,40 @@ def test_a_user_constraint_subclass_works_through_the_protocol():
     along = np.array([-np.cos(a), 0.0, -np.sin(a)])  # down the slope
     np.testing.assert_allclose(s.positions[0], 0.5 * G * np.sin(a) * along, rtol=1e-9, atol=1e-12)
     assert abs(c.values(s._y[0])[0]) < 1e-12
+
+
+@pytest.mark.timeout(60)
+def test_live_page_shows_rods_wires_and_pins():
+    """The real ViserSink over its websocket: the chain's rods as the line segments between the
+    particles, its pins as a point cloud at the pins; the bead's wires as closed loops of segments."""
+    from _viser_helpers import ViserClient, free_port
+
+    from particleviz.record.viser_sink import ViserSink
+
+    for name in ("chain", "bead"):
+        sim = load_scene(name).build()
+        sink = ViserSink(port=free_port(), open_message=False, keep_alive=True)
+        try:
+            sim.run(steps=4, every=2, sinks=[sink])
+            client = ViserClient(sink.port)
+            try:
+                client.receive_until(lambda m: m["type"] == "ReplayDoneMessage")
+                lines = {m["name"]: m for m in client.messages if m["type"] == "LineSegmentsMessage"}
+                clouds = {m["name"]: m for m in client.messages if m["type"] == "PointCloudMessage"}
+            finally:
+                client.close()
+        finally:
+            sink.keep_alive = False
+            sink.stop()
+        x = sim.system.positions.astype(np.float32)
+        if name == "chain":
+            seg = lines["/springs"]["props"]["points"].reshape(-1, 2, 3)
+            assert len(seg) == len(sim.system.constraints[0].pairs)
+            pins = next(m for k, m in clouds.items() if "markers" in k)
+            np.testing.assert_allclose(pins["props"]["points"].reshape(-1, 3), x[[0, -1]], atol=1e-3)
+        else:
+            wires = [m for k, m in lines.items() if "polyline" in k]
+            assert len(wires) == 4
+            for wire, c in zip(wires, sim.system.constraints, strict=True):
+                seg = wire["props"]["points"].reshape(-1, 2, 3)
+                np.testing.assert_allclose(np.linalg.norm(seg - c.center, axis=2), c.radius, rtol=1e-5)
