@@ -11,9 +11,17 @@ than bounced, so resting contact settles (no perpetual micro-bounce, no sinking)
 continuous detection: the segment from the position before the step to the one after is tested, so fast
 particles cannot tunnel through them; they are placed at the time-of-impact point.
 
-The internal protocol: ``resolve(X, V, Xprev, free, n, rest_speed) -> contacts`` on ``(dim, capacity)``
-buffers; ``info()`` gives the static description for sinks; ``signed_distance(points)`` is > 0 on the
-allowed side.
+The protocol a collider follows (``Collider`` has a default for all but ``resolve``):
+
+- ``resolve(X, V, Xprev, free, n, rest_speed) -> contacts`` on ``(dim, capacity)`` buffers, after the
+  step (``Xprev`` the positions at its start when ``needs_previous_positions``, else None);
+- ``fused() -> FusedCollider | None``: opt in to a fusing integrator's pass (symplectic Euler) by
+  describing the collider as one of the kinds the kernels know (``FUSED_KINDS``: plane, sphere,
+  sphere_inside, box, box_inside) with its parameters; the fused pass then applies the same response
+  per particle right after its drift, with no post-step pass and no copy of the positions. None (the
+  default) keeps ``resolve``: any collider works, fused or not;
+- ``info()`` gives the static description for sinks; ``signed_distance(points)`` is > 0 on the allowed
+  side; ``feature_size()`` the length the step advisor compares the travel per step with.
 """
 
 from __future__ import annotations
@@ -21,6 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from .frames import ColliderInfo
+from .integrators.base import FusedCollider
 from .kernels import contact as contact_kernels
 from .validation import as_real, as_vector
 
@@ -97,6 +106,26 @@ class Collider:
         update (see ``Integrator.fuses_planes``); None otherwise (resolved after the step)."""
         return None
 
+    def fused(self) -> FusedCollider | None:
+        """This collider as a :class:`~particleviz.integrators.FusedCollider` (a kind of
+        ``FUSED_KINDS`` and its parameters) when a fusing integrator (``Integrator.fuses_colliders``)
+        may take it into its own pass over memory; None to be resolved after the step by
+        :meth:`resolve` (the default, and the fallback for any collider a kernel does not know).
+
+        Opting in promises that the fused response equals what :meth:`resolve` does after the step.
+        The default derives a plane from :meth:`fused_plane`. The built-in colliders return None when a
+        subclass overrides ``resolve`` (its own response then runs).
+        """
+        plane = self.fused_plane()
+        if plane is None:
+            return None
+        return FusedCollider("plane", np.asarray(plane[0], dtype=np.float64),
+                             np.asarray(plane[1], dtype=np.float64), 0.0, self.restitution, self.friction)
+
+    def _resolve_is(self, cls: type) -> bool:
+        """Whether ``resolve`` is still ``cls``'s own (a subclass that overrides it is not fused)."""
+        return type(self).resolve is cls.resolve
+
     def check_dim(self, dim: int) -> None:
         for name, vec in self._vectors().items():
             if vec.shape != (dim,):
@@ -137,8 +166,8 @@ class Plane(Collider):
         """With friction, the step's start tells how far the particle slid during it (see resolve)."""
         return self.friction > 0.0
 
-    def fused_plane(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.point, self.normal
+    def fused_plane(self) -> tuple[np.ndarray, np.ndarray] | None:
+        return (self.point, self.normal) if self._resolve_is(Plane) else None
 
     def signed_distance(self, points) -> np.ndarray:
         """``(K,)`` distances in metres of ``(K, dim)`` points; < 0 means on the wrong side."""
@@ -189,11 +218,20 @@ class Sphere(Collider):
         r = np.linalg.norm(np.asarray(points) - self.center, axis=-1)
         return self.radius - r if self.inside else r - self.radius
 
+    def _tol(self) -> float:
+        return _CONTACT_TOL * (self.radius + float(np.max(np.abs(self.center))))
+
+    def fused(self) -> FusedCollider | None:
+        if not self._resolve_is(Sphere):
+            return None
+        kind = "sphere_inside" if self.inside else "sphere"
+        return FusedCollider(kind, self.center, np.zeros_like(self.center),
+                             self.radius, self.restitution, self.friction, self._tol())
+
     def resolve(self, X, V, Xprev, free, n, rest_speed) -> int:
-        tol = _CONTACT_TOL * (self.radius + float(np.max(np.abs(self.center))))
         return int(contact_kernels.sphere_contact(X, V, X if Xprev is None else Xprev, free, n, self.center,
                                                   self.radius, self.inside, self.restitution, self.friction,
-                                                  rest_speed, tol))
+                                                  rest_speed, self._tol()))
 
     def info(self) -> ColliderInfo:
         return ColliderInfo("sphere", {"center": self.center.tolist(), "radius": self.radius,
@@ -263,11 +301,19 @@ class Box(Collider):
                 total += idx.size
         return total
 
+    def _tol(self) -> float:
+        return _CONTACT_TOL * float(max(np.max(np.abs(self.lower)), np.max(np.abs(self.upper))))
+
+    def fused(self) -> FusedCollider | None:
+        if not self._resolve_is(Box):
+            return None
+        return FusedCollider("box_inside" if self.inside else "box", self.lower, self.upper, 0.0,
+                             self.restitution, self.friction, 0.0 if self.inside else self._tol())
+
     def _resolve_solid(self, X, V, Xprev, free, n, rest_speed) -> int:
-        tol = _CONTACT_TOL * float(max(np.max(np.abs(self.lower)), np.max(np.abs(self.upper))))
         return int(contact_kernels.solid_box_contact(X, V, X if Xprev is None else Xprev, free, n, self.lower,
                                                      self.upper, self.restitution, self.friction, rest_speed,
-                                                     tol))
+                                                     self._tol()))
 
     def info(self) -> ColliderInfo:
         return ColliderInfo("box", {"lower": self.lower.tolist(), "upper": self.upper.tolist(),

@@ -13,9 +13,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from . import kernels
+from .colliders import Collider
 from .errors import StabilityError
 from .frames import Frame, SceneInfo
-from .integrators import FusedPlanes, Integrator, make_integrator
+from .integrators import FusedColliders, FusedPlanes, Integrator, make_integrator
 from .paths import check_distinct
 from .record.base import Sink
 from .system import ParticleSystem
@@ -78,6 +79,8 @@ class Simulation:
         self.extra: dict = {}
         self.last_step_seconds = 0.0
         self._prepared_key: tuple | None = None
+        self._fused = None  # what the integrator fuses (set by _prepare)
+        self._fused_planes = None
         self._xprev: np.ndarray | None = None
         self._points32 = np.zeros((0, 3), np.float32)  # float32 positions of the frame, reused
         self._clock = (system.time, 0, self.dt)  # (time origin, step at origin, dt)
@@ -119,27 +122,44 @@ class Simulation:
         return (self.system.version, id(self.integrator), self.dt)
 
     def _prepare(self) -> None:
-        """Decide once per scene change what each step must do (pay only for what the scene uses)."""
+        """Decide once per scene change what each step must do (pay only for what the scene uses).
+
+        A fusing integrator (``fuses_colliders``) gets every collider whose ``fused()`` describes it, up
+        to ``FusedColliders.capacity``, in the scene's order, as one :class:`FusedColliders`; one that
+        fuses only planes gets a :class:`FusedPlanes`. Every other collider is resolved after the step,
+        and only those decide whether the step needs a copy of the start positions.
+        """
         system = self.system
         plan = system.plan()
-        fuse = self.integrator.fuses_planes
-        planes = [c for c in system.colliders if c.fused_plane() is not None] if fuse else []
-        self._post_colliders = [c for c in system.colliders if c not in planes]
-        self._needs_prev = any(c.needs_previous_positions for c in self._post_colliders)
         g = float(np.linalg.norm(plan.g))
         self.rest_speed = self._rest_speed if self._rest_speed is not None else 2.0 * self.dt * g
+        fused: list = []  # (collider, FusedCollider)
+        if self.integrator.fuses_colliders:
+            for c in system.colliders:
+                record = c.fused()
+                if record is not None and len(fused) < FusedColliders.capacity:
+                    fused.append((c, record))
+        elif self.integrator.fuses_planes:
+            fused = [(c, Collider.fused(c)) for c in system.colliders if c.fused_plane() is not None]
+        taken = [c for c, _ in fused]
+        self._post_colliders = [c for c in system.colliders if not any(c is t for t in taken)]
+        self._needs_prev = any(c.needs_previous_positions for c in self._post_colliders)
+        planes = [(c, r) for c, r in fused if r.kind == "plane"]
         if planes:
             dim = system.dim
-            geometry = [p.fused_plane() for p in planes]
             self._fused_planes = FusedPlanes(
-                np.array([point for point, _ in geometry]).reshape(-1, dim),
-                np.array([normal for _, normal in geometry]).reshape(-1, dim),
-                np.array([p.restitution for p in planes]),
-                np.array([p.friction for p in planes]),
+                np.array([r.a for _, r in planes]).reshape(-1, dim),
+                np.array([r.b for _, r in planes]).reshape(-1, dim),
+                np.array([r.restitution for _, r in planes]),
+                np.array([r.friction for _, r in planes]),
                 self.rest_speed,
             )
         else:
             self._fused_planes = None
+        if self.integrator.fuses_colliders:
+            self._fused = FusedColliders(tuple(r for _, r in fused), self.rest_speed) if fused else None
+        else:
+            self._fused = self._fused_planes
         self._prepared_key = self._plan_key()
 
     # ------------------------------------------------------------------ stepping
@@ -170,7 +190,7 @@ class Simulation:
                 self._xprev = np.empty_like(system._y[0])
             xprev = self._xprev
             np.copyto(xprev[:, :n], system._y[0, :, :n])
-        bad = self.integrator.step(system, self.dt, self._fused_planes)
+        bad = self.integrator.step(system, self.dt, self._fused)
         contacts = 0
         for collider in self._post_colliders:
             prev = xprev if collider.needs_previous_positions else None

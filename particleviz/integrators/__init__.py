@@ -21,7 +21,18 @@ from __future__ import annotations
 import importlib
 import pkgutil
 
-from .base import ALIASES, INTEGRATORS, FusedPlanes, Integrator, make_integrator, register, stamp_valid
+from .base import (
+    ALIASES,
+    FUSED_KINDS,
+    INTEGRATORS,
+    FusedCollider,
+    FusedColliders,
+    FusedPlanes,
+    Integrator,
+    make_integrator,
+    register,
+    stamp_valid,
+)
 from .embedded import DOP853, RK23, RK45, EmbeddedRK
 from .explicit import RK4, Euler, Midpoint
 from .implicit import ImplicitEuler
@@ -32,7 +43,8 @@ for _module in pkgutil.iter_modules(__path__):
     importlib.import_module(f"{__name__}.{_module.name}")
 
 __all__ = [
-    "ALIASES", "DOP853", "EmbeddedRK", "Euler", "FusedPlanes", "INTEGRATORS", "ImplicitEuler", "Integrator",
+    "ALIASES", "DOP853", "EmbeddedRK", "Euler", "FUSED_KINDS", "FusedCollider", "FusedColliders",
+    "FusedPlanes", "INTEGRATORS", "ImplicitEuler", "Integrator",
     "Midpoint", "RK23", "RK4", "RK45", "SymplecticEuler", "Verlet", "make_integrator", "register",
     "stamp_valid",
 ]

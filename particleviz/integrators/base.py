@@ -1,4 +1,4 @@
-"""The integrator contract, the registry of integrator names, and the fused-collider data type.
+"""The integrator contract, the registry of integrator names, and the fused-collider data types.
 
 Writing an integrator (a checklist, as scipy's ``OdeSolver`` has one):
 
@@ -23,9 +23,11 @@ Writing an integrator (a checklist, as scipy's ``OdeSolver`` has one):
      forces, colliders), ``edits`` with any write into the state between steps (controllers, collisions,
      a mouse drag). :func:`stamp_valid` compares two such stamps.
 
-3. If it can take point-plane collisions into its own pass over memory, set ``fuses_planes = True`` and
-   honour the ``planes`` argument (a :class:`FusedPlanes`); otherwise the simulation resolves planes
-   after the step like every other collider.
+3. If it can take collisions into its own pass over memory, set ``fuses_colliders = True`` and honour
+   the third argument of ``step``, then a :class:`FusedColliders` (every collider whose
+   ``Collider.fused()`` gave a :class:`FusedCollider`, up to ``FusedColliders.capacity`` of them, in the
+   scene's order); or, for point-plane collisions only, set ``fuses_planes = True`` and honour a
+   :class:`FusedPlanes`. Otherwise the simulation resolves colliders after the step.
 4. ``reset()`` forgets what is carried between steps; ``_buffers(system, k)`` gives ``k`` scratch state
    buffers, reallocated only when the capacity changes (override ``_on_realloc`` for others).
 """
@@ -61,6 +63,79 @@ class FusedPlanes(NamedTuple):
         return cls(np.zeros((0, dim)), np.zeros((0, dim)), np.zeros(0), np.zeros(0), 0.0)
 
 
+#: the collider kinds an integrator may fuse, and what each kind's :class:`FusedCollider` fields hold
+FUSED_KINDS = {
+    "plane": "point P (a), unit normal N towards the allowed side (b)",
+    "sphere": "centre (a), radius; a solid ball (particles stay outside)",
+    "sphere_inside": "centre (a), radius; a spherical container (particles stay inside)",
+    "box": "lower (a), upper (b) corners; a solid axis-aligned box",
+    "box_inside": "lower (a), upper (b) corners; an axis-aligned container (each wall a plane)",
+}
+
+
+class FusedCollider(NamedTuple):
+    """A collider described for a fused integrator pass: its kind and parameters (see :data:`FUSED_KINDS`).
+
+    ``a`` and ``b`` are ``(dim,)`` vectors (m; ``b`` a unit normal for a plane, unused for a sphere),
+    ``radius`` (m, spheres), ``restitution`` k_r in [0, 1], ``friction`` mu >= 0 and ``tol`` (m): how
+    close to the surface a step must start to count as sustained contact rather than a new impact. The
+    response is the collider's own (:mod:`particleviz.kernels.contact`): a fused pass gives the same
+    result as ``Collider.resolve`` after the step.
+    """
+
+    kind: str
+    a: np.ndarray
+    b: np.ndarray
+    radius: float = 0.0
+    restitution: float = 0.0
+    friction: float = 0.0
+    tol: float = 0.0
+
+    def check(self) -> FusedCollider:
+        """Raise ``ValueError`` naming the problem if this is not a valid record; return it."""
+        if self.kind not in FUSED_KINDS:
+            raise ValueError(f"FusedCollider kind must be one of {', '.join(FUSED_KINDS)}, got {self.kind!r}")
+        a, b = np.asarray(self.a, dtype=np.float64), np.asarray(self.b, dtype=np.float64)
+        if a.ndim != 1 or a.shape != b.shape or a.shape[0] not in (2, 3):
+            raise ValueError(f"FusedCollider {self.kind}: a and b must be (dim,) vectors of one dim, 2 or 3, "
+                             f"got {a.shape} and {b.shape}")
+        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+            raise ValueError(f"FusedCollider {self.kind}: a and b must be finite")
+        if self.kind.startswith("sphere") and not self.radius > 0:
+            raise ValueError(f"FusedCollider {self.kind}: radius must be > 0, got {self.radius}")
+        if not 0.0 <= self.restitution <= 1.0 or not self.friction >= 0.0 or not self.tol >= 0.0:
+            raise ValueError(f"FusedCollider {self.kind}: need restitution in [0, 1], friction >= 0 and "
+                             f"tol >= 0, got {self.restitution}, {self.friction}, {self.tol}")
+        return self
+
+
+class FusedColliders(NamedTuple):
+    """The colliders an integrator fuses into its pass, in the scene's order, and the resting speed.
+
+    ``items``: :class:`FusedCollider` records (at most :attr:`capacity`); ``rest_speed`` (m/s): normal
+    approach speeds below it are resting contact (zeroed, not bounced).
+    """
+
+    items: tuple[FusedCollider, ...]
+    rest_speed: float
+
+    #: colliders one fused pass takes; the simulation resolves any further ones after the step
+    capacity = 4
+
+    @classmethod
+    def none(cls) -> FusedColliders:
+        return cls((), 0.0)
+
+    @classmethod
+    def from_planes(cls, planes: FusedPlanes) -> FusedColliders:
+        """The same planes as a :class:`FusedPlanes` (for callers that still pass one)."""
+        items = tuple(FusedCollider("plane", np.asarray(p, dtype=np.float64),
+                                    np.asarray(nrm, dtype=np.float64), 0.0, float(kr), float(mu))
+                      for p, nrm, kr, mu in zip(planes.points, planes.normals, planes.restitution,
+                                                planes.friction, strict=True))
+        return cls(items, float(planes.rest_speed))
+
+
 def stamp_valid(cached, now) -> bool:
     """Whether something cached at stamp ``(version, edits, t)`` still holds for ``now``.
 
@@ -79,6 +154,9 @@ class Integrator:
     adaptive: bool = False
     #: True when the integrator can take point-plane collisions into its own fused update
     fuses_planes: bool = False
+    #: True when the integrator takes every :class:`FusedCollider` into its own update (see step 3 of the
+    #: module docstring); it then gets a :class:`FusedColliders`, never a :class:`FusedPlanes`
+    fuses_colliders: bool = False
 
     def __init__(self) -> None:
         self._cap = -1

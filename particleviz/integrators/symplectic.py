@@ -5,44 +5,70 @@ from __future__ import annotations
 import numpy as np
 
 from .. import kernels
-from .base import FusedPlanes, Integrator, register, stamp_valid
+from ..kernels import symplectic as sym
+from .base import FusedColliders, FusedPlanes, Integrator, register, stamp_valid
+
+
+def pack_fused(colliders: FusedColliders, dim: int) -> tuple[tuple[int, ...], np.ndarray]:
+    """The kernel's form of ``colliders``: the kind code of each of the ``FUSED_SLOTS`` slots (0 = empty)
+    and their ``(FUSED_SLOTS, PARAM_COLUMNS)`` parameter rows (see :mod:`particleviz.kernels.symplectic`).
+
+    A 2-D record's vectors are padded with a 0 third component (unused by the 2-D kernel).
+    """
+    items = colliders.items
+    if len(items) > sym.FUSED_SLOTS:
+        raise ValueError(f"a fused pass takes at most {sym.FUSED_SLOTS} colliders, got {len(items)}")
+    codes = [sym.NO_COLLIDER] * sym.FUSED_SLOTS
+    table = np.zeros((sym.FUSED_SLOTS, sym.PARAM_COLUMNS))
+    for j, c in enumerate(items):
+        c.check()
+        if len(c.a) != dim:
+            raise ValueError(f"fused {c.kind} has {len(c.a)}-D vectors, the system is {dim}-D")
+        codes[j] = sym.KIND_CODES[c.kind]
+        table[j, :dim] = c.a
+        table[j, 3:3 + dim] = c.b
+        table[j, 6:] = (c.radius, c.restitution, c.friction, c.tol)
+    return tuple(codes), table
 
 
 @register
 class SymplecticEuler(Integrator):
     """Semi-implicit (symplectic) Euler: v += h a(x, v, t); x += h v. First order, energy bounded.
 
-    Stable on the undamped oscillator for omega h < 2. Gravity and drag are folded into the update and
-    point-plane collisions can be fused into the same pass over memory (one read and one write of x and v
-    per particle per step).
+    Stable on the undamped oscillator for omega h < 2. Gravity and drag are folded into the update, and
+    the built-in colliders (planes, spheres, boxes, up to four of them) are fused into the same pass over
+    memory: one read and one write of x and v per particle per step, each collider applied to the
+    particle right after its drift, with its start-of-step position for continuous detection.
     """
 
     name, order = "symplectic_euler", 1
     fuses_planes = True
-    _origin, _up = np.zeros(3), np.array([0.0, 0.0, 1.0])
+    fuses_colliders = True
 
-    def step(self, system, h, planes: FusedPlanes | None = None) -> int | None:
+    def __init__(self) -> None:
+        super().__init__()
+        self._packed: tuple | None = None
+
+    def _pack(self, colliders: FusedColliders, dim: int) -> tuple[tuple[int, ...], np.ndarray]:
+        # the simulation hands the same record every step until the scene changes: pack it once
+        if self._packed is None or self._packed[0] is not colliders or self._packed[1] != dim:
+            self._packed = (colliders, dim, *pack_fused(colliders, dim))
+        return self._packed[2], self._packed[3]
+
+    def step(self, system, h, planes: FusedColliders | FusedPlanes | None = None) -> int:
         b = system.buffers()
         plan = system.plan()
         use_f = system.eval_forces(b.y, system.time)
-        n = b.n
-        planes = planes if planes is not None else FusedPlanes.none(system.dim)
-        count = len(planes.points)
-        if system.dim == 3 and count <= 1:
-            # the common case, specialised at compile time so the pass vectorises
-            one = count == 1
-            kernel = kernels.symplectic_euler_fused3[(plan.uniform, use_f, one)]
-            point, normal = (planes.points[0], planes.normals[0]) if one else (self._origin, self._up)
-            kr, mu = (float(planes.restitution[0]), float(planes.friction[0])) if one else (0.0, 0.0)
-            bad = kernel(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, h, n, plan.inv_m0, point,
-                         normal, kr, mu, planes.rest_speed)
-            system.time += h
-            return int(bad)
-        kernels.symplectic_euler_fused(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, h, n, use_f,
-                                       plan.uniform, plan.inv_m0, planes.points, planes.normals,
-                                       planes.restitution, planes.friction, planes.rest_speed)
+        if planes is None:
+            planes = FusedColliders.none()
+        elif isinstance(planes, FusedPlanes):
+            planes = FusedColliders.from_planes(planes)
+        codes, table = self._pack(planes, system.dim)
+        kernel = kernels.symplectic_euler_step[(system.dim == 3, plan.uniform, use_f, *codes)]
+        bad = kernel(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, h, b.n, plan.inv_m0, table,
+                     float(planes.rest_speed))
         system.time += h
-        return None
+        return int(bad)
 
 
 @register

@@ -9,8 +9,8 @@ does not see edits to a helper in another file.
   (called by the system, the integrators and the simulation);
 - ``springs``: damped-spring forces and energy (``DampedSprings``);
 - ``jacobian``: spring Jacobian products and the implicit-Euler PCG (``SpringJacobian``, ``ImplicitEuler``);
-- ``symplectic``: the fused symplectic-Euler pass with point-plane contact (``SymplecticEuler``);
-- ``contact``: sphere and solid-box contact (``Sphere``, ``Box``);
+- ``symplectic``: the fused symplectic-Euler pass with every built-in collider (``SymplecticEuler``);
+- ``contact``: per-particle plane, sphere and box contact and the post-step passes (``Sphere``, ``Box``);
 - ``interactions``: n-body gravity and soft spheres (``NBodyGravity``, ``SoftSpheres``).
 
 Conventions (all float64):
@@ -55,7 +55,7 @@ from .state import (
     velocity_verlet_kick,
     velocity_verlet_kick_drift,
 )
-from .symplectic import symplectic_euler_fused, symplectic_euler_fused3
+from .symplectic import symplectic_euler_fused, symplectic_euler_fused3, symplectic_euler_step
 
 __all__ = [
     "PARALLEL_MIN", "accelerations", "accumulate_drag", "accumulate_gravity", "axpy_state",
@@ -64,6 +64,7 @@ __all__ = [
     "kinetic_energy", "nbody_energy", "nbody_gravity", "pack_points_f32", "rk4_combine", "rk_error_norm",
     "rk_stage", "set_threads", "soft_sphere_forces", "solid_box_contact", "specialised", "sphere_contact",
     "spring_energy", "spring_forces_per_spring", "spring_jacobian_cache", "spring_jacobian_matvec",
-    "spring_scalars", "symplectic_euler_fused", "symplectic_euler_fused3", "velocity_verlet_kick",
+    "spring_scalars", "symplectic_euler_fused", "symplectic_euler_fused3", "symplectic_euler_step",
+    "velocity_verlet_kick",
     "velocity_verlet_kick_drift",
 ]

@@ -7,6 +7,7 @@ compile-time constants. The conventions of the kernels themselves are in :mod:`p
 
 from __future__ import annotations
 
+import hashlib
 import inspect
 import types
 
@@ -85,26 +86,36 @@ def dual(size: str, weight: int = 1):
 
 
 class _SpecialisedKernel:
-    """A kernel whose boolean switches are compile-time constants (module-level names in its globals).
+    """A kernel whose switches are compile-time constants (module-level names in its globals).
 
-    ``kernel[flags](*args)`` runs the variant for ``flags`` (a tuple of bools in the order of ``names``),
+    ``kernel[flags](*args)`` runs the variant for ``flags`` (a tuple of bools or small ints 0..9, in the
+    order of ``names``),
     compiled on first use and cached on disk under its own name. Constant switches let LLVM drop the
     unused branches and vectorise the straight-line rest (measured 1.5-2x over runtime switches).
     """
 
-    def __init__(self, fn, names: tuple[str, ...], size) -> None:
+    def __init__(self, fn, names: tuple[str, ...], size, choices: dict | None = None, depends=()) -> None:
         self.py_func = fn
         self.names = names
         self._size = size
+        self._choices = choices or {}
+        # numba's on-disk cache only sees the kernel's own file: the source of the modules its inline
+        # helpers come from goes into the variants' names, so editing them recompiles
+        digest = hashlib.sha1(b"".join(inspect.getsource(m).encode() for m in depends)).hexdigest()[:8]
+        self._salt = "_" + digest if depends else ""
         self._variants: dict[tuple[bool, ...], _DualKernel] = {}
         self.__doc__ = fn.__doc__
 
-    def __getitem__(self, flags: tuple[bool, ...]) -> _DualKernel:
-        flags = tuple(bool(f) for f in flags)
+    def __getitem__(self, flags: tuple[int, ...]) -> _DualKernel:
+        flags = tuple(int(f) for f in flags)  # bools become 0/1; small ints (a kind code) are kept
         kernel = self._variants.get(flags)
         if kernel is None:
+            if any(not 0 <= f <= 9 for f in flags):
+                raise ValueError(f"compile-time switches are digits 0..9, got {flags}")
             consts = dict(zip(self.names, flags, strict=True))
-            tag = "_" + "".join("1" if f else "0" for f in flags)
+            for name, table in self._choices.items():  # a code that selects an object (e.g. a function)
+                consts[name] = table[consts[name]]
+            tag = "_" + "".join(str(f) for f in flags) + self._salt
             g = dict(self.py_func.__globals__)
             g.update(consts)
             fn = types.FunctionType(self.py_func.__code__, g, self.py_func.__name__ + tag,
@@ -114,7 +125,11 @@ class _SpecialisedKernel:
         return kernel
 
 
-def specialised(names: tuple[str, ...], size: str, weight: int = 1):
-    """Decorator: compile-time boolean switches ``names`` (read as globals inside the kernel); ``size``
-    and ``weight`` as for :func:`dual`."""
-    return lambda fn: _SpecialisedKernel(fn, names, _loop_size(fn, size, weight))
+def specialised(names: tuple[str, ...], size: str, weight: int = 1, choices: dict | None = None,
+                depends=()):
+    """Decorator: compile-time switches ``names`` (bools or digits, read as globals inside the kernel);
+    ``size`` and ``weight`` as for :func:`dual`. ``choices`` maps a switch name to a sequence: the
+    switch's code then selects that entry as the global (e.g. the inline function to call in a slot, so
+    only the chosen code is compiled). ``depends``: modules whose source the kernel's helpers come from
+    (their edits then invalidate the on-disk cache too)."""
+    return lambda fn: _SpecialisedKernel(fn, names, _loop_size(fn, size, weight), choices, depends)

@@ -196,7 +196,8 @@ def _box_axis(d, lo, hi, p, x, st):
     (in and out): the path's entry and exit fractions and the entry face, the face the start is nearest
     to or beyond (and the outside distance), whether the end is inside, and whether the path runs
     parallel to a slab outside it (``never``)."""
-    t_enter, t_exit, enter_axis, enter_hi, start_gap, outside_gap, start_axis, start_hi, end_inside, never = st
+    (t_enter, t_exit, enter_axis, enter_hi, start_gap, outside_gap, start_axis, start_hi, end_inside,
+     never) = st
     end_inside = end_inside & (lo < x) & (x < hi)
     g_lo = lo - p
     g_hi = p - hi
@@ -218,7 +219,8 @@ def _box_axis(d, lo, hi, p, x, st):
     enter_axis = d if later else enter_axis
     enter_hi = (step < 0.0) if later else enter_hi
     t_exit = t_exit if flat else min(t_exit, far)
-    return t_enter, t_exit, enter_axis, enter_hi, start_gap, outside_gap, start_axis, start_hi, end_inside, never
+    return (t_enter, t_exit, enter_axis, enter_hi, start_gap, outside_gap, start_axis, start_hi, end_inside,
+            never)
 
 
 @njit(inline="always", **_JIT)
@@ -237,7 +239,8 @@ def solid_box_particle(x0, x1, x2, v0, v1, v2, p0, p1, p2, moving, lo0, lo1, lo2
     st = _box_axis(1, lo1, hi1, p1, x1, st)
     if three:
         st = _box_axis(2, lo2, hi2, p2, x2, st)
-    t_enter, t_exit, enter_axis, enter_hi, start_gap, outside_gap, start_axis, start_hi, end_inside, never = st
+    (t_enter, t_exit, enter_axis, enter_hi, start_gap, outside_gap, start_axis, start_hi, end_inside,
+     never) = st
     t_enter = np.inf if never else t_enter  # parallel to a slab and outside it: never inside
     start_gap = np.sqrt(outside_gap) if start_gap > 0.0 else start_gap
     crosses = (t_enter < t_exit) & (t_exit > 0.0) & (t_enter <= 1.0)
