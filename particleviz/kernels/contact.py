@@ -275,17 +275,32 @@ def solid_box_particle(x0, x1, x2, v0, v1, v2, p0, p1, p2, moving, lo0, lo1, lo2
 @njit(inline="always", **_JIT)
 def _box_face(x0, x1, x2, v0, v1, v2, p0, p1, p2, moving, d, bound, sgn, kr, mu, rest_speed):
     """One wall of a box container: the half-space ``sgn (x_d - bound) >= 0`` as a plane (see
-    :func:`box_inside_particle`). Returns the new state and whether the particle was put back."""
-    xd = x0 if d == 0 else (x1 if d == 1 else x2)
+    :func:`box_inside_particle`; :func:`respond` written out for the normal ``sgn e_d``, which keeps
+    the compile time of six walls down). Returns the new state and whether the particle was put back."""
+    on0 = d == 0
+    on1 = d == 1
+    on2 = d == 2
+    xd = x0 if on0 else (x1 if on1 else x2)
+    vd = v0 if on0 else (v1 if on1 else v2)
     hit = moving & ((xd - bound) * sgn < 0.0)
-    w0, w1, w2, scale = respond(v0, v1, v2, sgn if d == 0 else 0.0, sgn if d == 1 else 0.0,
-                                sgn if d == 2 else 0.0, kr, mu, rest_speed)
-    fr = hit & (scale < 1.0)
-    y0 = bound if d == 0 else ((x0 + (scale - 1.0) * (x0 - p0)) if fr else x0)
-    y1 = bound if d == 1 else ((x1 + (scale - 1.0) * (x1 - p1)) if fr else x1)
-    y2 = bound if d == 2 else ((x2 + (scale - 1.0) * (x2 - p2)) if fr else x2)
-    return (y0 if hit else x0, y1 if hit else x1, y2 if hit else x2,
-            w0 if hit else v0, w1 if hit else v1, w2 if hit else v2, hit)
+    vn = sgn * vd
+    into = hit & (vn < 0.0)
+    new_vn = -kr * vn if -vn > rest_speed else 0.0
+    # the tangential part is v without its d-th component
+    t0 = 0.0 if on0 else v0
+    t1 = 0.0 if on1 else v1
+    t2 = 0.0 if on2 else v2
+    vt = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+    scale = max(0.0, 1.0 - mu * (new_vn - vn) / vt) if (vt > 0.0) & into else 1.0
+    fr = scale < 1.0
+    nv = sgn * new_vn
+    return ((bound if on0 else ((x0 + (scale - 1.0) * (x0 - p0)) if fr else x0)) if hit else x0,
+            (bound if on1 else ((x1 + (scale - 1.0) * (x1 - p1)) if fr else x1)) if hit else x1,
+            (bound if on2 else ((x2 + (scale - 1.0) * (x2 - p2)) if fr else x2)) if hit else x2,
+            (nv if on0 else t0 * scale) if into else v0,
+            (nv if on1 else t1 * scale) if into else v1,
+            (nv if on2 else t2 * scale) if into else v2,
+            hit)
 
 
 @njit(inline="always", **_JIT)

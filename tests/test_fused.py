@@ -1,0 +1,403 @@
+"""The fused symplectic-Euler pass with every built-in collider, against an independent numpy reference.
+
+The reference is written from the contact model's docstrings (``particleviz.kernels.contact``,
+``particleviz.colliders``): one particle at a time, with branches, in the notes' order (kick, drift, each
+collider in the scene's order with the start-of-step position). The kernel is branch-free and fused;
+the two must agree to 1e-12 on scenes where most particles touch a surface during the steps.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import particleviz as pv
+from particleviz import kernels
+from particleviz.integrators import FusedCollider, FusedColliders, SymplecticEuler
+from particleviz.kernels import _compile
+
+H = 1e-2
+STEPS = 6
+N = 96
+TOL = 1e-9  # relative contact tolerance the colliders use (colliders._CONTACT_TOL)
+
+
+# --------------------------------------------------------------------------- the reference
+def respond(v, normal, kr, mu, rest):
+    """v' = v_T' - k_r v_N (v_N' = 0 below rest), |v_T'| = max(0, |v_T| - mu |dv_N|); returns (v', s)."""
+    vn = float(v @ normal)
+    if vn >= 0.0:
+        return v, 1.0
+    new_vn = -kr * vn if -vn > rest else 0.0
+    vt = v - vn * normal
+    mag = float(np.linalg.norm(vt))
+    scale = max(0.0, mag - mu * (new_vn - vn)) / mag if mag > 0 else 1.0
+    return scale * vt + new_vn * normal, scale
+
+
+def ref_plane(x, v, p, h, rest, point, normal, kr, mu):
+    dist = float((x - point) @ normal)
+    if dist >= 0.0:
+        return x, v
+    x = x - dist * normal
+    vt = v - float(v @ normal) * normal
+    v2, scale = respond(v, normal, kr, mu, rest)
+    return x + h * (scale - 1.0) * vt, v2  # the drift's tangential part h v_T shrinks by friction's factor
+
+
+def ref_sphere(x, v, p, h, rest, c, R, inside, kr, mu, tol):
+    q, e = p - c, x - c
+    r0 = float(np.linalg.norm(q))
+    gap = R - r0 if inside else r0 - R
+    if gap > tol:  # a new impact where the path from p to x meets the sphere, if it does
+        d = x - p
+        roots = np.roots([d @ d, 2.0 * (q @ d), q @ q - R * R]) if d @ d > 0 else np.array([])
+        roots = np.real(roots[np.abs(np.imag(roots)) < 1e-12 * (1 + np.abs(roots))])
+        if inside:
+            if np.linalg.norm(e) <= R:
+                return x, v
+            s = float(np.max(roots))
+        else:
+            if q @ d >= 0 or roots.size == 0 or np.min(roots) > 1.0:
+                return x, v
+            s = float(np.min(roots))
+        u = q + min(max(s, 0.0), 1.0) * d
+        k = kr
+    else:  # sustained: the surface point closest to the start
+        if inside and np.linalg.norm(e) <= R:
+            return x, v
+        u = q
+        k = 0.0
+    u = u / np.linalg.norm(u)
+    sign = -1.0 if inside else 1.0
+    normal = sign * u
+    pen = float((e - R * u) @ normal)
+    if pen < 0:
+        e = e - pen * normal
+    elif not inside:
+        return x, v
+    if not (k > 0 and -(v @ normal) > rest):
+        k = 0.0
+        normal = sign * e / np.linalg.norm(e)  # no bounce: the normal under where the particle ends
+    v2, scale = respond(v, normal, k, mu, rest)
+    if scale < 1.0:
+        e = R * u + scale * (e - R * u)
+    if inside and np.linalg.norm(e) > R:
+        e = e * (R / np.linalg.norm(e))
+    return c + e, v2
+
+
+def ref_box(x, v, p, h, rest, lo, hi, kr, mu, tol):
+    dim = len(x)
+    below, above = lo - p, p - hi
+    gaps = np.maximum(below, above)
+    start = float(np.linalg.norm(np.maximum(gaps, 0.0))) if np.max(gaps) > 0 else float(np.max(gaps))
+    d = x - p
+    t_in, t_out, ax_in = -np.inf, np.inf, 0
+    for a in range(dim):  # Liang-Barsky slabs
+        if d[a] == 0:
+            if p[a] < lo[a] or p[a] > hi[a]:
+                t_in = np.inf
+            continue
+        t1, t2 = sorted(((lo[a] - p[a]) / d[a], (hi[a] - p[a]) / d[a]))
+        if t1 > t_in and t_in != np.inf:
+            t_in, ax_in = t1, a
+        t_out = min(t_out, t2)
+    crosses = t_in < t_out and t_out > 0 and t_in <= 1
+    end_inside = bool(np.all((lo < x) & (x < hi)))
+    if start > tol:
+        if not crosses:
+            return x, v
+        axis, upper, k, t_c = ax_in, d[ax_in] < 0, kr, max(t_in, 0.0)
+    else:
+        if not (end_inside or (crosses and start >= -tol)):
+            return x, v
+        axis = int(np.argmax(gaps))
+        upper, k, t_c = bool(above[axis] >= below[axis]), 0.0, 0.0
+    face = hi[axis] if upper else lo[axis]
+    if (x[axis] - face if upper else face - x[axis]) >= 0:
+        return x, v
+    normal = np.zeros(dim)
+    normal[axis] = 1.0 if upper else -1.0
+    v2, scale = respond(v, normal, k, mu, rest)
+    x = x.copy()
+    contact = p + t_c * (x - p)
+    if scale < 1.0:
+        x = contact + scale * (x - contact)
+    x[axis] = face
+    return x, v2
+
+
+def ref_box_inside(x, v, p, h, rest, lo, hi, kr, mu):
+    x = x.copy()
+    for a in range(len(x)):
+        for bound, sign in ((lo[a], 1.0), (hi[a], -1.0)):
+            if (x[a] - bound) * sign < 0:
+                x[a] = bound
+                normal = np.zeros(len(x))
+                normal[a] = sign
+                v, scale = respond(v, normal, kr, mu, rest)
+                tangential = np.arange(len(x)) != a
+                x[tangential] += (scale - 1.0) * (x - p)[tangential]
+    return x, v
+
+
+def reference_contact(c, x, v, p, h, rest):
+    """One collider of the scene, by its type and parameters (not through the kernels)."""
+    dim = len(x)
+    if isinstance(c, pv.Plane):
+        return ref_plane(x, v, p, h, rest, c.point, c.normal, c.restitution, c.friction)
+    if isinstance(c, pv.Sphere):
+        tol = TOL * (c.radius + float(np.max(np.abs(c.center))))
+        return ref_sphere(x, v, p, h, rest, c.center, c.radius, c.inside, c.restitution, c.friction, tol)
+    if isinstance(c, pv.Box):
+        if c.inside:
+            return ref_box_inside(x, v, p, h, rest, c.lower, c.upper, c.restitution, c.friction)
+        tol = TOL * float(max(np.max(np.abs(c.lower)), np.max(np.abs(c.upper))))
+        return ref_box(x, v, p, h, rest, c.lower, c.upper, c.restitution, c.friction, tol)
+    raise AssertionError(f"no reference for {c!r} ({dim}-D)")
+
+
+def reference_run(system: pv.ParticleSystem, steps: int, h: float, rest: float, g, drag, springs=None):
+    """Symplectic Euler, particle by particle: v += h (g + (F - k v)/m); x += h v; then each collider."""
+    n = system.n
+    x = system.positions.copy()
+    v = system.velocities.copy()
+    m = system.masses.copy()
+    fixed = system.fixed.copy()
+    touched = 0
+    for _ in range(steps):
+        force = np.zeros_like(x)
+        if springs is not None:
+            pairs, ks, kd = springs
+            for i, j in pairs:  # Hooke + damping along the spring, rest length 1
+                dx, dv = x[i] - x[j], v[i] - v[j]
+                length = np.linalg.norm(dx)
+                f = -(ks * (length - 1.0) + kd * (dv @ dx) / length) * dx / length
+                force[i] += f
+                force[j] -= f
+        for i in range(n):
+            if fixed[i]:
+                continue
+            p = x[i].copy()
+            vi = v[i] + h * (g + (force[i] - drag * v[i]) / m[i])
+            xi = p + h * vi
+            for c in system.colliders:
+                x_new, v_new = reference_contact(c, xi, vi, p, h, rest)
+                touched += not (np.array_equal(x_new, xi) and np.array_equal(v_new, vi))
+                xi, vi = x_new, v_new
+            x[i], v[i] = xi, vi
+    return x, v, touched
+
+
+# --------------------------------------------------------------------------- scenes
+def collider(name: str, dim: int):
+    z = np.zeros(dim)
+    up = np.eye(dim)[-1]
+    return {
+        "plane": lambda: pv.Plane(z, up, restitution=0.5, friction=0.3),
+        "wall": lambda: pv.Plane(-0.6 * np.eye(dim)[0], np.eye(dim)[0], restitution=0.8, friction=0.0),
+        "slope": lambda: pv.Plane(-0.6 * np.ones(dim) / dim, np.ones(dim) / np.sqrt(dim), restitution=0.2,
+                                  friction=0.6),
+        "sphere": lambda: pv.Sphere(0.05 * np.ones(dim), 0.5, inside=False, restitution=0.6, friction=0.3),
+        "bowl": lambda: pv.Sphere(0.05 * np.ones(dim), 0.9, inside=True, restitution=0.4, friction=0.2),
+        "box": lambda: pv.Box(-0.4 * np.ones(dim), 0.3 * np.ones(dim), restitution=0.5, friction=0.4),
+        "container": lambda: pv.Box(-0.8 * np.ones(dim), 0.8 * np.ones(dim), inside=True, restitution=0.5,
+                                    friction=0.3),
+    }[name]()
+
+
+def scene(dim: int, colliders: list[str], masses: str, seed: int = 0, springs: bool = False):
+    """``N`` particles around the colliders' surfaces: a third exactly on one (sustained contact), the
+    rest moving towards them fast enough to hit during the steps (new impacts)."""
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-0.9, 0.9, (N, dim))
+    v = rng.normal(0.0, 3.0, (N, dim)) - 2.0 * x  # mostly towards the centre, through the surfaces
+    cs = [collider(c, dim) for c in colliders]
+    for k in range(N // 3):  # on a surface
+        c = cs[k % len(cs)] if cs else None
+        if isinstance(c, pv.Plane):
+            x[k] -= ((x[k] - c.point) @ c.normal) * c.normal
+        elif isinstance(c, pv.Sphere):
+            u = x[k] - c.center
+            x[k] = c.center + c.radius * u / np.linalg.norm(u)
+        elif isinstance(c, pv.Box):
+            x[k, -1] = c.upper[-1]
+            x[k, :-1] = np.clip(x[k, :-1], c.lower[:-1] + 0.01, c.upper[:-1] - 0.01)
+    system = pv.ParticleSystem(dim=dim, capacity=N)
+    m = {"unit": 1.0, "mass": rng.uniform(0.5, 1.5, N), "pinned": 1.0}[masses]
+    system.add_particles(x, v, masses=m)
+    if masses != "unit":
+        system.set_fixed(np.arange(3, N, 11))
+    g = -9.81 * np.eye(dim)[-1]
+    system.add_force(pv.Gravity(g))
+    system.add_force(pv.ViscousDrag(0.05))
+    spring_spec = None
+    if springs:
+        pairs = np.stack([np.arange(0, N - 1, 2), np.arange(1, N, 2)], axis=1)
+        system.add_force(pv.DampedSprings(pairs, stiffness=50.0, damping=0.1, rest_lengths=1.0))
+        spring_spec = (pairs, 50.0, 0.1)
+    for c in cs:
+        system.add_collider(c)
+    return system, g, spring_spec
+
+
+def run_fused(system, steps=STEPS, integrator="symplectic_euler"):
+    sim = pv.Simulation(system, integrator, H, rest_speed=0.05)
+    for _ in range(steps):
+        sim.step()
+    return sim
+
+
+# (dim, colliders, masses). The default run covers every fused path with few compiled variants (each
+# costs 1-8 s to compile once): every kind in one pass in 3-D and in 2-D, 0/1/2/3 planes, unit masses
+# (the uniform path), per-particle masses and pinned particles. The slow set takes each kind alone.
+SLOT = pytest.mark.slow
+CASES = [
+    (3, [], "unit"), (3, [], "mass"),
+    (3, ["plane"], "unit"), (3, ["plane"], "pinned"),
+    (3, ["plane", "wall"], "mass"), (3, ["plane", "wall", "slope"], "mass"),
+    (3, ["plane", "sphere", "box", "container"], "mass"),
+    (3, ["slope", "bowl"], "pinned"),
+    (2, ["plane", "bowl"], "pinned"),
+    pytest.param(2, ["plane", "sphere", "box", "container"], "mass", marks=SLOT),
+    pytest.param(3, ["plane"], "mass", marks=SLOT), pytest.param(3, ["sphere"], "mass", marks=SLOT),
+    pytest.param(3, ["sphere"], "unit", marks=SLOT), pytest.param(3, ["bowl"], "mass", marks=SLOT),
+    pytest.param(3, ["box"], "mass", marks=SLOT), pytest.param(3, ["container"], "mass", marks=SLOT),
+    pytest.param(2, ["plane"], "mass", marks=SLOT), pytest.param(2, ["sphere"], "mass", marks=SLOT),
+    pytest.param(2, ["box"], "mass", marks=SLOT), pytest.param(2, ["container"], "pinned", marks=SLOT),
+]
+
+
+def _case_id(case) -> str:
+    d, c, m = case.values if hasattr(case, "values") else case
+    return f"{d}d-{'+'.join(c) or 'none'}-{m}"
+
+
+@pytest.mark.parametrize("dim,names,masses", CASES, ids=[_case_id(c) for c in CASES])
+def test_fused_step_equals_the_numpy_reference(dim, names, masses):
+    system, g, _ = scene(dim, names, masses)
+    x0, v0 = system.positions.copy(), system.velocities.copy()
+    sim = run_fused(system)
+    assert len(sim._post_colliders) == 0  # all fused: no post-step pass, no copy of the positions
+    assert not sim._needs_prev
+    system0 = pv.ParticleSystem(dim=dim, capacity=N)
+    system0.add_particles(x0, v0, masses=system.masses)
+    system0.set_fixed(np.flatnonzero(system.fixed))
+    for c in system.colliders:
+        system0.add_collider(c)
+    x_ref, v_ref, touched = reference_run(system0, STEPS, H, 0.05, g, 0.05)
+    if names:
+        assert touched > N // 4  # the scene really exercises contact
+    scale = 1.0 + np.max(np.abs(x_ref))
+    np.testing.assert_allclose(system.positions, x_ref, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(system.velocities, v_ref, rtol=0, atol=1e-12 * (1.0 + np.max(np.abs(v_ref))))
+    fixed = system.fixed
+    np.testing.assert_array_equal(system.positions[fixed], x0[fixed])  # pinned particles never move
+
+
+def test_accumulated_forces_with_fused_colliders_equal_the_reference():
+    system, g, springs = scene(3, ["plane", "sphere"], "mass", seed=2, springs=True)
+    x0, v0 = system.positions.copy(), system.velocities.copy()
+    run_fused(system)
+    system0 = pv.ParticleSystem(dim=3, capacity=N)
+    system0.add_particles(x0, v0, masses=system.masses)
+    system0.set_fixed(np.flatnonzero(system.fixed))
+    for c in system.colliders:
+        system0.add_collider(c)
+    x_ref, v_ref, touched = reference_run(system0, STEPS, H, 0.05, g, 0.05, springs)
+    assert touched > N // 3
+    np.testing.assert_allclose(system.positions, x_ref, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(system.velocities, v_ref, rtol=0, atol=1e-11)
+
+
+class PostStepEuler(SymplecticEuler):
+    """The same integrator with nothing fused: every collider resolves after the step."""
+
+    name = "symplectic_euler"  # not registered; only used as an instance
+    fuses_planes = False
+    fuses_colliders = False
+
+
+@pytest.mark.parametrize("names", [["plane"], ["slope", "bowl"], ["plane", "sphere", "box", "container"]])
+def test_fused_and_post_step_colliders_agree(names):
+    """The model says they agree whenever each collider sees the step as the drift left it. Where two
+    planes meet (a corner), the fused plane shrinks the drift's tangential part h v_T (its definition)
+    and the post-step plane the displacement an earlier collider already changed: they differ there."""
+    a, _, _ = scene(3, names, "mass", seed=1)
+    b, _, _ = scene(3, names, "mass", seed=1)
+    sim_a = run_fused(a)
+    sim_b = run_fused(b, integrator=PostStepEuler())
+    assert len(sim_a._post_colliders) == 0 and len(sim_b._post_colliders) == len(names)
+    np.testing.assert_allclose(a.positions, b.positions, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a.velocities, b.velocities, rtol=0, atol=1e-12)
+
+
+def test_one_and_two_threads_are_bit_identical(monkeypatch):
+    monkeypatch.setattr(_compile, "PARALLEL_MIN", 0)  # run the parallel variant at this small size
+    results = []
+    for threads in (1, 2):
+        system, _, _ = scene(3, ["slope", "bowl"], "mass", seed=3)
+        kernels.set_threads(threads)
+        try:
+            run_fused(system)
+        finally:
+            kernels.set_threads(1)
+        results.append((system.positions.copy(), system.velocities.copy()))
+    assert np.array_equal(results[0][0], results[1][0]) and np.array_equal(results[0][1], results[1][1])
+
+
+def test_more_colliders_than_slots_and_user_colliders_run_after_the_step():
+    class Bounce(pv.Collider):
+        """A user collider (not fusable): mirrors any particle below z = -0.7."""
+
+        kind = "plane"
+
+        def __init__(self):
+            super().__init__(1.0, 0.0)
+            self.calls = 0
+
+        def resolve(self, X, V, Xprev, free, n, rest_speed):
+            self.calls += 1
+            below = np.flatnonzero((X[2, :n] < -0.7) & (free[:n] > 0))
+            X[2, below] = -1.4 - X[2, below]
+            V[2, below] = np.abs(V[2, below])
+            return below.size
+
+    class MySphere(pv.Sphere):
+        def resolve(self, X, V, Xprev, free, n, rest_speed):  # overridden: must not be fused
+            return super().resolve(X, V, Xprev, free, n, rest_speed)
+
+    names = ["plane", "sphere", "box", "container", "wall"]
+    system, _, _ = scene(3, names, "mass", seed=4)
+    bounce = system.add_collider(Bounce()) or system.colliders[-1]
+    system.add_collider(MySphere((0.5, 0.5, 0.5), 0.2))
+    assert Bounce().fused() is None and MySphere().fused() is None
+    sim = run_fused(system)
+    kinds = [r.kind for r in sim._fused.items]
+    assert kinds == ["plane", "sphere", "box", "box_inside"]  # the first four, in the scene's order
+    assert [type(c).__name__ for c in sim._post_colliders] == ["Plane", "Bounce", "MySphere"]
+    assert sim._needs_prev  # the post-step sphere needs the start positions
+    assert bounce.calls == STEPS  # the user collider ran after every step
+
+
+def test_fused_records_are_validated():
+    with pytest.raises(ValueError, match="kind"):
+        FusedCollider("torus", np.zeros(3), np.zeros(3)).check()
+    with pytest.raises(ValueError, match="radius"):
+        FusedCollider("sphere", np.zeros(3), np.zeros(3), radius=0.0).check()
+    with pytest.raises(ValueError, match="restitution"):
+        FusedCollider("plane", np.zeros(3), np.eye(3)[2], restitution=2.0).check()
+    system, _, _ = scene(2, [], "unit")
+    bad = FusedColliders((FusedCollider("plane", np.zeros(3), np.eye(3)[2]),), 0.0)
+    with pytest.raises(ValueError, match="3-D vectors, the system is 2-D"):
+        SymplecticEuler().step(system, H, bad)
+
+
+def test_the_watchdog_names_the_step_and_particle_in_a_fused_sphere_scene():
+    system, _, _ = scene(3, ["plane", "sphere", "box", "container"], "mass")
+    sim = run_fused(system, steps=1)
+    system._y[1, 0, 7] = np.inf
+    with pytest.raises(pv.StabilityError) as info:
+        sim.step()
+    assert info.value.step == 2 and 7 in list(info.value.particles)
