@@ -166,8 +166,11 @@ class Plane(Collider):
         """With friction, the step's start tells how far the particle slid during it (see resolve)."""
         return self.friction > 0.0
 
-    def fused_plane(self) -> tuple[np.ndarray, np.ndarray] | None:
-        return (self.point, self.normal) if self._resolve_is(Plane) else None
+    def fused_plane(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.point, self.normal
+
+    def fused(self) -> FusedCollider | None:
+        return super().fused() if self._resolve_is(Plane) else None
 
     def signed_distance(self, points) -> np.ndarray:
         """``(K,)`` distances in metres of ``(K, dim)`` points; < 0 means on the wrong side."""

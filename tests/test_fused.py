@@ -372,7 +372,12 @@ def test_more_colliders_than_slots_and_user_colliders_run_after_the_step():
     system, _, _ = scene(3, names, "mass", seed=4)
     bounce = system.add_collider(Bounce()) or system.colliders[-1]
     system.add_collider(MySphere((0.5, 0.5, 0.5), 0.2))
-    assert Bounce().fused() is None and MySphere().fused() is None
+    class MyPlane(pv.Plane):
+        def resolve(self, X, V, Xprev, free, n, rest_speed):
+            return super().resolve(X, V, Xprev, free, n, rest_speed)
+
+    assert Bounce().fused() is None and MySphere().fused() is None and MyPlane().fused() is None
+    assert pv.Plane().fused().kind == "plane" and pv.Box(inside=True).fused().kind == "box_inside"
     sim = run_fused(system)
     kinds = [r.kind for r in sim._fused.items]
     assert kinds == ["plane", "sphere", "box", "box_inside"]  # the first four, in the scene's order
