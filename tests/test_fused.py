@@ -387,6 +387,9 @@ def test_more_colliders_than_slots_and_user_colliders_run_after_the_step():
 
 
 def test_fused_records_are_validated():
+    from particleviz.kernels import symplectic
+
+    assert FusedColliders.capacity == symplectic.FUSED_SLOTS  # what the simulation hands = what fits
     with pytest.raises(ValueError, match="kind"):
         FusedCollider("torus", np.zeros(3), np.zeros(3)).check()
     with pytest.raises(ValueError, match="radius"):
