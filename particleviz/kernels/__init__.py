@@ -9,8 +9,8 @@ does not see edits to a helper in another file.
   (called by the system, the integrators and the simulation);
 - ``springs``: damped-spring forces and energy (``DampedSprings``);
 - ``jacobian``: spring Jacobian products and the implicit-Euler PCG (``SpringJacobian``, ``ImplicitEuler``);
-- ``symplectic``: the fused symplectic-Euler pass with point-plane contact (``SymplecticEuler``);
-- ``contact``: sphere and solid-box contact (``Sphere``, ``Box``);
+- ``symplectic``: the fused symplectic-Euler pass with every built-in collider (``SymplecticEuler``);
+- ``contact``: per-particle plane, sphere and box contact and the post-step passes (``Sphere``, ``Box``);
 - ``interactions``: n-body gravity and soft spheres (``NBodyGravity``, ``SoftSpheres``);
 - ``constraints``: constraint rows and the Lagrange-multiplier CG (``Rods``, ``OnCircle``, ``Pins``,
   ``ConstraintSolver``).
@@ -58,7 +58,7 @@ from .state import (
     velocity_verlet_kick,
     velocity_verlet_kick_drift,
 )
-from .symplectic import symplectic_euler_fused, symplectic_euler_fused3
+from .symplectic import symplectic_euler_fused, symplectic_euler_fused3, symplectic_euler_step
 
 __all__ = [
     "PARALLEL_MIN", "accelerations", "accumulate_drag", "accumulate_gravity", "apply_constraint_forces",
@@ -69,5 +69,6 @@ __all__ = [
     "rod_rows", "set_threads", "soft_sphere_forces", "solid_box_contact", "specialised",
     "sphere_contact", "spring_energy", "spring_forces_per_spring", "spring_jacobian_cache",
     "spring_jacobian_matvec", "spring_scalars", "symplectic_euler_fused", "symplectic_euler_fused3",
+    "symplectic_euler_step",
     "velocity_verlet_kick", "velocity_verlet_kick_drift",
 ]
