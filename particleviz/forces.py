@@ -376,25 +376,54 @@ class NBodyGravity(Force):
 
     Args:
         G: gravitational constant in scene units (N m^2 / kg^2).
-        softening: eps in metres (> 0 avoids the singularity at close encounters).
+        softening: eps in metres (> 0 avoids the singularity at close encounters; with eps = 0 a pair
+            at exactly the same position contributes nothing).
+        method: ``"direct"`` (default): every pair, O(N^2), a blocked sum in a fixed order that
+            vectorises (float64 to round-off); ``"barnes_hut"``: an octree (quadtree in 2-D) with opening
+            angle ``theta``, O(N log N), force error ~1e-3 at theta = 0.5 in 3-D; ``"auto"``: direct
+            below :attr:`AUTO_TREE_N` particles, Barnes-Hut from there on.
+        theta: Barnes-Hut opening angle, 0 < theta <= 1 (smaller: more accurate and slower; -> 0 gives
+            the direct sum). Ignored by ``"direct"``.
 
-    Long-range, so every pair interacts: O(N^2) per evaluation, compiled and gathered per particle
-    (deterministic). Use :class:`SoftSpheres` for local interactions, which are O(N).
+    Every method is deterministic: forces are bit-identical for any thread count. The potential energy
+    uses the same method (and tree) as the forces. Use :class:`SoftSpheres` for local interactions,
+    which are O(N).
     """
 
     has_potential = True
 
     depends_on_velocity = False
 
-    def __init__(self, G: float = 1.0, softening: float = 0.05) -> None:
+    METHODS = ("direct", "barnes_hut", "auto")
+    #: particles from which ``method="auto"`` uses the tree: measured with ``particleviz bench nbody``
+    #: (the tree at theta = 0.5 overtakes the direct sum between 2,000 and 5,000 bodies here)
+    AUTO_TREE_N = 5000
+
+    def __init__(self, G: float = 1.0, softening: float = 0.05, method: str = "direct",
+                 theta: float = 0.5) -> None:
         self.G = as_real(G, "G", nonnegative=True)
         self.softening = as_real(softening, "softening", nonnegative=True)
+        if not isinstance(method, str) or method not in self.METHODS:
+            raise ValueError(f"NBodyGravity method must be one of {', '.join(self.METHODS)}, got {method!r}")
+        self.method = method
+        self.theta = as_real(theta, "theta", positive=True)
+        if self.theta > 1.0:
+            raise ValueError(f"theta must be in (0, 1] (the Barnes-Hut opening angle), got {self.theta}")
+
+    def uses_tree(self, n: int) -> bool:
+        """Whether an evaluation with ``n`` particles uses the Barnes-Hut tree."""
+        return self.method == "barnes_hut" or (self.method == "auto" and n >= self.AUTO_TREE_N)
 
     def accumulate(self, X, V, t, F, n, system) -> None:
-        kernels.nbody_gravity(X, system._mass, self.G, self.softening**2, F, n)
+        if self.uses_tree(n):
+            kernels.nbody_tree(X, system._mass, self.G, self.softening**2, self.theta, F, n)
+        else:
+            kernels.nbody_direct(X, system._mass, self.G, self.softening**2, F, n)
 
     def potential_energy(self, X, n, system) -> float:
-        return float(kernels.nbody_energy(X, system._mass, self.G, self.softening**2, n))
+        if self.uses_tree(n):
+            return kernels.nbody_tree_energy(X, system._mass, self.G, self.softening**2, self.theta, n)
+        return kernels.nbody_direct_energy(X, system._mass, self.G, self.softening**2, n)
 
 
 class SoftSpheres(Force):

@@ -11,7 +11,9 @@ does not see edits to a helper in another file.
 - ``jacobian``: spring Jacobian products and the implicit-Euler PCG (``SpringJacobian``, ``ImplicitEuler``);
 - ``symplectic``: the fused symplectic-Euler pass with point-plane contact (``SymplecticEuler``);
 - ``contact``: sphere and solid-box contact (``Sphere``, ``Box``);
-- ``interactions``: n-body gravity and soft spheres (``NBodyGravity``, ``SoftSpheres``).
+- ``interactions``: soft spheres (``SoftSpheres``) and the first, scalar n-body gather (kept as the
+  benchmark's baseline);
+- ``nbody``: n-body gravity, the blocked direct sum and the Barnes-Hut tree (``NBodyGravity``).
 
 Conventions (all float64):
 - ``Y`` is a phase-space buffer of shape ``(2, dim, cap)``: ``Y[0]`` positions, ``Y[1]`` velocities, each
@@ -31,6 +33,7 @@ from ._compile import PARALLEL_MIN, dual, get_threads, set_threads, specialised
 from .contact import solid_box_contact, sphere_contact
 from .interactions import build_cell_list, nbody_energy, nbody_gravity, soft_sphere_forces
 from .jacobian import implicit_pcg, implicit_preconditioner, spring_jacobian_cache, spring_jacobian_matvec
+from .nbody import nbody_direct, nbody_direct_energy, nbody_tree, nbody_tree_energy
 from .springs import (
     gather_spring_forces,
     gather_spring_scalars,
@@ -61,7 +64,8 @@ __all__ = [
     "PARALLEL_MIN", "accelerations", "accumulate_drag", "accumulate_gravity", "axpy_state",
     "build_cell_list", "count_nonfinite", "dual", "frame_pass", "gather_derivative", "gather_spring_forces",
     "gather_spring_scalars", "get_threads", "gravity_energy", "implicit_pcg", "implicit_preconditioner",
-    "kinetic_energy", "nbody_energy", "nbody_gravity", "pack_points_f32", "rk4_combine", "rk_error_norm",
+    "kinetic_energy", "nbody_direct", "nbody_direct_energy", "nbody_energy", "nbody_gravity",
+    "nbody_tree", "nbody_tree_energy", "pack_points_f32", "rk4_combine", "rk_error_norm",
     "rk_stage", "set_threads", "soft_sphere_forces", "solid_box_contact", "specialised", "sphere_contact",
     "spring_energy", "spring_forces_per_spring", "spring_jacobian_cache", "spring_jacobian_matvec",
     "spring_scalars", "symplectic_euler_fused", "symplectic_euler_fused3", "velocity_verlet_kick",
