@@ -110,7 +110,7 @@ def test_tree_error_falls_with_theta_and_stays_within_bound(dim):
     # Bound at theta = 0.5. An accepted cell's monopole error relative to its own pull is of the order of
     # its quadrupole term, ~(s sqrt(dim)/2 / d)^2 with d > s/theta: <= 0.19 (3-D), 0.125 (2-D). Far cells
     # are a small part of the force and their errors partly cancel; on this cluster the 99th percentile
-    # measured 4.0e-3 (3-D) and 2.9e-2 (2-D), the median 4.3e-4 and 4.5e-3. The bounds are ~2-3x those
+    # measured 3.8e-3 (3-D) and 2.7e-2 (2-D), the median 3.8e-4 and 4.4e-3. The bounds are ~2-3x those
     # (the data are seeded, so they catch a worse criterion or a wrong centre of mass, not noise).
     assert p99s[1] < (1e-2 if dim == 3 else 6e-2)
     assert medians[1] < (1.5e-3 if dim == 3 else 1e-2)
@@ -182,3 +182,26 @@ def test_bad_arguments_are_named():
         pv.NBodyGravity(theta="0.5")
     with pytest.raises(ValueError, match="theta must be finite"):
         pv.NBodyGravity(theta=np.nan)
+
+
+def test_galaxy_scene_runs_with_the_tree():
+    from particleviz.scenes import galaxy
+
+    sims = [galaxy.build(stars=150, method=method, theta=0.3) for method in ("direct", "barnes_hut")]
+    for sim in sims:
+        sim.run(steps=20)
+    x_direct, x_tree = (sim.system.positions for sim in sims)
+    assert sims[1].system.n == 302
+    # the two cores dominate: 20 steps of the tree at theta = 0.3 stay within 1e-4 m of the direct run
+    assert np.max(np.abs(x_tree - x_direct)) < 1e-4
+    with pytest.raises(ValueError, match="stars"):
+        galaxy.build(stars=0)
+
+
+def test_bench_nbody_prints_both_tables(capsys):
+    from particleviz.bench import main
+
+    assert main(["nbody", "--sizes", "400", "--direct-sizes", "200", "--thetas", "0.5", "--threads", "1",
+                 "--repeats", "1", "--min-time", "0", "--no-run"]) == 0
+    out = capsys.readouterr().out
+    assert "| 200 | 1 |" in out and "| 400 | 1 | barnes_hut | 0.5 |" in out

@@ -1,9 +1,10 @@
-"""Benchmarks: ``particleviz bench accuracy|stability|speed|recording|mcap-writers [options]``.
+"""Benchmarks: ``particleviz bench accuracy|stability|energy|speed|nbody|recording|mcap-writers [options]``.
 
 - ``accuracy``: work against error of every integrator and scipy's solve_ivp (:mod:`.accuracy`).
 - ``stability``: stability limits, stiffness sweeps, long-run drift, collision stress (:mod:`.stability`).
 - ``energy``: the energy audit: passive scenes never gain energy (:mod:`.energy`).
 - ``speed``: throughput (:mod:`.speed`).
+- ``nbody``: n-body gravity, previous gather against the blocked direct sum and Barnes-Hut (:mod:`.nbody`).
 - ``recording``: cost of recording sinks against a physics step (:mod:`.recording`).
 - ``mcap-writers``: MCAP writer comparison (:mod:`.mcap_writers`).
 
@@ -20,6 +21,7 @@ BENCHMARKS = {
     "stability": "stability",
     "energy": "energy",
     "speed": "speed",
+    "nbody": "nbody",
     "recording": "recording",
     "mcap-writers": "mcap_writers",
 }

@@ -21,15 +21,17 @@ The float32 seed needs ``r2`` inside float32's normal range, so this path (``NEW
 fixes each lane's operations at compile time and reorders nothing.
 
 **Barnes-Hut.** Particles are sorted by their Morton key (21 bits per axis, stable sort: deterministic),
-a compressed octree (quadtree in 2-D) is built over the sorted order (a node with one non-empty child is
-merged into it, so there are fewer than 2N nodes), and each node carries its mass, centre of mass and
-cell. Leaves (at most ``LANES`` particles) are the target groups: a group walks the tree once, in
-depth-first order, and a node is accepted as a monopole when the distance from the group's bounding box
-to the node's centre of mass exceeds ``s/theta + delta`` (``s`` the cell's edge, ``delta`` the offset of
-the centre of mass from the cell's centre; Barnes 1994) and the cell does not overlap the group's box;
-otherwise its children (or, for a leaf, its particles) are visited. Every member of the group sees the
-same interaction list in the same order, vectorised over the lanes as above. ``theta -> 0`` opens every
-node and gives the direct sum (in another order, so equal to round-off).
+a compressed octree (quadtree in 2-D) is built over the sorted order (a cell with one non-empty child is
+shrunk to it, so there are fewer than 2N nodes; a leaf holds at most ``LEAF`` particles), and each node
+carries its mass, centre of mass and cell. Targets are taken in groups of ``GROUP`` consecutive sorted
+particles: a group walks the tree once, depth first, and accepts a node as a monopole when the distance
+from the group's bounding box to the node's centre of mass exceeds ``s/theta + delta`` (``s`` the cell's
+edge, ``delta`` the offset of the centre of mass from the cell's centre, Barnes 1994) and the cell does
+not overlap the group's box; otherwise it opens the node (a leaf: its particles). Every member of the
+group sums the same interaction list in the same order, vectorised over the members as above, so the
+result does not depend on the thread count either. ``theta -> 0`` opens every node and gives the direct
+sum (in another order, so equal to round-off). Measured with ``particleviz bench nbody``: leaves and
+groups of 16 were the fastest of 8/16/32/64 on a 10^5-body galaxy.
 """
 
 from __future__ import annotations
@@ -41,10 +43,12 @@ from numba import njit, prange
 
 from ._compile import _JIT, _renamed, get_threads
 
-#: targets per block (direct) and at most particles per leaf (tree); 16 = four ymm registers per value
+#: targets per block of the direct sum; 16 = four ymm registers per value
 LANES = 16
 #: at most this many particles in a leaf of the tree
-LEAF = 8
+LEAF = 16
+#: targets sharing one interaction list (consecutive in Morton order), a multiple of 4
+GROUP = 16
 #: bits of the Morton key per axis (21 * 3 = 63 fit an int64)
 LEVELS = 21
 #: compile-time switch, replaced per variant: float32-seeded Newton inverse square root
@@ -253,7 +257,7 @@ def build_tree(X, mass, n, theta, leaf):
     """Sort by Morton key and build the compressed tree (see the module docstring).
 
     Returns ``(order, sx, sy, sz, sm, nodes, links)``: ``order`` the particle index of each sorted slot;
-    ``sx..sm`` sorted positions (z = 0 in 2-D) and masses, padded to a multiple of ``LANES``; per node (in
+    ``sx..sm`` sorted positions (z = 0 in 2-D) and masses, padded to a multiple of ``GROUP``; per node (in
     depth-first order) ``nodes[k]`` = centre of mass (3), mass, squared opening radius
     ``(s/theta + delta)^2``, cell's low corner (3), high corner (3), 0; ``links[k]`` = first and end of its
     sorted range, the next node after its subtree, 1 for a leaf.
@@ -288,7 +292,7 @@ def build_tree(X, mass, n, theta, leaf):
                 key = (key << 1) | ((q[d, i] >> bit) & 1)
         keys[i] = key
     order = np.argsort(keys, kind="mergesort")
-    npad = max(LANES, (n + LANES - 1) // LANES * LANES)
+    npad = max(GROUP, (n + GROUP - 1) // GROUP * GROUP)
     sx = np.zeros(npad)
     sy = np.zeros(npad)
     sz = np.zeros(npad)
@@ -439,18 +443,18 @@ def interaction_list(t0, t1, sx, sy, sz, sm, nodes, links, lst):
 
 
 def _list_forces(lst, count, xi, yi, zi, ids, eps2, ox, oy, oz):
-    """ox/oy/oz[q] = sum over the list (in order) of m (x_s - x_q) / (r^2 + eps2)^(3/2), for LANES targets;
+    """ox/oy/oz[q] = sum over the list (in order) of m (x_s - x_q) / (r^2 + eps2)^(3/2), for GROUP targets;
     a source with the target's own slot id, or at r2 = 0, contributes nothing."""
-    sx = np.zeros(LANES)
-    sy = np.zeros(LANES)
-    sz = np.zeros(LANES)
+    sx = np.zeros(GROUP)
+    sy = np.zeros(GROUP)
+    sz = np.zeros(GROUP)
     for s in range(count):
         xj = lst[s, 0]
         yj = lst[s, 1]
         zj = lst[s, 2]
         mj = lst[s, 3]
         jid = lst[s, 4]
-        for q in range(LANES):
+        for q in range(GROUP):
             dx = xj - xi[q]
             dy = yj - yi[q]
             dz = zj - zi[q]
@@ -470,16 +474,16 @@ def _list_forces(lst, count, xi, yi, zi, ids, eps2, ox, oy, oz):
 
 
 def _list_potentials(lst, count, xi, yi, zi, ids, eps2, out):
-    """out[q] = sum over the list (in order) of m / sqrt(r^2 + eps2) for LANES targets (own slot and r2 = 0
+    """out[q] = sum over the list (in order) of m / sqrt(r^2 + eps2) for GROUP targets (own slot and r2 = 0
     excluded)."""
-    acc = np.zeros(LANES)
+    acc = np.zeros(GROUP)
     for s in range(count):
         xj = lst[s, 0]
         yj = lst[s, 1]
         zj = lst[s, 2]
         mj = lst[s, 3]
         jid = lst[s, 4]
-        for q in range(LANES):
+        for q in range(GROUP):
             dx = xj - xi[q]
             dy = yj - yi[q]
             dz = zj - zi[q]
@@ -513,24 +517,24 @@ _CHUNK = 16
 
 def _tree_walk(sx, sy, sz, sm, nodes, links, eps2, ax, ay, az, phi, with_force):
     """Per sorted slot: ax/ay/az (sum m r / (r^2+eps2)^(3/2)) when ``with_force``, else phi (sum m /
-    sqrt(r^2+eps2)). Groups of ``LANES`` consecutive slots (Morton order) share one interaction list,
+    sqrt(r^2+eps2)). Groups of ``GROUP`` consecutive slots (Morton order) share one interaction list,
     summed in list order for every member (see the module docstring)."""
     n = links[0, 1]
-    ngroups = (n + LANES - 1) // LANES
+    ngroups = (n + GROUP - 1) // GROUP
     for c in prange((ngroups + _CHUNK - 1) // _CHUNK):
         lst = np.empty((1024, 5))
-        xi = np.empty(LANES)
-        yi = np.empty(LANES)
-        zi = np.empty(LANES)
-        ids = np.empty(LANES)
-        sxa = np.empty(LANES)
-        sya = np.empty(LANES)
-        sza = np.empty(LANES)
+        xi = np.empty(GROUP)
+        yi = np.empty(GROUP)
+        zi = np.empty(GROUP)
+        ids = np.empty(GROUP)
+        sxa = np.empty(GROUP)
+        sya = np.empty(GROUP)
+        sza = np.empty(GROUP)
         for g in range(c * _CHUNK, min(ngroups, (c + 1) * _CHUNK)):
-            t0 = g * LANES
-            cnt = min(n, t0 + LANES) - t0
+            t0 = g * GROUP
+            cnt = min(n, t0 + GROUP) - t0
             lst, count = interaction_list(t0, t0 + cnt, sx, sy, sz, sm, nodes, links, lst)
-            for q in range(LANES):
+            for q in range(GROUP):
                 p = t0 + min(q, cnt - 1)
                 xi[q], yi[q], zi[q] = sx[p], sy[p], sz[p]
                 ids[q] = float(t0 + q) if q < cnt else -2.0

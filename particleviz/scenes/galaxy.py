@@ -26,8 +26,19 @@ def disc(rng: np.random.Generator, count: int, core_mass: float, radius: float, 
 
 
 def build(
-    seed: int = 0, dt: float | None = None, integrator: str | None = None, stars: int = 400
+    seed: int = 0,
+    dt: float | None = None,
+    integrator: str | None = None,
+    stars: int = 400,
+    method: str = "direct",
+    theta: float = 0.5,
 ) -> pv.Simulation:
+    """``stars`` per disc (each disc's stars weigh 4 kg in all, so the discs keep their dynamics at any
+    count); ``method`` and ``theta`` as for :class:`particleviz.NBodyGravity`: ``--set stars=50000
+    method='barnes_hut'`` runs a 10^5-star collision with the tree."""
+    if isinstance(stars, bool) or not isinstance(stars, (int, np.integer)) or stars < 1:
+        raise ValueError(f"stars must be a positive integer, got {stars!r}")
+    gravity = pv.NBodyGravity(G=1.0, softening=0.1, method=method, theta=theta)
     rng = np.random.default_rng(seed)
     G, core = 1.0, 100.0
     system = pv.ParticleSystem(dim=3)
@@ -38,9 +49,9 @@ def build(
         pos, vel = disc(rng, stars, core, 1.5, G)
         c, s = np.cos(tilt), np.sin(tilt)
         rot = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-        system.add_particles(pos @ rot.T + offset, vel @ rot.T + drift, masses=0.01)
+        system.add_particles(pos @ rot.T + offset, vel @ rot.T + drift, masses=4.0 / stars)
         system.add_particles(np.array([offset]), np.array([drift]), masses=core)
-    system.add_force(pv.NBodyGravity(G=G, softening=0.1))
+    system.add_force(gravity)
     sim = pv.Simulation(system, integrator or "verlet", dt or 2e-3, name="galaxy")
     # drawing: each galaxy its own colour (stars, then a darker core), stars big enough to see at 12 m
     colors = np.empty((system.n, 3), np.uint8)
