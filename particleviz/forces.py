@@ -395,8 +395,9 @@ class NBodyGravity(Force):
     depends_on_velocity = False
 
     METHODS = ("direct", "barnes_hut", "auto")
-    #: particles from which ``method="auto"`` uses the tree: measured with ``particleviz bench nbody``
-    #: (the tree at theta = 0.5 overtakes the direct sum between 2,000 and 5,000 bodies here)
+    #: particles from which ``method="auto"`` uses the tree. Measured (1 thread, theta = 0.5, best of 5):
+    #: the tree overtook the direct sum at ~500 bodies on the galaxy scene and at 3,000-4,000 on a Plummer
+    #: cluster with far outliers; from 5,000 on it was ahead on both
     AUTO_TREE_N = 5000
 
     def __init__(self, G: float = 1.0, softening: float = 0.05, method: str = "direct",

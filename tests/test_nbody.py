@@ -202,6 +202,16 @@ def test_bench_nbody_prints_both_tables(capsys):
     from particleviz.bench import main
 
     assert main(["nbody", "--sizes", "400", "--direct-sizes", "200", "--thetas", "0.5", "--threads", "1",
-                 "--repeats", "1", "--min-time", "0", "--no-run"]) == 0
+                 "--repeats", "1", "--min-time", "0", "--no-run", "--no-asm"]) == 0
     out = capsys.readouterr().out
     assert "| 200 | 1 |" in out and "| 400 | 1 | barnes_hut | 0.5 |" in out
+
+
+def test_the_sums_vectorise():
+    """The inner loops compile to packed instructions: the float32 seed 4 lanes per xmm, float64 fused
+    multiply-adds 4 lanes per ymm, and no scalar square root or divide (this machine has AVX2)."""
+    from particleviz.bench.nbody import packed_instructions
+
+    for name, ops in packed_instructions().items():
+        assert ops["vsqrtps"] >= nbody.LANES // 4 and ops["vdivps"] >= nbody.LANES // 4, name
+        assert ops["vfmadd/vfnmadd...pd ymm"] > 0 and ops["scalar vsqrtsd/vdivsd"] == 0, name

@@ -13,13 +13,15 @@ bodies, softening 0.1, G = 1), float64:
   |F_tree - F_direct| / |F_direct|, median and 99th percentile. Above ``--direct-max`` bodies the
   direct sum is timed once, and the error is taken on ``--sample`` particles against an exact sum over
   all sources;
-- **galaxy run**: velocity-Verlet steps per second of the galaxy scene with the tree at the largest N.
+- **galaxy run**: velocity-Verlet steps per second of the galaxy scene with the tree at the largest N;
+- **vectorisation**: packed instructions in the machine code of both kernels (``inspect_asm``).
 
 Each time is the best of ``--repeats`` calls (at least ``--min-time`` s of calls for the direct rows) after an
 untimed warm-up call (JIT compile). Usage::
 
     particleviz bench nbody [--sizes 1000,10000,100000] [--thetas 0.3,0.5,0.7] [--threads 1,2]
-        [--direct-sizes 802,4002] [--direct-max 20000] [--repeats 3] [--sample 2000]
+        [--direct-sizes 802,4002] [--direct-max 20000] [--repeats 3] [--min-time 1] [--sample 2000]
+        [--no-run] [--no-asm]
 """
 
 from __future__ import annotations
@@ -159,7 +161,42 @@ def galaxy_run(n: int, theta: float, threads: int, steps: int = 5) -> dict:
     return dict(n=sim.system.n, theta=theta, threads=threads, seconds_per_step=s)
 
 
-def markdown(direct: list[dict], tree: list[dict], run: dict | None) -> str:
+#: instructions counted in the compiled kernels: packed float32 seed (4 lanes in an xmm register), packed
+#: float64 arithmetic on ymm (4 lanes), and the scalar square roots and divides a scalar loop would use
+PACKED = {"vsqrtps": r"vsqrtps\s[^\n]*%xmm", "vdivps": r"vdivps\s[^\n]*%xmm",
+          "vfmadd/vfnmadd...pd ymm": r"vfn?m(?:add|sub)\d{3}pd\s[^\n]*%ymm",
+          "vmulpd ymm": r"vmulpd\s[^\n]*%ymm", "vsubpd ymm": r"vsubpd\s[^\n]*%ymm",
+          "scalar vsqrtsd/vdivsd": r"v(?:sqrt|div)sd\s"}
+
+
+def packed_instructions() -> dict[str, dict[str, int]]:
+    """Counts of packed float instructions on ymm/zmm registers in the machine code of the direct sum's
+    kernel and the tree's list sum (fresh, uncached compiles of the same source; numba's inspect_asm)."""
+    import re
+    import types
+
+    from numba import njit as _njit
+
+    from ..kernels import nbody
+
+    out = {}
+    X, m = galaxy_bodies(64)
+    xs, ys, zs, ms, _ = nbody.pack_soa(X, m, X.shape[1], nbody.LANES)
+    lst = np.zeros((8, 5))
+    lanes = [np.zeros(nbody.GROUP) for _ in range(7)]
+    cases = (("direct sum", nbody._direct_sums, (xs, ys, zs, ms, 0.01, 64, xs.copy(), xs.copy(), xs.copy())),
+             ("tree list sum", nbody._list_forces, (lst, 8, *lanes[:4], 0.01, *lanes[4:])))
+    for name, fn, args in cases:
+        g = dict(fn.__globals__, NEWTON=True)
+        copy = types.FunctionType(fn.__code__, g, fn.__name__ + "_inspect")
+        kernel = _njit(nogil=True, error_model="numpy", fastmath={"contract"})(copy)
+        kernel(*args)
+        asm = kernel.inspect_asm(kernel.signatures[0])
+        out[name] = {op: len(re.findall(pattern, asm)) for op, pattern in PACKED.items()}
+    return out
+
+
+def markdown(direct: list[dict], tree: list[dict], run: dict | None, packed: dict | None = None) -> str:
     out = ["### Direct sum: previous gather against the blocked sum (M pairs/s, best of repeats)", "",
            "| N | threads | previous gather | blocked direct | speed-up | max rel. difference |",
            "|---|---|---|---|---|---|"]
@@ -180,6 +217,10 @@ def markdown(direct: list[dict], tree: list[dict], run: dict | None) -> str:
         else:
             out.append(f"| {r['n']} | {r['threads']} | barnes_hut | {r['theta']} | {r['seconds']:.4g} | "
                        f"{d['seconds'] / r['seconds']:.1f}x | {r['median']:.1e} | {r['p99']:.1e} |")
+    if packed:
+        out += ["", "Instructions in the compiled kernels (numba inspect_asm): "
+                + "; ".join(name + ": " + ", ".join(f"{op} x{k}" for op, k in ops.items())
+                            for name, ops in packed.items())]
     if run:
         out += ["", f"Galaxy scene, {run['n']} bodies, Barnes-Hut theta = {run['theta']}, {run['threads']} "
                 f"threads: {run['seconds_per_step'] * 1e3:.0f} ms per velocity-Verlet step "
@@ -202,6 +243,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--min-time", type=float, default=1.0, help="least total time of a direct row's calls (s)")
     p.add_argument("--no-run", action="store_true", help="skip the galaxy-scene run at the largest N")
+    p.add_argument("--no-asm", action="store_true", help="skip counting the kernels' vector instructions")
     a = p.parse_args(argv)
     limit = int(numba.config.NUMBA_NUM_THREADS)
     threads = _ints(a.threads) if a.threads else sorted({1, min(2, limit)})
@@ -213,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
     tree = tree_rows(sizes, thetas, threads, a.repeats, a.direct_max, a.sample)
     run = None if a.no_run or not sizes else galaxy_run(max(sizes), 0.5 if 0.5 in thetas else thetas[0],
                                                        max(threads))
-    print(markdown(direct, tree, run))
+    print(markdown(direct, tree, run, None if a.no_asm else packed_instructions()))
     return 0
 
 
