@@ -16,8 +16,8 @@ bodies, softening 0.1, G = 1), float64:
 - **galaxy run**: velocity-Verlet steps per second of the galaxy scene with the tree at the largest N;
 - **vectorisation**: packed instructions in the machine code of both kernels (``inspect_asm``).
 
-Each time is the best of ``--repeats`` calls (at least ``--min-time`` s of calls for the direct rows) after an
-untimed warm-up call (JIT compile). Usage::
+Each time is the best of ``--repeats`` calls after an untimed warm-up call (JIT compile); the two direct
+kernels are timed in three interleaved rounds of at least ``--min-time``/3 s of calls each. Usage::
 
     particleviz bench nbody [--sizes 1000,10000,100000] [--thetas 0.3,0.5,0.7] [--threads 1,2]
         [--direct-sizes 802,4002] [--direct-max 20000] [--repeats 3] [--min-time 1] [--sample 2000]
@@ -40,6 +40,8 @@ from ..forces import NBodyGravity
 
 SOFTENING = 0.1
 G = 1.0
+#: interleaved rounds of the previous and the new direct kernel
+ROUNDS = 3
 
 
 def galaxy_bodies(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -103,9 +105,13 @@ def direct_rows(sizes: list[int], threads: list[int], repeats: int, min_time: fl
         for t in threads:
             kernels.set_threads(t)
             scratch = np.zeros_like(X)
-            for method, kernel in (("previous gather", kernels.nbody_gravity),
-                                   ("blocked direct", kernels.nbody_direct)):
-                s = best_time(partial(kernel, X, m, G, eps2, scratch, n), repeats, min_total=min_time)
+            calls = {"previous gather": partial(kernels.nbody_gravity, X, m, G, eps2, scratch, n),
+                     "blocked direct": partial(kernels.nbody_direct, X, m, G, eps2, scratch, n)}
+            best = dict.fromkeys(calls, np.inf)
+            for _ in range(ROUNDS):  # interleaved, so a load change on the shared machine hits both
+                for method, call in calls.items():
+                    best[method] = min(best[method], best_time(call, repeats, min_total=min_time / ROUNDS))
+            for method, s in best.items():
                 rows.append(dict(method=method, n=n, threads=t, seconds=s, pairs_per_s=n * (n - 1) / s,
                                  max_rel_diff=diff if method == "blocked direct" else 0.0))
     kernels.set_threads(1)
