@@ -1,5 +1,6 @@
-"""Particle-particle forces: softened n-body gravity and soft-sphere contact through a hash grid. Called
-by :class:`particleviz.forces.NBodyGravity` and :class:`particleviz.forces.SoftSpheres`."""
+"""Particle-particle forces: soft-sphere contact through a hash grid (:class:`particleviz.forces.SoftSpheres`)
+and the first n-body gather, kept as ``particleviz bench nbody``'s baseline (``NBodyGravity`` now uses
+:mod:`particleviz.kernels.nbody`, which sums in the same order and vectorises)."""
 
 from __future__ import annotations
 
