@@ -34,7 +34,7 @@ def build(
     theta: float = 0.5,
 ) -> pv.Simulation:
     """``stars`` per disc (each disc's stars weigh 4 kg in all, so the discs keep their dynamics at any
-    count); ``method`` and ``theta`` as for :class:`particleviz.NBodyGravity`: ``--set stars=50000
+    count); ``method`` and ``theta`` as for :class:`particleviz.NBodyGravity`: ``--set stars=50000 --set
     method='barnes_hut'`` runs a 10^5-star collision with the tree."""
     if isinstance(stars, bool) or not isinstance(stars, (int, np.integer)) or stars < 1:
         raise ValueError(f"stars must be a positive integer, got {stars!r}")
