@@ -41,7 +41,7 @@ import types
 import numpy as np
 from numba import njit, prange
 
-from ._compile import _JIT, _renamed, get_threads
+from ._compile import _JIT, get_threads
 
 #: targets per block of the direct sum; 16 = four ymm registers per value
 LANES = 16
@@ -59,6 +59,17 @@ _FAST = dict(_JIT, fastmath={"contract"})
 _PARALLEL_PAIRS = 40_000
 
 
+def _with_newton(fn, newton: bool, suffix: str = ""):
+    """A copy of ``fn`` whose global ``NEWTON`` is the constant ``newton`` (numba compiles it in), under
+    its own name so numba's on-disk cache keeps every variant."""
+    g = dict(fn.__globals__)
+    g["NEWTON"] = bool(newton)
+    tag = ("_newton" if newton else "_exact") + suffix
+    variant = types.FunctionType(fn.__code__, g, fn.__name__ + tag, fn.__defaults__, fn.__closure__)
+    variant.__qualname__ = fn.__qualname__ + tag
+    return variant
+
+
 class _Variants:
     """A kernel compiled serial and parallel for ``NEWTON`` True and False (a compile-time constant)."""
 
@@ -71,16 +82,10 @@ class _Variants:
         key = (bool(newton), bool(parallel))
         kernel = self._compiled.get(key)
         if kernel is None:
-            fn = self.py_func
-            g = dict(fn.__globals__)
-            g["NEWTON"] = key[0]
-            tag = "_newton" if key[0] else "_exact"
-            variant = types.FunctionType(fn.__code__, g, fn.__name__ + tag, fn.__defaults__, fn.__closure__)
-            variant.__qualname__ = fn.__qualname__ + tag
             if key[1]:
-                kernel = njit(parallel=True, **_FAST)(_renamed(variant, "_parallel"))
+                kernel = njit(parallel=True, **_FAST)(_with_newton(self.py_func, key[0], "_parallel"))
             else:
-                kernel = njit(**_FAST)(variant)
+                kernel = njit(**_FAST)(_with_newton(self.py_func, key[0]))
             self._compiled[key] = kernel
         return kernel
 
@@ -118,6 +123,7 @@ def pack_soa(X, mass, n, multiple):
     return xs, ys, zs, ms, extent2
 
 
+@njit(**_JIT)
 def newton_safe(eps2: float, extent2: float) -> bool:
     """Whether every ``r2 = d^2 + eps^2`` of this evaluation lies in float32's normal range, so the
     float32-seeded inverse square root keeps float64 accuracy."""
@@ -222,6 +228,37 @@ def potential_energy(G, mass, phi, order, n):
     return -0.5 * G * e
 
 
+_sums_newton = njit(**_FAST)(_with_newton(_direct_sums, True))
+_sums_exact = njit(**_FAST)(_with_newton(_direct_sums, False))
+_potentials_newton = njit(**_FAST)(_with_newton(_direct_potentials, True))
+_potentials_exact = njit(**_FAST)(_with_newton(_direct_potentials, False))
+
+
+@njit(**_JIT)
+def _direct_serial(X, mass, G, eps2, F, n):
+    """The whole serial direct sum in one compiled call (a 2-body step pays no Python in between)."""
+    xs, ys, zs, ms, extent2 = pack_soa(X, mass, n, LANES)
+    ax = np.empty_like(xs)
+    ay = np.empty_like(xs)
+    az = np.empty_like(xs)
+    if newton_safe(eps2, extent2):
+        _sums_newton(xs, ys, zs, ms, eps2, n, ax, ay, az)
+    else:
+        _sums_exact(xs, ys, zs, ms, eps2, n, ax, ay, az)
+    scatter_forces(F, G, mass, ax, ay, az, np.arange(n), n)
+
+
+@njit(**_JIT)
+def _direct_serial_energy(X, mass, G, eps2, n):
+    xs, ys, zs, ms, extent2 = pack_soa(X, mass, n, LANES)
+    phi = np.empty_like(xs)
+    if newton_safe(eps2, extent2):
+        _potentials_newton(xs, ys, zs, ms, eps2, n, phi)
+    else:
+        _potentials_exact(xs, ys, zs, ms, eps2, n, phi)
+    return potential_energy(G, mass, phi, np.arange(n), n)
+
+
 def nbody_direct(X, mass, G: float, eps2: float, F, n: int) -> None:
     """F[:, :n] += softened gravitational forces (N), blocked direct sum (see the module docstring).
 
@@ -229,12 +266,14 @@ def nbody_direct(X, mass, G: float, eps2: float, F, n: int) -> None:
     """
     if n < 2:
         return
+    if not _parallel(float(n) * n):
+        _direct_serial(X, mass, G, eps2, F, n)
+        return
     xs, ys, zs, ms, extent2 = pack_soa(X, mass, n, LANES)
     ax = np.empty_like(xs)
     ay = np.empty_like(xs)
     az = np.empty_like(xs)
-    kernel = direct_sums.get(newton_safe(eps2, extent2), _parallel(float(n) * n))
-    kernel(xs, ys, zs, ms, eps2, n, ax, ay, az)
+    direct_sums.get(newton_safe(eps2, extent2), True)(xs, ys, zs, ms, eps2, n, ax, ay, az)
     scatter_forces(F, G, mass, ax, ay, az, np.arange(n), n)
 
 
@@ -242,10 +281,11 @@ def nbody_direct_energy(X, mass, G: float, eps2: float, n: int) -> float:
     """Softened potential energy -sum_{i<j} G m_i m_j / sqrt(r^2 + eps^2) (J), blocked direct sum."""
     if n < 2:
         return 0.0
+    if not _parallel(float(n) * n):
+        return float(_direct_serial_energy(X, mass, G, eps2, n))
     xs, ys, zs, ms, extent2 = pack_soa(X, mass, n, LANES)
     phi = np.empty_like(xs)
-    kernel = direct_potentials.get(newton_safe(eps2, extent2), _parallel(float(n) * n))
-    kernel(xs, ys, zs, ms, eps2, n, phi)
+    direct_potentials.get(newton_safe(eps2, extent2), True)(xs, ys, zs, ms, eps2, n, phi)
     return float(potential_energy(G, mass, phi, np.arange(n), n))
 
 
@@ -496,19 +536,10 @@ def _list_potentials(lst, count, xi, yi, zi, ids, eps2, out):
     out[:] = acc
 
 
-def _flavour(fn, newton: bool):
-    g = dict(fn.__globals__)
-    g["NEWTON"] = newton
-    tag = "_newton" if newton else "_exact"
-    variant = types.FunctionType(fn.__code__, g, fn.__name__ + tag, fn.__defaults__, fn.__closure__)
-    variant.__qualname__ = fn.__qualname__ + tag
-    return njit(**_FAST)(variant)
-
-
-_list_forces_newton = _flavour(_list_forces, True)
-_list_forces_exact = _flavour(_list_forces, False)
-_list_potentials_newton = _flavour(_list_potentials, True)
-_list_potentials_exact = _flavour(_list_potentials, False)
+_list_forces_newton = njit(**_FAST)(_with_newton(_list_forces, True))
+_list_forces_exact = njit(**_FAST)(_with_newton(_list_forces, False))
+_list_potentials_newton = njit(**_FAST)(_with_newton(_list_potentials, True))
+_list_potentials_exact = njit(**_FAST)(_with_newton(_list_potentials, False))
 
 
 #: target groups per parallel work item (the interaction-list buffer is allocated once per item)
