@@ -11,7 +11,9 @@ does not see edits to a helper in another file.
 - ``jacobian``: spring Jacobian products and the implicit-Euler PCG (``SpringJacobian``, ``ImplicitEuler``);
 - ``symplectic``: the fused symplectic-Euler pass with every built-in collider (``SymplecticEuler``);
 - ``contact``: per-particle plane, sphere and box contact and the post-step passes (``Sphere``, ``Box``);
-- ``interactions``: n-body gravity and soft spheres (``NBodyGravity``, ``SoftSpheres``);
+- ``interactions``: soft spheres (``SoftSpheres``) and the first, scalar n-body gather (kept as the
+  benchmark's baseline);
+- ``nbody``: n-body gravity, the blocked direct sum and the Barnes-Hut tree (``NBodyGravity``);
 - ``constraints``: constraint rows and the Lagrange-multiplier CG (``Rods``, ``OnCircle``, ``Pins``,
   ``ConstraintSolver``).
 
@@ -34,6 +36,7 @@ from .constraints import apply_constraint_forces, circle_rows, constraint_pcg, p
 from .contact import solid_box_contact, sphere_contact
 from .interactions import build_cell_list, nbody_energy, nbody_gravity, soft_sphere_forces
 from .jacobian import implicit_pcg, implicit_preconditioner, spring_jacobian_cache, spring_jacobian_matvec
+from .nbody import nbody_direct, nbody_direct_energy, nbody_tree, nbody_tree_energy
 from .springs import (
     gather_spring_forces,
     gather_spring_scalars,
@@ -62,13 +65,12 @@ from .symplectic import symplectic_euler_fused, symplectic_euler_fused3, symplec
 
 __all__ = [
     "PARALLEL_MIN", "accelerations", "accumulate_drag", "accumulate_gravity", "apply_constraint_forces",
-    "axpy_state", "build_cell_list", "circle_rows", "constraint_pcg", "count_nonfinite", "dual",
-    "frame_pass", "gather_derivative", "gather_spring_forces", "gather_spring_scalars", "get_threads",
-    "gravity_energy", "implicit_pcg", "implicit_preconditioner", "kinetic_energy", "nbody_energy",
-    "nbody_gravity", "pack_points_f32", "pin_rows", "rk4_combine", "rk_error_norm", "rk_stage",
-    "rod_rows", "set_threads", "soft_sphere_forces", "solid_box_contact", "specialised",
-    "sphere_contact", "spring_energy", "spring_forces_per_spring", "spring_jacobian_cache",
-    "spring_jacobian_matvec", "spring_scalars", "symplectic_euler_fused", "symplectic_euler_fused3",
-    "symplectic_euler_step",
-    "velocity_verlet_kick", "velocity_verlet_kick_drift",
+    "axpy_state", "build_cell_list", "circle_rows", "constraint_pcg", "count_nonfinite", "dual", "frame_pass",
+    "gather_derivative", "gather_spring_forces", "gather_spring_scalars", "get_threads", "gravity_energy",
+    "implicit_pcg", "implicit_preconditioner", "kinetic_energy", "nbody_direct", "nbody_direct_energy",
+    "nbody_energy", "nbody_gravity", "nbody_tree", "nbody_tree_energy", "pack_points_f32", "pin_rows",
+    "rk4_combine", "rk_error_norm", "rk_stage", "rod_rows", "set_threads", "soft_sphere_forces",
+    "solid_box_contact", "specialised", "sphere_contact", "spring_energy", "spring_forces_per_spring",
+    "spring_jacobian_cache", "spring_jacobian_matvec", "spring_scalars", "symplectic_euler_fused",
+    "symplectic_euler_fused3", "symplectic_euler_step", "velocity_verlet_kick", "velocity_verlet_kick_drift",
 ]
