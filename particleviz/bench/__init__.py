@@ -1,9 +1,10 @@
-"""Benchmarks: ``particleviz bench accuracy|stability|speed|recording|mcap-writers [options]``.
+"""Benchmarks: ``particleviz bench accuracy|stability|energy|speed|peers|recording|mcap-writers [options]``.
 
 - ``accuracy``: work against error of every integrator and scipy's solve_ivp (:mod:`.accuracy`).
 - ``stability``: stability limits, stiffness sweeps, long-run drift, collision stress (:mod:`.stability`).
 - ``energy``: the energy audit: passive scenes never gain energy (:mod:`.energy`).
-- ``speed``: throughput (:mod:`.speed`).
+- ``speed``: throughput, against a same-bytes streaming pass and the step without collisions (:mod:`.speed`).
+- ``peers``: particleviz against hand-written numba, Taichi and Warp on their own scenes (:mod:`.peers`).
 - ``recording``: cost of recording sinks against a physics step (:mod:`.recording`).
 - ``mcap-writers``: MCAP writer comparison (:mod:`.mcap_writers`).
 
@@ -20,6 +21,7 @@ BENCHMARKS = {
     "stability": "stability",
     "energy": "energy",
     "speed": "speed",
+    "peers": "peers",
     "recording": "recording",
     "mcap-writers": "mcap_writers",
 }

@@ -3,8 +3,14 @@
 Workloads (float64, deterministic):
 
 - **rain**: N particles under gravity and drag onto a ground plane (restitution and friction),
-  symplectic Euler — particle-steps per second, and the fraction of the memory-traffic bound
-  (96 B per particle-step: x and v read and written) given by a STREAM-style triad in the same run;
+  symplectic Euler — particle-steps per second, and the fraction of the memory-traffic bound: the rate
+  of a same-bytes streaming pass (:func:`streaming_rate`: reads and writes x and v, 96 B per particle,
+  trivial arithmetic) over the same arrays, measured in the same run (a STREAM-style triad is reported
+  beside it for reference);
+- **scene A rain** (issue 10, :mod:`.peer_scenes`): unit and per-particle masses (0.5-1.5 kg), without
+  a collider (the "no-collision step") and with a plane, a sphere or a box under the same mid-fall state
+  — each collider's rate as a ratio to the no-collision step, and as a fraction of the streaming pass
+  that moves the same bytes (112 B with per-particle masses: the inverse mass and the free flag too);
 - **cloth**: an n-by-n grid with structural, shear and bend springs and two pinned corners under
   gravity, symplectic Euler — spring evaluations per second; the numpy peer scatters spring forces
   with ``np.bincount``;
@@ -63,6 +69,67 @@ def stream_triad(n: int, repeats: int) -> float:
     _triad(a, b, c, 3.0)
     best = _best(lambda: _triad(a, b, c, 3.0), repeats)
     return 32.0 * n / best
+
+
+# --------------------------------------------------------------------------- same-bytes streaming pass
+# Benchmark helpers, not particleviz kernels: the bound the step is measured against. They use the
+# layout of particleviz's state (a (2, 3, n) phase-space buffer), not its code.
+def _stream_unit(Y, s, t, h, n):
+    for i in prange(n):
+        for d in range(3):
+            v = Y[1, d, i] * s + t
+            Y[1, d, i] = v
+            Y[0, d, i] = Y[0, d, i] + h * v
+
+
+def _stream_masses(Y, inv_mass, free, s, t, h, n):
+    for i in prange(n):
+        c = t * inv_mass[i] * free[i]
+        for d in range(3):
+            v = Y[1, d, i] * s + c
+            Y[1, d, i] = v
+            Y[0, d, i] = Y[0, d, i] + h * v
+
+
+_STREAM = {
+    (parallel, masses): njit(parallel=parallel, cache=True, nogil=True, error_model="numpy")(fn)
+    for parallel in (False, True)
+    for masses, fn in ((False, _stream_unit), (True, _stream_masses))
+}
+
+#: bytes per particle the streaming pass (and the rain step) reads and writes: x and v read and written
+#: (6 doubles each way), plus the inverse mass and the free flag read with per-particle masses
+STREAM_BYTES = {False: 96, True: 112}
+
+
+def streaming_pass(Y: np.ndarray, inv_mass: np.ndarray | None, free: np.ndarray | None, h: float = H,
+                   parallel: bool = False) -> None:
+    """One same-bytes pass over ``Y`` (2, 3, n) in place: v = s v + c, x += h v, with s = 1 - 1e-6 and
+    c = 1e-6 (times ``inv_mass * free`` when given, the (n,) per-particle arrays): the bytes of a
+    symplectic-Euler step with folded forces, and no more arithmetic than it takes to touch them."""
+    n = Y.shape[2]
+    if inv_mass is None:
+        _STREAM[parallel, False](Y, 1.0 - 1e-6, 1e-6, h, n)
+    else:
+        _STREAM[parallel, True](Y, inv_mass, free, 1.0 - 1e-6, 1e-6, h, n)
+
+
+def streaming_rate(n: int, masses: bool, threads: int, repeats: int, inner: int | None = None) -> float:
+    """Best particles/s of :func:`streaming_pass` over ``n`` particles with ``threads`` threads."""
+    rng = np.random.default_rng(2)
+    Y = rng.normal(0.0, 1.0, (2, 3, n))
+    inv_mass = 1.0 / rng.uniform(0.5, 1.5, n) if masses else None
+    free = np.ones(n) if masses else None
+    kernels.set_threads(threads)
+    parallel = threads > 1
+
+    def once() -> None:
+        streaming_pass(Y, inv_mass, free, parallel=parallel)
+
+    once()
+    t = _best(once, repeats, inner or _inner_for(n))
+    kernels.set_threads(1)
+    return n / t
 
 
 # --------------------------------------------------------------------------- numpy peers
@@ -177,7 +244,10 @@ def rain_state(n: int, settled: bool, seed: int = 1) -> pv.ParticleSystem:
     return system
 
 
-def bench_rain(sizes: list[int], threads: list[int], repeats: int, bandwidth: dict[int, float]) -> list[dict]:
+def bench_rain(sizes: list[int], threads: list[int], repeats: int) -> list[dict]:
+    """Rain airborne and settled: numpy against particleviz, and particleviz against the streaming pass
+    of the same bytes (unit masses: 96 B per particle-step) measured at the same size and threads."""
+    stream = {(n, th): streaming_rate(n, False, th, repeats) for n in sizes for th in threads}
     rows = []
     for settled in (False, True):
         for n in sizes:
@@ -191,7 +261,7 @@ def bench_rain(sizes: list[int], threads: list[int], repeats: int, bandwidth: di
                 kernels.set_threads(th)
                 sim = pv.Simulation(rain_state(n, settled), "symplectic_euler", H, name="rain")
                 t_pv = _sim_step_time(sim, repeats, inner)
-                bound = bandwidth[th] / 96.0
+                bound = stream[n, th]
                 rows.append(
                     {
                         "workload": "rain",
@@ -201,10 +271,58 @@ def bench_rain(sizes: list[int], threads: list[int], repeats: int, bandwidth: di
                         "numpy_per_s": n / t_np,
                         "particleviz_per_s": n / t_pv,
                         "speedup": t_np / t_pv,
+                        "stream_per_s": bound,
                         "bound_fraction": (n / t_pv) / bound,
                     }
                 )
                 del sim
+    kernels.set_threads(1)
+    return rows
+
+
+#: scene A's colliders in the order of the table; "none" is the no-collision step the others are against
+SCENE_A_COLLIDERS = ("none", "plane", "sphere", "box")
+#: the issue-10 targets: each collider's rate over the no-collision step's, measured in the same run
+SCENE_A_TARGETS = {"plane": 0.90, "sphere": 0.60, "box": 0.60}
+
+
+def bench_scene_a(sizes: list[int], threads: list[int], repeats: int, seed: int = 1) -> list[dict]:
+    """Scene A rain (:mod:`.peer_scenes`) through ``Simulation.run``: unit and per-particle masses, with
+    no collider, a plane, a sphere and a box, from the same mid-fall state.
+
+    Each row: ``particleviz_per_s`` (particle-steps/s, best of ``repeats``), ``ratio_to_no_collision``
+    (over the row with ``collider`` "none" of the same masses, size and threads) and ``bound_fraction``
+    (over ``stream_per_s``, the streaming pass of the same bytes: :data:`STREAM_BYTES`).
+    """
+    from . import peer_scenes as sc
+
+    rows = []
+    for n in sizes:
+        inner = _inner_for(n)
+        for th in threads:
+            for masses in (False, True):
+                stream = streaming_rate(n, masses, th, repeats)
+                rates = {}
+                for collider in SCENE_A_COLLIDERS:
+                    kernels.set_threads(th)
+                    sim = sc.rain_simulation(sc.rain_state(n, seed, masses, collider), collider, masses)
+                    sim.run(steps=1)  # compile / plan
+                    rates[collider] = n / (_best(lambda s=sim, k=inner: s.run(steps=k), repeats) / inner)
+                    del sim
+                for collider in SCENE_A_COLLIDERS:
+                    rows.append({
+                        "workload": "scene A rain",
+                        "masses": "per-particle" if masses else "unit",
+                        "collider": collider,
+                        "size": n,
+                        "threads": th,
+                        "particleviz_per_s": rates[collider],
+                        "ratio_to_no_collision": rates[collider] / rates["none"],
+                        "target_ratio": SCENE_A_TARGETS.get(collider),
+                        "stream_bytes": STREAM_BYTES[masses],
+                        "stream_per_s": stream,
+                        "bound_fraction": rates[collider] / stream,
+                    })
     kernels.set_threads(1)
     return rows
 
@@ -373,14 +491,16 @@ def _fmt_rate(x: float) -> str:
 
 def markdown(result: dict) -> str:
     lines = [
-        f"Memory bandwidth (triad a = b + s c, {result['triad_elements']:,} doubles, 32 B/element with "
-        "write-allocate): "
+        "Memory bound: a streaming pass that reads and writes the same bytes as the step (x and v: 96 B "
+        "per particle; 112 B with per-particle masses), trivial arithmetic, same arrays and threads, "
+        "measured in this run. For reference, a triad a = b + s c "
+        f"({result['triad_elements']:,} doubles, 32 B/element with write-allocate): "
         + ", ".join(f"{th} thread(s) {bw / 1e9:.1f} GB/s" for th, bw in result["bandwidth"].items()),
         "",
         f"Rain: 'airborne' = every drop in the air; 'settled' = {SETTLED_FRACTION:.0%} resting on the "
         "ground.",
         "",
-        "| workload | size | threads | numpy /s | particleviz /s | speed-up | of memory bound |",
+        "| workload | size | threads | numpy /s | particleviz /s | speed-up | of streaming bound |",
         "|---|---|---|---|---|---|---|",
     ]
     for r in result["rain"]:
@@ -395,6 +515,8 @@ def markdown(result: dict) -> str:
             f"{r['threads']} | {_fmt_rate(r['numpy_per_s'])} | {_fmt_rate(r['particleviz_per_s'])} | "
             f"{r['speedup']:.1f}x | |"
         )
+    if result.get("scene_a"):
+        lines += ["", scene_a_markdown(result["scene_a"])]
     if result.get("marginal"):
         lines += [
             "",
@@ -431,6 +553,28 @@ def markdown(result: dict) -> str:
     return "\n".join(lines)
 
 
+def scene_a_markdown(rows: list[dict]) -> str:
+    """The scene A table: rate, ratio to the no-collision step (with the issue's target), % of the
+    streaming pass of the same bytes."""
+    lines = [
+        "Scene A rain (issue 10): mid-fall, 30 % resting on the ground, gravity, drag, restitution 0.5, "
+        "friction 0.2, symplectic Euler, dt = 1e-3 s, `Simulation.run`; 'none' = the same step without "
+        "collisions; ratios and bounds measured in the same run:",
+        "",
+        "| masses | collider | size | threads | particle-steps/s | vs no-collision (target) | "
+        "streaming pass /s | of streaming bound |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        target = f" (≥ {r['target_ratio']:.2f})" if r["target_ratio"] else ""
+        lines.append(
+            f"| {r['masses']} | {r['collider']} | {r['size']:,} | {r['threads']} | "
+            f"{_fmt_rate(r['particleviz_per_s'])} | {r['ratio_to_no_collision']:.2f}{target} | "
+            f"{_fmt_rate(r['stream_per_s'])} ({r['stream_bytes']} B) | {100 * r['bound_fraction']:.0f}% |"
+        )
+    return "\n".join(lines)
+
+
 def run(
     quick: bool = False,
     threads: list[int] | None = None,
@@ -439,6 +583,7 @@ def run(
     jit: bool = True,
     rain_sizes: list[int] | None = None,
     cloth_sizes: list[int] | None = None,
+    scene_a_sizes: list[int] | None = None,
 ) -> dict:
     threads = threads or [1, 2]
     if rain_sizes is None:
@@ -451,8 +596,11 @@ def run(
         kernels.set_threads(th)
         bandwidth[th] = stream_triad(triad_n, repeats)
     kernels.set_threads(1)
-    result = {"triad_elements": triad_n, "bandwidth": bandwidth}
-    result["rain"] = bench_rain(rain_sizes, threads, repeats, bandwidth)
+    result = {"triad_elements": triad_n, "bandwidth": bandwidth, "load_average": os.getloadavg()}
+    result["rain"] = bench_rain(rain_sizes, threads, repeats)
+    if scene_a_sizes is None:
+        scene_a_sizes = [20_000] if quick else [1_000_000]
+    result["scene_a"] = bench_scene_a(scene_a_sizes, threads, repeats)
     result["cloth"] = bench_cloth(cloth_sizes, threads, repeats)
     result["marginal_n"] = 10_000 if quick else 100_000
     result["marginal"] = bench_marginal(result["marginal_n"], repeats)
@@ -476,6 +624,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-jit", action="store_true", help="skip the compile-time measurement")
     parser.add_argument("--rain-sizes", help="comma-separated particle counts (default 1e5,2e5,1e6,1e7)")
     parser.add_argument("--cloth-sizes", help="comma-separated grid sides (default 64,128,256)")
+    parser.add_argument("--scene-a-sizes",
+                        help="comma-separated particle counts of scene A rain (default 1e6)")
     parser.add_argument("--out", help="folder for speed.json and speed.md")
     args = parser.parse_args(argv)
     threads = [int(t) for t in args.threads.split(",")]
@@ -484,7 +634,7 @@ def main(argv: list[str] | None = None) -> int:
         return None if text is None else [int(float(x)) for x in text.split(",")]
 
     result = run(args.quick, threads, args.repeats, not args.no_sinks, not args.no_jit,
-                 sizes(args.rain_sizes), sizes(args.cloth_sizes))
+                 sizes(args.rain_sizes), sizes(args.cloth_sizes), sizes(args.scene_a_sizes))
     text = markdown(result)
     print(text)
     if args.out:
