@@ -31,10 +31,69 @@ def test_numpy_cloth_peer_simulates_the_same_scene():
 
 def test_speed_report_end_to_end():
     result = speed.run(quick=True, threads=[1], repeats=1, sinks=False, jit=False, rain_sizes=[3000],
-                       cloth_sizes=[8])
+                       cloth_sizes=[8], scene_a_sizes=[3000])
     assert [r["state"] for r in result["rain"]] == ["airborne", "settled"]
     assert all(r["numpy_per_s"] > 0 and r["particleviz_per_s"] > 0 for r in result["rain"] + result["cloth"])
     assert result["cloth"][0]["springs"] == 2 * 8 * 7 + 2 * 7 * 7 + 2 * 8 * 6  # structural, shear, bend
     text = speed.markdown(result)
     assert "rain settled (particle-steps) | 3,000 | 1 |" in text and "cloth 8²" in text
     assert result["bandwidth"][1] > 1e8  # bytes/s, a real measurement
+    for r in result["rain"]:  # the bound is the same-bytes streaming pass, measured in this run
+        assert r["stream_per_s"] > 0
+        assert r["bound_fraction"] == r["particleviz_per_s"] / r["stream_per_s"]
+    assert "of streaming bound" in text and "| per-particle | sphere | 3,000 | 1 |" in text
+
+
+def test_streaming_pass_reads_and_writes_the_bytes_of_a_step():
+    """The bound's pass touches every x and v component (and the mass and free arrays) as the step does:
+    its result is the formula applied to each of them, checked against numpy."""
+    rng = np.random.default_rng(5)
+    n = 1000
+    Y = rng.normal(size=(2, 3, n))
+    inv_mass, free = 1.0 / rng.uniform(0.5, 1.5, n), (rng.random(n) < 0.9).astype(float)
+    s, c, h = 1.0 - 1e-6, 1e-6, speed.H
+    for masses in (False, True):
+        y = Y.copy()
+        speed.streaming_pass(y, inv_mass if masses else None, free if masses else None)
+        v = Y[1] * s + (c * inv_mass * free if masses else c)
+        np.testing.assert_allclose(y[1], v, rtol=1e-15)
+        np.testing.assert_allclose(y[0], Y[0] + h * v, rtol=1e-15)
+        parallel = Y.copy()
+        speed.streaming_pass(parallel, inv_mass if masses else None, free if masses else None, parallel=True)
+        np.testing.assert_array_equal(parallel, y)
+    assert speed.STREAM_BYTES == {False: 96, True: 112}  # 6 doubles read + written; + inv_mass, free
+
+
+def test_scene_a_rows_are_ratios_of_figures_measured_in_the_same_run():
+    rows = speed.bench_scene_a([3000], [1], repeats=1)
+    assert [(r["masses"], r["collider"]) for r in rows] == [
+        (m, c) for m in ("unit", "per-particle") for c in speed.SCENE_A_COLLIDERS]
+    for masses in ("unit", "per-particle"):
+        group = [r for r in rows if r["masses"] == masses]
+        base = next(r for r in group if r["collider"] == "none")
+        assert base["ratio_to_no_collision"] == 1.0 and base["target_ratio"] is None
+        for r in group:
+            assert r["particleviz_per_s"] > 0 and r["stream_per_s"] > 0
+            assert r["ratio_to_no_collision"] == r["particleviz_per_s"] / base["particleviz_per_s"]
+            assert r["bound_fraction"] == r["particleviz_per_s"] / r["stream_per_s"]
+            assert r["stream_per_s"] == base["stream_per_s"]  # one streaming figure per group
+            assert r["stream_bytes"] == (112 if masses == "per-particle" else 96)
+        assert {r["collider"]: r["target_ratio"] for r in group if r["target_ratio"]} == speed.SCENE_A_TARGETS
+    text = speed.scene_a_markdown(rows)
+    assert "| unit | plane | 3,000 | 1 |" in text and "(≥ 0.90)" in text and "(≥ 0.60)" in text
+
+
+def test_scene_a_colliders_hold_the_rain_on_their_surfaces():
+    """The sphere and box variants are real contact scenes: after 0.2 s no drop is inside the collider
+    and the settled ones still rest on its surface."""
+    from particleviz.bench import peer_scenes
+
+    for surface in ("plane", "sphere", "box"):
+        state = peer_scenes.rain_state(2000, seed=4, surface=surface)
+        sim = peer_scenes.rain_simulation(state, surface)
+        settled = state.x[2] == peer_scenes.surface_height(surface, state.x[0], state.x[1])
+        sim.run(steps=200)
+        x = sim.system.positions
+        d = sim.system.colliders[0].signed_distance(x)
+        assert d.min() > -1e-9, surface
+        assert np.abs(d[settled]).max() < 1e-6, surface

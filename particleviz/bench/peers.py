@@ -213,8 +213,8 @@ def run(quick: bool = False, threads: list[int] | None = None, tools: list[str] 
                             continue
                         limit = max_threads(tool)
                         if limit is not None and th > limit:
-                            best[tool] = {"status": "unsupported",
-                                          "message": f"{TOOLS[tool][1]} runs CPU kernels on {limit} thread"}
+                            why = f"runs CPU kernels on {limit} thread: no {th}-thread figure"
+                            best[tool] = {"status": "unsupported", "message": why}
                             continue
                         check = folder / f"{scene}-{tool}-{th}.npy" if rnd == 0 else None
                         spec = {"tool": tool, "scene": scene, "size": sizes[scene], "threads": th,
