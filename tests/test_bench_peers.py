@@ -119,6 +119,7 @@ def test_peers_quick_end_to_end(tmp_path):
             assert r["status"] == "ok", r
         if r["status"] == "ok":
             assert r["rate"] > 0 and r["seconds_per_step"] > 0
+            assert 0.0 < r["cores_used"] < 1.5  # one thread asked for: about one core, never two
             units = r["size"] if r["scene"] == "rain" else peer_scenes.cloth_state(r["size"]).springs
             assert r["units"] == units
             assert r["max_dx"] < 1e-9 and r["max_dv"] < 1e-8, r  # same physics, round-off only

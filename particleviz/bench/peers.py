@@ -147,14 +147,18 @@ def work(spec: dict) -> dict:
     first = time.perf_counter() - t0
     if spec.get("check_path"):
         np.save(spec["check_path"], np.stack([x, v]))
-    steps, best = int(spec["steps"]), np.inf
+    steps, best, wall, cpu = int(spec["steps"]), np.inf, 0.0, 0.0
     for _ in range(int(spec["repeats"])):
         runner.load(state)
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         runner.run(steps)
-        best = min(best, time.perf_counter() - t)
+        dt = time.perf_counter() - t
+        best, wall, cpu = min(best, dt), wall + dt, cpu + time.process_time() - c
+    # cores_used: the process's CPU seconds over wall seconds in the timed runs (all its threads), which
+    # shows how many cores a tool really kept busy (e.g. ~1 for Warp's CPU backend)
     return {"status": "ok", "rate": units * steps / best, "seconds_per_step": best / steps,
-            "first_run_s": first, "version": tool_version(spec["tool"]), "units": units}
+            "first_run_s": first, "cores_used": cpu / wall, "version": tool_version(spec["tool"]),
+            "units": units}
 
 
 def _spawn(spec: dict, folder: Path) -> dict:
@@ -180,7 +184,8 @@ def run(quick: bool = False, threads: list[int] | None = None, tools: list[str] 
     """Measure every tool on both scenes at every thread count; returns the JSON-ready result.
 
     ``rows``: one per (scene, tool, threads) with ``status`` "ok" (``rate`` in units of the scene per
-    second, ``max_dx`` m and ``max_dv`` m/s against particleviz's state after ``check_steps`` steps),
+    second, ``cores_used`` CPU over wall seconds of the timed runs, ``max_dx`` m and ``max_dv`` m/s
+    against particleviz's state after ``check_steps`` steps),
     "missing" (not installed), "unsupported" (more threads than the tool uses) or "error".
     """
     cfg = dict(QUICK if quick else FULL)
@@ -324,6 +329,16 @@ def markdown(result: dict) -> str:
                 mine, peer = _find(result, s, "particleviz", th), _find(result, s, tool, th)
                 ok = mine and peer and mine["status"] == "ok" and peer["status"] == "ok"
                 cells.append(f"{mine['rate'] / peer['rate']:.2f}×" if ok else "—")
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "Cores each tool kept busy in its timed runs (CPU seconds over wall seconds, "
+              f"{th_label} threads):", "",
+              "| tool | " + " | ".join(SCENES) + " |", "|---|" + "---|" * len(SCENES)]
+    for tool in tools:
+        cells = [_label(result, tool)]
+        for scene in SCENES:
+            rows = [_find(result, scene, tool, th) for th in threads]
+            cells.append(" / ".join(f"{r['cores_used']:.1f}" if r and r["status"] == "ok" else "—"
+                                    for r in rows))
         lines.append("| " + " | ".join(cells) + " |")
     if notes:
         lines += [""] + [f"- {n}" for n in notes]

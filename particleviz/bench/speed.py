@@ -114,20 +114,26 @@ def streaming_pass(Y: np.ndarray, inv_mass: np.ndarray | None, free: np.ndarray 
         _STREAM[parallel, True](Y, inv_mass, free, 1.0 - 1e-6, 1e-6, h, n)
 
 
-def streaming_rate(n: int, masses: bool, threads: int, repeats: int, inner: int | None = None) -> float:
-    """Best particles/s of :func:`streaming_pass` over ``n`` particles with ``threads`` threads."""
+def _streaming_block(n: int, masses: bool, parallel: bool, inner: int) -> Callable[[], None]:
+    """``inner`` streaming passes over fresh arrays of ``n`` particles (compiled by a first call)."""
     rng = np.random.default_rng(2)
     Y = rng.normal(0.0, 1.0, (2, 3, n))
     inv_mass = 1.0 / rng.uniform(0.5, 1.5, n) if masses else None
     free = np.ones(n) if masses else None
+
+    def block() -> None:
+        for _ in range(inner):
+            streaming_pass(Y, inv_mass, free, parallel=parallel)
+
+    streaming_pass(Y, inv_mass, free, parallel=parallel)
+    return block
+
+
+def streaming_rate(n: int, masses: bool, threads: int, repeats: int, inner: int | None = None) -> float:
+    """Best particles/s of :func:`streaming_pass` over ``n`` particles with ``threads`` threads."""
     kernels.set_threads(threads)
-    parallel = threads > 1
-
-    def once() -> None:
-        streaming_pass(Y, inv_mass, free, parallel=parallel)
-
-    once()
-    t = _best(once, repeats, inner or _inner_for(n))
+    inner = inner or _inner_for(n)
+    t = _best(_streaming_block(n, masses, threads > 1, inner), repeats) / inner
     kernels.set_threads(1)
     return n / t
 
@@ -246,8 +252,8 @@ def rain_state(n: int, settled: bool, seed: int = 1) -> pv.ParticleSystem:
 
 def bench_rain(sizes: list[int], threads: list[int], repeats: int) -> list[dict]:
     """Rain airborne and settled: numpy against particleviz, and particleviz against the streaming pass
-    of the same bytes (unit masses: 96 B per particle-step) measured at the same size and threads."""
-    stream = {(n, th): streaming_rate(n, False, th, repeats) for n in sizes for th in threads}
+    of the same bytes (unit masses: 96 B per particle-step) measured just before it at the same size and
+    threads."""
     rows = []
     for settled in (False, True):
         for n in sizes:
@@ -260,8 +266,9 @@ def bench_rain(sizes: list[int], threads: list[int], repeats: int) -> list[dict]
             for th in threads:
                 kernels.set_threads(th)
                 sim = pv.Simulation(rain_state(n, settled), "symplectic_euler", H, name="rain")
+                bound = streaming_rate(n, False, th, repeats, inner)  # just before, same size and threads
+                kernels.set_threads(th)
                 t_pv = _sim_step_time(sim, repeats, inner)
-                bound = stream[n, th]
                 rows.append(
                     {
                         "workload": "rain",
@@ -292,7 +299,9 @@ def bench_scene_a(sizes: list[int], threads: list[int], repeats: int, seed: int 
 
     Each row: ``particleviz_per_s`` (particle-steps/s, best of ``repeats``), ``ratio_to_no_collision``
     (over the row with ``collider`` "none" of the same masses, size and threads) and ``bound_fraction``
-    (over ``stream_per_s``, the streaming pass of the same bytes: :data:`STREAM_BYTES`).
+    (over ``stream_per_s``, the streaming pass of the same bytes: :data:`STREAM_BYTES`). The streaming
+    pass and the four scenes of a group are timed round-robin, one block each per round, so a change in
+    the machine's load between them does not skew their ratios.
     """
     from . import peer_scenes as sc
 
@@ -300,15 +309,19 @@ def bench_scene_a(sizes: list[int], threads: list[int], repeats: int, seed: int 
     for n in sizes:
         inner = _inner_for(n)
         for th in threads:
+            kernels.set_threads(th)
             for masses in (False, True):
-                stream = streaming_rate(n, masses, th, repeats)
-                rates = {}
+                timers = {"stream": _streaming_block(n, masses, th > 1, inner)}
                 for collider in SCENE_A_COLLIDERS:
-                    kernels.set_threads(th)
                     sim = sc.rain_simulation(sc.rain_state(n, seed, masses, collider), collider, masses)
                     sim.run(steps=1)  # compile / plan
-                    rates[collider] = n / (_best(lambda s=sim, k=inner: s.run(steps=k), repeats) / inner)
-                    del sim
+                    timers[collider] = lambda s=sim, k=inner: s.run(steps=k)
+                best = dict.fromkeys(timers, np.inf)
+                for _ in range(repeats):
+                    for name, fn in timers.items():
+                        best[name] = min(best[name], _best(fn, 1))
+                rates = {name: n * inner / t for name, t in best.items()}
+                del timers
                 for collider in SCENE_A_COLLIDERS:
                     rows.append({
                         "workload": "scene A rain",
@@ -320,8 +333,8 @@ def bench_scene_a(sizes: list[int], threads: list[int], repeats: int, seed: int 
                         "ratio_to_no_collision": rates[collider] / rates["none"],
                         "target_ratio": SCENE_A_TARGETS.get(collider),
                         "stream_bytes": STREAM_BYTES[masses],
-                        "stream_per_s": stream,
-                        "bound_fraction": rates[collider] / stream,
+                        "stream_per_s": rates["stream"],
+                        "bound_fraction": rates[collider] / rates["stream"],
                     })
     kernels.set_threads(1)
     return rows
@@ -395,30 +408,7 @@ def bench_marginal(n: int, repeats: int) -> list[dict]:
     # the framework's own overhead: Simulation.step against a direct call of the same kernel
     sim = pv.Simulation(rain(), "symplectic_euler", H)
     sim.step()
-    system, plan = sim.system, sim.system.plan()
-    flags = (plan.uniform, False, True)
-    fused = kernels.symplectic_euler_fused3[flags]
-    p = sim._fused_planes
-
-    def direct() -> None:
-        fused(
-            system._y,
-            system._f,
-            system._inv_mass,
-            system._free,
-            plan.g,
-            plan.drag_k,
-            H,
-            system.n,
-            plan.inv_m0,
-            p[0][0],
-            p[1][0],
-            float(p[2][0]),
-            float(p[3][0]),
-            p[4],
-        )
-
-    t_direct = _best(direct, repeats, inner)
+    t_direct = _best(_direct_fused_step(sim), repeats, inner)
     t_sim = _best(sim.step, repeats, inner)
     rows.append(
         {
@@ -431,6 +421,22 @@ def bench_marginal(n: int, repeats: int) -> list[dict]:
         {"config": "Simulation.step, same scene", "ms_per_step": t_sim * 1e3, "relative": t_sim / base}
     )
     return rows
+
+
+def _direct_fused_step(sim: pv.Simulation) -> Callable[[], None]:
+    """INTERNALS: a call of the fused symplectic-Euler kernel on ``sim``'s scene (3-D, one plane), with
+    the kernel's signature and the simulation's private buffers as they are today. The one place where
+    ``bench speed`` depends on kernel internals (the marginal-cost row "direct kernel call"); everything
+    else measures the public API. Update it when the kernel's signature changes."""
+    system, plan = sim.system, sim.system.plan()
+    fused = kernels.symplectic_euler_fused3[(plan.uniform, False, True)]
+    p = sim._fused_planes
+
+    def direct() -> None:
+        fused(system._y, system._f, system._inv_mass, system._free, plan.g, plan.drag_k, H, system.n,
+              plan.inv_m0, p[0][0], p[1][0], float(p[2][0]), float(p[3][0]), p[4])
+
+    return direct
 
 
 def bench_busy(n: int, repeats: int) -> list[dict]:
