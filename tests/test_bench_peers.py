@@ -139,3 +139,12 @@ def test_peers_cli_rejects_bad_arguments(capsys):
         assert exc.value.code == 2
     err = capsys.readouterr().err
     assert "unknown tool(s) torch" in err and "--threads must be" in err and "--rounds must be >= 1" in err
+
+
+def test_bench_dispatch_lists_and_runs_peers(capsys):
+    from particleviz import bench
+
+    assert bench.main(["--help"]) == 0
+    assert "peers" in capsys.readouterr().out
+    assert bench.main(["peers", "--help"]) == 0
+    assert "--quick" in capsys.readouterr().out

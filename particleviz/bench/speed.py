@@ -252,8 +252,8 @@ def rain_state(n: int, settled: bool, seed: int = 1) -> pv.ParticleSystem:
 
 def bench_rain(sizes: list[int], threads: list[int], repeats: int) -> list[dict]:
     """Rain airborne and settled: numpy against particleviz, and particleviz against the streaming pass
-    of the same bytes (unit masses: 96 B per particle-step) measured just before it at the same size and
-    threads."""
+    of the same bytes (unit masses: 96 B per particle-step) at the same size and threads, the two timed
+    round-robin."""
     rows = []
     for settled in (False, True):
         for n in sizes:
@@ -266,9 +266,13 @@ def bench_rain(sizes: list[int], threads: list[int], repeats: int) -> list[dict]
             for th in threads:
                 kernels.set_threads(th)
                 sim = pv.Simulation(rain_state(n, settled), "symplectic_euler", H, name="rain")
-                bound = streaming_rate(n, False, th, repeats, inner)  # just before, same size and threads
-                kernels.set_threads(th)
-                t_pv = _sim_step_time(sim, repeats, inner)
+                sim.step()  # compile / plan
+                stream = _streaming_block(n, False, th > 1, inner)
+                t_pv = t_stream = np.inf
+                for _ in range(repeats):  # round-robin: the same load for the step and its bound
+                    t_stream = min(t_stream, _best(stream, 1) / inner)
+                    t_pv = min(t_pv, _best(sim.step, 1, inner))
+                bound = n / t_stream
                 rows.append(
                     {
                         "workload": "rain",
