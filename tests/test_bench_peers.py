@@ -118,7 +118,7 @@ def test_peers_quick_end_to_end(tmp_path):
         if r["tool"] in ("particleviz", "numba"):
             assert r["status"] == "ok", r
         if r["status"] == "ok":
-            assert r["rate"] > 0 and r["seconds_per_step"] > 0
+            assert r["rate"] > 0 and r["seconds_per_step"] > 0 and r["rate_per_cpu_s"] > 0
             assert 0.0 < r["cores_used"] < 1.5  # one thread asked for: about one core, never two
             units = r["size"] if r["scene"] == "rain" else peer_scenes.cloth_state(r["size"]).springs
             assert r["units"] == units

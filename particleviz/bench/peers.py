@@ -147,18 +147,20 @@ def work(spec: dict) -> dict:
     first = time.perf_counter() - t0
     if spec.get("check_path"):
         np.save(spec["check_path"], np.stack([x, v]))
-    steps, best, wall, cpu = int(spec["steps"]), np.inf, 0.0, 0.0
+    steps, best, best_cpu, wall, cpu = int(spec["steps"]), np.inf, np.inf, 0.0, 0.0
     for _ in range(int(spec["repeats"])):
         runner.load(state)
         t, c = time.perf_counter(), time.process_time()
         runner.run(steps)
-        dt = time.perf_counter() - t
-        best, wall, cpu = min(best, dt), wall + dt, cpu + time.process_time() - c
+        dt, dc = time.perf_counter() - t, time.process_time() - c
+        best, best_cpu, wall, cpu = min(best, dt), min(best_cpu, dc), wall + dt, cpu + dc
     # cores_used: the process's CPU seconds over wall seconds in the timed runs (all its threads), which
-    # shows how many cores a tool really kept busy (e.g. ~1 for Warp's CPU backend)
+    # shows how many cores a tool really kept busy (e.g. ~1 for Warp's CPU backend); rate_per_cpu_s: work
+    # per CPU second of the process, which other processes taking the CPU do not lower (sharing the
+    # memory bus still does); for one thread it is the figure to compare on a busy machine
     return {"status": "ok", "rate": units * steps / best, "seconds_per_step": best / steps,
-            "first_run_s": first, "cores_used": cpu / wall, "version": tool_version(spec["tool"]),
-            "units": units}
+            "rate_per_cpu_s": units * steps / best_cpu, "first_run_s": first, "cores_used": cpu / wall,
+            "version": tool_version(spec["tool"]), "units": units}
 
 
 def _spawn(spec: dict, folder: Path) -> dict:
@@ -330,15 +332,18 @@ def markdown(result: dict) -> str:
                 ok = mine and peer and mine["status"] == "ok" and peer["status"] == "ok"
                 cells.append(f"{mine['rate'] / peer['rate']:.2f}×" if ok else "—")
         lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", "Cores each tool kept busy in its timed runs (CPU seconds over wall seconds, "
-              f"{th_label} threads):", "",
-              "| tool | " + " | ".join(SCENES) + " |", "|---|" + "---|" * len(SCENES)]
+    lines += ["", "Per CPU second of each worker process (other processes taking the CPU do not lower "
+              "it; sharing the memory bus does), and the cores each tool kept busy in its timed runs "
+              f"(CPU seconds over wall seconds), {th_label} threads:", "",
+              "| tool | " + " | ".join(f"{s}, per CPU second | {s}, cores used" for s in SCENES) + " |",
+              "|---|" + "---|---|" * len(SCENES)]
     for tool in tools:
         cells = [_label(result, tool)]
         for scene in SCENES:
             rows = [_find(result, scene, tool, th) for th in threads]
-            cells.append(" / ".join(f"{r['cores_used']:.1f}" if r and r["status"] == "ok" else "—"
-                                    for r in rows))
+            ok = [r if r and r["status"] == "ok" else None for r in rows]
+            cells.append(" / ".join(f"{r['rate_per_cpu_s'] / 1e6:,.0f} M" if r else "—" for r in ok))
+            cells.append(" / ".join(f"{r['cores_used']:.1f}" if r else "—" for r in ok))
         lines.append("| " + " | ".join(cells) + " |")
     if notes:
         lines += [""] + [f"- {n}" for n in notes]
