@@ -74,21 +74,33 @@ def stream_triad(n: int, repeats: int) -> float:
 # --------------------------------------------------------------------------- same-bytes streaming pass
 # Benchmark helpers, not particleviz kernels: the bound the step is measured against. They use the
 # layout of particleviz's state (a (2, 3, n) phase-space buffer), not its code.
+# straight-line per component (no inner loop over d), as the step's kernel is written, so that the pass
+# vectorises as well as the step does and stays a bound on it
 def _stream_unit(Y, s, t, h, n):
     for i in prange(n):
-        for d in range(3):
-            v = Y[1, d, i] * s + t
-            Y[1, d, i] = v
-            Y[0, d, i] = Y[0, d, i] + h * v
+        v0 = Y[1, 0, i] * s + t
+        v1 = Y[1, 1, i] * s + t
+        v2 = Y[1, 2, i] * s + t
+        Y[1, 0, i] = v0
+        Y[1, 1, i] = v1
+        Y[1, 2, i] = v2
+        Y[0, 0, i] = Y[0, 0, i] + h * v0
+        Y[0, 1, i] = Y[0, 1, i] + h * v1
+        Y[0, 2, i] = Y[0, 2, i] + h * v2
 
 
 def _stream_masses(Y, inv_mass, free, s, t, h, n):
     for i in prange(n):
         c = t * inv_mass[i] * free[i]
-        for d in range(3):
-            v = Y[1, d, i] * s + c
-            Y[1, d, i] = v
-            Y[0, d, i] = Y[0, d, i] + h * v
+        v0 = Y[1, 0, i] * s + c
+        v1 = Y[1, 1, i] * s + c
+        v2 = Y[1, 2, i] * s + c
+        Y[1, 0, i] = v0
+        Y[1, 1, i] = v1
+        Y[1, 2, i] = v2
+        Y[0, 0, i] = Y[0, 0, i] + h * v0
+        Y[0, 1, i] = Y[0, 1, i] + h * v1
+        Y[0, 2, i] = Y[0, 2, i] + h * v2
 
 
 _STREAM = {
