@@ -45,6 +45,11 @@ from particleviz.scenes.rain import make_rain
 #: fraction of the rain that rests on the ground in the "settled" benchmark state
 SETTLED_FRACTION = 0.5
 
+#: rounds per repeat where a row and its bound are timed round-robin: each block is short (~10 ms at 10^6
+#: particles), and on a shared machine a block is often preempted, so best-of needs more chances than 5
+#: for every one of the figures in a ratio to have had a clean block
+ROUND_ROBIN = 3
+
 H = 1e-3
 G = -9.81
 DRAG = 0.1
@@ -281,7 +286,7 @@ def bench_rain(sizes: list[int], threads: list[int], repeats: int) -> list[dict]
                 sim.step()  # compile / plan
                 stream = _streaming_block(n, False, th > 1, inner)
                 t_pv = t_stream = np.inf
-                for _ in range(repeats):  # round-robin: the same load for the step and its bound
+                for _ in range(ROUND_ROBIN * repeats):  # round-robin: the same load for step and bound
                     t_stream = min(t_stream, _best(stream, 1) / inner)
                     t_pv = min(t_pv, _best(sim.step, 1, inner))
                 bound = n / t_stream
@@ -313,9 +318,10 @@ def bench_scene_a(sizes: list[int], threads: list[int], repeats: int, seed: int 
     """Scene A rain (:mod:`.peer_scenes`) through ``Simulation.run``: unit and per-particle masses, with
     no collider, a plane, a sphere and a box, from the same mid-fall state.
 
-    Each row: ``particleviz_per_s`` (particle-steps/s, best of ``repeats``), ``ratio_to_no_collision``
-    (over the row with ``collider`` "none" of the same masses, size and threads) and ``bound_fraction``
-    (over ``stream_per_s``, the streaming pass of the same bytes: :data:`STREAM_BYTES`). The streaming
+    Each row: ``particleviz_per_s`` (particle-steps/s, best of ``ROUND_ROBIN * repeats`` rounds),
+    ``ratio_to_no_collision`` (over the row with ``collider`` "none" of the same masses, size and
+    threads) and ``bound_fraction`` (over ``stream_per_s``, the streaming pass of the same bytes:
+    :data:`STREAM_BYTES`). The streaming
     pass and the four scenes of a group are timed round-robin, one block each per round, so a change in
     the machine's load between them does not skew their ratios.
     """
@@ -333,7 +339,7 @@ def bench_scene_a(sizes: list[int], threads: list[int], repeats: int, seed: int 
                     sim.run(steps=1)  # compile / plan
                     timers[collider] = lambda s=sim, k=inner: s.run(steps=k)
                 best = dict.fromkeys(timers, np.inf)
-                for _ in range(repeats):
+                for _ in range(ROUND_ROBIN * repeats):
                     for name, fn in timers.items():
                         best[name] = min(best[name], _best(fn, 1))
                 rates = {name: n * inner / t for name, t in best.items()}
