@@ -15,11 +15,10 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import prange
 
 from . import peer_scenes as sc
-
-_JIT = dict(cache=True, nogil=True, error_model="numpy")
+from ._jit import serial_and_parallel
 
 
 def _rain_step(x, v, inv_m, h, g, k, kr, mu, rest):
@@ -92,8 +91,9 @@ def _cloth_update(x, v, F, free, inv_m, g, h):
             x[2, i] += h * v2
 
 
-_SERIAL = {f.__name__: njit(**_JIT)(f) for f in (_rain_step, _cloth_forces, _cloth_update)}
-_PARALLEL = {f.__name__: njit(parallel=True, **_JIT)(f) for f in (_rain_step, _cloth_forces, _cloth_update)}
+_SERIAL, _PARALLEL = {}, {}
+for _f in (_rain_step, _cloth_forces, _cloth_update):
+    _SERIAL[_f.__name__], _PARALLEL[_f.__name__] = serial_and_parallel(_f)
 
 
 def _kernels(threads: int) -> dict:

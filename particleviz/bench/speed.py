@@ -42,6 +42,8 @@ from particleviz import kernels
 from particleviz.scenes.cloth import grid_springs
 from particleviz.scenes.rain import make_rain
 
+from ._jit import serial_and_parallel
+
 #: fraction of the rain that rests on the ground in the "settled" benchmark state
 SETTLED_FRACTION = 0.5
 
@@ -108,11 +110,9 @@ def _stream_masses(Y, inv_mass, free, s, t, h, n):
         Y[0, 2, i] = Y[0, 2, i] + h * v2
 
 
-_STREAM = {
-    (parallel, masses): njit(parallel=parallel, cache=True, nogil=True, error_model="numpy")(fn)
-    for parallel in (False, True)
-    for masses, fn in ((False, _stream_unit), (True, _stream_masses))
-}
+_STREAM = {}
+for _masses, _fn in ((False, _stream_unit), (True, _stream_masses)):
+    _STREAM[False, _masses], _STREAM[True, _masses] = serial_and_parallel(_fn)
 
 #: bytes per particle the streaming pass (and the rain step) reads and writes: x and v read and written
 #: (6 doubles each way), plus the inverse mass and the free flag read with per-particle masses
