@@ -115,6 +115,9 @@ class NumbaRain:
         self.v = np.array(state.v, dtype=np.float64)
         self.inv_m = 1.0 / state.m
 
+    def warm(self) -> None:
+        """Nothing: the setup is all in :meth:`load`."""
+
     def run(self, steps: int) -> None:
         for _ in range(steps):
             self.step_fn(self.x, self.v, self.inv_m, sc.RAIN_DT, sc.GRAVITY, sc.DRAG, sc.RESTITUTION,
@@ -141,6 +144,9 @@ class NumbaCloth:
         self.ptr, self.nbr, self.spr = sc.csr(state.n, state.pairs)
         self.rest = state.rest.copy()
         self.free = state.free
+
+    def warm(self) -> None:
+        """Nothing: the setup is all in :meth:`load`."""
 
     def run(self, steps: int) -> None:
         for _ in range(steps):

@@ -50,6 +50,9 @@ class TaichiRain:
         self.v.from_numpy(np.ascontiguousarray(state.v.T))
         self.inv_m.from_numpy(1.0 / state.m)
 
+    def warm(self) -> None:
+        """Nothing: the setup is all in :meth:`load`."""
+
     def run(self, steps: int) -> None:
         for _ in range(steps):
             self.step(sc.RAIN_DT, sc.GRAVITY, sc.DRAG, sc.RESTITUTION, sc.FRICTION, sc.REST_SPEED)
@@ -114,6 +117,9 @@ class TaichiCloth:
         self.si.from_numpy(state.pairs[:, 0].astype(np.int32))
         self.sj.from_numpy(state.pairs[:, 1].astype(np.int32))
         self.rest.from_numpy(state.rest)
+
+    def warm(self) -> None:
+        """Nothing: the setup is all in :meth:`load`."""
 
     def run(self, steps: int) -> None:
         for _ in range(steps):

@@ -53,6 +53,9 @@ class WarpRain:
         self.inv_m = wp.array(1.0 / state.m, dtype=wp.float64, device="cpu")
         self.g = wp.vec3d(0.0, 0.0, sc.GRAVITY)
 
+    def warm(self) -> None:
+        """Nothing: the setup is all in :meth:`load`."""
+
     def run(self, steps: int) -> None:
         wp = self.wp
         args = [self.x, self.v, self.inv_m, sc.RAIN_DT, self.g, sc.DRAG, sc.RESTITUTION, sc.FRICTION,
@@ -83,6 +86,9 @@ class WarpCloth:
         self.sj = wp.array(state.pairs[:, 1].astype(np.int32), dtype=wp.int32, device="cpu")
         self.rest = wp.array(state.rest, dtype=wp.float64, device="cpu")
         self.g = wp.vec3d(0.0, 0.0, sc.GRAVITY)
+
+    def warm(self) -> None:
+        """Nothing: the setup is all in :meth:`load`."""
 
     def run(self, steps: int) -> None:
         wp = self.wp

@@ -10,7 +10,9 @@ issue-10 scenes (:mod:`.peer_scenes`), float64, each tool in its own process, in
 For every scene and thread count, each tool runs in a fresh process (a subprocess per tool per
 configuration; over ``rounds`` rounds in rotating order, best kept). A worker builds the scene from the
 shared seed, runs ``check_steps`` steps (this includes compiling) and saves the final state, then times
-``repeats`` runs of ``steps`` steps, each from the same initial state, and keeps the best. The parent
+``repeats`` runs of ``steps`` steps, each from the same initial state (after the tool's one-off
+warm-up: nothing for the peers, whose setup is their ``load``; particleviz's first step, which takes
+the snapshot ``Simulation.reset`` returns to, timed apart as ``warm_s``), and keeps the best. The parent
 compares every tool's checked state with particleviz's (same thread count) and reports the largest
 difference in position and velocity: the tools compute the same physics, so the rates compare like
 with like.
@@ -68,6 +70,12 @@ class ParticlevizRain:
 
     def load(self, state: sc.RainState) -> None:
         self.sim = sc.rain_simulation(state, "plane", masses=True)
+
+    def warm(self) -> None:
+        """One step before the timer: a new Simulation's first step takes a snapshot of the state (for
+        ``reset``), 0.1-0.5 s at 10^6 particles here, a one-off cost like the peers' setup; its time
+        is reported as ``warm_s``."""
+        self.sim.run(steps=1)
 
     def run(self, steps: int) -> None:
         self.sim.run(steps=steps)
@@ -148,8 +156,12 @@ def work(spec: dict) -> dict:
     if spec.get("check_path"):
         np.save(spec["check_path"], np.stack([x, v]))
     steps, best, best_cpu, wall, cpu = int(spec["steps"]), np.inf, np.inf, 0.0, 0.0
+    setup = np.inf
     for _ in range(int(spec["repeats"])):
         runner.load(state)
+        t = time.perf_counter()
+        runner.warm()
+        setup = min(setup, time.perf_counter() - t)
         t, c = time.perf_counter(), time.process_time()
         runner.run(steps)
         dt, dc = time.perf_counter() - t, time.process_time() - c
@@ -159,7 +171,8 @@ def work(spec: dict) -> dict:
     # per CPU second of the process, which other processes taking the CPU do not lower (sharing the
     # memory bus still does); for one thread it is the figure to compare on a busy machine
     return {"status": "ok", "rate": units * steps / best, "seconds_per_step": best / steps,
-            "rate_per_cpu_s": units * steps / best_cpu, "first_run_s": first, "cores_used": cpu / wall,
+            "rate_per_cpu_s": units * steps / best_cpu, "first_run_s": first, "warm_s": setup,
+            "cores_used": cpu / wall,
             "version": tool_version(spec["tool"]), "units": units}
 
 
@@ -345,6 +358,12 @@ def markdown(result: dict) -> str:
             cells.append(" / ".join(f"{r['rate_per_cpu_s'] / 1e6:,.0f} M" if r else "—" for r in ok))
             cells.append(" / ".join(f"{r['cores_used']:.1f}" if r else "—" for r in ok))
         lines.append("| " + " | ".join(cells) + " |")
+    warm = {s: [r["warm_s"] for r in result["rows"] if r["tool"] == "particleviz" and r["scene"] == s
+                and r["status"] == "ok"] for s in SCENES}
+    if any(warm.values()):
+        notes.append("particleviz: the first step of a new Simulation (which takes the snapshot `reset` "
+                     "returns to) is timed apart, not in the rates: "
+                     + ", ".join(f"{s} {min(w):.3f}-{max(w):.3f} s" for s, w in warm.items() if w))
     if notes:
         lines += [""] + [f"- {n}" for n in notes]
     return "\n".join(lines)

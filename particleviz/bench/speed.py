@@ -131,6 +131,12 @@ def streaming_pass(Y: np.ndarray, inv_mass: np.ndarray | None, free: np.ndarray 
         _STREAM[parallel, True](Y, inv_mass, free, 1.0 - 1e-6, 1e-6, h, n)
 
 
+def _parallel(n: int, threads: int) -> bool:
+    """Whether the streaming pass runs its parallel compile: as particleviz's kernels decide, with more
+    than one thread and at least ``kernels.PARALLEL_MIN`` particles."""
+    return threads > 1 and n >= kernels.PARALLEL_MIN
+
+
 def _streaming_block(n: int, masses: bool, parallel: bool, inner: int) -> Callable[[], None]:
     """``inner`` streaming passes over fresh arrays of ``n`` particles (compiled by a first call)."""
     rng = np.random.default_rng(2)
@@ -150,7 +156,7 @@ def streaming_rate(n: int, masses: bool, threads: int, repeats: int, inner: int 
     """Best particles/s of :func:`streaming_pass` over ``n`` particles with ``threads`` threads."""
     kernels.set_threads(threads)
     inner = inner or _inner_for(n)
-    t = _best(_streaming_block(n, masses, threads > 1, inner), repeats) / inner
+    t = _best(_streaming_block(n, masses, _parallel(n, threads), inner), repeats) / inner
     kernels.set_threads(1)
     return n / t
 
@@ -284,7 +290,7 @@ def bench_rain(sizes: list[int], threads: list[int], repeats: int) -> list[dict]
                 kernels.set_threads(th)
                 sim = pv.Simulation(rain_state(n, settled), "symplectic_euler", H, name="rain")
                 sim.step()  # compile / plan
-                stream = _streaming_block(n, False, th > 1, inner)
+                stream = _streaming_block(n, False, _parallel(n, th), inner)
                 t_pv = t_stream = np.inf
                 for _ in range(ROUND_ROBIN * repeats):  # round-robin: the same load for step and bound
                     t_stream = min(t_stream, _best(stream, 1) / inner)
@@ -333,7 +339,7 @@ def bench_scene_a(sizes: list[int], threads: list[int], repeats: int, seed: int 
         for th in threads:
             kernels.set_threads(th)
             for masses in (False, True):
-                timers = {"stream": _streaming_block(n, masses, th > 1, inner)}
+                timers = {"stream": _streaming_block(n, masses, _parallel(n, th), inner)}
                 for collider in SCENE_A_COLLIDERS:
                     sim = sc.rain_simulation(sc.rain_state(n, seed, masses, collider), collider, masses)
                     sim.run(steps=1)  # compile / plan
