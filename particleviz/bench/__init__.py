@@ -1,10 +1,12 @@
-"""Benchmarks: ``particleviz bench accuracy|stability|energy|speed|nbody|recording|mcap-writers [options]``.
+"""Benchmarks: ``particleviz bench accuracy|stability|energy|constraints|speed|peers|nbody|recording|
+mcap-writers [options]``.
 
 - ``accuracy``: work against error of every integrator and scipy's solve_ivp (:mod:`.accuracy`).
 - ``stability``: stability limits, stiffness sweeps, long-run drift, collision stress (:mod:`.stability`).
 - ``energy``: the energy audit: passive scenes never gain energy (:mod:`.energy`).
 - ``constraints``: rigid rods against stiff springs, work against accuracy; solve cost (:mod:`.constraints`).
-- ``speed``: throughput (:mod:`.speed`).
+- ``speed``: throughput, against a same-bytes streaming pass and the step without collisions (:mod:`.speed`).
+- ``peers``: particleviz against hand-written numba, Taichi and Warp on their own scenes (:mod:`.peers`).
 - ``nbody``: n-body gravity, previous gather against the blocked direct sum and Barnes-Hut (:mod:`.nbody`).
 - ``recording``: cost of recording sinks against a physics step (:mod:`.recording`).
 - ``mcap-writers``: MCAP writer comparison (:mod:`.mcap_writers`).
@@ -23,6 +25,7 @@ BENCHMARKS = {
     "energy": "energy",
     "constraints": "constraints",
     "speed": "speed",
+    "peers": "peers",
     "nbody": "nbody",
     "recording": "recording",
     "mcap-writers": "mcap_writers",

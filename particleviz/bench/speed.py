@@ -3,8 +3,14 @@
 Workloads (float64, deterministic):
 
 - **rain**: N particles under gravity and drag onto a ground plane (restitution and friction),
-  symplectic Euler — particle-steps per second, and the fraction of the memory-traffic bound
-  (96 B per particle-step: x and v read and written) given by a STREAM-style triad in the same run;
+  symplectic Euler — particle-steps per second, and the fraction of the memory-traffic bound: the rate
+  of a same-bytes streaming pass (:func:`streaming_rate`: reads and writes x and v, 96 B per particle,
+  trivial arithmetic) over the same arrays, measured in the same run (a STREAM-style triad is reported
+  beside it for reference);
+- **scene A rain** (issue 10, :mod:`.peer_scenes`): unit and per-particle masses (0.5-1.5 kg), without
+  a collider (the "no-collision step") and with a plane, a sphere or a box under the same mid-fall state
+  — each collider's rate as a ratio to the no-collision step, and as a fraction of the streaming pass
+  that moves the same bytes (112 B with per-particle masses: the inverse mass and the free flag too);
 - **cloth**: an n-by-n grid with structural, shear and bend springs and two pinned corners under
   gravity, symplectic Euler — spring evaluations per second; the numpy peer scatters spring forces
   with ``np.bincount``;
@@ -36,8 +42,15 @@ from particleviz import kernels
 from particleviz.scenes.cloth import grid_springs
 from particleviz.scenes.rain import make_rain
 
+from ._jit import serial_and_parallel
+
 #: fraction of the rain that rests on the ground in the "settled" benchmark state
 SETTLED_FRACTION = 0.5
+
+#: rounds per repeat where a row and its bound are timed round-robin: each block is short (~10 ms at 10^6
+#: particles), and on a shared machine a block is often preempted, so best-of needs more chances than 5
+#: for every one of the figures in a ratio to have had a clean block
+ROUND_ROBIN = 3
 
 H = 1e-3
 G = -9.81
@@ -63,6 +76,89 @@ def stream_triad(n: int, repeats: int) -> float:
     _triad(a, b, c, 3.0)
     best = _best(lambda: _triad(a, b, c, 3.0), repeats)
     return 32.0 * n / best
+
+
+# --------------------------------------------------------------------------- same-bytes streaming pass
+# Benchmark helpers, not particleviz kernels: the bound the step is measured against. They use the
+# layout of particleviz's state (a (2, 3, n) phase-space buffer), not its code.
+# straight-line per component (no inner loop over d), as the step's kernel is written, so that the pass
+# vectorises as well as the step does and stays a bound on it
+def _stream_unit(Y, s, t, h, n):
+    for i in prange(n):
+        v0 = Y[1, 0, i] * s + t
+        v1 = Y[1, 1, i] * s + t
+        v2 = Y[1, 2, i] * s + t
+        Y[1, 0, i] = v0
+        Y[1, 1, i] = v1
+        Y[1, 2, i] = v2
+        Y[0, 0, i] = Y[0, 0, i] + h * v0
+        Y[0, 1, i] = Y[0, 1, i] + h * v1
+        Y[0, 2, i] = Y[0, 2, i] + h * v2
+
+
+def _stream_masses(Y, inv_mass, free, s, t, h, n):
+    for i in prange(n):
+        c = t * inv_mass[i] * free[i]
+        v0 = Y[1, 0, i] * s + c
+        v1 = Y[1, 1, i] * s + c
+        v2 = Y[1, 2, i] * s + c
+        Y[1, 0, i] = v0
+        Y[1, 1, i] = v1
+        Y[1, 2, i] = v2
+        Y[0, 0, i] = Y[0, 0, i] + h * v0
+        Y[0, 1, i] = Y[0, 1, i] + h * v1
+        Y[0, 2, i] = Y[0, 2, i] + h * v2
+
+
+_STREAM = {}
+for _masses, _fn in ((False, _stream_unit), (True, _stream_masses)):
+    _STREAM[False, _masses], _STREAM[True, _masses] = serial_and_parallel(_fn)
+
+#: bytes per particle the streaming pass (and the rain step) reads and writes: x and v read and written
+#: (6 doubles each way), plus the inverse mass and the free flag read with per-particle masses
+STREAM_BYTES = {False: 96, True: 112}
+
+
+def streaming_pass(Y: np.ndarray, inv_mass: np.ndarray | None, free: np.ndarray | None, h: float = H,
+                   parallel: bool = False) -> None:
+    """One same-bytes pass over ``Y`` (2, 3, n) in place: v = s v + c, x += h v, with s = 1 - 1e-6 and
+    c = 1e-6 (times ``inv_mass * free`` when given, the (n,) per-particle arrays): the bytes of a
+    symplectic-Euler step with folded forces, and no more arithmetic than it takes to touch them."""
+    n = Y.shape[2]
+    if inv_mass is None:
+        _STREAM[parallel, False](Y, 1.0 - 1e-6, 1e-6, h, n)
+    else:
+        _STREAM[parallel, True](Y, inv_mass, free, 1.0 - 1e-6, 1e-6, h, n)
+
+
+def _parallel(n: int, threads: int) -> bool:
+    """Whether the streaming pass runs its parallel compile: as particleviz's kernels decide, with more
+    than one thread and at least ``kernels.PARALLEL_MIN`` particles."""
+    return threads > 1 and n >= kernels.PARALLEL_MIN
+
+
+def _streaming_block(n: int, masses: bool, parallel: bool, inner: int) -> Callable[[], None]:
+    """``inner`` streaming passes over fresh arrays of ``n`` particles (compiled by a first call)."""
+    rng = np.random.default_rng(2)
+    Y = rng.normal(0.0, 1.0, (2, 3, n))
+    inv_mass = 1.0 / rng.uniform(0.5, 1.5, n) if masses else None
+    free = np.ones(n) if masses else None
+
+    def block() -> None:
+        for _ in range(inner):
+            streaming_pass(Y, inv_mass, free, parallel=parallel)
+
+    streaming_pass(Y, inv_mass, free, parallel=parallel)
+    return block
+
+
+def streaming_rate(n: int, masses: bool, threads: int, repeats: int, inner: int | None = None) -> float:
+    """Best particles/s of :func:`streaming_pass` over ``n`` particles with ``threads`` threads."""
+    kernels.set_threads(threads)
+    inner = inner or _inner_for(n)
+    t = _best(_streaming_block(n, masses, _parallel(n, threads), inner), repeats) / inner
+    kernels.set_threads(1)
+    return n / t
 
 
 # --------------------------------------------------------------------------- numpy peers
@@ -177,7 +273,10 @@ def rain_state(n: int, settled: bool, seed: int = 1) -> pv.ParticleSystem:
     return system
 
 
-def bench_rain(sizes: list[int], threads: list[int], repeats: int, bandwidth: dict[int, float]) -> list[dict]:
+def bench_rain(sizes: list[int], threads: list[int], repeats: int) -> list[dict]:
+    """Rain airborne and settled: numpy against particleviz, and particleviz against the streaming pass
+    of the same bytes (unit masses: 96 B per particle-step) at the same size and threads, the two timed
+    round-robin."""
     rows = []
     for settled in (False, True):
         for n in sizes:
@@ -190,8 +289,13 @@ def bench_rain(sizes: list[int], threads: list[int], repeats: int, bandwidth: di
             for th in threads:
                 kernels.set_threads(th)
                 sim = pv.Simulation(rain_state(n, settled), "symplectic_euler", H, name="rain")
-                t_pv = _sim_step_time(sim, repeats, inner)
-                bound = bandwidth[th] / 96.0
+                sim.step()  # compile / plan
+                stream = _streaming_block(n, False, _parallel(n, th), inner)
+                t_pv = t_stream = np.inf
+                for _ in range(ROUND_ROBIN * repeats):  # round-robin: the same load for step and bound
+                    t_stream = min(t_stream, _best(stream, 1) / inner)
+                    t_pv = min(t_pv, _best(sim.step, 1, inner))
+                bound = n / t_stream
                 rows.append(
                     {
                         "workload": "rain",
@@ -201,10 +305,65 @@ def bench_rain(sizes: list[int], threads: list[int], repeats: int, bandwidth: di
                         "numpy_per_s": n / t_np,
                         "particleviz_per_s": n / t_pv,
                         "speedup": t_np / t_pv,
+                        "stream_per_s": bound,
                         "bound_fraction": (n / t_pv) / bound,
                     }
                 )
                 del sim
+    kernels.set_threads(1)
+    return rows
+
+
+#: scene A's colliders in the order of the table; "none" is the no-collision step the others are against
+SCENE_A_COLLIDERS = ("none", "plane", "sphere", "box")
+#: the issue-10 targets: each collider's rate over the no-collision step's, measured in the same run
+SCENE_A_TARGETS = {"plane": 0.90, "sphere": 0.60, "box": 0.60}
+
+
+def bench_scene_a(sizes: list[int], threads: list[int], repeats: int, seed: int = 1) -> list[dict]:
+    """Scene A rain (:mod:`.peer_scenes`) through ``Simulation.run``: unit and per-particle masses, with
+    no collider, a plane, a sphere and a box, from the same mid-fall state.
+
+    Each row: ``particleviz_per_s`` (particle-steps/s, best of ``ROUND_ROBIN * repeats`` rounds),
+    ``ratio_to_no_collision`` (over the row with ``collider`` "none" of the same masses, size and
+    threads) and ``bound_fraction`` (over ``stream_per_s``, the streaming pass of the same bytes:
+    :data:`STREAM_BYTES`). The streaming
+    pass and the four scenes of a group are timed round-robin, one block each per round, so a change in
+    the machine's load between them does not skew their ratios.
+    """
+    from . import peer_scenes as sc
+
+    rows = []
+    for n in sizes:
+        inner = _inner_for(n)
+        for th in threads:
+            kernels.set_threads(th)
+            for masses in (False, True):
+                timers = {"stream": _streaming_block(n, masses, _parallel(n, th), inner)}
+                for collider in SCENE_A_COLLIDERS:
+                    sim = sc.rain_simulation(sc.rain_state(n, seed, masses, collider), collider, masses)
+                    sim.run(steps=1)  # compile / plan
+                    timers[collider] = lambda s=sim, k=inner: s.run(steps=k)
+                best = dict.fromkeys(timers, np.inf)
+                for _ in range(ROUND_ROBIN * repeats):
+                    for name, fn in timers.items():
+                        best[name] = min(best[name], _best(fn, 1))
+                rates = {name: n * inner / t for name, t in best.items()}
+                del timers
+                for collider in SCENE_A_COLLIDERS:
+                    rows.append({
+                        "workload": "scene A rain",
+                        "masses": "per-particle" if masses else "unit",
+                        "collider": collider,
+                        "size": n,
+                        "threads": th,
+                        "particleviz_per_s": rates[collider],
+                        "ratio_to_no_collision": rates[collider] / rates["none"],
+                        "target_ratio": SCENE_A_TARGETS.get(collider),
+                        "stream_bytes": STREAM_BYTES[masses],
+                        "stream_per_s": rates["stream"],
+                        "bound_fraction": rates[collider] / rates["stream"],
+                    })
     kernels.set_threads(1)
     return rows
 
@@ -277,30 +436,7 @@ def bench_marginal(n: int, repeats: int) -> list[dict]:
     # the framework's own overhead: Simulation.step against a direct call of the same kernel
     sim = pv.Simulation(rain(), "symplectic_euler", H)
     sim.step()
-    system, plan = sim.system, sim.system.plan()
-    flags = (plan.uniform, False, True)
-    fused = kernels.symplectic_euler_fused3[flags]
-    p = sim._fused_planes
-
-    def direct() -> None:
-        fused(
-            system._y,
-            system._f,
-            system._inv_mass,
-            system._free,
-            plan.g,
-            plan.drag_k,
-            H,
-            system.n,
-            plan.inv_m0,
-            p[0][0],
-            p[1][0],
-            float(p[2][0]),
-            float(p[3][0]),
-            p[4],
-        )
-
-    t_direct = _best(direct, repeats, inner)
+    t_direct = _best(_direct_fused_step(sim), repeats, inner)
     t_sim = _best(sim.step, repeats, inner)
     rows.append(
         {
@@ -313,6 +449,22 @@ def bench_marginal(n: int, repeats: int) -> list[dict]:
         {"config": "Simulation.step, same scene", "ms_per_step": t_sim * 1e3, "relative": t_sim / base}
     )
     return rows
+
+
+def _direct_fused_step(sim: pv.Simulation) -> Callable[[], None]:
+    """INTERNALS: a call of the fused symplectic-Euler kernel on ``sim``'s scene (3-D, one plane), with
+    the kernel's signature and the simulation's private buffers as they are today. The one place where
+    ``bench speed`` depends on kernel internals (the marginal-cost row "direct kernel call"); everything
+    else measures the public API. Update it when the kernel's signature changes."""
+    system, plan = sim.system, sim.system.plan()
+    fused = kernels.symplectic_euler_fused3[(plan.uniform, False, True)]
+    p = sim._fused_planes
+
+    def direct() -> None:
+        fused(system._y, system._f, system._inv_mass, system._free, plan.g, plan.drag_k, H, system.n,
+              plan.inv_m0, p[0][0], p[1][0], float(p[2][0]), float(p[3][0]), p[4])
+
+    return direct
 
 
 def bench_busy(n: int, repeats: int) -> list[dict]:
@@ -373,14 +525,16 @@ def _fmt_rate(x: float) -> str:
 
 def markdown(result: dict) -> str:
     lines = [
-        f"Memory bandwidth (triad a = b + s c, {result['triad_elements']:,} doubles, 32 B/element with "
-        "write-allocate): "
+        "Memory bound: a streaming pass that reads and writes the same bytes as the step (x and v: 96 B "
+        "per particle; 112 B with per-particle masses), trivial arithmetic, same arrays and threads, "
+        "measured in this run. For reference, a triad a = b + s c "
+        f"({result['triad_elements']:,} doubles, 32 B/element with write-allocate): "
         + ", ".join(f"{th} thread(s) {bw / 1e9:.1f} GB/s" for th, bw in result["bandwidth"].items()),
         "",
         f"Rain: 'airborne' = every drop in the air; 'settled' = {SETTLED_FRACTION:.0%} resting on the "
         "ground.",
         "",
-        "| workload | size | threads | numpy /s | particleviz /s | speed-up | of memory bound |",
+        "| workload | size | threads | numpy /s | particleviz /s | speed-up | of streaming bound |",
         "|---|---|---|---|---|---|---|",
     ]
     for r in result["rain"]:
@@ -395,6 +549,8 @@ def markdown(result: dict) -> str:
             f"{r['threads']} | {_fmt_rate(r['numpy_per_s'])} | {_fmt_rate(r['particleviz_per_s'])} | "
             f"{r['speedup']:.1f}x | |"
         )
+    if result.get("scene_a"):
+        lines += ["", scene_a_markdown(result["scene_a"])]
     if result.get("marginal"):
         lines += [
             "",
@@ -431,6 +587,28 @@ def markdown(result: dict) -> str:
     return "\n".join(lines)
 
 
+def scene_a_markdown(rows: list[dict]) -> str:
+    """The scene A table: rate, ratio to the no-collision step (with the issue's target), % of the
+    streaming pass of the same bytes."""
+    lines = [
+        "Scene A rain (issue 10): mid-fall, 30 % resting on the ground, gravity, drag, restitution 0.5, "
+        "friction 0.2, symplectic Euler, dt = 1e-3 s, `Simulation.run`; 'none' = the same step without "
+        "collisions; ratios and bounds measured in the same run:",
+        "",
+        "| masses | collider | size | threads | particle-steps/s | vs no-collision (target) | "
+        "streaming pass /s | of streaming bound |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        target = f" (≥ {r['target_ratio']:.2f})" if r["target_ratio"] else ""
+        lines.append(
+            f"| {r['masses']} | {r['collider']} | {r['size']:,} | {r['threads']} | "
+            f"{_fmt_rate(r['particleviz_per_s'])} | {r['ratio_to_no_collision']:.2f}{target} | "
+            f"{_fmt_rate(r['stream_per_s'])} ({r['stream_bytes']} B) | {100 * r['bound_fraction']:.0f}% |"
+        )
+    return "\n".join(lines)
+
+
 def run(
     quick: bool = False,
     threads: list[int] | None = None,
@@ -439,6 +617,7 @@ def run(
     jit: bool = True,
     rain_sizes: list[int] | None = None,
     cloth_sizes: list[int] | None = None,
+    scene_a_sizes: list[int] | None = None,
 ) -> dict:
     threads = threads or [1, 2]
     if rain_sizes is None:
@@ -451,8 +630,11 @@ def run(
         kernels.set_threads(th)
         bandwidth[th] = stream_triad(triad_n, repeats)
     kernels.set_threads(1)
-    result = {"triad_elements": triad_n, "bandwidth": bandwidth}
-    result["rain"] = bench_rain(rain_sizes, threads, repeats, bandwidth)
+    result = {"triad_elements": triad_n, "bandwidth": bandwidth, "load_average": os.getloadavg()}
+    result["rain"] = bench_rain(rain_sizes, threads, repeats)
+    if scene_a_sizes is None:
+        scene_a_sizes = [20_000] if quick else [1_000_000]
+    result["scene_a"] = bench_scene_a(scene_a_sizes, threads, repeats)
     result["cloth"] = bench_cloth(cloth_sizes, threads, repeats)
     result["marginal_n"] = 10_000 if quick else 100_000
     result["marginal"] = bench_marginal(result["marginal_n"], repeats)
@@ -476,6 +658,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-jit", action="store_true", help="skip the compile-time measurement")
     parser.add_argument("--rain-sizes", help="comma-separated particle counts (default 1e5,2e5,1e6,1e7)")
     parser.add_argument("--cloth-sizes", help="comma-separated grid sides (default 64,128,256)")
+    parser.add_argument("--scene-a-sizes",
+                        help="comma-separated particle counts of scene A rain (default 1e6)")
     parser.add_argument("--out", help="folder for speed.json and speed.md")
     args = parser.parse_args(argv)
     threads = [int(t) for t in args.threads.split(",")]
@@ -484,7 +668,7 @@ def main(argv: list[str] | None = None) -> int:
         return None if text is None else [int(float(x)) for x in text.split(",")]
 
     result = run(args.quick, threads, args.repeats, not args.no_sinks, not args.no_jit,
-                 sizes(args.rain_sizes), sizes(args.cloth_sizes))
+                 sizes(args.rain_sizes), sizes(args.cloth_sizes), sizes(args.scene_a_sizes))
     text = markdown(result)
     print(text)
     if args.out:
