@@ -409,3 +409,41 @@ def test_the_watchdog_names_the_step_and_particle_in_a_fused_sphere_scene():
     with pytest.raises(pv.StabilityError) as info:
         sim.step()
     assert info.value.step == 2 and 7 in list(info.value.particles)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_axis_plane_code_equals_the_general_plane(dim):
+    """A plane whose normal is +-1 along an axis takes a shorter code path (PLANE_X/Y/Z): on the same
+    state it must give what the general plane gives (== on every component: the same numbers, up to
+    the sign of a zero), for each axis and both signs, with per-particle masses and pins."""
+    from particleviz.integrators.symplectic import pack_fused
+    from particleviz.kernels import symplectic as sym
+
+    rng = np.random.default_rng(7)
+    n = 400
+    for axis in range(dim):
+        for sign in (1.0, -1.0):
+            normal = sign * np.eye(dim)[axis]
+            point = 0.1 * rng.normal(size=dim)
+            plane = FusedCollider("plane", point, normal, restitution=0.5, friction=0.3)
+            rec = FusedColliders((plane,), 0.05)
+            codes, table = pack_fused(rec, dim)
+            assert codes[0] == sym.AXIS_PLANE_CODES[axis]
+            general = (sym.PLANE,) + codes[1:]
+            Y = np.zeros((2, dim, n))
+            Y[0] = point[:, None] + rng.normal(0.0, 0.05, (dim, n))  # about half just behind the plane
+            Y[1] = rng.normal(0.0, 2.0, (dim, n))
+            Y[1, axis, : n // 4] = 0.0  # resting contact: no normal speed
+            inv_mass = 1.0 / rng.uniform(0.5, 1.5, n)
+            free = np.ones(n)
+            free[::13] = 0.0
+            g = -9.81 * normal
+            out = []
+            for c in (codes, general, (sym.NO_COLLIDER,) * len(codes)):
+                Yc = Y.copy()
+                kernels.symplectic_euler_step[(dim == 3, False, False, *c)](
+                    Yc, np.zeros((dim, n)), inv_mass, free, g, 0.1, 1e-2, n, 1.0, table, 0.05)
+                out.append(Yc)
+            touched = np.any(out[1] != out[2], axis=(0, 1))
+            assert touched.sum() > n // 4  # the plane acted on many particles
+            np.testing.assert_array_equal(out[0], out[1])

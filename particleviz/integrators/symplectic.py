@@ -25,6 +25,10 @@ def pack_fused(colliders: FusedColliders, dim: int) -> tuple[tuple[int, ...], np
         if len(c.a) != dim:
             raise ValueError(f"fused {c.kind} has {len(c.a)}-D vectors, the system is {dim}-D")
         codes[j] = sym.KIND_CODES[c.kind]
+        if c.kind == "plane":
+            axes = np.flatnonzero(np.asarray(c.b) != 0.0)
+            if len(axes) == 1 and abs(c.b[axes[0]]) == 1.0:
+                codes[j] = sym.AXIS_PLANE_CODES[axes[0]]
         table[j, :dim] = c.a
         table[j, 3:3 + dim] = c.b
         table[j, 6:] = (c.radius, c.restitution, c.friction, c.tol)

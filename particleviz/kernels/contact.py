@@ -96,6 +96,42 @@ def plane_particle(x0, x1, x2, v0, v1, v2, px, py, pz, nx, ny, nz, kr, mu, rest_
 
 
 @njit(inline="always", **_JIT)
+def axis_plane_particle(x0, x1, x2, v0, v1, v2, pa, s, kr, mu, rest_speed, moving, h, axis):
+    """:func:`plane_particle` for a plane whose normal is ``s`` times the unit vector of ``axis``.
+
+    ``axis`` (0, 1 or 2) must be a compile-time constant, ``s`` is +1.0 or -1.0 and ``pa`` the plane's
+    coordinate along ``axis`` (m). Same operations in the same order as :func:`plane_particle` with the
+    products by the normal's zero components left out, so for finite states the result is the same to
+    the bit, up to the sign of a zero. The ground plane is nearly always of this form; leaving out the
+    products measured 0.85 against 0.73 of the collision-free step (10^6 particles, per-particle masses).
+    """
+    xa = x0 if axis == 0 else (x1 if axis == 1 else x2)
+    va = v0 if axis == 0 else (v1 if axis == 1 else v2)
+    dist = (xa - pa) * s
+    vn = va * s
+    hit = (dist < 0.0) & moving
+    pen = dist if hit else 0.0
+    into = hit & (vn < 0.0)
+    bounce = -kr * vn if -vn > rest_speed else 0.0
+    new_vn = bounce if into else vn
+    t0 = (v0 - vn * s) if axis == 0 else v0
+    t1 = (v1 - vn * s) if axis == 1 else v1
+    t2 = (v2 - vn * s) if axis == 2 else v2
+    vt = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+    scale = max(0.0, 1.0 - mu * (new_vn - vn) / vt) if (vt > 0.0) & into else 1.0
+    creep = h * (scale - 1.0)
+    return (
+        (x0 - pen * s + creep * t0) if axis == 0 else (x0 + creep * t0),
+        (x1 - pen * s + creep * t1) if axis == 1 else (x1 + creep * t1),
+        (x2 - pen * s + creep * t2) if axis == 2 else (x2 + creep * t2),
+        ((t0 * scale + new_vn * s) if axis == 0 else t0 * scale) if into else v0,
+        ((t1 * scale + new_vn * s) if axis == 1 else t1 * scale) if into else v1,
+        ((t2 * scale + new_vn * s) if axis == 2 else t2 * scale) if into else v2,
+        hit,
+    )
+
+
+@njit(inline="always", **_JIT)
 def sphere_particle(x0, x1, x2, v0, v1, v2, p0, p1, p2, moving, cx, cy, cz, R, inside, kr, mu, rest_speed,
                     tol):
     """Contact of one particle with a sphere (circle in 2-D: pass 0 for every third component).

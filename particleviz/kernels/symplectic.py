@@ -21,7 +21,13 @@ from numba import njit, prange
 
 from . import contact
 from ._compile import _JIT, specialised
-from .contact import box_inside_particle, plane_particle, solid_box_particle, sphere_particle
+from .contact import (
+    axis_plane_particle,
+    box_inside_particle,
+    plane_particle,
+    solid_box_particle,
+    sphere_particle,
+)
 
 # default values of the compile-time switches (only for reading the source; variants override them; the
 # slots K0..K3 become functions of COLLIDE)
@@ -29,9 +35,11 @@ UNIFORM = USE_F = HAS_PLANE = DIM3 = True
 K0 = K1 = K2 = K3 = None
 
 #: fused-collider kind codes (the ``K0..K3`` switches of :func:`symplectic_euler_step`)
-NO_COLLIDER, PLANE, SPHERE, SPHERE_INSIDE, BOX, BOX_INSIDE = range(6)
+NO_COLLIDER, PLANE, SPHERE, SPHERE_INSIDE, BOX, BOX_INSIDE, PLANE_X, PLANE_Y, PLANE_Z = range(9)
 KIND_CODES = {"plane": PLANE, "sphere": SPHERE, "sphere_inside": SPHERE_INSIDE, "box": BOX,
               "box_inside": BOX_INSIDE}
+#: a plane whose normal is +-1 along one axis takes the code of that axis (fewer operations, same result)
+AXIS_PLANE_CODES = (PLANE_X, PLANE_Y, PLANE_Z)
 #: colliders one pass takes (more are resolved after the step)
 FUSED_SLOTS = 4
 #: columns of a collider's parameter row: a (point / centre / lower, 3), b (normal / upper, 3), radius,
@@ -73,6 +81,21 @@ def plane_collide(c, x0, x1, x2, v0, v1, v2, p0, p1, p2, moving, h, rest_speed, 
     return r[0], r[1], r[2], r[3], r[4], r[5]
 
 
+def _axis_plane_collide(axis: int):
+    @njit(inline="always", **_JIT)
+    def collide(c, x0, x1, x2, v0, v1, v2, p0, p1, p2, moving, h, rest_speed, three):
+        r = axis_plane_particle(x0, x1, x2, v0, v1, v2, c[axis], c[3 + axis], c[7], c[8], rest_speed, moving,
+                                h, axis)
+        return r[0], r[1], r[2], r[3], r[4], r[5]
+
+    collide.__doc__ = (f":func:`~particleviz.kernels.contact.axis_plane_particle` along axis {axis}, ``c`` = "
+                       "(P, N, -, k_r, mu, -) with N = +-1 along that axis.")
+    return collide
+
+
+plane_x_collide, plane_y_collide, plane_z_collide = (_axis_plane_collide(a) for a in range(3))
+
+
 @njit(inline="always", **_JIT)
 def sphere_collide(c, x0, x1, x2, v0, v1, v2, p0, p1, p2, moving, h, rest_speed, three):
     """A solid ball: :func:`~particleviz.kernels.contact.sphere_particle`, ``c`` = (centre, -, R, k_r,
@@ -110,7 +133,8 @@ def box_inside_collide(c, x0, x1, x2, v0, v1, v2, p0, p1, p2, moving, h, rest_sp
 
 #: kind code -> the inline response function of that kind; every one has the signature
 #: ``(c, x0, x1, x2, v0, v1, v2, p0, p1, p2, moving, h, rest_speed, three) -> (x0, x1, x2, v0, v1, v2)``
-COLLIDE = (no_collider, plane_collide, sphere_collide, sphere_inside_collide, box_collide, box_inside_collide)
+COLLIDE = (no_collider, plane_collide, sphere_collide, sphere_inside_collide, box_collide, box_inside_collide,
+           plane_x_collide, plane_y_collide, plane_z_collide)
 
 
 @njit(inline="always", **_JIT)
