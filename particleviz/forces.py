@@ -238,7 +238,9 @@ class DampedSprings(Force):
         ends = np.concatenate([self.si, self.sj])
         springs = np.concatenate([np.arange(m), np.arange(m)])
         signs = np.concatenate([np.ones(m), -np.ones(m)])
-        order = np.argsort(ends, kind="stable")
+        # by particle, then by spring: each particle's springs in ascending spring order, the order in
+        # which the one-thread scatter (kernels.scatter_spring_forces) adds them, so the two agree bitwise
+        order = np.lexsort((springs, ends))
         self.csr_spring = np.ascontiguousarray(springs[order])
         self.csr_sign = np.ascontiguousarray(signs[order])
         self.csr_ptr = np.zeros(n + 1, dtype=np.int64)
@@ -297,6 +299,10 @@ class DampedSprings(Force):
         if self.csr_ptr.size != n + 1:  # particles were appended after the springs
             self._rebuild(n)
         if X.shape[0] == 3:
+            if assign and (kernels.get_threads() == 1 or n < kernels.PARALLEL_MIN):
+                kernels.scatter_spring_forces[(self._damped, self._uniform_k)].serial(
+                    X, V, self.si, self.sj, self._rest, self.ks, self.kd, self._ks0, self._kd0, F, n)
+                return
             kernels.spring_scalars[(self._damped, self._uniform_k)](
                 X, V, self.si, self.sj, self._rest, self.ks, self.kd, self._ks0, self._kd0, self._scalars)
             kernels.gather_spring_scalars[(assign,)](X, F, self.csr_ptr, self._nbr, self._spr,

@@ -166,6 +166,40 @@ def test_cloth_one_and_two_threads_bit_identical():
     )
 
 
+@pytest.mark.parametrize("damped, uniform_k", [(True, True), (True, False), (False, False)])
+def test_spring_scatter_equals_the_csr_gather_bit_for_bit(damped, uniform_k):
+    """One thread takes the serial scatter, more threads the CSR gather: on a random network (pairs in
+    no particular order, either end first, shared ends) the two must give the same bits, and both the
+    numpy reference to round-off."""
+    rng = np.random.default_rng(11)
+    n, m = 300, 1500
+    pairs = rng.integers(0, n, (m, 2))
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    x = rng.normal(size=(n, 3))
+    s = pv.ParticleSystem(capacity=n)
+    s.add_particles(x, rng.normal(size=(n, 3)))
+    ks = 50.0 if uniform_k else rng.uniform(10.0, 100.0, len(pairs))
+    kd = (0.3 if uniform_k else rng.uniform(0.0, 0.5, len(pairs))) if damped else 0.0
+    springs = s.add_force(pv.DampedSprings(pairs, stiffness=ks, damping=kd, rest_lengths=0.5))
+    X, V = s._y[0], s._y[1]
+    springs._rebuild(n)
+    assert springs._damped == damped and springs._uniform_k == uniform_k
+    scattered = np.full((3, n), np.nan)
+    kernels.scatter_spring_forces[(damped, uniform_k)].serial(
+        X, V, springs.si, springs.sj, springs._rest, springs.ks, springs.kd, springs._ks0, springs._kd0,
+        scattered, n)
+    S = np.zeros(len(pairs))
+    kernels.spring_scalars[(damped, uniform_k)](X, V, springs.si, springs.sj, springs._rest, springs.ks,
+                                                springs.kd, springs._ks0, springs._kd0, S)
+    gathered = np.full((3, n), np.nan)
+    kernels.gather_spring_scalars[(True,)].serial(X, gathered, springs.csr_ptr, springs._nbr, springs._spr,
+                                                  S, n)
+    assert np.array_equal(scattered, gathered)
+    ref = numpy_spring_forces(s.positions.T, s.velocities.T, springs.si, springs.sj, springs.ks, springs.kd,
+                              springs.rest)
+    np.testing.assert_allclose(scattered, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
+
+
 def test_set_threads_rejects_zero():
     with pytest.raises(ValueError, match="threads"):
         kernels.set_threads(0)

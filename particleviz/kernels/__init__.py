@@ -40,6 +40,7 @@ from .nbody import nbody_direct, nbody_direct_energy, nbody_tree, nbody_tree_ene
 from .springs import (
     gather_spring_forces,
     gather_spring_scalars,
+    scatter_spring_forces,
     spring_energy,
     spring_forces_per_spring,
     spring_scalars,
@@ -69,7 +70,8 @@ __all__ = [
     "gather_derivative", "gather_spring_forces", "gather_spring_scalars", "get_threads", "gravity_energy",
     "implicit_pcg", "implicit_preconditioner", "kinetic_energy", "nbody_direct", "nbody_direct_energy",
     "nbody_energy", "nbody_gravity", "nbody_tree", "nbody_tree_energy", "pack_points_f32", "pin_rows",
-    "rk4_combine", "rk_error_norm", "rk_stage", "rod_rows", "set_threads", "soft_sphere_forces",
+    "rk4_combine", "rk_error_norm", "rk_stage", "rod_rows", "scatter_spring_forces", "set_threads",
+    "soft_sphere_forces",
     "solid_box_contact", "specialised", "sphere_contact", "spring_energy", "spring_forces_per_spring",
     "spring_jacobian_cache", "spring_jacobian_matvec", "spring_scalars", "symplectic_euler_fused",
     "symplectic_euler_fused3", "symplectic_euler_step", "velocity_verlet_kick", "velocity_verlet_kick_drift",
