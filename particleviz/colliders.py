@@ -97,6 +97,11 @@ class Collider:
         update (see ``Integrator.fuses_planes``); None otherwise (resolved after the step)."""
         return None
 
+    def compiled(self):
+        """A :class:`~particleviz.multistep.ColliderRecord` for the compiled multi-step loops, or None
+        (the default: a user collider, resolved in Python)."""
+        return None
+
     def check_dim(self, dim: int) -> None:
         for name, vec in self._vectors().items():
             if vec.shape != (dim,):
@@ -157,6 +162,14 @@ class Plane(Collider):
         _friction_in_step(X, Xprev, idx, normal, scale)
         return int(idx.size)
 
+    def compiled(self):
+        from .multistep import ColliderRecord, own_methods
+
+        if not own_methods(self, Plane, "resolve"):
+            return None
+        return ColliderRecord(0, np.concatenate([self.point, self.normal]), self.restitution, self.friction,
+                              self.needs_previous_positions)
+
     def info(self) -> ColliderInfo:
         return ColliderInfo("plane", {"point": self.point.tolist(), "normal": self.normal.tolist()})
 
@@ -194,6 +207,15 @@ class Sphere(Collider):
         return int(contact_kernels.sphere_contact(X, V, X if Xprev is None else Xprev, free, n, self.center,
                                                   self.radius, self.inside, self.restitution, self.friction,
                                                   rest_speed, tol))
+
+    def compiled(self):
+        from .multistep import ColliderRecord, own_methods
+
+        if not own_methods(self, Sphere, "resolve"):
+            return None
+        tol = _CONTACT_TOL * (self.radius + float(np.max(np.abs(self.center))))
+        params = np.concatenate([self.center, [self.radius, 1.0 if self.inside else 0.0, tol]])
+        return ColliderRecord(1, params, self.restitution, self.friction, self.needs_previous_positions)
 
     def info(self) -> ColliderInfo:
         return ColliderInfo("sphere", {"center": self.center.tolist(), "radius": self.radius,
@@ -268,6 +290,18 @@ class Box(Collider):
         return int(contact_kernels.solid_box_contact(X, V, X if Xprev is None else Xprev, free, n, self.lower,
                                                      self.upper, self.restitution, self.friction, rest_speed,
                                                      tol))
+
+    def compiled(self):
+        from .multistep import ColliderRecord, own_methods
+
+        if not own_methods(self, Box, "resolve", "_resolve_container", "_resolve_solid"):
+            return None
+        if self.inside:
+            return ColliderRecord(2, np.concatenate([self.lower, self.upper]), self.restitution,
+                                  self.friction, self.needs_previous_positions)
+        tol = _CONTACT_TOL * float(max(np.max(np.abs(self.lower)), np.max(np.abs(self.upper))))
+        return ColliderRecord(3, np.concatenate([self.lower, self.upper, [tol]]), self.restitution,
+                              self.friction, self.needs_previous_positions)
 
     def info(self) -> ColliderInfo:
         return ColliderInfo("box", {"lower": self.lower.tolist(), "upper": self.upper.tolist(),

@@ -51,6 +51,8 @@ class Force:
       (-1 for removed).
     - ``snapshot()`` / ``restore(state, n)``: what ``Simulation.reset`` must put back (default: nothing).
     - ``release()``: let go of whatever the user grabbed (called on reset).
+    - ``compiled(n)``: the force as a record the compiled multi-step loops evaluate
+      (:mod:`particleviz.multistep`), or None (default): then runs with this force step in Python.
     - ``depends_on_velocity`` / ``depends_on_time``: what the force reads.
     """
 
@@ -88,6 +90,11 @@ class Force:
 
     def release(self) -> None:
         pass
+
+    def compiled(self, n: int):
+        """A record for the compiled loops (see :mod:`particleviz.multistep`) for ``n`` live particles;
+        None: this force runs in Python (the default: user forces)."""
+        return None
 
 
 class Gravity(Force):
@@ -311,6 +318,18 @@ class DampedSprings(Force):
     def potential_energy(self, X, n, system) -> float:
         return float(kernels.spring_energy(X, self.si, self.sj, self.ks, self.rest))
 
+    def compiled(self, n: int):
+        """The springs as a :class:`~particleviz.multistep.SpringSet` (views of this object's arrays)."""
+        from .multistep import SpringSet, own_methods
+
+        if not own_methods(self, DampedSprings, "accumulate", "assign", "_forces"):
+            return None
+        if self.csr_ptr.size != n + 1:  # particles were appended after the springs
+            self._rebuild(n)
+        return SpringSet(self.si, self.sj, self._rest, self.ks, self.kd, self._damped, self._uniform_k,
+                         self._ks0, self._kd0, self.csr_ptr, self._nbr, self._spr, self.csr_spring,
+                         self.csr_sign)
+
     def lengths(self, X) -> np.ndarray:
         """``(M,)`` current spring lengths in metres for a ``(dim, capacity)`` position buffer."""
         return np.sqrt(((X[:, self.si] - X[:, self.sj]) ** 2).sum(axis=0))
@@ -369,6 +388,18 @@ class MouseSpring(Force):
         if i is None or a is None or i >= n:
             return
         F[:, i] += self.stiffness * (a - X[:, i]) - self.damping * V[:, i]
+
+    def compiled(self, n: int):
+        """The spring as a :class:`~particleviz.multistep.MouseRecord` (as it is now: a grab or a move
+        touches the system, so the compiled program is rebuilt)."""
+        from .multistep import MouseRecord, own_methods
+
+        if not own_methods(self, MouseSpring, "accumulate"):
+            return None
+        i, a = self._index, self._anchor
+        held = i is not None and a is not None
+        return MouseRecord(int(i) if held else -1, a.copy() if held else np.zeros(self.dim),
+                           float(self.stiffness), float(self.damping))
 
 
 class NBodyGravity(Force):

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import kernels
+from . import kernels, multistep
 from .errors import StabilityError
 from .frames import Frame, SceneInfo
 from .integrators import FusedPlanes, Integrator, make_integrator
@@ -83,6 +83,9 @@ class Simulation:
         self._clock = (system.time, 0, self.dt)  # (time origin, step at origin, dt)
         self._snapshot = None
         self._reset_requested = threading.Event()
+        self._program: multistep.Program | None = None
+        self._program_key: tuple | None = None
+        self._chunk_cap = 64  # steps per compiled chunk, adapted to last at most MAX_CHUNK_SECONDS
 
     def _checked_emitters(self, emitters: Iterable) -> list:
         from .emitters import Emitter
@@ -141,6 +144,55 @@ class Simulation:
         else:
             self._fused_planes = None
         self._prepared_key = self._plan_key()
+        self._forget_program()
+
+    # ------------------------------------------------------------------ compiled runs
+    def _forget_program(self) -> None:
+        """The scene changed: the compiled program (see :mod:`particleviz.multistep`) is rebuilt on use."""
+        self._program = None
+        self._program_key = None
+
+    def compiled_reason(self) -> str | None:
+        """Why :meth:`run` would take the next steps one Python step at a time (None: it advances them in
+        compiled chunks, see :mod:`particleviz.multistep`)."""
+        if self._plan_key() != self._prepared_key:
+            self._prepare()
+        return multistep.why_not(self)
+
+    def _program_now(self) -> multistep.Program | None:
+        """The compiled program for the scene as it is now, or None when it must step in Python."""
+        integ = self.integrator
+        key = (self._prepared_key, self.system.edits, self.system.n, self.system.capacity,
+               getattr(integ, "_h", 0.0) is None)
+        if key != self._program_key:
+            self._program = None if multistep.why_not(self) else multistep.Program(self)
+            self._program_key = key
+        return self._program
+
+    def _advance(self, steps: int) -> int:
+        """Advance by up to ``steps`` (>= 1) steps; returns how many: a compiled chunk when the scene
+        allows it, else one :meth:`step`."""
+        if self.controllers or self.emitters:
+            self.step()
+            return 1
+        if self._snapshot is None:
+            self._snapshot = self._take_snapshot()
+        if self._clock[2] != self.dt:
+            self._clock = (self.system.time, self.step_count, self.dt)
+        if self._reset_requested.is_set():
+            self.reset()
+        if self._plan_key() != self._prepared_key:
+            self._prepare()
+        program = self._program_now()
+        if program is None:
+            self.step()
+            return 1
+        done = multistep.advance(self, program, min(steps, self._chunk_cap))
+        # the contacts of the chunk bumped system.edits, which changes no parameter of the program
+        self._program_key = (*self._program_key[:1], self.system.edits, *self._program_key[2:])
+        self._chunk_cap = max(1, min(1 << 22, int(multistep.MAX_CHUNK_SECONDS
+                                                  / max(self.last_step_seconds, 1e-9))))
+        return done
 
     # ------------------------------------------------------------------ stepping
     def step(self) -> None:
@@ -233,9 +285,12 @@ class Simulation:
                 self._spring_count = len(info.springs)
                 self._write(sinks)
                 frames += 1
-            for k in range(1, total + 1):
+            k = 0
+            while k < total:
+                # all the steps up to the next frame in one compiled chunk where the scene allows it
+                stop = min(total, (k // every + 1) * every) if sinks else total
                 try:
-                    self.step()
+                    k += self._advance(stop - k)
                 except (StabilityError, KeyboardInterrupt):
                     raise
                 except Exception as exc:  # the user's force field or controller: say when, keep the type

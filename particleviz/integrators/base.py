@@ -26,7 +26,10 @@ Writing an integrator (a checklist, as scipy's ``OdeSolver`` has one):
 3. If it can take point-plane collisions into its own pass over memory, set ``fuses_planes = True`` and
    honour the ``planes`` argument (a :class:`FusedPlanes`); otherwise the simulation resolves planes
    after the step like every other collider.
-4. ``reset()`` forgets what is carried between steps; ``_buffers(system, k)`` gives ``k`` scratch state
+4. Optionally, ``compiled()`` names the compiled multi-step loop that runs exactly this ``step`` (a
+   :class:`~particleviz.multistep.IntegratorRecord`, see :mod:`particleviz.multistep`); the default None
+   keeps every step in Python, which is always correct.
+5. ``reset()`` forgets what is carried between steps; ``_buffers(system, k)`` gives ``k`` scratch state
    buffers, reallocated only when the capacity changes (override ``_on_realloc`` for others).
 """
 
@@ -97,6 +100,17 @@ class Integrator:
 
     def reset(self) -> None:
         """Forget state carried between steps (cached derivatives, step-size guesses)."""
+
+    def compiled(self):
+        """The compiled loop that runs this integrator's steps, or None (default: steps run in Python)."""
+        return None
+
+    def _compiled_as(self, cls: type, kind: str, *methods: str):
+        """``IntegratorRecord(kind)`` when this object's class keeps ``cls``'s own ``step`` and
+        ``methods`` (a subclass that overrides one of them runs in Python)."""
+        from ..multistep import IntegratorRecord, own_methods
+
+        return IntegratorRecord(kind) if own_methods(self, cls, "step", *methods) else None
 
     def step(self, system, h: float, planes: FusedPlanes | None = None) -> int | None:  # pragma: no cover
         """Advance ``system`` by ``h`` seconds. May return the number of non-finite state entries when

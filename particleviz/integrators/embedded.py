@@ -20,7 +20,6 @@ step is limited by stability rather than accuracy: use ``implicit_euler`` there.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from .. import kernels
 from ..validation import as_real
@@ -64,6 +63,9 @@ class EmbeddedRK(Integrator):
     def reset(self) -> None:
         self._h = None
         self._fsal_stamp = None
+
+    def compiled(self):
+        return self._compiled_as(EmbeddedRK, "embedded", "_attempt", "_first_stage_after")
 
     #: scratch state buffers the substep needs (tmp, y1, and what subclasses add)
     _n_buffers = 2
@@ -175,42 +177,6 @@ class RK23(EmbeddedRK):
     c, A, b, e = tableaux.RK23_C, tableaux.RK23_A, tableaux.RK23_B, tableaux.RK23_E
 
 
-@njit(cache=True, nogil=True)
-def dual_error_norm(Y0, Y1, K, e5, e3, h, atol, rtol, E5, E3, n):
-    """(RMS of the e5 estimate, RMS of the e3 estimate), each scaled by atol + rtol max(|y0|, |y1|).
-
-    ``E5``, ``E3`` are (2, dim, cap) scratch buffers for the two error vectors (K: (stages, 2, dim, cap)).
-    """
-    dim = Y0.shape[1]
-    for s in range(2):
-        for d in range(dim):
-            for i in range(n):
-                E5[s, d, i] = 0.0
-                E3[s, d, i] = 0.0
-    for j in range(e5.shape[0]):
-        c5 = e5[j]
-        c3 = e3[j]
-        for s in range(2):
-            for d in range(dim):
-                for i in range(n):
-                    k = K[j, s, d, i]
-                    E5[s, d, i] += c5 * k
-                    E3[s, d, i] += c3 * k
-    s5 = 0.0
-    s3 = 0.0
-    for s in range(2):
-        for d in range(dim):
-            for i in range(n):
-                sc = atol + rtol * max(abs(Y0[s, d, i]), abs(Y1[s, d, i]))
-                s5 += (E5[s, d, i] / sc) ** 2
-                s3 += (E3[s, d, i] / sc) ** 2
-    m = 2 * dim * n
-    if m == 0:
-        return 0.0, 0.0
-    return h * np.sqrt(s5 / m), h * np.sqrt(s3 / m)
-
-
-
 @register
 class DOP853(EmbeddedRK):
     """Dormand–Prince 8(5,3), Hairer's DOP853: eighth order, 12 force passes per accepted substep (FSAL).
@@ -232,6 +198,9 @@ class DOP853(EmbeddedRK):
 
     _n_buffers = 4  # tmp, y1, and the two error vectors
 
+    def compiled(self):
+        return self._compiled_as(DOP853, "dop853", "_attempt", "_first_stage_after")
+
     def _attempt(self, system, Y, K, t: float, hs: float, n: int) -> float:
         """Twelve stages, the eighth-order state, and Hairer's combined 5th/3rd-order error norm."""
         tmp, y1, E5, E3 = self._bufs
@@ -240,7 +209,7 @@ class DOP853(EmbeddedRK):
             kernels.rk_stage(Y, K, self._rows[s], hs, tmp, n)
             system.eval_derivative(tmp, t + self.c[s] * hs, K[s])
         kernels.rk_stage(Y, K, self._rows[last_stage], hs, y1, n)  # the new state
-        r5, r3 = dual_error_norm(Y, y1, K, self._e5, self._e3, hs, self.atol, self.rtol, E5, E3, n)
+        r5, r3 = kernels.dual_error_norm(Y, y1, K, self._e5, self._e3, hs, self.atol, self.rtol, E5, E3, n)
         den = r5 * r5 + 0.01 * r3 * r3
         return r5 * r5 / np.sqrt(den) if den > 0.0 else 0.0
 

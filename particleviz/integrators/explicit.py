@@ -12,6 +12,9 @@ class Euler(Integrator):
 
     name, order = "euler", 1
 
+    def compiled(self):
+        return self._compiled_as(Euler, "euler")
+
     def step(self, system, h, planes: FusedPlanes | None = None) -> None:
         b = system.buffers()
         (dy,) = self._buffers(system, 1)
@@ -26,6 +29,9 @@ class Midpoint(Integrator):
     """Explicit midpoint (RK2): k1 = f(y); y += h f(y + h/2 k1). Second order."""
 
     name, order = "midpoint", 2
+
+    def compiled(self):
+        return self._compiled_as(Midpoint, "midpoint")
 
     def step(self, system, h, planes: FusedPlanes | None = None) -> None:
         b = system.buffers()
@@ -43,6 +49,9 @@ class RK4(Integrator):
     """Classical fourth-order Runge–Kutta. Stable on the undamped oscillator for omega h < 2 sqrt(2)."""
 
     name, order = "rk4", 4
+
+    def compiled(self):
+        return self._compiled_as(RK4, "rk4")
 
     def step(self, system, h, planes: FusedPlanes | None = None) -> None:
         b = system.buffers()

@@ -21,6 +21,9 @@ class SymplecticEuler(Integrator):
     fuses_planes = True
     _origin, _up = np.zeros(3), np.array([0.0, 0.0, 1.0])
 
+    def compiled(self):
+        return self._compiled_as(SymplecticEuler, "symplectic_euler")
+
     def step(self, system, h, planes: FusedPlanes | None = None) -> int | None:
         b = system.buffers()
         plan = system.plan()
@@ -62,6 +65,9 @@ class Verlet(Integrator):
 
     def reset(self) -> None:
         self._a_stamp = None
+
+    def compiled(self):
+        return self._compiled_as(Verlet, "verlet", "_accel")
 
     def _on_realloc(self, system) -> None:
         self._a = np.zeros((system.dim, system.capacity))

@@ -11,7 +11,8 @@ does not see edits to a helper in another file.
 - ``jacobian``: spring Jacobian products and the implicit-Euler PCG (``SpringJacobian``, ``ImplicitEuler``);
 - ``symplectic``: the fused symplectic-Euler pass with point-plane contact (``SymplecticEuler``);
 - ``contact``: sphere and solid-box contact (``Sphere``, ``Box``);
-- ``interactions``: n-body gravity and soft spheres (``NBodyGravity``, ``SoftSpheres``).
+- ``interactions``: n-body gravity and soft spheres (``NBodyGravity``, ``SoftSpheres``);
+- ``multistep``: whole runs of steps in one call (``particleviz.multistep``; imported only there).
 
 Conventions (all float64):
 - ``Y`` is a phase-space buffer of shape ``(2, dim, cap)``: ``Y[0]`` positions, ``Y[1]`` velocities, each
@@ -44,6 +45,7 @@ from .state import (
     accumulate_gravity,
     axpy_state,
     count_nonfinite,
+    dual_error_norm,
     frame_pass,
     gather_derivative,
     gravity_energy,
@@ -59,7 +61,8 @@ from .symplectic import symplectic_euler_fused, symplectic_euler_fused3
 
 __all__ = [
     "PARALLEL_MIN", "accelerations", "accumulate_drag", "accumulate_gravity", "axpy_state",
-    "build_cell_list", "count_nonfinite", "dual", "frame_pass", "gather_derivative", "gather_spring_forces",
+    "build_cell_list", "count_nonfinite", "dual", "dual_error_norm", "frame_pass", "gather_derivative",
+    "gather_spring_forces",
     "gather_spring_scalars", "get_threads", "gravity_energy", "implicit_pcg", "implicit_preconditioner",
     "kinetic_energy", "nbody_energy", "nbody_gravity", "pack_points_f32", "rk4_combine", "rk_error_norm",
     "rk_stage", "set_threads", "soft_sphere_forces", "solid_box_contact", "specialised", "sphere_contact",

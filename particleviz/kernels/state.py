@@ -126,6 +126,41 @@ def rk_error_norm(Y0, Y1, K, e, h, atol, rtol, n):
 
 
 @njit(**_JIT)
+def dual_error_norm(Y0, Y1, K, e5, e3, h, atol, rtol, E5, E3, n):
+    """(RMS of the e5 estimate, RMS of the e3 estimate), each scaled by atol + rtol max(|y0|, |y1|).
+
+    ``E5``, ``E3`` are (2, dim, cap) scratch buffers for the two error vectors (K: (stages, 2, dim, cap)).
+    """
+    dim = Y0.shape[1]
+    for s in range(2):
+        for d in range(dim):
+            for i in range(n):
+                E5[s, d, i] = 0.0
+                E3[s, d, i] = 0.0
+    for j in range(e5.shape[0]):
+        c5 = e5[j]
+        c3 = e3[j]
+        for s in range(2):
+            for d in range(dim):
+                for i in range(n):
+                    k = K[j, s, d, i]
+                    E5[s, d, i] += c5 * k
+                    E3[s, d, i] += c3 * k
+    s5 = 0.0
+    s3 = 0.0
+    for s in range(2):
+        for d in range(dim):
+            for i in range(n):
+                sc = atol + rtol * max(abs(Y0[s, d, i]), abs(Y1[s, d, i]))
+                s5 += (E5[s, d, i] / sc) ** 2
+                s3 += (E3[s, d, i] / sc) ** 2
+    m = 2 * dim * n
+    if m == 0:
+        return 0.0, 0.0
+    return h * np.sqrt(s5 / m), h * np.sqrt(s3 / m)
+
+
+@njit(**_JIT)
 def velocity_verlet_kick_drift(Y, A, free, h, n):
     """v += h/2 a; x += h v (free particles only; a is already zero for fixed ones)."""
     dim = Y.shape[1]

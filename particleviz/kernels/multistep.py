@@ -1,0 +1,481 @@
+"""Compiled multi-step loops: many steps of a whole scene (forces, integrator, colliders, watchdog) in one
+call, for :mod:`particleviz.multistep`.
+
+Each loop is the per-step path written once more in compiled code, calling the very kernels the per-step
+path calls (spring passes, derivative gather, Runge–Kutta stages, the fused symplectic-Euler pass, the
+contact kernels) in the same order, so a compiled run equals a step-by-step run bit for bit.
+
+The scene comes as two tuples of arrays (see :mod:`particleviz.multistep` for how they are built):
+
+- ``prog`` (the force program, after gravity and drag were folded into ``g`` and ``drag_k``):
+  ``(ops, oarg, soff, si, sj, rest, ks, kd, sflag, sk0, ptr, poff, nbr, spr, S, cspr, csgn, FS, midx,
+  mpar)``. ``ops[o]`` is 0 for spring set ``oarg[o]`` or 1 for mouse spring ``oarg[o]``, in the order the
+  system's force pass runs them. Spring set k is ``si[soff[k]:soff[k+1]]`` (and ``sj``, ``rest``, ``ks``,
+  ``kd``), ``sflag[k] = (damped, uniform_k)``, ``sk0[k] = (ks0, kd0)``, its CSR row pointer
+  ``ptr[k*(n+1):(k+1)*(n+1)]``, its neighbour/spring lists ``nbr``/``spr`` (int32, 3-D) or
+  ``cspr``/``csgn`` (2-D) in ``[poff[k]:poff[k+1]]``, scratch ``S`` (M,) or ``FS`` (dim, M). Mouse spring
+  m pulls particle ``midx[m]`` (-1: none) with ``mpar[m] = (anchor..., ks, kd)``.
+- ``cols`` (colliders resolved after the step): ``(ckind, cpar, ckr, cmu, cprev)``: kind 0 plane
+  (``cpar = point, normal``), 1 sphere (``center, radius, inside, tol``), 2 box container (``lower,
+  upper``), 3 solid box (``lower, upper, tol``); restitution, friction, and whether it reads the positions
+  at the start of the step.
+
+The adaptive loop starts a step at ``t = origin + (step - cstep) * dt`` (the simulation's clock; the first
+step at ``t0``); the others never read the time (the built-in forces do not). Every loop stops after the
+first step whose state is not finite, and writes its counters into ``stats`` (int64): ``[0]`` steps
+done, ``[1]`` force evaluations, ``[2]`` steps with collider contacts, ``[3]`` 1 if the last step had
+contacts, and, for the adaptive loop, ``[4]`` accepted and ``[5]`` rejected substeps, ``[6]`` 1 if a
+step was handed on non-finite (the first stage is not carried on).
+The return value is 0 (all steps done), 1 (the last step done is non-finite), 2 (step-size underflow) or
+3 (too many substeps); ``fstats[0]`` is then the time the adaptive loop had reached.
+
+The loops are built by a factory whose closure holds a hash of this package's sources: numba's on-disk
+cache keys a function on its own bytecode and closure only, so without it an edit of a kernel these
+loops call (in another file) would leave a stale compiled loop in the cache.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import pathlib
+
+import numpy as np
+from numba import njit
+
+from ._compile import _JIT
+from .contact import solid_box_contact, sphere_contact
+from .springs import gather_spring_forces, gather_spring_scalars, spring_forces_per_spring, spring_scalars
+from .state import (
+    accelerations,
+    axpy_state,
+    count_nonfinite,
+    dual_error_norm,
+    gather_derivative,
+    rk4_combine,
+    rk_error_norm,
+    rk_stage,
+    velocity_verlet_kick,
+    velocity_verlet_kick_drift,
+)
+from .symplectic import symplectic_euler_fused
+
+# the serial variants of the per-step kernels (a compiled loop never launches threads)
+_ss00 = spring_scalars[(False, False)].serial
+_ss01 = spring_scalars[(False, True)].serial
+_ss10 = spring_scalars[(True, False)].serial
+_ss11 = spring_scalars[(True, True)].serial
+_gather_assign = gather_spring_scalars[(True,)].serial
+_gather_add = gather_spring_scalars[(False,)].serial
+_per_spring = spring_forces_per_spring.serial
+_gather2 = gather_spring_forces.serial
+_gather_derivative = gather_derivative.serial
+_axpy = axpy_state.serial
+_rk4_combine = rk4_combine.serial
+_rk_stage = rk_stage.serial
+_accelerations = accelerations.serial
+_nonfinite = count_nonfinite.serial
+_sphere = sphere_contact.serial
+_solid_box = solid_box_contact.serial
+
+
+def _source_tag() -> int:
+    """A hash of every kernel source file (the compiled loops' cache key, see the module docstring)."""
+    h = hashlib.sha256()
+    for path in sorted(pathlib.Path(__file__).parent.glob("*.py")):
+        h.update(path.read_bytes())
+    return int.from_bytes(h.digest()[:6], "little")
+
+
+@njit(**_JIT)
+def _forces(Y, F, n, prog):
+    """The system's force pass (``ParticleSystem.eval_forces``) at state buffer Y; returns use_f."""
+    (ops, oarg, soff, si, sj, rest, ks, kd, sflag, sk0, ptr, poff, nbr, spr, S, cspr, csgn, FS, midx,
+     mpar) = prog
+    if ops.shape[0] == 0:
+        return False
+    X = Y[0]
+    V = Y[1]
+    dim = X.shape[0]
+    for o in range(ops.shape[0]):
+        first = o == 0
+        if ops[o] == 0:
+            k = oarg[o]
+            a = soff[k]
+            b = soff[k + 1]
+            p0 = k * (n + 1)
+            q0 = poff[k]
+            q1 = poff[k + 1]
+            if dim == 3:
+                damped = sflag[k, 0] != 0
+                uniform_k = sflag[k, 1] != 0
+                args = (X, V, si[a:b], sj[a:b], rest[a:b], ks[a:b], kd[a:b], sk0[k, 0], sk0[k, 1], S[a:b])
+                if damped:
+                    if uniform_k:
+                        _ss11(*args)
+                    else:
+                        _ss10(*args)
+                else:
+                    if uniform_k:
+                        _ss01(*args)
+                    else:
+                        _ss00(*args)
+                if first:
+                    _gather_assign(X, F, ptr[p0:p0 + n + 1], nbr[q0:q1], spr[q0:q1], S[a:b], n)
+                else:
+                    _gather_add(X, F, ptr[p0:p0 + n + 1], nbr[q0:q1], spr[q0:q1], S[a:b], n)
+            else:
+                if first:
+                    for d in range(dim):
+                        for i in range(n):
+                            F[d, i] = 0.0
+                _per_spring(X, V, si[a:b], sj[a:b], ks[a:b], kd[a:b], rest[a:b], FS[:, a:b], sflag[k, 0] != 0)
+                _gather2(FS[:, a:b], F, ptr[p0:p0 + n + 1], cspr[q0:q1], csgn[q0:q1], n)
+        else:
+            if first:
+                for d in range(dim):
+                    for i in range(n):
+                        F[d, i] = 0.0
+            m = oarg[o]
+            i = midx[m]
+            if 0 <= i < n:
+                kk = mpar[m, dim]
+                cc = mpar[m, dim + 1]
+                for d in range(dim):
+                    F[d, i] += kk * (mpar[m, d] - X[d, i]) - cc * V[d, i]
+    return True
+
+
+@njit(**_JIT)
+def _derivative(Y, DY, F, inv_mass, free, g, drag_k, n, prog):
+    """``ParticleSystem.eval_derivative``: the force pass, then the gather ``[v, f/m]``."""
+    use_f = _forces(Y, F, n, prog)
+    _gather_derivative(Y, F, inv_mass, free, g, drag_k, DY, n, use_f)
+
+
+@njit(**_JIT)
+def _respond_at(X, V, P, usep, i, nrm, kr, mu, rest_speed, tvec, disp):
+    """``colliders.respond`` and ``_friction_in_step`` for particle i and unit normal ``nrm`` (dim,),
+    in numpy's order of operations (so the results are bit-identical)."""
+    dim = X.shape[0]
+    vn = 0.0
+    for d in range(dim):
+        vn += V[d, i] * nrm[d]
+    vt2 = 0.0
+    for d in range(dim):
+        tvec[d] = V[d, i] - vn * nrm[d]
+        vt2 += tvec[d] * tvec[d]
+    into = vn < 0.0
+    new_vn = ((-kr * vn) if -vn > rest_speed else 0.0) if into else vn
+    dvn = new_vn - vn
+    vt_mag = np.sqrt(vt2)
+    scale = max(0.0, 1.0 - mu * dvn / vt_mag) if (vt_mag > 0.0) and into else 1.0
+    for d in range(dim):
+        V[d, i] = tvec[d] * scale + new_vn * nrm[d]
+    if usep and scale < 1.0:
+        dn = 0.0
+        for d in range(dim):
+            disp[d] = X[d, i] - P[d, i]
+            dn += disp[d] * nrm[d]
+        for d in range(dim):
+            disp[d] -= dn * nrm[d]
+            X[d, i] += (scale - 1.0) * disp[d]
+
+
+@njit(**_JIT)
+def _post_colliders(Y, P, free, n, cols, rest_speed, tvec, disp, nrm):
+    """Every collider resolved after the step, in the system's order; returns the contact count."""
+    ckind, cpar, ckr, cmu, cprev = cols
+    X = Y[0]
+    V = Y[1]
+    dim = X.shape[0]
+    count = 0
+    for c in range(ckind.shape[0]):
+        usep = cprev[c] != 0
+        Q = P if usep else X
+        kind = ckind[c]
+        kr = ckr[c]
+        mu = cmu[c]
+        if kind == 0:  # Plane.resolve
+            for d in range(dim):
+                nrm[d] = cpar[c, dim + d]
+            for i in range(n):
+                dist = 0.0
+                for d in range(dim):
+                    dist += nrm[d] * (X[d, i] - cpar[c, d])
+                if dist < 0.0 and free[i] > 0:
+                    for d in range(dim):
+                        X[d, i] -= dist * nrm[d]
+                    _respond_at(X, V, Q, usep, i, nrm, kr, mu, rest_speed, tvec, disp)
+                    count += 1
+        elif kind == 1:
+            count += _sphere(X, V, Q, free, n, cpar[c, :dim], cpar[c, dim], cpar[c, dim + 1] > 0.0, kr, mu,
+                             rest_speed, cpar[c, dim + 2])
+        elif kind == 2:  # Box._resolve_container: each face a plane
+            for d in range(dim):
+                for side in range(2):
+                    bound = cpar[c, d] if side == 0 else cpar[c, dim + d]
+                    sign = 1.0 if side == 0 else -1.0
+                    for e in range(dim):
+                        nrm[e] = 0.0
+                    nrm[d] = sign
+                    for i in range(n):
+                        if (X[d, i] - bound) * sign < 0.0 and free[i] > 0:
+                            X[d, i] = bound
+                            _respond_at(X, V, Q, usep, i, nrm, kr, mu, rest_speed, tvec, disp)
+                            count += 1
+        else:
+            count += _solid_box(X, V, Q, free, n, cpar[c, :dim], cpar[c, dim:2 * dim], kr, mu, rest_speed,
+                                cpar[c, 2 * dim])
+    return count
+
+
+@njit(**_JIT)
+def _after_step(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm, stats):
+    """Colliders after the step, the contact counters; returns the watchdog's non-finite count."""
+    contacts = 0
+    if cols[0].shape[0] > 0:
+        contacts = _post_colliders(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm)
+    stats[3] = 1 if contacts > 0 else 0
+    stats[2] += stats[3]
+    return _nonfinite(Y, n)
+
+
+@njit(**_JIT)
+def _save_start(Y, XP, n, need_prev):
+    """Where each particle starts the step (only when a collider reads it)."""
+    if need_prev:
+        for d in range(Y.shape[1]):
+            for i in range(n):
+                XP[d, i] = Y[0, d, i]
+
+
+def _build(tag: int):
+    """The compiled loops (``tag``: the sources' hash, part of each loop's cache key)."""
+
+    @njit(**_JIT)
+    def run_symplectic(Y, F, inv_mass, free, g, drag_k, n, uniform, inv_m0, prog, planes, cols, need_prev,
+                       XP, rest_speed, dt, steps, stats):
+        """Symplectic Euler: force pass, the fused update with its planes, colliders after it (the force
+        pass of the built-in forces does not read the time)."""
+        if steps < -tag:
+            return -1
+        plane_p, plane_n, plane_kr, plane_mu = planes
+        dim = Y.shape[1]
+        tvec = np.empty(dim)
+        disp = np.empty(dim)
+        nrm = np.empty(dim)
+        for k in range(steps):
+            _save_start(Y, XP, n, need_prev)
+            use_f = _forces(Y, F, n, prog)
+            stats[1] += 1
+            symplectic_euler_fused(Y, F, inv_mass, free, g, drag_k, dt, n, use_f, uniform, inv_m0, plane_p,
+                                   plane_n, plane_kr, plane_mu, rest_speed)
+            bad = _after_step(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm, stats)
+            stats[0] = k + 1
+            if bad:
+                return 1
+        return 0
+
+    @njit(**_JIT)
+    def run_fixed(method, Y, F, inv_mass, free, g, drag_k, n, prog, cols, need_prev, XP, K, rest_speed, dt,
+                  steps, stats):
+        """Euler (method 0), midpoint (1) and RK4 (2) from Witkin's derivative; ``K`` (5, 2, dim, cap)."""
+        if steps < -tag:
+            return -1
+        dim = Y.shape[1]
+        tvec = np.empty(dim)
+        disp = np.empty(dim)
+        nrm = np.empty(dim)
+        h = dt
+        for k in range(steps):
+            _save_start(Y, XP, n, need_prev)
+            if method == 0:
+                _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog)
+                _axpy(Y, K[0], h, Y, n)
+                stats[1] += 1
+            elif method == 1:
+                _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog)
+                _axpy(Y, K[0], 0.5 * h, K[1], n)
+                _derivative(K[1], K[0], F, inv_mass, free, g, drag_k, n, prog)
+                _axpy(Y, K[0], h, Y, n)
+                stats[1] += 2
+            else:
+                _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog)
+                _axpy(Y, K[0], 0.5 * h, K[4], n)
+                _derivative(K[4], K[1], F, inv_mass, free, g, drag_k, n, prog)
+                _axpy(Y, K[1], 0.5 * h, K[4], n)
+                _derivative(K[4], K[2], F, inv_mass, free, g, drag_k, n, prog)
+                _axpy(Y, K[2], h, K[4], n)
+                _derivative(K[4], K[3], F, inv_mass, free, g, drag_k, n, prog)
+                _rk4_combine(Y, K[0], K[1], K[2], K[3], h, n)
+                stats[1] += 4
+            bad = _after_step(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm, stats)
+            stats[0] = k + 1
+            if bad:
+                return 1
+        return 0
+
+    @njit(**_JIT)
+    def run_verlet(Y, F, inv_mass, free, g, drag_k, n, prog, velocity_dependent, a_valid, A, VH, cols,
+                   need_prev, XP, rest_speed, dt, steps, stats):
+        """Velocity Verlet as ``integrators.Verlet.step`` (its acceleration ``A`` carried between steps
+        while valid: ``a_valid`` at the start, then whenever the last step had no contacts)."""
+        if steps < -tag:
+            return -1
+        dim = Y.shape[1]
+        tvec = np.empty(dim)
+        disp = np.empty(dim)
+        nrm = np.empty(dim)
+        h = dt
+        valid = a_valid
+        for k in range(steps):
+            _save_start(Y, XP, n, need_prev)
+            if not valid or velocity_dependent:
+                use_f = _forces(Y, F, n, prog)
+                _accelerations(Y, F, inv_mass, free, g, drag_k, A, n, use_f)
+                stats[1] += 1
+            velocity_verlet_kick_drift(Y, A, free, h, n)
+            if velocity_dependent:
+                for d in range(dim):
+                    for i in range(n):
+                        VH[d, i] = Y[1, d, i]
+                velocity_verlet_kick(Y, A, h, n)
+                use_f = _forces(Y, F, n, prog)
+                _accelerations(Y, F, inv_mass, free, g, drag_k, A, n, use_f)
+                for d in range(dim):
+                    for i in range(n):
+                        Y[1, d, i] = VH[d, i]
+            else:
+                use_f = _forces(Y, F, n, prog)
+                _accelerations(Y, F, inv_mass, free, g, drag_k, A, n, use_f)
+            stats[1] += 1
+            velocity_verlet_kick(Y, A, h, n)
+            bad = _after_step(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm, stats)
+            valid = stats[3] == 0
+            stats[0] = k + 1
+            if bad:
+                return 1
+        return 0
+
+    @njit(**_JIT)
+    def run_embedded(dop853, Y, F, inv_mass, free, g, drag_k, n, prog, c, A, b, e, e5, e3, q, K, tmp, y1,
+                     E5, E3, rtol, atol, max_substeps, fsal_valid, hs0, cols, need_prev, XP, rest_speed, t0,
+                     origin, cstep, step0, dt, steps, stats, fstats):
+        """``integrators.embedded.EmbeddedRK.step`` (RK23/RK45 with ``e``; DOP853 with ``e5``/``e3`` and
+        its 13th evaluation) for each step; ``fstats[1]`` carries the substep size ``_h`` in and out."""
+        if steps < -tag:
+            return -1
+        dim = Y.shape[1]
+        tvec = np.empty(dim)
+        disp = np.empty(dim)
+        nrm = np.empty(dim)
+        stages = c.shape[0]
+        last_stage = stages - 1
+        h = dt
+        hstate = hs0
+        valid = fsal_valid
+        for k in range(steps):
+            t = t0 if k == 0 else origin + float(step0 + k - cstep) * dt
+            _save_start(Y, XP, n, need_prev)
+            t_end = t + h
+            hs = min(hstate, h)
+            if not valid:
+                _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog)
+                stats[1] += 1
+            nonfinite = 0
+            just_rejected = False
+            done = False
+            poisoned = False
+            for _ in range(max_substeps):
+                last = t + hs >= t_end - 1e-12 * max(1.0, abs(t_end))
+                proposal = hs
+                if last:
+                    hs = t_end - t
+                # one trial substep
+                top = last_stage if dop853 else stages
+                for s in range(1, top):
+                    _rk_stage(Y, K, A[s, :s], hs, tmp, n)
+                    _derivative(tmp, K[s], F, inv_mass, free, g, drag_k, n, prog)
+                    stats[1] += 1
+                if dop853:
+                    _rk_stage(Y, K, A[last_stage, :last_stage], hs, y1, n)
+                    r5, r3 = dual_error_norm(Y, y1, K, e5, e3, hs, atol, rtol, E5, E3, n)
+                    den = r5 * r5 + 0.01 * r3 * r3
+                    err = r5 * r5 / np.sqrt(den) if den > 0.0 else 0.0
+                else:
+                    _rk_stage(Y, K, b, hs, y1, n)
+                    err = rk_error_norm(Y, y1, K, e, hs, atol, rtol, n)
+                if not np.isfinite(err):
+                    err = np.inf
+                if err <= 1.0:
+                    t_new = t_end if last else t + hs
+                    if dop853:
+                        _derivative(y1, K[0], F, inv_mass, free, g, drag_k, n, prog)
+                        stats[1] += 1
+                    else:
+                        for s2 in range(2):
+                            for d in range(dim):
+                                for i in range(n):
+                                    K[0, s2, d, i] = K[last_stage, s2, d, i]
+                    for s2 in range(2):
+                        for d in range(dim):
+                            for i in range(n):
+                                Y[s2, d, i] = y1[s2, d, i]
+                    t = t_new
+                    stats[4] += 1
+                    factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** (-1.0 / q)))
+                    if just_rejected:
+                        factor = min(1.0, factor)
+                    just_rejected = False
+                    if last:
+                        hstate = max(proposal, hs * factor)
+                        done = True
+                        break
+                    hs *= factor
+                else:
+                    stats[5] += 1
+                    just_rejected = True
+                    if not np.isfinite(err):
+                        hs *= 0.2
+                        nonfinite += 1
+                    else:
+                        hs *= max(0.2, 0.9 * err ** (-1.0 / q))
+                    if hs < 1e-14 * max(1.0, abs(t)) or nonfinite > 40:
+                        if not np.isfinite(err):
+                            # hand a non-finite state to the watchdog (NaN where a stage derivative was)
+                            for i in range(n):
+                                ok = True
+                                for s in range(stages):
+                                    for s2 in range(2):
+                                        for d in range(dim):
+                                            if not np.isfinite(K[s, s2, d, i]):
+                                                ok = False
+                                for s2 in range(2):
+                                    for d in range(dim):
+                                        Y[s2, d, i] = y1[s2, d, i] if ok else np.nan
+                            poisoned = True
+                            stats[6] = 1
+                            done = True
+                            break
+                        stats[0] = k
+                        fstats[0] = t
+                        fstats[1] = hstate
+                        return 2
+            if not done:
+                stats[0] = k
+                fstats[0] = t
+                fstats[1] = hstate
+                return 3
+            bad = _after_step(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm, stats)
+            valid = stats[3] == 0 and not poisoned
+            stats[0] = k + 1
+            if bad:
+                fstats[1] = hstate
+                return 1
+        fstats[1] = hstate
+        return 0
+
+    return run_symplectic, run_fixed, run_verlet, run_embedded
+
+
+run_symplectic, run_fixed, run_verlet, run_embedded = _build(_source_tag())

@@ -1,0 +1,283 @@
+"""Runs that stay in compiled code between frames: the compiled scene program and its runner.
+
+When a scene uses only built-in forces, colliders and integrators, :meth:`Simulation.run` advances all
+the steps between two frames in one call of a compiled loop (:mod:`particleviz.kernels.multistep`)
+instead of one Python call per kernel per step. Every part of the scene opts in through a protocol
+method that returns a small typed record, or None when it must run in Python:
+
+- ``Force.compiled(n)``: :class:`SpringSet` (``DampedSprings``) or :class:`MouseRecord`
+  (``MouseSpring``); gravity and drag are already folded into the force plan (``Force.folded``);
+- ``Collider.compiled()``: :class:`ColliderRecord` (``Plane``, ``Sphere``, ``Box``);
+- ``Integrator.compiled()``: :class:`IntegratorRecord` (symplectic Euler, Euler, midpoint, RK4, Verlet,
+  RK23, RK45, DOP853; implicit Euler runs in Python).
+
+:func:`why_not` is the one place that says whether the next steps can run compiled (one line per
+condition); everything it refuses runs the per-step path unchanged. A compiled run is the per-step path
+bit for bit: the loops call the same kernels in the same order, count the same force evaluations, keep
+the simulation's clock (``t = origin + steps * dt``), carry the integrators' state between steps and
+frames (Verlet's acceleration, the adaptive substep and first-same-as-last stage), and stop at the first
+step whose state is not finite, which raises the same :class:`~particleviz.errors.StabilityError`.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+
+from .errors import StabilityError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .simulation import Simulation
+
+#: particles from which a run steps in Python again: there the per-step kernels (specialised at compile
+#: time, threaded) are faster than the compiled loop's serial ones and Python's per-step cost is small
+MAX_PARTICLES = 20_000
+#: wall-clock seconds a compiled chunk may last before control returns to Python (Ctrl-C, reset
+#: requests, progress)
+MAX_CHUNK_SECONDS = 0.2
+
+
+class SpringSet(NamedTuple):
+    """One ``DampedSprings`` object, as the compiled force pass reads it (views, not copies).
+
+    ``si``, ``sj`` (M,) int64 endpoints; ``rest`` m, ``ks`` N/m, ``kd`` kg/s (M,); ``damped`` (any kd > 0),
+    ``uniform_k`` with ``ks0``, ``kd0``; the per-particle CSR lists: ``csr_ptr`` (n+1,), ``nbr``/``spr``
+    (int32, 3-D gather), ``csr_spring``/``csr_sign`` (2-D gather).
+    """
+
+    si: np.ndarray
+    sj: np.ndarray
+    rest: np.ndarray
+    ks: np.ndarray
+    kd: np.ndarray
+    damped: bool
+    uniform_k: bool
+    ks0: float
+    kd0: float
+    csr_ptr: np.ndarray
+    nbr: np.ndarray
+    spr: np.ndarray
+    csr_spring: np.ndarray
+    csr_sign: np.ndarray
+
+
+class MouseRecord(NamedTuple):
+    """Witkin's mouse spring: particle ``index`` (-1: none held) pulled to ``anchor`` (dim,) m with
+    ``stiffness`` N/m and ``damping`` kg/s."""
+
+    index: int
+    anchor: np.ndarray
+    stiffness: float
+    damping: float
+
+
+class ColliderRecord(NamedTuple):
+    """A collider resolved after the step: ``kind`` 0 plane (``params`` = point, normal), 1 sphere
+    (center, radius, inside, tol), 2 box container (lower, upper), 3 solid box (lower, upper, tol);
+    ``needs_prev``: it reads where each particle started the step."""
+
+    kind: int
+    params: np.ndarray
+    restitution: float
+    friction: float
+    needs_prev: bool
+
+
+class IntegratorRecord(NamedTuple):
+    """Which compiled loop runs an integrator: ``kind`` one of ``symplectic_euler``, ``euler``,
+    ``midpoint``, ``rk4``, ``verlet``, ``embedded`` (RK23/RK45), ``dop853``."""
+
+    kind: str
+
+
+def own_methods(obj, cls: type, *names: str) -> bool:
+    """True when ``obj``'s class uses ``cls``'s own ``names`` (a subclass that overrides one of them is
+    not what the compiled record describes)."""
+    return all(getattr(type(obj), name) is getattr(cls, name) for name in names)
+
+
+def why_not(sim: Simulation) -> str | None:
+    """Why the next steps of ``sim`` cannot run compiled, or None when they can. One line per condition."""
+    system = sim.system
+    if sim.controllers:
+        return "controllers run before every step"
+    if sim.emitters:
+        return "emitters run before every step"
+    if getattr(system, "constraints", ()):
+        return "constraints are enforced in Python"
+    if system.n > MAX_PARTICLES:
+        return f"more than {MAX_PARTICLES} particles: the per-step kernels are faster"
+    if sim.integrator.compiled() is None:
+        return f"integrator {sim.integrator.name!r} runs in Python"
+    if getattr(sim.integrator, "_h", 0.0) is None:
+        return "an adaptive integrator's first step estimates its substep in Python"
+    for force in system.plan().accumulating:
+        if force.compiled(system.n) is None:
+            return f"force {type(force).__name__} runs in Python"
+    for collider in system.colliders:
+        if collider.compiled() is None:
+            return f"collider {type(collider).__name__} runs in Python"
+    return None
+
+
+# ---------------------------------------------------------------------------------------------- program
+def _force_program(system, n: int) -> tuple:
+    """The force pass of ``system`` as the compiled loops' ``prog`` tuple (see kernels.multistep)."""
+    dim = system.dim
+    ops, oarg, sets, mice = [], [], [], []
+    for force in system.plan().accumulating:
+        rec = force.compiled(n)
+        if isinstance(rec, SpringSet):
+            ops.append(0)
+            oarg.append(len(sets))
+            sets.append(rec)
+        elif isinstance(rec, MouseRecord):
+            ops.append(1)
+            oarg.append(len(mice))
+            mice.append(rec)
+        else:  # pragma: no cover - why_not refused the scene
+            raise TypeError(f"{type(force).__name__}.compiled() returned {type(rec).__name__}")
+    i64, f64, i32 = np.int64, np.float64, np.int32
+
+    def cat(parts, dtype):
+        return np.ascontiguousarray(np.concatenate([np.asarray(p, dtype) for p in parts]) if parts
+                                    else np.zeros(0, dtype))
+
+    soff = np.zeros(len(sets) + 1, i64)
+    soff[1:] = np.cumsum([s.si.size for s in sets])
+    poff = np.zeros(len(sets) + 1, i64)
+    poff[1:] = np.cumsum([s.csr_spring.size for s in sets])
+    m = int(soff[-1])
+    prog = (
+        np.array(ops, i64), np.array(oarg, i64), soff,
+        cat([s.si for s in sets], i64), cat([s.sj for s in sets], i64), cat([s.rest for s in sets], f64),
+        cat([s.ks for s in sets], f64), cat([s.kd for s in sets], f64),
+        np.array([[s.damped, s.uniform_k] for s in sets], i64).reshape(-1, 2),
+        np.array([[s.ks0, s.kd0] for s in sets], f64).reshape(-1, 2),
+        cat([s.csr_ptr for s in sets], i64), poff,
+        cat([s.nbr for s in sets], i32), cat([s.spr for s in sets], i32), np.zeros(m),
+        cat([s.csr_spring for s in sets], i64), cat([s.csr_sign for s in sets], f64), np.zeros((dim, m)),
+        np.array([r.index for r in mice], i64),
+        np.array([[*r.anchor, r.stiffness, r.damping] for r in mice], f64).reshape(-1, dim + 2),
+    )
+    return prog
+
+
+def _collider_program(sim: Simulation) -> tuple[tuple, tuple]:
+    """The adapter to the simulation's collider split (``_prepare``): the planes fused into symplectic
+    Euler's update ``(points, normals, restitution, friction)`` and the colliders resolved after the step
+    as the compiled loops' ``cols`` tuple."""
+    dim = sim.system.dim
+    fused = sim._fused_planes
+    if fused is None:
+        planes = (np.zeros((0, dim)), np.zeros((0, dim)), np.zeros(0), np.zeros(0))
+    else:
+        planes = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in fused[:4])
+    recs = [c.compiled() for c in sim._post_colliders]
+    width = 3 * dim + 3
+    par = np.zeros((len(recs), width))
+    for k, r in enumerate(recs):
+        par[k, :r.params.size] = r.params
+    cols = (np.array([r.kind for r in recs], np.int64), par, np.array([r.restitution for r in recs], float),
+            np.array([r.friction for r in recs], float), np.array([r.needs_prev for r in recs], np.int64))
+    return planes, cols
+
+
+class Program:
+    """A scene compiled for :func:`advance`: the force program, the colliders and the integrator's loop,
+    built once per change of the scene (or of a force's parameters: ``system.edits``)."""
+
+    def __init__(self, sim: Simulation) -> None:
+        system = sim.system
+        self.kind = sim.integrator.compiled().kind
+        self.n = system.n
+        self.prog = _force_program(system, system.n)
+        self.planes, self.cols = _collider_program(sim)
+        self.need_prev = bool(sim._needs_prev)
+        dim, cap = system.dim, system.capacity
+        self.XP = np.zeros((dim, cap))
+        if self.kind in ("euler", "midpoint", "rk4"):
+            self.K = np.zeros((5, 2, dim, cap))
+        elif self.kind == "verlet":
+            self.VH = np.zeros((dim, cap))
+
+
+def advance(sim: Simulation, program: Program, steps: int) -> int:
+    """Advance ``sim`` by up to ``steps`` steps in one compiled call; returns the steps taken (all of
+    them unless a step's state became non-finite, which raises :class:`StabilityError` as the per-step
+    path does, after the state, clock and counters were brought up to that step)."""
+    from .integrators.base import stamp_valid
+    from .kernels import multistep as ms
+
+    system, integ = sim.system, sim.integrator
+    b = system.buffers()
+    n, dt = system.n, sim.dt
+    plan = system.plan()
+    origin, cstep, _ = sim._clock
+    step0, t0 = sim.step_count, system.time
+    stats = np.zeros(7, np.int64)
+    fstats = np.zeros(2)
+    kind, prog, cols = program.kind, program.prog, program.cols
+    rest_speed = float(sim.rest_speed)
+    start = _time.perf_counter()
+    if kind == "symplectic_euler":
+        status = ms.run_symplectic(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, n, plan.uniform,
+                                   plan.inv_m0, prog, program.planes, cols, program.need_prev, program.XP,
+                                   rest_speed, dt, steps, stats)
+    elif kind in ("euler", "midpoint", "rk4"):
+        method = ("euler", "midpoint", "rk4").index(kind)
+        status = ms.run_fixed(method, b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, n, prog, cols,
+                              program.need_prev, program.XP, program.K, rest_speed, dt, steps, stats)
+    elif kind == "verlet":
+        integ._buffers(system, 0)
+        valid = stamp_valid(integ._a_stamp, (system.version, system.edits, t0))
+        status = ms.run_verlet(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, n, prog,
+                               plan.velocity_dependent, valid, integ._a, program.VH, cols, program.need_prev,
+                               program.XP, rest_speed, dt, steps, stats)
+    else:
+        bufs = integ._buffers(system, integ._n_buffers)
+        dop = kind == "dop853"
+        tmp, y1 = bufs[0], bufs[1]
+        E5, E3 = (bufs[2], bufs[3]) if dop else (tmp, y1)
+        e5, e3 = (integ._e5, integ._e3) if dop else (integ.e, integ.e)
+        valid = stamp_valid(integ._fsal_stamp, (system.version, system.edits, t0))
+        status = ms.run_embedded(dop, b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, n, prog,
+                                 integ.c, np.ascontiguousarray(integ.A), integ.b, integ.e, e5, e3,
+                                 float(integ.error_order), integ._K, tmp, y1, E5, E3, integ.rtol, integ.atol,
+                                 integ.max_substeps, valid, float(integ._h), cols, program.need_prev,
+                                 program.XP, rest_speed, t0, float(origin), cstep, step0, dt, steps, stats,
+                                 fstats)
+    elapsed = _time.perf_counter() - start
+    done = int(stats[0])
+    system.force_evaluations += int(stats[1])
+    if stats[2]:
+        system.edits += 1  # collision responses wrote into the state: cached derivatives are stale
+    if done:
+        sim.step_count = step0 + done
+        system.time = origin + (sim.step_count - cstep) * dt
+        sim.last_step_seconds = elapsed / done
+    carried = (system.version, system.edits, system.time) if stats[3] == 0 and not stats[6] else None
+    if kind == "verlet":
+        integ._a_stamp = carried
+    elif kind in ("embedded", "dop853"):
+        integ._h = float(fstats[1])
+        integ.accepted += int(stats[4])
+        integ.rejected += int(stats[5])
+        if status != 2 and status != 3:
+            integ._fsal_stamp = carried
+        else:  # the failing step changed the state mid-frame, as the per-step path leaves it
+            integ._fsal_stamp = None
+    if status == 1:
+        t_fail = t0 if done == 1 else origin + (step0 + done - 1 - cstep) * dt
+        y = system._y[:, :, :n]
+        idx = np.flatnonzero(~np.all(np.isfinite(y), axis=(0, 1)))
+        raise StabilityError(sim.step_count, t_fail, idx,
+                             hint=f"try a smaller dt than {dt:g} s or integrator='implicit_euler'")
+    if status == 2:
+        raise RuntimeError(f"{integ.name}: step size underflow at t = {fstats[0]:.9g} s")
+    if status == 3:
+        raise RuntimeError(f"{integ.name}: more than {integ.max_substeps} substeps in one frame at "
+                           f"t = {float(fstats[0])}")
+    return done
