@@ -111,8 +111,6 @@ def why_not(sim: Simulation) -> str | None:
         return f"more than {MAX_PARTICLES} particles: the per-step kernels are faster"
     if sim.integrator.compiled() is None:
         return f"integrator {sim.integrator.name!r} runs in Python"
-    if getattr(sim.integrator, "_h", 0.0) is None:
-        return "an adaptive integrator's first step estimates its substep in Python"
     for force in system.plan().accumulating:
         if force.compiled(system.n) is None:
             return f"force {type(force).__name__} runs in Python"
@@ -237,6 +235,8 @@ def advance(sim: Simulation, program: Program, steps: int) -> int:
                                plan.velocity_dependent, valid, integ._a, program.VH, cols, program.need_prev,
                                program.XP, rest_speed, dt, steps, stats)
     else:
+        if integ._h is None:  # Hairer's starting step, as the first per-step call takes it
+            integ._h = integ._initial_step(system, dt)
         bufs = integ._buffers(system, integ._n_buffers)
         dop = kind == "dop853"
         tmp, y1 = bufs[0], bufs[1]

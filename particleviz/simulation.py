@@ -161,9 +161,7 @@ class Simulation:
 
     def _program_now(self) -> multistep.Program | None:
         """The compiled program for the scene as it is now, or None when it must step in Python."""
-        integ = self.integrator
-        key = (self._prepared_key, self.system.edits, self.system.n, self.system.capacity,
-               getattr(integ, "_h", 0.0) is None)
+        key = (self._prepared_key, self.system.edits, self.system.n, self.system.capacity)
         if key != self._program_key:
             self._program = None if multistep.why_not(self) else multistep.Program(self)
             self._program_key = key

@@ -4,6 +4,8 @@
 - ``stability``: stability limits, stiffness sweeps, long-run drift, collision stress (:mod:`.stability`).
 - ``energy``: the energy audit: passive scenes never gain energy (:mod:`.energy`).
 - ``speed``: throughput (:mod:`.speed`).
+- ``small``: small scenes: per-step cost of a rope, a chain's time to 1e-6 against scipy and diffrax
+  (:mod:`.small`).
 - ``recording``: cost of recording sinks against a physics step (:mod:`.recording`).
 - ``mcap-writers``: MCAP writer comparison (:mod:`.mcap_writers`).
 
@@ -20,6 +22,7 @@ BENCHMARKS = {
     "stability": "stability",
     "energy": "energy",
     "speed": "speed",
+    "small": "small",
     "recording": "recording",
     "mcap-writers": "mcap_writers",
 }

@@ -250,9 +250,15 @@ def angular_momentum(system: pv.ParticleSystem) -> np.ndarray:
 CHAIN = dict(n=300, link=0.01, mass=0.01, ks=2.0e4, kd=0.1, drag=1e-3, T=0.5)
 
 
-def build_chain(seed: int = 0, n: int | None = None) -> pv.ParticleSystem:
-    """``n`` particles hanging straight down from a pinned top at rest length, pushed sideways."""
-    p = dict(CHAIN)
+def build_chain(seed: int = 0, n: int | None = None, **params) -> pv.ParticleSystem:
+    """``n`` particles hanging straight down from a pinned top at rest length, pushed sideways.
+
+    ``params`` override the entries of :data:`CHAIN` (``link`` m, ``mass`` kg, ``ks`` N/m, ``kd`` kg/s,
+    ``drag`` kg/s)."""
+    unknown = set(params) - set(CHAIN)
+    if unknown:
+        raise ValueError(f"build_chain: unknown parameter(s) {sorted(unknown)}; choose from {sorted(CHAIN)}")
+    p = {**CHAIN, **params}
     n = int(n or p["n"])
     s = pv.ParticleSystem(dim=3, capacity=n)
     z = -p["link"] * np.arange(n)

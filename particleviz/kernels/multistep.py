@@ -1,9 +1,11 @@
 """Compiled multi-step loops: many steps of a whole scene (forces, integrator, colliders, watchdog) in one
 call, for :mod:`particleviz.multistep`.
 
-Each loop is the per-step path written once more in compiled code, calling the very kernels the per-step
-path calls (spring passes, derivative gather, Runge–Kutta stages, the fused symplectic-Euler pass, the
-contact kernels) in the same order, so a compiled run equals a step-by-step run bit for bit.
+Each loop is the per-step path written once more in compiled code, calling the kernels the per-step path
+calls (derivative gather, Runge–Kutta stages, the fused symplectic-Euler pass, the contact kernels) in the
+same order, so a compiled run equals a step-by-step run bit for bit. The spring passes are written out
+here over all spring sets at once (the same arithmetic as :mod:`.springs`, without a call and array
+slices per set: measured 2.0 against 0.5 us per force pass of the 21-particle rope).
 
 The scene comes as two tuples of arrays (see :mod:`particleviz.multistep` for how they are built):
 
@@ -44,7 +46,6 @@ from numba import njit
 
 from ._compile import _JIT
 from .contact import solid_box_contact, sphere_contact
-from .springs import gather_spring_forces, gather_spring_scalars, spring_forces_per_spring, spring_scalars
 from .state import (
     accelerations,
     axpy_state,
@@ -60,14 +61,6 @@ from .state import (
 from .symplectic import symplectic_euler_fused
 
 # the serial variants of the per-step kernels (a compiled loop never launches threads)
-_ss00 = spring_scalars[(False, False)].serial
-_ss01 = spring_scalars[(False, True)].serial
-_ss10 = spring_scalars[(True, False)].serial
-_ss11 = spring_scalars[(True, True)].serial
-_gather_assign = gather_spring_scalars[(True,)].serial
-_gather_add = gather_spring_scalars[(False,)].serial
-_per_spring = spring_forces_per_spring.serial
-_gather2 = gather_spring_forces.serial
 _gather_derivative = gather_derivative.serial
 _axpy = axpy_state.serial
 _rk4_combine = rk4_combine.serial
@@ -87,6 +80,73 @@ def _source_tag() -> int:
 
 
 @njit(**_JIT)
+def _springs3(X, V, F, n, si, sj, rest, ks, kd, damped, uniform_k, ks0, kd0, a, b, ptr, p0, nbr, spr, q0, S,
+              assign):
+    """One spring set in 3-D: ``springs.spring_scalars`` then ``springs.gather_spring_scalars``, the same
+    arithmetic in the same order, over the set's part ``[a, b)`` of the concatenated arrays."""
+    for s in range(a, b):
+        i = si[s]
+        j = sj[s]
+        d0 = X[0, i] - X[0, j]
+        d1 = X[1, i] - X[1, j]
+        d2 = X[2, i] - X[2, j]
+        l2 = d0 * d0 + d1 * d1 + d2 * d2
+        length = np.sqrt(l2)
+        c = (ks0 if uniform_k else ks[s]) * (length - rest[s]) * length
+        if damped:
+            dvdx = (V[0, i] - V[0, j]) * d0 + (V[1, i] - V[1, j]) * d1 + (V[2, i] - V[2, j]) * d2
+            c += (kd0 if uniform_k else kd[s]) * dvdx
+        S[s] = -c / l2 if l2 > 0.0 else 0.0
+    for i in range(n):
+        xi0 = X[0, i]
+        xi1 = X[1, i]
+        xi2 = X[2, i]
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        for p in range(ptr[p0 + i], ptr[p0 + i + 1]):
+            j = nbr[q0 + p]
+            c = S[a + spr[q0 + p]]
+            a0 += c * (xi0 - X[0, j])
+            a1 += c * (xi1 - X[1, j])
+            a2 += c * (xi2 - X[2, j])
+        if assign:
+            F[0, i] = a0
+            F[1, i] = a1
+            F[2, i] = a2
+        else:
+            F[0, i] += a0
+            F[1, i] += a1
+            F[2, i] += a2
+
+
+@njit(**_JIT)
+def _springs2(X, V, F, n, si, sj, rest, ks, kd, damped, a, b, ptr, p0, cspr, csgn, q0, FS):
+    """One spring set in 2-D: ``springs.spring_forces_per_spring`` then ``gather_spring_forces``."""
+    dim = X.shape[0]
+    for s in range(a, b):
+        i = si[s]
+        j = sj[s]
+        l2 = 0.0
+        dvdx = 0.0
+        for d in range(dim):
+            dx = X[d, i] - X[d, j]
+            l2 += dx * dx
+            if damped:
+                dvdx += (V[d, i] - V[d, j]) * dx
+        length = np.sqrt(l2)
+        c = -(ks[s] * (length - rest[s]) + kd[s] * dvdx / length) / length if length > 0.0 else 0.0
+        for d in range(dim):
+            FS[d, s] = c * (X[d, i] - X[d, j])
+    for i in range(n):
+        for d in range(dim):
+            acc = 0.0
+            for p in range(ptr[p0 + i], ptr[p0 + i + 1]):
+                acc += csgn[q0 + p] * FS[d, a + cspr[q0 + p]]
+            F[d, i] += acc
+
+
+@njit(inline="always", **_JIT)
 def _forces(Y, F, n, prog):
     """The system's force pass (``ParticleSystem.eval_forces``) at state buffer Y; returns use_f."""
     (ops, oarg, soff, si, sj, rest, ks, kd, sflag, sk0, ptr, poff, nbr, spr, S, cspr, csgn, FS, midx,
@@ -100,36 +160,16 @@ def _forces(Y, F, n, prog):
         first = o == 0
         if ops[o] == 0:
             k = oarg[o]
-            a = soff[k]
-            b = soff[k + 1]
-            p0 = k * (n + 1)
-            q0 = poff[k]
-            q1 = poff[k + 1]
             if dim == 3:
-                damped = sflag[k, 0] != 0
-                uniform_k = sflag[k, 1] != 0
-                args = (X, V, si[a:b], sj[a:b], rest[a:b], ks[a:b], kd[a:b], sk0[k, 0], sk0[k, 1], S[a:b])
-                if damped:
-                    if uniform_k:
-                        _ss11(*args)
-                    else:
-                        _ss10(*args)
-                else:
-                    if uniform_k:
-                        _ss01(*args)
-                    else:
-                        _ss00(*args)
-                if first:
-                    _gather_assign(X, F, ptr[p0:p0 + n + 1], nbr[q0:q1], spr[q0:q1], S[a:b], n)
-                else:
-                    _gather_add(X, F, ptr[p0:p0 + n + 1], nbr[q0:q1], spr[q0:q1], S[a:b], n)
+                _springs3(X, V, F, n, si, sj, rest, ks, kd, sflag[k, 0] != 0, sflag[k, 1] != 0, sk0[k, 0],
+                          sk0[k, 1], soff[k], soff[k + 1], ptr, k * (n + 1), nbr, spr, poff[k], S, first)
             else:
                 if first:
                     for d in range(dim):
                         for i in range(n):
                             F[d, i] = 0.0
-                _per_spring(X, V, si[a:b], sj[a:b], ks[a:b], kd[a:b], rest[a:b], FS[:, a:b], sflag[k, 0] != 0)
-                _gather2(FS[:, a:b], F, ptr[p0:p0 + n + 1], cspr[q0:q1], csgn[q0:q1], n)
+                _springs2(X, V, F, n, si, sj, rest, ks, kd, sflag[k, 0] != 0, soff[k], soff[k + 1], ptr,
+                          k * (n + 1), cspr, csgn, poff[k], FS)
         else:
             if first:
                 for d in range(dim):
@@ -145,7 +185,7 @@ def _forces(Y, F, n, prog):
     return True
 
 
-@njit(**_JIT)
+@njit(inline="always", **_JIT)
 def _derivative(Y, DY, F, inv_mass, free, g, drag_k, n, prog):
     """``ParticleSystem.eval_derivative``: the force pass, then the gather ``[v, f/m]``."""
     use_f = _forces(Y, F, n, prog)
