@@ -248,6 +248,11 @@ class Simulation:
 
         Frame 0 (the initial state) is written too. Sinks are always closed, also when the run raises,
         so recordings hold every frame written before a failure.
+
+        When the scene has only built-in forces, colliders and integrators (and no controllers,
+        emitters or constraints), the steps between two frames run in one compiled call (in chunks of at
+        most ~0.2 s, so Ctrl-C and reset requests are seen), with the same results bit for bit as
+        :meth:`step` in a loop; :meth:`compiled_reason` says why a scene steps in Python instead.
         """
         if (steps is None) == (duration is None):
             raise ValueError("give exactly one of steps or duration")

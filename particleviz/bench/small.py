@@ -9,8 +9,9 @@
   against scipy DOP853 at rtol = atol = 1e-12) for particleviz DOP853 (compiled run, and the per-step
   Python path), scipy's DOP853 (``solve_ivp``) and diffrax's Dopri8 (JAX, float64, jit-compiled), each at
   the loosest tolerance rtol = atol = 10^(-k/2) that reaches it. "first call" includes compilation:
-  diffrax's tracing and XLA compile, and for particleviz a fresh process loading its compiled loop from
-  numba's on-disk cache (``--cold`` also measures a fresh process with an empty cache).
+  diffrax's tracing and XLA compile; for particleviz a fresh process loading its compiled loop from
+  numba's on-disk cache, after numba itself was started by a step of another scene, and also with that
+  start-up counted (``--cold`` also measures a fresh process with an empty cache: a full compile).
 
 Each figure is the best of ``--repeats``; all rows come from one run. scipy and diffrax rows are skipped
 with a message when the package is not installed (``pip install scipy jax diffrax``).
@@ -33,7 +34,7 @@ from particleviz.bench.problems import build_chain
 #: the issue's hanging chain: 200 particles, ks 2000 N/m, kd 0.5 kg/s, 10 g, T = 1 s
 CHAIN = dict(n=200, ks=2000.0, kd=0.5, mass=0.01, T=1.0)
 TARGET = 1e-6
-TOLERANCES = [10.0 ** (-k / 2) for k in range(8, 23)]
+TOLERANCES = [10.0 ** (-k / 2) for k in range(4, 23)]
 
 
 # ---------------------------------------------------------------------------------------------- rope
@@ -170,23 +171,30 @@ def diffrax_solver(seed: int = 0):
 
 
 _FRESH = """
-import time, numpy as np
+import time
 t0 = time.perf_counter()
+import particleviz as pv
 from particleviz.bench.small import particleviz_run
+if {warm}:  # numba's own start-up (its registries, ~1 s) paid by a step of another scene first
+    s = pv.ParticleSystem()
+    s.add_particles([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    s.add_force(pv.DampedSprings([[0, 1]], 10.0, 0.1))
+    pv.Simulation(s, "rk4", 1e-3).step()
 t1 = time.perf_counter()
 seconds, x = particleviz_run({tol!r})
 print(seconds, t1 - t0)
 """
 
 
-def fresh_process_seconds(tol: float, cache_dir: str | None = None) -> float:
-    """Seconds of the first compiled chain run in a new Python process (numba loads the loop from its
-    on-disk cache; with ``cache_dir`` an empty cache there, so it compiles)."""
+def fresh_process_seconds(tol: float, cache_dir: str | None = None, warm: bool = True) -> float:
+    """Seconds of the first compiled chain run in a new Python process: the compiled loop loaded from
+    numba's on-disk cache (with ``cache_dir``: an empty cache there, so it compiles); ``warm``: after
+    numba's start-up was paid by one step of another scene, else including it."""
     env = dict(os.environ)
     if cache_dir is not None:
         env["NUMBA_CACHE_DIR"] = cache_dir
-    out = subprocess.run([sys.executable, "-c", _FRESH.format(tol=tol)], capture_output=True, text=True,
-                         env=env, check=True)
+    out = subprocess.run([sys.executable, "-c", _FRESH.format(tol=tol, warm=warm)], capture_output=True,
+                         text=True, env=env, check=True)
     return float(out.stdout.split()[0])
 
 
@@ -219,7 +227,8 @@ def chain_rows(repeats: int = 5, cold: bool = False) -> list[dict]:
         tol, _, err = found
         row = {"solver": "particleviz dop853, compiled run", "tol": tol, "error": err,
                "seconds": best_of(particleviz_run, tol)}
-        row["first_call"] = fresh_process_seconds(tol)
+        row["first_call"] = min(fresh_process_seconds(tol) for _ in range(3))
+        row["first_in_process"] = min(fresh_process_seconds(tol, warm=False) for _ in range(3))
         if cold:
             with tempfile.TemporaryDirectory() as tmp:
                 row["cold_compile"] = fresh_process_seconds(tol, tmp)
@@ -267,12 +276,16 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\nchain, {CHAIN['n']} particles, ks {CHAIN['ks']:g} N/m, kd {CHAIN['kd']:g} kg/s, "
           f"{CHAIN['mass'] * 1e3:g} g, T = {CHAIN['T']:g} s: time to a position error <= {TARGET:g} m")
     print(f"{'solver':<36}{'rtol=atol':>10}{'error (m)':>11}{'seconds':>10}{'first call':>12}"
-          f"{'cold':>8}")
+          f"{'+numba start':>14}{'cold':>8}")
     for r in chain_rows(args.repeats, args.cold):
         first = f"{r['first_call']:.4f}" if "first_call" in r else "-"
+        start = f"{r['first_in_process']:.3f}" if "first_in_process" in r else "-"
         cold = f"{r['cold_compile']:.2f}" if "cold_compile" in r else "-"
         print(f"{r['solver']:<36}{r['tol']:>10.1e}{r['error']:>11.2e}{r['seconds']:>10.4f}{first:>12}"
-              f"{cold:>8}")
+              f"{start:>14}{cold:>8}")
+    print("seconds: best of --repeats, compile excluded; first call: compile or cache load included "
+          "(particleviz: a fresh process whose numba was started by another scene's step; "
+          "+numba start: the same with numba's start-up; cold: with an empty numba cache)")
     return 0
 
 
