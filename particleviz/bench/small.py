@@ -13,7 +13,9 @@
   numba's on-disk cache, after numba itself was started by a step of another scene, and also with that
   start-up counted (``--cold`` also measures a fresh process with an empty cache: a full compile).
 
-Each figure is the best of ``--repeats``; all rows come from one run. scipy and diffrax rows are skipped
+Each figure is the best of ``--repeats``; all rows come from one run. The rope also reports the thread's
+CPU time per step (``time.thread_time``), which on a machine shared with other jobs excludes the time
+the thread waited for a core. scipy and diffrax rows are skipped
 with a message when the package is not installed (``pip install scipy jax diffrax``).
 """
 
@@ -38,6 +40,13 @@ TOLERANCES = [10.0 ** (-k / 2) for k in range(4, 23)]
 
 
 # ---------------------------------------------------------------------------------------------- rope
+def _per_step(fn, steps: int) -> tuple[float, float]:
+    """(wall-clock, thread CPU) seconds per step of ``fn()``, which takes ``steps`` steps."""
+    t0, c0 = time.perf_counter(), time.thread_time()
+    fn()
+    return (time.perf_counter() - t0) / steps, (time.thread_time() - c0) / steps
+
+
 def rope_rows(repeats: int = 5, steps: int = 2000) -> list[dict]:
     """Per-step microseconds on the 21-particle rope: compiled ``run`` against the per-step path."""
     from particleviz.scenes import rope
@@ -48,17 +57,15 @@ def rope_rows(repeats: int = 5, steps: int = 2000) -> list[dict]:
         compiled.run(steps=50)  # compile (or load from the cache) and warm up
         for _ in range(50):
             stepped.step()
-        best_c = best_s = np.inf
+        best = {"c": np.inf, "s": np.inf, "c_cpu": np.inf, "s_cpu": np.inf}
         for _ in range(repeats):
-            t0 = time.perf_counter()
-            compiled.run(steps=steps)
-            best_c = min(best_c, (time.perf_counter() - t0) / steps)
-            t0 = time.perf_counter()
-            for _ in range(steps):
-                stepped.step()
-            best_s = min(best_s, (time.perf_counter() - t0) / steps)
+            for key, fn in (("c", lambda sim=compiled: sim.run(steps=steps)),
+                            ("s", lambda sim=stepped: [sim.step() for _ in range(steps)])):
+                wall, cpu = _per_step(fn, steps)
+                best[key], best[key + "_cpu"] = min(best[key], wall), min(best[key + "_cpu"], cpu)
         same = np.array_equal(compiled.system.get_state(), stepped.system.get_state())
-        rows.append({"integrator": name, "compiled_us": best_c * 1e6, "per_step_us": best_s * 1e6,
+        rows.append({"integrator": name, "compiled_us": best["c"] * 1e6, "per_step_us": best["s"] * 1e6,
+                     "compiled_cpu_us": best["c_cpu"] * 1e6, "per_step_cpu_us": best["s_cpu"] * 1e6,
                      "bit_identical": same, "reason": compiled.compiled_reason()})
     return rows
 
@@ -266,11 +273,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--skip-chain", action="store_true", help="only the rope")
     args = parser.parse_args(argv)
     print(f"rope, 21 particles, microseconds per step (best of {args.repeats} x {args.steps} steps)")
-    print(f"{'integrator':<18}{'compiled run':>14}{'per-step path':>15}{'ratio':>8}  bit-identical")
+    print(f"{'':<18}{'wall clock':^37}{'CPU time of the thread':^37}")
+    print(f"{'integrator':<18}" + f"{'compiled run':>14}{'per-step path':>15}{'ratio':>8}" * 2
+          + "  bit-identical")
     for r in rope_rows(args.repeats, args.steps):
         print(f"{r['integrator']:<18}{r['compiled_us']:>14.2f}{r['per_step_us']:>15.2f}"
-              f"{r['per_step_us'] / r['compiled_us']:>8.1f}  {r['bit_identical']}"
-              + (f"  (not compiled: {r['reason']})" if r["reason"] else ""))
+              f"{r['per_step_us'] / r['compiled_us']:>8.1f}{r['compiled_cpu_us']:>14.2f}"
+              f"{r['per_step_cpu_us']:>15.2f}{r['per_step_cpu_us'] / r['compiled_cpu_us']:>8.1f}"
+              f"  {r['bit_identical']}" + (f"  (not compiled: {r['reason']})" if r["reason"] else ""))
+    print("(best of the repeats; CPU time excludes the time the thread waited for a core on a shared "
+          "machine)")
     if args.skip_chain:
         return 0
     print(f"\nchain, {CHAIN['n']} particles, ks {CHAIN['ks']:g} N/m, kd {CHAIN['kd']:g} kg/s, "

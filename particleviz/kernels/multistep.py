@@ -48,10 +48,8 @@ from ._compile import _JIT
 from .contact import solid_box_contact, sphere_contact
 from .state import (
     accelerations,
-    axpy_state,
     count_nonfinite,
     dual_error_norm,
-    gather_derivative,
     rk4_combine,
     rk_error_norm,
     rk_stage,
@@ -61,8 +59,6 @@ from .state import (
 from .symplectic import symplectic_euler_fused
 
 # the serial variants of the per-step kernels (a compiled loop never launches threads)
-_gather_derivative = gather_derivative.serial
-_axpy = axpy_state.serial
 _rk4_combine = rk4_combine.serial
 _rk_stage = rk_stage.serial
 _accelerations = accelerations.serial
@@ -187,9 +183,28 @@ def _forces(Y, F, n, prog):
 
 @njit(inline="always", **_JIT)
 def _derivative(Y, DY, F, inv_mass, free, g, drag_k, n, prog):
-    """``ParticleSystem.eval_derivative``: the force pass, then the gather ``[v, f/m]``."""
+    """``ParticleSystem.eval_derivative``: the force pass, then the gather ``[v, f/m]`` (the arithmetic
+    of ``state.gather_derivative``, written here so it needs no call)."""
     use_f = _forces(Y, F, n, prog)
-    _gather_derivative(Y, F, inv_mass, free, g, drag_k, DY, n, use_f)
+    for d in range(Y.shape[1]):
+        gd = g[d]
+        for i in range(n):
+            v = Y[1, d, i]
+            f = -drag_k * v
+            if use_f:
+                f += F[d, i]
+            moving = free[i] > 0.0
+            DY[0, d, i] = v if moving else 0.0
+            DY[1, d, i] = (gd + f * inv_mass[i]) if moving else 0.0
+
+
+@njit(inline="always", **_JIT)
+def _axpy_live(Y0, DY, h, OUT, n):
+    """OUT = Y0 + h DY over the live part (``state.axpy_state``)."""
+    for s in range(2):
+        for d in range(Y0.shape[1]):
+            for i in range(n):
+                OUT[s, d, i] = Y0[s, d, i] + h * DY[s, d, i]
 
 
 @njit(**_JIT)
@@ -331,21 +346,21 @@ def _build(tag: int):
             _save_start(Y, XP, n, need_prev)
             if method == 0:
                 _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog)
-                _axpy(Y, K[0], h, Y, n)
+                _axpy_live(Y, K[0], h, Y, n)
                 stats[1] += 1
             elif method == 1:
                 _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog)
-                _axpy(Y, K[0], 0.5 * h, K[1], n)
+                _axpy_live(Y, K[0], 0.5 * h, K[1], n)
                 _derivative(K[1], K[0], F, inv_mass, free, g, drag_k, n, prog)
-                _axpy(Y, K[0], h, Y, n)
+                _axpy_live(Y, K[0], h, Y, n)
                 stats[1] += 2
             else:
                 _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog)
-                _axpy(Y, K[0], 0.5 * h, K[4], n)
+                _axpy_live(Y, K[0], 0.5 * h, K[4], n)
                 _derivative(K[4], K[1], F, inv_mass, free, g, drag_k, n, prog)
-                _axpy(Y, K[1], 0.5 * h, K[4], n)
+                _axpy_live(Y, K[1], 0.5 * h, K[4], n)
                 _derivative(K[4], K[2], F, inv_mass, free, g, drag_k, n, prog)
-                _axpy(Y, K[2], h, K[4], n)
+                _axpy_live(Y, K[2], h, K[4], n)
                 _derivative(K[4], K[3], F, inv_mass, free, g, drag_k, n, prog)
                 _rk4_combine(Y, K[0], K[1], K[2], K[3], h, n)
                 stats[1] += 4
