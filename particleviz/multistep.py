@@ -121,8 +121,19 @@ def why_not(sim: Simulation) -> str | None:
 
 
 # ---------------------------------------------------------------------------------------------- program
-def _force_program(system, n: int) -> tuple:
-    """The force pass of ``system`` as the compiled loops' ``prog`` tuple (see kernels.multistep)."""
+def pack_forces(system, n: int) -> tuple:
+    """The force pass of ``system`` as the compiled loops' ``prog = (I, Fl, S, FS)``.
+
+    ``I`` (int64) starts with a header (``kernels.multistep.H_*``: where each segment starts, and the
+    number of operations), then the segments: operation kinds (0 spring set, 1 mouse spring) and their
+    set or mouse number, spring-set offsets, endpoints ``si``/``sj``, per set (damped, uniform_k), the
+    CSR row pointers (n+1 per set), per-set offsets into the neighbour lists, ``nbr``/``spr`` (3-D) and
+    ``csr_spring`` (2-D) lists, mouse particles. ``Fl`` (float64): ``rest``, ``ks``, ``kd``, per set
+    (ks0, kd0), ``csr_sign``, per mouse (anchor..., ks, kd). Segment order follows the system's force
+    pass, so the compiled pass sums in the same order as the per-step one.
+    """
+    from .kernels import multistep as km
+
     dim = system.dim
     ops, oarg, sets, mice = [], [], [], []
     for force in system.plan().accumulating:
@@ -137,30 +148,44 @@ def _force_program(system, n: int) -> tuple:
             mice.append(rec)
         else:  # pragma: no cover - why_not refused the scene
             raise TypeError(f"{type(force).__name__}.compiled() returned {type(rec).__name__}")
-    i64, f64, i32 = np.int64, np.float64, np.int32
+    soff = np.concatenate([[0], np.cumsum([s.si.size for s in sets], dtype=np.int64)])
+    poff = np.concatenate([[0], np.cumsum([s.csr_spring.size for s in sets], dtype=np.int64)])
+    ints = {
+        km.H_OPS: ops, km.H_OARG: oarg, km.H_SOFF: soff,
+        km.H_SI: [s.si for s in sets], km.H_SJ: [s.sj for s in sets],
+        km.H_SFLAG: [[int(s.damped), int(s.uniform_k)] for s in sets],
+        km.H_PTR: [s.csr_ptr for s in sets], km.H_POFF: poff,
+        km.H_NBR: [s.nbr for s in sets], km.H_SPR: [s.spr for s in sets],
+        km.H_CSPR: [s.csr_spring for s in sets], km.H_MIDX: [r.index for r in mice],
+    }
+    floats = {
+        km.H_REST: [s.rest for s in sets], km.H_KS: [s.ks for s in sets], km.H_KD: [s.kd for s in sets],
+        km.H_SK0: [[s.ks0, s.kd0] for s in sets], km.H_CSGN: [s.csr_sign for s in sets],
+        km.H_MPAR: [[*r.anchor, r.stiffness, r.damping] for r in mice],
+    }
 
-    def cat(parts, dtype):
-        return np.ascontiguousarray(np.concatenate([np.asarray(p, dtype) for p in parts]) if parts
-                                    else np.zeros(0, dtype))
+    def flat(parts, dtype) -> np.ndarray:
+        arrays = [np.asarray(p, dtype).ravel() for p in parts] if len(parts) else []
+        return np.concatenate(arrays) if arrays else np.zeros(0, dtype)
 
-    soff = np.zeros(len(sets) + 1, i64)
-    soff[1:] = np.cumsum([s.si.size for s in sets])
-    poff = np.zeros(len(sets) + 1, i64)
-    poff[1:] = np.cumsum([s.csr_spring.size for s in sets])
+    header = np.zeros(km.HEADER, np.int64)
+    int_parts, at = [], km.HEADER
+    for key, parts in ints.items():
+        seg = flat(parts, np.int64)
+        header[key] = at
+        int_parts.append(seg)
+        at += seg.size
+    float_parts, at = [], 0
+    for key, parts in floats.items():
+        seg = flat(parts, np.float64)
+        header[key] = at
+        float_parts.append(seg)
+        at += seg.size
+    header[km.H_NOPS] = len(ops)
     m = int(soff[-1])
-    prog = (
-        np.array(ops, i64), np.array(oarg, i64), soff,
-        cat([s.si for s in sets], i64), cat([s.sj for s in sets], i64), cat([s.rest for s in sets], f64),
-        cat([s.ks for s in sets], f64), cat([s.kd for s in sets], f64),
-        np.array([[s.damped, s.uniform_k] for s in sets], i64).reshape(-1, 2),
-        np.array([[s.ks0, s.kd0] for s in sets], f64).reshape(-1, 2),
-        cat([s.csr_ptr for s in sets], i64), poff,
-        cat([s.nbr for s in sets], i32), cat([s.spr for s in sets], i32), np.zeros(m),
-        cat([s.csr_spring for s in sets], i64), cat([s.csr_sign for s in sets], f64), np.zeros((dim, m)),
-        np.array([r.index for r in mice], i64),
-        np.array([[*r.anchor, r.stiffness, r.damping] for r in mice], f64).reshape(-1, dim + 2),
-    )
-    return prog
+    I = np.ascontiguousarray(np.concatenate([header, *int_parts]))
+    Fl = np.ascontiguousarray(np.concatenate([np.zeros(0), *float_parts]))
+    return I, Fl, np.zeros(m), np.zeros((dim, m))
 
 
 def _collider_program(sim: Simulation) -> tuple[tuple, tuple]:
@@ -191,7 +216,7 @@ class Program:
         system = sim.system
         self.kind = sim.integrator.compiled().kind
         self.n = system.n
-        self.prog = _force_program(system, system.n)
+        self.prog = pack_forces(system, system.n)
         self.planes, self.cols = _collider_program(sim)
         self.need_prev = bool(sim._needs_prev)
         dim, cap = system.dim, system.capacity

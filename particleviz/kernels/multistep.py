@@ -10,13 +10,10 @@ slices per set: measured 2.0 against 0.5 us per force pass of the 21-particle ro
 The scene comes as two tuples of arrays (see :mod:`particleviz.multistep` for how they are built):
 
 - ``prog`` (the force program, after gravity and drag were folded into ``g`` and ``drag_k``):
-  ``(ops, oarg, soff, si, sj, rest, ks, kd, sflag, sk0, ptr, poff, nbr, spr, S, cspr, csgn, FS, midx,
-  mpar)``. ``ops[o]`` is 0 for spring set ``oarg[o]`` or 1 for mouse spring ``oarg[o]``, in the order the
-  system's force pass runs them. Spring set k is ``si[soff[k]:soff[k+1]]`` (and ``sj``, ``rest``, ``ks``,
-  ``kd``), ``sflag[k] = (damped, uniform_k)``, ``sk0[k] = (ks0, kd0)``, its CSR row pointer
-  ``ptr[k*(n+1):(k+1)*(n+1)]``, its neighbour/spring lists ``nbr``/``spr`` (int32, 3-D) or
-  ``cspr``/``csgn`` (2-D) in ``[poff[k]:poff[k+1]]``, scratch ``S`` (M,) or ``FS`` (dim, M). Mouse spring
-  m pulls particle ``midx[m]`` (-1: none) with ``mpar[m] = (anchor..., ks, kd)``.
+  ``(I, Fl, S, FS)``, everything packed into one int64 and one float64 array (a call passes four arrays,
+  not twenty: measured 1.3 us less per RK4 step of the rope), laid out by
+  :func:`particleviz.multistep.pack_forces`: operation ``o`` is a spring set (0) or a mouse spring (1),
+  in the order the system's force pass runs them; ``S`` (M,) and ``FS`` (dim, M) are scratch.
 - ``cols`` (colliders resolved after the step): ``(ckind, cpar, ckr, cmu, cprev)``: kind 0 plane
   (``cpar = point, normal``), 1 sphere (``center, radius, inside, tol``), 2 box container (``lower,
   upper``), 3 solid box (``lower, upper, tol``); restitution, friction, and whether it reads the positions
@@ -75,23 +72,32 @@ def _source_tag() -> int:
     return int.from_bytes(h.digest()[:6], "little")
 
 
+# the header of the packed force program ``I`` (see :func:`particleviz.multistep.pack_forces`): offsets of
+# the int64 segments in I, of the float64 segments in Fl, and the number of force operations
+H_OPS, H_OARG, H_SOFF, H_SI, H_SJ, H_SFLAG, H_PTR, H_POFF, H_NBR, H_SPR, H_CSPR, H_MIDX = range(12)
+H_REST, H_KS, H_KD, H_SK0, H_CSGN, H_MPAR = range(12, 18)
+H_NOPS = 18
+HEADER = 19
+
+
 @njit(**_JIT)
-def _springs3(X, V, F, n, si, sj, rest, ks, kd, damped, uniform_k, ks0, kd0, a, b, ptr, p0, nbr, spr, q0, S,
-              assign):
+def _springs3(X, V, F, n, I, Fl, S, a, b, damped, uniform_k, ks0, kd0, p0, q0, first):
     """One spring set in 3-D: ``springs.spring_scalars`` then ``springs.gather_spring_scalars``, the same
-    arithmetic in the same order, over the set's part ``[a, b)`` of the concatenated arrays."""
+    arithmetic in the same order, over the set's springs ``[a, b)`` of the packed program."""
+    o_si, o_sj, o_nbr, o_spr = I[H_SI], I[H_SJ], I[H_NBR], I[H_SPR]
+    f_rest, f_ks, f_kd = I[H_REST], I[H_KS], I[H_KD]
     for s in range(a, b):
-        i = si[s]
-        j = sj[s]
+        i = I[o_si + s]
+        j = I[o_sj + s]
         d0 = X[0, i] - X[0, j]
         d1 = X[1, i] - X[1, j]
         d2 = X[2, i] - X[2, j]
         l2 = d0 * d0 + d1 * d1 + d2 * d2
         length = np.sqrt(l2)
-        c = (ks0 if uniform_k else ks[s]) * (length - rest[s]) * length
+        c = (ks0 if uniform_k else Fl[f_ks + s]) * (length - Fl[f_rest + s]) * length
         if damped:
             dvdx = (V[0, i] - V[0, j]) * d0 + (V[1, i] - V[1, j]) * d1 + (V[2, i] - V[2, j]) * d2
-            c += (kd0 if uniform_k else kd[s]) * dvdx
+            c += (kd0 if uniform_k else Fl[f_kd + s]) * dvdx
         S[s] = -c / l2 if l2 > 0.0 else 0.0
     for i in range(n):
         xi0 = X[0, i]
@@ -100,13 +106,13 @@ def _springs3(X, V, F, n, si, sj, rest, ks, kd, damped, uniform_k, ks0, kd0, a, 
         a0 = 0.0
         a1 = 0.0
         a2 = 0.0
-        for p in range(ptr[p0 + i], ptr[p0 + i + 1]):
-            j = nbr[q0 + p]
-            c = S[a + spr[q0 + p]]
+        for p in range(I[p0 + i], I[p0 + i + 1]):
+            j = I[o_nbr + q0 + p]
+            c = S[a + I[o_spr + q0 + p]]
             a0 += c * (xi0 - X[0, j])
             a1 += c * (xi1 - X[1, j])
             a2 += c * (xi2 - X[2, j])
-        if assign:
+        if first:
             F[0, i] = a0
             F[1, i] = a1
             F[2, i] = a2
@@ -117,12 +123,14 @@ def _springs3(X, V, F, n, si, sj, rest, ks, kd, damped, uniform_k, ks0, kd0, a, 
 
 
 @njit(**_JIT)
-def _springs2(X, V, F, n, si, sj, rest, ks, kd, damped, a, b, ptr, p0, cspr, csgn, q0, FS):
+def _springs2(X, V, F, n, I, Fl, FS, a, b, damped, p0, q0):
     """One spring set in 2-D: ``springs.spring_forces_per_spring`` then ``gather_spring_forces``."""
     dim = X.shape[0]
+    o_si, o_sj, o_cspr = I[H_SI], I[H_SJ], I[H_CSPR]
+    f_rest, f_ks, f_kd, f_csgn = I[H_REST], I[H_KS], I[H_KD], I[H_CSGN]
     for s in range(a, b):
-        i = si[s]
-        j = sj[s]
+        i = I[o_si + s]
+        j = I[o_sj + s]
         l2 = 0.0
         dvdx = 0.0
         for d in range(dim):
@@ -131,57 +139,62 @@ def _springs2(X, V, F, n, si, sj, rest, ks, kd, damped, a, b, ptr, p0, cspr, csg
             if damped:
                 dvdx += (V[d, i] - V[d, j]) * dx
         length = np.sqrt(l2)
-        c = -(ks[s] * (length - rest[s]) + kd[s] * dvdx / length) / length if length > 0.0 else 0.0
+        c = (-(Fl[f_ks + s] * (length - Fl[f_rest + s]) + Fl[f_kd + s] * dvdx / length) / length
+             if length > 0.0 else 0.0)
         for d in range(dim):
             FS[d, s] = c * (X[d, i] - X[d, j])
     for i in range(n):
         for d in range(dim):
             acc = 0.0
-            for p in range(ptr[p0 + i], ptr[p0 + i + 1]):
-                acc += csgn[q0 + p] * FS[d, a + cspr[q0 + p]]
+            for p in range(I[p0 + i], I[p0 + i + 1]):
+                acc += Fl[f_csgn + q0 + p] * FS[d, a + I[o_cspr + q0 + p]]
             F[d, i] += acc
 
 
-@njit(inline="always", **_JIT)
+@njit(**_JIT)
 def _forces(Y, F, n, prog):
     """The system's force pass (``ParticleSystem.eval_forces``) at state buffer Y; returns use_f."""
-    (ops, oarg, soff, si, sj, rest, ks, kd, sflag, sk0, ptr, poff, nbr, spr, S, cspr, csgn, FS, midx,
-     mpar) = prog
-    if ops.shape[0] == 0:
+    I, Fl, S, FS = prog
+    nops = I[H_NOPS]
+    if nops == 0:
         return False
     X = Y[0]
     V = Y[1]
     dim = X.shape[0]
-    for o in range(ops.shape[0]):
+    for o in range(nops):
         first = o == 0
-        if ops[o] == 0:
-            k = oarg[o]
+        k = I[I[H_OARG] + o]
+        if I[I[H_OPS] + o] == 0:
+            a = I[I[H_SOFF] + k]
+            b = I[I[H_SOFF] + k + 1]
+            damped = I[I[H_SFLAG] + 2 * k] != 0
+            p0 = I[H_PTR] + k * (n + 1)
+            q0 = I[I[H_POFF] + k]
             if dim == 3:
-                _springs3(X, V, F, n, si, sj, rest, ks, kd, sflag[k, 0] != 0, sflag[k, 1] != 0, sk0[k, 0],
-                          sk0[k, 1], soff[k], soff[k + 1], ptr, k * (n + 1), nbr, spr, poff[k], S, first)
+                _springs3(X, V, F, n, I, Fl, S, a, b, damped, I[I[H_SFLAG] + 2 * k + 1] != 0,
+                          Fl[I[H_SK0] + 2 * k], Fl[I[H_SK0] + 2 * k + 1], p0, q0, first)
             else:
                 if first:
                     for d in range(dim):
                         for i in range(n):
                             F[d, i] = 0.0
-                _springs2(X, V, F, n, si, sj, rest, ks, kd, sflag[k, 0] != 0, soff[k], soff[k + 1], ptr,
-                          k * (n + 1), cspr, csgn, poff[k], FS)
+                _springs2(X, V, F, n, I, Fl, FS, a, b, damped, p0, q0)
         else:
             if first:
                 for d in range(dim):
                     for i in range(n):
                         F[d, i] = 0.0
-            m = oarg[o]
-            i = midx[m]
+            i = I[I[H_MIDX] + k]
             if 0 <= i < n:
-                kk = mpar[m, dim]
-                cc = mpar[m, dim + 1]
+                m0 = I[H_MPAR] + k * (dim + 2)
+                kk = Fl[m0 + dim]
+                cc = Fl[m0 + dim + 1]
                 for d in range(dim):
-                    F[d, i] += kk * (mpar[m, d] - X[d, i]) - cc * V[d, i]
+                    F[d, i] += kk * (Fl[m0 + d] - X[d, i]) - cc * V[d, i]
     return True
 
 
-@njit(inline="always", **_JIT)
+@njit(**_JIT)
 def _derivative(Y, DY, F, inv_mass, free, g, drag_k, n, prog):
     """``ParticleSystem.eval_derivative``: the force pass, then the gather ``[v, f/m]`` (the arithmetic
     of ``state.gather_derivative``, written here so it needs no call)."""
@@ -198,7 +211,7 @@ def _derivative(Y, DY, F, inv_mass, free, g, drag_k, n, prog):
             DY[1, d, i] = (gd + f * inv_mass[i]) if moving else 0.0
 
 
-@njit(inline="always", **_JIT)
+@njit(**_JIT)
 def _axpy_live(Y0, DY, h, OUT, n):
     """OUT = Y0 + h DY over the live part (``state.axpy_state``)."""
     for s in range(2):
