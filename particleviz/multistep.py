@@ -219,6 +219,8 @@ class Program:
         self.prog = pack_forces(system, system.n)
         self.planes, self.cols = _collider_program(sim)
         self.need_prev = bool(sim._needs_prev)
+        #: 1 when the last chunk's contacts bumped ``system.edits`` (see Simulation._advance)
+        self.bumped = 0
         dim, cap = system.dim, system.capacity
         self.XP = np.zeros((dim, cap))
         if self.kind in ("euler", "midpoint", "rk4"):
@@ -277,7 +279,8 @@ def advance(sim: Simulation, program: Program, steps: int) -> int:
     elapsed = _time.perf_counter() - start
     done = int(stats[0])
     system.force_evaluations += int(stats[1])
-    if stats[2]:
+    program.bumped = 1 if stats[2] else 0
+    if program.bumped:
         system.edits += 1  # collision responses wrote into the state: cached derivatives are stale
     if done:
         sim.step_count = step0 + done

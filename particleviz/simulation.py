@@ -185,9 +185,12 @@ class Simulation:
         if program is None:
             self.step()
             return 1
+        edits = self.system.edits
         done = multistep.advance(self, program, min(steps, self._chunk_cap))
-        # the contacts of the chunk bumped system.edits, which changes no parameter of the program
-        self._program_key = (*self._program_key[:1], self.system.edits, *self._program_key[2:])
+        if self.system.edits == edits + program.bumped:
+            # only the chunk's own contacts bumped system.edits: no parameter of the program changed
+            # (a grab or a move from a viewer thread during the chunk does change it: then it is rebuilt)
+            self._program_key = (*self._program_key[:1], self.system.edits, *self._program_key[2:])
         self._chunk_cap = max(1, min(1 << 22, int(multistep.MAX_CHUNK_SECONDS
                                                   / max(self.last_step_seconds, 1e-9))))
         return done

@@ -356,3 +356,32 @@ def test_adaptive_stability_error_matches_the_per_step_path():
     with pytest.raises(pv.StabilityError) as info:
         a.run(steps=5)
     assert info.value.step == 6 and info.value.particles.tolist() == [1]
+
+
+class ResetAt(Frames):
+    """Asks for a reset (as a viewer thread does) when frame ``step`` is written."""
+
+    def __init__(self, sim, step: int) -> None:
+        super().__init__()
+        self.sim, self.step = sim, step
+
+    def write(self, frame) -> None:
+        super().write(frame)
+        if frame.step == self.step:
+            self.sim.request_reset()
+
+
+def test_reset_requests_are_honoured_between_chunks():
+    runs = []
+    for python in (False, True):
+        sim = pv.Simulation(scene(), "rk4", 2e-3)
+        if python:
+            sim.add_controller(lambda sim: None)  # forces the per-step path
+        sink = ResetAt(sim, 60)
+        sim.run(steps=150, every=30, sinks=[sink])
+        runs.append((sim, sink))
+    (a, sa), (b, sb) = runs
+    assert a.compiled_reason() is None and b.compiled_reason() is not None
+    assert [f[0] for f in sa.frames] == [f[0] for f in sb.frames] == [0, 30, 60, 30, 60, 30]
+    assert np.array_equal(a.system.get_state(), b.system.get_state())
+    assert a.step_count == b.step_count == 30
