@@ -161,6 +161,9 @@ class Simulation:
 
     def _program_now(self) -> multistep.Program | None:
         """The compiled program for the scene as it is now, or None when it must step in Python."""
+        refused = self._program is None and self._program_key is not None
+        if refused and self._program_key[0] == self._prepared_key:
+            return None  # what keeps a scene in Python changes only with the scene (a new plan key)
         key = (self._prepared_key, self.system.edits, self.system.n, self.system.capacity)
         if key != self._program_key:
             self._program = None if multistep.why_not(self) else multistep.Program(self)
