@@ -13,7 +13,8 @@
   numba's on-disk cache, after numba itself was started by a step of another scene, and also with that
   start-up counted (``--cold`` also measures a fresh process with an empty cache: a full compile).
 
-Each figure is the best of ``--repeats``; all rows come from one run. The rope also reports the thread's
+Each figure is the best of ``--repeats``; all rows come from one run (the chain's timed runs
+interleaved round by round). The rope also reports the thread's
 CPU time per step (``time.thread_time``), which on a machine shared with other jobs excludes the time
 the thread waited for a core. scipy and diffrax rows are skipped
 with a message when the package is not installed (``pip install scipy jax diffrax``).
@@ -125,7 +126,7 @@ def scipy_run(tol: float, seed: int = 0) -> tuple[float, np.ndarray]:
 
 
 def diffrax_solver(seed: int = 0):
-    """``solve(tol) -> (first-call seconds, best later-call seconds, end positions)`` with diffrax Dopri8
+    """``solve(tol) -> (first-call seconds, timer of a later call, end positions)`` with diffrax Dopri8
     (float64, jit-compiled; a new jit per tolerance, so the first call includes its compile)."""
     import jax
 
@@ -156,7 +157,9 @@ def diffrax_solver(seed: int = 0):
     y0 = jnp.asarray(system._y[:, :, :n].copy())
     term = diffrax.ODETerm(f)
 
-    def solve(tol: float, repeats: int):
+    def solve(tol: float):
+        """(first-call seconds, a timer of one more call, end positions) at rtol = atol = tol."""
+
         @jax.jit
         def run(y):
             sol = diffrax.diffeqsolve(term, diffrax.Dopri8(), 0.0, CHAIN["T"], None, y,
@@ -167,12 +170,13 @@ def diffrax_solver(seed: int = 0):
         t0 = time.perf_counter()
         out = run(y0).block_until_ready()
         first = time.perf_counter() - t0
-        best = np.inf
-        for _ in range(repeats):
+
+        def timer() -> float:
             t0 = time.perf_counter()
-            out = run(y0).block_until_ready()
-            best = min(best, time.perf_counter() - t0)
-        return first, best, np.asarray(out)[0].T.reshape(n, dim)
+            run(y0).block_until_ready()
+            return time.perf_counter() - t0
+
+        return first, timer, np.asarray(out)[0].T.reshape(n, dim)
 
     return solve
 
@@ -223,45 +227,46 @@ def chain_rows(repeats: int = 5, cold: bool = False) -> list[dict]:
         print("chain: skipped, it needs scipy for the reference solution (pip install scipy)")
         return []
     truth = chain_reference()
-    rows = []
-
-    def best_of(run, tol):
-        return min(run(tol)[0] for _ in range(repeats))
-
+    rows, timers = [], []
     particleviz_run(1e-4)  # loads (or compiles) the compiled loop
     found = _fastest(lambda tol: particleviz_run(tol), truth)
     if found:
         tol, _, err = found
-        row = {"solver": "particleviz dop853, compiled run", "tol": tol, "error": err,
-               "seconds": best_of(particleviz_run, tol)}
+        row = {"solver": "particleviz dop853, compiled run", "tol": tol, "error": err}
         row["first_call"] = min(fresh_process_seconds(tol) for _ in range(3))
         row["first_in_process"] = min(fresh_process_seconds(tol, warm=False) for _ in range(3))
         if cold:
             with tempfile.TemporaryDirectory() as tmp:
                 row["cold_compile"] = fresh_process_seconds(tol, tmp)
         rows.append(row)
+        timers.append(lambda tol=tol: particleviz_run(tol)[0])
     found = _fastest(lambda tol: particleviz_run(tol, compiled=False), truth)
     if found:
         tol, _, err = found
-        rows.append({"solver": "particleviz dop853, per-step path", "tol": tol, "error": err,
-                     "seconds": best_of(lambda t: particleviz_run(t, compiled=False), tol)})
+        rows.append({"solver": "particleviz dop853, per-step path", "tol": tol, "error": err})
+        timers.append(lambda tol=tol: particleviz_run(tol, compiled=False)[0])
     found = _fastest(scipy_run, truth)
     if found:
         tol, _, err = found
-        rows.append({"solver": "scipy DOP853 (solve_ivp)", "tol": tol, "error": err,
-                     "seconds": best_of(scipy_run, tol)})
+        rows.append({"solver": "scipy DOP853 (solve_ivp)", "tol": tol, "error": err})
+        timers.append(lambda tol=tol: scipy_run(tol)[0])
     try:
         solve = diffrax_solver()
     except ImportError:
         print("chain: diffrax row skipped: jax/diffrax not installed (pip install jax diffrax)")
     else:
         for tol in TOLERANCES:
-            first, best, x = solve(tol, repeats)
+            first, timer, x = solve(tol)
             err = _error(x, truth)
             if err <= TARGET:
-                rows.append({"solver": "diffrax Dopri8 (JAX, jit)", "tol": tol, "error": err, "seconds": best,
+                rows.append({"solver": "diffrax Dopri8 (JAX, jit)", "tol": tol, "error": err,
                              "first_call": first})
+                timers.append(timer)
                 break
+    # the timed runs interleaved, round by round, so every solver sees the same machine load
+    for _ in range(repeats):
+        for row, timer in zip(rows, timers, strict=True):
+            row["seconds"] = min(row.get("seconds", np.inf), timer())
     return rows
 
 
