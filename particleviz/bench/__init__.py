@@ -1,4 +1,4 @@
-"""Benchmarks: ``particleviz bench accuracy|stability|speed|recording|mcap-writers [options]``.
+"""Benchmarks: ``particleviz bench accuracy|stability|energy|speed|small|recording|mcap-writers [options]``.
 
 - ``accuracy``: work against error of every integrator and scipy's solve_ivp (:mod:`.accuracy`).
 - ``stability``: stability limits, stiffness sweeps, long-run drift, collision stress (:mod:`.stability`).
