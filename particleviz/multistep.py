@@ -7,7 +7,12 @@ method that returns a small typed record, or None when it must run in Python:
 
 - ``Force.compiled(n)``: :class:`SpringSet` (``DampedSprings``) or :class:`MouseRecord`
   (``MouseSpring``); gravity and drag are already folded into the force plan (``Force.folded``);
-- ``Collider.compiled()``: :class:`ColliderRecord` (``Plane``, ``Sphere``, ``Box``);
+- colliders: the same :class:`~particleviz.integrators.FusedCollider` record ``Collider.fused()`` gives
+  the fused symplectic-Euler pass (one typed description of a collider for both). Under symplectic Euler
+  the colliders the simulation fuses run in the compiled loop through the very step kernel
+  ``Simulation.step`` calls; every collider resolved after the step (all of them under the other
+  integrators, a fifth one under symplectic Euler) must be a built-in ``Plane``, ``Sphere`` or ``Box``
+  with its own ``resolve`` (:func:`post_record`);
 - ``Integrator.compiled()``: :class:`IntegratorRecord` (symplectic Euler, Euler, midpoint, RK4, Verlet,
   RK23, RK45, DOP853; implicit Euler runs in Python).
 
@@ -29,6 +34,7 @@ import numpy as np
 from .errors import StabilityError
 
 if TYPE_CHECKING:  # pragma: no cover
+    from .integrators.base import FusedCollider
     from .simulation import Simulation
 
 #: particles from which a run steps in Python again: there the per-step kernels (specialised at compile
@@ -73,18 +79,6 @@ class MouseRecord(NamedTuple):
     damping: float
 
 
-class ColliderRecord(NamedTuple):
-    """A collider resolved after the step: ``kind`` 0 plane (``params`` = point, normal), 1 sphere
-    (center, radius, inside, tol), 2 box container (lower, upper), 3 solid box (lower, upper, tol);
-    ``needs_prev``: it reads where each particle started the step."""
-
-    kind: int
-    params: np.ndarray
-    restitution: float
-    friction: float
-    needs_prev: bool
-
-
 class IntegratorRecord(NamedTuple):
     """Which compiled loop runs an integrator: ``kind`` one of ``symplectic_euler``, ``euler``,
     ``midpoint``, ``rk4``, ``verlet``, ``embedded`` (RK23/RK45), ``dop853``."""
@@ -98,6 +92,18 @@ def own_methods(obj, cls: type, *names: str) -> bool:
     return all(getattr(type(obj), name) is getattr(cls, name) for name in names)
 
 
+def post_record(collider) -> FusedCollider | None:
+    """The record of a collider the compiled loops resolve after the step (``Plane.resolve``,
+    ``Sphere.resolve``, ``Box.resolve`` replicated or called there): its ``fused()`` record when the
+    collider is a built-in one with its own ``resolve``; None (it runs in Python) otherwise, e.g. a user
+    collider that fuses through ``fused_plane()`` but resolves after the step in its own way."""
+    from .colliders import Box, Plane, Sphere
+
+    if type(collider).resolve not in (Plane.resolve, Sphere.resolve, Box.resolve):
+        return None
+    return collider.fused()
+
+
 def why_not(sim: Simulation) -> str | None:
     """Why the next steps of ``sim`` cannot run compiled, or None when they can. One line per condition."""
     system = sim.system
@@ -105,7 +111,7 @@ def why_not(sim: Simulation) -> str | None:
         return "controllers run before every step"
     if sim.emitters:
         return "emitters run before every step"
-    if getattr(system, "constraints", ()):
+    if system.plan().constrained:
         return "constraints are enforced in Python"
     if system.n > MAX_PARTICLES:
         return f"more than {MAX_PARTICLES} particles: the per-step kernels are faster"
@@ -114,8 +120,8 @@ def why_not(sim: Simulation) -> str | None:
     for force in system.plan().accumulating:
         if force.compiled(system.n) is None:
             return f"force {type(force).__name__} runs in Python"
-    for collider in system.colliders:
-        if collider.compiled() is None:
+    for collider in sim._post_colliders:  # the fused ones run in the step kernel, as step() runs them
+        if post_record(collider) is None:
             return f"collider {type(collider).__name__} runs in Python"
     return None
 
@@ -188,24 +194,34 @@ def pack_forces(system, n: int) -> tuple:
     return I, Fl, np.zeros(m), np.zeros((dim, m))
 
 
-def _collider_program(sim: Simulation) -> tuple[tuple, tuple]:
-    """The adapter to the simulation's collider split (``_prepare``): the planes fused into symplectic
-    Euler's update ``(points, normals, restitution, friction)`` and the colliders resolved after the step
-    as the compiled loops' ``cols`` tuple."""
+def _collider_program(sim: Simulation) -> tuple[tuple[int, ...], np.ndarray, float, tuple]:
+    """The adapter to the simulation's collider split (``Simulation._prepare``), from the colliders'
+    :class:`~particleviz.integrators.FusedCollider` records.
+
+    Returns ``(codes, table, fused_rest_speed, cols)``: the fused pass's slot kind codes and parameter
+    rows (``pack_fused`` of what ``Simulation.step`` hands the integrator, converted as
+    ``SymplecticEuler.step`` converts it; empty slots under the non-fusing integrators) and its rest
+    speed, and the colliders resolved after the step as the compiled loops' ``cols = (codes, rows,
+    needs_prev)`` in the same row layout.
+    """
+    from .integrators.base import FusedColliders, FusedPlanes
+    from .integrators.symplectic import pack_fused
+    from .kernels import symplectic as sym
+
     dim = sim.system.dim
-    fused = sim._fused_planes
+    fused = sim._fused  # what Simulation.step hands the integrator (None under the non-fusing ones)
     if fused is None:
-        planes = (np.zeros((0, dim)), np.zeros((0, dim)), np.zeros(0), np.zeros(0))
-    else:
-        planes = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in fused[:4])
-    recs = [c.compiled() for c in sim._post_colliders]
-    width = 3 * dim + 3
-    par = np.zeros((len(recs), width))
-    for k, r in enumerate(recs):
-        par[k, :r.params.size] = r.params
-    cols = (np.array([r.kind for r in recs], np.int64), par, np.array([r.restitution for r in recs], float),
-            np.array([r.friction for r in recs], float), np.array([r.needs_prev for r in recs], np.int64))
-    return planes, cols
+        fused = FusedColliders.none()
+    elif isinstance(fused, FusedPlanes):
+        fused = FusedColliders.from_planes(fused)
+    codes, table = pack_fused(fused, dim)
+    post = [post_record(c) for c in sim._post_colliders]
+    rows = np.zeros((len(post), sym.PARAM_COLUMNS))
+    for k, record in enumerate(post):  # one at a time: pack_fused takes at most FUSED_SLOTS
+        rows[k] = pack_fused(FusedColliders((record,), sim.rest_speed), dim)[1][0]
+    cols = (np.array([sym.KIND_CODES[r.kind] for r in post], np.int64), rows,
+            np.array([c.needs_previous_positions for c in sim._post_colliders], np.int64))
+    return codes, table, float(fused.rest_speed), cols
 
 
 class Program:
@@ -217,7 +233,11 @@ class Program:
         self.kind = sim.integrator.compiled().kind
         self.n = system.n
         self.prog = pack_forces(system, system.n)
-        self.planes, self.cols = _collider_program(sim)
+        codes, self.table, self.fused_rest_speed, self.cols = _collider_program(sim)
+        plan = system.plan()
+        #: the switches of the step kernel variant (and of its run_symplectic loop), as
+        #: SymplecticEuler.step picks them: 3-D, unit masses, the accumulator written, the slot kinds
+        self.flags = (int(system.dim == 3), int(plan.uniform), int(bool(plan.accumulating)), *codes)
         self.need_prev = bool(sim._needs_prev)
         #: 1 when the last chunk's contacts bumped ``system.edits`` (see Simulation._advance)
         self.bumped = 0
@@ -248,9 +268,10 @@ def advance(sim: Simulation, program: Program, steps: int) -> int:
     rest_speed = float(sim.rest_speed)
     start = _time.perf_counter()
     if kind == "symplectic_euler":
-        status = ms.run_symplectic(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, n, plan.uniform,
-                                   plan.inv_m0, prog, program.planes, cols, program.need_prev, program.XP,
-                                   rest_speed, dt, steps, stats)
+        loop = ms.run_symplectic[program.flags].serial
+        status = loop(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, n, plan.inv_m0, prog,
+                      program.table, program.fused_rest_speed, cols, program.need_prev, program.XP,
+                      rest_speed, dt, steps, stats)
     elif kind in ("euler", "midpoint", "rk4"):
         method = ("euler", "midpoint", "rk4").index(kind)
         status = ms.run_fixed(method, b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, n, prog, cols,

@@ -259,7 +259,7 @@ class Ceiling(pv.Plane):
     (lambda s, sim: sim.add_controller(lambda sim: None), "controllers"),
     (lambda s, sim: sim.emitters.append(pv.Emitter(rate=100.0, position=(0.2, 0.0, 0.8), seed=1)),
      "emitters"),
-    (lambda s, sim: setattr(s, "constraints", [object()]), "constraints"),
+    (lambda s, sim: s.add_constraint(pv.Rods([[0, 1]])), "constraints"),
 ])
 def test_falls_back_to_the_per_step_path(change, reason):
     runs = []
@@ -278,6 +278,72 @@ def test_falls_back_to_the_per_step_path(change, reason):
 
 def test_implicit_euler_runs_in_python():
     assert "implicit_euler" in pv.Simulation(scene(), "implicit_euler", 2e-3).compiled_reason()
+
+
+class Trapdoor(pv.Collider):
+    """A user collider that opts in to the fused pass as the plane z = 0.25 (``fused_plane``) but, after
+    the step, resolves in its own way: it lets every particle through (no contact at all)."""
+
+    kind = "plane"
+
+    def __init__(self) -> None:
+        super().__init__(0.3, 0.4)
+        self.calls = 0
+
+    def fused_plane(self):
+        return np.array([0.0, 0.0, 0.25]), np.array([0.0, 0.0, 1.0])
+
+    def resolve(self, X, V, Xprev, free, n, rest_speed) -> int:
+        self.calls += 1
+        return 0
+
+    def info(self):
+        from particleviz.frames import ColliderInfo
+
+        return ColliderInfo("plane", {"point": [0.0, 0.0, 0.25], "normal": [0.0, 0.0, 1.0]})
+
+
+class Drawer(pv.Box):
+    def _resolve_container(self, X, V, Xprev, free, n, rest_speed) -> int:
+        return 0  # a container that holds nothing
+
+
+@pytest.mark.parametrize("integrator", ["symplectic_euler", "rk4"])
+def test_colliders_are_described_by_their_fused_record(integrator):
+    """Symplectic Euler fuses what fused() describes, in the compiled loop as in step(); the others run
+    a collider compiled after the step only when its resolve is a built-in one."""
+    def build(collider):
+        s = scene(3, "")
+        s.add_collider(collider)
+        return s
+
+    if integrator == "symplectic_euler":  # fused as the plane it declared, compiled as step by step
+        a, fa, b, fb = compiled_and_stepped(lambda: build(Trapdoor()), integrator, 400, 50)
+        assert_same(a, fa, b, fb)
+        assert a.system.colliders[0].calls == 0
+        assert min(np.min(x[:, 2]) for _, _, x in fa) == pytest.approx(0.25, abs=1e-9)  # the net landed
+    else:
+        sim = pv.Simulation(build(Trapdoor()), integrator, 2e-3)
+        assert "Trapdoor" in sim.compiled_reason()
+        sim.run(steps=400)
+        assert sim.system.colliders[0].calls == 400  # its own resolve ran after every step
+        assert np.min(sim.system.positions[:, 2]) < 0.24  # and let the net through
+    drawer = Drawer(lower=np.full(3, 0.0), upper=np.full(3, 0.5), inside=True)
+    assert drawer.fused() is None  # not fused: its container response is its own
+    assert "Drawer" in pv.Simulation(build(drawer), integrator, 2e-3).compiled_reason()
+
+
+def test_loop_names_carry_the_sources_of_the_kernels_they_call():
+    """numba's disk cache keys a loop on its own file: the loops' names carry a hash of the kernel
+    modules they call, so an edit of one of them compiles new loops instead of loading stale ones."""
+    from particleviz.kernels import _compile, multistep
+
+    salt = _compile.source_salt(multistep._DEPENDS)
+    assert len(salt) == 9
+    for loop in (multistep.run_fixed, multistep.run_verlet, multistep.run_embedded):
+        assert loop.py_func.__qualname__.endswith(salt)
+    assert multistep.run_symplectic[(1, 1, 1, 1, 0, 0, 0)].serial.py_func.__qualname__.endswith(salt)
+    assert _compile.source_salt((multistep,)) != salt
 
 
 def test_held_mouse_spring_runs_compiled_and_bit_for_bit():

@@ -3,6 +3,7 @@
 - ``accuracy``: work against error of every integrator and scipy's solve_ivp (:mod:`.accuracy`).
 - ``stability``: stability limits, stiffness sweeps, long-run drift, collision stress (:mod:`.stability`).
 - ``energy``: the energy audit: passive scenes never gain energy (:mod:`.energy`).
+- ``constraints``: rigid rods against stiff springs, work against accuracy; solve cost (:mod:`.constraints`).
 - ``speed``: throughput (:mod:`.speed`).
 - ``small``: small scenes: per-step cost of a rope, a chain's time to 1e-6 against scipy and diffrax
   (:mod:`.small`).
@@ -21,6 +22,7 @@ BENCHMARKS = {
     "accuracy": "accuracy",
     "stability": "stability",
     "energy": "energy",
+    "constraints": "constraints",
     "speed": "speed",
     "small": "small",
     "recording": "recording",

@@ -3,9 +3,13 @@ call, for :mod:`particleviz.multistep`.
 
 Each loop is the per-step path written once more in compiled code, calling the kernels the per-step path
 calls (derivative gather, Runge–Kutta stages, the fused symplectic-Euler pass, the contact kernels) in the
-same order, so a compiled run equals a step-by-step run bit for bit. The spring passes are written out
-here over all spring sets at once (the same arithmetic as :mod:`.springs`, without a call and array
-slices per set: measured 2.0 against 0.5 us per force pass of the 21-particle rope).
+same order, so a compiled run equals a step-by-step run bit for bit. The symplectic-Euler loop calls the
+very variant of :func:`~particleviz.kernels.symplectic.symplectic_euler_step` the per-step path calls
+(per particle ``kick_drift`` then ``COLLIDE[K0..K3]``, the slot functions chosen in Python): one
+``run_symplectic`` variant per step variant, and no second compile of the inlined collider code. The
+spring passes are written out here over all spring sets at once (the same arithmetic as
+:mod:`.springs`, without a call and array slices per set: measured 2.0 against 0.5 us per force pass of
+the 21-particle rope).
 
 The scene comes as two tuples of arrays (see :mod:`particleviz.multistep` for how they are built):
 
@@ -14,10 +18,12 @@ The scene comes as two tuples of arrays (see :mod:`particleviz.multistep` for ho
   not twenty: measured 1.3 us less per RK4 step of the rope), laid out by
   :func:`particleviz.multistep.pack_forces`: operation ``o`` is a spring set (0) or a mouse spring (1),
   in the order the system's force pass runs them; ``S`` (M,) and ``FS`` (dim, M) are scratch.
-- ``cols`` (colliders resolved after the step): ``(ckind, cpar, ckr, cmu, cprev)``: kind 0 plane
-  (``cpar = point, normal``), 1 sphere (``center, radius, inside, tol``), 2 box container (``lower,
-  upper``), 3 solid box (``lower, upper, tol``); restitution, friction, and whether it reads the positions
-  at the start of the step.
+- ``cols`` (colliders resolved after the step): ``(codes, C, cprev)``: the kind codes of
+  :mod:`.symplectic` (``PLANE``, ``SPHERE``, ``SPHERE_INSIDE``, ``BOX``, ``BOX_INSIDE``), their parameter
+  rows ``(k, PARAM_COLUMNS)`` in the fused pass's layout (a, b, radius, restitution, friction, tol; from
+  the colliders' ``FusedCollider`` records), and whether each reads the positions at the start of the
+  step. Post-step responses replicate ``Plane.resolve`` / ``Box._resolve_container`` (numpy) and call
+  the post-step kernels ``contact.sphere_contact`` / ``solid_box_contact`` the colliders call.
 
 The adaptive loop starts a step at ``t = origin + (step - cstep) * dt`` (the simulation's clock; the first
 step at ``t0``); the others never read the time (the built-in forces do not). Every loop stops after the
@@ -28,20 +34,19 @@ step was handed on non-finite (the first stage is not carried on).
 The return value is 0 (all steps done), 1 (the last step done is non-finite), 2 (step-size underflow) or
 3 (too many substeps); ``fstats[0]`` is then the time the adaptive loop had reached.
 
-The loops are built by a factory whose closure holds a hash of this package's sources: numba's on-disk
-cache keys a function on its own bytecode and closure only, so without it an edit of a kernel these
-loops call (in another file) would leave a stale compiled loop in the cache.
+Every loop's name carries a hash of the sources of the kernel modules it calls (``salted`` /
+``specialised(depends=...)`` of :mod:`._compile`): numba's on-disk cache keys a function on its own file
+only, so without it an edit of a kernel these loops call (in another file) would leave a stale compiled
+loop in the cache.
 """
 
 from __future__ import annotations
 
-import hashlib
-import pathlib
-
 import numpy as np
 from numba import njit
 
-from ._compile import _JIT
+from . import contact, state, symplectic
+from ._compile import _JIT, salted, specialised
 from .contact import solid_box_contact, sphere_contact
 from .state import (
     accelerations,
@@ -53,7 +58,7 @@ from .state import (
     velocity_verlet_kick,
     velocity_verlet_kick_drift,
 )
-from .symplectic import symplectic_euler_fused
+from .symplectic import BOX, BOX_INSIDE, PLANE, SPHERE, SPHERE_INSIDE, symplectic_euler_step
 
 # the serial variants of the per-step kernels (a compiled loop never launches threads)
 _rk4_combine = rk4_combine.serial
@@ -64,12 +69,11 @@ _sphere = sphere_contact.serial
 _solid_box = solid_box_contact.serial
 
 
-def _source_tag() -> int:
-    """A hash of every kernel source file (the compiled loops' cache key, see the module docstring)."""
-    h = hashlib.sha256()
-    for path in sorted(pathlib.Path(__file__).parent.glob("*.py")):
-        h.update(path.read_bytes())
-    return int.from_bytes(h.digest()[:6], "little")
+#: the kernel modules whose kernels the loops call (their sources salt the loops' names)
+_DEPENDS = (contact, state, symplectic)
+#: default of the compile-time global of each ``run_symplectic`` variant (only for reading the source):
+#: the serial variant of ``symplectic_euler_step`` with the same switches
+STEP = None
 
 
 # the header of the packed force program ``I`` (see :func:`particleviz.multistep.pack_forces`): offsets of
@@ -252,36 +256,36 @@ def _respond_at(X, V, P, usep, i, nrm, kr, mu, rest_speed, tvec, disp):
 @njit(**_JIT)
 def _post_colliders(Y, P, free, n, cols, rest_speed, tvec, disp, nrm):
     """Every collider resolved after the step, in the system's order; returns the contact count."""
-    ckind, cpar, ckr, cmu, cprev = cols
+    codes, C, cprev = cols
     X = Y[0]
     V = Y[1]
     dim = X.shape[0]
     count = 0
-    for c in range(ckind.shape[0]):
+    for c in range(codes.shape[0]):
         usep = cprev[c] != 0
         Q = P if usep else X
-        kind = ckind[c]
-        kr = ckr[c]
-        mu = cmu[c]
-        if kind == 0:  # Plane.resolve
+        kind = codes[c]
+        kr = C[c, 7]
+        mu = C[c, 8]
+        if kind == PLANE:  # Plane.resolve
             for d in range(dim):
-                nrm[d] = cpar[c, dim + d]
+                nrm[d] = C[c, 3 + d]
             for i in range(n):
                 dist = 0.0
                 for d in range(dim):
-                    dist += nrm[d] * (X[d, i] - cpar[c, d])
+                    dist += nrm[d] * (X[d, i] - C[c, d])
                 if dist < 0.0 and free[i] > 0:
                     for d in range(dim):
                         X[d, i] -= dist * nrm[d]
                     _respond_at(X, V, Q, usep, i, nrm, kr, mu, rest_speed, tvec, disp)
                     count += 1
-        elif kind == 1:
-            count += _sphere(X, V, Q, free, n, cpar[c, :dim], cpar[c, dim], cpar[c, dim + 1] > 0.0, kr, mu,
-                             rest_speed, cpar[c, dim + 2])
-        elif kind == 2:  # Box._resolve_container: each face a plane
+        elif kind == SPHERE or kind == SPHERE_INSIDE:
+            count += _sphere(X, V, Q, free, n, C[c, :dim], C[c, 6], kind == SPHERE_INSIDE, kr, mu, rest_speed,
+                             C[c, 9])
+        elif kind == BOX_INSIDE:  # Box._resolve_container: each face a plane
             for d in range(dim):
                 for side in range(2):
-                    bound = cpar[c, d] if side == 0 else cpar[c, dim + d]
+                    bound = C[c, d] if side == 0 else C[c, 3 + d]
                     sign = 1.0 if side == 0 else -1.0
                     for e in range(dim):
                         nrm[e] = 0.0
@@ -291,9 +295,8 @@ def _post_colliders(Y, P, free, n, cols, rest_speed, tvec, disp, nrm):
                             X[d, i] = bound
                             _respond_at(X, V, Q, usep, i, nrm, kr, mu, rest_speed, tvec, disp)
                             count += 1
-        else:
-            count += _solid_box(X, V, Q, free, n, cpar[c, :dim], cpar[c, dim:2 * dim], kr, mu, rest_speed,
-                                cpar[c, 2 * dim])
+        elif kind == BOX:
+            count += _solid_box(X, V, Q, free, n, C[c, :dim], C[c, 3:3 + dim], kr, mu, rest_speed, C[c, 9])
     return count
 
 
@@ -317,233 +320,231 @@ def _save_start(Y, XP, n, need_prev):
                 XP[d, i] = Y[0, d, i]
 
 
-def _build(tag: int):
-    """The compiled loops (``tag``: the sources' hash, part of each loop's cache key)."""
+def _step_variant(flags: tuple[int, ...]) -> dict:
+    """The global ``STEP`` of the ``run_symplectic`` variant ``flags``: the step kernel's same variant."""
+    return {"STEP": symplectic_euler_step[flags].serial}
 
-    @njit(**_JIT)
-    def run_symplectic(Y, F, inv_mass, free, g, drag_k, n, uniform, inv_m0, prog, planes, cols, need_prev,
-                       XP, rest_speed, dt, steps, stats):
-        """Symplectic Euler: force pass, the fused update with its planes, colliders after it (the force
-        pass of the built-in forces does not read the time)."""
-        if steps < -tag:
-            return -1
-        plane_p, plane_n, plane_kr, plane_mu = planes
-        dim = Y.shape[1]
-        tvec = np.empty(dim)
-        disp = np.empty(dim)
-        nrm = np.empty(dim)
-        for k in range(steps):
-            _save_start(Y, XP, n, need_prev)
+
+@specialised(("DIM3", "UNIFORM", "USE_F", "K0", "K1", "K2", "K3"), size="n", depends=_DEPENDS,
+             derive=_step_variant)
+def run_symplectic(Y, F, inv_mass, free, g, drag_k, n, inv_m0, prog, C, fused_rest_speed, cols, need_prev, XP,
+                   rest_speed, dt, steps, stats):
+    """Symplectic Euler: the force pass, the fused step ``STEP`` (``symplectic_euler_step`` with the
+    switches of this variant: the dimension, unit masses, whether the force pass writes the accumulator
+    (USE_F, known when the program is built) and the kind of each fused collider, its rows ``C``), then
+    the colliders after it; as ``Simulation.step`` does (the force pass of the built-in forces does not
+    read the time). Run through ``run_symplectic[flags].serial``."""
+    dim = Y.shape[1]
+    tvec = np.empty(dim)
+    disp = np.empty(dim)
+    nrm = np.empty(dim)
+    post = cols[0].shape[0] > 0
+    for k in range(steps):
+        _save_start(Y, XP, n, need_prev)
+        _forces(Y, F, n, prog)
+        stats[1] += 1
+        bad = STEP(Y, F, inv_mass, free, g, drag_k, dt, n, inv_m0, C, fused_rest_speed)
+        if post:  # the step's own count is stale once a collider moved particles after it
+            bad = _after_step(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm, stats)
+        else:
+            stats[3] = 0
+        stats[0] = k + 1
+        if bad:
+            return 1
+    return 0
+
+
+@salted(*_DEPENDS)
+def run_fixed(method, Y, F, inv_mass, free, g, drag_k, n, prog, cols, need_prev, XP, K, rest_speed, dt,
+              steps, stats):
+    """Euler (method 0), midpoint (1) and RK4 (2) from Witkin's derivative; ``K`` (5, 2, dim, cap)."""
+    dim = Y.shape[1]
+    tvec = np.empty(dim)
+    disp = np.empty(dim)
+    nrm = np.empty(dim)
+    h = dt
+    for k in range(steps):
+        _save_start(Y, XP, n, need_prev)
+        if method == 0:
+            _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog)
+            _axpy_live(Y, K[0], h, Y, n)
+            stats[1] += 1
+        elif method == 1:
+            _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog)
+            _axpy_live(Y, K[0], 0.5 * h, K[1], n)
+            _derivative(K[1], K[0], F, inv_mass, free, g, drag_k, n, prog)
+            _axpy_live(Y, K[0], h, Y, n)
+            stats[1] += 2
+        else:
+            _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog)
+            _axpy_live(Y, K[0], 0.5 * h, K[4], n)
+            _derivative(K[4], K[1], F, inv_mass, free, g, drag_k, n, prog)
+            _axpy_live(Y, K[1], 0.5 * h, K[4], n)
+            _derivative(K[4], K[2], F, inv_mass, free, g, drag_k, n, prog)
+            _axpy_live(Y, K[2], h, K[4], n)
+            _derivative(K[4], K[3], F, inv_mass, free, g, drag_k, n, prog)
+            _rk4_combine(Y, K[0], K[1], K[2], K[3], h, n)
+            stats[1] += 4
+        bad = _after_step(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm, stats)
+        stats[0] = k + 1
+        if bad:
+            return 1
+    return 0
+
+
+@salted(*_DEPENDS)
+def run_verlet(Y, F, inv_mass, free, g, drag_k, n, prog, velocity_dependent, a_valid, A, VH, cols,
+               need_prev, XP, rest_speed, dt, steps, stats):
+    """Velocity Verlet as ``integrators.Verlet.step`` (its acceleration ``A`` carried between steps
+    while valid: ``a_valid`` at the start, then whenever the last step had no contacts)."""
+    dim = Y.shape[1]
+    tvec = np.empty(dim)
+    disp = np.empty(dim)
+    nrm = np.empty(dim)
+    h = dt
+    valid = a_valid
+    for k in range(steps):
+        _save_start(Y, XP, n, need_prev)
+        if not valid or velocity_dependent:
             use_f = _forces(Y, F, n, prog)
+            _accelerations(Y, F, inv_mass, free, g, drag_k, A, n, use_f)
             stats[1] += 1
-            symplectic_euler_fused(Y, F, inv_mass, free, g, drag_k, dt, n, use_f, uniform, inv_m0, plane_p,
-                                   plane_n, plane_kr, plane_mu, rest_speed)
-            bad = _after_step(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm, stats)
-            stats[0] = k + 1
-            if bad:
-                return 1
-        return 0
-
-    @njit(**_JIT)
-    def run_fixed(method, Y, F, inv_mass, free, g, drag_k, n, prog, cols, need_prev, XP, K, rest_speed, dt,
-                  steps, stats):
-        """Euler (method 0), midpoint (1) and RK4 (2) from Witkin's derivative; ``K`` (5, 2, dim, cap)."""
-        if steps < -tag:
-            return -1
-        dim = Y.shape[1]
-        tvec = np.empty(dim)
-        disp = np.empty(dim)
-        nrm = np.empty(dim)
-        h = dt
-        for k in range(steps):
-            _save_start(Y, XP, n, need_prev)
-            if method == 0:
-                _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog)
-                _axpy_live(Y, K[0], h, Y, n)
-                stats[1] += 1
-            elif method == 1:
-                _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog)
-                _axpy_live(Y, K[0], 0.5 * h, K[1], n)
-                _derivative(K[1], K[0], F, inv_mass, free, g, drag_k, n, prog)
-                _axpy_live(Y, K[0], h, Y, n)
-                stats[1] += 2
-            else:
-                _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog)
-                _axpy_live(Y, K[0], 0.5 * h, K[4], n)
-                _derivative(K[4], K[1], F, inv_mass, free, g, drag_k, n, prog)
-                _axpy_live(Y, K[1], 0.5 * h, K[4], n)
-                _derivative(K[4], K[2], F, inv_mass, free, g, drag_k, n, prog)
-                _axpy_live(Y, K[2], h, K[4], n)
-                _derivative(K[4], K[3], F, inv_mass, free, g, drag_k, n, prog)
-                _rk4_combine(Y, K[0], K[1], K[2], K[3], h, n)
-                stats[1] += 4
-            bad = _after_step(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm, stats)
-            stats[0] = k + 1
-            if bad:
-                return 1
-        return 0
-
-    @njit(**_JIT)
-    def run_verlet(Y, F, inv_mass, free, g, drag_k, n, prog, velocity_dependent, a_valid, A, VH, cols,
-                   need_prev, XP, rest_speed, dt, steps, stats):
-        """Velocity Verlet as ``integrators.Verlet.step`` (its acceleration ``A`` carried between steps
-        while valid: ``a_valid`` at the start, then whenever the last step had no contacts)."""
-        if steps < -tag:
-            return -1
-        dim = Y.shape[1]
-        tvec = np.empty(dim)
-        disp = np.empty(dim)
-        nrm = np.empty(dim)
-        h = dt
-        valid = a_valid
-        for k in range(steps):
-            _save_start(Y, XP, n, need_prev)
-            if not valid or velocity_dependent:
-                use_f = _forces(Y, F, n, prog)
-                _accelerations(Y, F, inv_mass, free, g, drag_k, A, n, use_f)
-                stats[1] += 1
-            velocity_verlet_kick_drift(Y, A, free, h, n)
-            if velocity_dependent:
-                for d in range(dim):
-                    for i in range(n):
-                        VH[d, i] = Y[1, d, i]
-                velocity_verlet_kick(Y, A, h, n)
-                use_f = _forces(Y, F, n, prog)
-                _accelerations(Y, F, inv_mass, free, g, drag_k, A, n, use_f)
-                for d in range(dim):
-                    for i in range(n):
-                        Y[1, d, i] = VH[d, i]
-            else:
-                use_f = _forces(Y, F, n, prog)
-                _accelerations(Y, F, inv_mass, free, g, drag_k, A, n, use_f)
-            stats[1] += 1
+        velocity_verlet_kick_drift(Y, A, free, h, n)
+        if velocity_dependent:
+            for d in range(dim):
+                for i in range(n):
+                    VH[d, i] = Y[1, d, i]
             velocity_verlet_kick(Y, A, h, n)
-            bad = _after_step(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm, stats)
-            valid = stats[3] == 0
-            stats[0] = k + 1
-            if bad:
-                return 1
-        return 0
+            use_f = _forces(Y, F, n, prog)
+            _accelerations(Y, F, inv_mass, free, g, drag_k, A, n, use_f)
+            for d in range(dim):
+                for i in range(n):
+                    Y[1, d, i] = VH[d, i]
+        else:
+            use_f = _forces(Y, F, n, prog)
+            _accelerations(Y, F, inv_mass, free, g, drag_k, A, n, use_f)
+        stats[1] += 1
+        velocity_verlet_kick(Y, A, h, n)
+        bad = _after_step(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm, stats)
+        valid = stats[3] == 0
+        stats[0] = k + 1
+        if bad:
+            return 1
+    return 0
 
-    @njit(**_JIT)
-    def run_embedded(dop853, Y, F, inv_mass, free, g, drag_k, n, prog, c, A, b, e, e5, e3, q, K, tmp, y1,
-                     E5, E3, rtol, atol, max_substeps, fsal_valid, hs0, cols, need_prev, XP, rest_speed, t0,
-                     origin, cstep, step0, dt, steps, stats, fstats):
-        """``integrators.embedded.EmbeddedRK.step`` (RK23/RK45 with ``e``; DOP853 with ``e5``/``e3`` and
-        its 13th evaluation) for each step; ``fstats[1]`` carries the substep size ``_h`` in and out."""
-        if steps < -tag:
-            return -1
-        dim = Y.shape[1]
-        tvec = np.empty(dim)
-        disp = np.empty(dim)
-        nrm = np.empty(dim)
-        stages = c.shape[0]
-        last_stage = stages - 1
-        h = dt
-        hstate = hs0
-        valid = fsal_valid
-        for k in range(steps):
-            t = t0 if k == 0 else origin + float(step0 + k - cstep) * dt
-            _save_start(Y, XP, n, need_prev)
-            t_end = t + h
-            hs = min(hstate, h)
-            if not valid:
-                _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog)
+
+@salted(*_DEPENDS)
+def run_embedded(dop853, Y, F, inv_mass, free, g, drag_k, n, prog, c, A, b, e, e5, e3, q, K, tmp, y1,
+                 E5, E3, rtol, atol, max_substeps, fsal_valid, hs0, cols, need_prev, XP, rest_speed, t0,
+                 origin, cstep, step0, dt, steps, stats, fstats):
+    """``integrators.embedded.EmbeddedRK.step`` (RK23/RK45 with ``e``; DOP853 with ``e5``/``e3`` and
+    its 13th evaluation) for each step; ``fstats[1]`` carries the substep size ``_h`` in and out."""
+    dim = Y.shape[1]
+    tvec = np.empty(dim)
+    disp = np.empty(dim)
+    nrm = np.empty(dim)
+    stages = c.shape[0]
+    last_stage = stages - 1
+    h = dt
+    hstate = hs0
+    valid = fsal_valid
+    for k in range(steps):
+        t = t0 if k == 0 else origin + float(step0 + k - cstep) * dt
+        _save_start(Y, XP, n, need_prev)
+        t_end = t + h
+        hs = min(hstate, h)
+        if not valid:
+            _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog)
+            stats[1] += 1
+        nonfinite = 0
+        just_rejected = False
+        done = False
+        poisoned = False
+        for _ in range(max_substeps):
+            last = t + hs >= t_end - 1e-12 * max(1.0, abs(t_end))
+            proposal = hs
+            if last:
+                hs = t_end - t
+            # one trial substep
+            top = last_stage if dop853 else stages
+            for s in range(1, top):
+                _rk_stage(Y, K, A[s, :s], hs, tmp, n)
+                _derivative(tmp, K[s], F, inv_mass, free, g, drag_k, n, prog)
                 stats[1] += 1
-            nonfinite = 0
-            just_rejected = False
-            done = False
-            poisoned = False
-            for _ in range(max_substeps):
-                last = t + hs >= t_end - 1e-12 * max(1.0, abs(t_end))
-                proposal = hs
-                if last:
-                    hs = t_end - t
-                # one trial substep
-                top = last_stage if dop853 else stages
-                for s in range(1, top):
-                    _rk_stage(Y, K, A[s, :s], hs, tmp, n)
-                    _derivative(tmp, K[s], F, inv_mass, free, g, drag_k, n, prog)
-                    stats[1] += 1
+            if dop853:
+                _rk_stage(Y, K, A[last_stage, :last_stage], hs, y1, n)
+                r5, r3 = dual_error_norm(Y, y1, K, e5, e3, hs, atol, rtol, E5, E3, n)
+                den = r5 * r5 + 0.01 * r3 * r3
+                err = r5 * r5 / np.sqrt(den) if den > 0.0 else 0.0
+            else:
+                _rk_stage(Y, K, b, hs, y1, n)
+                err = rk_error_norm(Y, y1, K, e, hs, atol, rtol, n)
+            if not np.isfinite(err):
+                err = np.inf
+            if err <= 1.0:
+                t_new = t_end if last else t + hs
                 if dop853:
-                    _rk_stage(Y, K, A[last_stage, :last_stage], hs, y1, n)
-                    r5, r3 = dual_error_norm(Y, y1, K, e5, e3, hs, atol, rtol, E5, E3, n)
-                    den = r5 * r5 + 0.01 * r3 * r3
-                    err = r5 * r5 / np.sqrt(den) if den > 0.0 else 0.0
+                    _derivative(y1, K[0], F, inv_mass, free, g, drag_k, n, prog)
+                    stats[1] += 1
                 else:
-                    _rk_stage(Y, K, b, hs, y1, n)
-                    err = rk_error_norm(Y, y1, K, e, hs, atol, rtol, n)
-                if not np.isfinite(err):
-                    err = np.inf
-                if err <= 1.0:
-                    t_new = t_end if last else t + hs
-                    if dop853:
-                        _derivative(y1, K[0], F, inv_mass, free, g, drag_k, n, prog)
-                        stats[1] += 1
-                    else:
-                        for s2 in range(2):
-                            for d in range(dim):
-                                for i in range(n):
-                                    K[0, s2, d, i] = K[last_stage, s2, d, i]
                     for s2 in range(2):
                         for d in range(dim):
                             for i in range(n):
-                                Y[s2, d, i] = y1[s2, d, i]
-                    t = t_new
-                    stats[4] += 1
-                    factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** (-1.0 / q)))
-                    if just_rejected:
-                        factor = min(1.0, factor)
-                    just_rejected = False
-                    if last:
-                        hstate = max(proposal, hs * factor)
-                        done = True
-                        break
-                    hs *= factor
+                                K[0, s2, d, i] = K[last_stage, s2, d, i]
+                for s2 in range(2):
+                    for d in range(dim):
+                        for i in range(n):
+                            Y[s2, d, i] = y1[s2, d, i]
+                t = t_new
+                stats[4] += 1
+                factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** (-1.0 / q)))
+                if just_rejected:
+                    factor = min(1.0, factor)
+                just_rejected = False
+                if last:
+                    hstate = max(proposal, hs * factor)
+                    done = True
+                    break
+                hs *= factor
+            else:
+                stats[5] += 1
+                just_rejected = True
+                if not np.isfinite(err):
+                    hs *= 0.2
+                    nonfinite += 1
                 else:
-                    stats[5] += 1
-                    just_rejected = True
+                    hs *= max(0.2, 0.9 * err ** (-1.0 / q))
+                if hs < 1e-14 * max(1.0, abs(t)) or nonfinite > 40:
                     if not np.isfinite(err):
-                        hs *= 0.2
-                        nonfinite += 1
-                    else:
-                        hs *= max(0.2, 0.9 * err ** (-1.0 / q))
-                    if hs < 1e-14 * max(1.0, abs(t)) or nonfinite > 40:
-                        if not np.isfinite(err):
-                            # hand a non-finite state to the watchdog (NaN where a stage derivative was)
-                            for i in range(n):
-                                ok = True
-                                for s in range(stages):
-                                    for s2 in range(2):
-                                        for d in range(dim):
-                                            if not np.isfinite(K[s, s2, d, i]):
-                                                ok = False
+                        # hand a non-finite state to the watchdog (NaN where a stage derivative was)
+                        for i in range(n):
+                            ok = True
+                            for s in range(stages):
                                 for s2 in range(2):
                                     for d in range(dim):
-                                        Y[s2, d, i] = y1[s2, d, i] if ok else np.nan
-                            poisoned = True
-                            stats[6] = 1
-                            done = True
-                            break
-                        stats[0] = k
-                        fstats[0] = t
-                        fstats[1] = hstate
-                        return 2
-            if not done:
-                stats[0] = k
-                fstats[0] = t
-                fstats[1] = hstate
-                return 3
-            bad = _after_step(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm, stats)
-            valid = stats[3] == 0 and not poisoned
-            stats[0] = k + 1
-            if bad:
-                fstats[1] = hstate
-                return 1
-        fstats[1] = hstate
-        return 0
-
-    return run_symplectic, run_fixed, run_verlet, run_embedded
-
-
-run_symplectic, run_fixed, run_verlet, run_embedded = _build(_source_tag())
+                                        if not np.isfinite(K[s, s2, d, i]):
+                                            ok = False
+                            for s2 in range(2):
+                                for d in range(dim):
+                                    Y[s2, d, i] = y1[s2, d, i] if ok else np.nan
+                        poisoned = True
+                        stats[6] = 1
+                        done = True
+                        break
+                    stats[0] = k
+                    fstats[0] = t
+                    fstats[1] = hstate
+                    return 2
+        if not done:
+            stats[0] = k
+            fstats[0] = t
+            fstats[1] = hstate
+            return 3
+        bad = _after_step(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm, stats)
+        valid = stats[3] == 0 and not poisoned
+        stats[0] = k + 1
+        if bad:
+            fstats[1] = hstate
+            return 1
+    fstats[1] = hstate
+    return 0
