@@ -19,7 +19,9 @@ The protocol a collider follows (``Collider`` has a default for all but ``resolv
   describing the collider as one of the kinds the kernels know (``FUSED_KINDS``: plane, sphere,
   sphere_inside, box, box_inside) with its parameters; the fused pass then applies the same response
   per particle right after its drift, with no post-step pass and no copy of the positions. None (the
-  default) keeps ``resolve``: any collider works, fused or not;
+  default) keeps ``resolve``: any collider works, fused or not. The same record is what the compiled
+  multi-step runs (:mod:`particleviz.multistep`) read, for the colliders fused into symplectic Euler and
+  for the built-in ones they resolve after the step under the other integrators;
 - ``info()`` gives the static description for sinks; ``signed_distance(points)`` is > 0 on the allowed
   side; ``feature_size()`` the length the step advisor compares the travel per step with.
 """
@@ -122,9 +124,10 @@ class Collider:
         return FusedCollider("plane", np.asarray(plane[0], dtype=np.float64),
                              np.asarray(plane[1], dtype=np.float64), 0.0, self.restitution, self.friction)
 
-    def _resolve_is(self, cls: type) -> bool:
-        """Whether ``resolve`` is still ``cls``'s own (a subclass that overrides it is not fused)."""
-        return type(self).resolve is cls.resolve
+    def _resolve_is(self, cls: type, *helpers: str) -> bool:
+        """Whether ``resolve`` (and the ``helpers`` it calls) are still ``cls``'s own (a subclass that
+        overrides one of them is not fused, nor run in the compiled multi-step loops)."""
+        return all(getattr(type(self), name) is getattr(cls, name) for name in ("resolve", *helpers))
 
     def check_dim(self, dim: int) -> None:
         for name, vec in self._vectors().items():
@@ -308,7 +311,7 @@ class Box(Collider):
         return _CONTACT_TOL * float(max(np.max(np.abs(self.lower)), np.max(np.abs(self.upper))))
 
     def fused(self) -> FusedCollider | None:
-        if not self._resolve_is(Box):
+        if not self._resolve_is(Box, "_resolve_container", "_resolve_solid"):
             return None
         return FusedCollider("box_inside" if self.inside else "box", self.lower, self.upper, 0.0,
                              self.restitution, self.friction, 0.0 if self.inside else self._tol())

@@ -1,5 +1,5 @@
-"""Benchmarks: ``particleviz bench accuracy|stability|energy|constraints|speed|peers|nbody|recording|
-mcap-writers [options]``.
+"""Benchmarks: ``particleviz bench accuracy|stability|energy|constraints|speed|peers|small|nbody|
+recording|mcap-writers [options]``.
 
 - ``accuracy``: work against error of every integrator and scipy's solve_ivp (:mod:`.accuracy`).
 - ``stability``: stability limits, stiffness sweeps, long-run drift, collision stress (:mod:`.stability`).
@@ -7,6 +7,8 @@ mcap-writers [options]``.
 - ``constraints``: rigid rods against stiff springs, work against accuracy; solve cost (:mod:`.constraints`).
 - ``speed``: throughput, against a same-bytes streaming pass and the step without collisions (:mod:`.speed`).
 - ``peers``: particleviz against hand-written numba, Taichi and Warp on their own scenes (:mod:`.peers`).
+- ``small``: small scenes: per-step cost of a rope, a chain's time to 1e-6 against scipy and diffrax
+  (:mod:`.small`).
 - ``nbody``: n-body gravity, previous gather against the blocked direct sum and Barnes-Hut (:mod:`.nbody`).
 - ``recording``: cost of recording sinks against a physics step (:mod:`.recording`).
 - ``mcap-writers``: MCAP writer comparison (:mod:`.mcap_writers`).
@@ -26,6 +28,7 @@ BENCHMARKS = {
     "constraints": "constraints",
     "speed": "speed",
     "peers": "peers",
+    "small": "small",
     "nbody": "nbody",
     "recording": "recording",
     "mcap-writers": "mcap_writers",

@@ -53,6 +53,9 @@ class SymplecticEuler(Integrator):
         super().__init__()
         self._packed: tuple | None = None
 
+    def compiled(self):
+        return self._compiled_as(SymplecticEuler, "symplectic_euler", "_pack")
+
     def _pack(self, colliders: FusedColliders, dim: int) -> tuple[tuple[int, ...], np.ndarray]:
         # the simulation hands the same record every step until the scene changes: pack it once
         if self._packed is None or self._packed[0] is not colliders or self._packed[1] != dim:
@@ -92,6 +95,9 @@ class Verlet(Integrator):
 
     def reset(self) -> None:
         self._a_stamp = None
+
+    def compiled(self):
+        return self._compiled_as(Verlet, "verlet", "_accel")
 
     def _on_realloc(self, system) -> None:
         self._a = np.zeros((system.dim, system.capacity))

@@ -15,7 +15,8 @@ does not see edits to a helper in another file.
   benchmark's baseline);
 - ``nbody``: n-body gravity, the blocked direct sum and the Barnes-Hut tree (``NBodyGravity``);
 - ``constraints``: constraint rows and the Lagrange-multiplier CG (``Rods``, ``OnCircle``, ``Pins``,
-  ``ConstraintSolver``).
+  ``ConstraintSolver``);
+- ``multistep``: whole runs of steps in one call (``particleviz.multistep``; imported only there).
 
 Conventions (all float64):
 - ``Y`` is a phase-space buffer of shape ``(2, dim, cap)``: ``Y[0]`` positions, ``Y[1]`` velocities, each
@@ -51,6 +52,7 @@ from .state import (
     accumulate_gravity,
     axpy_state,
     count_nonfinite,
+    dual_error_norm,
     frame_pass,
     gather_derivative,
     gravity_energy,
@@ -66,13 +68,13 @@ from .symplectic import symplectic_euler_fused, symplectic_euler_fused3, symplec
 
 __all__ = [
     "PARALLEL_MIN", "accelerations", "accumulate_drag", "accumulate_gravity", "apply_constraint_forces",
-    "axpy_state", "build_cell_list", "circle_rows", "constraint_pcg", "count_nonfinite", "dual", "frame_pass",
-    "gather_derivative", "gather_spring_forces", "gather_spring_scalars", "get_threads", "gravity_energy",
-    "implicit_pcg", "implicit_preconditioner", "kinetic_energy", "nbody_direct", "nbody_direct_energy",
-    "nbody_energy", "nbody_gravity", "nbody_tree", "nbody_tree_energy", "pack_points_f32", "pin_rows",
-    "rk4_combine", "rk_error_norm", "rk_stage", "rod_rows", "scatter_spring_forces", "set_threads",
-    "soft_sphere_forces",
-    "solid_box_contact", "specialised", "sphere_contact", "spring_energy", "spring_forces_per_spring",
-    "spring_jacobian_cache", "spring_jacobian_matvec", "spring_scalars", "symplectic_euler_fused",
-    "symplectic_euler_fused3", "symplectic_euler_step", "velocity_verlet_kick", "velocity_verlet_kick_drift",
+    "axpy_state", "build_cell_list", "circle_rows", "constraint_pcg", "count_nonfinite", "dual",
+    "dual_error_norm", "frame_pass", "gather_derivative", "gather_spring_forces", "gather_spring_scalars",
+    "get_threads", "gravity_energy", "implicit_pcg", "implicit_preconditioner", "kinetic_energy",
+    "nbody_direct", "nbody_direct_energy", "nbody_energy", "nbody_gravity", "nbody_tree", "nbody_tree_energy",
+    "pack_points_f32", "pin_rows", "rk4_combine", "rk_error_norm", "rk_stage", "rod_rows",
+    "scatter_spring_forces", "set_threads", "soft_sphere_forces", "solid_box_contact", "specialised",
+    "sphere_contact", "spring_energy", "spring_forces_per_spring", "spring_jacobian_cache",
+    "spring_jacobian_matvec", "spring_scalars", "symplectic_euler_fused", "symplectic_euler_fused3",
+    "symplectic_euler_step", "velocity_verlet_kick", "velocity_verlet_kick_drift",
 ]

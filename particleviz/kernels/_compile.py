@@ -50,6 +50,21 @@ def _renamed(fn, suffix: str):
     return g
 
 
+def source_salt(modules) -> str:
+    """``"_"`` and 8 hex digits of a hash of the sources of ``modules`` ("" for none): put into a compiled
+    function's name, so numba's on-disk cache (which keys a function on its own file only) sees edits of
+    the helpers it calls from those modules."""
+    if not modules:
+        return ""
+    return "_" + hashlib.sha1(b"".join(inspect.getsource(m).encode() for m in modules)).hexdigest()[:8]
+
+
+def salted(*depends):
+    """Decorator: ``njit`` (with the package's settings) under a name that carries :func:`source_salt` of
+    ``depends`` (the modules whose kernels ``fn`` calls), so editing one of them recompiles ``fn``."""
+    return lambda fn: njit(**_JIT)(_renamed(fn, source_salt(depends)))
+
+
 class _DualKernel:
     """A kernel compiled twice, serial and parallel; calls pick by the problem size and thread count."""
 
@@ -94,15 +109,16 @@ class _SpecialisedKernel:
     unused branches and vectorise the straight-line rest (measured 1.5-2x over runtime switches).
     """
 
-    def __init__(self, fn, names: tuple[str, ...], size, choices: dict | None = None, depends=()) -> None:
+    def __init__(self, fn, names: tuple[str, ...], size, choices: dict | None = None, depends=(),
+                 derive=None) -> None:
         self.py_func = fn
         self.names = names
         self._size = size
         self._choices = choices or {}
+        self._derive = derive
         # numba's on-disk cache only sees the kernel's own file: the source of the modules its inline
         # helpers come from goes into the variants' names, so editing them recompiles
-        digest = hashlib.sha1(b"".join(inspect.getsource(m).encode() for m in depends)).hexdigest()[:8]
-        self._salt = "_" + digest if depends else ""
+        self._salt = source_salt(depends)
         self._variants: dict[tuple[bool, ...], _DualKernel] = {}
         self.__doc__ = fn.__doc__
 
@@ -115,6 +131,8 @@ class _SpecialisedKernel:
             consts = dict(zip(self.names, flags, strict=True))
             for name, table in self._choices.items():  # a code that selects an object (e.g. a function)
                 consts[name] = table[consts[name]]
+            if self._derive is not None:  # globals that depend on all the switches together
+                consts.update(self._derive(flags))
             tag = "_" + "".join(str(f) for f in flags) + self._salt
             g = dict(self.py_func.__globals__)
             g.update(consts)
@@ -126,10 +144,11 @@ class _SpecialisedKernel:
 
 
 def specialised(names: tuple[str, ...], size: str, weight: int = 1, choices: dict | None = None,
-                depends=()):
+                depends=(), derive=None):
     """Decorator: compile-time switches ``names`` (bools or digits, read as globals inside the kernel);
     ``size`` and ``weight`` as for :func:`dual`. ``choices`` maps a switch name to a sequence: the
     switch's code then selects that entry as the global (e.g. the inline function to call in a slot, so
-    only the chosen code is compiled). ``depends``: modules whose source the kernel's helpers come from
-    (their edits then invalidate the on-disk cache too)."""
-    return lambda fn: _SpecialisedKernel(fn, names, _loop_size(fn, size, weight), choices, depends)
+    only the chosen code is compiled). ``derive(flags) -> dict``: more globals chosen from all the
+    switches together (e.g. the variant of another specialised kernel to call). ``depends``: modules
+    whose source the kernel's helpers come from (their edits then invalidate the on-disk cache too)."""
+    return lambda fn: _SpecialisedKernel(fn, names, _loop_size(fn, size, weight), choices, depends, derive)

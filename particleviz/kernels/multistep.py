@@ -1,0 +1,550 @@
+"""Compiled multi-step loops: many steps of a whole scene (forces, integrator, colliders, watchdog) in one
+call, for :mod:`particleviz.multistep`.
+
+Each loop is the per-step path written once more in compiled code, calling the kernels the per-step path
+calls (derivative gather, Runge–Kutta stages, the fused symplectic-Euler pass, the contact kernels) in the
+same order, so a compiled run equals a step-by-step run bit for bit. The symplectic-Euler loop calls the
+very variant of :func:`~particleviz.kernels.symplectic.symplectic_euler_step` the per-step path calls
+(per particle ``kick_drift`` then ``COLLIDE[K0..K3]``, the slot functions chosen in Python): one
+``run_symplectic`` variant per step variant, and no second compile of the inlined collider code. The
+spring passes are written out here over all spring sets at once (the same arithmetic as
+:mod:`.springs`, without a call and array slices per set: measured 2.0 against 0.5 us per force pass of
+the 21-particle rope).
+
+The scene comes as two tuples of arrays (see :mod:`particleviz.multistep` for how they are built):
+
+- ``prog`` (the force program, after gravity and drag were folded into ``g`` and ``drag_k``):
+  ``(I, Fl, S, FS)``, everything packed into one int64 and one float64 array (a call passes four arrays,
+  not twenty: measured 1.3 us less per RK4 step of the rope), laid out by
+  :func:`particleviz.multistep.pack_forces`: operation ``o`` is a spring set (0) or a mouse spring (1),
+  in the order the system's force pass runs them; ``S`` (M,) and ``FS`` (dim, M) are scratch.
+- ``cols`` (colliders resolved after the step): ``(codes, C, cprev)``: the kind codes of
+  :mod:`.symplectic` (``PLANE``, ``SPHERE``, ``SPHERE_INSIDE``, ``BOX``, ``BOX_INSIDE``), their parameter
+  rows ``(k, PARAM_COLUMNS)`` in the fused pass's layout (a, b, radius, restitution, friction, tol; from
+  the colliders' ``FusedCollider`` records), and whether each reads the positions at the start of the
+  step. Post-step responses replicate ``Plane.resolve`` / ``Box._resolve_container`` (numpy) and call
+  the post-step kernels ``contact.sphere_contact`` / ``solid_box_contact`` the colliders call.
+
+The adaptive loop starts a step at ``t = origin + (step - cstep) * dt`` (the simulation's clock; the first
+step at ``t0``); the others never read the time (the built-in forces do not). Every loop stops after the
+first step whose state is not finite, and writes its counters into ``stats`` (int64): ``[0]`` steps
+done, ``[1]`` force evaluations, ``[2]`` steps with collider contacts, ``[3]`` 1 if the last step had
+contacts, and, for the adaptive loop, ``[4]`` accepted and ``[5]`` rejected substeps, ``[6]`` 1 if a
+step was handed on non-finite (the first stage is not carried on).
+The return value is 0 (all steps done), 1 (the last step done is non-finite), 2 (step-size underflow) or
+3 (too many substeps); ``fstats[0]`` is then the time the adaptive loop had reached.
+
+Every loop's name carries a hash of the sources of the kernel modules it calls (``salted`` /
+``specialised(depends=...)`` of :mod:`._compile`): numba's on-disk cache keys a function on its own file
+only, so without it an edit of a kernel these loops call (in another file) would leave a stale compiled
+loop in the cache.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from . import contact, state, symplectic
+from ._compile import _JIT, salted, specialised
+from .contact import solid_box_contact, sphere_contact
+from .state import (
+    accelerations,
+    count_nonfinite,
+    dual_error_norm,
+    rk4_combine,
+    rk_error_norm,
+    rk_stage,
+    velocity_verlet_kick,
+    velocity_verlet_kick_drift,
+)
+from .symplectic import BOX, BOX_INSIDE, PLANE, SPHERE, SPHERE_INSIDE, symplectic_euler_step
+
+# the serial variants of the per-step kernels (a compiled loop never launches threads)
+_rk4_combine = rk4_combine.serial
+_rk_stage = rk_stage.serial
+_accelerations = accelerations.serial
+_nonfinite = count_nonfinite.serial
+_sphere = sphere_contact.serial
+_solid_box = solid_box_contact.serial
+
+
+#: the kernel modules whose kernels the loops call (their sources salt the loops' names)
+_DEPENDS = (contact, state, symplectic)
+#: default of the compile-time global of each ``run_symplectic`` variant (only for reading the source):
+#: the serial variant of ``symplectic_euler_step`` with the same switches
+STEP = None
+
+
+# the header of the packed force program ``I`` (see :func:`particleviz.multistep.pack_forces`): offsets of
+# the int64 segments in I, of the float64 segments in Fl, and the number of force operations
+H_OPS, H_OARG, H_SOFF, H_SI, H_SJ, H_SFLAG, H_PTR, H_POFF, H_NBR, H_SPR, H_CSPR, H_MIDX = range(12)
+H_REST, H_KS, H_KD, H_SK0, H_CSGN, H_MPAR = range(12, 18)
+H_NOPS = 18
+HEADER = 19
+
+
+@njit(**_JIT)
+def _springs3(X, V, F, n, I, Fl, S, a, b, damped, uniform_k, ks0, kd0, p0, q0, first):
+    """One spring set in 3-D: ``springs.spring_scalars`` then ``springs.gather_spring_scalars``, the same
+    arithmetic in the same order, over the set's springs ``[a, b)`` of the packed program."""
+    o_si, o_sj, o_nbr, o_spr = I[H_SI], I[H_SJ], I[H_NBR], I[H_SPR]
+    f_rest, f_ks, f_kd = I[H_REST], I[H_KS], I[H_KD]
+    for s in range(a, b):
+        i = I[o_si + s]
+        j = I[o_sj + s]
+        d0 = X[0, i] - X[0, j]
+        d1 = X[1, i] - X[1, j]
+        d2 = X[2, i] - X[2, j]
+        l2 = d0 * d0 + d1 * d1 + d2 * d2
+        length = np.sqrt(l2)
+        c = (ks0 if uniform_k else Fl[f_ks + s]) * (length - Fl[f_rest + s]) * length
+        if damped:
+            dvdx = (V[0, i] - V[0, j]) * d0 + (V[1, i] - V[1, j]) * d1 + (V[2, i] - V[2, j]) * d2
+            c += (kd0 if uniform_k else Fl[f_kd + s]) * dvdx
+        S[s] = -c / l2 if l2 > 0.0 else 0.0
+    for i in range(n):
+        xi0 = X[0, i]
+        xi1 = X[1, i]
+        xi2 = X[2, i]
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        for p in range(I[p0 + i], I[p0 + i + 1]):
+            j = I[o_nbr + q0 + p]
+            c = S[a + I[o_spr + q0 + p]]
+            a0 += c * (xi0 - X[0, j])
+            a1 += c * (xi1 - X[1, j])
+            a2 += c * (xi2 - X[2, j])
+        if first:
+            F[0, i] = a0
+            F[1, i] = a1
+            F[2, i] = a2
+        else:
+            F[0, i] += a0
+            F[1, i] += a1
+            F[2, i] += a2
+
+
+@njit(**_JIT)
+def _springs2(X, V, F, n, I, Fl, FS, a, b, damped, p0, q0):
+    """One spring set in 2-D: ``springs.spring_forces_per_spring`` then ``gather_spring_forces``."""
+    dim = X.shape[0]
+    o_si, o_sj, o_cspr = I[H_SI], I[H_SJ], I[H_CSPR]
+    f_rest, f_ks, f_kd, f_csgn = I[H_REST], I[H_KS], I[H_KD], I[H_CSGN]
+    for s in range(a, b):
+        i = I[o_si + s]
+        j = I[o_sj + s]
+        l2 = 0.0
+        dvdx = 0.0
+        for d in range(dim):
+            dx = X[d, i] - X[d, j]
+            l2 += dx * dx
+            if damped:
+                dvdx += (V[d, i] - V[d, j]) * dx
+        length = np.sqrt(l2)
+        c = (-(Fl[f_ks + s] * (length - Fl[f_rest + s]) + Fl[f_kd + s] * dvdx / length) / length
+             if length > 0.0 else 0.0)
+        for d in range(dim):
+            FS[d, s] = c * (X[d, i] - X[d, j])
+    for i in range(n):
+        for d in range(dim):
+            acc = 0.0
+            for p in range(I[p0 + i], I[p0 + i + 1]):
+                acc += Fl[f_csgn + q0 + p] * FS[d, a + I[o_cspr + q0 + p]]
+            F[d, i] += acc
+
+
+@njit(**_JIT)
+def _forces(Y, F, n, prog):
+    """The system's force pass (``ParticleSystem.eval_forces``) at state buffer Y; returns use_f."""
+    I, Fl, S, FS = prog
+    nops = I[H_NOPS]
+    if nops == 0:
+        return False
+    X = Y[0]
+    V = Y[1]
+    dim = X.shape[0]
+    for o in range(nops):
+        first = o == 0
+        k = I[I[H_OARG] + o]
+        if I[I[H_OPS] + o] == 0:
+            a = I[I[H_SOFF] + k]
+            b = I[I[H_SOFF] + k + 1]
+            damped = I[I[H_SFLAG] + 2 * k] != 0
+            p0 = I[H_PTR] + k * (n + 1)
+            q0 = I[I[H_POFF] + k]
+            if dim == 3:
+                _springs3(X, V, F, n, I, Fl, S, a, b, damped, I[I[H_SFLAG] + 2 * k + 1] != 0,
+                          Fl[I[H_SK0] + 2 * k], Fl[I[H_SK0] + 2 * k + 1], p0, q0, first)
+            else:
+                if first:
+                    for d in range(dim):
+                        for i in range(n):
+                            F[d, i] = 0.0
+                _springs2(X, V, F, n, I, Fl, FS, a, b, damped, p0, q0)
+        else:
+            if first:
+                for d in range(dim):
+                    for i in range(n):
+                        F[d, i] = 0.0
+            i = I[I[H_MIDX] + k]
+            if 0 <= i < n:
+                m0 = I[H_MPAR] + k * (dim + 2)
+                kk = Fl[m0 + dim]
+                cc = Fl[m0 + dim + 1]
+                for d in range(dim):
+                    F[d, i] += kk * (Fl[m0 + d] - X[d, i]) - cc * V[d, i]
+    return True
+
+
+@njit(**_JIT)
+def _derivative(Y, DY, F, inv_mass, free, g, drag_k, n, prog):
+    """``ParticleSystem.eval_derivative``: the force pass, then the gather ``[v, f/m]`` (the arithmetic
+    of ``state.gather_derivative``, written here so it needs no call)."""
+    use_f = _forces(Y, F, n, prog)
+    for d in range(Y.shape[1]):
+        gd = g[d]
+        for i in range(n):
+            v = Y[1, d, i]
+            f = -drag_k * v
+            if use_f:
+                f += F[d, i]
+            moving = free[i] > 0.0
+            DY[0, d, i] = v if moving else 0.0
+            DY[1, d, i] = (gd + f * inv_mass[i]) if moving else 0.0
+
+
+@njit(**_JIT)
+def _axpy_live(Y0, DY, h, OUT, n):
+    """OUT = Y0 + h DY over the live part (``state.axpy_state``)."""
+    for s in range(2):
+        for d in range(Y0.shape[1]):
+            for i in range(n):
+                OUT[s, d, i] = Y0[s, d, i] + h * DY[s, d, i]
+
+
+@njit(**_JIT)
+def _respond_at(X, V, P, usep, i, nrm, kr, mu, rest_speed, tvec, disp):
+    """``colliders.respond`` and ``_friction_in_step`` for particle i and unit normal ``nrm`` (dim,),
+    in numpy's order of operations (so the results are bit-identical)."""
+    dim = X.shape[0]
+    vn = 0.0
+    for d in range(dim):
+        vn += V[d, i] * nrm[d]
+    vt2 = 0.0
+    for d in range(dim):
+        tvec[d] = V[d, i] - vn * nrm[d]
+        vt2 += tvec[d] * tvec[d]
+    into = vn < 0.0
+    new_vn = ((-kr * vn) if -vn > rest_speed else 0.0) if into else vn
+    dvn = new_vn - vn
+    vt_mag = np.sqrt(vt2)
+    scale = max(0.0, 1.0 - mu * dvn / vt_mag) if (vt_mag > 0.0) and into else 1.0
+    for d in range(dim):
+        V[d, i] = tvec[d] * scale + new_vn * nrm[d]
+    if usep and scale < 1.0:
+        dn = 0.0
+        for d in range(dim):
+            disp[d] = X[d, i] - P[d, i]
+            dn += disp[d] * nrm[d]
+        for d in range(dim):
+            disp[d] -= dn * nrm[d]
+            X[d, i] += (scale - 1.0) * disp[d]
+
+
+@njit(**_JIT)
+def _post_colliders(Y, P, free, n, cols, rest_speed, tvec, disp, nrm):
+    """Every collider resolved after the step, in the system's order; returns the contact count."""
+    codes, C, cprev = cols
+    X = Y[0]
+    V = Y[1]
+    dim = X.shape[0]
+    count = 0
+    for c in range(codes.shape[0]):
+        usep = cprev[c] != 0
+        Q = P if usep else X
+        kind = codes[c]
+        kr = C[c, 7]
+        mu = C[c, 8]
+        if kind == PLANE:  # Plane.resolve
+            for d in range(dim):
+                nrm[d] = C[c, 3 + d]
+            for i in range(n):
+                dist = 0.0
+                for d in range(dim):
+                    dist += nrm[d] * (X[d, i] - C[c, d])
+                if dist < 0.0 and free[i] > 0:
+                    for d in range(dim):
+                        X[d, i] -= dist * nrm[d]
+                    _respond_at(X, V, Q, usep, i, nrm, kr, mu, rest_speed, tvec, disp)
+                    count += 1
+        elif kind == SPHERE or kind == SPHERE_INSIDE:
+            count += _sphere(X, V, Q, free, n, C[c, :dim], C[c, 6], kind == SPHERE_INSIDE, kr, mu, rest_speed,
+                             C[c, 9])
+        elif kind == BOX_INSIDE:  # Box._resolve_container: each face a plane
+            for d in range(dim):
+                for side in range(2):
+                    bound = C[c, d] if side == 0 else C[c, 3 + d]
+                    sign = 1.0 if side == 0 else -1.0
+                    for e in range(dim):
+                        nrm[e] = 0.0
+                    nrm[d] = sign
+                    for i in range(n):
+                        if (X[d, i] - bound) * sign < 0.0 and free[i] > 0:
+                            X[d, i] = bound
+                            _respond_at(X, V, Q, usep, i, nrm, kr, mu, rest_speed, tvec, disp)
+                            count += 1
+        elif kind == BOX:
+            count += _solid_box(X, V, Q, free, n, C[c, :dim], C[c, 3:3 + dim], kr, mu, rest_speed, C[c, 9])
+    return count
+
+
+@njit(**_JIT)
+def _after_step(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm, stats):
+    """Colliders after the step, the contact counters; returns the watchdog's non-finite count."""
+    contacts = 0
+    if cols[0].shape[0] > 0:
+        contacts = _post_colliders(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm)
+    stats[3] = 1 if contacts > 0 else 0
+    stats[2] += stats[3]
+    return _nonfinite(Y, n)
+
+
+@njit(**_JIT)
+def _save_start(Y, XP, n, need_prev):
+    """Where each particle starts the step (only when a collider reads it)."""
+    if need_prev:
+        for d in range(Y.shape[1]):
+            for i in range(n):
+                XP[d, i] = Y[0, d, i]
+
+
+def _step_variant(flags: tuple[int, ...]) -> dict:
+    """The global ``STEP`` of the ``run_symplectic`` variant ``flags``: the step kernel's same variant."""
+    return {"STEP": symplectic_euler_step[flags].serial}
+
+
+@specialised(("DIM3", "UNIFORM", "USE_F", "K0", "K1", "K2", "K3"), size="n", depends=_DEPENDS,
+             derive=_step_variant)
+def run_symplectic(Y, F, inv_mass, free, g, drag_k, n, inv_m0, prog, C, fused_rest_speed, cols, need_prev, XP,
+                   rest_speed, dt, steps, stats):
+    """Symplectic Euler: the force pass, the fused step ``STEP`` (``symplectic_euler_step`` with the
+    switches of this variant: the dimension, unit masses, whether the force pass writes the accumulator
+    (USE_F, known when the program is built) and the kind of each fused collider, its rows ``C``), then
+    the colliders after it; as ``Simulation.step`` does (the force pass of the built-in forces does not
+    read the time). Run through ``run_symplectic[flags].serial``."""
+    dim = Y.shape[1]
+    tvec = np.empty(dim)
+    disp = np.empty(dim)
+    nrm = np.empty(dim)
+    post = cols[0].shape[0] > 0
+    for k in range(steps):
+        _save_start(Y, XP, n, need_prev)
+        _forces(Y, F, n, prog)
+        stats[1] += 1
+        bad = STEP(Y, F, inv_mass, free, g, drag_k, dt, n, inv_m0, C, fused_rest_speed)
+        if post:  # the step's own count is stale once a collider moved particles after it
+            bad = _after_step(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm, stats)
+        else:
+            stats[3] = 0
+        stats[0] = k + 1
+        if bad:
+            return 1
+    return 0
+
+
+@salted(*_DEPENDS)
+def run_fixed(method, Y, F, inv_mass, free, g, drag_k, n, prog, cols, need_prev, XP, K, rest_speed, dt,
+              steps, stats):
+    """Euler (method 0), midpoint (1) and RK4 (2) from Witkin's derivative; ``K`` (5, 2, dim, cap)."""
+    dim = Y.shape[1]
+    tvec = np.empty(dim)
+    disp = np.empty(dim)
+    nrm = np.empty(dim)
+    h = dt
+    for k in range(steps):
+        _save_start(Y, XP, n, need_prev)
+        if method == 0:
+            _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog)
+            _axpy_live(Y, K[0], h, Y, n)
+            stats[1] += 1
+        elif method == 1:
+            _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog)
+            _axpy_live(Y, K[0], 0.5 * h, K[1], n)
+            _derivative(K[1], K[0], F, inv_mass, free, g, drag_k, n, prog)
+            _axpy_live(Y, K[0], h, Y, n)
+            stats[1] += 2
+        else:
+            _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog)
+            _axpy_live(Y, K[0], 0.5 * h, K[4], n)
+            _derivative(K[4], K[1], F, inv_mass, free, g, drag_k, n, prog)
+            _axpy_live(Y, K[1], 0.5 * h, K[4], n)
+            _derivative(K[4], K[2], F, inv_mass, free, g, drag_k, n, prog)
+            _axpy_live(Y, K[2], h, K[4], n)
+            _derivative(K[4], K[3], F, inv_mass, free, g, drag_k, n, prog)
+            _rk4_combine(Y, K[0], K[1], K[2], K[3], h, n)
+            stats[1] += 4
+        bad = _after_step(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm, stats)
+        stats[0] = k + 1
+        if bad:
+            return 1
+    return 0
+
+
+@salted(*_DEPENDS)
+def run_verlet(Y, F, inv_mass, free, g, drag_k, n, prog, velocity_dependent, a_valid, A, VH, cols,
+               need_prev, XP, rest_speed, dt, steps, stats):
+    """Velocity Verlet as ``integrators.Verlet.step`` (its acceleration ``A`` carried between steps
+    while valid: ``a_valid`` at the start, then whenever the last step had no contacts)."""
+    dim = Y.shape[1]
+    tvec = np.empty(dim)
+    disp = np.empty(dim)
+    nrm = np.empty(dim)
+    h = dt
+    valid = a_valid
+    for k in range(steps):
+        _save_start(Y, XP, n, need_prev)
+        if not valid or velocity_dependent:
+            use_f = _forces(Y, F, n, prog)
+            _accelerations(Y, F, inv_mass, free, g, drag_k, A, n, use_f)
+            stats[1] += 1
+        velocity_verlet_kick_drift(Y, A, free, h, n)
+        if velocity_dependent:
+            for d in range(dim):
+                for i in range(n):
+                    VH[d, i] = Y[1, d, i]
+            velocity_verlet_kick(Y, A, h, n)
+            use_f = _forces(Y, F, n, prog)
+            _accelerations(Y, F, inv_mass, free, g, drag_k, A, n, use_f)
+            for d in range(dim):
+                for i in range(n):
+                    Y[1, d, i] = VH[d, i]
+        else:
+            use_f = _forces(Y, F, n, prog)
+            _accelerations(Y, F, inv_mass, free, g, drag_k, A, n, use_f)
+        stats[1] += 1
+        velocity_verlet_kick(Y, A, h, n)
+        bad = _after_step(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm, stats)
+        valid = stats[3] == 0
+        stats[0] = k + 1
+        if bad:
+            return 1
+    return 0
+
+
+@salted(*_DEPENDS)
+def run_embedded(dop853, Y, F, inv_mass, free, g, drag_k, n, prog, c, A, b, e, e5, e3, q, K, tmp, y1,
+                 E5, E3, rtol, atol, max_substeps, fsal_valid, hs0, cols, need_prev, XP, rest_speed, t0,
+                 origin, cstep, step0, dt, steps, stats, fstats):
+    """``integrators.embedded.EmbeddedRK.step`` (RK23/RK45 with ``e``; DOP853 with ``e5``/``e3`` and
+    its 13th evaluation) for each step; ``fstats[1]`` carries the substep size ``_h`` in and out."""
+    dim = Y.shape[1]
+    tvec = np.empty(dim)
+    disp = np.empty(dim)
+    nrm = np.empty(dim)
+    stages = c.shape[0]
+    last_stage = stages - 1
+    h = dt
+    hstate = hs0
+    valid = fsal_valid
+    for k in range(steps):
+        t = t0 if k == 0 else origin + float(step0 + k - cstep) * dt
+        _save_start(Y, XP, n, need_prev)
+        t_end = t + h
+        hs = min(hstate, h)
+        if not valid:
+            _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog)
+            stats[1] += 1
+        nonfinite = 0
+        just_rejected = False
+        done = False
+        poisoned = False
+        for _ in range(max_substeps):
+            last = t + hs >= t_end - 1e-12 * max(1.0, abs(t_end))
+            proposal = hs
+            if last:
+                hs = t_end - t
+            # one trial substep
+            top = last_stage if dop853 else stages
+            for s in range(1, top):
+                _rk_stage(Y, K, A[s, :s], hs, tmp, n)
+                _derivative(tmp, K[s], F, inv_mass, free, g, drag_k, n, prog)
+                stats[1] += 1
+            if dop853:
+                _rk_stage(Y, K, A[last_stage, :last_stage], hs, y1, n)
+                r5, r3 = dual_error_norm(Y, y1, K, e5, e3, hs, atol, rtol, E5, E3, n)
+                den = r5 * r5 + 0.01 * r3 * r3
+                err = r5 * r5 / np.sqrt(den) if den > 0.0 else 0.0
+            else:
+                _rk_stage(Y, K, b, hs, y1, n)
+                err = rk_error_norm(Y, y1, K, e, hs, atol, rtol, n)
+            if not np.isfinite(err):
+                err = np.inf
+            if err <= 1.0:
+                t_new = t_end if last else t + hs
+                if dop853:
+                    _derivative(y1, K[0], F, inv_mass, free, g, drag_k, n, prog)
+                    stats[1] += 1
+                else:
+                    for s2 in range(2):
+                        for d in range(dim):
+                            for i in range(n):
+                                K[0, s2, d, i] = K[last_stage, s2, d, i]
+                for s2 in range(2):
+                    for d in range(dim):
+                        for i in range(n):
+                            Y[s2, d, i] = y1[s2, d, i]
+                t = t_new
+                stats[4] += 1
+                factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** (-1.0 / q)))
+                if just_rejected:
+                    factor = min(1.0, factor)
+                just_rejected = False
+                if last:
+                    hstate = max(proposal, hs * factor)
+                    done = True
+                    break
+                hs *= factor
+            else:
+                stats[5] += 1
+                just_rejected = True
+                if not np.isfinite(err):
+                    hs *= 0.2
+                    nonfinite += 1
+                else:
+                    hs *= max(0.2, 0.9 * err ** (-1.0 / q))
+                if hs < 1e-14 * max(1.0, abs(t)) or nonfinite > 40:
+                    if not np.isfinite(err):
+                        # hand a non-finite state to the watchdog (NaN where a stage derivative was)
+                        for i in range(n):
+                            ok = True
+                            for s in range(stages):
+                                for s2 in range(2):
+                                    for d in range(dim):
+                                        if not np.isfinite(K[s, s2, d, i]):
+                                            ok = False
+                            for s2 in range(2):
+                                for d in range(dim):
+                                    Y[s2, d, i] = y1[s2, d, i] if ok else np.nan
+                        poisoned = True
+                        stats[6] = 1
+                        done = True
+                        break
+                    stats[0] = k
+                    fstats[0] = t
+                    fstats[1] = hstate
+                    return 2
+        if not done:
+            stats[0] = k
+            fstats[0] = t
+            fstats[1] = hstate
+            return 3
+        bad = _after_step(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm, stats)
+        valid = stats[3] == 0 and not poisoned
+        stats[0] = k + 1
+        if bad:
+            fstats[1] = hstate
+            return 1
+    fstats[1] = hstate
+    return 0
