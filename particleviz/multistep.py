@@ -236,8 +236,8 @@ class Program:
         codes, self.table, self.fused_rest_speed, self.cols = _collider_program(sim)
         plan = system.plan()
         #: the switches of the step kernel variant (and of its run_symplectic loop), as
-        #: SymplecticEuler.step picks them: 3-D, unit masses, the accumulator written, the slot kinds
-        self.flags = (int(system.dim == 3), int(plan.uniform), int(bool(plan.accumulating)), *codes)
+        #: SymplecticEuler.step picks them: 3-D, the mass code, the accumulator written, the slot kinds
+        self.flags = (int(system.dim == 3), plan.mass_code, int(bool(plan.accumulating)), *codes)
         self.need_prev = bool(sim._needs_prev)
         #: 1 when the last chunk's contacts bumped ``system.edits`` (see Simulation._advance)
         self.bumped = 0

@@ -29,6 +29,8 @@ class ForcePlan:
         velocity_dependent: True when any force reads velocities (drag, damped springs, fields...).
         uniform: every live particle is free and all masses are equal (no per-particle reads needed).
         inv_m0: the common inverse mass when ``uniform``.
+        mass_code: what the fused step must read per particle: 1 nothing (``uniform``), 2 the inverse
+            masses only (every particle free), 0 the inverse masses and the free flags (some are pinned).
         constrained: the system has constraints: every force evaluation ends with the constraint solve,
             which adds the constraint forces into the accumulator (so ``eval_forces`` always returns
             True), and the forces are velocity dependent (J-dot q-dot, kd C-dot). A compiled path that
@@ -42,6 +44,7 @@ class ForcePlan:
     uniform: bool
     inv_m0: float
     constrained: bool = False
+    mass_code: int = 0
 
 
 @dataclass(frozen=True)
@@ -440,12 +443,14 @@ class ParticleSystem:
                 accumulating.append(force)
                 velocity_dependent |= bool(force.depends_on_velocity)
         n = self._n
-        uniform = bool(n == 0 or (np.all(self._free[:n] == 1.0) and np.all(self._mass[:n] == self._mass[0])))
+        all_free = bool(n == 0 or np.all(self._free[:n] == 1.0))
+        uniform = all_free and bool(n == 0 or np.all(self._mass[:n] == self._mass[0]))
+        mass_code = 1 if uniform else (2 if all_free else 0)
         inv_m0 = float(self._inv_mass[0]) if n else 1.0
         constrained = bool(self.constraints)
         # constraint forces read velocities (J-dot q-dot, kd C-dot): cached accelerations would be stale
         return ForcePlan(g, drag_k, accumulating, velocity_dependent or constrained, uniform, inv_m0,
-                         constrained)
+                         constrained, mass_code)
 
     def eval_forces(self, Y: np.ndarray, t: float) -> bool:
         """Clear the accumulator and add the non-folded forces at state buffer ``Y``, then (with

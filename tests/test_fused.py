@@ -225,9 +225,10 @@ def scene(dim: int, colliders: list[str], masses: str, seed: int = 0, springs: b
             x[k, -1] = c.upper[-1]
             x[k, :-1] = np.clip(x[k, :-1], c.lower[:-1] + 0.01, c.upper[:-1] - 0.01)
     system = pv.ParticleSystem(dim=dim, capacity=N)
-    m = {"unit": 1.0, "mass": rng.uniform(0.5, 1.5, N), "pinned": 1.0}[masses]
+    m = {"unit": 1.0, "mass": rng.uniform(0.5, 1.5, N), "pinned": 1.0, "free_mass": rng.uniform(0.5, 1.5, N)}[
+        masses]
     system.add_particles(x, v, masses=m)
-    if masses != "unit":
+    if masses in ("mass", "pinned"):
         system.set_fixed(np.arange(3, N, 11))
     g = -9.81 * np.eye(dim)[-1]
     system.add_force(pv.Gravity(g))
@@ -257,6 +258,7 @@ CASES = [
     (3, [], "unit"), (3, [], "mass"),
     (3, ["plane"], "unit"), (3, ["plane"], "pinned"),
     (3, ["plane", "wall"], "mass"), (3, ["plane", "wall", "slope"], "mass"),
+    (3, ["plane", "slope"], "free_mass"), (2, ["plane"], "free_mass"),
     (3, ["plane", "sphere", "box", "container"], "mass"),
     (3, ["slope", "bowl"], "pinned"),
     (2, ["plane", "bowl"], "pinned"),
@@ -277,6 +279,8 @@ def _case_id(case) -> str:
 @pytest.mark.parametrize("dim,names,masses", CASES, ids=[_case_id(c) for c in CASES])
 def test_fused_step_equals_the_numpy_reference(dim, names, masses):
     system, g, _ = scene(dim, names, masses)
+    # the mass switch of the kernel variant: 1 unit masses, 2 per-particle masses none pinned, 0 pins
+    assert system.plan().mass_code == {"unit": 1, "free_mass": 2}.get(masses, 0)
     x0, v0 = system.positions.copy(), system.velocities.copy()
     sim = run_fused(system)
     assert len(sim._post_colliders) == 0  # all fused: no post-step pass, no copy of the positions

@@ -71,7 +71,7 @@ class SymplecticEuler(Integrator):
         elif isinstance(planes, FusedPlanes):
             planes = FusedColliders.from_planes(planes)
         codes, table = self._pack(planes, system.dim)
-        kernel = kernels.symplectic_euler_step[(system.dim == 3, plan.uniform, use_f, *codes)]
+        kernel = kernels.symplectic_euler_step[(system.dim == 3, plan.mass_code, use_f, *codes)]
         bad = kernel(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, h, b.n, plan.inv_m0, table,
                      float(planes.rest_speed))
         system.time += h

@@ -150,11 +150,12 @@ def symplectic_euler_step(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, C, rest
     Per particle: :func:`kick_drift`, then for each slot (in order) the response ``COLLIDE[K0..K3]``
     of its collider kind (``no_collider`` for an empty slot), then one write of x and v. ``Y`` ``(2,
     dim, cap)``, ``F`` ``(dim, cap)`` (read only if USE_F), ``inv_mass``/``free`` ``(cap,)`` (read
-    only unless UNIFORM: then every particle is free with inverse mass ``inv_m0``), ``g`` ``(dim,)``,
+    as UNIFORM says; with 1 every particle is free with inverse mass ``inv_m0``), ``g`` ``(dim,)``,
     ``C`` ``(FUSED_SLOTS, PARAM_COLUMNS)`` the colliders' parameter rows (rows of empty slots are
-    ignored). Compile-time switches: DIM3 (else 2-D), UNIFORM, USE_F, K0..K3. Straight-line code per
-    particle, so the loop vectorises; every particle is independent, so the result is bit-identical
-    for any thread count.
+    ignored). Compile-time switches: DIM3 (else 2-D), UNIFORM (the plan's ``mass_code``: 1 unit masses,
+    2 per-particle masses with none pinned, 0 per-particle masses and free flags), USE_F, K0..K3.
+    Straight-line code per particle, so the loop vectorises; every particle is independent, so the
+    result is bit-identical for any thread count.
 
     Returns the number of particles whose new state is not finite (the watchdog needs no extra pass; an
     integer count, because a floating-point reduction would pin the loop to scalar order).
@@ -168,9 +169,12 @@ def symplectic_euler_step(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, C, rest
     c3 = _row(C, 3)
     bad = 0
     for i in prange(n):
-        if UNIFORM:
+        if UNIFORM == 1:
             moving = True
             im = inv_m0
+        elif UNIFORM == 2:  # per-particle masses, none pinned: no free flags to read or select on
+            moving = True
+            im = inv_mass[i]
         else:
             moving = free[i] > 0.0
             im = inv_mass[i]
