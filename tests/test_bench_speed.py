@@ -45,23 +45,23 @@ def test_speed_report_end_to_end():
 
 
 def test_streaming_pass_reads_and_writes_the_bytes_of_a_step():
-    """The bound's pass touches every x and v component (and the mass and free arrays) as the step does:
+    """The bound's pass touches every x and v component (and the inverse masses) as the step does:
     its result is the formula applied to each of them, checked against numpy."""
     rng = np.random.default_rng(5)
     n = 1000
     Y = rng.normal(size=(2, 3, n))
-    inv_mass, free = 1.0 / rng.uniform(0.5, 1.5, n), (rng.random(n) < 0.9).astype(float)
+    inv_mass = 1.0 / rng.uniform(0.5, 1.5, n)
     s, c, h = 1.0 - 1e-6, 1e-6, speed.H
     for masses in (False, True):
         y = Y.copy()
-        speed.streaming_pass(y, inv_mass if masses else None, free if masses else None)
-        v = Y[1] * s + (c * inv_mass * free if masses else c)
+        speed.streaming_pass(y, inv_mass if masses else None)
+        v = Y[1] * s + (c * inv_mass if masses else c)
         np.testing.assert_allclose(y[1], v, rtol=1e-15)
         np.testing.assert_allclose(y[0], Y[0] + h * v, rtol=1e-15)
         parallel = Y.copy()
-        speed.streaming_pass(parallel, inv_mass if masses else None, free if masses else None, parallel=True)
+        speed.streaming_pass(parallel, inv_mass if masses else None, parallel=True)
         np.testing.assert_array_equal(parallel, y)
-    assert speed.STREAM_BYTES == {False: 96, True: 112}  # 6 doubles read + written; + inv_mass, free
+    assert speed.STREAM_BYTES == {False: 96, True: 104}  # 6 doubles read + written; + inv_mass
 
 
 def test_scene_a_rows_are_ratios_of_figures_measured_in_the_same_run():
@@ -77,7 +77,7 @@ def test_scene_a_rows_are_ratios_of_figures_measured_in_the_same_run():
             assert r["ratio_to_no_collision"] == r["particleviz_per_s"] / base["particleviz_per_s"]
             assert r["bound_fraction"] == r["particleviz_per_s"] / r["stream_per_s"]
             assert r["stream_per_s"] == base["stream_per_s"]  # one streaming figure per group
-            assert r["stream_bytes"] == (112 if masses == "per-particle" else 96)
+            assert r["stream_bytes"] == (104 if masses == "per-particle" else 96)
         assert {r["collider"]: r["target_ratio"] for r in group if r["target_ratio"]} == speed.SCENE_A_TARGETS
     text = speed.scene_a_markdown(rows)
     assert "| unit | plane | 3,000 | 1 |" in text and "(≥ 0.90)" in text and "(≥ 0.60)" in text

@@ -10,7 +10,7 @@ Workloads (float64, deterministic):
 - **scene A rain** (issue 10, :mod:`.peer_scenes`): unit and per-particle masses (0.5-1.5 kg), without
   a collider (the "no-collision step") and with a plane, a sphere or a box under the same mid-fall state
   — each collider's rate as a ratio to the no-collision step, and as a fraction of the streaming pass
-  that moves the same bytes (112 B with per-particle masses: the inverse mass and the free flag too);
+  that moves the same bytes (104 B with per-particle masses: the inverse mass too);
 - **cloth**: an n-by-n grid with structural, shear and bend springs and two pinned corners under
   gravity, symplectic Euler — spring evaluations per second; the numpy peer scatters spring forces
   with ``np.bincount``;
@@ -96,9 +96,9 @@ def _stream_unit(Y, s, t, h, n):
         Y[0, 2, i] = Y[0, 2, i] + h * v2
 
 
-def _stream_masses(Y, inv_mass, free, s, t, h, n):
+def _stream_masses(Y, inv_mass, s, t, h, n):
     for i in prange(n):
-        c = t * inv_mass[i] * free[i]
+        c = t * inv_mass[i]
         v0 = Y[1, 0, i] * s + c
         v1 = Y[1, 1, i] * s + c
         v2 = Y[1, 2, i] * s + c
@@ -115,20 +115,20 @@ for _masses, _fn in ((False, _stream_unit), (True, _stream_masses)):
     _STREAM[False, _masses], _STREAM[True, _masses] = serial_and_parallel(_fn)
 
 #: bytes per particle the streaming pass (and the rain step) reads and writes: x and v read and written
-#: (6 doubles each way), plus the inverse mass and the free flag read with per-particle masses
-STREAM_BYTES = {False: 96, True: 112}
+#: (6 doubles each way), plus the inverse mass read with per-particle masses (the scenes pin nothing, so
+#: the step reads no free flags: ``ForcePlan.mass_code`` 2)
+STREAM_BYTES = {False: 96, True: 104}
 
 
-def streaming_pass(Y: np.ndarray, inv_mass: np.ndarray | None, free: np.ndarray | None, h: float = H,
-                   parallel: bool = False) -> None:
+def streaming_pass(Y: np.ndarray, inv_mass: np.ndarray | None, h: float = H, parallel: bool = False) -> None:
     """One same-bytes pass over ``Y`` (2, 3, n) in place: v = s v + c, x += h v, with s = 1 - 1e-6 and
-    c = 1e-6 (times ``inv_mass * free`` when given, the (n,) per-particle arrays): the bytes of a
+    c = 1e-6 (times ``inv_mass`` when given, the (n,) per-particle inverse masses): the bytes of a
     symplectic-Euler step with folded forces, and no more arithmetic than it takes to touch them."""
     n = Y.shape[2]
     if inv_mass is None:
         _STREAM[parallel, False](Y, 1.0 - 1e-6, 1e-6, h, n)
     else:
-        _STREAM[parallel, True](Y, inv_mass, free, 1.0 - 1e-6, 1e-6, h, n)
+        _STREAM[parallel, True](Y, inv_mass, 1.0 - 1e-6, 1e-6, h, n)
 
 
 def _parallel(n: int, threads: int) -> bool:
@@ -142,13 +142,12 @@ def _streaming_block(n: int, masses: bool, parallel: bool, inner: int) -> Callab
     rng = np.random.default_rng(2)
     Y = rng.normal(0.0, 1.0, (2, 3, n))
     inv_mass = 1.0 / rng.uniform(0.5, 1.5, n) if masses else None
-    free = np.ones(n) if masses else None
 
     def block() -> None:
         for _ in range(inner):
-            streaming_pass(Y, inv_mass, free, parallel=parallel)
+            streaming_pass(Y, inv_mass, parallel=parallel)
 
-    streaming_pass(Y, inv_mass, free, parallel=parallel)
+    streaming_pass(Y, inv_mass, parallel=parallel)
     return block
 
 
@@ -452,17 +451,18 @@ def bench_marginal(n: int, repeats: int) -> list[dict]:
 
 
 def _direct_fused_step(sim: pv.Simulation) -> Callable[[], None]:
-    """INTERNALS: a call of the fused symplectic-Euler kernel on ``sim``'s scene (3-D, one plane), with
-    the kernel's signature and the simulation's private buffers as they are today. The one place where
-    ``bench speed`` depends on kernel internals (the marginal-cost row "direct kernel call"); everything
-    else measures the public API. Update it when the kernel's signature changes."""
+    """INTERNALS: a call of the fused symplectic-Euler kernel on ``sim``'s scene, with the kernel's
+    signature, variant switches and the simulation's private buffers as ``SymplecticEuler.step`` uses
+    them today. The one place where ``bench speed`` depends on kernel internals (the marginal-cost row
+    "direct kernel call"); everything else measures the public API. Update it when the kernel changes."""
     system, plan = sim.system, sim.system.plan()
-    fused = kernels.symplectic_euler_fused3[(plan.uniform, False, True)]
-    p = sim._fused_planes
+    codes, table = sim.integrator._pack(sim._fused, system.dim)
+    fused = kernels.symplectic_euler_step[(system.dim == 3, plan.mass_code, False, *codes)]
+    rest = float(sim._fused.rest_speed)
 
     def direct() -> None:
         fused(system._y, system._f, system._inv_mass, system._free, plan.g, plan.drag_k, H, system.n,
-              plan.inv_m0, p[0][0], p[1][0], float(p[2][0]), float(p[3][0]), p[4])
+              plan.inv_m0, table, rest)
 
     return direct
 
@@ -526,7 +526,7 @@ def _fmt_rate(x: float) -> str:
 def markdown(result: dict) -> str:
     lines = [
         "Memory bound: a streaming pass that reads and writes the same bytes as the step (x and v: 96 B "
-        "per particle; 112 B with per-particle masses), trivial arithmetic, same arrays and threads, "
+        "per particle; 104 B with per-particle masses), trivial arithmetic, same arrays and threads, "
         "measured in this run. For reference, a triad a = b + s c "
         f"({result['triad_elements']:,} doubles, 32 B/element with write-allocate): "
         + ", ".join(f"{th} thread(s) {bw / 1e9:.1f} GB/s" for th, bw in result["bandwidth"].items()),
