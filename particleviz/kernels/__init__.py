@@ -64,7 +64,7 @@ from .state import (
     velocity_verlet_kick,
     velocity_verlet_kick_drift,
 )
-from .symplectic import symplectic_euler_fused, symplectic_euler_fused3, symplectic_euler_step
+from .symplectic import symplectic_euler_step
 
 __all__ = [
     "PARALLEL_MIN", "accelerations", "accumulate_drag", "accumulate_gravity", "apply_constraint_forces",
@@ -75,6 +75,6 @@ __all__ = [
     "pack_points_f32", "pin_rows", "rk4_combine", "rk_error_norm", "rk_stage", "rod_rows",
     "scatter_spring_forces", "set_threads", "soft_sphere_forces", "solid_box_contact", "specialised",
     "sphere_contact", "spring_energy", "spring_forces_per_spring", "spring_jacobian_cache",
-    "spring_jacobian_matvec", "spring_scalars", "symplectic_euler_fused", "symplectic_euler_fused3",
+    "spring_jacobian_matvec", "spring_scalars",
     "symplectic_euler_step", "velocity_verlet_kick", "velocity_verlet_kick_drift",
 ]

@@ -63,27 +63,35 @@ def spring_energy(X, si, sj, ks, rest):
     return e
 
 
+@njit(inline="always", **_JIT)
+def _spring_scalar(X, V, a, b, rest, k, c, damped):
+    """One spring's scalar S with f_a = S (x_a - x_b), and x_a - x_b: ``(S, d0, d1, d2)``.
+
+    S = -[k (L - r) L + c (dv . dx)] / L^2 (Witkin's damped spring with one division), 0 for a
+    zero-length spring; ``damped`` (a compile-time constant) False skips the velocity reads.
+    """
+    d0 = X[0, a] - X[0, b]
+    d1 = X[1, a] - X[1, b]
+    d2 = X[2, a] - X[2, b]
+    l2 = d0 * d0 + d1 * d1 + d2 * d2
+    length = np.sqrt(l2)
+    f = k * (length - rest) * length
+    if damped:
+        dvdx = (V[0, a] - V[0, b]) * d0 + (V[1, a] - V[1, b]) * d1 + (V[2, a] - V[2, b]) * d2
+        f += c * dvdx
+    return (-f / l2 if l2 > 0.0 else 0.0), d0, d1, d2
+
+
 @specialised(("DAMPED", "UNIFORM_K"), size="si")
 def spring_scalars(X, V, si, sj, rest, ks, kd, ks0, kd0, S):
     """Pass 1, per spring: S[s] with f_a = S[s] (x_a - x_b) and f_b = S[s] (x_b - x_a).
 
-    S = -[ks (L - r) L + kd (dv . dx)] / L^2 (Witkin's damped spring with one division), 0 for a
-    zero-length spring. Each spring's square root and division are done once, not at both ends.
-    Compile-time switches: DAMPED (read velocities), UNIFORM_K (scalars ``ks0``, ``kd0``).
+    S as in :func:`_spring_scalar`. Each spring's square root and division are done once, not at both
+    ends. Compile-time switches: DAMPED (read velocities), UNIFORM_K (scalars ``ks0``, ``kd0``).
     """
     for s in prange(si.shape[0]):
-        a = si[s]
-        b = sj[s]
-        d0 = X[0, a] - X[0, b]
-        d1 = X[1, a] - X[1, b]
-        d2 = X[2, a] - X[2, b]
-        l2 = d0 * d0 + d1 * d1 + d2 * d2
-        length = np.sqrt(l2)
-        c = (ks0 if UNIFORM_K else ks[s]) * (length - rest[s]) * length
-        if DAMPED:
-            dvdx = (V[0, a] - V[0, b]) * d0 + (V[1, a] - V[1, b]) * d1 + (V[2, a] - V[2, b]) * d2
-            c += (kd0 if UNIFORM_K else kd[s]) * dvdx
-        S[s] = -c / l2 if l2 > 0.0 else 0.0
+        S[s] = _spring_scalar(X, V, si[s], sj[s], rest[s], ks0 if UNIFORM_K else ks[s],
+                              kd0 if UNIFORM_K else kd[s], DAMPED)[0]
 
 
 @specialised(("DAMPED", "UNIFORM_K"), size="si")
@@ -105,16 +113,8 @@ def scatter_spring_forces(X, V, si, sj, rest, ks, kd, ks0, kd0, F, n):
     for s in range(si.shape[0]):
         a = si[s]
         b = sj[s]
-        d0 = X[0, a] - X[0, b]
-        d1 = X[1, a] - X[1, b]
-        d2 = X[2, a] - X[2, b]
-        l2 = d0 * d0 + d1 * d1 + d2 * d2
-        length = np.sqrt(l2)
-        c = (ks0 if UNIFORM_K else ks[s]) * (length - rest[s]) * length
-        if DAMPED:
-            dvdx = (V[0, a] - V[0, b]) * d0 + (V[1, a] - V[1, b]) * d1 + (V[2, a] - V[2, b]) * d2
-            c += (kd0 if UNIFORM_K else kd[s]) * dvdx
-        S = -c / l2 if l2 > 0.0 else 0.0
+        S, d0, d1, d2 = _spring_scalar(X, V, a, b, rest[s], ks0 if UNIFORM_K else ks[s],
+                                       kd0 if UNIFORM_K else kd[s], DAMPED)
         F[0, a] += S * d0
         F[1, a] += S * d1
         F[2, a] += S * d2
