@@ -306,7 +306,7 @@ class DampedSprings(Force):
         if self.csr_ptr.size != n + 1:  # particles were appended after the springs
             self._rebuild(n)
         if X.shape[0] == 3:
-            if assign and (kernels.get_threads() == 1 or n < kernels.PARALLEL_MIN):
+            if assign and not kernels.runs_parallel(n):  # the gather would run serially: scatter
                 kernels.scatter_spring_forces[(self._damped, self._uniform_k)].serial(
                     X, V, self.si, self.sj, self._rest, self.ks, self.kd, self._ks0, self._kd0, F, n)
                 return

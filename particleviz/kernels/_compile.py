@@ -42,6 +42,12 @@ def get_threads() -> int:
     return _threads[0]
 
 
+def runs_parallel(work: int) -> bool:
+    """Whether a kernel with ``work`` iterations runs its parallel variant: more than one thread allowed
+    and at least :data:`PARALLEL_MIN` of work (the one rule every dual kernel follows)."""
+    return _threads[0] > 1 and work >= PARALLEL_MIN
+
+
 def _renamed(fn, suffix: str):
     """A copy of ``fn`` under another qualified name, so numba's on-disk cache keeps both variants."""
     g = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__ + suffix, fn.__defaults__, fn.__closure__)
@@ -77,7 +83,7 @@ class _DualKernel:
         self.__name__ = fn.__name__
 
     def __call__(self, *args):
-        if _threads[0] > 1 and self._size(args) >= PARALLEL_MIN:
+        if runs_parallel(self._size(args)):
             return self.parallel(*args)
         return self.serial(*args)
 

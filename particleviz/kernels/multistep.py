@@ -45,9 +45,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from . import contact, state, symplectic
+from . import contact, springs, state, symplectic
 from ._compile import _JIT, salted, specialised
 from .contact import solid_box_contact, sphere_contact
+from .springs import _spring_scalar
 from .state import (
     accelerations,
     count_nonfinite,
@@ -70,7 +71,7 @@ _solid_box = solid_box_contact.serial
 
 
 #: the kernel modules whose kernels the loops call (their sources salt the loops' names)
-_DEPENDS = (contact, state, symplectic)
+_DEPENDS = (contact, springs, state, symplectic)
 #: default of the compile-time global of each ``run_symplectic`` variant (only for reading the source):
 #: the serial variant of ``symplectic_euler_step`` with the same switches
 STEP = None
@@ -84,25 +85,17 @@ H_NOPS = 18
 HEADER = 19
 
 
-@njit(**_JIT)
+@salted(springs)
 def _springs3(X, V, F, n, I, Fl, S, a, b, damped, uniform_k, ks0, kd0, p0, q0, first):
     """One spring set in 3-D: ``springs.spring_scalars`` then ``springs.gather_spring_scalars``, the same
-    arithmetic in the same order, over the set's springs ``[a, b)`` of the packed program."""
+    arithmetic in the same order (the per-spring scalar is the same inline function), over the set's
+    springs ``[a, b)`` of the packed program."""
     o_si, o_sj, o_nbr, o_spr = I[H_SI], I[H_SJ], I[H_NBR], I[H_SPR]
     f_rest, f_ks, f_kd = I[H_REST], I[H_KS], I[H_KD]
     for s in range(a, b):
-        i = I[o_si + s]
-        j = I[o_sj + s]
-        d0 = X[0, i] - X[0, j]
-        d1 = X[1, i] - X[1, j]
-        d2 = X[2, i] - X[2, j]
-        l2 = d0 * d0 + d1 * d1 + d2 * d2
-        length = np.sqrt(l2)
-        c = (ks0 if uniform_k else Fl[f_ks + s]) * (length - Fl[f_rest + s]) * length
-        if damped:
-            dvdx = (V[0, i] - V[0, j]) * d0 + (V[1, i] - V[1, j]) * d1 + (V[2, i] - V[2, j]) * d2
-            c += (kd0 if uniform_k else Fl[f_kd + s]) * dvdx
-        S[s] = -c / l2 if l2 > 0.0 else 0.0
+        S[s] = _spring_scalar(X, V, I[o_si + s], I[o_sj + s], Fl[f_rest + s],
+                              ks0 if uniform_k else Fl[f_ks + s], kd0 if uniform_k else Fl[f_kd + s],
+                              damped)[0]
     for i in range(n):
         xi0 = X[0, i]
         xi1 = X[1, i]
