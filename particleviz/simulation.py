@@ -196,12 +196,7 @@ class Simulation:
         if self.controllers or self.emitters:
             self.step()
             return 1
-        if self._snapshot is None:
-            self._snapshot = self._take_snapshot()
-        if self._clock[2] != self.dt:
-            self._clock = (self.system.time, self.step_count, self.dt)
-        if self._reset_requested.is_set():
-            self.reset()
+        self._begin()
         if self._plan_key() != self._prepared_key:
             self._prepare()
         program = self._program_now()
@@ -219,14 +214,19 @@ class Simulation:
         return done
 
     # ------------------------------------------------------------------ stepping
-    def step(self) -> None:
-        """Advance the simulation by one step of ``dt`` seconds."""
+    def _begin(self) -> None:
+        """What every step or compiled chunk starts with: the reset snapshot (once), the clock's origin
+        after a change of dt, and a reset the viewer asked for."""
         if self._snapshot is None:
             self._snapshot = self._take_snapshot()
         if self._clock[2] != self.dt:
             self._clock = (self.system.time, self.step_count, self.dt)
         if self._reset_requested.is_set():
             self.reset()
+
+    def step(self) -> None:
+        """Advance the simulation by one step of ``dt`` seconds."""
+        self._begin()
         system = self.system
         for fn in self.controllers:
             fn(self)
