@@ -98,6 +98,23 @@ class Collider:
         """The static description sinks draw (kind and parameters)."""
         raise NotImplementedError
 
+    def surface(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """``(phi, normal)`` of ``(K, dim)`` points: the signed distance ``phi`` ``(K,)`` (m, > 0 on the
+        allowed side, as :meth:`signed_distance`) and the unit normal ``(K, dim)`` of the nearest surface
+        point, pointing to the allowed side (the gradient of ``phi``). Contact-aware solvers (implicit
+        Euler's filtered solve, the sustained-contact force) read it. The default differentiates
+        :meth:`signed_distance` numerically; the built-in colliders give it in closed form."""
+        p = np.asarray(points, dtype=np.float64)
+        phi = np.asarray(self.signed_distance(p), dtype=np.float64)
+        eps = 1e-7 * max(1.0, float(np.max(np.abs(p))) if p.size else 1.0)
+        grad = np.empty_like(p)
+        for d in range(p.shape[-1]):
+            q = p.copy()
+            q[..., d] += eps
+            grad[..., d] = (np.asarray(self.signed_distance(q)) - phi) / eps
+        norm = np.linalg.norm(grad, axis=-1, keepdims=True)
+        return phi, np.divide(grad, norm, out=np.zeros_like(grad), where=norm > 0)
+
     def feature_size(self) -> tuple[str, float] | None:
         """``(what, metres)``: the collider's smallest feature a fast particle could step over (the
         stability advisor compares it with a step's travel); None for an unbounded one."""
@@ -179,6 +196,10 @@ class Plane(Collider):
         """``(K,)`` distances in metres of ``(K, dim)`` points; < 0 means on the wrong side."""
         return np.einsum("kd,d->k", np.asarray(points, dtype=np.float64) - self.point, self.normal)
 
+    def surface(self, points) -> tuple[np.ndarray, np.ndarray]:
+        p = np.asarray(points, dtype=np.float64)
+        return self.signed_distance(p), np.broadcast_to(self.normal, p.shape).copy()
+
     def resolve(self, X, V, Xprev, free, n, rest_speed) -> int:
         x = X[:, :n]
         # written out rather than `normal @ x`: BLAS's threaded gemv is slow and erratic on a busy machine
@@ -223,6 +244,14 @@ class Sphere(Collider):
     def signed_distance(self, points) -> np.ndarray:
         r = np.linalg.norm(np.asarray(points) - self.center, axis=-1)
         return self.radius - r if self.inside else r - self.radius
+
+    def surface(self, points) -> tuple[np.ndarray, np.ndarray]:
+        q = np.asarray(points, dtype=np.float64) - self.center
+        r = np.linalg.norm(q, axis=-1, keepdims=True)
+        u = np.divide(q, r, out=np.zeros_like(q), where=r > 0)
+        u[r[..., 0] == 0, 0] = 1.0  # at the centre any direction will do
+        r = r[..., 0]
+        return (self.radius - r, -u) if self.inside else (r - self.radius, u)
 
     def _tol(self) -> float:
         return _CONTACT_TOL * (self.radius + float(np.max(np.abs(self.center))))
@@ -284,6 +313,22 @@ class Box(Collider):
         outside = np.sqrt(np.sum(np.maximum(np.maximum(below, above), 0.0) ** 2, axis=-1))
         inner = np.max(np.maximum(below, above), axis=-1)
         return np.where(inner > 0, outside, inner)
+
+    def surface(self, points) -> tuple[np.ndarray, np.ndarray]:
+        p = np.asarray(points, dtype=np.float64)
+        below, above = self.lower - p, p - self.upper
+        gap = np.maximum(below, above)  # per axis: > 0 outside that slab
+        axis = np.argmax(gap, axis=-1)
+        rows = np.arange(p.shape[0])
+        face = np.zeros_like(p)  # outward normal of the face whose slab gap is largest
+        face[rows, axis] = np.where(above[rows, axis] >= below[rows, axis], 1.0, -1.0)
+        if self.inside:
+            return -gap[rows, axis], -face
+        out = np.maximum(gap, 0.0) * np.where(above >= below, 1.0, -1.0)
+        dist = np.linalg.norm(out, axis=-1)
+        inside = dist == 0.0
+        normal = np.where(inside[:, None], face, out / np.where(inside, 1.0, dist)[:, None])
+        return np.where(inside, gap[rows, axis], dist), normal
 
     def resolve(self, X, V, Xprev, free, n, rest_speed) -> int:
         if self.inside:
