@@ -1,29 +1,24 @@
-"""Colliders: a pass after each integration step, as in Witkin's notes.
+"""Colliders: the surfaces particles stay on one side of, as in Witkin's notes.
 
-Detection uses the signed distance to the surface (for a plane the sign of (x - P) . N) and, for the
-velocity response, the check N . v < 0 (moving into the surface). The response splits v into its normal
-part v_N = (N . v) N and tangential part v_T = v - v_N and sets
-
-    v' = v_T' - k_r v_N,    |v_T'| = max(0, |v_T| - mu |dv_N|)      (friction never reverses v_T)
-
-then puts the particle back on the surface. A normal approach speed below ``rest_speed`` is zeroed rather
-than bounced, so resting contact settles (no perpetual micro-bounce, no sinking). Spheres and boxes use
-continuous detection: the segment from the position before the step to the one after is tested, so fast
-particles cannot tunnel through them; they are placed at the time-of-impact point.
+A collider is a signed distance ``phi`` (> 0 on the allowed side) with its unit normal; the contact model
+(classification by velocity, impacts located in time on the step's path, sustained contact, restitution
+and Coulomb friction from the normal/tangential split) is written once, in
+:mod:`particleviz.kernels.contact`, and every path calls it: the fused symplectic-Euler pass, the pass
+after every other integrator's step, and the compiled multi-step runs.
 
 The protocol a collider follows (``Collider`` has a default for all but ``resolve``):
 
+- ``fused() -> FusedCollider | None``: the collider as one of the kinds the contact kernels know
+  (``FUSED_KINDS``: plane, sphere, sphere_inside, box, box_inside) with its parameters. Every built-in
+  collider gives one, and the simulation then hands it to the one contact implementation (fused into
+  symplectic Euler's pass, or after the step with the step's start state, so impacts are located in
+  time). None (the default) keeps ``resolve``: any collider works;
 - ``resolve(X, V, Xprev, free, n, rest_speed) -> contacts`` on ``(dim, capacity)`` buffers, after the
-  step (``Xprev`` the positions at its start when ``needs_previous_positions``, else None);
-- ``fused() -> FusedCollider | None``: opt in to a fusing integrator's pass (symplectic Euler) by
-  describing the collider as one of the kinds the kernels know (``FUSED_KINDS``: plane, sphere,
-  sphere_inside, box, box_inside) with its parameters; the fused pass then applies the same response
-  per particle right after its drift, with no post-step pass and no copy of the positions. None (the
-  default) keeps ``resolve``: any collider works, fused or not. The same record is what the compiled
-  multi-step runs (:mod:`particleviz.multistep`) read, for the colliders fused into symplectic Euler and
-  for the built-in ones they resolve after the step under the other integrators;
-- ``info()`` gives the static description for sinks; ``signed_distance(points)`` is > 0 on the allowed
-  side; ``feature_size()`` the length the step advisor compares the travel per step with.
+  step (``Xprev`` the positions at its start when ``needs_previous_positions``, else None): a user
+  collider's own response. The built-in colliders' ``resolve`` calls the contact kernel with what it is
+  given (a straight path from ``Xprev`` with the end velocity); the simulation does not call it for them;
+- ``surface(points) -> (phi, normal)``, ``signed_distance(points)``; ``info()`` gives the static
+  description for sinks; ``feature_size()`` the length the step advisor compares the travel per step with.
 """
 
 from __future__ import annotations
@@ -31,48 +26,29 @@ from __future__ import annotations
 import numpy as np
 
 from .frames import ColliderInfo
-from .integrators.base import FusedCollider
+from .integrators.base import FusedCollider, contact_table
 from .kernels import contact as contact_kernels
 from .validation import as_real, as_vector
 
-#: relative distance (of the collider's size and position) within which a step that starts at the surface
-#: counts as sustained contact rather than a new impact; placing a particle on a sphere rounds to ~1e-16
-_CONTACT_TOL = 1e-9
-
-
-def respond(V: np.ndarray, idx: np.ndarray, normal: np.ndarray, kr: float, mu: float,
-             rest: float) -> np.ndarray:
-    """Velocity response for particles ``idx`` with unit normals ``normal`` (dim, k) on the allowed side.
-
-    Returns the factor (k,) by which friction shrank each tangential velocity (1 where it did not act).
-    """
-    v = V[:, idx]
-    vn = np.einsum("dk,dk->k", v, normal)
-    vt = v - vn * normal
-    into = vn < 0.0
-    new_vn = np.where(into, np.where(-vn > rest, -kr * vn, 0.0), vn)
-    dvn = new_vn - vn
-    vt_mag = np.sqrt(np.einsum("dk,dk->k", vt, vt))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        scale = np.where((vt_mag > 0) & into, np.maximum(0.0, 1.0 - mu * dvn / vt_mag), 1.0)
-    V[:, idx] = vt * scale + new_vn * normal
-    return scale
-
-
-def _friction_in_step(X: np.ndarray, Xprev: np.ndarray | None, idx: np.ndarray, normal: np.ndarray,
-                      scale: np.ndarray) -> None:
-    """Shrink the step's tangential displacement of ``idx`` by friction's factor ``scale`` (in place).
-
-    Friction acts within the step, so a particle that static friction holds must not creep: its
-    displacement along the surface shrinks by the same factor as its tangential velocity did.
-    """
-    acted = scale < 1.0
-    if Xprev is None or not np.any(acted):
-        return
-    idx, normal, scale = idx[acted], normal[:, acted], scale[acted]
-    disp = X[:, idx] - Xprev[:, idx]
-    disp -= np.einsum("dk,dk->k", disp, normal) * normal
-    X[:, idx] += (scale - 1.0) * disp
+def _resolve_with_kernel(record: FusedCollider, X, V, Xprev, free, n: int, rest_speed: float) -> int:
+    """A built-in collider's ``resolve``: the contact kernel on the path from ``Xprev`` (or from ``X``:
+    the particle responds where it is) to ``X``, taken as straight at the velocity ``V``."""
+    dim = X.shape[0]
+    codes, table = contact_table((record,), dim)
+    start = X if Xprev is None else Xprev
+    Y0 = np.stack([start, V])
+    Y = np.stack([X, V])
+    # the step's length, as far as a straight path at speed |V| tells it (any positive value works for a
+    # particle that did not move: its path is then a point)
+    travel = np.sqrt(np.sum((X[:, :n] - start[:, :n]) ** 2, axis=0))
+    speed = np.sqrt(np.sum(V[:, :n] ** 2, axis=0))
+    moved = speed > 0
+    h = float(np.median(travel[moved] / speed[moved])) if np.any(moved) else 0.0
+    count = contact_kernels.resolve_contacts(Y0, Y, np.ascontiguousarray(free), n, codes, table, rest_speed,
+                                             h if h > 0 else 1e-12)
+    X[:, :n] = Y[0, :, :n]
+    V[:, :n] = Y[1, :, :n]
+    return int(count)
 
 
 class Collider:
@@ -201,17 +177,7 @@ class Plane(Collider):
         return self.signed_distance(p), np.broadcast_to(self.normal, p.shape).copy()
 
     def resolve(self, X, V, Xprev, free, n, rest_speed) -> int:
-        x = X[:, :n]
-        # written out rather than `normal @ x`: BLAS's threaded gemv is slow and erratic on a busy machine
-        dist = sum(self.normal[d] * (x[d] - self.point[d]) for d in range(x.shape[0]))
-        idx = np.flatnonzero((dist < 0.0) & (free[:n] > 0))
-        if idx.size == 0:
-            return 0
-        X[:, idx] -= dist[idx] * self.normal[:, None]
-        normal = np.repeat(self.normal[:, None], idx.size, axis=1)
-        scale = respond(V, idx, normal, self.restitution, self.friction, rest_speed)
-        _friction_in_step(X, Xprev, idx, normal, scale)
-        return int(idx.size)
+        return _resolve_with_kernel(Collider.fused(self), X, V, Xprev, free, n, rest_speed)
 
     def info(self) -> ColliderInfo:
         return ColliderInfo("plane", {"point": self.point.tolist(), "normal": self.normal.tolist()})
@@ -253,20 +219,19 @@ class Sphere(Collider):
         r = r[..., 0]
         return (self.radius - r, -u) if self.inside else (r - self.radius, u)
 
-    def _tol(self) -> float:
-        return _CONTACT_TOL * (self.radius + float(np.max(np.abs(self.center))))
-
     def fused(self) -> FusedCollider | None:
         if not self._resolve_is(Sphere):
             return None
         kind = "sphere_inside" if self.inside else "sphere"
         return FusedCollider(kind, self.center, np.zeros_like(self.center),
-                             self.radius, self.restitution, self.friction, self._tol())
+                             self.radius, self.restitution, self.friction)
+
+    def _record(self) -> FusedCollider:
+        return FusedCollider("sphere_inside" if self.inside else "sphere", self.center,
+                             np.zeros_like(self.center), self.radius, self.restitution, self.friction)
 
     def resolve(self, X, V, Xprev, free, n, rest_speed) -> int:
-        return int(contact_kernels.sphere_contact(X, V, X if Xprev is None else Xprev, free, n, self.center,
-                                                  self.radius, self.inside, self.restitution, self.friction,
-                                                  rest_speed, self._tol()))
+        return _resolve_with_kernel(self._record(), X, V, Xprev, free, n, rest_speed)
 
     def info(self) -> ColliderInfo:
         return ColliderInfo("sphere", {"center": self.center.tolist(), "radius": self.radius,
@@ -330,41 +295,15 @@ class Box(Collider):
         normal = np.where(inside[:, None], face, out / np.where(inside, 1.0, dist)[:, None])
         return np.where(inside, gap[rows, axis], dist), normal
 
-    def resolve(self, X, V, Xprev, free, n, rest_speed) -> int:
-        if self.inside:
-            return self._resolve_container(X, V, Xprev, free, n, rest_speed)
-        return self._resolve_solid(X, V, Xprev, free, n, rest_speed)
-
-    def _resolve_container(self, X, V, Xprev, free, n, rest_speed) -> int:
-        total = 0
-        dim = self.lower.shape[0]
-        movable = free[:n] > 0
-        for d in range(dim):
-            for bound, sign in ((self.lower[d], 1.0), (self.upper[d], -1.0)):
-                idx = np.flatnonzero(((X[d, :n] - bound) * sign < 0.0) & movable)
-                if idx.size == 0:
-                    continue
-                X[d, idx] = bound
-                normal = np.zeros((dim, idx.size))
-                normal[d] = sign
-                scale = respond(V, idx, normal, self.restitution, self.friction, rest_speed)
-                _friction_in_step(X, Xprev, idx, normal, scale)
-                total += idx.size
-        return total
-
-    def _tol(self) -> float:
-        return _CONTACT_TOL * float(max(np.max(np.abs(self.lower)), np.max(np.abs(self.upper))))
+    def _record(self) -> FusedCollider:
+        return FusedCollider("box_inside" if self.inside else "box", self.lower, self.upper, 0.0,
+                             self.restitution, self.friction)
 
     def fused(self) -> FusedCollider | None:
-        if not self._resolve_is(Box, "_resolve_container", "_resolve_solid"):
-            return None
-        return FusedCollider("box_inside" if self.inside else "box", self.lower, self.upper, 0.0,
-                             self.restitution, self.friction, 0.0 if self.inside else self._tol())
+        return self._record() if self._resolve_is(Box) else None
 
-    def _resolve_solid(self, X, V, Xprev, free, n, rest_speed) -> int:
-        return int(contact_kernels.solid_box_contact(X, V, X if Xprev is None else Xprev, free, n, self.lower,
-                                                     self.upper, self.restitution, self.friction, rest_speed,
-                                                     self._tol()))
+    def resolve(self, X, V, Xprev, free, n, rest_speed) -> int:
+        return _resolve_with_kernel(self._record(), X, V, Xprev, free, n, rest_speed)
 
     def info(self) -> ColliderInfo:
         return ColliderInfo("box", {"lower": self.lower.tolist(), "upper": self.upper.tolist(),

@@ -194,19 +194,18 @@ def pack_forces(system, n: int) -> tuple:
     return I, Fl, np.zeros(m), np.zeros((dim, m))
 
 
-def _collider_program(sim: Simulation) -> tuple[tuple[int, ...], np.ndarray, float, tuple]:
+def _collider_program(sim: Simulation) -> tuple:
     """The adapter to the simulation's collider split (``Simulation._prepare``), from the colliders'
     :class:`~particleviz.integrators.FusedCollider` records.
 
-    Returns ``(codes, table, fused_rest_speed, cols)``: the fused pass's slot kind codes and parameter
-    rows (``pack_fused`` of what ``Simulation.step`` hands the integrator, converted as
-    ``SymplecticEuler.step`` converts it; empty slots under the non-fusing integrators) and its rest
-    speed, and the colliders resolved after the step as the compiled loops' ``cols = (codes, rows,
-    needs_prev)`` in the same row layout.
+    Returns ``(slots, table, codes, fused_rest_speed, cols)``: the fused pass's slot kind codes, its
+    parameter rows and the codes of its filled slots (``pack_fused`` of what ``Simulation.step`` hands
+    the integrator, converted as ``SymplecticEuler.step`` converts it; empty under the non-fusing
+    integrators) and its rest speed, and the colliders resolved after the step as the contact table
+    ``cols = (codes, rows)`` that ``Simulation.step`` hands the contact pass.
     """
-    from .integrators.base import FusedColliders, FusedPlanes
+    from .integrators.base import FusedColliders, FusedPlanes, contact_table
     from .integrators.symplectic import pack_fused
-    from .kernels import symplectic as sym
 
     dim = sim.system.dim
     fused = sim._fused  # what Simulation.step hands the integrator (None under the non-fusing ones)
@@ -214,14 +213,9 @@ def _collider_program(sim: Simulation) -> tuple[tuple[int, ...], np.ndarray, flo
         fused = FusedColliders.none()
     elif isinstance(fused, FusedPlanes):
         fused = FusedColliders.from_planes(fused)
-    codes, table = pack_fused(fused, dim)
-    post = [post_record(c) for c in sim._post_colliders]
-    rows = np.zeros((len(post), sym.PARAM_COLUMNS))
-    for k, record in enumerate(post):  # one at a time: pack_fused takes at most FUSED_SLOTS
-        rows[k] = pack_fused(FusedColliders((record,), sim.rest_speed), dim)[1][0]
-    cols = (np.array([sym.KIND_CODES[r.kind] for r in post], np.int64), rows,
-            np.array([c.needs_previous_positions for c in sim._post_colliders], np.int64))
-    return codes, table, float(fused.rest_speed), cols
+    slots, table, codes = pack_fused(fused, dim)
+    cols = contact_table([post_record(c) for c in sim._post_colliders], dim)
+    return slots, table, codes, float(fused.rest_speed), cols
 
 
 class Program:
@@ -233,7 +227,8 @@ class Program:
         self.kind = sim.integrator.compiled().kind
         self.n = system.n
         self.prog = pack_forces(system, system.n)
-        codes, self.table, self.fused_rest_speed, self.cols = _collider_program(sim)
+        codes, self.table, self.fcodes, self.fused_rest_speed, self.cols = _collider_program(sim)
+        self.flags_buf = np.zeros(system.capacity, np.uint8)
         plan = system.plan()
         #: the switches of the step kernel variant (and of its run_symplectic loop), as
         #: SymplecticEuler.step picks them: 3-D, the mass code, the accumulator written, the slot kinds
@@ -242,7 +237,7 @@ class Program:
         #: 1 when the last chunk's contacts bumped ``system.edits`` (see Simulation._advance)
         self.bumped = 0
         dim, cap = system.dim, system.capacity
-        self.XP = np.zeros((dim, cap))
+        self.XP = np.zeros((2, dim, cap))
         if self.kind in ("euler", "midpoint", "rk4"):
             self.K = np.zeros((5, 2, dim, cap))
         elif self.kind == "verlet":
@@ -270,7 +265,8 @@ def advance(sim: Simulation, program: Program, steps: int) -> int:
     if kind == "symplectic_euler":
         loop = ms.run_symplectic[program.flags].serial
         status = loop(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, n, plan.inv_m0, prog,
-                      program.table, program.fused_rest_speed, cols, program.need_prev, program.XP,
+                      program.table, program.fcodes, program.flags_buf, program.fused_rest_speed, cols,
+                      program.need_prev, program.XP,
                       rest_speed, dt, steps, stats)
     elif kind in ("euler", "midpoint", "rk4"):
         method = ("euler", "midpoint", "rk4").index(kind)

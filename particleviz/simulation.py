@@ -17,6 +17,8 @@ from .colliders import Collider
 from .errors import StabilityError
 from .frames import Frame, SceneInfo
 from .integrators import FusedColliders, FusedPlanes, Integrator, make_integrator
+from .integrators.base import contact_table
+from .kernels import contact as contact_kernels
 from .paths import check_distinct
 from .record.base import Sink
 from .system import ParticleSystem
@@ -81,7 +83,9 @@ class Simulation:
         self._prepared_key: tuple | None = None
         self._fused = None  # what the integrator fuses (set by _prepare)
         self._fused_planes = None
-        self._xprev: np.ndarray | None = None
+        self._y0: np.ndarray | None = None  # the state at the start of the step (for the contact pass)
+        self._post_table: tuple[np.ndarray, np.ndarray] | None = None
+        self._user_colliders: list[Collider] = []
         self._points32 = np.zeros((0, 3), np.float32)  # float32 positions of the frame, reused
         self._clock = (system.time, 0, self.dt)  # (time origin, step at origin, dt)
         self._snapshot = None
@@ -146,7 +150,14 @@ class Simulation:
             fused = [(c, Collider.fused(c)) for c in system.colliders if c.fused_plane() is not None]
         taken = [c for c, _ in fused]
         self._post_colliders = [c for c in system.colliders if not any(c is t for t in taken)]
-        self._needs_prev = any(c.needs_previous_positions for c in self._post_colliders)
+        # the built-in ones go to the one contact kernel together (the earliest impact first), with the
+        # step's start state; a user collider's own resolve runs after them
+        records = [(c, multistep.post_record(c)) for c in self._post_colliders]
+        self._post_table = (contact_table([r for _, r in records if r is not None], system.dim)
+                            if any(r is not None for _, r in records) else None)
+        self._user_colliders = [c for c, r in records if r is None]
+        self._needs_prev = (self._post_table is not None
+                            or any(c.needs_previous_positions for c in self._user_colliders))
         planes = [(c, r) for c, r in fused if r.kind == "plane"]
         if planes:
             dim = system.dim
@@ -240,16 +251,20 @@ class Simulation:
         n = system.n
         t0 = system.time
         start = _time.perf_counter()
-        xprev = None
-        if self._needs_prev:  # only continuous-detection colliders need where each particle came from
-            if self._xprev is None or self._xprev.shape != system._y[0].shape:
-                self._xprev = np.empty_like(system._y[0])
-            xprev = self._xprev
-            np.copyto(xprev[:, :n], system._y[0, :, :n])
+        y0 = None
+        if self._needs_prev:  # the contact pass after the step needs where each particle started it
+            if self._y0 is None or self._y0.shape != system._y.shape:
+                self._y0 = np.empty_like(system._y)
+            y0 = self._y0
+            np.copyto(y0[:, :, :n], system._y[:, :, :n])
         bad = self.integrator.step(system, self.dt, self._fused)
         contacts = 0
-        for collider in self._post_colliders:
-            prev = xprev if collider.needs_previous_positions else None
+        if self._post_table is not None:
+            codes, table = self._post_table
+            contacts += contact_kernels.resolve_contacts(y0, system._y, system._free, n, codes, table,
+                                                         self.rest_speed, self.dt)
+        for collider in self._user_colliders:
+            prev = y0[0] if collider.needs_previous_positions else None
             contacts += collider.resolve(system._y[0], system._y[1], prev, system._free, n, self.rest_speed)
         if contacts:
             system.edits += 1

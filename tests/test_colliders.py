@@ -213,7 +213,8 @@ def test_fast_particles_do_not_tunnel_through_a_thin_box():
     s.add_particles(x, np.tile([1e4, 0.0, 0.0], (9, 1)))
     wall = s.add_collider(pv.Box((0.0, -0.5, -0.5), (1e-3, 0.5, 0.5), restitution=0.5))
     pv.Simulation(s, "rk4", dt=1e-3).run(steps=1)
-    np.testing.assert_allclose(s.positions[:, 0], 0.0, atol=1e-12)  # stopped at the entry face
+    # reflected at the entry face after 0.5 ms, then 0.5 ms back at 5 km/s
+    np.testing.assert_allclose(s.positions[:, 0], -2.5, atol=1e-9)
     np.testing.assert_allclose(s.velocities, np.tile([-5e3, 0.0, 0.0], (9, 1)), rtol=1e-12)
     assert np.all(wall.signed_distance(s.positions) >= 0)
     pv.Simulation(s, "rk4", dt=1e-3).run(steps=3)
@@ -258,11 +259,11 @@ def test_sphere_response_uses_the_surface_normal():
     s.add_collider(pv.Sphere((0.0, 0.0), 1.0, restitution=1.0))
     pv.Simulation(s, "rk4", dt=1e-3).run(steps=1)
     contact = np.array([-np.sqrt(1.0 - p[1] ** 2), p[1]])  # where the horizontal path enters the circle
-    # the rest of the step goes on in the tangent plane there (its normal part removed, as on a plane)
-    rest = p + np.array([2e-3, 0.0]) - contact
-    np.testing.assert_allclose(s.positions[0], contact + rest - (rest @ contact) * contact, atol=1e-12)
-    np.testing.assert_allclose(s.velocities[0], hand_response(np.array([2.0, 0.0]), contact, 1.0, 0.0),
-                               atol=1e-12)
+    # the impact is located in time: reflected there, the particle flies the rest of the step away
+    v_out = hand_response(np.array([2.0, 0.0]), contact, 1.0, 0.0)
+    tau = (contact[0] - p[0]) / 2.0
+    np.testing.assert_allclose(s.positions[0], contact + (1e-3 - tau) * v_out, atol=1e-12)
+    np.testing.assert_allclose(s.velocities[0], v_out, atol=1e-12)
     np.testing.assert_allclose(s.velocities[0], [0.0, -2.0], atol=2e-3)
 
 
@@ -272,7 +273,8 @@ def test_box_container_keeps_particles_in_and_reflects():
     box = s.add_collider(pv.Box((0, 0, 0), (1, 1, 1), inside=True, restitution=0.5))
     pv.Simulation(s, "rk4", dt=1e-2).run(steps=1)
     np.testing.assert_allclose(s.velocities[0], [-2.5, -3.0, 1.0])
-    assert s.positions[0, 0] == 1.0
+    # it reaches the wall x = 1 after 2 ms and flies back at 2.5 m/s for the other 8 ms
+    np.testing.assert_allclose(s.positions[0], [1.0 - 2.5 * 8e-3, 0.5 - 3e-2, 0.5 + 1e-2], atol=1e-12)
     assert box.signed_distance(s.positions)[0] >= 0
 
 

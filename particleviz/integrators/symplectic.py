@@ -6,33 +6,19 @@ import numpy as np
 
 from .. import kernels
 from ..kernels import symplectic as sym
-from .base import FusedColliders, FusedPlanes, Integrator, register, stamp_valid
+from .base import FusedColliders, FusedPlanes, Integrator, contact_table, register, stamp_valid
 
 
-def pack_fused(colliders: FusedColliders, dim: int) -> tuple[tuple[int, ...], np.ndarray]:
-    """The kernel's form of ``colliders``: the kind code of each of the ``FUSED_SLOTS`` slots (0 = empty)
-    and their ``(FUSED_SLOTS, PARAM_COLUMNS)`` parameter rows (see :mod:`particleviz.kernels.symplectic`).
-
-    A 2-D record's vectors are padded with a 0 third component (unused by the 2-D kernel).
-    """
+def pack_fused(colliders: FusedColliders, dim: int) -> tuple[tuple[int, ...], np.ndarray, np.ndarray]:
+    """The kernel's form of ``colliders``: the kind code of each of the ``FUSED_SLOTS`` slots (0 = empty),
+    their ``(FUSED_SLOTS, PARAM_COLUMNS)`` parameter rows and the codes of the filled slots as an array
+    (see :func:`~particleviz.integrators.base.contact_table`)."""
     items = colliders.items
     if len(items) > sym.FUSED_SLOTS:
         raise ValueError(f"a fused pass takes at most {sym.FUSED_SLOTS} colliders, got {len(items)}")
-    codes = [sym.NO_COLLIDER] * sym.FUSED_SLOTS
-    table = np.zeros((sym.FUSED_SLOTS, sym.PARAM_COLUMNS))
-    for j, c in enumerate(items):
-        c.check()
-        if len(c.a) != dim:
-            raise ValueError(f"fused {c.kind} has {len(c.a)}-D vectors, the system is {dim}-D")
-        codes[j] = sym.KIND_CODES[c.kind]
-        if c.kind == "plane":
-            axes = np.flatnonzero(np.asarray(c.b) != 0.0)
-            if len(axes) == 1 and abs(c.b[axes[0]]) == 1.0:
-                codes[j] = sym.AXIS_PLANE_CODES[axes[0]]
-        table[j, :dim] = c.a
-        table[j, 3:3 + dim] = c.b
-        table[j, 6:] = (c.radius, c.restitution, c.friction, c.tol)
-    return tuple(codes), table
+    codes, table = contact_table(items, dim, sym.FUSED_SLOTS)
+    slots = tuple(int(c) for c in codes) + (sym.NO_COLLIDER,) * (sym.FUSED_SLOTS - len(items))
+    return slots, table, codes
 
 
 @register
@@ -56,11 +42,12 @@ class SymplecticEuler(Integrator):
     def compiled(self):
         return self._compiled_as(SymplecticEuler, "symplectic_euler", "_pack")
 
-    def _pack(self, colliders: FusedColliders, dim: int) -> tuple[tuple[int, ...], np.ndarray]:
+    def _pack(self, colliders: FusedColliders, dim: int, cap: int) -> tuple:
         # the simulation hands the same record every step until the scene changes: pack it once
-        if self._packed is None or self._packed[0] is not colliders or self._packed[1] != dim:
-            self._packed = (colliders, dim, *pack_fused(colliders, dim))
-        return self._packed[2], self._packed[3]
+        if (self._packed is None or self._packed[0] is not colliders or self._packed[1] != dim
+                or self._packed[5].shape[0] != cap):
+            self._packed = (colliders, dim, *pack_fused(colliders, dim), np.zeros(cap, np.uint8))
+        return self._packed[2:]
 
     def step(self, system, h, planes: FusedColliders | FusedPlanes | None = None) -> int:
         b = system.buffers()
@@ -70,10 +57,10 @@ class SymplecticEuler(Integrator):
             planes = FusedColliders.none()
         elif isinstance(planes, FusedPlanes):
             planes = FusedColliders.from_planes(planes)
-        codes, table = self._pack(planes, system.dim)
-        kernel = kernels.symplectic_euler_step[(system.dim == 3, plan.mass_code, use_f, *codes)]
-        bad = kernel(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, h, b.n, plan.inv_m0, table,
-                     float(planes.rest_speed))
+        slots, table, codes, flags = self._pack(planes, system.dim, system.capacity)
+        kernel = kernels.symplectic_euler_step[(system.dim == 3, plan.mass_code, use_f, *slots)]
+        bad = kernel(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, h, b.n, plan.inv_m0, table, codes,
+                     float(planes.rest_speed), flags)
         system.time += h
         return int(bad)
 

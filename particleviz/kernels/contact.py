@@ -1,26 +1,36 @@
-"""Compiled contact kernels for the curved and box colliders (spheres, solid boxes).
+"""Contact with the built-in colliders: one implementation, called by every path.
 
-One loop over particles, one branch per case, so the rules read as the notes state them:
+The model is the one of ``shared/CONTACT.md`` (Witkin's notes: classify by velocity, respond with the
+normal/tangential split), with impacts located in time:
 
-- **A new impact**: the particle starts the step clearly on the allowed side (further than ``tol`` from
-  the surface) and its path from ``Xprev`` to ``X`` reaches the surface at fraction ``s`` of the step
-  (continuous detection: no tunnelling at any speed). The contact point is that entry point; restitution
-  ``k_r`` applies to its normal velocity.
-- **Sustained contact**: the particle starts the step on the surface (within ``tol``) or on the wrong
-  side. The contact point is the closest surface point to where the step started; there is no bounce
-  (``k_r = 0``): a particle sliding or resting on a surface is not impacting it.
+1. The integrator takes its step as if there were no collider: ``(p, u) -> (x, w)`` over ``h`` seconds.
+2. **Detection** (:data:`QUICK`, branch-free, every particle): the end point is on the wrong side of a
+   collider, or, for a solid ball or box, the straight path from ``p`` to ``x`` enters it (so a fast
+   particle cannot tunnel through). A particle that is not detected keeps ``x`` and ``w`` bit for bit.
+3. **Events** (:func:`resolve_particle`, only detected particles): the step's path is the cubic Hermite
+   interpolant of ``(p, u, x, w)`` (exact under constant forces, third-order otherwise). The first time
+   ``tau`` where it crosses a surface (``phi(x(t)) = 0`` going negative, over all colliders) is found by
+   sampling and the Illinois method to round-off. There the velocity's normal part ``v_N = n . v`` decides:
 
-Either way the particle is in contact with the surface's tangent plane at the contact point, exactly as
-with a :class:`~particleviz.colliders.Plane`: the part of the step's displacement that goes into the
-surface is removed (the end point is projected onto that plane, so the tangential motion of the whole
-step is kept and the particle slides), and the velocity response is the notes' normal/tangential split
-with Coulomb friction (``|v_T|`` shrinks by ``mu |dv_N|``, never reverses). On a concave surface (inside
-a spherical container) the tangent plane lies outside the allowed region, so the end point is then moved
-radially back onto the sphere. Particles with ``free == 0`` (pinned) are never touched, and a particle
-that is not in contact keeps ``x`` and ``v`` bit for bit.
+   - **impact**, ``v_N < -rest_speed``: ``v+ = v_T - e v_N n`` with Coulomb friction on the impulse,
+     ``dv_T = -min(mu (1 + e) |v_N|, |v_T|) v_T/|v_T|``; the rest of the step, ``h - tau``, follows the
+     same cubic's acceleration and jerk from ``(x(tau), v+)``, and is searched for the next event (a fast
+     particle in a container may hit two walls in a step; at most :data:`MAX_EVENTS`);
+   - **sustained contact** (resting or sliding), ``v_N >= -rest_speed``: the path is followed to the end
+     of the step and the end point is put back on the surface along the normal there; the velocity loses
+     its part into the surface, and friction shrinks the tangential velocity by ``mu`` times that normal
+     change (never reversing it) and the tangential displacement since the contact point by the same
+     factor, so a particle that static friction holds does not creep.
 
-Shapes: ``X``, ``V``, ``Xprev`` are ``(dim, capacity)`` float64 (m, m/s), only the first ``n`` columns
-live; ``free`` is ``(capacity,)``. Each kernel returns the number of particles it put back.
+   No position tolerance takes part in the classification: a particle starting on the surface at speed
+   is an impact, one resting on it is contact, at any distance from the origin.
+
+Colliders are rows of the table ``C`` ``(k, PARAM_COLUMNS)`` with kind codes ``codes`` ``(k,)``: columns
+``a`` (0:3: a plane's point, a sphere's centre, a box's lower corner), ``b`` (3:6: a plane's unit normal
+towards the allowed side, a box's upper corner), radius (6), restitution (7), friction (8), and column 9
+unused. 2-D scenes pass 0 for every third component (a 2-D box's third bounds are -inf and +inf).
+Shapes: ``Y0``, ``Y`` ``(2, dim, capacity)`` float64 (m, m/s), the first ``n`` columns live; ``free``
+``(capacity,)`` (0 = pinned: never touched).
 """
 
 from __future__ import annotations
@@ -30,390 +40,503 @@ from numba import njit, prange
 
 from ._compile import _JIT, dual
 
+#: collider kind codes (the fused pass's compile-time slots ``K0..K3`` and the ``codes`` of a table)
+NO_COLLIDER, PLANE, SPHERE, SPHERE_INSIDE, BOX, BOX_INSIDE, PLANE_X, PLANE_Y, PLANE_Z = range(9)
+KIND_CODES = {"plane": PLANE, "sphere": SPHERE, "sphere_inside": SPHERE_INSIDE, "box": BOX,
+              "box_inside": BOX_INSIDE}
+#: a plane whose normal is +-1 along one axis takes the code of that axis (a cheaper detection)
+AXIS_PLANE_CODES = (PLANE_X, PLANE_Y, PLANE_Z)
+#: columns of a collider's parameter row (see the module docstring)
+PARAM_COLUMNS = 10
+#: impacts one particle may take within one step (more are treated as sustained contact)
+MAX_EVENTS = 16
+#: points at which each remaining piece of a step's path is sampled for a crossing
+SAMPLES = 4
 
+
+# --------------------------------------------------------------------------- geometry
 @njit(inline="always", **_JIT)
-def respond(v0, v1, v2, nx, ny, nz, kr, mu, rest_speed):
-    """The notes' response for a unit normal (nx, ny, nz) on the allowed side, branch-free.
-
-    Moving into the surface (v.N < 0): v' = v_T - k_r v_N, or v_N' = 0 when -v.N <= ``rest_speed``
-    (resting contact), and friction shrinks |v_T| by mu |dv_N| without reversing it. Otherwise v is kept
-    bit for bit. Returns ``(v0', v1', v2', scale)``: ``scale`` in [0, 1] is the factor by which friction
-    shrank v_T (1 when it did not act).
-    """
-    vn = v0 * nx + v1 * ny + v2 * nz
-    into = vn < 0.0
-    new_vn = -kr * vn if -vn > rest_speed else 0.0
-    t0 = v0 - vn * nx
-    t1 = v1 - vn * ny
-    t2 = v2 - vn * nz
-    vt = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
-    scale = max(0.0, 1.0 - mu * (new_vn - vn) / vt) if (vt > 0.0) & into else 1.0
-    return ((t0 * scale + new_vn * nx) if into else v0,
-            (t1 * scale + new_vn * ny) if into else v1,
-            (t2 * scale + new_vn * nz) if into else v2,
-            scale)
-
-
-_respond = respond  # the name before the per-particle functions were split out
-
-
-@njit(inline="always", **_JIT)
-def plane_particle(x0, x1, x2, v0, v1, v2, px, py, pz, nx, ny, nz, kr, mu, rest_speed, moving, h):
-    """Point-plane contact of one particle after a symplectic-Euler drift, branch-free.
-
-    Returns ``(x0, x1, x2, v0, v1, v2, hit)``. If (x - P).N < 0 the particle is put back on the plane;
-    if it also moves into it (v.N < 0) then v' = v_T - k_r v_N, or v_N' = 0 below ``rest_speed``
-    (resting contact), and friction shrinks |v_T| by mu |dv_N| without reversing it. Friction acts
-    within the step: the step's tangential displacement (h v_T, the drift of symplectic Euler) shrinks
-    by the same factor as v_T, so a particle that static friction holds does not creep. Untouched
-    particles (and pinned ones: ``moving`` False) keep x and v bit for bit. 2-D: pass 0 for every third
-    component.
-    """
-    dist = (x0 - px) * nx + (x1 - py) * ny + (x2 - pz) * nz
-    vn = v0 * nx + v1 * ny + v2 * nz
-    hit = (dist < 0.0) & moving
-    pen = dist if hit else 0.0
-    into = hit & (vn < 0.0)
-    bounce = -kr * vn if -vn > rest_speed else 0.0
-    new_vn = bounce if into else vn
-    t0 = v0 - vn * nx
-    t1 = v1 - vn * ny
-    t2 = v2 - vn * nz
-    vt = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
-    # one select for both conditions: two chained selects kept the per-particle-mass loop from
-    # vectorising once the creep term was added (measured 24 against 40 M particle-steps/s)
-    scale = max(0.0, 1.0 - mu * (new_vn - vn) / vt) if (vt > 0.0) & into else 1.0
-    creep = h * (scale - 1.0)  # 0 unless friction acted
-    return (
-        x0 - pen * nx + creep * t0,
-        x1 - pen * ny + creep * t1,
-        x2 - pen * nz + creep * t2,
-        (t0 * scale + new_vn * nx) if into else v0,
-        (t1 * scale + new_vn * ny) if into else v1,
-        (t2 * scale + new_vn * nz) if into else v2,
-        hit,
-    )
-
-
-@njit(inline="always", **_JIT)
-def axis_plane_particle(x0, x1, x2, v0, v1, v2, pa, s, kr, mu, rest_speed, moving, h, axis):
-    """:func:`plane_particle` for a plane whose normal is ``s`` times the unit vector of ``axis``.
-
-    ``axis`` (0, 1 or 2) must be a compile-time constant, ``s`` is +1.0 or -1.0 and ``pa`` the plane's
-    coordinate along ``axis`` (m). Same operations in the same order as :func:`plane_particle` with the
-    products by the normal's zero components left out, so for finite states the result is the same to
-    the bit, up to the sign of a zero. The ground plane is nearly always of this form; leaving out the
-    products measured 0.85 against 0.73 of the collision-free step (10^6 particles, per-particle masses).
-    """
-    xa = x0 if axis == 0 else (x1 if axis == 1 else x2)
-    va = v0 if axis == 0 else (v1 if axis == 1 else v2)
-    dist = (xa - pa) * s
-    vn = va * s
-    hit = (dist < 0.0) & moving
-    pen = dist if hit else 0.0
-    into = hit & (vn < 0.0)
-    bounce = -kr * vn if -vn > rest_speed else 0.0
-    new_vn = bounce if into else vn
-    t0 = (v0 - vn * s) if axis == 0 else v0
-    t1 = (v1 - vn * s) if axis == 1 else v1
-    t2 = (v2 - vn * s) if axis == 2 else v2
-    vt = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
-    scale = max(0.0, 1.0 - mu * (new_vn - vn) / vt) if (vt > 0.0) & into else 1.0
-    creep = h * (scale - 1.0)
-    return (
-        (x0 - pen * s + creep * t0) if axis == 0 else (x0 + creep * t0),
-        (x1 - pen * s + creep * t1) if axis == 1 else (x1 + creep * t1),
-        (x2 - pen * s + creep * t2) if axis == 2 else (x2 + creep * t2),
-        ((t0 * scale + new_vn * s) if axis == 0 else t0 * scale) if into else v0,
-        ((t1 * scale + new_vn * s) if axis == 1 else t1 * scale) if into else v1,
-        ((t2 * scale + new_vn * s) if axis == 2 else t2 * scale) if into else v2,
-        hit,
-    )
+def surface(kind, C, j, x0, x1, x2):
+    """``(phi, n0, n1, n2)``: signed distance (m, > 0 on the allowed side) of the point ``x`` from the
+    collider in row ``j`` of ``C`` and the unit normal of its nearest surface point, towards the allowed
+    side. Box edges and corners take the direction from the nearest point (a sphere of radius 0)."""
+    if kind == SPHERE or kind == SPHERE_INSIDE:
+        q0 = x0 - C[j, 0]
+        q1 = x1 - C[j, 1]
+        q2 = x2 - C[j, 2]
+        r = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+        if r > 0.0:
+            u0, u1, u2 = q0 / r, q1 / r, q2 / r
+        else:  # at the centre any direction will do
+            u0, u1, u2 = 1.0, 0.0, 0.0
+        if kind == SPHERE:
+            return r - C[j, 6], u0, u1, u2
+        return C[j, 6] - r, -u0, -u1, -u2
+    if kind == BOX:
+        g0 = max(C[j, 0] - x0, x0 - C[j, 3])
+        g1 = max(C[j, 1] - x1, x1 - C[j, 4])
+        g2 = max(C[j, 2] - x2, x2 - C[j, 5])
+        s0 = 1.0 if x0 - C[j, 3] >= C[j, 0] - x0 else -1.0
+        s1 = 1.0 if x1 - C[j, 4] >= C[j, 1] - x1 else -1.0
+        s2 = 1.0 if x2 - C[j, 5] >= C[j, 2] - x2 else -1.0
+        if g0 <= 0.0 and g1 <= 0.0 and g2 <= 0.0:  # inside: the nearest face
+            if g0 >= g1 and g0 >= g2:
+                return g0, s0, 0.0, 0.0
+            if g1 >= g2:
+                return g1, 0.0, s1, 0.0
+            return g2, 0.0, 0.0, s2
+        o0 = s0 * max(g0, 0.0)
+        o1 = s1 * max(g1, 0.0)
+        o2 = s2 * max(g2, 0.0)
+        d = np.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
+        return d, o0 / d, o1 / d, o2 / d
+    if kind == BOX_INSIDE:  # the nearest wall
+        best = x0 - C[j, 0]
+        n0, n1, n2 = 1.0, 0.0, 0.0
+        w = C[j, 3] - x0
+        if w < best:
+            best, n0, n1, n2 = w, -1.0, 0.0, 0.0
+        w = x1 - C[j, 1]
+        if w < best:
+            best, n0, n1, n2 = w, 0.0, 1.0, 0.0
+        w = C[j, 4] - x1
+        if w < best:
+            best, n0, n1, n2 = w, 0.0, -1.0, 0.0
+        w = x2 - C[j, 2]
+        if w < best:
+            best, n0, n1, n2 = w, 0.0, 0.0, 1.0
+        w = C[j, 5] - x2
+        if w < best:
+            best, n0, n1, n2 = w, 0.0, 0.0, -1.0
+        return best, n0, n1, n2
+    # planes (general and axis-aligned: the row holds the full normal)
+    return ((x0 - C[j, 0]) * C[j, 3] + (x1 - C[j, 1]) * C[j, 4] + (x2 - C[j, 2]) * C[j, 5],
+            C[j, 3], C[j, 4], C[j, 5])
 
 
 @njit(inline="always", **_JIT)
-def sphere_particle(x0, x1, x2, v0, v1, v2, p0, p1, p2, moving, cx, cy, cz, R, inside, kr, mu, rest_speed,
-                    tol):
-    """Contact of one particle with a sphere (circle in 2-D: pass 0 for every third component).
+def feature(kind, C, j, w, x0, x1, x2):
+    """:func:`surface` of one feature of collider ``j``: for a box container its wall ``w`` (0..5: the
+    lower then upper wall of x, y, z) as a plane, so that the event search sees each wall apart (the
+    nearest-wall distance has a kink at every corner); for every other kind the collider itself."""
+    if kind == BOX_INSIDE:
+        axis = w // 2
+        xa = x0 if axis == 0 else (x1 if axis == 1 else x2)
+        sgn = 1.0 if w % 2 == 0 else -1.0
+        return ((xa - C[j, axis]) if w % 2 == 0 else (C[j, 3 + axis] - xa),
+                sgn if axis == 0 else 0.0, sgn if axis == 1 else 0.0, sgn if axis == 2 else 0.0)
+    return surface(kind, C, j, x0, x1, x2)
 
-    ``x`` is where the step ends (m), ``p`` where it started, ``v`` the step's new velocity; ``inside``
-    False for a solid ball, True for a container; ``tol`` (m) as in the module docstring. Returns
-    ``(x0, x1, x2, v0, v1, v2, hit)``; ``hit`` False means x and v are returned bit for bit (so are
-    pinned particles, ``moving`` False). Branch-free (every case computed, then selected), so a loop
-    calling it vectorises; the rules are the module docstring's.
-    """
-    sign = -1.0 if inside else 1.0
-    R2 = R * R
-    q0 = p0 - cx
-    q1 = p1 - cy
-    q2 = p2 - cz
-    r0sq = q0 * q0 + q1 * q1 + q2 * q2
-    r0 = np.sqrt(r0sq)
-    e0 = x0 - cx
-    e1 = x1 - cy
-    e2 = x2 - cz
-    r1sq = e0 * e0 + e1 * e1 + e2 * e2
-    end_bad = (r1sq > R2) if inside else (r1sq < R2)
-    start_gap = (R - r0) if inside else (r0 - R)  # > 0 on the allowed side
-    impact = start_gap > tol
-    # a new impact, if the path reaches the surface: |q + s D| = R for s in [0, 1]
+
+# --------------------------------------------------------------------------- detection (branch-free)
+@njit(inline="always", **_JIT)
+def quick_none(c, x0, x1, x2, p0, p1, p2):
+    """An empty slot: never detects."""
+    return False
+
+
+@njit(inline="always", **_JIT)
+def quick_plane(c, x0, x1, x2, p0, p1, p2):
+    """The end point is below the plane ``c`` = (P, N, ...)."""
+    return (x0 - c[0]) * c[3] + (x1 - c[1]) * c[4] + (x2 - c[2]) * c[5] < 0.0
+
+
+def _quick_axis_plane(axis: int):
+    @njit(inline="always", **_JIT)
+    def quick(c, x0, x1, x2, p0, p1, p2):
+        xa = x0 if axis == 0 else (x1 if axis == 1 else x2)
+        return (xa - c[axis]) * c[3 + axis] < 0.0
+
+    quick.__doc__ = f":func:`quick_plane` for a plane whose normal is +-1 along axis {axis}."
+    return quick
+
+
+quick_plane_x, quick_plane_y, quick_plane_z = (_quick_axis_plane(a) for a in range(3))
+
+
+@njit(inline="always", **_JIT)
+def quick_sphere(c, x0, x1, x2, p0, p1, p2):
+    """The straight path from ``p`` to ``x`` comes closer than the radius to the centre (a solid ball)."""
+    q0 = p0 - c[0]
+    q1 = p1 - c[1]
+    q2 = p2 - c[2]
     d0 = x0 - p0
     d1 = x1 - p1
     d2 = x2 - p2
-    a = d0 * d0 + d1 * d1 + d2 * d2
-    b = q0 * d0 + q1 * d1 + q2 * d2
-    disc = b * b - a * (r0sq - R2)
-    root = np.sqrt(max(disc, 0.0))
-    s = ((-b + root) if inside else (-b - root)) / a  # leaving through the wall / entering the ball
-    if inside:
-        reaches = end_bad  # a ball is convex: both ends inside means the whole path is
+    dd = d0 * d0 + d1 * d1 + d2 * d2
+    t = -(q0 * d0 + q1 * d1 + q2 * d2) / dd if dd > 0.0 else 0.0
+    t = min(max(t, 0.0), 1.0)
+    e0 = q0 + t * d0
+    e1 = q1 + t * d1
+    e2 = q2 + t * d2
+    return e0 * e0 + e1 * e1 + e2 * e2 < c[6] * c[6]
+
+
+@njit(inline="always", **_JIT)
+def quick_sphere_inside(c, x0, x1, x2, p0, p1, p2):
+    """The end point is outside the spherical container (a ball is convex: so is the path, nearly)."""
+    e0 = x0 - c[0]
+    e1 = x1 - c[1]
+    e2 = x2 - c[2]
+    return e0 * e0 + e1 * e1 + e2 * e2 > c[6] * c[6]
+
+
+@njit(inline="always", **_JIT)
+def _slab(lo, hi, p, d, t_in, t_out):
+    """One axis of the Liang–Barsky clip of the path ``p + t d``, ``t`` in [0, 1], to ``[lo, hi]``."""
+    flat = d == 0.0
+    a = (lo - p) / d
+    b = (hi - p) / d
+    near = min(a, b)
+    far = max(a, b)
+    outside = (p < lo) | (p > hi)
+    t_in = (np.inf if outside else t_in) if flat else max(t_in, near)
+    t_out = t_out if flat else min(t_out, far)
+    return t_in, t_out
+
+
+@njit(inline="always", **_JIT)
+def quick_box(c, x0, x1, x2, p0, p1, p2):
+    """The straight path from ``p`` to ``x`` meets the solid box ``c`` = (lower, upper, ...)."""
+    t_in, t_out = _slab(c[0], c[3], p0, x0 - p0, 0.0, 1.0)
+    t_in, t_out = _slab(c[1], c[4], p1, x1 - p1, t_in, t_out)
+    t_in, t_out = _slab(c[2], c[5], p2, x2 - p2, t_in, t_out)
+    return t_in < t_out
+
+
+@njit(inline="always", **_JIT)
+def quick_box_inside(c, x0, x1, x2, p0, p1, p2):
+    """The end point is outside the box container."""
+    return ((x0 < c[0]) | (x0 > c[3]) | (x1 < c[1]) | (x1 > c[4])) | ((x2 < c[2]) | (x2 > c[5]))
+
+
+#: kind code -> its detection, ``(c, x0, x1, x2, p0, p1, p2) -> bool`` (``c`` the row as a tuple)
+QUICK = (quick_none, quick_plane, quick_sphere, quick_sphere_inside, quick_box, quick_box_inside,
+         quick_plane_x, quick_plane_y, quick_plane_z)
+
+
+@njit(inline="always", **_JIT)
+def detect(codes, C, m, x0, x1, x2, p0, p1, p2):
+    """Whether any of the ``m`` colliders of the table detects the step from ``p`` to ``x`` (runtime
+    kinds: the post-step pass; the fused pass calls :data:`QUICK` with compile-time kinds)."""
+    for j in range(m):
+        c = (C[j, 0], C[j, 1], C[j, 2], C[j, 3], C[j, 4], C[j, 5], C[j, 6], C[j, 7], C[j, 8], C[j, 9])
+        k = codes[j]
+        if k == PLANE or k == PLANE_X or k == PLANE_Y or k == PLANE_Z:
+            hit = quick_plane(c, x0, x1, x2, p0, p1, p2)
+        elif k == SPHERE:
+            hit = quick_sphere(c, x0, x1, x2, p0, p1, p2)
+        elif k == SPHERE_INSIDE:
+            hit = quick_sphere_inside(c, x0, x1, x2, p0, p1, p2)
+        elif k == BOX:
+            hit = quick_box(c, x0, x1, x2, p0, p1, p2)
+        elif k == BOX_INSIDE:
+            hit = quick_box_inside(c, x0, x1, x2, p0, p1, p2)
+        else:
+            hit = False
+        if hit:
+            return True
+    return False
+
+
+# --------------------------------------------------------------------------- events (detected particles)
+@njit(inline="always", **_JIT)
+def _at(c0, c1, c2, c3, s):
+    """A cubic ``c0 + c1 s + c2 s^2 + c3 s^3`` and its derivative at ``s``."""
+    return c0 + s * (c1 + s * (c2 + s * c3)), c1 + s * (2.0 * c2 + s * 3.0 * c3)
+
+
+@njit(**_JIT)
+def _phi_on_path(kind, C, j, w, P, s):
+    """phi of feature ``w`` of collider ``j`` at time ``s`` of the path ``P`` (3, 4): rows x, y, z;
+    columns c0..c3."""
+    x0 = P[0, 0] + s * (P[0, 1] + s * (P[0, 2] + s * P[0, 3]))
+    x1 = P[1, 0] + s * (P[1, 1] + s * (P[1, 2] + s * P[1, 3]))
+    x2 = P[2, 0] + s * (P[2, 1] + s * (P[2, 2] + s * P[2, 3]))
+    return feature(kind, C, j, w, x0, x1, x2)[0]
+
+
+@njit(**_JIT)
+def _root(kind, C, j, w, P, a, fa, b, fb):
+    """The crossing in ``[a, b]`` (``fa >= 0 > fb``) by the Illinois method; returns a time on the allowed
+    side (phi >= 0) within round-off of the root."""
+    side = 0
+    for _ in range(100):
+        if b - a <= 4e-16 * b or fa == 0.0:
+            break
+        s = (a * fb - b * fa) / (fb - fa)
+        if not (a < s < b):
+            s = 0.5 * (a + b)
+        fs = _phi_on_path(kind, C, j, w, P, s)
+        if fs >= 0.0:
+            a, fa = s, fs
+            if side == 1:
+                fb *= 0.5
+            side = 1
+        else:
+            b, fb = s, fs
+            if side == -1:
+                fa *= 0.5
+            side = -1
+    return a
+
+
+@njit(**_JIT)
+def _chord_inside(kind, C, j, P, a, b):
+    """A time in ``(a, b)`` where the straight chord between the path's points at ``a`` and ``b`` is
+    inside the solid ball or box ``j`` (its deepest point), or -1 if the chord misses it."""
+    q0 = P[0, 0] + a * (P[0, 1] + a * (P[0, 2] + a * P[0, 3]))
+    q1 = P[1, 0] + a * (P[1, 1] + a * (P[1, 2] + a * P[1, 3]))
+    q2 = P[2, 0] + a * (P[2, 1] + a * (P[2, 2] + a * P[2, 3]))
+    d0 = P[0, 0] + b * (P[0, 1] + b * (P[0, 2] + b * P[0, 3])) - q0
+    d1 = P[1, 0] + b * (P[1, 1] + b * (P[1, 2] + b * P[1, 3])) - q1
+    d2 = P[2, 0] + b * (P[2, 1] + b * (P[2, 2] + b * P[2, 3])) - q2
+    c = (C[j, 0], C[j, 1], C[j, 2], C[j, 3], C[j, 4], C[j, 5], C[j, 6], C[j, 7], C[j, 8], C[j, 9])
+    if kind == SPHERE:
+        if not quick_sphere(c, q0 + d0, q1 + d1, q2 + d2, q0, q1, q2):
+            return -1.0
+        dd = d0 * d0 + d1 * d1 + d2 * d2
+        t = -((q0 - c[0]) * d0 + (q1 - c[1]) * d1 + (q2 - c[2]) * d2) / dd if dd > 0.0 else 0.0
     else:
-        # moving towards the centre, the line meets the sphere, and within this step
-        reaches = (b < 0.0) & (a != 0.0) & (disc >= 0.0) & (s <= 1.0)
-    # sustained contact (no impact): inside a container only when the end is outside it
-    ok = moving & (reaches if impact else (end_bad | (not inside)))
-    s = min(max(s, 0.0), 1.0)
-    # the contact point: where the path enters (impact) or the surface point closest to the start
-    u0 = (q0 + s * d0) if impact else q0
-    u1 = (q1 + s * d1) if impact else q1
-    u2 = (q2 + s * d2) if impact else q2
-    ul = np.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
-    centre = ul == 0.0  # exactly at the centre: any direction will do
-    inv = 1.0 / ul
-    u0 = 1.0 if centre else u0 * inv
-    u1 = 0.0 if centre else u1 * inv
-    u2 = 0.0 if centre else u2 * inv
-    nx = sign * u0
-    ny = sign * u1
-    nz = sign * u2
-    # remove the part of the step that went into the tangent plane at the contact point
-    pen = (e0 - R * u0) * nx + (e1 - R * u1) * ny + (e2 - R * u2) * nz
-    push = pen < 0.0
-    if not inside:
-        ok = ok & push  # above the tangent plane of a convex ball: the path never entered it
-    e0 = (e0 - pen * nx) if push else e0
-    e1 = (e1 - pen * ny) if push else e1
-    e2 = (e2 - pen * nz) if push else e2
-    vn_c = v0 * nx + v1 * ny + v2 * nz
-    bounce = impact & (kr > 0.0) & (-vn_c > rest_speed)  # a bounce keeps the normal at the point of impact
-    k_r = kr if bounce else 0.0
-    # contact, no bounce: respond with the surface normal under where the particle ends (radially), so
-    # its velocity ends tangent to the surface there. The tangent plane's own normal would leave a
-    # velocity across the surface at the end point, of (1 - s) h v^2 / R: inward on a concave wall
-    # (measured: the bead in a bowl gains energy), outward on a ball (measured: a sliding particle leaves
-    # a frictionless ball 0.6 % too high at any dt)
-    rl = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-    radial = (not bounce) & (rl > 0.0)
-    inv_r = sign / rl
-    nx = e0 * inv_r if radial else nx
-    ny = e1 * inv_r if radial else ny
-    nz = e2 * inv_r if radial else nz
-    w0, w1, w2, scale = respond(v0, v1, v2, nx, ny, nz, k_r, mu, rest_speed)
-    # friction acts within the step: the tangential displacement from the contact point shrinks by the
-    # factor v_T did, so a particle that static friction holds does not creep
-    fr = scale < 1.0
-    e0 = (R * u0 + scale * (e0 - R * u0)) if fr else e0
-    e1 = (R * u1 + scale * (e1 - R * u1)) if fr else e1
-    e2 = (R * u2 + scale * (e2 - R * u2)) if fr else e2
-    if inside:
-        # the tangent plane of a concave wall lies outside it: back onto the sphere, radially
-        rl = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-        snap = R / rl if rl > R else 1.0
-        e0 *= snap
-        e1 *= snap
-        e2 *= snap
-    return (cx + e0 if ok else x0, cy + e1 if ok else x1, cz + e2 if ok else x2,
-            w0 if ok else v0, w1 if ok else v1, w2 if ok else v2, ok)
+        t_in, t_out = _slab(c[0], c[3], q0, d0, 0.0, 1.0)
+        t_in, t_out = _slab(c[1], c[4], q1, d1, t_in, t_out)
+        t_in, t_out = _slab(c[2], c[5], q2, d2, t_in, t_out)
+        if not t_in < t_out:
+            return -1.0
+        t = 0.5 * (t_in + t_out)
+    t = min(max(t, 0.0), 1.0)
+    s = a + t * (b - a)
+    return s if a < s < b else -1.0
 
 
-@njit(inline="always", **_JIT)
-def _box_axis(d, lo, hi, p, x, st):
-    """One axis of the solid box's slab test for :func:`solid_box_particle`. ``st`` is the running state
-    (in and out): the path's entry and exit fractions and the entry face, the face the start is nearest
-    to or beyond (and the outside distance), whether the end is inside, and whether the path runs
-    parallel to a slab outside it (``never``)."""
-    (t_enter, t_exit, enter_axis, enter_hi, start_gap, outside_gap, start_axis, start_hi, end_inside,
-     never) = st
-    end_inside = end_inside & (lo < x) & (x < hi)
-    g_lo = lo - p
-    g_hi = p - hi
-    g = max(g_lo, g_hi)
-    outside_gap += g * g if g > 0.0 else 0.0
-    better = g > start_gap
-    start_gap = g if better else start_gap
-    start_axis = d if better else start_axis
-    start_hi = (g_hi >= g_lo) if better else start_hi
-    step = x - p
-    flat = step == 0.0
-    never = never | (flat & ((p < lo) | (p > hi)))
-    t_lo = (lo - p) / step
-    t_hi = (hi - p) / step
-    near = min(t_lo, t_hi)
-    far = max(t_lo, t_hi)
-    later = (not flat) & (near > t_enter)
-    t_enter = near if later else t_enter
-    enter_axis = d if later else enter_axis
-    enter_hi = (step < 0.0) if later else enter_hi
-    t_exit = t_exit if flat else min(t_exit, far)
-    return (t_enter, t_exit, enter_axis, enter_hi, start_gap, outside_gap, start_axis, start_hi, end_inside,
-            never)
+@njit(**_JIT)
+def _first_crossing(kind, C, j, w, P, L, from_surface):
+    """The earliest time in ``[0, L]`` at which the path ``P`` crosses into feature ``w`` of collider
+    ``j`` (phi going negative), or -1. ``from_surface``: the path starts on this collider's surface moving away (right
+    after an impact), so a start at phi ~ 0 from round-off is not a crossing."""
+    fa = _phi_on_path(kind, C, j, w, P, 0.0)
+    if fa < 0.0:
+        if not from_surface:
+            return 0.0
+        fa = 0.0
+    a = 0.0
+    for k in range(1, SAMPLES + 1):
+        b = L * k / SAMPLES
+        fb = _phi_on_path(kind, C, j, w, P, b)
+        if fb < 0.0:
+            return _root(kind, C, j, w, P, a, fa, b, fb)
+        if kind == SPHERE or kind == BOX:
+            # a solid the piece's chord passes through between two samples (a fast particle and a small
+            # ball or thin box): the cubic where the chord is deepest inside brackets the entry
+            s_in = _chord_inside(kind, C, j, P, a, b)
+            if s_in > 0.0:
+                fs = _phi_on_path(kind, C, j, w, P, s_in)
+                if fs < 0.0:
+                    return _root(kind, C, j, w, P, a, fa, s_in, fs)
+        a, fa = b, fb
+    return -1.0
 
 
-@njit(inline="always", **_JIT)
-def solid_box_particle(x0, x1, x2, v0, v1, v2, p0, p1, p2, moving, lo0, lo1, lo2, hi0, hi1, hi2, kr, mu,
-                       rest_speed, tol, three):
-    """Contact of one particle with the solid box ``[lo, hi]`` (``three`` False: 2-D, the third
-    components are ignored and returned as given). ``x`` the step's end (m), ``p`` its start, ``v`` the
-    new velocity. Returns ``(x0, x1, x2, v0, v1, v2, hit)``, x and v bit for bit when ``hit`` is False.
-
-    The contact face is the face the path enters through (a new impact) or the face the step starts on
-    or nearest to (sustained contact); the end point's coordinate across that face is set to the face,
-    the response uses the face's outward normal, and friction shrinks the tangential displacement from
-    the contact point by the factor it shrank v_T. Branch-free, so a loop calling it vectorises.
-    """
-    st = _box_axis(0, lo0, hi0, p0, x0, (-np.inf, np.inf, 0, False, -np.inf, 0.0, 0, False, True, False))
-    st = _box_axis(1, lo1, hi1, p1, x1, st)
-    if three:
-        st = _box_axis(2, lo2, hi2, p2, x2, st)
-    (t_enter, t_exit, enter_axis, enter_hi, start_gap, outside_gap, start_axis, start_hi, end_inside,
-     never) = st
-    t_enter = np.inf if never else t_enter  # parallel to a slab and outside it: never inside
-    start_gap = np.sqrt(outside_gap) if start_gap > 0.0 else start_gap
-    crosses = (t_enter < t_exit) & (t_exit > 0.0) & (t_enter <= 1.0)
-    impact = start_gap > tol
-    # a new impact only where the path enters the box; a particle deep inside that leaves it is let go
-    ok = moving & (crosses if impact else (end_inside | (crosses & (start_gap >= -tol))))
-    axis = enter_axis if impact else start_axis
-    hi_face = enter_hi if impact else start_hi
-    on0 = axis == 0
-    on1 = axis == 1
-    on2 = axis == 2
-    face = (hi0 if on0 else (hi1 if on1 else hi2)) if hi_face else (lo0 if on0 else (lo1 if on1 else lo2))
-    xa = x0 if on0 else (x1 if on1 else x2)
-    pen = (xa - face) if hi_face else (face - xa)
-    ok = ok & (pen < 0.0)  # else the end is already beyond the contact face
-    sgn = 1.0 if hi_face else -1.0
-    w0, w1, w2, scale = respond(v0, v1, v2, sgn if on0 else 0.0, sgn if on1 else 0.0, sgn if on2 else 0.0,
-                                kr if impact else 0.0, mu, rest_speed)
-    # friction within the step: the tangential displacement from the contact point shrinks too
-    fr = scale < 1.0
-    t_c = max(t_enter, 0.0) if impact else 0.0
-    c0 = p0 + t_c * (x0 - p0)
-    c1 = p1 + t_c * (x1 - p1)
-    c2 = p2 + t_c * (x2 - p2)
-    y0 = face if on0 else ((c0 + scale * (x0 - c0)) if fr else x0)
-    y1 = face if on1 else ((c1 + scale * (x1 - c1)) if fr else x1)
-    y2 = (face if on2 else ((c2 + scale * (x2 - c2)) if fr else x2)) if three else x2
-    return (y0 if ok else x0, y1 if ok else x1, y2 if ok else x2,
-            w0 if ok else v0, w1 if ok else v1, (w2 if ok else v2) if three else v2, ok)
-
-
-@njit(inline="always", **_JIT)
-def _box_face(x0, x1, x2, v0, v1, v2, p0, p1, p2, moving, d, bound, sgn, kr, mu, rest_speed):
-    """One wall of a box container: the half-space ``sgn (x_d - bound) >= 0`` as a plane (see
-    :func:`box_inside_particle`; :func:`respond` written out for the normal ``sgn e_d``, which keeps
-    the compile time of six walls down). Returns the new state and whether the particle was put back."""
-    on0 = d == 0
-    on1 = d == 1
-    on2 = d == 2
-    xd = x0 if on0 else (x1 if on1 else x2)
-    vd = v0 if on0 else (v1 if on1 else v2)
-    hit = moving & ((xd - bound) * sgn < 0.0)
-    vn = sgn * vd
-    into = hit & (vn < 0.0)
-    new_vn = -kr * vn if -vn > rest_speed else 0.0
-    # the tangential part is v without its d-th component
-    t0 = 0.0 if on0 else v0
-    t1 = 0.0 if on1 else v1
-    t2 = 0.0 if on2 else v2
+@njit(**_JIT)
+def _sustained(kind, C, j, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, rest_speed):
+    """Sustained contact with collider ``j`` from the contact point ``xc`` to the end of the step ``(x,
+    v)``: the end point back on the surface along its normal, the velocity without its part into the
+    surface, friction on the tangential velocity and on the tangential displacement since ``xc``."""
+    phi, n0, n1, n2 = surface(kind, C, j, x0, x1, x2)
+    if phi >= 0.0:
+        return x0, x1, x2, v0, v1, v2
+    x0 -= phi * n0
+    x1 -= phi * n1
+    x2 -= phi * n2
+    if kind == SPHERE or kind == SPHERE_INSIDE:  # the normal where the particle now is (radial)
+        n0, n1, n2 = surface(kind, C, j, x0, x1, x2)[1:]
+    vn = v0 * n0 + v1 * n1 + v2 * n2
+    if vn >= 0.0:
+        return x0, x1, x2, v0, v1, v2
+    t0 = v0 - vn * n0
+    t1 = v1 - vn * n1
+    t2 = v2 - vn * n2
     vt = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
-    scale = max(0.0, 1.0 - mu * (new_vn - vn) / vt) if (vt > 0.0) & into else 1.0
-    fr = scale < 1.0
-    nv = sgn * new_vn
-    return ((bound if on0 else ((x0 + (scale - 1.0) * (x0 - p0)) if fr else x0)) if hit else x0,
-            (bound if on1 else ((x1 + (scale - 1.0) * (x1 - p1)) if fr else x1)) if hit else x1,
-            (bound if on2 else ((x2 + (scale - 1.0) * (x2 - p2)) if fr else x2)) if hit else x2,
-            (nv if on0 else t0 * scale) if into else v0,
-            (nv if on1 else t1 * scale) if into else v1,
-            (nv if on2 else t2 * scale) if into else v2,
-            hit)
+    mu = C[j, 8]
+    scale = max(0.0, 1.0 - mu * (-vn) / vt) if vt > 0.0 else 1.0
+    if scale == 0.0 and vt > 0.0:  # static friction holds: the particle stays where it touched
+        phi_c, m0, m1, m2 = surface(kind, C, j, xc0, xc1, xc2)
+        return xc0 - phi_c * m0, xc1 - phi_c * m1, xc2 - phi_c * m2, 0.0, 0.0, 0.0
+    if scale < 1.0:
+        d0 = x0 - xc0
+        d1 = x1 - xc1
+        d2 = x2 - xc2
+        dn = d0 * n0 + d1 * n1 + d2 * n2
+        x0 -= (1.0 - scale) * (d0 - dn * n0)
+        x1 -= (1.0 - scale) * (d1 - dn * n1)
+        x2 -= (1.0 - scale) * (d2 - dn * n2)
+    return x0, x1, x2, scale * t0, scale * t1, scale * t2
+
+
+@njit(**_JIT)
+def _settle(codes, C, m, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, rest_speed):
+    """:func:`_sustained` with every collider the end point is on the wrong side of (a corner where two
+    surfaces meet; twice, so the second does not undo the first)."""
+    for _ in range(2):
+        for j in range(m):
+            x0, x1, x2, v0, v1, v2 = _sustained(codes[j], C, j, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2,
+                                                rest_speed)
+    return x0, x1, x2, v0, v1, v2
 
 
 @njit(inline="always", **_JIT)
-def box_inside_particle(x0, x1, x2, v0, v1, v2, p0, p1, p2, moving, lo0, lo1, lo2, hi0, hi1, hi2, kr, mu,
-                        rest_speed, three):
-    """Contact of one particle with a box container ``[lo, hi]``: each wall is a plane, taken in the
-    order lower then upper, axis by axis. A particle beyond a wall is put on it, its velocity gets the
-    plane response (normal +-e_d), and friction shrinks the step's tangential displacement (from the
-    start ``p``) by the factor it shrank v_T. Returns ``(x0, x1, x2, v0, v1, v2, hit)``."""
-    x0, x1, x2, v0, v1, v2, h0 = _box_face(x0, x1, x2, v0, v1, v2, p0, p1, p2, moving, 0, lo0, 1.0, kr, mu,
-                                           rest_speed)
-    x0, x1, x2, v0, v1, v2, h1 = _box_face(x0, x1, x2, v0, v1, v2, p0, p1, p2, moving, 0, hi0, -1.0, kr, mu,
-                                           rest_speed)
-    x0, x1, x2, v0, v1, v2, h2 = _box_face(x0, x1, x2, v0, v1, v2, p0, p1, p2, moving, 1, lo1, 1.0, kr, mu,
-                                           rest_speed)
-    x0, x1, x2, v0, v1, v2, h3 = _box_face(x0, x1, x2, v0, v1, v2, p0, p1, p2, moving, 1, hi1, -1.0, kr, mu,
-                                           rest_speed)
-    hit = h0 | h1 | h2 | h3
-    if three:
-        x0, x1, x2, v0, v1, v2, h4 = _box_face(x0, x1, x2, v0, v1, v2, p0, p1, p2, moving, 2, lo2, 1.0, kr,
-                                               mu, rest_speed)
-        x0, x1, x2, v0, v1, v2, h5 = _box_face(x0, x1, x2, v0, v1, v2, p0, p1, p2, moving, 2, hi2, -1.0, kr,
-                                               mu, rest_speed)
-        hit = hit | h4 | h5
-    return x0, x1, x2, v0, v1, v2, hit
+def _hermite(P, d, p, u, x, w, ih):
+    """Row ``d`` of the path: the cubic Hermite interpolant of ``(p, u)`` at 0 and ``(x, w)`` at 1/ih."""
+    slope = (x - p) * ih
+    P[d, 0] = p
+    P[d, 1] = u
+    P[d, 2] = (3.0 * slope - 2.0 * u - w) * ih
+    P[d, 3] = (u + w - 2.0 * slope) * ih * ih
 
 
+@njit(inline="always", **_JIT)
+def _restart(P, d, x, v, s):
+    """Row ``d`` of the path restarted at its time ``s`` from position ``x`` and velocity ``v`` with the
+    same acceleration and jerk there."""
+    P[d, 2] = P[d, 2] + 3.0 * P[d, 3] * s
+    P[d, 0] = x
+    P[d, 1] = v
+
+
+@njit(**_JIT)
+def _no_energy_gain(kind, C, j, w, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, h, y0, y1, y2, v0, v1, v2,
+                    events):
+    """An impact never adds energy: with the step's mean acceleration ``a = (w - u)/h`` as the field,
+    the particle's energy ``|v|^2/2 - a.x`` after the contact (``y``, ``v``) may not exceed that of the
+    collision-free end ``(x, w)``; where it would (a first-order integrator's end state is not on the
+    path the impact was located on), the outgoing normal speed at collider ``j`` is reduced to match.
+    Where the located impact is exact (constant forces under rk4, Verlet, midpoint) this changes
+    nothing beyond round-off. Returns ``(y0, y1, y2, v0, v1, v2, events)``."""
+    ih = 1.0 / h
+    a0 = (w0 - u0) * ih
+    a1 = (w1 - u1) * ih
+    a2 = (w2 - u2) * ih
+    free_e = 0.5 * (w0 * w0 + w1 * w1 + w2 * w2) - (a0 * x0 + a1 * x1 + a2 * x2)
+    new_e = 0.5 * (v0 * v0 + v1 * v1 + v2 * v2) - (a0 * y0 + a1 * y1 + a2 * y2)
+    excess = new_e - free_e
+    if not excess > 0.0:
+        return y0, y1, y2, v0, v1, v2, events
+    n0, n1, n2 = feature(kind, C, j, w, y0, y1, y2)[1:]
+    vn = v0 * n0 + v1 * n1 + v2 * n2
+    if vn <= 0.0:
+        return y0, y1, y2, v0, v1, v2, events
+    cut = vn - np.sqrt(max(vn * vn - 2.0 * excess, 0.0))
+    return y0, y1, y2, v0 - cut * n0, v1 - cut * n1, v2 - cut * n2, events
+
+
+@njit(**_JIT)
+def resolve_particle(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, h, rest_speed):
+    """The events of one detected particle's step (see the module docstring): from the start ``(p, u)``
+    and the collision-free end ``(x, w)`` of a step of ``h`` seconds, the end state with every impact
+    located in time and sustained contact applied. Returns ``(x0, x1, x2, v0, v1, v2, events)``:
+    ``events`` the number of responses (0: the input end state, bit for bit)."""
+    P = np.empty((3, 4))
+    ih = 1.0 / h
+    _hermite(P, 0, p0, u0, x0, w0, ih)
+    _hermite(P, 1, p1, u1, x1, w1, ih)
+    _hermite(P, 2, p2, u2, x2, w2, ih)
+    L = h
+    last = -1
+    last_w = -1
+    events = 0
+    impacts = 0
+    for _ in range(MAX_EVENTS):
+        first = np.inf
+        jf = -1
+        wf = 0
+        for j in range(m):
+            for w in range(6 if codes[j] == BOX_INSIDE else 1):
+                s = _first_crossing(codes[j], C, j, w, P, L, j == last and w == last_w)
+                if 0.0 <= s < first:
+                    first, jf, wf = s, j, w
+        if jf < 0:
+            break
+        events += 1
+        kind = codes[jf]
+        xa0, va0 = _at(P[0, 0], P[0, 1], P[0, 2], P[0, 3], first)
+        xa1, va1 = _at(P[1, 0], P[1, 1], P[1, 2], P[1, 3], first)
+        xa2, va2 = _at(P[2, 0], P[2, 1], P[2, 2], P[2, 3], first)
+        phi, n0, n1, n2 = feature(kind, C, jf, wf, xa0, xa1, xa2)
+        if phi < 0.0:  # started the step inside: the contact point is the nearest surface point
+            xa0 -= phi * n0
+            xa1 -= phi * n1
+            xa2 -= phi * n2
+        vn = va0 * n0 + va1 * n1 + va2 * n2
+        if vn >= -rest_speed:  # sustained contact for the rest of the step
+            xe0, ve0 = _at(P[0, 0], P[0, 1], P[0, 2], P[0, 3], L)
+            xe1, ve1 = _at(P[1, 0], P[1, 1], P[1, 2], P[1, 3], L)
+            xe2, ve2 = _at(P[2, 0], P[2, 1], P[2, 2], P[2, 3], L)
+            if phi < 0.0:  # the whole step from the surface point
+                xe0 -= phi * n0
+                xe1 -= phi * n1
+                xe2 -= phi * n2
+            r = _settle(codes, C, m, xa0, xa1, xa2, xe0, xe1, xe2, ve0, ve1, ve2, rest_speed)
+            if impacts == 0:
+                return r[0], r[1], r[2], r[3], r[4], r[5], events
+            return _no_energy_gain(codes[last], C, last, last_w, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, h,
+                                   r[0], r[1], r[2], r[3], r[4], r[5], events)
+        # an impact: reflect with restitution, Coulomb friction on the impulse
+        kr = C[jf, 7]
+        mu = C[jf, 8]
+        t0 = va0 - vn * n0
+        t1 = va1 - vn * n1
+        t2 = va2 - vn * n2
+        vt = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+        cut = min(mu * (1.0 + kr) * (-vn), vt)
+        f = (1.0 - cut / vt) if vt > 0.0 else 1.0
+        nv = -kr * vn
+        # the rest of the path: from the impact, the same acceleration and jerk
+        _restart(P, 0, xa0, f * t0 + nv * n0, first)
+        _restart(P, 1, xa1, f * t1 + nv * n1, first)
+        _restart(P, 2, xa2, f * t2 + nv * n2, first)
+        L -= first
+        last = jf
+        last_w = wf
+        impacts += 1
+    if events == 0:
+        return x0, x1, x2, w0, w1, w2, 0
+    xe0, ve0 = _at(P[0, 0], P[0, 1], P[0, 2], P[0, 3], L)
+    xe1, ve1 = _at(P[1, 0], P[1, 1], P[1, 2], P[1, 3], L)
+    xe2, ve2 = _at(P[2, 0], P[2, 1], P[2, 2], P[2, 3], L)
+    r = _settle(codes, C, m, xe0, xe1, xe2, xe0, xe1, xe2, ve0, ve1, ve2, rest_speed)
+    return _no_energy_gain(codes[last], C, last, last_w, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, h,
+                           r[0], r[1], r[2], r[3], r[4], r[5], events)
+
+
+# --------------------------------------------------------------------------- the post-step pass
 @dual(size="n")
-def sphere_contact(X, V, Xprev, free, n, center, radius, inside, kr, mu, rest_speed, tol):
-    """Contact with a sphere (a circle in 2-D) of ``radius`` (m) around ``center`` ``(dim,)``, after a step.
-
-    ``inside=False``: a solid ball (particles stay outside); ``inside=True``: a container (they stay
-    inside). ``tol`` (m): how close to the surface a step must start to count as sustained contact. The
-    per-particle rule is :func:`sphere_particle` (the fused symplectic-Euler pass calls the same one).
-    """
-    three = X.shape[0] == 3
-    cx = center[0]
-    cy = center[1]
-    cz = center[2] if three else 0.0
+def resolve_contacts(Y0, Y, free, n, codes, C, rest_speed, h):
+    """Contact for every live particle after a step of ``h`` seconds from ``Y0`` to ``Y`` (in place),
+    with the colliders of the table ``(codes, C)``; returns how many particles had events. The pass
+    every integrator but the fused symplectic Euler takes (and the compiled runs of them)."""
+    three = Y.shape[1] == 3
+    m = codes.shape[0]
     count = 0
     for i in prange(n):
-        x0, x1, x2, v0, v1, v2, hit = sphere_particle(
-            X[0, i], X[1, i], X[2, i] if three else 0.0, V[0, i], V[1, i], V[2, i] if three else 0.0,
-            Xprev[0, i], Xprev[1, i], Xprev[2, i] if three else 0.0, free[i] != 0.0,
-            cx, cy, cz, radius, inside, kr, mu, rest_speed, tol)
-        if hit:
-            X[0, i] = x0
-            X[1, i] = x1
-            V[0, i] = v0
-            V[1, i] = v1
+        if free[i] == 0.0:
+            continue
+        x0 = Y[0, 0, i]
+        x1 = Y[0, 1, i]
+        x2 = Y[0, 2, i] if three else 0.0
+        p0 = Y0[0, 0, i]
+        p1 = Y0[0, 1, i]
+        p2 = Y0[0, 2, i] if three else 0.0
+        if not detect(codes, C, m, x0, x1, x2, p0, p1, p2):
+            continue
+        r = resolve_particle(codes, C, m, p0, p1, p2, Y0[1, 0, i], Y0[1, 1, i], Y0[1, 2, i] if three else 0.0,
+                             x0, x1, x2, Y[1, 0, i], Y[1, 1, i], Y[1, 2, i] if three else 0.0, h, rest_speed)
+        if r[6] > 0:
+            Y[0, 0, i] = r[0]
+            Y[0, 1, i] = r[1]
+            Y[1, 0, i] = r[3]
+            Y[1, 1, i] = r[4]
             if three:
-                X[2, i] = x2
-                V[2, i] = v2
-            count += 1
-    return count
-
-
-@dual(size="n")
-def solid_box_contact(X, V, Xprev, free, n, lower, upper, kr, mu, rest_speed, tol):
-    """Contact with a solid axis-aligned box ``[lower, upper]`` (``(dim,)`` each, m) after a step;
-    particles stay out. The per-particle rule is :func:`solid_box_particle`."""
-    three = X.shape[0] == 3
-    lo2 = lower[2] if three else 0.0
-    hi2 = upper[2] if three else 0.0
-    count = 0
-    for i in prange(n):
-        x0, x1, x2, v0, v1, v2, hit = solid_box_particle(
-            X[0, i], X[1, i], X[2, i] if three else 0.0, V[0, i], V[1, i], V[2, i] if three else 0.0,
-            Xprev[0, i], Xprev[1, i], Xprev[2, i] if three else 0.0, free[i] != 0.0,
-            lower[0], lower[1], lo2, upper[0], upper[1], hi2, kr, mu, rest_speed, tol, three)
-        if hit:
-            X[0, i] = x0
-            X[1, i] = x1
-            V[0, i] = v0
-            V[1, i] = v1
-            if three:
-                X[2, i] = x2
-                V[2, i] = v2
+                Y[0, 2, i] = r[2]
+                Y[1, 2, i] = r[5]
             count += 1
     return count

@@ -18,12 +18,10 @@ The scene comes as two tuples of arrays (see :mod:`particleviz.multistep` for ho
   not twenty: measured 1.3 us less per RK4 step of the rope), laid out by
   :func:`particleviz.multistep.pack_forces`: operation ``o`` is a spring set (0) or a mouse spring (1),
   in the order the system's force pass runs them; ``S`` (M,) and ``FS`` (dim, M) are scratch.
-- ``cols`` (colliders resolved after the step): ``(codes, C, cprev)``: the kind codes of
-  :mod:`.symplectic` (``PLANE``, ``SPHERE``, ``SPHERE_INSIDE``, ``BOX``, ``BOX_INSIDE``), their parameter
-  rows ``(k, PARAM_COLUMNS)`` in the fused pass's layout (a, b, radius, restitution, friction, tol; from
-  the colliders' ``FusedCollider`` records), and whether each reads the positions at the start of the
-  step. Post-step responses replicate ``Plane.resolve`` / ``Box._resolve_container`` (numpy) and call
-  the post-step kernels ``contact.sphere_contact`` / ``solid_box_contact`` the colliders call.
+- ``cols`` (colliders resolved after the step): ``(codes, C)``, the contact table of
+  :mod:`.contact` (kind codes and parameter rows, from the colliders' ``FusedCollider`` records), handed
+  to :func:`.contact.resolve_contacts` with the state at the start of each step, as
+  ``Simulation.step`` does.
 
 The adaptive loop starts a step at ``t = origin + (step - cstep) * dt`` (the simulation's clock; the first
 step at ``t0``); the others never read the time (the built-in forces do not). Every loop stops after the
@@ -47,7 +45,7 @@ from numba import njit
 
 from . import contact, springs, state, symplectic
 from ._compile import _JIT, salted, specialised
-from .contact import solid_box_contact, sphere_contact
+from .contact import resolve_contacts
 from .springs import _spring_scalar
 from .state import (
     accelerations,
@@ -59,15 +57,14 @@ from .state import (
     velocity_verlet_kick,
     velocity_verlet_kick_drift,
 )
-from .symplectic import BOX, BOX_INSIDE, PLANE, SPHERE, SPHERE_INSIDE, symplectic_euler_step
+from .symplectic import symplectic_euler_step
 
 # the serial variants of the per-step kernels (a compiled loop never launches threads)
 _rk4_combine = rk4_combine.serial
 _rk_stage = rk_stage.serial
 _accelerations = accelerations.serial
 _nonfinite = count_nonfinite.serial
-_sphere = sphere_contact.serial
-_solid_box = solid_box_contact.serial
+_resolve_contacts = resolve_contacts.serial
 
 
 #: the kernel modules whose kernels the loops call (their sources salt the loops' names)
@@ -217,88 +214,13 @@ def _axpy_live(Y0, DY, h, OUT, n):
                 OUT[s, d, i] = Y0[s, d, i] + h * DY[s, d, i]
 
 
-@njit(**_JIT)
-def _respond_at(X, V, P, usep, i, nrm, kr, mu, rest_speed, tvec, disp):
-    """``colliders.respond`` and ``_friction_in_step`` for particle i and unit normal ``nrm`` (dim,),
-    in numpy's order of operations (so the results are bit-identical)."""
-    dim = X.shape[0]
-    vn = 0.0
-    for d in range(dim):
-        vn += V[d, i] * nrm[d]
-    vt2 = 0.0
-    for d in range(dim):
-        tvec[d] = V[d, i] - vn * nrm[d]
-        vt2 += tvec[d] * tvec[d]
-    into = vn < 0.0
-    new_vn = ((-kr * vn) if -vn > rest_speed else 0.0) if into else vn
-    dvn = new_vn - vn
-    vt_mag = np.sqrt(vt2)
-    scale = max(0.0, 1.0 - mu * dvn / vt_mag) if (vt_mag > 0.0) and into else 1.0
-    for d in range(dim):
-        V[d, i] = tvec[d] * scale + new_vn * nrm[d]
-    if usep and scale < 1.0:
-        dn = 0.0
-        for d in range(dim):
-            disp[d] = X[d, i] - P[d, i]
-            dn += disp[d] * nrm[d]
-        for d in range(dim):
-            disp[d] -= dn * nrm[d]
-            X[d, i] += (scale - 1.0) * disp[d]
-
-
-@njit(**_JIT)
-def _post_colliders(Y, P, free, n, cols, rest_speed, tvec, disp, nrm):
-    """Every collider resolved after the step, in the system's order; returns the contact count."""
-    codes, C, cprev = cols
-    X = Y[0]
-    V = Y[1]
-    dim = X.shape[0]
-    count = 0
-    for c in range(codes.shape[0]):
-        usep = cprev[c] != 0
-        Q = P if usep else X
-        kind = codes[c]
-        kr = C[c, 7]
-        mu = C[c, 8]
-        if kind == PLANE:  # Plane.resolve
-            for d in range(dim):
-                nrm[d] = C[c, 3 + d]
-            for i in range(n):
-                dist = 0.0
-                for d in range(dim):
-                    dist += nrm[d] * (X[d, i] - C[c, d])
-                if dist < 0.0 and free[i] > 0:
-                    for d in range(dim):
-                        X[d, i] -= dist * nrm[d]
-                    _respond_at(X, V, Q, usep, i, nrm, kr, mu, rest_speed, tvec, disp)
-                    count += 1
-        elif kind == SPHERE or kind == SPHERE_INSIDE:
-            count += _sphere(X, V, Q, free, n, C[c, :dim], C[c, 6], kind == SPHERE_INSIDE, kr, mu, rest_speed,
-                             C[c, 9])
-        elif kind == BOX_INSIDE:  # Box._resolve_container: each face a plane
-            for d in range(dim):
-                for side in range(2):
-                    bound = C[c, d] if side == 0 else C[c, 3 + d]
-                    sign = 1.0 if side == 0 else -1.0
-                    for e in range(dim):
-                        nrm[e] = 0.0
-                    nrm[d] = sign
-                    for i in range(n):
-                        if (X[d, i] - bound) * sign < 0.0 and free[i] > 0:
-                            X[d, i] = bound
-                            _respond_at(X, V, Q, usep, i, nrm, kr, mu, rest_speed, tvec, disp)
-                            count += 1
-        elif kind == BOX:
-            count += _solid_box(X, V, Q, free, n, C[c, :dim], C[c, 3:3 + dim], kr, mu, rest_speed, C[c, 9])
-    return count
-
-
-@njit(**_JIT)
-def _after_step(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm, stats):
-    """Colliders after the step, the contact counters; returns the watchdog's non-finite count."""
+@salted(contact)
+def _after_step(Y, XP, free, n, cols, rest_speed, h, stats):
+    """Colliders after the step (the one contact pass, from the start state ``XP``), the contact
+    counters; returns the watchdog's non-finite count."""
     contacts = 0
     if cols[0].shape[0] > 0:
-        contacts = _post_colliders(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm)
+        contacts = _resolve_contacts(XP, Y, free, n, cols[0], cols[1], rest_speed, h)
     stats[3] = 1 if contacts > 0 else 0
     stats[2] += stats[3]
     return _nonfinite(Y, n)
@@ -306,11 +228,12 @@ def _after_step(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm, stats):
 
 @njit(**_JIT)
 def _save_start(Y, XP, n, need_prev):
-    """Where each particle starts the step (only when a collider reads it)."""
+    """The state at the start of the step (only when a collider after the step reads it)."""
     if need_prev:
-        for d in range(Y.shape[1]):
-            for i in range(n):
-                XP[d, i] = Y[0, d, i]
+        for s in range(2):
+            for d in range(Y.shape[1]):
+                for i in range(n):
+                    XP[s, d, i] = Y[s, d, i]
 
 
 def _step_variant(flags: tuple[int, ...]) -> dict:
@@ -320,25 +243,22 @@ def _step_variant(flags: tuple[int, ...]) -> dict:
 
 @specialised(("DIM3", "UNIFORM", "USE_F", "K0", "K1", "K2", "K3"), size="n", depends=_DEPENDS,
              derive=_step_variant)
-def run_symplectic(Y, F, inv_mass, free, g, drag_k, n, inv_m0, prog, C, fused_rest_speed, cols, need_prev, XP,
-                   rest_speed, dt, steps, stats):
+def run_symplectic(Y, F, inv_mass, free, g, drag_k, n, inv_m0, prog, C, fcodes, flags, fused_rest_speed, cols,
+                   need_prev, XP, rest_speed, dt, steps, stats):
     """Symplectic Euler: the force pass, the fused step ``STEP`` (``symplectic_euler_step`` with the
     switches of this variant: the dimension, unit masses, whether the force pass writes the accumulator
     (USE_F, known when the program is built) and the kind of each fused collider, its rows ``C``), then
     the colliders after it; as ``Simulation.step`` does (the force pass of the built-in forces does not
     read the time). Run through ``run_symplectic[flags].serial``."""
     dim = Y.shape[1]
-    tvec = np.empty(dim)
-    disp = np.empty(dim)
-    nrm = np.empty(dim)
     post = cols[0].shape[0] > 0
     for k in range(steps):
         _save_start(Y, XP, n, need_prev)
         _forces(Y, F, n, prog)
         stats[1] += 1
-        bad = STEP(Y, F, inv_mass, free, g, drag_k, dt, n, inv_m0, C, fused_rest_speed)
+        bad = STEP(Y, F, inv_mass, free, g, drag_k, dt, n, inv_m0, C, fcodes, fused_rest_speed, flags)
         if post:  # the step's own count is stale once a collider moved particles after it
-            bad = _after_step(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm, stats)
+            bad = _after_step(Y, XP, free, n, cols, rest_speed, dt, stats)
         else:
             stats[3] = 0
         stats[0] = k + 1
@@ -352,9 +272,6 @@ def run_fixed(method, Y, F, inv_mass, free, g, drag_k, n, prog, cols, need_prev,
               steps, stats):
     """Euler (method 0), midpoint (1) and RK4 (2) from Witkin's derivative; ``K`` (5, 2, dim, cap)."""
     dim = Y.shape[1]
-    tvec = np.empty(dim)
-    disp = np.empty(dim)
-    nrm = np.empty(dim)
     h = dt
     for k in range(steps):
         _save_start(Y, XP, n, need_prev)
@@ -378,7 +295,7 @@ def run_fixed(method, Y, F, inv_mass, free, g, drag_k, n, prog, cols, need_prev,
             _derivative(K[4], K[3], F, inv_mass, free, g, drag_k, n, prog)
             _rk4_combine(Y, K[0], K[1], K[2], K[3], h, n)
             stats[1] += 4
-        bad = _after_step(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm, stats)
+        bad = _after_step(Y, XP, free, n, cols, rest_speed, dt, stats)
         stats[0] = k + 1
         if bad:
             return 1
@@ -391,9 +308,6 @@ def run_verlet(Y, F, inv_mass, free, g, drag_k, n, prog, velocity_dependent, a_v
     """Velocity Verlet as ``integrators.Verlet.step`` (its acceleration ``A`` carried between steps
     while valid: ``a_valid`` at the start, then whenever the last step had no contacts)."""
     dim = Y.shape[1]
-    tvec = np.empty(dim)
-    disp = np.empty(dim)
-    nrm = np.empty(dim)
     h = dt
     valid = a_valid
     for k in range(steps):
@@ -418,7 +332,7 @@ def run_verlet(Y, F, inv_mass, free, g, drag_k, n, prog, velocity_dependent, a_v
             _accelerations(Y, F, inv_mass, free, g, drag_k, A, n, use_f)
         stats[1] += 1
         velocity_verlet_kick(Y, A, h, n)
-        bad = _after_step(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm, stats)
+        bad = _after_step(Y, XP, free, n, cols, rest_speed, dt, stats)
         valid = stats[3] == 0
         stats[0] = k + 1
         if bad:
@@ -433,9 +347,6 @@ def run_embedded(dop853, Y, F, inv_mass, free, g, drag_k, n, prog, c, A, b, e, e
     """``integrators.embedded.EmbeddedRK.step`` (RK23/RK45 with ``e``; DOP853 with ``e5``/``e3`` and
     its 13th evaluation) for each step; ``fstats[1]`` carries the substep size ``_h`` in and out."""
     dim = Y.shape[1]
-    tvec = np.empty(dim)
-    disp = np.empty(dim)
-    nrm = np.empty(dim)
     stages = c.shape[0]
     last_stage = stages - 1
     h = dt
@@ -533,7 +444,7 @@ def run_embedded(dop853, Y, F, inv_mass, free, g, drag_k, n, prog, c, A, b, e, e
             fstats[0] = t
             fstats[1] = hstate
             return 3
-        bad = _after_step(Y, XP, free, n, cols, rest_speed, tvec, disp, nrm, stats)
+        bad = _after_step(Y, XP, free, n, cols, rest_speed, dt, stats)
         valid = stats[3] == 0 and not poisoned
         stats[0] = k + 1
         if bad:
