@@ -86,6 +86,9 @@ class Simulation:
         self._y0: np.ndarray | None = None  # the state at the start of the step (for the contact pass)
         self._post_table: tuple[np.ndarray, np.ndarray] | None = None
         self._user_colliders: list[Collider] = []
+        self._sustained: tuple[np.ndarray, np.ndarray] | None = None
+        self._active = np.zeros(0, np.int64)  # particles in sustained contact at the step's start
+        self._pushing = np.zeros(0, np.uint8)
         self._points32 = np.zeros((0, 3), np.float32)  # float32 positions of the frame, reused
         self._clock = (system.time, 0, self.dt)  # (time origin, step at origin, dt)
         self._snapshot = None
@@ -158,6 +161,11 @@ class Simulation:
         self._user_colliders = [c for c, r in records if r is None]
         self._needs_prev = (self._post_table is not None
                             or any(c.needs_previous_positions for c in self._user_colliders))
+        # sustained contact with the frictionless ones as a force inside the integrator's evaluations
+        smooth = [r for _, r in records if r is not None and r.friction == 0.0]
+        self._sustained = (contact_table(smooth, system.dim)
+                           if smooth and self.integrator.contact_forces else None)
+        system.sustained_contact = None
         planes = [(c, r) for c, r in fused if r.kind == "plane"]
         if planes:
             dim = system.dim
@@ -257,8 +265,21 @@ class Simulation:
                 self._y0 = np.empty_like(system._y)
             y0 = self._y0
             np.copyto(y0[:, :, :n], system._y[:, :, :n])
+        if self._sustained is not None:
+            codes, table = self._sustained
+            if self._active.shape[0] != system.capacity:
+                self._active = np.zeros(system.capacity, np.int64)
+                self._pushing = np.zeros(system.capacity, np.uint8)
+            active, pushing = self._active, self._pushing
+            count = contact_kernels.mark_sustained(system._y, system._free, n, codes, table, self.rest_speed,
+                                                   active)
+            pushing[:n] = 0
+            system.sustained_contact = (codes, table, active, pushing, int(count))
         bad = self.integrator.step(system, self.dt, self._fused)
         contacts = 0
+        if system.sustained_contact is not None and system.sustained_contact[4]:
+            codes, table, active, pushing, _ = system.sustained_contact
+            contacts += contact_kernels.hold_on_surface(system._y, n, codes, table, active, pushing)
         if self._post_table is not None:
             codes, table = self._post_table
             contacts += contact_kernels.resolve_contacts(y0, system._y, system._free, n, codes, table,

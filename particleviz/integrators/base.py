@@ -81,9 +81,9 @@ class FusedCollider(NamedTuple):
 
     ``a`` and ``b`` are ``(dim,)`` vectors (m; ``b`` a unit normal for a plane, unused for a sphere),
     ``radius`` (m, spheres), ``restitution`` k_r in [0, 1], ``friction`` mu >= 0 and ``tol`` (m): how
-    close to the surface a step must start to count as sustained contact rather than a new impact. The
-    response is the collider's own (:mod:`particleviz.kernels.contact`): a fused pass gives the same
-    result as ``Collider.resolve`` after the step.
+    close to the surface a slow particle is held by the sustained-contact force (0: :data:`CONTACT_TOL`
+    times the collider's size). The response is the one contact implementation,
+    :mod:`particleviz.kernels.contact`, whichever path calls it.
     """
 
     kind: str
@@ -139,6 +139,11 @@ class FusedColliders(NamedTuple):
         return cls(items, float(planes.rest_speed))
 
 
+#: distance from a surface, relative to the collider's own size (a sphere's radius, a box's shortest side;
+#: 1 m for a plane), within which a slow particle is held by the sustained-contact force
+CONTACT_TOL = 1e-9
+
+
 def contact_table(items, dim: int, rows: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The contact kernels' form of the :class:`FusedCollider` records ``items``: their kind codes
     ``(k,)`` int64 and parameter rows ``(max(k, rows), PARAM_COLUMNS)`` (see
@@ -163,7 +168,9 @@ def contact_table(items, dim: int, rows: int | None = None) -> tuple[np.ndarray,
         table[j, 3:3 + dim] = c.b
         if dim == 2 and c.kind.startswith("box"):
             table[j, 2], table[j, 5] = -np.inf, np.inf
-        table[j, 6:] = (c.radius, c.restitution, c.friction, c.tol)
+        size = (c.radius if c.kind.startswith("sphere") else
+                float(np.min(np.asarray(c.b) - np.asarray(c.a))) if c.kind.startswith("box") else 1.0)
+        table[j, 6:] = (c.radius, c.restitution, c.friction, c.tol if c.tol > 0 else CONTACT_TOL * size)
     return codes, table
 
 
@@ -188,6 +195,10 @@ class Integrator:
     #: True when the integrator takes every :class:`FusedCollider` into its own update (see step 3 of the
     #: module docstring); it then gets a :class:`FusedColliders`, never a :class:`FusedPlanes`
     fuses_colliders: bool = False
+    #: True when sustained contact with frictionless colliders enters the integrator's force evaluations
+    #: as the unilateral constraint force (so sliding keeps the method's order); False where the method
+    #: handles contact its own way (symplectic Euler's fused impulses, implicit Euler's filtered solve)
+    contact_forces: bool = True
 
     def __init__(self) -> None:
         self._cap = -1

@@ -29,6 +29,7 @@ class ImplicitEuler(Integrator):
     """
 
     name, order = "implicit_euler", 1
+    contact_forces = False  # contact is the solve's own business (and the contact pass after it)
 
     def __init__(self, tol: float = 1e-8, max_iter: int = 500) -> None:
         super().__init__()

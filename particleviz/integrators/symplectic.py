@@ -34,6 +34,7 @@ class SymplecticEuler(Integrator):
     name, order = "symplectic_euler", 1
     fuses_planes = True
     fuses_colliders = True
+    contact_forces = False  # its fused pass resolves contact by impulses (first order either way)
 
     def __init__(self) -> None:
         super().__init__()

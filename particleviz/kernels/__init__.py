@@ -34,7 +34,7 @@ from __future__ import annotations
 
 from ._compile import PARALLEL_MIN, dual, get_threads, runs_parallel, set_threads, specialised
 from .constraints import apply_constraint_forces, circle_rows, constraint_pcg, pin_rows, rod_rows
-from .contact import resolve_contacts
+from .contact import hold_on_surface, mark_sustained, resolve_contacts, sustained_contact_forces
 from .interactions import build_cell_list, nbody_energy, nbody_gravity, soft_sphere_forces
 from .jacobian import implicit_pcg, implicit_preconditioner, spring_jacobian_cache, spring_jacobian_matvec
 from .nbody import nbody_direct, nbody_direct_energy, nbody_tree, nbody_tree_energy
@@ -73,7 +73,7 @@ __all__ = [
     "get_threads", "gravity_energy", "implicit_pcg", "implicit_preconditioner", "kinetic_energy",
     "nbody_direct", "nbody_direct_energy", "nbody_energy", "nbody_gravity", "nbody_tree", "nbody_tree_energy",
     "pack_points_f32", "pin_rows", "rk4_combine", "rk_error_norm", "rk_stage", "rod_rows", "runs_parallel",
-    "resolve_contacts", "scatter_spring_forces", "set_threads", "soft_sphere_forces", "specialised",
+    "hold_on_surface", "mark_sustained", "resolve_contacts", "scatter_spring_forces", "sustained_contact_forces", "set_threads", "soft_sphere_forces", "specialised",
     "spring_energy", "spring_forces_per_spring", "spring_jacobian_cache",
     "spring_jacobian_matvec", "spring_scalars",
     "symplectic_euler_step", "velocity_verlet_kick", "velocity_verlet_kick_drift",

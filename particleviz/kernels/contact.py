@@ -540,3 +540,125 @@ def resolve_contacts(Y0, Y, free, n, codes, C, rest_speed, h):
                 Y[1, 2, i] = r[5]
             count += 1
     return count
+
+
+# --------------------------------------------------------------------------- sustained contact as a force
+@njit(inline="always", **_JIT)
+def _curvature(kind, C, j, x0, x1, x2, v0, v1, v2, n0, n1, n2):
+    """``v^T H v`` of collider ``j`` at ``x`` (H the Hessian of phi): ``|v_T|^2 / r`` on a solid ball,
+    ``-|v_T|^2 / r`` inside a spherical container, 0 on planes and box faces."""
+    if kind != SPHERE and kind != SPHERE_INSIDE:
+        return 0.0
+    q0 = x0 - C[j, 0]
+    q1 = x1 - C[j, 1]
+    q2 = x2 - C[j, 2]
+    r = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+    vn = v0 * n0 + v1 * n1 + v2 * n2
+    vt2 = max(v0 * v0 + v1 * v1 + v2 * v2 - vn * vn, 0.0)
+    return vt2 / r if kind == SPHERE else -vt2 / r
+
+
+@njit(inline="always", **_JIT)
+def _face_contact(kind, n0, n1, n2):
+    """Whether the nearest feature is a surface sustained contact can follow: not a box's edge or corner
+    (its normal is then not along an axis), which is left to the impact model."""
+    if kind != BOX:
+        return True
+    return ((n0 == 0.0) + (n1 == 0.0) + (n2 == 0.0)) >= 2
+
+
+@njit(**_JIT)
+def mark_sustained(Y, free, n, codes, C, rest_speed, active):
+    """The particles in sustained contact at the start of a step, for :func:`sustained_contact_forces`:
+    ``active[i]`` (int64, ``(cap,)``) becomes ``j + 1`` for the first collider ``j`` whose surface the
+    free particle ``i`` is within ``C[j, 9]`` (m) of, moving across it slower than ``rest_speed`` (on a
+    face: a box's edges and corners are left to the impact model), else 0. Decided once per step, so
+    every stage of the step sees the same constraint. Returns how many are active."""
+    three = Y.shape[1] == 3
+    m = codes.shape[0]
+    count = 0
+    for i in range(n):
+        active[i] = 0
+        if free[i] == 0.0:
+            continue
+        x0, x1, x2 = Y[0, 0, i], Y[0, 1, i], Y[0, 2, i] if three else 0.0
+        v0, v1, v2 = Y[1, 0, i], Y[1, 1, i], Y[1, 2, i] if three else 0.0
+        for j in range(m):
+            phi, n0, n1, n2 = surface(codes[j], C, j, x0, x1, x2)
+            if (phi <= C[j, 9] and abs(v0 * n0 + v1 * n1 + v2 * n2) <= rest_speed
+                    and _face_contact(codes[j], n0, n1, n2)):
+                active[i] = j + 1
+                count += 1
+                break
+    return count
+
+
+@njit(**_JIT)
+def sustained_contact_forces(Y, F, inv_mass, free, g, drag_k, n, codes, C, active, pushing, use_f):
+    """Sustained contact as a unilateral constraint (CONTACT.md section 3): every particle ``i`` marked
+    by :func:`mark_sustained` (``active[i] = j + 1``) gets the normal force ``lambda n`` of collider ``j``
+    at the state ``Y``, ``lambda = -(n . f + m v^T H v)`` (``f`` every applied force, folded gravity
+    ``g`` and drag ``drag_k`` included), kept only while it pushes (``lambda >= 0``), added into the
+    accumulator ``F`` ``(dim, cap)``. The particle then follows the surface with the integrator's own
+    order, and leaves it where ``lambda`` would turn negative. ``pushing[i]`` (uint8) records whether
+    the force pushed in this evaluation (the last one of a step tells :func:`hold_on_surface`).
+    ``use_f``: whether ``F`` already holds forces (else it is cleared first). Colliders must be
+    frictionless (friction is the impact model's). Returns whether ``F`` holds forces now."""
+    three = Y.shape[1] == 3
+    if not use_f:
+        for d in range(F.shape[0]):
+            for i in range(n):
+                F[d, i] = 0.0
+    g2 = g[2] if three else 0.0
+    for i in range(n):
+        if active[i] == 0:
+            continue
+        j = active[i] - 1
+        kind = codes[j]
+        mass = 1.0 / inv_mass[i]
+        x0, x1, x2 = Y[0, 0, i], Y[0, 1, i], Y[0, 2, i] if three else 0.0
+        v0, v1, v2 = Y[1, 0, i], Y[1, 1, i], Y[1, 2, i] if three else 0.0
+        f0 = F[0, i] + mass * g[0] - drag_k * v0
+        f1 = F[1, i] + mass * g[1] - drag_k * v1
+        f2 = (F[2, i] if three else 0.0) + mass * g2 - drag_k * v2
+        n0, n1, n2 = surface(kind, C, j, x0, x1, x2)[1:]
+        lam = -(f0 * n0 + f1 * n1 + f2 * n2) - mass * _curvature(kind, C, j, x0, x1, x2, v0, v1, v2, n0, n1,
+                                                                  n2)
+        pushing[i] = 1 if lam > 0.0 else 0
+        if lam > 0.0:
+            F[0, i] += lam * n0
+            F[1, i] += lam * n1
+            if three:
+                F[2, i] += lam * n2
+    return True
+
+
+@njit(**_JIT)
+def hold_on_surface(Y, n, codes, C, active, pushing):
+    """After the step: every particle the sustained-contact force still pushed (``active``, ``pushing``)
+    is put back on its collider's surface along the normal and its velocity across it removed (C = 0,
+    C-dot = 0: the drift of an integrator's own error, O(h^(p+1)) a step, both ways). Particles whose
+    force stopped pushing are leaving and are let go. Returns how many were held."""
+    three = Y.shape[1] == 3
+    count = 0
+    for i in range(n):
+        if active[i] == 0 or pushing[i] == 0:
+            continue
+        j = active[i] - 1
+        x0, x1, x2 = Y[0, 0, i], Y[0, 1, i], Y[0, 2, i] if three else 0.0
+        phi, n0, n1, n2 = surface(codes[j], C, j, x0, x1, x2)
+        x0 -= phi * n0
+        x1 -= phi * n1
+        x2 -= phi * n2
+        n0, n1, n2 = surface(codes[j], C, j, x0, x1, x2)[1:]
+        v0, v1, v2 = Y[1, 0, i], Y[1, 1, i], Y[1, 2, i] if three else 0.0
+        vn = v0 * n0 + v1 * n1 + v2 * n2
+        Y[0, 0, i] = x0
+        Y[0, 1, i] = x1
+        Y[1, 0, i] = v0 - vn * n0
+        Y[1, 1, i] = v1 - vn * n1
+        if three:
+            Y[0, 2, i] = x2
+            Y[1, 2, i] = v2 - vn * n2
+        count += 1
+    return count
