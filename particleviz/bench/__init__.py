@@ -1,10 +1,12 @@
-"""Benchmarks: ``particleviz bench accuracy|stability|energy|constraints|speed|peers|small|nbody|
+"""Benchmarks: ``particleviz bench accuracy|stability|energy|constraints|contact|speed|peers|small|nbody|
 recording|mcap-writers [options]``.
 
 - ``accuracy``: work against error of every integrator and scipy's solve_ivp (:mod:`.accuracy`).
 - ``stability``: stability limits, stiffness sweeps, long-run drift, collision stress (:mod:`.stability`).
 - ``energy``: the energy audit: passive scenes never gain energy (:mod:`.energy`).
 - ``constraints``: rigid rods against stiff springs, work against accuracy; solve cost (:mod:`.constraints`).
+- ``contact``: work against error with colliders for every integrator, against analytic answers
+  (:mod:`.contact`).
 - ``speed``: throughput, against a same-bytes streaming pass and the step without collisions (:mod:`.speed`).
 - ``peers``: particleviz against hand-written numba, Taichi and Warp on their own scenes (:mod:`.peers`).
 - ``small``: small scenes: per-step cost of a rope, a chain's time to 1e-6 against scipy and diffrax
@@ -26,6 +28,7 @@ BENCHMARKS = {
     "stability": "stability",
     "energy": "energy",
     "constraints": "constraints",
+    "contact": "contact",
     "speed": "speed",
     "peers": "peers",
     "small": "small",
