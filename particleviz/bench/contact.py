@@ -29,7 +29,8 @@ the mechanics, never from the code under test:
   against the analytic one, relative to R.
 - ``cloth``: a 12 x 12 cloth (0.9 m, structural + shear springs, 1500 N/m, two pinned corners) falling
   onto a sphere and onto a box over the ground: the peak total energy over its start, implicit Euler at
-  1/30, 1/60, 1/120 s and the explicit integrators at 1 ms.
+  1/30, 1/60, 1/120 s and every integrator at 2.5e-4 s (below each explicit method's stability limit
+  on this cloth; at 1 ms symplectic Euler and Verlet blow up on it before any contact).
 - ``peer``: scipy ``solve_ivp`` (RK45, DOP853) on the same equations at several rtol: the ball with a
   terminal event (direction -1) and restarts, the bowl as the particle with its constraint force
   lambda n (CONTACT.md section 3). Time against apex error / energy error beside particleviz's, and who
@@ -82,6 +83,9 @@ T_LEAVE_RK4 = 1e-6
 T_LEAVE_VERLET = 5e-6
 T_CLOTH = 1.01
 PEER_TARGET = 1e-8
+#: the cloth's step for every integrator but implicit Euler's frame-sized ones: below each explicit
+#: method's stability limit on it (the advisor: 3.3e-4 s for euler, 8.1e-4 s for symplectic Euler)
+CLOTH_EXPLICIT_DT = 2.5e-4
 
 
 def integrators() -> list[str]:
@@ -722,7 +726,7 @@ def section_cloth(cfg: dict, names: list[str], errors: list[str]) -> tuple[list[
     runs = []
     if "implicit_euler" in names:
         runs += [("implicit_euler", dt) for dt in (1 / 30, 1 / 60, 1 / 120)]
-    runs += [(n, 1e-3) for n in names]
+    runs += [(n, CLOTH_EXPLICIT_DT) for n in names]
     for kind in ("sphere", "box"):
         for name, dt in runs:
             r = _guard(errors, f"cloth {name} {kind} {dt}", cloth_drop, name, kind, dt, cfg["cloth_duration"])
