@@ -840,14 +840,14 @@ def plot_outputs(rows: list[dict], out: Path) -> list[Path]:
             dts = [r["dt"] for r in sw]
             axes[0].loglog(dts, [max(r["energy_err"], 1e-17) for r in sw], "o-", label="rk4 energy / mgR")
             axes[0].loglog(dts, [max(r["period_err"], 1e-17) for r in sw], "s-", label="rk4 period (rel)")
-            ref = sw[-1]["energy_err"] or 1e-12
+            ref = sw[0]["energy_err"] or 1e-12  # the slope-4 guide through the smallest dt's point
             axes[0].loglog(dts, [ref * (d / dts[0]) ** 4 for d in dts], "k:", lw=0.8, label="slope 4")
         for r in (r for r in bowl if r["section"] == "bowl"):
             axes[0].loglog([r["dt"]], [max(r["energy_err"], 1e-17)], "x")
             axes[0].annotate(r["integrator"], (r["dt"], max(r["energy_err"], 1e-17)), fontsize=6)
         axes[0].set_xlabel("dt [s]")
         axes[0].set_ylabel("error")
-        axes[0].set_title("bowl at 80 deg, 10 periods")
+        axes[0].set_title(f"bowl at 80 deg, {bowl[0]['periods']:g} periods: error against dt")
         axes[0].grid(True, alpha=0.3)
         axes[0].legend(fontsize=7)
         for r in bowl:
