@@ -1,9 +1,10 @@
-"""The fused symplectic-Euler pass with every built-in collider, against an independent numpy reference.
+"""The fused symplectic-Euler pass with every built-in collider.
 
-The reference is written from the contact model's docstrings (``particleviz.kernels.contact``,
-``particleviz.colliders``): one particle at a time, with branches, in the notes' order (kick, drift, each
-collider in the scene's order with the start-of-step position). The kernel is branch-free and fused;
-the two must agree to 1e-12 on scenes where most particles touch a surface during the steps.
+Two checks: against an independent numpy reference (kick and drift written out, then the point-plane
+contact of :mod:`particleviz.bench.numpy_contact`, which finds crossings by bisection where the kernel
+samples and takes Illinois steps) on scenes of at most one plane, and against the post-step contact pass
+(nothing fused: the kernel's detection and event pass against the pass every other integrator takes) on
+every scene, where most particles touch a surface during the steps. Both to 1e-12.
 """
 
 from __future__ import annotations
@@ -14,180 +15,45 @@ import pytest
 import particleviz as pv
 from particleviz import kernels
 from particleviz.integrators import FusedCollider, FusedColliders, SymplecticEuler
+from particleviz.bench.numpy_contact import plane_contact
 from particleviz.kernels import _compile
 
 H = 1e-2
 STEPS = 6
 N = 96
-TOL = 1e-9  # relative contact tolerance the colliders use (colliders._CONTACT_TOL)
 
 
 # --------------------------------------------------------------------------- the reference
-def respond(v, normal, kr, mu, rest):
-    """v' = v_T' - k_r v_N (v_N' = 0 below rest), |v_T'| = max(0, |v_T| - mu |dv_N|); returns (v', s)."""
-    vn = float(v @ normal)
-    if vn >= 0.0:
-        return v, 1.0
-    new_vn = -kr * vn if -vn > rest else 0.0
-    vt = v - vn * normal
-    mag = float(np.linalg.norm(vt))
-    scale = max(0.0, mag - mu * (new_vn - vn)) / mag if mag > 0 else 1.0
-    return scale * vt + new_vn * normal, scale
-
-
-def ref_plane(x, v, p, h, rest, point, normal, kr, mu):
-    dist = float((x - point) @ normal)
-    if dist >= 0.0:
-        return x, v
-    x = x - dist * normal
-    vt = v - float(v @ normal) * normal
-    v2, scale = respond(v, normal, kr, mu, rest)
-    return x + h * (scale - 1.0) * vt, v2  # the drift's tangential part h v_T shrinks by friction's factor
-
-
-def ref_sphere(x, v, p, h, rest, c, R, inside, kr, mu, tol):
-    q, e = p - c, x - c
-    r0 = float(np.linalg.norm(q))
-    gap = R - r0 if inside else r0 - R
-    if gap > tol:  # a new impact where the path from p to x meets the sphere, if it does
-        d = x - p
-        roots = np.roots([d @ d, 2.0 * (q @ d), q @ q - R * R]) if d @ d > 0 else np.array([])
-        roots = np.real(roots[np.abs(np.imag(roots)) < 1e-12 * (1 + np.abs(roots))])
-        if inside:
-            if np.linalg.norm(e) <= R:
-                return x, v
-            s = float(np.max(roots))
-        else:
-            if q @ d >= 0 or roots.size == 0 or np.min(roots) > 1.0:
-                return x, v
-            s = float(np.min(roots))
-        u = q + min(max(s, 0.0), 1.0) * d
-        k = kr
-    else:  # sustained: the surface point closest to the start
-        if inside and np.linalg.norm(e) <= R:
-            return x, v
-        u = q
-        k = 0.0
-    u = u / np.linalg.norm(u)
-    sign = -1.0 if inside else 1.0
-    normal = sign * u
-    pen = float((e - R * u) @ normal)
-    if pen < 0:
-        e = e - pen * normal
-    elif not inside:
-        return x, v
-    if not (k > 0 and -(v @ normal) > rest):
-        k = 0.0
-        normal = sign * e / np.linalg.norm(e)  # no bounce: the normal under where the particle ends
-    v2, scale = respond(v, normal, k, mu, rest)
-    if scale < 1.0:
-        e = R * u + scale * (e - R * u)
-    if inside and np.linalg.norm(e) > R:
-        e = e * (R / np.linalg.norm(e))
-    return c + e, v2
-
-
-def ref_box(x, v, p, h, rest, lo, hi, kr, mu, tol):
-    dim = len(x)
-    below, above = lo - p, p - hi
-    gaps = np.maximum(below, above)
-    start = float(np.linalg.norm(np.maximum(gaps, 0.0))) if np.max(gaps) > 0 else float(np.max(gaps))
-    d = x - p
-    t_in, t_out, ax_in = -np.inf, np.inf, 0
-    for a in range(dim):  # Liang-Barsky slabs
-        if d[a] == 0:
-            if p[a] < lo[a] or p[a] > hi[a]:
-                t_in = np.inf
-            continue
-        t1, t2 = sorted(((lo[a] - p[a]) / d[a], (hi[a] - p[a]) / d[a]))
-        if t1 > t_in and t_in != np.inf:
-            t_in, ax_in = t1, a
-        t_out = min(t_out, t2)
-    crosses = t_in < t_out and t_out > 0 and t_in <= 1
-    end_inside = bool(np.all((lo < x) & (x < hi)))
-    if start > tol:
-        if not crosses:
-            return x, v
-        axis, upper, k, t_c = ax_in, d[ax_in] < 0, kr, max(t_in, 0.0)
-    else:
-        if not (end_inside or (crosses and start >= -tol)):
-            return x, v
-        axis = int(np.argmax(gaps))
-        upper, k, t_c = bool(above[axis] >= below[axis]), 0.0, 0.0
-    face = hi[axis] if upper else lo[axis]
-    if (x[axis] - face if upper else face - x[axis]) >= 0:
-        return x, v
-    normal = np.zeros(dim)
-    normal[axis] = 1.0 if upper else -1.0
-    v2, scale = respond(v, normal, k, mu, rest)
-    x = x.copy()
-    contact = p + t_c * (x - p)
-    if scale < 1.0:
-        x = contact + scale * (x - contact)
-    x[axis] = face
-    return x, v2
-
-
-def ref_box_inside(x, v, p, h, rest, lo, hi, kr, mu):
-    x = x.copy()
-    for a in range(len(x)):
-        for bound, sign in ((lo[a], 1.0), (hi[a], -1.0)):
-            if (x[a] - bound) * sign < 0:
-                x[a] = bound
-                normal = np.zeros(len(x))
-                normal[a] = sign
-                v, scale = respond(v, normal, kr, mu, rest)
-                tangential = np.arange(len(x)) != a
-                x[tangential] += (scale - 1.0) * (x - p)[tangential]
-    return x, v
-
-
-def reference_contact(c, x, v, p, h, rest):
-    """One collider of the scene, by its type and parameters (not through the kernels)."""
-    dim = len(x)
-    if isinstance(c, pv.Plane):
-        return ref_plane(x, v, p, h, rest, c.point, c.normal, c.restitution, c.friction)
-    if isinstance(c, pv.Sphere):
-        tol = TOL * (c.radius + float(np.max(np.abs(c.center))))
-        return ref_sphere(x, v, p, h, rest, c.center, c.radius, c.inside, c.restitution, c.friction, tol)
-    if isinstance(c, pv.Box):
-        if c.inside:
-            return ref_box_inside(x, v, p, h, rest, c.lower, c.upper, c.restitution, c.friction)
-        tol = TOL * float(max(np.max(np.abs(c.lower)), np.max(np.abs(c.upper))))
-        return ref_box(x, v, p, h, rest, c.lower, c.upper, c.restitution, c.friction, tol)
-    raise AssertionError(f"no reference for {c!r} ({dim}-D)")
-
-
 def reference_run(system: pv.ParticleSystem, steps: int, h: float, rest: float, g, drag, springs=None):
-    """Symplectic Euler, particle by particle: v += h (g + (F - k v)/m); x += h v; then each collider."""
+    """Symplectic Euler in numpy: v += h (g + (F - k v)/m); x += h v; then the plane's contact (at most
+    one plane: the reference has no event ordering between colliders). Returns (x, v, touched)."""
     n = system.n
-    x = system.positions.copy()
-    v = system.velocities.copy()
+    x = system.positions.T.copy()
+    v = system.velocities.T.copy()
     m = system.masses.copy()
-    fixed = system.fixed.copy()
+    free = ~system.fixed
+    planes = system.colliders
+    assert len(planes) <= 1 and all(isinstance(c, pv.Plane) for c in planes)
     touched = 0
     for _ in range(steps):
         force = np.zeros_like(x)
         if springs is not None:
             pairs, ks, kd = springs
             for i, j in pairs:  # Hooke + damping along the spring, rest length 1
-                dx, dv = x[i] - x[j], v[i] - v[j]
+                dx, dv = x[:, i] - x[:, j], v[:, i] - v[:, j]
                 length = np.linalg.norm(dx)
                 f = -(ks * (length - 1.0) + kd * (dv @ dx) / length) * dx / length
-                force[i] += f
-                force[j] -= f
-        for i in range(n):
-            if fixed[i]:
-                continue
-            p = x[i].copy()
-            vi = v[i] + h * (g + (force[i] - drag * v[i]) / m[i])
-            xi = p + h * vi
-            for c in system.colliders:
-                x_new, v_new = reference_contact(c, xi, vi, p, h, rest)
-                touched += not (np.array_equal(x_new, xi) and np.array_equal(v_new, vi))
-                xi, vi = x_new, v_new
-            x[i], v[i] = xi, vi
-    return x, v, touched
+                force[:, i] += f
+                force[:, j] -= f
+        x0, v0 = x.copy(), v.copy()
+        v = np.where(free, v + h * (g[:, None] + (force - drag * v) / m), v)
+        x = np.where(free, x + h * v, x)
+        for c in planes:
+            hit = np.flatnonzero(free & (c.normal @ (x - c.point[:, None]) < 0.0))
+            x[:, hit], v[:, hit] = plane_contact(x0[:, hit], v0[:, hit], x[:, hit], v[:, hit], h, c.point,
+                                                 c.normal, c.restitution, c.friction, rest)
+            touched += hit.size
+    return x.T, v.T, touched
 
 
 # --------------------------------------------------------------------------- scenes
@@ -276,32 +142,46 @@ def _case_id(case) -> str:
     return f"{d}d-{'+'.join(c) or 'none'}-{m}"
 
 
+class PostStepEuler(SymplecticEuler):
+    """The same integrator with nothing fused: every collider resolves after the step."""
+
+    name = "symplectic_euler"  # not registered; only used as an instance
+    fuses_planes = False
+    fuses_colliders = False
+
+
 @pytest.mark.parametrize("dim,names,masses", CASES, ids=[_case_id(c) for c in CASES])
-def test_fused_step_equals_the_numpy_reference(dim, names, masses):
+def test_fused_step_equals_the_reference(dim, names, masses):
     system, g, _ = scene(dim, names, masses)
     # the mass switch of the kernel variant: 1 unit masses, 2 per-particle masses none pinned, 0 pins
     assert system.plan().mass_code == {"unit": 1, "free_mass": 2}.get(masses, 0)
     x0, v0 = system.positions.copy(), system.velocities.copy()
+    twin, _, _ = scene(dim, names, masses)
     sim = run_fused(system)
-    assert len(sim._post_colliders) == 0  # all fused: no post-step pass, no copy of the positions
+    assert len(sim._post_colliders) == 0  # all fused: no post-step pass, no copy of the state
     assert not sim._needs_prev
-    system0 = pv.ParticleSystem(dim=dim, capacity=N)
-    system0.add_particles(x0, v0, masses=system.masses)
-    system0.set_fixed(np.flatnonzero(system.fixed))
-    for c in system.colliders:
-        system0.add_collider(c)
-    x_ref, v_ref, touched = reference_run(system0, STEPS, H, 0.05, g, 0.05)
-    if names:
-        assert touched > N // 4  # the scene really exercises contact
-    scale = 1.0 + np.max(np.abs(x_ref))
-    np.testing.assert_allclose(system.positions, x_ref, rtol=0, atol=1e-12 * scale)
-    np.testing.assert_allclose(system.velocities, v_ref, rtol=0, atol=1e-12 * (1.0 + np.max(np.abs(v_ref))))
+    post = run_fused(twin, integrator=PostStepEuler())
+    assert len(post._post_colliders) == len(names)
+    np.testing.assert_allclose(system.positions, twin.positions, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(system.velocities, twin.velocities, rtol=0, atol=1e-12)
+    if len(names) <= 1 and all(c in ("plane", "wall", "slope") for c in names):
+        system0 = pv.ParticleSystem(dim=dim, capacity=N)
+        system0.add_particles(x0, v0, masses=system.masses)
+        system0.set_fixed(np.flatnonzero(system.fixed))
+        for c in system.colliders:
+            system0.add_collider(c)
+        x_ref, v_ref, touched = reference_run(system0, STEPS, H, 0.05, g, 0.05)
+        if names:
+            assert touched > N // 4  # the scene really exercises contact
+        scale = 1.0 + np.max(np.abs(x_ref))
+        np.testing.assert_allclose(system.positions, x_ref, rtol=0, atol=1e-12 * scale)
+        np.testing.assert_allclose(system.velocities, v_ref, rtol=0, atol=1e-12 * (1.0 + np.max(np.abs(v_ref))))
     fixed = system.fixed
     np.testing.assert_array_equal(system.positions[fixed], x0[fixed])  # pinned particles never move
 
 
 def test_accumulated_forces_with_fused_colliders_equal_the_reference():
-    system, g, springs = scene(3, ["plane", "sphere"], "mass", seed=2, springs=True)
+    system, g, springs = scene(3, ["plane"], "mass", seed=2, springs=True)
     x0, v0 = system.positions.copy(), system.velocities.copy()
     run_fused(system)
     system0 = pv.ParticleSystem(dim=3, capacity=N)
@@ -310,17 +190,9 @@ def test_accumulated_forces_with_fused_colliders_equal_the_reference():
     for c in system.colliders:
         system0.add_collider(c)
     x_ref, v_ref, touched = reference_run(system0, STEPS, H, 0.05, g, 0.05, springs)
-    assert touched > N // 3
+    assert touched > N // 4
     np.testing.assert_allclose(system.positions, x_ref, rtol=0, atol=1e-11)
     np.testing.assert_allclose(system.velocities, v_ref, rtol=0, atol=1e-11)
-
-
-class PostStepEuler(SymplecticEuler):
-    """The same integrator with nothing fused: every collider resolves after the step."""
-
-    name = "symplectic_euler"  # not registered; only used as an instance
-    fuses_planes = False
-    fuses_colliders = False
 
 
 @pytest.mark.parametrize("names", [["plane"], ["slope", "bowl"], ["plane", "sphere", "box", "container"]])
@@ -431,7 +303,7 @@ def test_axis_plane_code_equals_the_general_plane(dim):
             point = 0.1 * rng.normal(size=dim)
             plane = FusedCollider("plane", point, normal, restitution=0.5, friction=0.3)
             rec = FusedColliders((plane,), 0.05)
-            codes, table = pack_fused(rec, dim)
+            codes, table, filled = pack_fused(rec, dim)
             assert codes[0] == sym.AXIS_PLANE_CODES[axis]
             general = (sym.PLANE,) + codes[1:]
             Y = np.zeros((2, dim, n))
@@ -446,7 +318,8 @@ def test_axis_plane_code_equals_the_general_plane(dim):
             for c in (codes, general, (sym.NO_COLLIDER,) * len(codes)):
                 Yc = Y.copy()
                 kernels.symplectic_euler_step[(dim == 3, False, False, *c)](
-                    Yc, np.zeros((dim, n)), inv_mass, free, g, 0.1, 1e-2, n, 1.0, table, 0.05)
+                    Yc, np.zeros((dim, n)), inv_mass, free, g, 0.1, 1e-2, n, 1.0, table,
+                    filled if c[0] != sym.NO_COLLIDER else filled[:0], 0.05, np.zeros(n, np.uint8))
                 out.append(Yc)
             touched = np.any(out[1] != out[2], axis=(0, 1))
             assert touched.sum() > n // 4  # the plane acted on many particles

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import particleviz as pv
+from particleviz.bench.numpy_contact import plane_contact
 from particleviz import kernels
 from particleviz.scenes.cloth import grid_springs
 
@@ -34,24 +35,16 @@ def rain_system(n: int, seed: int, masses=1.0, fixed_every: int = 0) -> pv.Parti
 
 
 def numpy_rain_step(x, v, m, fixed, g, k, p, nrm, kr, mu, rest):
-    """Reference symplectic Euler + point-plane response, written from the formulas with plain numpy."""
+    """Reference symplectic Euler with plain numpy, then the point-plane contact of
+    :mod:`particleviz.bench.numpy_contact` (written apart from the kernels)."""
     free = ~fixed
     a = g[:, None] - k * v / m
+    x0, v0 = x, v
     v = np.where(free, v + H * a, v)
     x = np.where(free, x + H * v, x)
-    dist = nrm @ (x - p[:, None])
-    vn = nrm @ v
-    hit = (dist < 0) & free
-    into = hit & (vn < 0)
-    x = np.where(hit, x - dist * nrm[:, None], x)
-    new_vn = np.where(-vn > rest, -kr * vn, 0.0)
-    vt = v - vn * nrm[:, None]
-    vt_mag = np.linalg.norm(vt, axis=0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        scale = np.where(vt_mag > 0, np.maximum(0.0, 1.0 - mu * (new_vn - vn) / vt_mag), 1.0)
-    # friction acts within the step: the drift h v_T along the plane shrinks by the same factor as v_T
-    x = np.where(into, x + H * (scale - 1.0) * vt, x)
-    v = np.where(into, vt * scale + new_vn * nrm[:, None], v)
+    hit = np.flatnonzero((nrm @ (x - p[:, None]) < 0) & free)
+    x, v = x.copy(), v.copy()
+    x[:, hit], v[:, hit] = plane_contact(x0[:, hit], v0[:, hit], x[:, hit], v[:, hit], H, p, nrm, kr, mu, rest)
     return x, v
 
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import particleviz as pv
+from particleviz.bench.numpy_contact import plane_contact
 from particleviz import kernels
 from particleviz.record import Sink
 
@@ -181,7 +182,8 @@ def test_compiled_run_equals_independent_numpy(integrator):
 
 
 def test_compiled_symplectic_euler_with_a_plane_equals_numpy():
-    """Symplectic Euler with the notes' plane response (resting threshold, friction within the step)."""
+    """Symplectic Euler with the plane contact of the independent numpy reference
+    (:mod:`particleviz.bench.numpy_contact`: located impacts, sustained contact, friction)."""
     s = scene(3, colliders="plane")
     plane = s.colliders[0]
     x, v, free, accel = numpy_model(s)
@@ -189,19 +191,13 @@ def test_compiled_symplectic_euler_with_a_plane_equals_numpy():
     kr, mu, rest = plane.restitution, plane.friction, 2 * h * 9.81
     N, P = plane.normal, plane.point
     for _ in range(steps):
+        x0, v0 = x, v
         v = np.where(free[:, None], v + h * accel(x, v), v)
         x = np.where(free[:, None], x + h * v, x)
-        dist = (x - P) @ N
-        vn = v @ N
-        hit = (dist < 0) & free
-        into = hit & (vn < 0)
-        new_vn = np.where(into, np.where(-vn > rest, -kr * vn, 0.0), vn)
-        vt = v - vn[:, None] * N
-        mag = np.linalg.norm(vt, axis=1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            scale = np.where(into & (mag > 0), np.maximum(0.0, 1 - mu * (new_vn - vn) / mag), 1.0)
-        x = np.where(hit[:, None], x - dist[:, None] * N + (h * (scale - 1))[:, None] * vt, x)
-        v = np.where(into[:, None], vt * scale[:, None] + new_vn[:, None] * N, v)
+        hit = np.flatnonzero(((x - P) @ N < 0) & free)
+        x, v = x.copy(), v.copy()
+        xi, vi = plane_contact(x0[hit].T, v0[hit].T, x[hit].T, v[hit].T, h, P, N, kr, mu, rest)
+        x[hit], v[hit] = xi.T, vi.T
     sim = pv.Simulation(s, "symplectic_euler", h)
     sim.run(steps=steps)
     np.testing.assert_allclose(s.positions, x, rtol=0, atol=1e-12)
@@ -304,7 +300,7 @@ class Trapdoor(pv.Collider):
 
 
 class Drawer(pv.Box):
-    def _resolve_container(self, X, V, Xprev, free, n, rest_speed) -> int:
+    def resolve(self, X, V, Xprev, free, n, rest_speed) -> int:
         return 0  # a container that holds nothing
 
 

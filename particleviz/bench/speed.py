@@ -43,6 +43,7 @@ from particleviz.scenes.cloth import grid_springs
 from particleviz.scenes.rain import make_rain
 
 from ._jit import serial_and_parallel
+from .numpy_contact import plane_contact
 
 #: fraction of the rain that rests on the ground in the "settled" benchmark state
 SETTLED_FRACTION = 0.5
@@ -161,36 +162,36 @@ def streaming_rate(n: int, masses: bool, threads: int, repeats: int, inner: int 
 
 
 # --------------------------------------------------------------------------- numpy peers
+#: the rain's ground plane z = 0
+GROUND_POINT, GROUND_NORMAL = np.zeros(3), np.array([0.0, 0.0, 1.0])
+
+
 class NumpyRain:
-    """Rain in hand-written in-place numpy on (3, N) arrays: the same physics as particleviz."""
+    """Rain in hand-written in-place numpy on (3, N) arrays: the same physics as particleviz (the
+    plane's contact from :mod:`particleviz.bench.numpy_contact`)."""
 
     def __init__(self, system: pv.ParticleSystem, rest_speed: float) -> None:
         self.x = np.ascontiguousarray(system.positions.T)
         self.v = np.ascontiguousarray(system.velocities.T)
         self.tmp = np.empty_like(self.x)
+        self.x0 = np.empty_like(self.x)
+        self.v0 = np.empty_like(self.v)
         self.rest = rest_speed
 
     def step(self) -> None:
         x, v, tmp = self.x, self.v, self.tmp
+        np.copyto(self.x0, x)
+        np.copyto(self.v0, v)
         v *= 1.0 - H * DRAG  # drag, unit masses
         v[2] += H * G
         np.multiply(v, H, out=tmp)
         x += tmp
         idx = np.flatnonzero(x[2] < 0.0)
         if idx.size:
-            x[2, idx] = 0.0
-            vn = v[2, idx]
-            into = vn < 0.0
-            new_vn = np.where(into, np.where(-vn > self.rest, -KR * vn, 0.0), vn)
-            vt = np.hypot(v[0, idx], v[1, idx])
-            with np.errstate(divide="ignore", invalid="ignore"):
-                scale = np.where(into & (vt > 0), np.maximum(0.0, 1.0 - MU * (new_vn - vn) / vt), 1.0)
-            # friction acts within the step: the drift along the ground shrinks with v_T
-            x[0, idx] += H * (scale - 1.0) * v[0, idx]
-            x[1, idx] += H * (scale - 1.0) * v[1, idx]
-            v[0, idx] *= scale
-            v[1, idx] *= scale
-            v[2, idx] = new_vn
+            xi, vi = plane_contact(self.x0[:, idx], self.v0[:, idx], x[:, idx], v[:, idx], H, GROUND_POINT,
+                                   GROUND_NORMAL, KR, MU, self.rest)
+            x[:, idx] = xi
+            v[:, idx] = vi
 
 
 class NumpyCloth:
@@ -456,13 +457,13 @@ def _direct_fused_step(sim: pv.Simulation) -> Callable[[], None]:
     them today. The one place where ``bench speed`` depends on kernel internals (the marginal-cost row
     "direct kernel call"); everything else measures the public API. Update it when the kernel changes."""
     system, plan = sim.system, sim.system.plan()
-    codes, table = sim.integrator._pack(sim._fused, system.dim)
-    fused = kernels.symplectic_euler_step[(system.dim == 3, plan.mass_code, False, *codes)]
+    slots, table, codes, flags = sim.integrator._pack(sim._fused, system.dim, system.capacity)
+    fused = kernels.symplectic_euler_step[(system.dim == 3, plan.mass_code, False, *slots)]
     rest = float(sim._fused.rest_speed)
 
     def direct() -> None:
         fused(system._y, system._f, system._inv_mass, system._free, plan.g, plan.drag_k, H, system.n,
-              plan.inv_m0, table, rest)
+              plan.inv_m0, table, codes, rest, flags)
 
     return direct
 

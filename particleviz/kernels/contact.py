@@ -259,10 +259,28 @@ def _phi_on_path(kind, C, j, w, P, s):
 @njit(**_JIT)
 def _root(kind, C, j, w, P, a, fa, b, fb):
     """The crossing in ``[a, b]`` (``fa >= 0 > fb``) by the Illinois method; returns a time on the allowed
-    side (phi >= 0) within round-off of the root."""
+    side (phi >= 0) within round-off of the root. From a start exactly on the surface (``fa == 0``): the
+    start itself when the path is not moving away from the surface there, else bisection to where it
+    comes back (resting particles take the first answer at once)."""
+    if fa == 0.0:
+        x0, v0 = _at(P[0, 0], P[0, 1], P[0, 2], P[0, 3], a)
+        x1, v1 = _at(P[1, 0], P[1, 1], P[1, 2], P[1, 3], a)
+        x2, v2 = _at(P[2, 0], P[2, 1], P[2, 2], P[2, 3], a)
+        n0, n1, n2 = feature(kind, C, j, w, x0, x1, x2)[1:]
+        if v0 * n0 + v1 * n1 + v2 * n2 <= 0.0:
+            return a
+        for _ in range(64):
+            mid = 0.5 * (a + b)
+            if not a < mid < b:
+                break
+            if _phi_on_path(kind, C, j, w, P, mid) >= 0.0:
+                a = mid
+            else:
+                b = mid
+        return a
     side = 0
     for _ in range(100):
-        if b - a <= 4e-16 * b or fa == 0.0:
+        if b - a <= 4e-16 * b:
             break
         s = (a * fb - b * fa) / (fb - fa)
         if not (a < s < b):
