@@ -1,4 +1,4 @@
-"""Baraff & Witkin's linearised backward Euler for stiff springs."""
+"""Baraff & Witkin's linearised backward Euler for stiff springs, with contact inside the solve."""
 
 from __future__ import annotations
 
@@ -6,19 +6,106 @@ import numpy as np
 
 from .. import kernels
 from ..jacobian import SpringJacobian
+from ..kernels import jacobian as jacobian_kernels
 from ..validation import as_real
 from .base import FusedPlanes, Integrator, register
+
+#: how close (relative to the collider's feature size, or to 1 m) a particle must start the step to count
+#: as touching (sustained contact: no restitution)
+_TOUCH = 1e-6
+#: how far (relative to the same size) a solved end position may lie inside a collider before the step
+#: adds a contact for it and solves again
+_SLACK = 1e-5
+#: active-set passes (contacts added or released, then solved again) and friction rounds per step
+_PASSES, _FRICTION_ROUNDS = 4, 2
+#: tangential speed (m/s) below which friction's implicit drag counts as holding the particle
+_STICK = 1e-4
+#: a second contact normal joins a particle's filter only if at least this much of it is orthogonal to the
+#: normals already there (nearly parallel normals are one constraint)
+_INDEPENDENT = 0.1
+
+
+class _Rows:
+    """One step's contact rows: particle, collider, unit normal, gap, target normal velocity, friction.
+
+    A row asks n . (x+ - x0) = -gap (the particle ends the step on the collider's tangent plane) and
+    n . v+ = target (0, or the bounce speed at a new impact).
+    """
+
+    def __init__(self, dim: int) -> None:
+        self.pid = np.zeros(0, dtype=np.int64)
+        self.cid = np.zeros(0, dtype=np.int64)
+        self.normal = np.zeros((0, dim))
+        self.gap = np.zeros(0)
+        self.target = np.zeros(0)
+        self.mu = np.zeros(0)
+
+    def __len__(self) -> int:
+        return int(self.pid.size)
+
+    def add(self, pid, cid, normal, gap, target, mu) -> None:
+        self.pid = np.concatenate([self.pid, pid])
+        self.cid = np.concatenate([self.cid, np.full(pid.size, cid, dtype=np.int64)])
+        self.normal = np.concatenate([self.normal, normal])
+        self.gap = np.concatenate([self.gap, gap])
+        self.target = np.concatenate([self.target, target])
+        self.mu = np.concatenate([self.mu, np.full(pid.size, mu)])
+
+    def keep(self, mask) -> None:
+        for name in ("pid", "cid", "normal", "gap", "target", "mu"):
+            setattr(self, name, getattr(self, name)[mask])
+
+    def has(self, pid, cid) -> np.ndarray:
+        """Which of the particles ``pid`` already have a row for collider ``cid``."""
+        return np.isin(pid, self.pid[self.cid == cid])
 
 
 @register
 class ImplicitEuler(Integrator):
-    """Baraff & Witkin's linearised backward Euler, for stiff springs.
+    """Baraff & Witkin's linearised backward Euler, for stiff springs, with contact inside the solve.
 
     Solves (M - h df/dv - h^2 df/dx) dv = h (f0 + h df/dx v0) with preconditioned conjugate gradients on
     matrix-free Jacobian products of the springs (every force's ``spring_terms()``, see
     :mod:`particleviz.jacobian`) and drag, then v += dv, x += h v. Fixed particles are filtered out of
     the solve. Forces without spring terms (fields, n-body, mouse spring) enter through f0 only.
     Unconditionally stable on the damped and undamped oscillator (it damps).
+
+    **Contact** (Baraff & Witkin, *Large Steps in Cloth Simulation* §5.3, the filtered PCG). With
+    colliders, contact is part of the solve, so the springs respond to it within the step (a collider
+    pass after the step would push particles out and stretch the stiff springs, which is what made
+    frame-sized steps gain energy). At the start of the step every collider's ``surface`` gives each free
+    particle its signed distance phi and unit normal n; a particle is in contact when it touches
+    (phi <= 1e-6 of the collider's feature size) or is predicted to cross the surface within the step
+    (phi + h n . (v0 + h a0) < 0: speculative contact, caught before it penetrates). A contact row asks
+
+    - n . v+ = t: t = 0 (resting, sliding, or an inelastic new impact), or at a new impact (the step
+      started clear of the surface) on a collider with restitution k_r, t = k_r |n . v_hit| when that
+      approach speed exceeds 2 h |g| (the Simulation's default ``rest_speed``; v_hit = v0 + h a0);
+    - n . (x+ - x0) = -phi: the particle ends the step on the surface's tangent plane at its start
+      point, neither sunk nor pushed out afterwards. As in Baraff & Witkin's position alteration y,
+      x+ = x0 + h v+ + y with y along the normals (y = -(phi + h t) n), and y enters the right-hand side
+      (h^2 df/dx y / h), so the springs feel the correction inside the solve. On a convex collider the
+      tangent plane lies outside it, so the end point is on or outside the surface.
+
+    The velocity change is filtered: S_i = I - sum n n^T over the particle's normals (one per collider,
+    orthonormalised; a normal within ~6 degrees of one already there is dropped as the same constraint),
+    and dv_i's constrained part is prescribed (z_i). A particle with normals spanning every direction,
+    or held by static friction, has S_i = 0. Then an active set: a row whose constraint impulse
+    lambda = n . (A dv - b) comes out negative (the collider would have to pull) is released, a particle
+    whose solved end point lies inside a collider (deeper than 1e-5 of its size: a sphere's edge, a box
+    corner, a contact the prediction missed) gets a row from ``surface`` at that end point, and the
+    system is solved again (up to 4 passes, warm-started). **Friction** (Coulomb, impulse form, the
+    post-step rule |dv_T| <= mu |dv_N| with dv_N = lambda / m): a contact whose tangential velocity the
+    capacity mu lambda could stop (m |v_T| <= mu lambda) is held in every direction (Baraff & Witkin's
+    static friction); a held one whose tangential reaction exceeds mu lambda slides; a sliding one gets
+    the impulse -mu lambda v_T / |v_T| in the right-hand side (2 rounds, each a solve). The collider pass
+    after the step still runs (it finds nothing to do for particles the solve kept out).
+
+    Limits: the contact is linearised at the step's start (a curved surface is its tangent plane for
+    the step, so a particle sliding fast over a sphere ends slightly outside it and meets it again next
+    step); a custom ``Simulation(rest_speed=...)`` is not seen by the solve's restitution rule; a
+    collider that moves is not supported (none does). Without colliders, or with no particle in contact,
+    the step is bit for bit the solve without contact.
 
     Constraints (``system.add_constraint``) enter through f0 like any explicit force, which is exact
     enough when no force has spring terms (the step is then symplectic Euler's). With springs the
@@ -35,6 +122,8 @@ class ImplicitEuler(Integrator):
         self.tol = as_real(tol, "tol", positive=True)
         self.max_iter = int(max_iter)
         self.last_iterations = 0
+        #: particles the last step's solve held in contact (rows after the active set)
+        self.last_contacts = 0
         self._jacobian = SpringJacobian()
 
     def step(self, system, h, planes: FusedPlanes | None = None) -> None:
@@ -72,8 +161,203 @@ class ImplicitEuler(Integrator):
         inv_p = np.empty((dim, n))
         kernels.implicit_preconditioner(diag, free, si, sj, U, C, alpha, beta, n, inv_p)
         dv = np.empty((dim, n))
-        self.last_iterations = kernels.implicit_pcg(rhs, inv_p, diag, np.ascontiguousarray(free), si, sj, U,
-                                                    C, alpha, beta, self.tol, self.max_iter, dv)
+        freec = np.ascontiguousarray(free)
+        solve = (rhs, inv_p, diag, freec, si, sj, U, C, alpha, beta)
+        self.last_iterations = kernels.implicit_pcg(*solve, self.tol, self.max_iter, dv)
+        self.last_contacts = 0
+        y = None
+        if system.colliders:
+            # the solve without contact predicts where each particle goes: contacts are the particles
+            # touching a collider at the start and those whose predicted path crosses it
+            vpred = v0 + dv
+            rows = self._detect(system, h, Y[0, :, :n], vpred, free)
+            if rows:
+                dv, y = self._contact_solve(system, h, rows, solve, jac, v0, dv, vpred)
         Y[1, :, :n] = np.where(free > 0.0, v0 + dv, v0)
-        Y[0, :, :n] += np.where(free > 0.0, h * Y[1, :, :n], 0.0)
+        step = h * Y[1, :, :n] if y is None else h * Y[1, :, :n] + y
+        Y[0, :, :n] += np.where(free > 0.0, step, 0.0)
         system.time = t + h
+
+    # ------------------------------------------------------------------ contact
+    @staticmethod
+    def _scale(collider) -> float:
+        size = collider.feature_size()
+        return float(size[1]) if size is not None else 1.0
+
+    @staticmethod
+    def _rest_speed(system, h) -> float:
+        return 2.0 * h * float(np.linalg.norm(system.plan().g))
+
+    def _target(self, collider, vn_hit, new, rest) -> np.ndarray:
+        """Normal velocity after the step: 0, or k_r |v_N| at a new impact faster than ``rest``."""
+        speed = np.maximum(-vn_hit, 0.0)
+        return np.where(new & (speed > rest), collider.restitution * speed, 0.0)
+
+    def _detect(self, system, h, X, vpred, free) -> _Rows:
+        """Rows for the particles touching a collider at the step's start or predicted to cross it
+        (``vpred``: the velocities the solve without contact gives)."""
+        rows = _Rows(system.dim)
+        idx = np.flatnonzero(free > 0.0)
+        if idx.size == 0:
+            return rows
+        x0 = np.ascontiguousarray(X[:, idx].T)
+        vpred = vpred[:, idx].T
+        rest = self._rest_speed(system, h)
+        for cid, collider in enumerate(system.colliders):
+            phi, normal = collider.surface(x0)
+            scale = self._scale(collider)
+            vn = np.einsum("kd,kd->k", normal, vpred)
+            touch = phi <= _TOUCH * scale
+            hit = touch | (phi + h * vn < 0.0)
+            if not np.any(hit):
+                continue
+            target = self._target(collider, vn[hit], ~touch[hit], rest)
+            rows.add(idx[hit], cid, normal[hit], phi[hit], target, collider.friction)
+        return rows
+
+    def _violations(self, system, h, rows, x0, v, y, free, vpred) -> _Rows:
+        """Add rows for free particles whose solved end point lies inside a collider they have no row for."""
+        idx = np.flatnonzero(free > 0.0)
+        if idx.size == 0:
+            return rows
+        xe = x0 + h * v if y is None else x0 + h * v + y
+        pts = np.ascontiguousarray(xe[:, idx].T)
+        start = np.ascontiguousarray(x0[:, idx].T)
+        rest = self._rest_speed(system, h)
+        for cid, collider in enumerate(system.colliders):
+            phi, normal = collider.surface(pts)
+            scale = self._scale(collider)
+            bad = (phi < -_SLACK * scale) & ~rows.has(idx, cid)
+            if not np.any(bad):
+                continue
+            k = idx[bad]
+            nrm = normal[bad]
+            # linearised about the end point: phi(x) ~ phi_e + n . (x - x_e) = 0 asks n . (x - x0) = -gap
+            gap = phi[bad] - np.einsum("kd,dk->k", nrm, xe[:, k] - x0[:, k])
+            new = collider.signed_distance(start[bad]) > _TOUCH * scale
+            target = self._target(collider, np.einsum("kd,dk->k", nrm, vpred[:, k]), new, rest)
+            rows.add(k, cid, nrm, gap, target, collider.friction)
+        return rows
+
+    @staticmethod
+    def _assemble(rows: _Rows, h, v0, n, dim):
+        """Per-particle flags, filter S (dim, dim, n), dv's prescribed part z and position alteration y.
+
+        Drops the rows whose normal is (nearly) parallel to one the particle already has.
+        """
+        con = np.zeros(n, dtype=np.bool_)
+        S = np.zeros((dim, dim, n))
+        vc = np.zeros((dim, n))
+        y = np.zeros((dim, n))
+        keep = np.ones(len(rows), dtype=bool)
+        order = np.argsort(rows.pid, kind="stable")
+        pids, starts, counts = np.unique(rows.pid[order], return_index=True, return_counts=True)
+        eye = np.eye(dim)
+        single = counts == 1
+        r1 = order[starts[single]]
+        p1 = pids[single]
+        nn = rows.normal[r1]
+        S[:, :, p1] = eye[:, :, None] - np.einsum("kd,ke->dek", nn, nn)
+        vc[:, p1] = rows.target[r1] * nn.T
+        y[:, p1] = -(rows.gap[r1] + h * rows.target[r1]) * nn.T
+        for p, s0, cnt in zip(pids[~single], starts[~single], counts[~single], strict=True):
+            basis, use = [], []
+            for r in order[s0:s0 + cnt]:
+                u = rows.normal[r].copy()
+                for q in basis:
+                    u -= (q @ u) * q
+                norm = np.linalg.norm(u)
+                if norm < _INDEPENDENT or len(basis) == dim:
+                    keep[r] = False
+                    continue
+                basis.append(u / norm)
+                use.append(r)
+            N = rows.normal[use]  # (k, dim): n_k . v+ = t_k and n_k . y = -(gap_k + h t_k)
+            G = N @ N.T
+            vc[:, p] = N.T @ np.linalg.solve(G, rows.target[use])
+            y[:, p] = N.T @ np.linalg.solve(G, -(rows.gap[use] + h * rows.target[use]))
+            Q = np.array(basis)
+            S[:, :, p] = eye - Q.T @ Q
+        con[pids] = True
+        if not keep.all():
+            rows.keep(keep)
+        z = vc - v0 + np.einsum("dek,ek->dk", S, v0)  # v0 + dv has the constrained components vc
+        return con, np.ascontiguousarray(S), z, y
+
+    @staticmethod
+    def _impulses(rows: _Rows, R) -> np.ndarray:
+        """Each row's normal constraint impulse lambda (N s) from the residual R = A dv - b (dim, n)."""
+        lam = np.einsum("kd,dk->k", rows.normal, R[:, rows.pid])
+        order = np.argsort(rows.pid, kind="stable")
+        pids, starts, counts = np.unique(rows.pid[order], return_index=True, return_counts=True)
+        many = counts > 1
+        for p, s0, cnt in zip(pids[many], starts[many], counts[many], strict=True):
+            rs = order[s0:s0 + cnt]
+            N = rows.normal[rs]
+            lam[rs] = np.linalg.solve(N @ N.T, N @ R[:, p])
+        return lam
+
+    def _contact_solve(self, system, h, rows, solve, jac, v0, dv, vpred):
+        """The filtered solve with the active set and friction; returns (dv, y) (y None: no contact)."""
+        rhs, inv_p, diag, free, si, sj, U, C, alpha, beta = solve
+        dim, n = v0.shape
+        m = len(jac)
+        x0 = system.buffers().y[0, :, :n]
+        guess = dv.copy()  # warm start: the solve without contact
+        iters = self.last_iterations
+        R = np.empty((dim, n))
+        friction = np.zeros(n)  # each contact's tangential drag coefficient (kg): D_i = k_i S_i
+        state = {}
+
+        def solve_once():
+            nonlocal iters
+            con, S, z, y = self._assemble(rows, h, v0, n, dim)
+            D = np.ascontiguousarray(friction * S)
+            kxy = jac.apply(y, jac.ks, np.zeros(m), n)
+            # y enters through h^2 df/dx (y / h); friction -D v+ = -D (v0 + dv) puts -D v0 on the right
+            b = np.where(free > 0.0, rhs - h * kxy - np.einsum("dek,ek->dk", D, v0), 0.0)
+            p_inv = np.where(free > 0.0, 1.0 / (1.0 / np.where(free > 0.0, inv_p, 1.0)
+                                               + np.einsum("ddk->dk", D)), 0.0)
+            x = np.ascontiguousarray(np.where(free > 0.0, np.einsum("dek,ek->dk", S, guess) + z, 0.0))
+            iters += jacobian_kernels.implicit_filtered_pcg(b, p_inv, diag, free, con, S, D, si, sj, U, C,
+                                                            alpha, beta, self.tol, self.max_iter, x)
+            # normal impulses from the spring system alone: the friction block D has no normal part
+            jacobian_kernels.implicit_apply(x, diag, free, si, sj, U, C, alpha, beta, n, R)
+            R[:] -= np.where(free > 0.0, rhs - h * kxy, 0.0)
+            guess[:] = x
+            state.update(x=x, y=y, S=S)
+
+        def active_set(passes):
+            nonlocal rows
+            for _ in range(passes):
+                solve_once()
+                release = self._impulses(rows, R) < 0.0
+                before = len(rows)
+                if release.any():
+                    rows.keep(~release)
+                    friction[:] = np.where(np.isin(np.arange(n), rows.pid), friction, 0.0)
+                rows = self._violations(system, h, rows, x0, v0 + state["x"], state["y"], free, vpred)
+                if not rows or (len(rows) == before and not release.any()):
+                    return
+
+        active_set(_PASSES)
+        if rows and np.any(rows.mu > 0.0):
+            for _ in range(_FRICTION_ROUNDS):
+                # regularised Coulomb, implicit: a tangential drag whose impulse at the current tangential
+                # speed is mu lambda (dissipative by construction, never reverses v_T); below _STICK m/s
+                # the drag holds the particle (static friction: creep under _STICK m/s)
+                cap = np.zeros(n)
+                np.add.at(cap, rows.pid, rows.mu * np.maximum(self._impulses(rows, R), 0.0))
+                v = v0 + state["x"]
+                vt = np.einsum("dek,ek->dk", state["S"], v)
+                speed = np.sqrt(np.einsum("dk,dk->k", vt, vt))
+                friction[:] = cap / np.maximum(speed, _STICK)
+                active_set(1)
+                if not rows:
+                    break
+        if not rows:  # every row released: the solve without contact stands
+            self.last_iterations = iters
+            return dv, None
+        self.last_iterations = iters
+        self.last_contacts = int(np.unique(rows.pid).size)
+        return state["x"], state["y"]

@@ -169,3 +169,110 @@ def implicit_preconditioner(diag, free, si, sj, U, C, alpha, beta, n, out):
     for d in range(dim):
         for i in range(n):
             out[d, i] = 1.0 / out[d, i] if free[i] > 0.0 else 0.0
+
+
+@njit(**_JIT)
+def implicit_apply(W, diag, free, si, sj, U, C, alpha, beta, n, out):
+    """out = (M + h k_drag + h Kv + h^2 Kx) W for the free particles (0 for fixed ones), (dim, n) arrays:
+    the product the solves use, for the contact forces A dv - b the caller reads off a solution."""
+    _implicit_matvec(W, out, diag, free, si, sj, U, C, alpha, beta, n)
+
+
+@njit(**_JIT)
+def _filter(A, con, S, n):
+    """A[:, i] = S[:, :, i] A[:, i] for the particles with con[i] (in place); others keep A bit for bit."""
+    dim = A.shape[0]
+    tmp = np.empty(dim)
+    for i in range(n):
+        if con[i]:
+            for d in range(dim):
+                acc = 0.0
+                for e in range(dim):
+                    acc += S[d, e, i] * A[e, i]
+                tmp[d] = acc
+            for d in range(dim):
+                A[d, i] = tmp[d]
+
+
+@njit(**_JIT)
+def _contact_matvec(W, OUT, diag, free, con, D, si, sj, U, C, alpha, beta, n):
+    """OUT = (A + D) W: the Baraff–Witkin product plus each contact's (dim, dim) friction block D_i."""
+    _implicit_matvec(W, OUT, diag, free, si, sj, U, C, alpha, beta, n)
+    dim = W.shape[0]
+    for i in range(n):
+        if con[i]:
+            for d in range(dim):
+                acc = 0.0
+                for e in range(dim):
+                    acc += D[d, e, i] * W[e, i]
+                OUT[d, i] += acc
+
+
+@njit(**_JIT)
+def implicit_filtered_pcg(b, inv_p, diag, free, con, S, D, si, sj, U, C, alpha, beta, tol, max_iter, x):
+    """Baraff & Witkin's filtered PCG (*Large Steps in Cloth Simulation* §5.3) for contact: returns the
+    iterations; the solution is in x (dim, n).
+
+    ``con`` (n,) marks the particles whose velocity change is constrained and ``S`` (dim, dim, n) their
+    filter (the projector onto the directions left free: I - sum n n^T over orthonormalised contact
+    normals, 0 for a particle held in every direction). ``D`` (dim, dim, n): a symmetric positive
+    semi-definite block added to A at each such particle (implicit friction, 0 for none). On entry ``x``
+    holds the start: its constrained
+    components must already be the prescribed ones (z); the filter keeps them through the iterations,
+    so the solve only moves the free directions. Residual and search directions are filtered:
+
+        r = filter(b - (A + D) x);  c = filter(P^-1 r);  d = r . c
+        repeat: q = filter((A + D) c);  a = d / (c . q);  x += a c;  r -= a q;  until |r| <= tol |filter(b)|
+                s = P^-1 r;  d' = r . s;  c = filter(s + (d' / d) c);  d = d'
+
+    Serial with fixed-order dot products (deterministic), like :func:`implicit_pcg`.
+    """
+    dim, n = b.shape
+    r = np.empty_like(b)
+    _contact_matvec(x, r, diag, free, con, D, si, sj, U, C, alpha, beta, n)
+    for d in range(dim):
+        for i in range(n):
+            r[d, i] = b[d, i] - r[d, i] if free[i] > 0.0 else 0.0
+    _filter(r, con, S, n)
+    fb = b.copy()
+    _filter(fb, con, S, n)
+    bnorm = np.sqrt(_dot2(fb, fb, n))
+    rnorm = np.sqrt(_dot2(r, r, n))
+    if bnorm == 0.0:
+        bnorm = rnorm
+    if rnorm == 0.0 or rnorm <= tol * bnorm:
+        return 0
+    c = r * inv_p
+    _filter(c, con, S, n)
+    q = np.empty_like(b)
+    s = np.empty_like(b)
+    delta = _dot2(r, c, n)
+    it = 0
+    while it < max_iter:
+        it += 1
+        _contact_matvec(c, q, diag, free, con, D, si, sj, U, C, alpha, beta, n)
+        _filter(q, con, S, n)
+        cq = _dot2(c, q, n)
+        if cq <= 0.0:
+            break
+        a = delta / cq
+        rr = 0.0
+        for d in range(dim):
+            for i in range(n):
+                x[d, i] += a * c[d, i]
+                r[d, i] -= a * q[d, i]
+                rr += r[d, i] * r[d, i]
+        if np.sqrt(rr) <= tol * bnorm:
+            break
+        delta_new = 0.0
+        for d in range(dim):
+            for i in range(n):
+                s[d, i] = r[d, i] * inv_p[d, i]
+                delta_new += r[d, i] * s[d, i]
+        beta_cg = delta_new / delta
+        for d in range(dim):
+            for i in range(n):
+                c[d, i] = s[d, i] + beta_cg * c[d, i]
+        _filter(c, con, S, n)
+        delta = delta_new
+    return it
