@@ -20,6 +20,8 @@ _SLACK = 1e-5
 _PASSES, _FRICTION_ROUNDS = 4, 2
 #: tangential speed (m/s) below which friction's implicit drag counts as holding the particle
 _STICK = 1e-4
+#: Newton iterations after the contact solve (see ImplicitEuler._newton)
+_NEWTON = 3
 #: a second contact normal joins a particle's filter only if at least this much of it is orthogonal to the
 #: normals already there (nearly parallel normals are one constraint)
 _INDEPENDENT = 0.1
@@ -131,7 +133,7 @@ class ImplicitEuler(Integrator):
         plan = system.plan()
         n, dim, t = system.n, system.dim, system.time
         Y = b.y
-        (acc,) = self._buffers(system, 1)
+        acc, trial = self._buffers(system, 2)
         a = acc[0]
         use_f = system.eval_forces(Y, t)
         kernels.accelerations(Y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, a, n, use_f)
@@ -172,7 +174,9 @@ class ImplicitEuler(Integrator):
             vpred = v0 + dv
             rows = self._detect(system, h, Y[0, :, :n], vpred, free)
             if rows:
-                dv, y = self._contact_solve(system, h, rows, solve, jac, v0, dv, vpred)
+                dv, y, filt = self._contact_solve(system, h, rows, solve, jac, v0, dv, vpred)
+                if y is not None:
+                    self._newton(system, h, jac, v0, dv, y, filt, solve, trial, acc[1])
         Y[1, :, :n] = np.where(free > 0.0, v0 + dv, v0)
         step = h * Y[1, :, :n] if y is None else h * Y[1, :, :n] + y
         Y[0, :, :n] += np.where(free > 0.0, step, 0.0)
@@ -325,7 +329,7 @@ class ImplicitEuler(Integrator):
             jacobian_kernels.implicit_apply(x, diag, free, si, sj, U, C, alpha, beta, n, R)
             R[:] -= np.where(free > 0.0, rhs - h * kxy, 0.0)
             guess[:] = x
-            state.update(x=x, y=y, S=S)
+            state.update(x=x, y=y, S=S, filt=(con, S, D))
 
         def active_set(passes):
             nonlocal rows
@@ -357,7 +361,49 @@ class ImplicitEuler(Integrator):
                     break
         if not rows:  # every row released: the solve without contact stands
             self.last_iterations = iters
-            return dv, None
+            return dv, None, None
         self.last_iterations = iters
         self.last_contacts = int(np.unique(rows.pid).size)
-        return state["x"], state["y"]
+        return state["x"], state["y"], state["filt"]
+
+    def _newton(self, system, h, jac, v0, dv, y, filt, solve, trial, accel) -> None:
+        """Newton iterations on backward Euler with the contacts held (dv in place).
+
+        The linearised step is one Newton iteration from the step's start. At a contact the particle
+        stops while its neighbours still move across the springs between them, and the linearised
+        springs are soft across their direction (stiffness ks max(0, 1 - r/l)): the lengths grow by the
+        square of that motion, which the linear solve does not see (energy gained at impact at 1/30 s).
+        So the step relinearises at its end point and solves (A + D) delta = h f(x+, v+) - D v+ - M dv
+        with the same filter (the contact rows stay as they are), until delta < 1e-3 |dv| (_NEWTON
+        iterations at most).
+        """
+        rhs, inv_p, diag, free, si, sj, U, C, alpha, beta = solve
+        con, S, D = filt
+        b = system.buffers()
+        plan = system.plan()
+        dim, n = v0.shape
+        x0 = b.y[0, :, :n]
+        mass = b.mass[:n]
+        p_inv = np.empty((dim, n))
+        for _ in range(_NEWTON):
+            v = v0 + dv
+            trial[0, :, :n] = np.where(free > 0.0, x0 + h * v + y, x0)
+            trial[1, :, :n] = np.where(free > 0.0, v, v0)
+            use_f = system.eval_forces(trial, system.time + h)
+            kernels.accelerations(trial, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, accel, n, use_f)
+            f = accel[:, :n] * mass
+            if not np.all(np.isfinite(f)):
+                return
+            g = np.where(free > 0.0, h * f - np.einsum("dek,ek->dk", D, v) - mass * dv, 0.0)
+            jk = jac.at(trial[0])
+            alpha, beta = h * h * jk.ks, h * jk.kd
+            kernels.implicit_preconditioner(diag, free, jk.si, jk.sj, jk.U, jk.C, alpha, beta, n, p_inv)
+            p_inv = np.where(free > 0.0, 1.0 / (1.0 / np.where(free > 0.0, p_inv, 1.0)
+                                                + np.einsum("ddk->dk", D)), 0.0)
+            delta = np.zeros((dim, n))
+            self.last_iterations += jacobian_kernels.implicit_filtered_pcg(
+                np.ascontiguousarray(g), p_inv, diag, free, con, S, D, jk.si, jk.sj, jk.U, jk.C, alpha, beta,
+                self.tol, self.max_iter, delta)
+            dv += delta
+            if np.sqrt(np.sum(delta * delta)) <= 1e-3 * np.sqrt(np.sum(dv * dv)):
+                return
