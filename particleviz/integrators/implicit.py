@@ -96,11 +96,16 @@ class ImplicitEuler(Integrator):
     lambda = n . (A dv - b) comes out negative (the collider would have to pull) is released, a particle
     whose solved end point lies inside a collider (deeper than 1e-5 of its size: a sphere's edge, a box
     corner, a contact the prediction missed) gets a row from ``surface`` at that end point, and the
-    system is solved again (up to 4 passes, warm-started). **Friction** (Coulomb, impulse form, the
-    post-step rule |dv_T| <= mu |dv_N| with dv_N = lambda / m): a contact whose tangential velocity the
-    capacity mu lambda could stop (m |v_T| <= mu lambda) is held in every direction (Baraff & Witkin's
-    static friction); a held one whose tangential reaction exceeds mu lambda slides; a sliding one gets
-    the impulse -mu lambda v_T / |v_T| in the right-hand side (2 rounds, each a solve). The collider pass
+    system is solved again (up to 4 passes, warm-started). **Friction** (Coulomb, the
+    post-step rule |dv_T| <= mu |dv_N| with dv_N = lambda / m, made implicit): each contact gets a
+    tangential drag block D_i = k_i S_i in the matrix, k_i = mu lambda_i / max(|v_T|, 1e-4 m/s) from
+    the previous solve, so its impulse at that speed is mu lambda (regularised Coulomb; dissipative by
+    construction and it never reverses v_T, where an explicit impulse -mu lambda v_T / |v_T| on a
+    cloth particle anchored by stiff springs overshot and gained energy); 2 rounds, each a solve. The
+    contacts the drag then holds below 1e-4 m/s are constrained in every direction (S_i = 0, Baraff &
+    Witkin's static friction) and solved once more, so they stop exactly rather than creep. Then
+    Newton iterations relinearise the springs at the end point with the same filter (see
+    :meth:`_newton`). The collider pass
     after the step still runs (it finds nothing to do for particles the solve kept out).
 
     Limits: the contact is linearised at the step's start (a curved surface is its tangent plane for
@@ -244,10 +249,11 @@ class ImplicitEuler(Integrator):
         return rows
 
     @staticmethod
-    def _assemble(rows: _Rows, h, v0, n, dim):
+    def _assemble(rows: _Rows, h, v0, n, dim, held=None):
         """Per-particle flags, filter S (dim, dim, n), dv's prescribed part z and position alteration y.
 
-        Drops the rows whose normal is (nearly) parallel to one the particle already has.
+        Drops the rows whose normal is (nearly) parallel to one the particle already has. ``held`` (n,)
+        bool: particles static friction holds in every direction (S = 0, v+ = its normal part).
         """
         con = np.zeros(n, dtype=np.bool_)
         S = np.zeros((dim, dim, n))
@@ -283,6 +289,8 @@ class ImplicitEuler(Integrator):
             Q = np.array(basis)
             S[:, :, p] = eye - Q.T @ Q
         con[pids] = True
+        if held is not None:
+            S[:, :, held & con] = 0.0
         if not keep.all():
             rows.keep(keep)
         z = vc - v0 + np.einsum("dek,ek->dk", S, v0)  # v0 + dv has the constrained components vc
@@ -311,11 +319,12 @@ class ImplicitEuler(Integrator):
         iters = self.last_iterations
         R = np.empty((dim, n))
         friction = np.zeros(n)  # each contact's tangential drag coefficient (kg): D_i = k_i S_i
+        held = np.zeros(n, dtype=bool)
         state = {}
 
         def solve_once():
             nonlocal iters
-            con, S, z, y = self._assemble(rows, h, v0, n, dim)
+            con, S, z, y = self._assemble(rows, h, v0, n, dim, held)
             D = np.ascontiguousarray(friction * S)
             kxy = jac.apply(y, jac.ks, np.zeros(m), n)
             # y enters through h^2 df/dx (y / h); friction -D v+ = -D (v0 + dv) puts -D v0 on the right
@@ -359,6 +368,14 @@ class ImplicitEuler(Integrator):
                 active_set(1)
                 if not rows:
                     break
+            if rows:
+                # static friction (Baraff & Witkin: every direction constrained) for the contacts the drag
+                # held below _STICK: they stop exactly instead of creeping
+                vt = np.einsum("dek,ek->dk", state["S"], v0 + state["x"])
+                held[:] = (friction > 0.0) & (np.sqrt(np.einsum("dk,dk->k", vt, vt)) < _STICK)
+                if held.any():
+                    friction[held] = 0.0
+                    solve_once()
         if not rows:  # every row released: the solve without contact stands
             self.last_iterations = iters
             return dv, None, None
@@ -374,8 +391,8 @@ class ImplicitEuler(Integrator):
         springs are soft across their direction (stiffness ks max(0, 1 - r/l)): the lengths grow by the
         square of that motion, which the linear solve does not see (energy gained at impact at 1/30 s).
         So the step relinearises at its end point and solves (A + D) delta = h f(x+, v+) - D v+ - M dv
-        with the same filter (the contact rows stay as they are), until delta < 1e-3 |dv| (_NEWTON
-        iterations at most).
+        with the same filter (the contact rows stay as they are), until the filtered residual is below
+        ``tol`` of h |f| or delta < 1e-3 |dv| (_NEWTON iterations at most).
         """
         rhs, inv_p, diag, free, si, sj, U, C, alpha, beta = solve
         con, S, D = filt
@@ -395,6 +412,9 @@ class ImplicitEuler(Integrator):
             if not np.all(np.isfinite(f)):
                 return
             g = np.where(free > 0.0, h * f - np.einsum("dek,ek->dk", D, v) - mass * dv, 0.0)
+            g_free = np.where(con, np.einsum("dek,ek->dk", S, g), g)  # what the filter leaves of it
+            if np.sqrt(np.sum(g_free * g_free)) <= self.tol * np.sqrt(np.sum((h * f) ** 2)):
+                return  # converged (a solve on a residual of rounding size only amplifies it)
             jk = jac.at(trial[0])
             alpha, beta = h * h * jk.ks, h * jk.kd
             kernels.implicit_preconditioner(diag, free, jk.si, jk.sj, jk.U, jk.C, alpha, beta, n, p_inv)
