@@ -23,7 +23,8 @@ How it works:
    per frame that implies, and suggests ``implicit_euler`` when that number is large.
 3. **Colliders.** Fast particles: the distance travelled in one step (current speed plus free fall over
    the scene's height) is compared with the smallest collider feature (sphere radius, box side). Only a
-   warning: colliders resolve contacts after the step at any speed.
+   warning: colliders resolve contacts after the step at any speed (implicit Euler solves them inside
+   the step, linearised at its start).
 
 ``particleviz check SCENE --dt DT --integrator NAME`` prints the same report (:func:`check_main`).
 """
@@ -399,6 +400,12 @@ def advise(simulation, iterations: int = 120) -> Advice:
         margin = (
             "unconditionally stable" if math.isinf(limit) else f"limit {limit:.3g} s ({dt / limit:.0%} of it)"
         )
+        if math.isinf(limit) and system.colliders and name == "implicit_euler":
+            # the oscillator test says nothing about contact: implicit Euler solves it in the step, but
+            # linearised at the step's start
+            margin += (" on the spring modes; contact is solved inside the step but linearised at its "
+                       "start (each collider is its tangent plane for the step), so a step whose travel is "
+                       "large next to a collider's radius or features resolves that contact coarsely")
         msg = f"dt = {dt:g} s is stable for {name}: {margin}. {desc}."
         suggested = dt
     elif limit == 0.0:

@@ -156,3 +156,24 @@ def test_no_colliders_bit_identical_to_plain_solve():
         b.y[0, :, :n] += np.where(free > 0.0, h * b.y[1, :, :n], 0.0)
         s.time += h
     assert np.array_equal(x, s.positions) and np.array_equal(v, s.velocities)
+
+
+def test_frictionless_particle_leaves_a_sphere_at_two_thirds_of_its_starting_height():
+    """The solve releases a contact when the sphere would have to pull (lambda < 0): the particle leaves
+    at cos(theta) = 2/3 cos(theta0) (test_contact's probe counts post-step contacts, none here)."""
+    R, theta0, h = 1.0, 0.1, 1e-3
+    s = pv.ParticleSystem(dim=3)
+    s.add_particles([[R * np.sin(theta0), 0.0, R * np.cos(theta0)]], masses=1.0)
+    s.add_force(pv.Gravity((0.0, 0.0, -9.81)))
+    s.add_collider(pv.Sphere(center=(0, 0, 0), radius=R, restitution=0.0))
+    sim = pv.Simulation(s, "implicit_euler", dt=h)
+    e0 = s.kinetic_energy() + s.potential_energy()
+    leave, emax = None, e0
+    for _ in range(int(1.2 / h)):
+        sim.step()
+        if sim.integrator.last_contacts:
+            leave = s.positions[0, 2]
+            emax = max(emax, s.kinetic_energy() + s.potential_energy())
+    assert leave is not None and s.positions[0, 2] < 0.0
+    assert leave / R == pytest.approx(2.0 / 3.0 * np.cos(theta0), rel=0.01)  # measured 0.6665 / 0.6633
+    assert emax <= e0 + 1e-12 * abs(e0)
