@@ -392,7 +392,7 @@ class ImplicitEuler(Integrator):
         square of that motion, which the linear solve does not see (energy gained at impact at 1/30 s).
         So the step relinearises at its end point and solves (A + D) delta = h f(x+, v+) - D v+ - M dv
         with the same filter (the contact rows stay as they are), until the filtered residual is below
-        ``tol`` of h |f| or delta < 1e-3 |dv| (_NEWTON iterations at most).
+        ``tol`` of max(h |f|, |M dv|) or delta < 1e-3 |dv| (_NEWTON iterations at most).
         """
         rhs, inv_p, diag, free, si, sj, U, C, alpha, beta = solve
         con, S, D = filt
@@ -413,7 +413,8 @@ class ImplicitEuler(Integrator):
                 return
             g = np.where(free > 0.0, h * f - np.einsum("dek,ek->dk", D, v) - mass * dv, 0.0)
             g_free = np.where(con, np.einsum("dek,ek->dk", S, g), g)  # what the filter leaves of it
-            if np.sqrt(np.sum(g_free * g_free)) <= self.tol * np.sqrt(np.sum((h * f) ** 2)):
+            scale = max(np.sqrt(np.sum((h * f) ** 2)), np.sqrt(np.sum((mass * dv) ** 2)))
+            if np.sqrt(np.sum(g_free * g_free)) <= self.tol * scale:
                 return  # converged (a solve on a residual of rounding size only amplifies it)
             jk = jac.at(trial[0])
             alpha, beta = h * h * jk.ks, h * jk.kd

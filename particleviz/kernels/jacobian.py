@@ -222,7 +222,8 @@ def implicit_filtered_pcg(b, inv_p, diag, free, con, S, D, si, sj, U, C, alpha, 
     so the solve only moves the free directions. Residual and search directions are filtered:
 
         r = filter(b - (A + D) x);  c = filter(P^-1 r);  d = r . c
-        repeat: q = filter((A + D) c);  a = d / (c . q);  x += a c;  r -= a q;  until |r| <= tol |filter(b)|
+        repeat: q = filter((A + D) c);  a = d / (c . q);  x += a c;  r -= a q
+                until |r| <= tol max(|filter(b)|, |b - (A + D) x0|)
                 s = P^-1 r;  d' = r . s;  c = filter(s + (d' / d) c);  d = d'
 
     Serial with fixed-order dot products (deterministic), like :func:`implicit_pcg`.
@@ -233,13 +234,15 @@ def implicit_filtered_pcg(b, inv_p, diag, free, con, S, D, si, sj, U, C, alpha, 
     for d in range(dim):
         for i in range(n):
             r[d, i] = b[d, i] - r[d, i] if free[i] > 0.0 else 0.0
+    # the scale the tolerance is relative to: the filtered right-hand side, or the unfiltered start
+    # residual (the contact impulses) when that is larger; never the filtered residual alone, or a
+    # start that is exact up to rounding would be iterated on its rounding noise
+    unfiltered = np.sqrt(_dot2(r, r, n))
     _filter(r, con, S, n)
     fb = b.copy()
     _filter(fb, con, S, n)
-    bnorm = np.sqrt(_dot2(fb, fb, n))
+    bnorm = max(np.sqrt(_dot2(fb, fb, n)), unfiltered)
     rnorm = np.sqrt(_dot2(r, r, n))
-    if bnorm == 0.0:
-        bnorm = rnorm
     if rnorm == 0.0 or rnorm <= tol * bnorm:
         return 0
     c = r * inv_p
