@@ -117,8 +117,11 @@ def why_not(sim: Simulation) -> str | None:
         return f"more than {MAX_PARTICLES} particles: the per-step kernels are faster"
     if sim.integrator.compiled() is None:
         return f"integrator {sim.integrator.name!r} runs in Python"
-    if sim._sustained is not None:
+    contact = sim._contact
+    if contact is not None and contact.smooth is not None:
         return "sustained contact with a frictionless collider is a force evaluated in Python"
+    if contact is not None and sim.integrator.locates_contacts:
+        return f"{sim.integrator.name} locates contact within its own substeps in Python"
     for force in system.plan().accumulating:
         if force.compiled(system.n) is None:
             return f"force {type(force).__name__} runs in Python"

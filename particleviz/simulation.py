@@ -17,8 +17,7 @@ from .colliders import Collider
 from .errors import StabilityError
 from .frames import Frame, SceneInfo
 from .integrators import FusedColliders, FusedPlanes, Integrator, make_integrator
-from .integrators.base import contact_table
-from .kernels import contact as contact_kernels
+from .contact import ContactPass
 from .paths import check_distinct
 from .record.base import Sink
 from .system import ParticleSystem
@@ -84,11 +83,8 @@ class Simulation:
         self._fused = None  # what the integrator fuses (set by _prepare)
         self._fused_planes = None
         self._y0: np.ndarray | None = None  # the state at the start of the step (for the contact pass)
-        self._post_table: tuple[np.ndarray, np.ndarray] | None = None
+        self._contact: ContactPass | None = None  # the built-in colliders resolved after the step
         self._user_colliders: list[Collider] = []
-        self._sustained: tuple[np.ndarray, np.ndarray] | None = None
-        self._active = np.zeros(0, np.int64)  # particles in sustained contact at the step's start
-        self._pushing = np.zeros(0, np.uint8)
         self._points32 = np.zeros((0, 3), np.float32)  # float32 positions of the frame, reused
         self._clock = (system.time, 0, self.dt)  # (time origin, step at origin, dt)
         self._snapshot = None
@@ -153,19 +149,16 @@ class Simulation:
             fused = [(c, Collider.fused(c)) for c in system.colliders if c.fused_plane() is not None]
         taken = [c for c, _ in fused]
         self._post_colliders = [c for c in system.colliders if not any(c is t for t in taken)]
-        # the built-in ones go to the one contact kernel together (the earliest impact first), with the
-        # step's start state; a user collider's own resolve runs after them
+        # the built-in ones go to the one contact implementation together (the earliest impact first),
+        # with the step's start state; a user collider's own resolve runs after them
         records = [(c, multistep.post_record(c)) for c in self._post_colliders]
-        self._post_table = (contact_table([r for _, r in records if r is not None], system.dim)
-                            if any(r is not None for _, r in records) else None)
+        builtin = [r for _, r in records if r is not None]
+        self._contact = (ContactPass(builtin, system.dim, self.rest_speed, self.integrator.contact_forces)
+                         if builtin else None)
+        system.contact = self._contact
         self._user_colliders = [c for c, r in records if r is None]
-        self._needs_prev = (self._post_table is not None
+        self._needs_prev = (self._contact is not None
                             or any(c.needs_previous_positions for c in self._user_colliders))
-        # sustained contact with the frictionless ones as a force inside the integrator's evaluations
-        smooth = [r for _, r in records if r is not None and r.friction == 0.0]
-        self._sustained = (contact_table(smooth, system.dim)
-                           if smooth and self.integrator.contact_forces else None)
-        system.sustained_contact = None
         planes = [(c, r) for c, r in fused if r.kind == "plane"]
         if planes:
             dim = system.dim
@@ -265,25 +258,16 @@ class Simulation:
                 self._y0 = np.empty_like(system._y)
             y0 = self._y0
             np.copyto(y0[:, :, :n], system._y[:, :, :n])
-        if self._sustained is not None:
-            codes, table = self._sustained
-            if self._active.shape[0] != system.capacity:
-                self._active = np.zeros(system.capacity, np.int64)
-                self._pushing = np.zeros(system.capacity, np.uint8)
-            active, pushing = self._active, self._pushing
-            count = contact_kernels.mark_sustained(system._y, system._free, n, codes, table, self.rest_speed,
-                                                   active)
-            pushing[:n] = 0
-            system.sustained_contact = (codes, table, active, pushing, int(count))
+        cp = self._contact
+        inside = cp is not None and self.integrator.locates_contacts  # per substep, by the integrator
+        if cp is not None and not inside:
+            cp.begin(system._y, system._free, n)
         bad = self.integrator.step(system, self.dt, self._fused)
         contacts = 0
-        if system.sustained_contact is not None and system.sustained_contact[4]:
-            codes, table, active, pushing, _ = system.sustained_contact
-            contacts += contact_kernels.hold_on_surface(system._y, n, codes, table, active, pushing)
-        if self._post_table is not None:
-            codes, table = self._post_table
-            contacts += contact_kernels.resolve_contacts(y0, system._y, system._free, n, codes, table,
-                                                         self.rest_speed, self.dt)
+        if inside:
+            contacts += self.integrator.last_contacts
+        elif cp is not None:
+            contacts += cp.finish(y0, system._y, system._free, n, self.dt)
         for collider in self._user_colliders:
             prev = y0[0] if collider.needs_previous_positions else None
             contacts += collider.resolve(system._y[0], system._y[1], prev, system._free, n, self.rest_speed)

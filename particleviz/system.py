@@ -101,12 +101,9 @@ class ParticleSystem:
         self.colliders: list = []
         #: constraint objects (see :mod:`particleviz.constraints`), solved in every force evaluation
         self.constraints: list = []
-        #: ``(codes, table, active, pushing, count)``: the frictionless colliders whose sustained contact
-        #: enters every force evaluation as a unilateral constraint force, the particles in contact at the
-        #: start of the step (``(capacity,)``, collider index + 1), whether its force pushed in the last
-        #: evaluation, and how many are in contact; kept by the simulation for the
-        #: integrators with ``contact_forces`` (see :mod:`particleviz.kernels.contact`)
-        self.sustained_contact: tuple | None = None
+        #: the :class:`~particleviz.contact.ContactPass` of the simulation stepping this system (its
+        #: sustained-contact forces enter every force evaluation), or None
+        self.contact = None
         self._constraint_solver = None
         self._n = 0
         self._alloc(max(int(capacity), 1))
@@ -461,7 +458,7 @@ class ParticleSystem:
     def eval_forces(self, Y: np.ndarray, t: float) -> bool:
         """Clear the accumulator and add the non-folded forces at state buffer ``Y``, then (with
         constraints) the constraint forces, solved against all applied forces including the folded
-        gravity and drag, or (without) the sustained-contact forces of :attr:`sustained_contact`;
+        gravity and drag, or (without) the sustained-contact forces of :attr:`contact`;
         returns use_f (whether the accumulator was written)."""
         plan = self.plan()
         self.force_evaluations += 1
@@ -472,11 +469,9 @@ class ParticleSystem:
             self.constraint_solver.solve(self, Y, self._f, plan.g, plan.drag_k)
             return True
         use_f = self._accumulate(Y, t, plan)
-        if self.sustained_contact is not None and self.sustained_contact[4]:
-            codes, table, active, pushing, _ = self.sustained_contact
-            use_f = bool(kernels.sustained_contact_forces(Y, self._f, self._inv_mass, self._free, plan.g,
-                                                          plan.drag_k, self._n, codes, table, active, pushing,
-                                                          use_f))
+        if self.contact is not None:
+            use_f = self.contact.forces(Y, self._f, self._inv_mass, self._free, plan.g, plan.drag_k, self._n,
+                                        use_f)
         return use_f
 
     def _accumulate(self, Y: np.ndarray, t: float, plan: ForcePlan) -> bool:

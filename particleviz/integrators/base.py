@@ -199,6 +199,12 @@ class Integrator:
     #: as the unilateral constraint force (so sliding keeps the method's order); False where the method
     #: handles contact its own way (symplectic Euler's fused impulses, implicit Euler's filtered solve)
     contact_forces: bool = True
+    #: True when the integrator runs ``system.contact`` (a :class:`~particleviz.contact.ContactPass`)
+    #: around each of its own substeps and counts the particles it changed in ``last_contacts``
+    #: (adaptive methods: impacts are then located within their error-controlled substeps); False: the
+    #: simulation runs it around the whole step
+    locates_contacts: bool = False
+    last_contacts: int = 0
 
     def __init__(self) -> None:
         self._cap = -1

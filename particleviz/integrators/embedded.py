@@ -46,6 +46,8 @@ class EmbeddedRK(Integrator):
     c: np.ndarray
     error_order: int
 
+    locates_contacts = True
+
     def __init__(self, rtol: float = 1e-6, atol: float = 1e-9, max_substeps: int = 100_000) -> None:
         super().__init__()
         self.rtol = as_real(rtol, "rtol", positive=True)
@@ -94,7 +96,12 @@ class EmbeddedRK(Integrator):
         t_end = t + h
         hs = self._h if self._h is not None else self._initial_step(system, h)
         hs = min(hs, h)
-        if not stamp_valid(self._fsal_stamp, (system.version, system.edits, t)):
+        contact = system.contact
+        self.last_contacts = 0
+        if contact is not None:
+            contact.begin(Y, b.free, n)
+        if contact is not None and contact.count or not stamp_valid(self._fsal_stamp,
+                                                                    (system.version, system.edits, t)):
             system.eval_derivative(Y, t, K[0])
         nonfinite = 0  # substeps rejected for a non-finite error estimate in this frame
         just_rejected = False
@@ -108,9 +115,16 @@ class EmbeddedRK(Integrator):
                 err = np.inf
             if err <= 1.0:
                 t_new = t_end if last else t + hs
+                changed = contact.finish(Y, y1, b.free, n, hs) if contact is not None else 0
                 self._first_stage_after(system, y1, K, t_new, n)
                 Y[:, :, :n] = y1[:, :, :n]
                 t = t_new
+                if contact is not None:
+                    self.last_contacts += changed
+                    # the next substep's first stage: FSAL no longer holds where contact changed the
+                    # state or the sustained-contact set
+                    if contact.begin(Y, b.free, n) or changed:
+                        system.eval_derivative(Y, t, K[0])
                 self.accepted += 1
                 factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** (-1.0 / self.error_order)))
                 if just_rejected:  # no growth right after a rejection (Hairer's rule)

@@ -174,7 +174,14 @@ class ImplicitEuler(Integrator):
         self.last_iterations = kernels.implicit_pcg(*solve, self.tol, self.max_iter, dv)
         self.last_contacts = 0
         y = None
-        if system.colliders:
+        # contact inside the solve only for the particles springs couple (pushing them out afterwards
+        # stretches the springs); an uncoupled particle's step is symplectic Euler's, and the contact pass
+        # after the step locates its impacts in time exactly
+        coupled = np.zeros(n, bool)
+        coupled[si[:m]] = True
+        coupled[sj[:m]] = True
+        self._coupled = coupled
+        if system.colliders and coupled.any():
             # the solve without contact predicts where each particle goes: contacts are the particles
             # touching a collider at the start and those whose predicted path crosses it
             vpred = v0 + dv
@@ -207,7 +214,7 @@ class ImplicitEuler(Integrator):
         """Rows for the particles touching a collider at the step's start or predicted to cross it
         (``vpred``: the velocities the solve without contact gives)."""
         rows = _Rows(system.dim)
-        idx = np.flatnonzero(free > 0.0)
+        idx = np.flatnonzero((free > 0.0) & self._coupled)
         if idx.size == 0:
             return rows
         x0 = np.ascontiguousarray(X[:, idx].T)
@@ -227,7 +234,7 @@ class ImplicitEuler(Integrator):
 
     def _violations(self, system, h, rows, x0, v, y, free, vpred) -> _Rows:
         """Add rows for free particles whose solved end point lies inside a collider they have no row for."""
-        idx = np.flatnonzero(free > 0.0)
+        idx = np.flatnonzero((free > 0.0) & self._coupled)
         if idx.size == 0:
             return rows
         xe = x0 + h * v if y is None else x0 + h * v + y
