@@ -21,10 +21,13 @@ How it works:
    Adaptive integrators are error-controlled (any frame dt is stable); for them the advisor reports
    the substep size their stability allows (from the tableau's stability polynomial) and the substeps
    per frame that implies, and suggests ``implicit_euler`` when that number is large.
-3. **Colliders.** Fast particles: the distance travelled in one step (current speed plus free fall over
-   the scene's height) is compared with the smallest collider feature (sphere radius, box side). Only a
-   warning: colliders resolve contacts after the step at any speed (implicit Euler solves them inside
-   the step, linearised at its start).
+3. **Colliders.** Contact does not move the stability limit: impacts are located in time on the
+   step's path and never add energy (measured: the 12x12 cloth onto a sphere or a box at exactly the
+   limit peaks at 1.0x its start energy under symplectic Euler, Verlet, midpoint and RK4), and the
+   report says what contact does limit (the order, where friction acts). Fast particles: the distance
+   travelled in one step (current speed plus free fall over the scene's height) is compared with the
+   smallest collider feature (sphere radius, box side), a warning about the accuracy of the path the
+   impacts are located on (implicit Euler solves contact inside the step, linearised at its start).
 
 ``particleviz check SCENE --dt DT --integrator NAME`` prints the same report (:func:`check_main`).
 """
@@ -339,10 +342,29 @@ def _collider_note(system, dt: float) -> str | None:
         return (
             f"fast particles: up to ~{v_est:.3g} m/s (current speed plus free fall) travel "
             f"{travel:.3g} m per step, {travel / size:.1f}x the smallest collider ({name} {size:.3g} m); "
-            f"contacts are still resolved (continuous detection) but motion after impact within a step "
-            f"is lost: dt <= {_nice_floor(0.5 * size / v_est):.3g} s keeps travel under half of it"
+            f"impacts are still located in time on the step's path and add no energy, but that path is "
+            f"only third-order accurate over a step long next to a curved surface: "
+            f"dt <= {_nice_floor(0.5 * size / v_est):.3g} s keeps travel under half of it"
         )
     return None
+
+
+def contact_note(system) -> str | None:
+    """What contact limits, for a scene with colliders: not stability (impacts are located in time on
+    the step's path and never add energy; sustained contact is a constraint force or a projection), but
+    the order of accuracy where friction acts or a fused first-order integrator resolves it."""
+    if not system.colliders:
+        return None
+    frictional = [type(c).__name__ for c in system.colliders if getattr(c, "friction", 0.0) > 0.0]
+    text = ("contact does not limit the stable step: impacts are located in time on the step's path and "
+            "never add energy; sliding on frictionless colliders keeps the integrator's order (a "
+            "constraint force), ")
+    if frictional:
+        text += (f"while friction ({', '.join(sorted(set(frictional)))}) is applied as impulses after the "
+                 "step, first order in dt")
+    else:
+        text += "under every integrator but symplectic and implicit Euler, which resolve it by impulses"
+    return text
 
 
 # ---------------------------------------------------------------------- the advice
@@ -357,8 +379,11 @@ def advise(simulation, iterations: int = 120) -> Advice:
         limit = min(limit, stability_limit(integ, 0.0, modes.drag_rate))
     warnings = []
     note = _collider_note(system, dt)
+    contact = contact_note(system)
     if note:
         warnings.append(note)
+    if contact:
+        warnings.append(contact)
     desc = (
         f"fastest mode omega_max ~ {omega:.4g} rad/s (period {2 * math.pi / omega:.3g} s), damping "
         f"{c:.3g} 1/s"

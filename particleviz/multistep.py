@@ -117,11 +117,6 @@ def why_not(sim: Simulation) -> str | None:
         return f"more than {MAX_PARTICLES} particles: the per-step kernels are faster"
     if sim.integrator.compiled() is None:
         return f"integrator {sim.integrator.name!r} runs in Python"
-    contact = sim._contact
-    if contact is not None and contact.smooth is not None:
-        return "sustained contact with a frictionless collider is a force evaluated in Python"
-    if contact is not None and sim.integrator.locates_contacts:
-        return f"{sim.integrator.name} locates contact within its own substeps in Python"
     for force in system.plan().accumulating:
         if force.compiled(system.n) is None:
             return f"force {type(force).__name__} runs in Python"
@@ -209,7 +204,7 @@ def _collider_program(sim: Simulation) -> tuple:
     integrators) and its rest speed, and the colliders resolved after the step as the contact table
     ``cols = (codes, rows)`` that ``Simulation.step`` hands the contact pass.
     """
-    from .integrators.base import FusedColliders, FusedPlanes, contact_table
+    from .integrators.base import FusedColliders, FusedPlanes
     from .integrators.symplectic import pack_fused
 
     dim = sim.system.dim
@@ -219,8 +214,26 @@ def _collider_program(sim: Simulation) -> tuple:
     elif isinstance(fused, FusedPlanes):
         fused = FusedColliders.from_planes(fused)
     slots, table, codes = pack_fused(fused, dim)
-    cols = contact_table([post_record(c) for c in sim._post_colliders], dim)
-    return slots, table, codes, float(fused.rest_speed), cols
+    return slots, table, codes, float(fused.rest_speed), contact_arrays(sim._contact, sim.system)
+
+
+def contact_arrays(contact, system) -> tuple:
+    """A :class:`~particleviz.contact.ContactPass` as the compiled loops' ``cols`` (see
+    :mod:`particleviz.kernels.multistep`): its tables and its own buffers (empty tables without one)."""
+    from .kernels.contact import PARAM_COLUMNS
+
+    none = (np.zeros(0, np.int64), np.zeros((0, PARAM_COLUMNS)))
+    if contact is None:
+        codes, table, smooth = *none, none
+    else:
+        codes, table, smooth = contact.codes, contact.table, contact.smooth or none
+    cap = system.capacity
+    if contact is not None and contact.active.shape[0] != cap:
+        contact.active = np.zeros(cap, np.int64)
+        contact.pushing = np.zeros(cap, np.uint8)
+    active = contact.active if contact is not None else np.zeros(cap, np.int64)
+    pushing = contact.pushing if contact is not None else np.zeros(cap, np.uint8)
+    return (codes, table, smooth[0], smooth[1], active, pushing, np.zeros(1, np.int64))
 
 
 class Program:

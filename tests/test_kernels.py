@@ -64,8 +64,10 @@ def test_fused_rain_matches_numpy_reference(uniform):
         sim.step()
         x, v = numpy_rain_step(x, v, m, fixed, g, 0.15, plane.point, plane.normal, 0.4, 0.3, 0.05)
     assert s.plan().uniform is uniform
-    np.testing.assert_allclose(s.positions.T, x, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(s.velocities.T, v, rtol=1e-12, atol=1e-12)
+    # the reference rounds the kick differently (a = g - k v / m); sliding contact carries that round-off
+    # on at ~1e-12 m a step (on the same inputs the two agree to 1e-13: see the test below)
+    np.testing.assert_allclose(s.positions.T, x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(s.velocities.T, v, rtol=0, atol=1e-11)
     assert np.any(plane.signed_distance(s.positions) < 1e-9)  # contacts really happened
 
 
@@ -215,3 +217,32 @@ def test_pack_points_f32_matches_numpy_cast(dim):
     kernels.pack_points_f32(view, out)
     np.testing.assert_array_equal(out[:, :dim], view.astype(np.float32))
     assert dim == 3 or not out[:, 2].any()
+
+
+@pytest.mark.parametrize("mu", [0.0, 0.3, 1.0])
+def test_contact_kernel_equals_the_numpy_plane_reference_on_the_same_inputs(mu):
+    """One step's end states (collision-free end below a tilted plane): resting, sliding and impacting
+    particles, with and without friction, through the kernel and the independent numpy reference."""
+    from particleviz.integrators.base import FusedCollider, contact_table
+    from particleviz.kernels import contact
+
+    rng = np.random.default_rng(1)
+    h, g = 2e-3, np.array([0.3, -0.2, -9.81])
+    point, normal = np.array([0.0, 0.0, 0.25]), np.array([0.1, 0.0, 1.0]) / np.hypot(0.1, 1.0)
+    k = 3000
+    p = rng.uniform(-1, 1, (3, k))
+    p -= np.outer(normal, normal @ (p - point[:, None]))  # on the plane ...
+    lift = np.where(rng.random(k) < 0.5, 0.0, rng.uniform(-1e-12, 1e-3, k))
+    p += np.outer(normal, lift)  # ... or just above (or below, by round-off)
+    u = rng.normal(0, 1, (3, k)) * rng.choice([1e-3, 1e-1, 1.0, 5.0], size=k)
+    w = u + h * g[:, None]
+    x = p + h * w
+    idx = np.flatnonzero(normal @ (x - point[:, None]) < 0)
+    assert idx.size > k // 3
+    rest = 2 * h * 9.81
+    xr, vr = plane_contact(p[:, idx], u[:, idx], x[:, idx], w[:, idx], h, point, normal, 0.4, mu, rest)
+    codes, table = contact_table([FusedCollider("plane", point, normal, 0.0, 0.4, mu)], 3)
+    for c, i in enumerate(idx):
+        r = contact.resolve_particle(codes, table, 1, *p[:, i], *u[:, i], *x[:, i], *w[:, i], h, rest)
+        np.testing.assert_allclose(r[:3], xr[:, c], rtol=0, atol=1e-13)
+        np.testing.assert_allclose(r[3:6], vr[:, c], rtol=0, atol=1e-13)

@@ -18,10 +18,12 @@ The scene comes as two tuples of arrays (see :mod:`particleviz.multistep` for ho
   not twenty: measured 1.3 us less per RK4 step of the rope), laid out by
   :func:`particleviz.multistep.pack_forces`: operation ``o`` is a spring set (0) or a mouse spring (1),
   in the order the system's force pass runs them; ``S`` (M,) and ``FS`` (dim, M) are scratch.
-- ``cols`` (colliders resolved after the step): ``(codes, C)``, the contact table of
-  :mod:`.contact` (kind codes and parameter rows, from the colliders' ``FusedCollider`` records), handed
-  to :func:`.contact.resolve_contacts` with the state at the start of each step, as
-  ``Simulation.step`` does.
+- ``cols`` (the colliders resolved after the step, ``ContactPass``'s arrays): ``(codes, C, scodes, SC,
+  active, pushing, count)``: the contact table of :mod:`.contact` (kind codes and parameter rows, from
+  the colliders' ``FusedCollider`` records), handed to :func:`.contact.resolve_contacts` with the state
+  at the start of each step; the frictionless ones' table for the sustained-contact forces, its
+  per-particle buffers and the count of particles in contact (a 1-element array), as
+  ``Simulation.step`` runs them.
 
 The adaptive loop starts a step at ``t = origin + (step - cstep) * dt`` (the simulation's clock; the first
 step at ``t0``); the others never read the time (the built-in forces do not). Every loop stops after the
@@ -65,6 +67,9 @@ _rk_stage = rk_stage.serial
 _accelerations = accelerations.serial
 _nonfinite = count_nonfinite.serial
 _resolve_contacts = resolve_contacts.serial
+_mark_sustained = contact.mark_sustained
+_sustained_forces = contact.sustained_contact_forces
+_hold_on_surface = contact.hold_on_surface
 
 
 #: the kernel modules whose kernels the loops call (their sources salt the loops' names)
@@ -188,11 +193,32 @@ def _forces(Y, F, n, prog):
     return True
 
 
-@njit(**_JIT)
-def _derivative(Y, DY, F, inv_mass, free, g, drag_k, n, prog):
-    """``ParticleSystem.eval_derivative``: the force pass, then the gather ``[v, f/m]`` (the arithmetic
-    of ``state.gather_derivative``, written here so it needs no call)."""
+@salted(contact)
+def _forces_c(Y, F, n, prog, inv_mass, free, g, drag_k, cols):
+    """``ParticleSystem.eval_forces``: the force pass, then (with particles in sustained contact) the
+    contact forces of :func:`.contact.sustained_contact_forces`; returns use_f."""
     use_f = _forces(Y, F, n, prog)
+    if cols[6][0] > 0:
+        use_f = _sustained_forces(Y, F, inv_mass, free, g, drag_k, n, cols[2], cols[3], cols[4], cols[5],
+                                  use_f)
+    return use_f
+
+
+@salted(contact)
+def _begin_contact(Y, free, n, cols, rest_speed):
+    """``ContactPass.begin``: the particles in sustained contact at the step's start."""
+    if cols[2].shape[0] > 0:
+        for i in range(n):
+            cols[5][i] = 0
+        cols[6][0] = _mark_sustained(Y, free, n, cols[2], cols[3], rest_speed, cols[4])
+
+
+@salted(contact)
+def _derivative(Y, DY, F, inv_mass, free, g, drag_k, n, prog, cols):
+    """``ParticleSystem.eval_derivative``: the force pass and the sustained-contact forces, then the
+    gather ``[v, f/m]`` (the arithmetic of ``state.gather_derivative``, written here so it needs no
+    call)."""
+    use_f = _forces_c(Y, F, n, prog, inv_mass, free, g, drag_k, cols)
     for d in range(Y.shape[1]):
         gd = g[d]
         for i in range(n):
@@ -215,12 +241,23 @@ def _axpy_live(Y0, DY, h, OUT, n):
 
 
 @salted(contact)
-def _after_step(Y, XP, free, n, cols, rest_speed, h, stats):
-    """Colliders after the step (the one contact pass, from the start state ``XP``), the contact
-    counters; returns the watchdog's non-finite count."""
+def _finish_contact(Y0, Y, free, n, cols, rest_speed, h):
+    """``ContactPass.finish``: the particles still in sustained contact held on the surface, then the one
+    contact pass over the step of ``h`` seconds from ``Y0``; returns how many particles changed."""
     contacts = 0
+    if cols[6][0] > 0:
+        contacts += _hold_on_surface(Y, n, cols[2], cols[3], cols[4], cols[5])
     if cols[0].shape[0] > 0:
-        contacts = _resolve_contacts(XP, Y, free, n, cols[0], cols[1], rest_speed, h)
+        contacts += _resolve_contacts(Y0, Y, free, n, cols[0], cols[1], rest_speed, h)
+    return contacts
+
+
+@salted(contact)
+def _after_step(Y, XP, free, n, cols, rest_speed, h, stats):
+    """``ContactPass.finish`` (the particles still in sustained contact held on the surface, then the one
+    contact pass from the start state ``XP``), the contact counters; returns the watchdog's non-finite
+    count."""
+    contacts = _finish_contact(XP, Y, free, n, cols, rest_speed, h)
     stats[3] = 1 if contacts > 0 else 0
     stats[2] += stats[3]
     return _nonfinite(Y, n)
@@ -254,6 +291,7 @@ def run_symplectic(Y, F, inv_mass, free, g, drag_k, n, inv_m0, prog, C, fcodes, 
     post = cols[0].shape[0] > 0
     for k in range(steps):
         _save_start(Y, XP, n, need_prev)
+        _begin_contact(Y, free, n, cols, rest_speed)
         _forces(Y, F, n, prog)
         stats[1] += 1
         bad = STEP(Y, F, inv_mass, free, g, drag_k, dt, n, inv_m0, C, fcodes, fused_rest_speed, flags)
@@ -275,24 +313,25 @@ def run_fixed(method, Y, F, inv_mass, free, g, drag_k, n, prog, cols, need_prev,
     h = dt
     for k in range(steps):
         _save_start(Y, XP, n, need_prev)
+        _begin_contact(Y, free, n, cols, rest_speed)
         if method == 0:
-            _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog)
+            _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog, cols)
             _axpy_live(Y, K[0], h, Y, n)
             stats[1] += 1
         elif method == 1:
-            _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog)
+            _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog, cols)
             _axpy_live(Y, K[0], 0.5 * h, K[1], n)
-            _derivative(K[1], K[0], F, inv_mass, free, g, drag_k, n, prog)
+            _derivative(K[1], K[0], F, inv_mass, free, g, drag_k, n, prog, cols)
             _axpy_live(Y, K[0], h, Y, n)
             stats[1] += 2
         else:
-            _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog)
+            _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog, cols)
             _axpy_live(Y, K[0], 0.5 * h, K[4], n)
-            _derivative(K[4], K[1], F, inv_mass, free, g, drag_k, n, prog)
+            _derivative(K[4], K[1], F, inv_mass, free, g, drag_k, n, prog, cols)
             _axpy_live(Y, K[1], 0.5 * h, K[4], n)
-            _derivative(K[4], K[2], F, inv_mass, free, g, drag_k, n, prog)
+            _derivative(K[4], K[2], F, inv_mass, free, g, drag_k, n, prog, cols)
             _axpy_live(Y, K[2], h, K[4], n)
-            _derivative(K[4], K[3], F, inv_mass, free, g, drag_k, n, prog)
+            _derivative(K[4], K[3], F, inv_mass, free, g, drag_k, n, prog, cols)
             _rk4_combine(Y, K[0], K[1], K[2], K[3], h, n)
             stats[1] += 4
         bad = _after_step(Y, XP, free, n, cols, rest_speed, dt, stats)
@@ -312,8 +351,9 @@ def run_verlet(Y, F, inv_mass, free, g, drag_k, n, prog, velocity_dependent, a_v
     valid = a_valid
     for k in range(steps):
         _save_start(Y, XP, n, need_prev)
+        _begin_contact(Y, free, n, cols, rest_speed)
         if not valid or velocity_dependent:
-            use_f = _forces(Y, F, n, prog)
+            use_f = _forces_c(Y, F, n, prog, inv_mass, free, g, drag_k, cols)
             _accelerations(Y, F, inv_mass, free, g, drag_k, A, n, use_f)
             stats[1] += 1
         velocity_verlet_kick_drift(Y, A, free, h, n)
@@ -322,13 +362,13 @@ def run_verlet(Y, F, inv_mass, free, g, drag_k, n, prog, velocity_dependent, a_v
                 for i in range(n):
                     VH[d, i] = Y[1, d, i]
             velocity_verlet_kick(Y, A, h, n)
-            use_f = _forces(Y, F, n, prog)
+            use_f = _forces_c(Y, F, n, prog, inv_mass, free, g, drag_k, cols)
             _accelerations(Y, F, inv_mass, free, g, drag_k, A, n, use_f)
             for d in range(dim):
                 for i in range(n):
                     Y[1, d, i] = VH[d, i]
         else:
-            use_f = _forces(Y, F, n, prog)
+            use_f = _forces_c(Y, F, n, prog, inv_mass, free, g, drag_k, cols)
             _accelerations(Y, F, inv_mass, free, g, drag_k, A, n, use_f)
         stats[1] += 1
         velocity_verlet_kick(Y, A, h, n)
@@ -355,11 +395,13 @@ def run_embedded(dop853, Y, F, inv_mass, free, g, drag_k, n, prog, c, A, b, e, e
     for k in range(steps):
         t = t0 if k == 0 else origin + float(step0 + k - cstep) * dt
         _save_start(Y, XP, n, need_prev)
+        _begin_contact(Y, free, n, cols, rest_speed)
         t_end = t + h
         hs = min(hstate, h)
-        if not valid:
-            _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog)
+        if not valid or cols[6][0] > 0:
+            _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog, cols)
             stats[1] += 1
+        frame_contacts = 0
         nonfinite = 0
         just_rejected = False
         done = False
@@ -373,7 +415,7 @@ def run_embedded(dop853, Y, F, inv_mass, free, g, drag_k, n, prog, c, A, b, e, e
             top = last_stage if dop853 else stages
             for s in range(1, top):
                 _rk_stage(Y, K, A[s, :s], hs, tmp, n)
-                _derivative(tmp, K[s], F, inv_mass, free, g, drag_k, n, prog)
+                _derivative(tmp, K[s], F, inv_mass, free, g, drag_k, n, prog, cols)
                 stats[1] += 1
             if dop853:
                 _rk_stage(Y, K, A[last_stage, :last_stage], hs, y1, n)
@@ -387,8 +429,11 @@ def run_embedded(dop853, Y, F, inv_mass, free, g, drag_k, n, prog, c, A, b, e, e
                 err = np.inf
             if err <= 1.0:
                 t_new = t_end if last else t + hs
+                # contact within the substep, located on its own path (as EmbeddedRK.step)
+                changed = _finish_contact(Y, y1, free, n, cols, rest_speed, hs)
+                frame_contacts += changed
                 if dop853:
-                    _derivative(y1, K[0], F, inv_mass, free, g, drag_k, n, prog)
+                    _derivative(y1, K[0], F, inv_mass, free, g, drag_k, n, prog, cols)
                     stats[1] += 1
                 else:
                     for s2 in range(2):
@@ -401,6 +446,10 @@ def run_embedded(dop853, Y, F, inv_mass, free, g, drag_k, n, prog, c, A, b, e, e
                             Y[s2, d, i] = y1[s2, d, i]
                 t = t_new
                 stats[4] += 1
+                _begin_contact(Y, free, n, cols, rest_speed)
+                if cols[6][0] > 0 or changed > 0:  # FSAL no longer holds
+                    _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog, cols)
+                    stats[1] += 1
                 factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** (-1.0 / q)))
                 if just_rejected:
                     factor = min(1.0, factor)
@@ -444,7 +493,9 @@ def run_embedded(dop853, Y, F, inv_mass, free, g, drag_k, n, prog, c, A, b, e, e
             fstats[0] = t
             fstats[1] = hstate
             return 3
-        bad = _after_step(Y, XP, free, n, cols, rest_speed, dt, stats)
+        stats[3] = 1 if frame_contacts > 0 else 0
+        stats[2] += stats[3]
+        bad = _nonfinite(Y, n)
         valid = stats[3] == 0 and not poisoned
         stats[0] = k + 1
         if bad:
