@@ -65,7 +65,9 @@ def test_resting_particle_on_plane_stays_at_rest():
         sim.step()
         assert abs(s.positions[0, 2]) < 1e-12  # no sink, no bounce
         assert np.all(np.abs(s.velocities[0]) < 1e-12)
-    assert sim.integrator.last_contacts == 1
+    # a particle no spring couples is left to the located-impact pass after the step (its step is
+    # symplectic Euler's): nothing in the solve
+    assert sim.integrator.last_contacts == 0
 
 
 def test_sliding_frictionless_keeps_tangential_velocity():
@@ -159,8 +161,13 @@ def test_no_colliders_bit_identical_to_plain_solve():
 
 
 def test_frictionless_particle_leaves_a_sphere_at_two_thirds_of_its_starting_height():
-    """The solve releases a contact when the sphere would have to pull (lambda < 0): the particle leaves
-    at cos(theta) = 2/3 cos(theta0) (test_contact's probe counts post-step contacts, none here)."""
+    """Released near the top of a frictionless sphere, the particle leaves at cos(theta) = 2/3
+    cos(theta0) and flies a parabola: where it crosses z = -R/2 against that analytic answer
+    (implicit Euler is first order: 1.4e-4 R measured at 1 ms), and no energy gained on the way."""
+    from particleviz.bench.contact import leave_sphere
+
+    result = leave_sphere("implicit_euler", 1e-3, theta0_deg=10.0)
+    assert result["err_R"] < 1e-3
     R, theta0, h = 1.0, 0.1, 1e-3
     s = pv.ParticleSystem(dim=3)
     s.add_particles([[R * np.sin(theta0), 0.0, R * np.cos(theta0)]], masses=1.0)
@@ -168,12 +175,9 @@ def test_frictionless_particle_leaves_a_sphere_at_two_thirds_of_its_starting_hei
     s.add_collider(pv.Sphere(center=(0, 0, 0), radius=R, restitution=0.0))
     sim = pv.Simulation(s, "implicit_euler", dt=h)
     e0 = s.kinetic_energy() + s.potential_energy()
-    leave, emax = None, e0
+    emax = e0
     for _ in range(int(1.2 / h)):
         sim.step()
-        if sim.integrator.last_contacts:
-            leave = s.positions[0, 2]
-            emax = max(emax, s.kinetic_energy() + s.potential_energy())
-    assert leave is not None and s.positions[0, 2] < 0.0
-    assert leave / R == pytest.approx(2.0 / 3.0 * np.cos(theta0), rel=0.01)  # measured 0.6665 / 0.6633
+        emax = max(emax, s.kinetic_energy() + s.potential_energy())
+    assert s.positions[0, 2] < 0.0  # it left
     assert emax <= e0 + 1e-12 * abs(e0)

@@ -63,7 +63,7 @@ KINDS = ("plane", "sphere", "box")
 #: every registered integrator, in the order the tables print them
 ORDER = ["euler", "symplectic_euler", "midpoint", "verlet", "rk4", "implicit_euler", "rk23", "rk45",
          "dop853"]
-SWEEP_DT = (4e-3, 2e-3, 1e-3, 5e-4)
+SWEEP_DT = (2e-2, 1e-2, 4e-3, 2e-3, 1e-3, 5e-4)
 #: normal speed (m/s) below which the ball may count as resting: below the 20th impact at e = 0.8
 #: (sqrt(2 g h0) e^19 = 0.064 m/s) at every dt of the sweep (the default 2 g dt is 0.078 m/s at 4 ms)
 BALL_REST_SPEED = 1e-3
