@@ -247,6 +247,8 @@ class Program:
         self.prog = pack_forces(system, system.n)
         codes, self.table, self.fcodes, self.fused_rest_speed, self.cols = _collider_program(sim)
         self.flags_buf = np.zeros(system.capacity, np.uint8)
+        packed = getattr(sim.integrator, "_packed", None)  # the per-step path's count, shared
+        self.rested = packed[6] if packed is not None and len(packed) > 6 else np.zeros(1, np.int64)
         plan = system.plan()
         #: the switches of the step kernel variant (and of its run_symplectic loop), as
         #: SymplecticEuler.step picks them: 3-D, the mass code, the accumulator written, the slot kinds
@@ -283,7 +285,8 @@ def advance(sim: Simulation, program: Program, steps: int) -> int:
     if kind == "symplectic_euler":
         loop = ms.run_symplectic[program.flags].serial
         status = loop(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, n, plan.inv_m0, prog,
-                      program.table, program.fcodes, program.flags_buf, program.fused_rest_speed, cols,
+                      program.table, program.fcodes, program.flags_buf, program.rested, program.fused_rest_speed,
+                      cols,
                       program.need_prev, program.XP,
                       rest_speed, dt, steps, stats)
     elif kind in ("euler", "midpoint", "rk4"):

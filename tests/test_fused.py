@@ -319,7 +319,8 @@ def test_axis_plane_code_equals_the_general_plane(dim):
                 Yc = Y.copy()
                 kernels.symplectic_euler_step[(dim == 3, False, False, *c)](
                     Yc, np.zeros((dim, n)), inv_mass, free, g, 0.1, 1e-2, n, 1.0, table,
-                    filled if c[0] != sym.NO_COLLIDER else filled[:0], 0.05, np.zeros(n, np.uint8))
+                    filled if c[0] != sym.NO_COLLIDER else filled[:0], 0.05, np.zeros(n, np.uint8),
+                    np.zeros(1, np.int64))
                 out.append(Yc)
             touched = np.any(out[1] != out[2], axis=(0, 1))
             assert touched.sum() > n // 4  # the plane acted on many particles

@@ -457,13 +457,13 @@ def _direct_fused_step(sim: pv.Simulation) -> Callable[[], None]:
     them today. The one place where ``bench speed`` depends on kernel internals (the marginal-cost row
     "direct kernel call"); everything else measures the public API. Update it when the kernel changes."""
     system, plan = sim.system, sim.system.plan()
-    slots, table, codes, flags = sim.integrator._pack(sim._fused, system.dim, system.capacity)
+    slots, table, codes, flags, rested = sim.integrator._pack(sim._fused, system.dim, system.capacity)
     fused = kernels.symplectic_euler_step[(system.dim == 3, plan.mass_code, False, *slots)]
     rest = float(sim._fused.rest_speed)
 
     def direct() -> None:
         fused(system._y, system._f, system._inv_mass, system._free, plan.g, plan.drag_k, H, system.n,
-              plan.inv_m0, table, codes, rest, flags)
+              plan.inv_m0, table, codes, rest, flags, rested)
 
     return direct
 

@@ -36,6 +36,11 @@ class SymplecticEuler(Integrator):
     fuses_colliders = True
     contact_forces = False  # its fused pass resolves contact by impulses (first order either way)
 
+    #: the inline resting path runs when more than 1/INLINE_REST of the particles rested in the last step
+    #: (10^6 drops, same run: detection alone 270-350 M particle-steps/s in flight and ~60 M settled, the
+    #: inline path ~100 M either way)
+    INLINE_REST = 16
+
     def __init__(self) -> None:
         super().__init__()
         self._packed: tuple | None = None
@@ -47,7 +52,8 @@ class SymplecticEuler(Integrator):
         # the simulation hands the same record every step until the scene changes: pack it once
         if (self._packed is None or self._packed[0] is not colliders or self._packed[1] != dim
                 or self._packed[5].shape[0] != cap):
-            self._packed = (colliders, dim, *pack_fused(colliders, dim), np.zeros(cap, np.uint8))
+            self._packed = (colliders, dim, *pack_fused(colliders, dim), np.zeros(cap, np.uint8),
+                            np.zeros(1, np.int64))
         return self._packed[2:]
 
     def step(self, system, h, planes: FusedColliders | FusedPlanes | None = None) -> int:
@@ -58,10 +64,13 @@ class SymplecticEuler(Integrator):
             planes = FusedColliders.none()
         elif isinstance(planes, FusedPlanes):
             planes = FusedColliders.from_planes(planes)
-        slots, table, codes, flags = self._pack(planes, system.dim, system.capacity)
+        slots, table, codes, flags, rested = self._pack(planes, system.dim, system.capacity)
+        if slots[0] in sym.AXIS_PLANE_CODES and rested[0] * self.INLINE_REST > b.n and not any(slots[1:]):
+            # many particles rest on the only collider, an axis plane: resolve them inline
+            slots = (sym.AXIS_REST_CODES[sym.AXIS_PLANE_CODES.index(slots[0])], *slots[1:])
         kernel = kernels.symplectic_euler_step[(system.dim == 3, plan.mass_code, use_f, *slots)]
         bad = kernel(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, h, b.n, plan.inv_m0, table, codes,
-                     float(planes.rest_speed), flags)
+                     float(planes.rest_speed), flags, rested)
         system.time += h
         return int(bad)
 

@@ -106,10 +106,14 @@ def dual(size: str, weight: int = 1):
     return lambda fn: _DualKernel(fn, _loop_size(fn, size, weight))
 
 
+#: one character a switch value in a variant's name (digits, then letters: a kind code may exceed 9)
+_DIGITS = "0123456789abcdefghijklmnopqrstuvwxyz"
+
+
 class _SpecialisedKernel:
     """A kernel whose switches are compile-time constants (module-level names in its globals).
 
-    ``kernel[flags](*args)`` runs the variant for ``flags`` (a tuple of bools or small ints 0..9, in the
+    ``kernel[flags](*args)`` runs the variant for ``flags`` (a tuple of bools or small ints 0..35, in the
     order of ``names``),
     compiled on first use and cached on disk under its own name. Constant switches let LLVM drop the
     unused branches and vectorise the straight-line rest (measured 1.5-2x over runtime switches).
@@ -132,14 +136,14 @@ class _SpecialisedKernel:
         flags = tuple(int(f) for f in flags)  # bools become 0/1; small ints (a kind code) are kept
         kernel = self._variants.get(flags)
         if kernel is None:
-            if any(not 0 <= f <= 9 for f in flags):
-                raise ValueError(f"compile-time switches are digits 0..9, got {flags}")
+            if any(not 0 <= f < len(_DIGITS) for f in flags):
+                raise ValueError(f"compile-time switches are 0..{len(_DIGITS) - 1}, got {flags}")
             consts = dict(zip(self.names, flags, strict=True))
             for name, table in self._choices.items():  # a code that selects an object (e.g. a function)
                 consts[name] = table[consts[name]]
             if self._derive is not None:  # globals that depend on all the switches together
                 consts.update(self._derive(flags))
-            tag = "_" + "".join(str(f) for f in flags) + self._salt
+            tag = "_" + "".join(_DIGITS[f] for f in flags) + self._salt
             g = dict(self.py_func.__globals__)
             g.update(consts)
             fn = types.FunctionType(self.py_func.__code__, g, self.py_func.__name__ + tag,

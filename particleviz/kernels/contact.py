@@ -46,6 +46,11 @@ KIND_CODES = {"plane": PLANE, "sphere": SPHERE, "sphere_inside": SPHERE_INSIDE, 
               "box_inside": BOX_INSIDE}
 #: a plane whose normal is +-1 along one axis takes the code of that axis (a cheaper detection)
 AXIS_PLANE_CODES = (PLANE_X, PLANE_Y, PLANE_Z)
+#: the fused pass's slot codes for such a plane as the scene's only collider with resting and sliding
+#: resolved inline (the symplectic-Euler integrator picks them when many particles rest; tables never
+#: hold them)
+PLANE_X_REST, PLANE_Y_REST, PLANE_Z_REST = 9, 10, 11
+AXIS_REST_CODES = (PLANE_X_REST, PLANE_Y_REST, PLANE_Z_REST)
 #: columns of a collider's parameter row (see the module docstring)
 PARAM_COLUMNS = 10
 #: impacts one particle may take within one step (more are treated as sustained contact)
@@ -212,7 +217,7 @@ def quick_box_inside(c, x0, x1, x2, p0, p1, p2):
 
 #: kind code -> its detection, ``(c, x0, x1, x2, p0, p1, p2) -> bool`` (``c`` the row as a tuple)
 QUICK = (quick_none, quick_plane, quick_sphere, quick_sphere_inside, quick_box, quick_box_inside,
-         quick_plane_x, quick_plane_y, quick_plane_z)
+         quick_plane_x, quick_plane_y, quick_plane_z, quick_plane_x, quick_plane_y, quick_plane_z)
 
 
 @njit(inline="always", **_JIT)
@@ -355,11 +360,122 @@ def _first_crossing(kind, C, j, w, P, L, from_surface):
     return -1.0
 
 
+@njit(inline="always", **_JIT)
+def plane_sustained(c, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, active):
+    """:func:`_sustained` for the plane row ``c`` (P, N, -, k_r, mu, -), branch-free (the fused pass
+    inlines it for resting and sliding particles, so they need no event pass): the end point back on the
+    plane, the velocity into it removed, friction on v_T and on the displacement since ``xc``, and a
+    particle static friction holds left where it touched. ``active`` False returns the input unchanged
+    (a mask, not a branch: the loop that calls it keeps vectorising; measured 25 against 110 M
+    particle-steps/s with the result selected outside). Returns ``(x0, x1, x2, v0, v1, v2)``."""
+    n0 = c[3]
+    n1 = c[4]
+    n2 = c[5]
+    phi = (x0 - c[0]) * n0 + (x1 - c[1]) * n1 + (x2 - c[2]) * n2
+    below = (phi < 0.0) & active
+    pen = phi if below else 0.0
+    y0 = x0 - pen * n0
+    y1 = x1 - pen * n1
+    y2 = x2 - pen * n2
+    vn = v0 * n0 + v1 * n1 + v2 * n2
+    into = below & (vn < 0.0)
+    vi = vn if into else 0.0
+    t0 = v0 - vi * n0
+    t1 = v1 - vi * n1
+    t2 = v2 - vi * n2
+    vt = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+    scale = max(0.0, 1.0 - c[8] * (-vn) / vt) if (vt > 0.0) & into else 1.0
+    stuck = (scale == 0.0) & (vt > 0.0)
+    phi_c = (xc0 - c[0]) * n0 + (xc1 - c[1]) * n1 + (xc2 - c[2]) * n2
+    d0 = y0 - xc0
+    d1 = y1 - xc1
+    d2 = y2 - xc2
+    dn = d0 * n0 + d1 * n1 + d2 * n2
+    f = 1.0 - scale  # 0 unless friction acted
+    return ((xc0 - phi_c * n0) if stuck else (y0 - f * (d0 - dn * n0)),
+            (xc1 - phi_c * n1) if stuck else (y1 - f * (d1 - dn * n1)),
+            (xc2 - phi_c * n2) if stuck else (y2 - f * (d2 - dn * n2)),
+            scale * t0, scale * t1, scale * t2)
+
+
+@njit(inline="always", **_JIT)
+def plane_rests(c, p0, p1, p2, u0, u1, u2, rest_speed):
+    """Whether a step from ``(p, u)`` that ends below the plane ``c`` is sustained contact from its start
+    (the particle starts on or behind the plane, not moving away, slower than ``rest_speed``): the one
+    case the fused pass resolves inline with :func:`plane_sustained`. Returns ``(rests, phi_start)``."""
+    phi = (p0 - c[0]) * c[3] + (p1 - c[1]) * c[4] + (p2 - c[2]) * c[5]
+    un = u0 * c[3] + u1 * c[4] + u2 * c[5]
+    return (phi <= 0.0) & (un <= 0.0) & (un >= -rest_speed), phi
+
+
+@njit(inline="always", **_JIT)
+def plane_rest_step(c, p0, p1, p2, x0, x1, x2, w0, w1, w2, phi_start, active):
+    """What :func:`resolve_particle` gives a particle for which :func:`plane_rests` holds and the plane
+    is the scene's only collider: the collision-free end (moved out with the start, if the start was
+    behind the plane) through :func:`plane_sustained` (as ``_settle`` does for a single collider).
+    ``active`` False: the input unchanged."""
+    sh = min(phi_start, 0.0) if active else 0.0
+    xc0 = p0 - sh * c[3]
+    xc1 = p1 - sh * c[4]
+    xc2 = p2 - sh * c[5]
+    return plane_sustained(c, xc0, xc1, xc2, x0 - sh * c[3], x1 - sh * c[4], x2 - sh * c[5], w0, w1, w2,
+                           active)
+
+
+@njit(inline="always", **_JIT)
+def axis_plane_rest_step(c, axis, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, rest_speed, active):
+    """:func:`plane_rests` and :func:`plane_rest_step` for a plane whose normal is ``s = c[3 + axis]``
+    (+-1) times the unit vector of ``axis`` (a compile-time constant): the same operations with the
+    products by the normal's zero components left out, so the same numbers up to the sign of a zero.
+    The fused pass computes it for every particle, branch-free, when such a plane is the scene's only
+    collider (the ground nearly always is). Returns ``(rests, x0, x1, x2, v0, v1, v2)``: where
+    ``rests`` and ``active``, the resolved state, else the input unchanged."""
+    s = c[3 + axis]
+    pa = c[axis]
+    qa = p0 if axis == 0 else (p1 if axis == 1 else p2)
+    ua = u0 if axis == 0 else (u1 if axis == 1 else u2)
+    phi_start = (qa - pa) * s
+    un = ua * s
+    rests = (phi_start <= 0.0) & (un <= 0.0) & (un >= -rest_speed)
+    on = rests & active
+    sh = min(phi_start, 0.0) if on else 0.0
+    # the start point (moved out if it was behind the plane) and the end, along the axis
+    xca = qa - sh * s
+    xa = (x0 if axis == 0 else (x1 if axis == 1 else x2)) - sh * s
+    phi = (xa - pa) * s
+    below = (phi < 0.0) & on
+    pen = phi if below else 0.0
+    ya = xa - pen * s
+    wa = w0 if axis == 0 else (w1 if axis == 1 else w2)
+    vn = wa * s
+    into = below & (vn < 0.0)
+    vi = vn if into else 0.0
+    ta = wa - vi * s
+    t0 = ta if axis == 0 else w0
+    t1 = ta if axis == 1 else w1
+    t2 = ta if axis == 2 else w2
+    vt = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+    scale = max(0.0, 1.0 - c[8] * (-vn) / vt) if (vt > 0.0) & into else 1.0
+    stuck = (scale == 0.0) & (vt > 0.0)
+    phi_c = (xca - pa) * s
+    f = 1.0 - scale
+    da = ya - xca
+    dn = da * s
+    out_a = (xca - phi_c * s) if stuck else (ya - f * (da - dn * s))
+    o0 = out_a if axis == 0 else ((p0 if stuck else (x0 - f * (x0 - p0))))
+    o1 = out_a if axis == 1 else ((p1 if stuck else (x1 - f * (x1 - p1))))
+    o2 = out_a if axis == 2 else ((p2 if stuck else (x2 - f * (x2 - p2))))
+    return rests, o0, o1, o2, scale * t0, scale * t1, scale * t2
+
+
 @njit(**_JIT)
 def _sustained(kind, C, j, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, rest_speed):
     """Sustained contact with collider ``j`` from the contact point ``xc`` to the end of the step ``(x,
     v)``: the end point back on the surface along its normal, the velocity without its part into the
     surface, friction on the tangential velocity and on the tangential displacement since ``xc``."""
+    if kind == PLANE or kind == PLANE_X or kind == PLANE_Y or kind == PLANE_Z:
+        c = (C[j, 0], C[j, 1], C[j, 2], C[j, 3], C[j, 4], C[j, 5], C[j, 6], C[j, 7], C[j, 8], C[j, 9])
+        return plane_sustained(c, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, True)
     phi, n0, n1, n2 = surface(kind, C, j, x0, x1, x2)
     if phi >= 0.0:
         return x0, x1, x2, v0, v1, v2
@@ -394,8 +510,8 @@ def _sustained(kind, C, j, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, rest_speed):
 @njit(**_JIT)
 def _settle(codes, C, m, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, rest_speed):
     """:func:`_sustained` with every collider the end point is on the wrong side of (a corner where two
-    surfaces meet; twice, so the second does not undo the first)."""
-    for _ in range(2):
+    surfaces meet; twice, so the second does not undo the first; once for a single collider)."""
+    for _ in range(2 if m > 1 else 1):
         for j in range(m):
             x0, x1, x2, v0, v1, v2 = _sustained(codes[j], C, j, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2,
                                                 rest_speed)
@@ -486,9 +602,12 @@ def resolve_particle(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2
             xa2 -= phi * n2
         vn = va0 * n0 + va1 * n1 + va2 * n2
         if vn >= -rest_speed:  # sustained contact for the rest of the step
-            xe0, ve0 = _at(P[0, 0], P[0, 1], P[0, 2], P[0, 3], L)
-            xe1, ve1 = _at(P[1, 0], P[1, 1], P[1, 2], P[1, 3], L)
-            xe2, ve2 = _at(P[2, 0], P[2, 1], P[2, 2], P[2, 3], L)
+            if impacts == 0:  # the path's end is the collision-free end itself (no round-off)
+                xe0, ve0, xe1, ve1, xe2, ve2 = x0, w0, x1, w1, x2, w2
+            else:
+                xe0, ve0 = _at(P[0, 0], P[0, 1], P[0, 2], P[0, 3], L)
+                xe1, ve1 = _at(P[1, 0], P[1, 1], P[1, 2], P[1, 3], L)
+                xe2, ve2 = _at(P[2, 0], P[2, 1], P[2, 2], P[2, 3], L)
             if phi < 0.0:  # the whole step from the surface point
                 xe0 -= phi * n0
                 xe1 -= phi * n1

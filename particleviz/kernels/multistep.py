@@ -280,8 +280,8 @@ def _step_variant(flags: tuple[int, ...]) -> dict:
 
 @specialised(("DIM3", "UNIFORM", "USE_F", "K0", "K1", "K2", "K3"), size="n", depends=_DEPENDS,
              derive=_step_variant)
-def run_symplectic(Y, F, inv_mass, free, g, drag_k, n, inv_m0, prog, C, fcodes, flags, fused_rest_speed, cols,
-                   need_prev, XP, rest_speed, dt, steps, stats):
+def run_symplectic(Y, F, inv_mass, free, g, drag_k, n, inv_m0, prog, C, fcodes, flags, rested, fused_rest_speed,
+                   cols, need_prev, XP, rest_speed, dt, steps, stats):
     """Symplectic Euler: the force pass, the fused step ``STEP`` (``symplectic_euler_step`` with the
     switches of this variant: the dimension, unit masses, whether the force pass writes the accumulator
     (USE_F, known when the program is built) and the kind of each fused collider, its rows ``C``), then
@@ -294,7 +294,7 @@ def run_symplectic(Y, F, inv_mass, free, g, drag_k, n, inv_m0, prog, C, fcodes, 
         _begin_contact(Y, free, n, cols, rest_speed)
         _forces(Y, F, n, prog)
         stats[1] += 1
-        bad = STEP(Y, F, inv_mass, free, g, drag_k, dt, n, inv_m0, C, fcodes, fused_rest_speed, flags)
+        bad = STEP(Y, F, inv_mass, free, g, drag_k, dt, n, inv_m0, C, fcodes, fused_rest_speed, flags, rested)
         if post:  # the step's own count is stale once a collider moved particles after it
             bad = _after_step(Y, XP, free, n, cols, rest_speed, dt, stats)
         else:

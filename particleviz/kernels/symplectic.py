@@ -20,6 +20,7 @@ from . import contact
 from ._compile import _JIT, salted, specialised
 from .contact import (  # noqa: F401  (the kind codes are this module's names too)
     AXIS_PLANE_CODES,
+    AXIS_REST_CODES,
     BOX,
     BOX_INSIDE,
     KIND_CODES,
@@ -32,6 +33,9 @@ from .contact import (  # noqa: F401  (the kind codes are this module's names to
     QUICK,
     SPHERE,
     SPHERE_INSIDE,
+    axis_plane_rest_step,
+    plane_rest_step,
+    plane_rests,
     resolve_particle,
 )
 
@@ -71,11 +75,16 @@ def _row(C, j):
 
 @salted(contact)
 def _events(Y, F, inv_mass, free, g0, g1, g2, drag_k, h, n, inv_m0, C, codes, rest_speed, flags, three,
-            uniform, use_f):
+            uniform, use_f, solo, rested):
     """The event pass after :func:`symplectic_euler_step`'s detection: every flagged particle (its start
     state still in ``Y``) takes the same :func:`kick_drift` again, then
-    :func:`~particleviz.kernels.contact.resolve_particle`; returns the non-finite count among them."""
+    :func:`~particleviz.kernels.contact.resolve_particle`, or, with ``solo`` (the only collider is a
+    plane) for a particle resting or sliding on it, :func:`~particleviz.kernels.contact.plane_rest_step`,
+    which gives the same result bit for bit without the event search (measured on a settled rain of
+    10^6 drops: 11 against 60 M particle-steps/s; those are added to ``rested[0]``); returns the
+    non-finite count among them."""
     m = codes.shape[0]
+    c = (C[0, 0], C[0, 1], C[0, 2], C[0, 3], C[0, 4], C[0, 5], C[0, 6], C[0, 7], C[0, 8], C[0, 9])
     bad = 0
     for i in range(n):
         if flags[i] == 0:
@@ -93,7 +102,16 @@ def _events(Y, F, inv_mass, free, g0, g1, g2, drag_k, h, n, inv_m0, C, codes, re
         f2 = (F[2, i] if three else 0.0) if use_f else 0.0
         x0, x1, x2, w0, w1, w2 = kick_drift(p0, p1, p2, u0, u1, u2, f0, f1, f2, g0, g1, g2, drag_k, im, True,
                                             h)
-        r = resolve_particle(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, h, rest_speed)
+        rests = False
+        phi_start = 0.0
+        if solo:
+            rests, phi_start = plane_rests(c, p0, p1, p2, u0, u1, u2, rest_speed)
+        if rests:
+            q = plane_rest_step(c, p0, p1, p2, x0, x1, x2, w0, w1, w2, phi_start, True)
+            r = (q[0], q[1], q[2], q[3], q[4], q[5], 1)
+            rested[0] += 1
+        else:
+            r = resolve_particle(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, h, rest_speed)
         Y[0, 0, i] = r[0]
         Y[0, 1, i] = r[1]
         Y[1, 0, i] = r[3]
@@ -106,9 +124,25 @@ def _events(Y, F, inv_mass, free, g0, g1, g2, drag_k, h, n, inv_m0, C, codes, re
     return bad
 
 
+def _solo_plane(flags: tuple[int, ...]) -> dict:
+    """The global ``SOLO_PLANE`` of a variant: its only collider is a plane (the event pass then takes
+    resting and sliding particles the short way, :func:`~particleviz.kernels.contact.plane_rest_step`)."""
+    k = flags[3:]
+    solo = k[0] in (PLANE, PLANE_X, PLANE_Y, PLANE_Z, *AXIS_REST_CODES) and all(c == NO_COLLIDER for c in k[1:])
+    axis = AXIS_REST_CODES.index(k[0]) if solo and k[0] in AXIS_REST_CODES else -1
+    return {"SOLO_PLANE": solo, "SOLO_AXIS": axis}
+
+
+SOLO_PLANE = False
+#: the axis of the scene's only collider when it is an axis-aligned plane with the inline-rest code
+#: (``contact.AXIS_REST_CODES``), else -1 (compile time): then resting and sliding on it are resolved
+#: inline, branch-free (contact.axis_plane_rest_step)
+SOLO_AXIS = -1
+
+
 @specialised(("DIM3", "UNIFORM", "USE_F", "K0", "K1", "K2", "K3"), size="n",
-             choices={k: QUICK for k in ("K0", "K1", "K2", "K3")}, depends=(contact,))
-def symplectic_euler_step(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, C, codes, rest_speed, flags):
+             choices={k: QUICK for k in ("K0", "K1", "K2", "K3")}, depends=(contact,), derive=_solo_plane)
+def symplectic_euler_step(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, C, codes, rest_speed, flags, rested):
     """One symplectic-Euler step of the first ``n`` particles with up to four fused colliders, in place.
 
     Per particle: :func:`kick_drift`, then each slot's detection ``QUICK[K0..K3]`` (branch-free, so the
@@ -123,6 +157,12 @@ def symplectic_euler_step(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, C, code
     per-particle masses and free flags), USE_F, K0..K3. Every particle is independent, so the result is
     bit-identical for any thread count.
 
+    When the only collider is an axis-aligned plane, particles resting or sliding on it are resolved
+    either by the event pass's short path (slot code ``PLANE_X/Y/Z``) or inline, branch-free, for every
+    particle (slot code ``PLANE_X/Y/Z_REST``: SOLO_AXIS), the same numbers either way (up to the sign of
+    a zero); ``rested`` (int64, ``(1,)``, out) counts the particles that rested this step, from which
+    the integrator picks the next step's code.
+
     Returns the number of particles whose new state is not finite (the watchdog needs no extra pass; an
     integer count, because a floating-point reduction would pin the loop to scalar order).
     """
@@ -135,6 +175,7 @@ def symplectic_euler_step(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, C, code
     c3 = _row(C, 3)
     bad = 0
     hits = 0
+    resting = 0
     for i in prange(n):
         if UNIFORM == 1:
             moving = True
@@ -158,6 +199,11 @@ def symplectic_euler_step(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, C, code
                                             moving, h)
         hit = (K0(c0, x0, x1, x2, p0, p1, p2) | K1(c1, x0, x1, x2, p0, p1, p2)
                | K2(c2, x0, x1, x2, p0, p1, p2) | K3(c3, x0, x1, x2, p0, p1, p2)) & moving
+        if SOLO_AXIS >= 0:
+            rests, x0, x1, x2, w0, w1, w2 = axis_plane_rest_step(c0, SOLO_AXIS, p0, p1, p2, v0, v1, v2, x0, x1,
+                                                                 x2, w0, w1, w2, rest_speed, hit)
+            resting += 1 if hit & rests else 0
+            hit = hit & (not rests)
         # a detected particle keeps its start state for the event pass
         x0 = p0 if hit else x0
         x1 = p1 if hit else x1
@@ -176,7 +222,8 @@ def symplectic_euler_step(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, C, code
         hits += 1 if hit else 0
         total = x0 + x1 + x2 + w0 + w1 + w2  # inf or nan if any component is
         bad += 0 if (total - total == 0.0) | hit else 1
+    rested[0] = resting
     if hits > 0:
         bad += _events(Y, F, inv_mass, free, g0, g1, g2, drag_k, h, n, inv_m0, C, codes, rest_speed, flags,
-                       DIM3, UNIFORM, USE_F)
+                       DIM3, UNIFORM, USE_F, SOLO_PLANE, rested)
     return bad
