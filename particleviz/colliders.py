@@ -30,6 +30,7 @@ from .integrators.base import FusedCollider, contact_table
 from .kernels import contact as contact_kernels
 from .validation import as_real, as_vector
 
+
 def _resolve_with_kernel(record: FusedCollider, X, V, Xprev, free, n: int, rest_speed: float) -> int:
     """A built-in collider's ``resolve``: the contact kernel on the path from ``Xprev`` (or from ``X``:
     the particle responds where it is) to ``X``, taken as straight at the velocity ``V``."""

@@ -71,5 +71,6 @@ class ContactPass:
         if self.count and self.smooth is not None:
             changed += int(kernels.hold_on_surface(Y, n, *self.smooth, self.active, self.pushing))
         if self.codes.shape[0]:
-            changed += int(kernels.resolve_contacts(Y0, Y, free, n, self.codes, self.table, self.rest_speed, h))
+            changed += int(kernels.resolve_contacts(Y0, Y, free, n, self.codes, self.table, self.rest_speed,
+                                                    h))
         return changed

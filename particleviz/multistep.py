@@ -285,8 +285,8 @@ def advance(sim: Simulation, program: Program, steps: int) -> int:
     if kind == "symplectic_euler":
         loop = ms.run_symplectic[program.flags].serial
         status = loop(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, n, plan.inv_m0, prog,
-                      program.table, program.fcodes, program.flags_buf, program.rested, program.fused_rest_speed,
-                      cols,
+                      program.table, program.fcodes, program.flags_buf, program.rested,
+                      program.fused_rest_speed, cols,
                       program.need_prev, program.XP,
                       rest_speed, dt, steps, stats)
     elif kind in ("euler", "midpoint", "rk4"):

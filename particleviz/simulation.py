@@ -14,10 +14,10 @@ import numpy as np
 
 from . import kernels, multistep
 from .colliders import Collider
+from .contact import ContactPass
 from .errors import StabilityError
 from .frames import Frame, SceneInfo
 from .integrators import FusedColliders, FusedPlanes, Integrator, make_integrator
-from .contact import ContactPass
 from .paths import check_distinct
 from .record.base import Sink
 from .system import ParticleSystem

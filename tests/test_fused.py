@@ -14,8 +14,8 @@ import pytest
 
 import particleviz as pv
 from particleviz import kernels
-from particleviz.integrators import FusedCollider, FusedColliders, SymplecticEuler
 from particleviz.bench.numpy_contact import plane_contact
+from particleviz.integrators import FusedCollider, FusedColliders, SymplecticEuler
 from particleviz.kernels import _compile
 
 H = 1e-2
@@ -27,7 +27,6 @@ N = 96
 def reference_run(system: pv.ParticleSystem, steps: int, h: float, rest: float, g, drag, springs=None):
     """Symplectic Euler in numpy: v += h (g + (F - k v)/m); x += h v; then the plane's contact (at most
     one plane: the reference has no event ordering between colliders). Returns (x, v, touched)."""
-    n = system.n
     x = system.positions.T.copy()
     v = system.velocities.T.copy()
     m = system.masses.copy()
@@ -175,7 +174,8 @@ def test_fused_step_equals_the_reference(dim, names, masses):
             assert touched > N // 4  # the scene really exercises contact
         scale = 1.0 + np.max(np.abs(x_ref))
         np.testing.assert_allclose(system.positions, x_ref, rtol=0, atol=1e-12 * scale)
-        np.testing.assert_allclose(system.velocities, v_ref, rtol=0, atol=1e-12 * (1.0 + np.max(np.abs(v_ref))))
+        v_scale = 1.0 + np.max(np.abs(v_ref))
+        np.testing.assert_allclose(system.velocities, v_ref, rtol=0, atol=1e-12 * v_scale)
     fixed = system.fixed
     np.testing.assert_array_equal(system.positions[fixed], x0[fixed])  # pinned particles never move
 

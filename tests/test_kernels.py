@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import particleviz as pv
-from particleviz.bench.numpy_contact import plane_contact
 from particleviz import kernels
+from particleviz.bench.numpy_contact import plane_contact
 from particleviz.scenes.cloth import grid_springs
 
 H = 1e-3
@@ -44,7 +44,8 @@ def numpy_rain_step(x, v, m, fixed, g, k, p, nrm, kr, mu, rest):
     x = np.where(free, x + H * v, x)
     hit = np.flatnonzero((nrm @ (x - p[:, None]) < 0) & free)
     x, v = x.copy(), v.copy()
-    x[:, hit], v[:, hit] = plane_contact(x0[:, hit], v0[:, hit], x[:, hit], v[:, hit], H, p, nrm, kr, mu, rest)
+    x[:, hit], v[:, hit] = plane_contact(x0[:, hit], v0[:, hit], x[:, hit], v[:, hit], H, p, nrm, kr, mu,
+                                         rest)
     return x, v
 
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import particleviz as pv
-from particleviz.bench.numpy_contact import plane_contact
 from particleviz import kernels
+from particleviz.bench.numpy_contact import plane_contact
 from particleviz.record import Sink
 
 COMPILED = ["symplectic_euler", "euler", "midpoint", "rk4", "verlet", "rk23", "rk45", "dop853"]

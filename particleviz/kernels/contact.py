@@ -335,7 +335,8 @@ def _chord_inside(kind, C, j, P, a, b):
 @njit(**_JIT)
 def _first_crossing(kind, C, j, w, P, L, from_surface):
     """The earliest time in ``[0, L]`` at which the path ``P`` crosses into feature ``w`` of collider
-    ``j`` (phi going negative), or -1. ``from_surface``: the path starts on this collider's surface moving away (right
+    ``j`` (phi going negative), or -1. ``from_surface``: the path starts on this collider's surface
+    moving away (right
     after an impact), so a start at phi ~ 0 from round-off is not a crossing."""
     fa = _phi_on_path(kind, C, j, w, P, 0.0)
     if fa < 0.0:
@@ -462,9 +463,9 @@ def axis_plane_rest_step(c, axis, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2
     da = ya - xca
     dn = da * s
     out_a = (xca - phi_c * s) if stuck else (ya - f * (da - dn * s))
-    o0 = out_a if axis == 0 else ((p0 if stuck else (x0 - f * (x0 - p0))))
-    o1 = out_a if axis == 1 else ((p1 if stuck else (x1 - f * (x1 - p1))))
-    o2 = out_a if axis == 2 else ((p2 if stuck else (x2 - f * (x2 - p2))))
+    o0 = out_a if axis == 0 else (p0 if stuck else (x0 - f * (x0 - p0)))
+    o1 = out_a if axis == 1 else (p1 if stuck else (x1 - f * (x1 - p1)))
+    o2 = out_a if axis == 2 else (p2 if stuck else (x2 - f * (x2 - p2)))
     return rests, o0, o1, o2, scale * t0, scale * t1, scale * t2
 
 
@@ -615,8 +616,8 @@ def resolve_particle(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2
             r = _settle(codes, C, m, xa0, xa1, xa2, xe0, xe1, xe2, ve0, ve1, ve2, rest_speed)
             if impacts == 0:
                 return r[0], r[1], r[2], r[3], r[4], r[5], events
-            return _no_energy_gain(codes[last], C, last, last_w, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, h,
-                                   r[0], r[1], r[2], r[3], r[4], r[5], events)
+            return _no_energy_gain(codes[last], C, last, last_w, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1,
+                                   w2, h, r[0], r[1], r[2], r[3], r[4], r[5], events)
         # an impact: reflect with restitution, Coulomb friction on the impulse
         kr = C[jf, 7]
         mu = C[jf, 8]
@@ -641,8 +642,8 @@ def resolve_particle(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2
     xe1, ve1 = _at(P[1, 0], P[1, 1], P[1, 2], P[1, 3], L)
     xe2, ve2 = _at(P[2, 0], P[2, 1], P[2, 2], P[2, 3], L)
     r = _settle(codes, C, m, xe0, xe1, xe2, xe0, xe1, xe2, ve0, ve1, ve2, rest_speed)
-    return _no_energy_gain(codes[last], C, last, last_w, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, h,
-                           r[0], r[1], r[2], r[3], r[4], r[5], events)
+    return _no_energy_gain(codes[last], C, last, last_w, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2,
+                           h, r[0], r[1], r[2], r[3], r[4], r[5], events)
 
 
 # --------------------------------------------------------------------------- the post-step pass

@@ -280,14 +280,13 @@ def _step_variant(flags: tuple[int, ...]) -> dict:
 
 @specialised(("DIM3", "UNIFORM", "USE_F", "K0", "K1", "K2", "K3"), size="n", depends=_DEPENDS,
              derive=_step_variant)
-def run_symplectic(Y, F, inv_mass, free, g, drag_k, n, inv_m0, prog, C, fcodes, flags, rested, fused_rest_speed,
-                   cols, need_prev, XP, rest_speed, dt, steps, stats):
+def run_symplectic(Y, F, inv_mass, free, g, drag_k, n, inv_m0, prog, C, fcodes, flags, rested,
+                   fused_rest_speed, cols, need_prev, XP, rest_speed, dt, steps, stats):
     """Symplectic Euler: the force pass, the fused step ``STEP`` (``symplectic_euler_step`` with the
     switches of this variant: the dimension, unit masses, whether the force pass writes the accumulator
     (USE_F, known when the program is built) and the kind of each fused collider, its rows ``C``), then
     the colliders after it; as ``Simulation.step`` does (the force pass of the built-in forces does not
     read the time). Run through ``run_symplectic[flags].serial``."""
-    dim = Y.shape[1]
     post = cols[0].shape[0] > 0
     for k in range(steps):
         _save_start(Y, XP, n, need_prev)
@@ -309,7 +308,6 @@ def run_symplectic(Y, F, inv_mass, free, g, drag_k, n, inv_m0, prog, C, fcodes, 
 def run_fixed(method, Y, F, inv_mass, free, g, drag_k, n, prog, cols, need_prev, XP, K, rest_speed, dt,
               steps, stats):
     """Euler (method 0), midpoint (1) and RK4 (2) from Witkin's derivative; ``K`` (5, 2, dim, cap)."""
-    dim = Y.shape[1]
     h = dt
     for k in range(steps):
         _save_start(Y, XP, n, need_prev)

@@ -6,14 +6,13 @@ dimension, on unit masses, on the force accumulator and on the kind of each of u
 colliders (``K0..K3``, codes below), applied in order to each particle right after its drift, with the
 start-of-step position still in registers (so continuous detection needs no copy of the positions).
 The per-particle pieces are ``@njit(inline="always")`` functions a compiled caller can reuse:
-:func:`kick_drift` (the update) and :data:`~particleviz.kernels.contact.QUICK` (one collider kind's detection); the
-response itself is :mod:`particleviz.kernels.contact`'s, the same function every path calls.
+:func:`kick_drift` (the update) and :data:`~particleviz.kernels.contact.QUICK` (one collider kind's
+detection); the response itself is :mod:`particleviz.kernels.contact`'s, the same function every path calls.
 
 """
 
 from __future__ import annotations
 
-import numpy as np
 from numba import njit, prange
 
 from . import contact
@@ -128,7 +127,8 @@ def _solo_plane(flags: tuple[int, ...]) -> dict:
     """The global ``SOLO_PLANE`` of a variant: its only collider is a plane (the event pass then takes
     resting and sliding particles the short way, :func:`~particleviz.kernels.contact.plane_rest_step`)."""
     k = flags[3:]
-    solo = k[0] in (PLANE, PLANE_X, PLANE_Y, PLANE_Z, *AXIS_REST_CODES) and all(c == NO_COLLIDER for c in k[1:])
+    planes = (PLANE, PLANE_X, PLANE_Y, PLANE_Z, *AXIS_REST_CODES)
+    solo = k[0] in planes and all(c == NO_COLLIDER for c in k[1:])
     axis = AXIS_REST_CODES.index(k[0]) if solo and k[0] in AXIS_REST_CODES else -1
     return {"SOLO_PLANE": solo, "SOLO_AXIS": axis}
 
@@ -200,8 +200,8 @@ def symplectic_euler_step(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, C, code
         hit = (K0(c0, x0, x1, x2, p0, p1, p2) | K1(c1, x0, x1, x2, p0, p1, p2)
                | K2(c2, x0, x1, x2, p0, p1, p2) | K3(c3, x0, x1, x2, p0, p1, p2)) & moving
         if SOLO_AXIS >= 0:
-            rests, x0, x1, x2, w0, w1, w2 = axis_plane_rest_step(c0, SOLO_AXIS, p0, p1, p2, v0, v1, v2, x0, x1,
-                                                                 x2, w0, w1, w2, rest_speed, hit)
+            rests, x0, x1, x2, w0, w1, w2 = axis_plane_rest_step(c0, SOLO_AXIS, p0, p1, p2, v0, v1, v2, x0,
+                                                                 x1, x2, w0, w1, w2, rest_speed, hit)
             resting += 1 if hit & rests else 0
             hit = hit & (not rests)
         # a detected particle keeps its start state for the event pass
