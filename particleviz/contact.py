@@ -42,8 +42,9 @@ class ContactPass:
         #: particles in sustained contact since the last :meth:`begin`
         self.count = 0
 
-    def begin(self, Y: np.ndarray, free: np.ndarray, n: int) -> int:
-        """Mark the particles in sustained contact at the state ``Y`` ``(2, dim, cap)``; returns how many."""
+    def begin(self, Y: np.ndarray, free: np.ndarray, n: int, h: float) -> int:
+        """Mark the particles in sustained contact at the state ``Y`` ``(2, dim, cap)`` for a step of ``h``
+        seconds; returns how many."""
         self.count = 0
         if self.smooth is None:
             return 0
@@ -52,7 +53,7 @@ class ContactPass:
             self.active = np.zeros(cap, np.int64)
             self.pushing = np.zeros(cap, np.uint8)
         self.pushing[:n] = 0
-        self.count = int(kernels.mark_sustained(Y, free, n, *self.smooth, self.rest_speed, self.active))
+        self.count = int(kernels.mark_sustained(Y, free, n, *self.smooth, self.rest_speed, h, self.active))
         return self.count
 
     def forces(self, Y: np.ndarray, F: np.ndarray, inv_mass: np.ndarray, free: np.ndarray, g: np.ndarray,

@@ -261,7 +261,7 @@ class Simulation:
         cp = self._contact
         inside = cp is not None and self.integrator.locates_contacts  # per substep, by the integrator
         if cp is not None and not inside:
-            cp.begin(system._y, system._free, n)
+            cp.begin(system._y, system._free, n, self.dt)
         bad = self.integrator.step(system, self.dt, self._fused)
         contacts = 0
         if inside:

@@ -99,7 +99,7 @@ class EmbeddedRK(Integrator):
         contact = system.contact
         self.last_contacts = 0
         if contact is not None:
-            contact.begin(Y, b.free, n)
+            contact.begin(Y, b.free, n, hs)
         if contact is not None and contact.count or not stamp_valid(self._fsal_stamp,
                                                                     (system.version, system.edits, t)):
             system.eval_derivative(Y, t, K[0])
@@ -123,7 +123,7 @@ class EmbeddedRK(Integrator):
                     self.last_contacts += changed
                     # the next substep's first stage: FSAL no longer holds where contact changed the
                     # state or the sustained-contact set
-                    if contact.begin(Y, b.free, n) or changed:
+                    if contact.begin(Y, b.free, n, hs) or changed:
                         system.eval_derivative(Y, t, K[0])
                 self.accepted += 1
                 factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** (-1.0 / self.error_order)))

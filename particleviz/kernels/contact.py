@@ -646,6 +646,19 @@ def resolve_particle(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2
                            h, r[0], r[1], r[2], r[3], r[4], r[5], events)
 
 
+@njit(inline="always", **_JIT)
+def store(Y, i, r, three):
+    """Write the state ``r`` = (x0, x1, x2, v0, v1, v2, ...) of particle ``i`` into ``Y`` (its third
+    components only when ``three``)."""
+    Y[0, 0, i] = r[0]
+    Y[0, 1, i] = r[1]
+    Y[1, 0, i] = r[3]
+    Y[1, 1, i] = r[4]
+    if three:
+        Y[0, 2, i] = r[2]
+        Y[1, 2, i] = r[5]
+
+
 # --------------------------------------------------------------------------- the post-step pass
 @dual(size="n")
 def resolve_contacts(Y0, Y, free, n, codes, C, rest_speed, h):
@@ -669,13 +682,7 @@ def resolve_contacts(Y0, Y, free, n, codes, C, rest_speed, h):
         r = resolve_particle(codes, C, m, p0, p1, p2, Y0[1, 0, i], Y0[1, 1, i], Y0[1, 2, i] if three else 0.0,
                              x0, x1, x2, Y[1, 0, i], Y[1, 1, i], Y[1, 2, i] if three else 0.0, h, rest_speed)
         if r[6] > 0:
-            Y[0, 0, i] = r[0]
-            Y[0, 1, i] = r[1]
-            Y[1, 0, i] = r[3]
-            Y[1, 1, i] = r[4]
-            if three:
-                Y[0, 2, i] = r[2]
-                Y[1, 2, i] = r[5]
+            store(Y, i, r, three)
             count += 1
     return count
 
@@ -705,13 +712,31 @@ def _face_contact(kind, n0, n1, n2):
     return ((n0 == 0.0) + (n1 == 0.0) + (n2 == 0.0)) >= 2
 
 
+#: the sustained-contact force holds a particle on a curved surface only while a step moves it at most
+#: this fraction of the radius along it (|v_T| h <= R / 10): faster, its circular motion is not resolved
+#: by the step (a particle sliding at 10 km/s around a 1 m container at 1 ms is omega h = 10, past
+#: rk4's stability limit) and the impulse model (first order, never unstable) takes it
+CURVE_STEP = 0.1
+
+
+@njit(inline="always", **_JIT)
+def _resolved(kind, C, j, v0, v1, v2, n0, n1, n2, h):
+    """Whether a step of ``h`` s resolves the motion along collider ``j``'s curvature (see CURVE_STEP)."""
+    if kind != SPHERE and kind != SPHERE_INSIDE:
+        return True
+    vn = v0 * n0 + v1 * n1 + v2 * n2
+    vt2 = max(v0 * v0 + v1 * v1 + v2 * v2 - vn * vn, 0.0)
+    return vt2 * h * h <= (CURVE_STEP * C[j, 6]) ** 2
+
+
 @njit(**_JIT)
-def mark_sustained(Y, free, n, codes, C, rest_speed, active):
+def mark_sustained(Y, free, n, codes, C, rest_speed, h, active):
     """The particles in sustained contact at the start of a step, for :func:`sustained_contact_forces`:
     ``active[i]`` (int64, ``(cap,)``) becomes ``j + 1`` for the first collider ``j`` whose surface the
     free particle ``i`` is within ``C[j, 9]`` (m) of, moving across it slower than ``rest_speed`` (on a
-    face: a box's edges and corners are left to the impact model), else 0. Decided once per step, so
-    every stage of the step sees the same constraint. Returns how many are active."""
+    face: a box's edges and corners are left to the impact model; on a sphere: a step of ``h`` s
+    resolves its motion along it, :data:`CURVE_STEP`), else 0. Decided once per step, so every stage
+    of the step sees the same constraint. Returns how many are active."""
     three = Y.shape[1] == 3
     m = codes.shape[0]
     count = 0
@@ -724,7 +749,8 @@ def mark_sustained(Y, free, n, codes, C, rest_speed, active):
         for j in range(m):
             phi, n0, n1, n2 = surface(codes[j], C, j, x0, x1, x2)
             if (phi <= C[j, 9] and abs(v0 * n0 + v1 * n1 + v2 * n2) <= rest_speed
-                    and _face_contact(codes[j], n0, n1, n2)):
+                    and _face_contact(codes[j], n0, n1, n2)
+                    and _resolved(codes[j], C, j, v0, v1, v2, n0, n1, n2, h)):
                 active[i] = j + 1
                 count += 1
                 break

@@ -205,12 +205,12 @@ def _forces_c(Y, F, n, prog, inv_mass, free, g, drag_k, cols):
 
 
 @salted(contact)
-def _begin_contact(Y, free, n, cols, rest_speed):
-    """``ContactPass.begin``: the particles in sustained contact at the step's start."""
+def _begin_contact(Y, free, n, cols, rest_speed, h):
+    """``ContactPass.begin``: the particles in sustained contact at the start of a step of ``h`` s."""
     if cols[2].shape[0] > 0:
         for i in range(n):
             cols[5][i] = 0
-        cols[6][0] = _mark_sustained(Y, free, n, cols[2], cols[3], rest_speed, cols[4])
+        cols[6][0] = _mark_sustained(Y, free, n, cols[2], cols[3], rest_speed, h, cols[4])
 
 
 @salted(contact)
@@ -290,7 +290,7 @@ def run_symplectic(Y, F, inv_mass, free, g, drag_k, n, inv_m0, prog, C, fcodes, 
     post = cols[0].shape[0] > 0
     for k in range(steps):
         _save_start(Y, XP, n, need_prev)
-        _begin_contact(Y, free, n, cols, rest_speed)
+        _begin_contact(Y, free, n, cols, rest_speed, dt)
         _forces(Y, F, n, prog)
         stats[1] += 1
         bad = STEP(Y, F, inv_mass, free, g, drag_k, dt, n, inv_m0, C, fcodes, fused_rest_speed, flags, rested)
@@ -311,7 +311,7 @@ def run_fixed(method, Y, F, inv_mass, free, g, drag_k, n, prog, cols, need_prev,
     h = dt
     for k in range(steps):
         _save_start(Y, XP, n, need_prev)
-        _begin_contact(Y, free, n, cols, rest_speed)
+        _begin_contact(Y, free, n, cols, rest_speed, dt)
         if method == 0:
             _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog, cols)
             _axpy_live(Y, K[0], h, Y, n)
@@ -349,7 +349,7 @@ def run_verlet(Y, F, inv_mass, free, g, drag_k, n, prog, velocity_dependent, a_v
     valid = a_valid
     for k in range(steps):
         _save_start(Y, XP, n, need_prev)
-        _begin_contact(Y, free, n, cols, rest_speed)
+        _begin_contact(Y, free, n, cols, rest_speed, dt)
         if not valid or velocity_dependent:
             use_f = _forces_c(Y, F, n, prog, inv_mass, free, g, drag_k, cols)
             _accelerations(Y, F, inv_mass, free, g, drag_k, A, n, use_f)
@@ -393,9 +393,9 @@ def run_embedded(dop853, Y, F, inv_mass, free, g, drag_k, n, prog, c, A, b, e, e
     for k in range(steps):
         t = t0 if k == 0 else origin + float(step0 + k - cstep) * dt
         _save_start(Y, XP, n, need_prev)
-        _begin_contact(Y, free, n, cols, rest_speed)
         t_end = t + h
         hs = min(hstate, h)
+        _begin_contact(Y, free, n, cols, rest_speed, hs)
         if not valid or cols[6][0] > 0:
             _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog, cols)
             stats[1] += 1
@@ -444,7 +444,7 @@ def run_embedded(dop853, Y, F, inv_mass, free, g, drag_k, n, prog, c, A, b, e, e
                             Y[s2, d, i] = y1[s2, d, i]
                 t = t_new
                 stats[4] += 1
-                _begin_contact(Y, free, n, cols, rest_speed)
+                _begin_contact(Y, free, n, cols, rest_speed, hs)
                 if cols[6][0] > 0 or changed > 0:  # FSAL no longer holds
                     _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog, cols)
                     stats[1] += 1

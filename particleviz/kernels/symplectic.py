@@ -36,6 +36,7 @@ from .contact import (  # noqa: F401  (the kind codes are this module's names to
     plane_rest_step,
     plane_rests,
     resolve_particle,
+    store,
 )
 
 # default values of the compile-time switches (only for reading the source; variants override them; the
@@ -111,13 +112,7 @@ def _events(Y, F, inv_mass, free, g0, g1, g2, drag_k, h, n, inv_m0, C, codes, re
             rested[0] += 1
         else:
             r = resolve_particle(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, h, rest_speed)
-        Y[0, 0, i] = r[0]
-        Y[0, 1, i] = r[1]
-        Y[1, 0, i] = r[3]
-        Y[1, 1, i] = r[4]
-        if three:
-            Y[0, 2, i] = r[2]
-            Y[1, 2, i] = r[5]
+        store(Y, i, r, three)
         total = r[0] + r[1] + r[2] + r[3] + r[4] + r[5]
         bad += 0 if total - total == 0.0 else 1
     return bad
