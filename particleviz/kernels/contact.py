@@ -667,6 +667,9 @@ def resolve_contacts(Y0, Y, free, n, codes, C, rest_speed, h):
     every integrator but the fused symplectic Euler takes (and the compiled runs of them)."""
     three = Y.shape[1] == 3
     m = codes.shape[0]
+    solo = m == 1 and (codes[0] == PLANE or codes[0] == PLANE_X or codes[0] == PLANE_Y or codes[0] == PLANE_Z)
+    c = (C[0, 0], C[0, 1], C[0, 2], C[0, 3], C[0, 4], C[0, 5], C[0, 6], C[0, 7], C[0, 8], C[0, 9]) if m else (
+        0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     count = 0
     for i in prange(n):
         if free[i] == 0.0:
@@ -679,8 +682,17 @@ def resolve_contacts(Y0, Y, free, n, codes, C, rest_speed, h):
         p2 = Y0[0, 2, i] if three else 0.0
         if not detect(codes, C, m, x0, x1, x2, p0, p1, p2):
             continue
-        r = resolve_particle(codes, C, m, p0, p1, p2, Y0[1, 0, i], Y0[1, 1, i], Y0[1, 2, i] if three else 0.0,
-                             x0, x1, x2, Y[1, 0, i], Y[1, 1, i], Y[1, 2, i] if three else 0.0, h, rest_speed)
+        u0, u1, u2 = Y0[1, 0, i], Y0[1, 1, i], Y0[1, 2, i] if three else 0.0
+        w0, w1, w2 = Y[1, 0, i], Y[1, 1, i], Y[1, 2, i] if three else 0.0
+        rests = False
+        phi_start = 0.0
+        if solo:  # resting or sliding on the only collider, a plane: the short path, bit for bit the same
+            rests, phi_start = plane_rests(c, p0, p1, p2, u0, u1, u2, rest_speed)
+        if rests:
+            q = plane_rest_step(c, p0, p1, p2, x0, x1, x2, w0, w1, w2, phi_start, True)
+            r = (q[0], q[1], q[2], q[3], q[4], q[5], 1)
+        else:
+            r = resolve_particle(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, h, rest_speed)
         if r[6] > 0:
             store(Y, i, r, three)
             count += 1
