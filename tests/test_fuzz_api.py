@@ -26,9 +26,12 @@ dtypes = st.sampled_from([np.float64, np.float32, np.int64, np.int32, np.uint8, 
 
 
 def arrays(max_dims: int = 2, max_side: int = 6):
+    # float elements as wide as the dtype: hypothesis refuses (InvalidArgument) a float64 value that a
+    # float32 array cannot hold exactly, so the float32 arrays draw from float32 values (NaN, inf too)
     return dtypes.flatmap(lambda dt: hnp.arrays(
         dt, hnp.array_shapes(min_dims=0, max_dims=max_dims, min_side=0, max_side=max_side),
-        elements=floats if np.dtype(dt).kind == "f" else None))
+        elements=st.floats(allow_nan=True, allow_infinity=True, width=8 * np.dtype(dt).itemsize)
+        if np.dtype(dt).kind == "f" else None))
 
 
 def values(max_dims: int = 2):
@@ -177,7 +180,9 @@ def test_set_masses(n, sel, masses):
     np.testing.assert_array_equal(s.masses, expect)
 
 
-@SETTINGS
+# no deadline: an example's first derivative() loads (or, with an empty numba cache, compiles) the force
+# pass of its dim and force mix, seconds once; the module's timeout still catches a hang
+@settings(SETTINGS, deadline=None)
 @given(dim=st.sampled_from([2, 3]), g=values(1), k=values(0), pairs=values(2), ks=values(1), kd=values(1))
 def test_force_constructors(dim, g, k, pairs, ks, kd):
     s = system(dim, 4)
