@@ -194,6 +194,7 @@ def test_budget_stops_a_long_scipy_run():
     assert status == "timeout" and seconds < 2.0
 
 
+@pytest.mark.slow  # the whole quick benchmark with its scipy references (~20 s)
 def test_accuracy_benchmark_end_to_end(tmp_path):
     out = tmp_path / "acc"
     code = accuracy.main(

@@ -28,7 +28,9 @@ def test_passive_builtin_scenes_never_gain_energy():
         assert abs(trace.drift) < 1e-3, (trace.name, trace.drift)
 
 
-@pytest.mark.parametrize("collider", energy.CLOTH_COLLIDERS)
+# the plane in the default run; the sphere and the box each compile their own fused cloth variant (~10 s)
+@pytest.mark.parametrize("collider", [c if c == "plane" else pytest.param(c, marks=pytest.mark.slow)
+                                      for c in energy.CLOTH_COLLIDERS])
 def test_falling_cloth_never_gains_energy_on_any_collider(collider):
     for integrator in energy.CLOTH_INTEGRATORS:
         trace = energy.energy_trace(energy.falling_cloth(collider, integrator), steps=1000, every=20)
@@ -51,6 +53,7 @@ def test_the_audit_flags_a_scene_that_gains_energy():
     assert trace.rise > energy.RISE_BOUND
 
 
+@pytest.mark.slow  # the whole quick bench, every scene and cloth (~11 s); the audit's parts are tested above
 def test_bench_energy_command_prints_the_table_and_writes_the_plots(tmp_path, capsys):
     status = energy.main(["--quick", "--out", str(tmp_path)])
     out = capsys.readouterr().out

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 import particleviz as pv
 from particleviz.bench import speed
@@ -29,6 +30,9 @@ def test_numpy_cloth_peer_simulates_the_same_scene():
     np.testing.assert_allclose(system.positions.T, peer.x, rtol=1e-12, atol=1e-13)
 
 
+# slow: the report end to end and the scene-A rows compile a compiled-run loop per collider and mass
+# layout (~70 s with an empty numba cache); the peers' equality tests above stay in the default run
+@pytest.mark.slow
 def test_speed_report_end_to_end():
     result = speed.run(quick=True, threads=[1], repeats=1, sinks=False, jit=False, rain_sizes=[3000],
                        cloth_sizes=[8], scene_a_sizes=[3000])
@@ -64,6 +68,7 @@ def test_streaming_pass_reads_and_writes_the_bytes_of_a_step():
     assert speed.STREAM_BYTES == {False: 96, True: 104}  # 6 doubles read + written; + inv_mass
 
 
+@pytest.mark.slow
 def test_scene_a_rows_are_ratios_of_figures_measured_in_the_same_run():
     rows = speed.bench_scene_a([3000], [1], repeats=1)
     assert [(r["masses"], r["collider"]) for r in rows] == [
@@ -83,6 +88,7 @@ def test_scene_a_rows_are_ratios_of_figures_measured_in_the_same_run():
     assert "| unit | plane | 3,000 | 1 |" in text and "(≥ 0.90)" in text and "(≥ 0.60)" in text
 
 
+@pytest.mark.slow
 def test_scene_a_colliders_hold_the_rain_on_their_surfaces():
     """The sphere and box variants are real contact scenes: after 0.2 s no drop is inside the collider
     and the settled ones still rest on its surface."""

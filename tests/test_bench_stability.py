@@ -70,8 +70,12 @@ def test_momentum_with_internal_forces_only(name):
     assert row["max_rel_com_drift"] < 1e-10
 
 
-@pytest.mark.parametrize("kind", ["plane", "sphere", "box", "sphere_container", "box_container"])
-@pytest.mark.parametrize("name", ["symplectic_euler", "rk4"])
+# symplectic Euler fuses each collider kind into its own compiled variant (7-14 s each): the default run
+# keeps it on the plane and RK4 on every kind
+@pytest.mark.parametrize("name,kind", [
+    pytest.param(n, k, marks=pytest.mark.slow) if n == "symplectic_euler" and k != "plane" else (n, k)
+    for n in ("symplectic_euler", "rk4")
+    for k in ("plane", "sphere", "box", "sphere_container", "box_container")])
 def test_collision_stress_nothing_inside_lost_or_duplicated(kind, name):
     row = stability.collision_task({"collider": kind, "integrator": name, "particles": 20_000, "steps": 6})
     assert row["inside_after_step"] == 0

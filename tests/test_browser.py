@@ -106,6 +106,9 @@ def assert_upper_left(img: np.ndarray, region) -> None:
     assert drawn_x0 > bxs.min() - 2
 
 
+# slow: Rerun's web viewer and the live page each take 45-65 s in software WebGL on this machine; the
+# replay page (~25 s) stays in the default run
+@pytest.mark.slow
 def test_rerun_web_viewer_frames_the_cloth_and_draws_2d_up(chromium, tmp_path):
     cloth = tmp_path / "cloth.rrd"
     scenes.load_scene("cloth").build(seed=0, n=12).run(steps=120, every=6, sinks=[RerunSink(cloth)])
@@ -136,6 +139,7 @@ def test_rerun_web_viewer_frames_the_cloth_and_draws_2d_up(chromium, tmp_path):
     assert_upper_left(img, region)
 
 
+@pytest.mark.slow
 def test_viser_live_page_after_the_run(chromium):
     sim = scenes.load_scene("cloth").build(seed=0, n=12)
     sink = ViserSink(port=free_port(), open_message=False, keep_alive=True)

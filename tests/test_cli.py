@@ -448,7 +448,8 @@ def test_run_serve_without_keep_serving_exits(tmp_path):
     assert not (tmp_path / "recordings").exists()  # --serve alone records nothing
 
 
-@pytest.mark.parametrize("suffix", [".rrd", ".mcap"])
+# .rrd slow (~10 s; the .rrd reader is tested in-process in test_record_rerun)
+@pytest.mark.parametrize("suffix", [pytest.param(".rrd", marks=pytest.mark.slow), ".mcap"])
 def test_view_replays_with_a_timeline(tmp_path, live, suffix):
     path = tmp_path / f"rope{suffix}"
     r = run_cli("run", "rope", "--steps", "30", "--every", "3", f"--{suffix[1:]}", str(path))
@@ -463,7 +464,9 @@ def test_view_replays_with_a_timeline(tmp_path, live, suffix):
 # -- crash safety -----------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+# SIGINT in the default run; SIGTERM and SIGHUP take the same path and are slow (~4 s each)
+@pytest.mark.parametrize("sig", [signal.SIGINT, pytest.param(signal.SIGTERM, marks=pytest.mark.slow),
+                                 pytest.param(signal.SIGHUP, marks=pytest.mark.slow)])
 def test_interrupted_run_closes_its_files(tmp_path, live, sig):
     rrd, mcap = tmp_path / "i.rrd", tmp_path / "i.mcap"
     p = live("run", "fountain", "--steps", "1000000", "--every", "3", "--flush-seconds", "0.2",

@@ -114,7 +114,10 @@ def test_resting_contact_settles_without_jitter_or_sinking(integrator, dim):
     assert abs(h0) < 1e-12
 
 
-@pytest.mark.parametrize("integrator", ["symplectic_euler", "rk4", "verlet", "rk45"])
+# symplectic Euler slow: its compiled run is a loop variant per collider kind (10-20 s each to compile);
+# the other integrators resolve the same contacts after the step, in the default run
+@pytest.mark.parametrize("integrator", [pytest.param("symplectic_euler", marks=pytest.mark.slow), "rk4",
+                                        "verlet", "rk45"])
 @pytest.mark.parametrize("shape", ["box_top", "bowl", "crate_floor"])
 def test_resting_contact_on_boxes_and_spheres(integrator, shape):
     collider = {
@@ -184,8 +187,11 @@ def _outside_box(rng, n, dim, lo, hi):
     return pts[out][:n]
 
 
-@pytest.mark.parametrize("dim", [2, 3])
-@pytest.mark.parametrize("integrator", ["symplectic_euler", "rk4", "verlet"])
+# 2-D symplectic Euler slow: a fused variant per collider kind (5-15 s each to compile); the default run
+# keeps it in 3-D and the other integrators in 2-D
+@pytest.mark.parametrize("dim,integrator", [
+    pytest.param(2, "symplectic_euler", marks=pytest.mark.slow), (3, "symplectic_euler"),
+    (2, "rk4"), (3, "rk4"), (2, "verlet"), (3, "verlet")])
 @pytest.mark.parametrize("which", ["plane", "sphere_out", "sphere_in", "box_out", "box_in"])
 def test_no_particle_ends_a_step_on_the_wrong_side(dim, integrator, which):
     rng = np.random.default_rng(hash((dim, integrator, which)) % 2**32)
@@ -284,6 +290,7 @@ def test_particles_inside_a_solid_box_are_pushed_out_through_the_nearest_face():
     np.testing.assert_allclose(s.positions, [[0.0, 0.5], [0.5, 1.0]])
 
 
+@pytest.mark.slow  # the compiled run of a plane, sphere and box with pins is its own loop variant (~17 s)
 def test_colliders_ignore_fixed_particles():
     s = pv.ParticleSystem(dim=3)
     s.add_particles([[0.0, 0.0, -1.0], [0.0, 0.0, 0.05], [5.0, 0.0, 0.0]], fixed=np.array([True, True, True]))

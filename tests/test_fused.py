@@ -250,18 +250,20 @@ def run_fused(system, steps=STEPS, integrator="symplectic_euler"):
     return sim
 
 
-# (dim, colliders, masses). The default run covers every fused path with few compiled variants (each
-# costs 1-8 s to compile once): every kind in one pass in 3-D and in 2-D, 0/1/2/3 planes, unit masses
-# (the uniform path), per-particle masses and pinned particles. The slow set takes each kind alone.
+# (dim, colliders, masses). The default run covers the fused pass with few compiled variants (each costs
+# 1-8 s to compile once, a mix of four kinds ~45 s): 0/1/2/3 planes (axis-aligned and general), 2-D and
+# 3-D, unit masses (the uniform path), per-particle masses and pinned particles. The slow set takes every
+# kind in one pass (3-D and 2-D), the bowl with a slope or a plane, and each kind alone; test_colliders
+# checks the sphere, bowl, box and container geometry of the fused pass in the default run.
 SLOT = pytest.mark.slow
 CASES = [
     (3, [], "unit"), (3, [], "mass"),
     (3, ["plane"], "unit"), (3, ["plane"], "pinned"),
     (3, ["plane", "wall"], "mass"), (3, ["plane", "wall", "slope"], "mass"),
     (3, ["plane", "slope"], "free_mass"), (2, ["plane"], "free_mass"),
-    (3, ["plane", "sphere", "box", "container"], "mass"),
-    (3, ["slope", "bowl"], "pinned"),
-    (2, ["plane", "bowl"], "pinned"),
+    pytest.param(3, ["plane", "sphere", "box", "container"], "mass", marks=SLOT),
+    pytest.param(3, ["slope", "bowl"], "pinned", marks=SLOT),
+    pytest.param(2, ["plane", "bowl"], "pinned", marks=SLOT),
     pytest.param(2, ["plane", "sphere", "box", "container"], "mass", marks=SLOT),
     pytest.param(3, ["plane"], "mass", marks=SLOT), pytest.param(3, ["sphere"], "mass", marks=SLOT),
     pytest.param(3, ["sphere"], "unit", marks=SLOT), pytest.param(3, ["bowl"], "mass", marks=SLOT),
@@ -337,6 +339,7 @@ def test_fused_and_post_step_colliders_agree(names):
     np.testing.assert_allclose(a.velocities, b.velocities, rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow  # compiles the parallel fused variant (~40 s cold); test_kernels keeps a thread test
 def test_one_and_two_threads_are_bit_identical(monkeypatch):
     monkeypatch.setattr(_compile, "PARALLEL_MIN", 0)  # run the parallel variant at this small size
     results = []

@@ -140,7 +140,10 @@ def trajectory(build, integrator: str, steps: int, threads: int) -> np.ndarray:
     return sim.system.get_state()
 
 
-@pytest.mark.parametrize("integrator", ["symplectic_euler", "rk4", "verlet"])
+# verlet in the default run (with test_cloth_one_and_two_threads_bit_identical for the parallel fused
+# pass); symplectic Euler (its own parallel fused variant) and RK4 (the longest run) are slow
+@pytest.mark.parametrize("integrator", [pytest.param("symplectic_euler", marks=pytest.mark.slow),
+                                        pytest.param("rk4", marks=pytest.mark.slow), "verlet"])
 def test_one_and_two_threads_are_bit_identical(integrator):
     n = kernels.PARALLEL_MIN + 5000  # large enough that the parallel variants really run
 

@@ -108,9 +108,15 @@ def test_compiled_run_equals_step_by_step_bit_for_bit(integrator):
     assert min(np.min(x[:, 2]) for _, _, x in fa) == pytest.approx(0.25, abs=1e-9)
 
 
-@pytest.mark.parametrize("integrator", ["symplectic_euler", "rk4", "verlet", "dop853"])
-@pytest.mark.parametrize("dim,colliders", [(3, "plane wall sphere box"), (2, "plane wall sphere box"),
-                                           (2, "plane")])
+# Under symplectic Euler the colliders are fused into the compiled loop, one loop variant per collider mix
+# (the four-collider mixes ~30 s each to compile): those two are slow; the default run keeps the 2-D plane
+# under symplectic Euler and every mix under the integrators that resolve contacts after the step.
+_MIXES = [(3, "plane wall sphere box"), (2, "plane wall sphere box"), (2, "plane")]
+_MIX_CASES = [pytest.param(d, c, i, marks=pytest.mark.slow) if i == "symplectic_euler" and "sphere" in c
+              else (d, c, i) for d, c in _MIXES for i in ["symplectic_euler", "rk4", "verlet", "dop853"]]
+
+
+@pytest.mark.parametrize("dim,colliders,integrator", _MIX_CASES)
 def test_every_collider_and_2d_bit_for_bit(integrator, dim, colliders):
     a, fa, b, fb = compiled_and_stepped(lambda: scene(dim, colliders), integrator, 300, 50)
     assert_same(a, fa, b, fb)

@@ -83,7 +83,8 @@ def test_direct_keeps_double_precision_at_astronomical_scales():
     assert not nbody.newton_safe(0.0, 1.0)
 
 
-@pytest.mark.parametrize("method", ["direct", "barnes_hut"])
+# the tree's parallel walk is slow (~23 s cold, most of it compiling the parallel variants)
+@pytest.mark.parametrize("method", ["direct", pytest.param("barnes_hut", marks=pytest.mark.slow)])
 def test_one_and_two_threads_are_bit_identical(method):
     if numba.config.NUMBA_NUM_THREADS < 2:
         pytest.fail("this check needs numba to see at least 2 cores")
