@@ -84,8 +84,9 @@ def test_collision_stress_nothing_inside_lost_or_duplicated(kind, name):
     assert row["max_jump_over_vdt"] <= 1.0 + 1e-9
 
 
+@pytest.mark.slow  # ~5 s warm, but ~30 s with an empty numba cache: its own per-particle-mass variants
 def test_collision_stress_full_size():
-    """The issue's figure: 1e5 particles at up to 1000 m/s (~5 s, so it runs by default)."""
+    """The issue's figure: 1e5 particles at up to 1000 m/s."""
     for kind in ("plane", "sphere", "box", "sphere_container", "box_container"):
         row = stability.collision_task(
             {"collider": kind, "integrator": "symplectic_euler", "particles": 100_000, "steps": 20}

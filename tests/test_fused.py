@@ -325,7 +325,9 @@ class PostStepEuler(SymplecticEuler):
     fuses_colliders = False
 
 
-@pytest.mark.parametrize("names", [["plane"], ["slope", "bowl"], ["plane", "sphere", "box", "container"]])
+# the mixes are slow as in CASES above (their fused variants cost 5-45 s to compile)
+@pytest.mark.parametrize("names", [["plane"], pytest.param(["slope", "bowl"], marks=SLOT),
+                                   pytest.param(["plane", "sphere", "box", "container"], marks=SLOT)])
 def test_fused_and_post_step_colliders_agree(names):
     """The model says they agree whenever each collider sees the step as the drift left it. Where two
     planes meet (a corner), the fused plane shrinks the drift's tangential part h v_T (its definition)
