@@ -10,6 +10,7 @@ from particleviz.bench import constraints as bench
 pytestmark = pytest.mark.timeout(180)
 
 
+@pytest.mark.slow  # the whole quick benchmark (~11 s cold); test_constraints tests the rods themselves
 def test_quick_benchmark_prints_tables_writes_plots_and_rods_beat_springs(tmp_path, capsys):
     assert bench.main(["--quick", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out

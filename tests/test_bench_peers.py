@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 import particleviz as pv
 from particleviz.bench import peer_numba, peer_scenes, peers
@@ -106,6 +107,7 @@ def test_missing_and_single_threaded_tools_get_rows_that_say_why(monkeypatch):
     assert "| Warp (CPU, f64) | — | — |" in text
 
 
+@pytest.mark.slow  # the whole quick bench (~7 s); the equality of the peers' scenes is tested above
 def test_peers_quick_end_to_end(tmp_path):
     """Every installed tool runs in its own process; the JSON read back says each computed the same
     physics as particleviz (same initial state, same steps) to round-off."""
@@ -131,8 +133,6 @@ def test_peers_quick_end_to_end(tmp_path):
 
 
 def test_peers_cli_rejects_bad_arguments(capsys):
-    import pytest
-
     for argv in (["--tools", "numba,torch"], ["--threads", "one"], ["--rounds", "0"]):
         with pytest.raises(SystemExit) as exc:
             peers.main(argv)

@@ -226,7 +226,8 @@ def test_fast_particles_do_not_tunnel_through_a_thin_box():
     assert np.all(s.positions[:, 0] < 0)  # and they stay on the near side
 
 
-@pytest.mark.parametrize("dim", [2, 3])
+# 2-D slow: its compiled loop is a variant of its own (~7 s cold)
+@pytest.mark.parametrize("dim", [pytest.param(2, marks=pytest.mark.slow), 3])
 def test_fast_particles_do_not_tunnel_through_a_small_sphere(dim):
     s = pv.ParticleSystem(dim=dim)
     offsets = np.linspace(-0.009, 0.009, 7)

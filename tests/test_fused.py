@@ -356,6 +356,7 @@ def test_one_and_two_threads_are_bit_identical(monkeypatch):
     assert np.array_equal(results[0][0], results[1][0]) and np.array_equal(results[0][1], results[1][1])
 
 
+@pytest.mark.slow  # the four-kind fused variant (~30 s cold), as the four-kind CASES above
 def test_more_colliders_than_slots_and_user_colliders_run_after_the_step():
     class Bounce(pv.Collider):
         """A user collider (not fusable): mirrors any particle below z = -0.7."""
@@ -420,7 +421,8 @@ def test_the_watchdog_names_the_step_and_particle_in_a_fused_sphere_scene():
     assert info.value.step == 2 and 7 in list(info.value.particles)
 
 
-@pytest.mark.parametrize("dim", [2, 3])
+# 2-D slow: four fused variants of its own (~6 s cold)
+@pytest.mark.parametrize("dim", [pytest.param(2, marks=SLOT), 3])
 def test_axis_plane_code_equals_the_general_plane(dim):
     """A plane whose normal is +-1 along an axis takes a shorter code path (PLANE_X/Y/Z): on the same
     state it must give what the general plane gives (== on every component: the same numbers, up to

@@ -140,10 +140,11 @@ def trajectory(build, integrator: str, steps: int, threads: int) -> np.ndarray:
     return sim.system.get_state()
 
 
-# verlet in the default run (with test_cloth_one_and_two_threads_bit_identical for the parallel fused
-# pass); symplectic Euler (its own parallel fused variant) and RK4 (the longest run) are slow
+# slow (their own parallel variants, 4-9 s each cold): the default run keeps
+# test_cloth_one_and_two_threads_bit_identical below (the parallel fused pass and spring gather)
 @pytest.mark.parametrize("integrator", [pytest.param("symplectic_euler", marks=pytest.mark.slow),
-                                        pytest.param("rk4", marks=pytest.mark.slow), "verlet"])
+                                        pytest.param("rk4", marks=pytest.mark.slow),
+                                        pytest.param("verlet", marks=pytest.mark.slow)])
 def test_one_and_two_threads_are_bit_identical(integrator):
     n = kernels.PARALLEL_MIN + 5000  # large enough that the parallel variants really run
 

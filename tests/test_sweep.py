@@ -276,6 +276,7 @@ def build(seed=0, dt=None, integrator=None, ks=2000.0, kd=0.5):
 """
 
 
+@pytest.mark.slow  # ~10 s of worker processes; the slow SIGTERM test below resumes a sweep too
 def test_resume_redoes_nothing_finished(tmp_path, capsys):
     marker = tmp_path / "builds.txt"
     scene = tmp_path / "counting.py"
