@@ -106,8 +106,8 @@ def assert_upper_left(img: np.ndarray, region) -> None:
     assert drawn_x0 > bxs.min() - 2
 
 
-# slow: Rerun's web viewer and the live page each take 45-65 s in software WebGL on this machine; the
-# replay page (~25 s) stays in the default run
+# slow: Rerun's web viewer and the live page each take 30-65 s in software WebGL on this machine, the
+# replay page 9-25 s
 @pytest.mark.slow
 def test_rerun_web_viewer_frames_the_cloth_and_draws_2d_up(chromium, tmp_path):
     cloth = tmp_path / "cloth.rrd"
@@ -160,6 +160,7 @@ def test_viser_live_page_after_the_run(chromium):
     assert near_colour(img, region, BALL, tol=80) > 800, "the sphere under the cloth is not visible"
 
 
+@pytest.mark.slow
 def test_viser_replay_page_2d_up_and_titled(chromium):
     scene, frames = upper_left_scene()
     viewer = serve_recording((scene, frames), "127.0.0.1", free_port(), autoplay=False, open_message=False)

@@ -251,17 +251,18 @@ def run_fused(system, steps=STEPS, integrator="symplectic_euler"):
 
 
 # (dim, colliders, masses). The default run covers the fused pass with few compiled variants (each costs
-# 1-8 s to compile once, a mix of four kinds ~45 s): 0/1/2/3 planes (axis-aligned and general), 2-D and
-# 3-D, unit masses (the uniform path), per-particle masses and pinned particles. The slow set takes every
-# kind in one pass (3-D and 2-D), the bowl with a slope or a plane, and each kind alone; test_colliders
-# checks the sphere, bowl, box and container geometry of the fused pass in the default run.
+# 1-8 s to compile once, the 3-D mix of four kinds 25-45 s, shared by the tests below that use it): every
+# kind in one pass in 3-D, 0/1/2/3 planes (axis-aligned and general), 2-D and 3-D, unit masses (the
+# uniform path), per-particle masses and pinned particles. The slow set takes every kind in one pass in
+# 2-D, the bowl with a slope or a plane, and each kind alone; test_colliders checks the bowl's geometry
+# in the fused pass in the default run.
 SLOT = pytest.mark.slow
 CASES = [
     (3, [], "unit"), (3, [], "mass"),
     (3, ["plane"], "unit"), (3, ["plane"], "pinned"),
     (3, ["plane", "wall"], "mass"), (3, ["plane", "wall", "slope"], "mass"),
     (3, ["plane", "slope"], "free_mass"), (2, ["plane"], "free_mass"),
-    pytest.param(3, ["plane", "sphere", "box", "container"], "mass", marks=SLOT),
+    (3, ["plane", "sphere", "box", "container"], "mass"),
     pytest.param(3, ["slope", "bowl"], "pinned", marks=SLOT),
     pytest.param(2, ["plane", "bowl"], "pinned", marks=SLOT),
     pytest.param(2, ["plane", "sphere", "box", "container"], "mass", marks=SLOT),
@@ -325,9 +326,9 @@ class PostStepEuler(SymplecticEuler):
     fuses_colliders = False
 
 
-# the mixes are slow as in CASES above (their fused variants cost 5-45 s to compile)
+# the bowl's mix slow as in CASES above (a fused variant of its own, ~20 s to compile)
 @pytest.mark.parametrize("names", [["plane"], pytest.param(["slope", "bowl"], marks=SLOT),
-                                   pytest.param(["plane", "sphere", "box", "container"], marks=SLOT)])
+                                   ["plane", "sphere", "box", "container"]])
 def test_fused_and_post_step_colliders_agree(names):
     """The model says they agree whenever each collider sees the step as the drift left it. Where two
     planes meet (a corner), the fused plane shrinks the drift's tangential part h v_T (its definition)
@@ -356,7 +357,6 @@ def test_one_and_two_threads_are_bit_identical(monkeypatch):
     assert np.array_equal(results[0][0], results[1][0]) and np.array_equal(results[0][1], results[1][1])
 
 
-@pytest.mark.slow  # the four-kind fused variant (~30 s cold), as the four-kind CASES above
 def test_more_colliders_than_slots_and_user_colliders_run_after_the_step():
     class Bounce(pv.Collider):
         """A user collider (not fusable): mirrors any particle below z = -0.7."""
