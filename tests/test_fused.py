@@ -115,9 +115,12 @@ def run_fused(system, steps=STEPS, integrator="symplectic_euler"):
     return sim
 
 
-# (dim, colliders, masses). The default run covers every fused path with few compiled variants (each
-# costs 1-8 s to compile once): every kind in one pass in 3-D and in 2-D, 0/1/2/3 planes, unit masses
-# (the uniform path), per-particle masses and pinned particles. The slow set takes each kind alone.
+# (dim, colliders, masses). The default run covers the fused pass with few compiled variants (each costs
+# 1-8 s to compile once, the 3-D mix of four kinds 25-45 s, shared by the tests below that use it): every
+# kind in one pass in 3-D, 0/1/2/3 planes (axis-aligned and general), 2-D and 3-D, unit masses (the
+# uniform path), per-particle masses and pinned particles. The slow set takes every kind in one pass in
+# 2-D, the bowl with a slope or a plane, and each kind alone; test_colliders checks the bowl's geometry
+# in the fused pass in the default run.
 SLOT = pytest.mark.slow
 CASES = [
     (3, [], "unit"), (3, [], "mass"),
@@ -125,8 +128,8 @@ CASES = [
     (3, ["plane", "wall"], "mass"), (3, ["plane", "wall", "slope"], "mass"),
     (3, ["plane", "slope"], "free_mass"), (2, ["plane"], "free_mass"),
     (3, ["plane", "sphere", "box", "container"], "mass"),
-    (3, ["slope", "bowl"], "pinned"),
-    (2, ["plane", "bowl"], "pinned"),
+    pytest.param(3, ["slope", "bowl"], "pinned", marks=SLOT),
+    pytest.param(2, ["plane", "bowl"], "pinned", marks=SLOT),
     pytest.param(2, ["plane", "sphere", "box", "container"], "mass", marks=SLOT),
     pytest.param(3, ["plane"], "mass", marks=SLOT), pytest.param(3, ["sphere"], "mass", marks=SLOT),
     pytest.param(3, ["sphere"], "unit", marks=SLOT), pytest.param(3, ["bowl"], "mass", marks=SLOT),
@@ -195,7 +198,9 @@ def test_accumulated_forces_with_fused_colliders_equal_the_reference():
     np.testing.assert_allclose(system.velocities, v_ref, rtol=0, atol=1e-11)
 
 
-@pytest.mark.parametrize("names", [["plane"], ["slope", "bowl"], ["plane", "sphere", "box", "container"]])
+# the bowl's mix slow as in CASES above (a fused variant of its own, ~20 s to compile)
+@pytest.mark.parametrize("names", [["plane"], pytest.param(["slope", "bowl"], marks=SLOT),
+                                   ["plane", "sphere", "box", "container"]])
 def test_fused_and_post_step_colliders_agree(names):
     """The model says they agree whenever each collider sees the step as the drift left it. Where two
     planes meet (a corner), the fused plane shrinks the drift's tangential part h v_T (its definition)
@@ -209,6 +214,7 @@ def test_fused_and_post_step_colliders_agree(names):
     np.testing.assert_allclose(a.velocities, b.velocities, rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow  # compiles the parallel fused variant (~40 s cold); test_kernels keeps a thread test
 def test_one_and_two_threads_are_bit_identical(monkeypatch):
     monkeypatch.setattr(_compile, "PARALLEL_MIN", 0)  # run the parallel variant at this small size
     results = []
@@ -287,7 +293,8 @@ def test_the_watchdog_names_the_step_and_particle_in_a_fused_sphere_scene():
     assert info.value.step == 2 and 7 in list(info.value.particles)
 
 
-@pytest.mark.parametrize("dim", [2, 3])
+# 2-D slow: four fused variants of its own (~6 s cold)
+@pytest.mark.parametrize("dim", [pytest.param(2, marks=SLOT), 3])
 def test_axis_plane_code_equals_the_general_plane(dim):
     """A plane whose normal is +-1 along an axis takes a shorter code path (PLANE_X/Y/Z): on the same
     state it must give what the general plane gives (== on every component: the same numbers, up to
