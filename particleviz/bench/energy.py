@@ -115,18 +115,29 @@ def falling_cloth(collider: str, integrator: str, n: int = 16, dt: float = 5e-4)
     return pv.Simulation(system, integrator, dt, name=f"cloth on {collider}")
 
 
-def audit_scenes(quick: bool = False) -> tuple[list[EnergyTrace], list[EnergyTrace]]:
-    """Traces of every passive and every conservative built-in scene at its defaults (``quick``: fewer
-    steps, and the rain with 10^4 drops)."""
+def energy_class(module) -> str:
+    """A scene module's declared ``ENERGY``; a scene that declares none is ``"driven"`` (not audited)."""
+    return str(getattr(module, "ENERGY", "driven"))
+
+
+def audited_scenes() -> dict[str, str]:
+    """name -> ``"passive"`` or ``"conservative"`` for every built-in scene the audit runs, as discovered
+    in ``particleviz/scenes/`` (a scene file dropped there is audited by what it declares)."""
     from particleviz.scenes import SCENES, load_scene
 
+    kinds = {name: energy_class(load_scene(name)) for name in SCENES}
+    return {name: kind for name, kind in kinds.items() if kind in ("passive", "conservative")}
+
+
+def audit_scenes(quick: bool = False) -> tuple[list[EnergyTrace], list[EnergyTrace]]:
+    """Traces of every passive and every conservative built-in scene at its defaults (``quick``: at most
+    300 steps, and each scene built with its ``ENERGY_QUICK`` options, e.g. the rain with 10^4 drops)."""
+    from particleviz.scenes import load_scene
+
     passive, conservative = [], []
-    for name in SCENES:
+    for name, kind in audited_scenes().items():
         module = load_scene(name)
-        kind = getattr(module, "ENERGY", "driven")
-        if kind not in ("passive", "conservative"):
-            continue
-        sim = module.build(count=10_000) if (quick and name == "rain") else module.build()
+        sim = module.build(**dict(getattr(module, "ENERGY_QUICK", {}))) if quick else module.build()
         steps = int(getattr(module, "DEFAULT_STEPS", 1000))
         if quick:
             steps = min(steps, 300)

@@ -8,14 +8,17 @@ A scene is a module of this package (or a user's ``.py`` file) that defines
   with defaults are its parameters (``particleviz run SCENE --set NAME=VALUE``);
 - optionally ``DEFAULT_STEPS`` (how many steps ``particleviz run`` takes, 1000), ``DEFAULT_EVERY``
   (record every k-th step, 1), ``ENERGY`` (``"passive"``, ``"conservative"`` or ``"driven"``, for the
-  energy audit), ``REVIEW`` (how ``particleviz record-review`` records it: a dict with ``steps``,
-  ``every``, ``options`` for ``build()`` and a ``note``; default the scene's own steps and every) and
-  ``metrics(sim) -> dict`` (numbers a sweep reports).
+  energy audit; a scene that declares none is ``"driven"`` and not audited), ``ENERGY_QUICK``
+  (``build()`` options for the quick audit, e.g. fewer particles; default none), ``REVIEW`` (how
+  ``particleviz record-review`` records it: a dict with ``steps``, ``every``, ``options`` for
+  ``build()`` and a ``note``; default the scene's own steps and every) and ``metrics(sim) -> dict``
+  (numbers a sweep reports).
 
 Dropping ``NAME.py`` with a ``DESCRIPTION`` and a ``build`` into this folder makes ``NAME`` a built-in
-scene everywhere: ``particleviz list``, ``run``, ``sweep``, ``record-review``, the demo launcher
-(``demos/launch.py NAME``) and the tests that run every scene. Modules whose name starts with ``_`` are
-not scenes.
+scene everywhere: ``particleviz list``, ``run``, ``sweep``, ``record-review``, ``screenshots``, ``bench
+energy``'s audit, the demo launcher (``demos/launch.py NAME``) and the tests that run every scene (they
+read what they expect of a scene from these attributes, not from a table of names). Modules whose name
+starts with ``_`` are not scenes.
 """
 
 from __future__ import annotations

@@ -11,6 +11,8 @@ DEFAULT_STEPS = 500
 DEFAULT_EVERY = 5
 #: what the energy audit expects: "passive" (never gains energy), "conservative" or "driven"
 ENERGY = "passive"
+#: how the quick energy audit (`particleviz bench energy --quick`, the tests) builds it
+ENERGY_QUICK = {"count": 10_000}
 #: how `particleviz record-review` records this scene for recordings/review/
 REVIEW = {"steps": 2000, "every": 25, "options": {"count": 1500},
           "note": "1,500 of 100,000 drops (one full frame is 1.2 MB), 2 s"}
