@@ -142,6 +142,7 @@ def audit_scenes(quick: bool = False) -> tuple[list[EnergyTrace], list[EnergyTra
         if quick:
             steps = min(steps, 300)
         trace = energy_trace(sim, steps, every=max(1, steps // 200))
+        trace.name = name  # the scene's name, whatever its Simulation is called
         (passive if kind == "passive" else conservative).append(trace)
     return passive, conservative
 
