@@ -27,10 +27,13 @@ def test_every_scene_has_a_review_entry():
     assert list(review.REVIEW) == list(scenes.SCENES)
 
 
-@pytest.mark.parametrize("name", list(scenes.SCENES))
-def test_committed_review_file(name):
-    path = REVIEW_DIR / f"{name}.rrd"
-    assert path.is_file(), f"{path} missing: run `particleviz record-review` from the repository root"
+def tracked(path: str) -> list[str]:
+    """The files git tracks under ``path`` (relative to the repository root)."""
+    r = subprocess.run(["git", "ls-files", "--", path], cwd=ROOT, capture_output=True, text=True, check=True)
+    return r.stdout.split()
+
+
+def check_review_file(name: str, path: Path) -> None:
     assert path.stat().st_size < review.MAX_BYTES
     scene, frames = load_recording(path)
     assert scene.name == name and scene.extra.get("review") is True
@@ -39,10 +42,28 @@ def test_committed_review_file(name):
     assert len(frames) >= 30 and np.ptp(centroids, axis=0).max() > 0.02  # enough frames, and it moves
 
 
+@pytest.mark.parametrize("name", list(scenes.SCENES))
+def test_committed_review_file(name, tmp_path):
+    path = REVIEW_DIR / f"{name}.rrd"
+    if not path.is_file():
+        # a scene committed to the repository comes with its review file; a scene file just dropped into
+        # particleviz/scenes/ (not in git yet) is recorded here, as record-review would, and checked alike
+        assert f"particleviz/scenes/{name}.py" not in tracked("particleviz/scenes"), (
+            f"{path} missing: run `particleviz record-review {name}` from the repository root")
+        path = review.record(name, tmp_path)[0]
+    check_review_file(name, path)
+
+
+def test_every_committed_review_file_is_a_scene():
+    names = [Path(p).stem for p in tracked("recordings/review") if p.endswith(".rrd")]
+    assert set(names) <= set(scenes.SCENES), "a review file of no scene: remove it"
+
+
 def test_gitignore_allows_exactly_the_review_files():
-    names = [f"recordings/review/{n}.rrd" for n in scenes.SCENES]
-    others = ["recordings/fountain.rrd", "recordings/review/extra.rrd", "recordings/x.mcap",
-              "recordings/review/.cloth.rrd.partial"]
+    # any scene's, so a new scene's review file can be committed without editing .gitignore
+    names = [f"recordings/review/{n}.rrd" for n in [*scenes.SCENES, "a_new_scene"]]
+    others = ["recordings/fountain.rrd", "recordings/x.mcap", "recordings/review/.cloth.rrd.partial",
+              "recordings/review/notes.txt", "recordings/review/sub/cloth.rrd"]
     cmd = ["git", "check-ignore", "--no-index", "-v", "-n", *names, *others, "recordings/README.md"]
     r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     verdict = {}
