@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from particleviz import scenes
+from particleviz import review, scenes
 from particleviz.record import McapSink, RerunSink
 from particleviz.record.framing import scene_box
 from particleviz.record.readers import load_recording
 
+#: small builds for the tests below that look at one named scene
 SMALL = {"cloth": {"n": 8}, "flow": {"count": 200}, "galaxy": {"stars": 40}, "rain": {"count": 500}}
 
 
@@ -56,7 +57,7 @@ def temporal_steps(path, entity: str) -> list[int]:
 
 @pytest.mark.parametrize("name", list(scenes.SCENES))
 def test_every_scene_declares_a_frame_around_its_motion(name):
-    sim = build(name)
+    sim = scenes.load_scene(name).build(seed=0, **review.REVIEW[name].options)  # its own small form
     info = sim.scene_info()
     assert info.bounds is not None and info.bounds.shape == (2, 3)
     lo, hi = info.bounds

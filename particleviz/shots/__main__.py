@@ -66,6 +66,12 @@ def shoot_live(name: str) -> tuple:
         sink.stop()
 
 
+def scenes_to_shoot(requested: list[str] | None = None) -> list[str]:
+    """The scenes ``particleviz screenshots`` pictures: those ``requested``, or every scene of the review
+    set (every scene discovered in ``particleviz/scenes/``, a dropped-in file included)."""
+    return list(requested) if requested else list(review.REVIEW)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="particleviz screenshots",
@@ -76,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=str(DEFAULT_OUT), help=f"output folder (default {DEFAULT_OUT})")
     parser.add_argument("--width", type=int, default=640, help="saved width in pixels (default 640)")
     args = parser.parse_args(argv)
-    names = args.scenes or list(review.REVIEW)
+    names = scenes_to_shoot(args.scenes)
     unknown = [n for n in names if n not in review.REVIEW]
     if unknown:
         parser.error(f"unknown scene {unknown[0]!r}; choose from {', '.join(review.REVIEW)}")
