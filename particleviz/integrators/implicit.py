@@ -20,8 +20,10 @@ _SLACK = 1e-5
 _PASSES, _FRICTION_ROUNDS = 4, 2
 #: tangential speed (m/s) below which friction's implicit drag counts as holding the particle
 _STICK = 1e-4
-#: Newton iterations after the contact solve (see ImplicitEuler._newton)
+#: Newton iterations after the contact solve, and the relative residual at which they stop (see
+#: ImplicitEuler._newton)
 _NEWTON = 3
+_NEWTON_TOL = 1e-2
 #: a second contact normal joins a particle's filter only if at least this much of it is orthogonal to the
 #: normals already there (nearly parallel normals are one constraint)
 _INDEPENDENT = 0.1
@@ -400,7 +402,7 @@ class ImplicitEuler(Integrator):
         square of that motion, which the linear solve does not see (energy gained at impact at 1/30 s).
         So the step relinearises at its end point and solves (A + D) delta = h f(x+, v+) - D v+ - M dv
         with the same filter (the contact rows stay as they are), until the filtered residual is below
-        ``tol`` of max(h |f|, |M dv|) or delta < 1e-3 |dv| (_NEWTON iterations at most).
+        ``_NEWTON_TOL`` of max(h |f|, |M dv|) or delta < 1e-3 |dv| (_NEWTON iterations at most).
         """
         rhs, inv_p, diag, free, si, sj, U, C, alpha, beta = solve
         con, S, D = filt
@@ -422,8 +424,11 @@ class ImplicitEuler(Integrator):
             g = np.where(free > 0.0, h * f - np.einsum("dek,ek->dk", D, v) - mass * dv, 0.0)
             g_free = np.where(con, np.einsum("dek,ek->dk", S, g), g)  # what the filter leaves of it
             scale = max(np.sqrt(np.sum((h * f) ** 2)), np.sqrt(np.sum((mass * dv) ** 2)))
-            if np.sqrt(np.sum(g_free * g_free)) <= self.tol * scale:
-                return  # converged (a solve on a residual of rounding size only amplifies it)
+            if np.sqrt(np.sum(g_free * g_free)) <= _NEWTON_TOL * scale:
+                # converged as far as it pays: the linearised step's own error is O(h^2) (at the cloth
+                # scene's 1/400 s the first check passes, where solving to the CG tolerance cost 4x the
+                # step's time; at 1/30 s one or two iterations remain and hold the energy)
+                return
             jk = jac.at(trial[0])
             alpha, beta = h * h * jk.ks, h * jk.kd
             kernels.implicit_preconditioner(diag, free, jk.si, jk.sj, jk.U, jk.C, alpha, beta, n, p_inv)
