@@ -18,6 +18,7 @@ from particleviz.bench import contact
 G = contact.G
 
 
+@pytest.mark.slow  # every integrator and collider once: its compiles make it ~60 s cold
 def test_quick_form_runs_through_main_and_prints_every_section(tmp_path, capsys):
     from particleviz.bench import BENCHMARKS, main
 

@@ -10,10 +10,13 @@ import pytest
 
 import particleviz as pv
 from particleviz.bench import peer_numba, peer_scenes, peers
+from particleviz.bench.numpy_contact import plane_contact
 
 
 def _numpy_rain_step(x, v, m, h):
-    """Scene A's step written independently in numpy (3, n): symplectic Euler, then the plane z = 0."""
+    """Scene A's step as the peers (hand-written numba, Taichi, Warp) compute it, written independently in
+    numpy (3, n): symplectic Euler, then the previous contact model's plane z = 0 (the end of the step
+    put back on the plane, the velocity reflected there)."""
     g = np.array([0.0, 0.0, peer_scenes.GRAVITY])[:, None]
     v += h * (g + (-peer_scenes.DRAG * v) / m)
     x += h * v
@@ -41,22 +44,45 @@ def test_scene_a_state_is_mid_fall_and_reproducible():
     assert np.all(peer_scenes.rain_state(10, masses=False).m == 1.0)
 
 
+def _numpy_rain_step_located(x, v, m, h):
+    """Scene A's step as particleviz computes it: symplectic Euler, then the plane's contact from the
+    independent numpy reference (impacts located in time, sustained contact)."""
+    x0, v0 = x.copy(), v.copy()
+    g = np.array([0.0, 0.0, peer_scenes.GRAVITY])[:, None]
+    v += h * (g + (-peer_scenes.DRAG * v) / m)
+    x += h * v
+    hit = np.flatnonzero(x[2] < 0.0)
+    x[:, hit], v[:, hit] = plane_contact(x0[:, hit], v0[:, hit], x[:, hit], v[:, hit], h, np.zeros(3),
+                                         np.array([0.0, 0.0, 1.0]), peer_scenes.RESTITUTION,
+                                         peer_scenes.FRICTION, peer_scenes.REST_SPEED)
+
+
 def test_particleviz_rain_and_numba_reference_match_an_independent_numpy_step():
+    """The numba peer computes the previous contact model to round-off; particleviz its own (the peers'
+    end-of-step reflection differs from a located impact by up to the step's travel), each against its
+    own numpy step; particles that never touch the ground agree between all three."""
     state = peer_scenes.rain_state(4000, seed=2)
     sim = peer_scenes.rain_simulation(state)
     ref = peer_numba.NumbaRain(1)
     ref.load(state)
     x, v = state.x.copy(), state.v.copy()
+    xl, vl = state.x.copy(), state.v.copy()
+    airborne = np.ones(state.n, bool)
     for _ in range(300):  # 0.3 s: falling drops land and bounce, settled ones slide and stop
         _numpy_rain_step(x, v, state.m, peer_scenes.RAIN_DT)
+        _numpy_rain_step_located(xl, vl, state.m, peer_scenes.RAIN_DT)
+        airborne &= x[2] > 0.0
     sim.run(steps=300)
     ref.run(300)
     rx, rv = ref.result()
     assert np.count_nonzero(x[2] == 0.0) > 0.3 * state.n  # contact really happened
-    np.testing.assert_allclose(sim.system.positions.T, x, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(sim.system.velocities.T, v, rtol=0, atol=1e-11)
     np.testing.assert_allclose(rx, x, rtol=0, atol=1e-12)
     np.testing.assert_allclose(rv, v, rtol=0, atol=1e-11)
+    # the reference's kick rounds apart from the kernel's; sliding contact carries it (tests/test_kernels)
+    np.testing.assert_allclose(sim.system.positions.T, xl, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(sim.system.velocities.T, vl, rtol=0, atol=1e-9)
+    assert airborne.sum() > 0.2 * state.n  # 1109 of the 4000
+    np.testing.assert_allclose(sim.system.positions[airborne], rx.T[airborne], rtol=0, atol=1e-12)
 
 
 def test_numba_cloth_reference_matches_particleviz_and_a_numpy_step():

@@ -15,10 +15,15 @@ from particleviz.bench import contact as bench
 SHAPES = ("plane", "sphere", "box")
 
 
+SLOW = pytest.mark.slow
+
+
 @pytest.mark.parametrize("kind", SHAPES)
-@pytest.mark.parametrize("integrator,apex_tol", [("rk4", 1e-6), ("verlet", 1e-3), ("midpoint", 1e-6),
-                                                 ("rk45", 1e-6), ("symplectic_euler", None),
-                                                 ("implicit_euler", None)])
+@pytest.mark.parametrize("integrator,apex_tol", [("rk4", 1e-6), ("symplectic_euler", None),
+                                                 pytest.param("verlet", 1e-3, marks=SLOW),
+                                                 pytest.param("midpoint", 1e-6, marks=SLOW),
+                                                 pytest.param("rk45", 1e-6, marks=SLOW),
+                                                 pytest.param("implicit_euler", None, marks=SLOW)])
 def test_elastic_ball_keeps_its_apexes_and_never_gains(kind, integrator, apex_tol):
     r = bench.bounce_apexes(integrator, kind, 1.0, 1e-3, bounces=4)
     assert r["found"] == 4  # no bounce lost (the old model stuck on the second impact on curved tops)
@@ -29,7 +34,7 @@ def test_elastic_ball_keeps_its_apexes_and_never_gains(kind, integrator, apex_to
 
 @pytest.mark.parametrize("kind", SHAPES)
 @pytest.mark.parametrize("gap", [0.0, 1e-12, 0.5e-9])
-@pytest.mark.parametrize("integrator", ["rk4", "verlet", "symplectic_euler"])
+@pytest.mark.parametrize("integrator", ["rk4", "symplectic_euler", pytest.param("verlet", marks=SLOW)])
 def test_an_impact_starting_at_the_surface_rebounds_at_e_v(kind, gap, integrator):
     r = bench.near_surface_rebound(integrator, kind, gap)
     assert r["rel_err"] <= 1e-6  # measured 0 to 1.2e-15
@@ -37,7 +42,8 @@ def test_an_impact_starting_at_the_surface_rebounds_at_e_v(kind, gap, integrator
 
 @pytest.mark.parametrize("kind", ["sphere", "box"])
 @pytest.mark.parametrize("speed", [10.0, 1000.0])
-@pytest.mark.parametrize("integrator", ["rk4", "verlet", "symplectic_euler", "rk45"])
+@pytest.mark.parametrize("integrator", ["rk4", "symplectic_euler", pytest.param("verlet", marks=SLOW),
+                                        pytest.param("rk45", marks=SLOW)])
 def test_an_elastic_gas_keeps_its_kinetic_energy_and_stays_inside(kind, speed, integrator):
     r = bench.elastic_gas(integrator, kind, speed, duration=0.2, n=40)
     assert r["ke_dev"] <= 1e-9  # measured <= 4e-13 (the old model lost 99.95 % at 1000 m/s)
@@ -54,7 +60,8 @@ def test_frictionless_bowl_keeps_energy_and_period_at_high_order():
     assert coarse["energy_err"] / fine["energy_err"] >= 2.0 ** 3
 
 
-@pytest.mark.parametrize("integrator,dt,tol", [("rk4", 1e-3, 1e-6), ("verlet", 1e-3, 5e-6)])
+@pytest.mark.parametrize("integrator,dt,tol", [("rk4", 1e-3, 1e-6),
+                                               pytest.param("verlet", 1e-3, 5e-6, marks=SLOW)])
 def test_the_flight_after_leaving_a_sphere_follows_the_analytic_departure(integrator, dt, tol):
     """Departure at (2/3) R cos theta0 with v^2 = 2 g R (cos theta0 - cos theta_d), then a parabola:
     where it crosses z = -R/2 (the issue asks 1e-6 R under rk4 and 5e-6 R under verlet at 1e-4 s;
@@ -63,7 +70,7 @@ def test_the_flight_after_leaving_a_sphere_follows_the_analytic_departure(integr
 
 
 @pytest.mark.parametrize("kind", ["sphere", "box"])
-@pytest.mark.parametrize("dt", [1 / 30, 1 / 60])
+@pytest.mark.parametrize("dt", [1 / 30, pytest.param(1 / 60, marks=SLOW)])
 def test_a_cloth_onto_a_collider_under_implicit_euler_gains_no_energy(kind, dt):
     r = bench.cloth_drop("implicit_euler", kind, dt, duration=1.0)
     assert r["stable"] and r["peak_ratio"] <= 1.01  # measured 1.0 (before: up to 26x at 1/30 s)

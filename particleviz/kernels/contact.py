@@ -505,6 +505,12 @@ def _sustained(kind, C, j, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, rest_speed):
         x0 -= (1.0 - scale) * (d0 - dn * n0)
         x1 -= (1.0 - scale) * (d1 - dn * n1)
         x2 -= (1.0 - scale) * (d2 - dn * n2)
+        if kind == SPHERE_INSIDE:  # along the tangent plane of a concave wall is outside it: back on it
+            phi_f, f0, f1, f2 = surface(kind, C, j, x0, x1, x2)
+            if phi_f < 0.0:
+                x0 -= phi_f * f0
+                x1 -= phi_f * f1
+                x2 -= phi_f * f2
     return x0, x1, x2, scale * t0, scale * t1, scale * t2
 
 
