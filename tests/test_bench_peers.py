@@ -150,7 +150,13 @@ def test_peers_quick_end_to_end(tmp_path):
             assert 0.0 < r["cores_used"] < 1.5  # one thread asked for: about one core, never two
             units = r["size"] if r["scene"] == "rain" else peer_scenes.cloth_state(r["size"]).springs
             assert r["units"] == units
-            assert r["max_dx"] < 1e-9 and r["max_dv"] < 1e-8, r  # same physics, round-off only
+            if r["scene"] == "rain" and r["tool"] != "particleviz":
+                # the peers reflect a drop at the end of the step it lands in (the previous contact model);
+                # particleviz locates the impact in the step: they differ by part of a step's travel
+                # (measured 2.5e-3 m) on the drops that land during the check, round-off elsewhere
+                assert r["max_dx"] < 2e-2, r
+            else:
+                assert r["max_dx"] < 1e-9 and r["max_dv"] < 1e-8, r  # same physics, round-off only
         else:
             assert r["status"] == "missing" and "pip install" in r["message"], r
     particleviz_rain = next(r for r in rows if r["tool"] == "particleviz" and r["scene"] == "rain")

@@ -15,7 +15,10 @@ warm-up: nothing for the peers, whose setup is their ``load``; particleviz's fir
 the snapshot ``Simulation.reset`` returns to, timed apart as ``warm_s``), and keeps the best. The parent
 compares every tool's checked state with particleviz's (same thread count) and reports the largest
 difference in position and velocity: the tools compute the same physics, so the rates compare like
-with like.
+with like. One exception: on the rain the peers keep the previous contact model (a drop that ends a
+step below the ground is put back on it and reflected there), while particleviz locates the impact in
+the step; the drops that land during the check differ by part of a step's travel (2.5e-3 m measured),
+the rest to round-off.
 
 particleviz runs through its public API (``pv.ParticleSystem``, forces, colliders, ``Simulation.run``),
 as a user's script does. Taichi and Warp are optional (``pip install 'particleviz[peers]'``); a tool that
