@@ -139,6 +139,17 @@ def test_rerun_web_viewer_frames_the_cloth_and_draws_2d_up(chromium, tmp_path):
     assert_upper_left(img, region)
 
 
+def _capture_viser(url, region, ready):
+    """A viser page in virtual time, or, where that came back undrawn, in real time (up to 60 s): on a
+    loaded machine the virtual-time budget can run out before the page's script and data arrive (a
+    blank page about one run in three here, the same test passing on the next try)."""
+    img, cov = capture_virtual(url, region, W, H, ready=ready)
+    if not ready(img):
+        with Browser(W, H) as browser:
+            img, cov = capture(browser, url, region, ready=ready, timeout=60.0)
+    return img, cov
+
+
 @pytest.mark.slow
 def test_viser_live_page_after_the_run(chromium):
     sim = scenes.load_scene("cloth").build(seed=0, n=12)
@@ -150,7 +161,7 @@ def test_viser_live_page_after_the_run(chromium):
         def ready(img: np.ndarray) -> bool:  # drawn, connected (a lost connection greys the scene out)
             return page_ready(img) and hue_mask(img, region, CLOTH).sum() > 300
 
-        img, cov = capture_virtual(sink.url + "/", region, W, H, ready=ready)
+        img, cov = _capture_viser(sink.url + "/", region, ready)
     finally:
         sink.stop()
     keep("viser_live_cloth", img)
@@ -172,7 +183,7 @@ def test_viser_replay_page_2d_up_and_titled(chromium):
             return (page_ready(img) and hue_mask(img, region, MAGENTA).sum() > 200
                     and box_pixels(img, region) > 100)
 
-        img, _cov = capture_virtual(viewer.url + "/", region, W, H, ready=ready)
+        img, _cov = _capture_viser(viewer.url + "/", region, ready)
         with Browser(W, H) as browser:  # the tab's title, read from the page itself
             browser.open(viewer.url + "/")
             title = ""
