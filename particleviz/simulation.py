@@ -157,7 +157,9 @@ class Simulation:
                          if builtin else None)
         system.contact = self._contact
         self._user_colliders = [c for c, r in records if r is None]
-        self._needs_prev = (self._contact is not None
+        # the start state is copied only for a contact pass after the whole step (an integrator that
+        # locates contacts runs it per substep from its own buffers) or a user collider that reads it
+        self._needs_prev = ((self._contact is not None and not self.integrator.locates_contacts)
                             or any(c.needs_previous_positions for c in self._user_colliders))
         planes = [(c, r) for c, r in fused if r.kind == "plane"]
         if planes:
