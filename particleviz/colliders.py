@@ -25,9 +25,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from .contact import contact_table
 from .frames import ColliderInfo
-from .integrators.base import FusedCollider, contact_table
 from .kernels import contact as contact_kernels
+from .records import FusedCollider
 from .validation import as_real, as_vector
 
 
@@ -98,8 +99,8 @@ class Collider:
         return None
 
     def fused_plane(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """``(point, normal)`` when this collider is a half-space that an integrator may fuse into its own
-        update (see ``Integrator.fuses_planes``); None otherwise (resolved after the step)."""
+        """``(point, normal)`` when this collider is a half-space the contact kernels may take as a plane
+        (the default :meth:`fused` then describes it); None otherwise (resolved after the step)."""
         return None
 
     def fused(self) -> FusedCollider | None:
@@ -117,6 +118,13 @@ class Collider:
             return None
         return FusedCollider("plane", np.asarray(plane[0], dtype=np.float64),
                              np.asarray(plane[1], dtype=np.float64), 0.0, self.restitution, self.friction)
+
+    def contact_record(self) -> FusedCollider | None:
+        """The record the simulation hands the one contact implementation instead of calling
+        :meth:`resolve` after the step: only where ``resolve`` *is* that kernel (the built-in colliders
+        that keep their own ``resolve``). None (the default): ``resolve`` runs, and the scene steps in
+        Python."""
+        return None
 
     def _resolve_is(self, cls: type, *helpers: str) -> bool:
         """Whether ``resolve`` (and the ``helpers`` it calls) are still ``cls``'s own (a subclass that
@@ -180,6 +188,9 @@ class Plane(Collider):
     def resolve(self, X, V, Xprev, free, n, rest_speed) -> int:
         return _resolve_with_kernel(Collider.fused(self), X, V, Xprev, free, n, rest_speed)
 
+    def contact_record(self) -> FusedCollider | None:
+        return self.fused() if self._resolve_is(Plane) else None
+
     def info(self) -> ColliderInfo:
         return ColliderInfo("plane", {"point": self.point.tolist(), "normal": self.normal.tolist()})
 
@@ -233,6 +244,9 @@ class Sphere(Collider):
 
     def resolve(self, X, V, Xprev, free, n, rest_speed) -> int:
         return _resolve_with_kernel(self._record(), X, V, Xprev, free, n, rest_speed)
+
+    def contact_record(self) -> FusedCollider | None:
+        return self.fused() if self._resolve_is(Sphere) else None
 
     def info(self) -> ColliderInfo:
         return ColliderInfo("sphere", {"center": self.center.tolist(), "radius": self.radius,
@@ -305,6 +319,9 @@ class Box(Collider):
 
     def resolve(self, X, V, Xprev, free, n, rest_speed) -> int:
         return _resolve_with_kernel(self._record(), X, V, Xprev, free, n, rest_speed)
+
+    def contact_record(self) -> FusedCollider | None:
+        return self.fused() if self._resolve_is(Box) else None
 
     def info(self) -> ColliderInfo:
         return ColliderInfo("box", {"lower": self.lower.tolist(), "upper": self.upper.tolist(),

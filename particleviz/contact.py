@@ -18,8 +18,36 @@ from __future__ import annotations
 
 import numpy as np
 
-from .integrators.base import FusedCollider, contact_table
 from .kernels import contact as kernels
+from .records import CONTACT_TOL, FusedCollider
+
+
+def contact_table(items, dim: int, rows: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The contact kernels' form of the :class:`FusedCollider` records ``items``: their kind codes
+    ``(k,)`` int64 and parameter rows ``(max(k, rows), PARAM_COLUMNS)`` (see
+    :mod:`particleviz.kernels.contact`; rows past ``k`` are zero). A plane whose normal is +-1 along an
+    axis takes that axis's code; 2-D vectors get a third component of 0 (a box's third bounds -inf and
+    +inf, so they never bind)."""
+    items = tuple(items)
+    codes = np.zeros(len(items), dtype=np.int64)
+    table = np.zeros((max(len(items), rows or 0), kernels.PARAM_COLUMNS))
+    for j, c in enumerate(items):
+        c.check()
+        if len(c.a) != dim:
+            raise ValueError(f"fused {c.kind} has {len(c.a)}-D vectors, the system is {dim}-D")
+        codes[j] = kernels.KIND_CODES[c.kind]
+        if c.kind == "plane":
+            axes = np.flatnonzero(np.asarray(c.b) != 0.0)
+            if len(axes) == 1 and abs(c.b[axes[0]]) == 1.0:
+                codes[j] = kernels.AXIS_PLANE_CODES[axes[0]]
+        table[j, :dim] = c.a
+        table[j, 3:3 + dim] = c.b
+        if dim == 2 and c.kind.startswith("box"):
+            table[j, 2], table[j, 5] = -np.inf, np.inf
+        size = (c.radius if c.kind.startswith("sphere") else
+                float(np.min(np.asarray(c.b) - np.asarray(c.a))) if c.kind.startswith("box") else 1.0)
+        table[j, 6:] = (c.radius, c.restitution, c.friction, c.tol if c.tol > 0 else CONTACT_TOL * size)
+    return codes, table
 
 
 class ContactPass:

@@ -15,6 +15,7 @@ import numpy as np
 
 from . import kernels
 from .indices import as_indices
+from .records import MouseRecord, SpringSet, own_methods
 from .validation import as_nonnegative_per_item, as_real, as_vector
 
 
@@ -52,7 +53,7 @@ class Force:
     - ``snapshot()`` / ``restore(state, n)``: what ``Simulation.reset`` must put back (default: nothing).
     - ``release()``: let go of whatever the user grabbed (called on reset).
     - ``compiled(n)``: the force as a record the compiled multi-step loops evaluate
-      (:mod:`particleviz.multistep`), or None (default): then runs with this force step in Python.
+      (:mod:`particleviz.compiled_run`), or None (default): then runs with this force step in Python.
     - ``depends_on_velocity`` / ``depends_on_time``: what the force reads.
     """
 
@@ -92,7 +93,7 @@ class Force:
         pass
 
     def compiled(self, n: int):
-        """A record for the compiled loops (see :mod:`particleviz.multistep`) for ``n`` live particles;
+        """A record for the compiled loops (see :mod:`particleviz.compiled_run`) for ``n`` live particles;
         None: this force runs in Python (the default: user forces)."""
         return None
 
@@ -325,9 +326,7 @@ class DampedSprings(Force):
         return float(kernels.spring_energy(X, self.si, self.sj, self.ks, self.rest))
 
     def compiled(self, n: int):
-        """The springs as a :class:`~particleviz.multistep.SpringSet` (views of this object's arrays)."""
-        from .multistep import SpringSet, own_methods
-
+        """The springs as a :class:`~particleviz.records.SpringSet` (views of this object's arrays)."""
         if not own_methods(self, DampedSprings, "accumulate", "assign", "_forces"):
             return None
         if self.csr_ptr.size != n + 1:  # particles were appended after the springs
@@ -396,10 +395,8 @@ class MouseSpring(Force):
         F[:, i] += self.stiffness * (a - X[:, i]) - self.damping * V[:, i]
 
     def compiled(self, n: int):
-        """The spring as a :class:`~particleviz.multistep.MouseRecord` (as it is now: a grab or a move
+        """The spring as a :class:`~particleviz.records.MouseRecord` (as it is now: a grab or a move
         touches the system, so the compiled program is rebuilt)."""
-        from .multistep import MouseRecord, own_methods
-
         if not own_methods(self, MouseSpring, "accumulate"):
             return None
         i, a = self._index, self._anchor

@@ -12,14 +12,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import kernels, multistep
+from . import compiled_run, kernels
 from .colliders import Collider
 from .contact import ContactPass
 from .errors import StabilityError
 from .frames import Frame, SceneInfo
-from .integrators import FusedColliders, FusedPlanes, Integrator, make_integrator
+from .integrators import Integrator, make_integrator
 from .paths import check_distinct
 from .record.base import Sink
+from .records import FusedColliders
 from .system import ParticleSystem
 from .validation import as_real
 
@@ -81,7 +82,6 @@ class Simulation:
         self.last_step_seconds = 0.0
         self._prepared_key: tuple | None = None
         self._fused = None  # what the integrator fuses (set by _prepare)
-        self._fused_planes = None
         self._y0: np.ndarray | None = None  # the state at the start of the step (for the contact pass)
         self._contact: ContactPass | None = None  # the built-in colliders resolved after the step
         self._user_colliders: list[Collider] = []
@@ -89,7 +89,7 @@ class Simulation:
         self._clock = (system.time, 0, self.dt)  # (time origin, step at origin, dt)
         self._snapshot = None
         self._reset_requested = threading.Event()
-        self._program: multistep.Program | None = None
+        self._program: compiled_run.Program | None = None
         self._program_key: tuple | None = None
         self._chunk_cap = 64  # steps per compiled chunk, adapted to last at most MAX_CHUNK_SECONDS
 
@@ -132,8 +132,8 @@ class Simulation:
 
         A fusing integrator (``fuses_colliders``) gets every collider whose ``fused()`` describes it, up
         to ``FusedColliders.capacity``, in the scene's order, as one :class:`FusedColliders`; one that
-        fuses only planes gets a :class:`FusedPlanes`. Every other collider is resolved after the step,
-        and only those decide whether the step needs a copy of the start positions.
+        Every other collider is resolved after the step, and only those decide whether the step needs a
+        copy of the start positions.
         """
         system = self.system
         plan = system.plan()
@@ -145,13 +145,11 @@ class Simulation:
                 record = c.fused()
                 if record is not None and len(fused) < FusedColliders.capacity:
                     fused.append((c, record))
-        elif self.integrator.fuses_planes:
-            fused = [(c, Collider.fused(c)) for c in system.colliders if c.fused_plane() is not None]
         taken = [c for c, _ in fused]
         self._post_colliders = [c for c in system.colliders if not any(c is t for t in taken)]
         # the built-in ones go to the one contact implementation together (the earliest impact first),
         # with the step's start state; a user collider's own resolve runs after them
-        records = [(c, multistep.post_record(c)) for c in self._post_colliders]
+        records = [(c, c.contact_record()) for c in self._post_colliders]
         builtin = [r for _, r in records if r is not None]
         self._contact = (ContactPass(builtin, system.dim, self.rest_speed, self.integrator.contact_forces)
                          if builtin else None)
@@ -161,46 +159,31 @@ class Simulation:
         # locates contacts runs it per substep from its own buffers) or a user collider that reads it
         self._needs_prev = ((self._contact is not None and not self.integrator.locates_contacts)
                             or any(c.needs_previous_positions for c in self._user_colliders))
-        planes = [(c, r) for c, r in fused if r.kind == "plane"]
-        if planes:
-            dim = system.dim
-            self._fused_planes = FusedPlanes(
-                np.array([r.a for _, r in planes]).reshape(-1, dim),
-                np.array([r.b for _, r in planes]).reshape(-1, dim),
-                np.array([r.restitution for _, r in planes]),
-                np.array([r.friction for _, r in planes]),
-                self.rest_speed,
-            )
-        else:
-            self._fused_planes = None
-        if self.integrator.fuses_colliders:
-            self._fused = FusedColliders(tuple(r for _, r in fused), self.rest_speed) if fused else None
-        else:
-            self._fused = self._fused_planes
+        self._fused = FusedColliders(tuple(r for _, r in fused), self.rest_speed) if fused else None
         self._prepared_key = self._plan_key()
         self._forget_program()
 
     # ------------------------------------------------------------------ compiled runs
     def _forget_program(self) -> None:
-        """The scene changed: the compiled program (see :mod:`particleviz.multistep`) is rebuilt on use."""
+        """The scene changed: the compiled program (see :mod:`particleviz.compiled_run`) is rebuilt on use."""
         self._program = None
         self._program_key = None
 
     def compiled_reason(self) -> str | None:
         """Why :meth:`run` would take the next steps one Python step at a time (None: it advances them in
-        compiled chunks, see :mod:`particleviz.multistep`)."""
+        compiled chunks, see :mod:`particleviz.compiled_run`)."""
         if self._plan_key() != self._prepared_key:
             self._prepare()
-        return multistep.why_not(self)
+        return compiled_run.why_not(self)
 
-    def _program_now(self) -> multistep.Program | None:
+    def _program_now(self) -> compiled_run.Program | None:
         """The compiled program for the scene as it is now, or None when it must step in Python."""
         refused = self._program is None and self._program_key is not None
         if refused and self._program_key[0] == self._prepared_key:
             return None  # what keeps a scene in Python changes only with the scene (a new plan key)
         key = (self._prepared_key, self.system.edits, self.system.n, self.system.capacity)
         if key != self._program_key:
-            self._program = None if multistep.why_not(self) else multistep.Program(self)
+            self._program = None if compiled_run.why_not(self) else compiled_run.Program(self)
             self._program_key = key
         return self._program
 
@@ -218,12 +201,12 @@ class Simulation:
             self.step()
             return 1
         edits = self.system.edits
-        done = multistep.advance(self, program, min(steps, self._chunk_cap))
+        done = compiled_run.advance(self, program, min(steps, self._chunk_cap))
         if self.system.edits == edits + program.bumped:
             # only the chunk's own contacts bumped system.edits: no parameter of the program changed
             # (a grab or a move from a viewer thread during the chunk does change it: then it is rebuilt)
             self._program_key = (*self._program_key[:1], self.system.edits, *self._program_key[2:])
-        self._chunk_cap = max(1, min(1 << 22, int(multistep.MAX_CHUNK_SECONDS
+        self._chunk_cap = max(1, min(1 << 22, int(compiled_run.MAX_CHUNK_SECONDS
                                                   / max(self.last_step_seconds, 1e-9))))
         return done
 

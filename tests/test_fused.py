@@ -148,7 +148,6 @@ class PostStepEuler(SymplecticEuler):
     """The same integrator with nothing fused: every collider resolves after the step."""
 
     name = "symplectic_euler"  # not registered; only used as an instance
-    fuses_planes = False
     fuses_colliders = False
 
 

@@ -228,8 +228,9 @@ def test_pack_points_f32_matches_numpy_cast(dim):
 def test_contact_kernel_equals_the_numpy_plane_reference_on_the_same_inputs(mu):
     """One step's end states (collision-free end below a tilted plane): resting, sliding and impacting
     particles, with and without friction, through the kernel and the independent numpy reference."""
-    from particleviz.integrators.base import FusedCollider, contact_table
+    from particleviz.contact import contact_table
     from particleviz.kernels import contact
+    from particleviz.records import FusedCollider
 
     rng = np.random.default_rng(1)
     h, g = 2e-3, np.array([0.3, -0.2, -9.81])

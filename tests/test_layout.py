@@ -21,42 +21,63 @@ def _module_name(path: Path) -> str:
     return ".".join(parts)
 
 
-def _top_level_imports(path: Path, modules: set[str]) -> set[str]:
-    """Modules of the package that ``path`` imports at import time (not inside functions or
-    ``if TYPE_CHECKING``)."""
+def _is_type_checking(node: ast.AST) -> bool:
+    return isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test)
+
+
+def _imports(path: Path, modules: set[str]) -> set[str]:
+    """Modules of the package that ``path`` imports, at import time or inside functions (imports under
+    ``if TYPE_CHECKING`` excepted: they never run)."""
     name = _module_name(path)
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
-    out: set[str] = set()
     tree = ast.parse(path.read_text())
-    for node in tree.body:
-        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+    skipped = {id(sub) for node in ast.walk(tree) if _is_type_checking(node) for sub in ast.walk(node)}
+    out: set[str] = set()
+    for sub in ast.walk(tree):
+        if id(sub) in skipped:
             continue
-        for sub in ([node] if not isinstance(node, ast.If | ast.Try) else list(ast.walk(node))):
-            if isinstance(sub, ast.Import):
-                out |= {a.name for a in sub.names if a.name in modules}
-            elif isinstance(sub, ast.ImportFrom):
-                if sub.level:
-                    base = package.rsplit(".", sub.level - 1)[0] if sub.level > 1 else package
-                    target = f"{base}.{sub.module}" if sub.module else base
-                else:
-                    target = sub.module or ""
-                for alias in sub.names:
-                    if f"{target}.{alias.name}" in modules:
-                        out.add(f"{target}.{alias.name}")
-                    elif target in modules:
-                        out.add(target)
+        if isinstance(sub, ast.Import):
+            out |= {a.name for a in sub.names if a.name in modules}
+        elif isinstance(sub, ast.ImportFrom):
+            if sub.level:
+                base = package.rsplit(".", sub.level - 1)[0] if sub.level > 1 else package
+                target = f"{base}.{sub.module}" if sub.module else base
+            else:
+                target = sub.module or ""
+            for alias in sub.names:
+                if f"{target}.{alias.name}" in modules:
+                    out.add(f"{target}.{alias.name}")
+                elif target in modules:
+                    out.add(target)
     out.discard(name)
     return out
 
 
-def test_no_import_cycles_in_the_package():
+def _graph() -> dict[str, set[str]]:
     files = [p for p in PKG.rglob("*.py") if "__pycache__" not in p.parts]
     modules = {_module_name(p) for p in files}
-    graph = {_module_name(p): _top_level_imports(p, modules) for p in files}
+    graph = {_module_name(p): _imports(p, modules) for p in files}
     # a package's __init__ importing its own submodules is how packages work, not a cycle
     for mod, deps in graph.items():
         graph[mod] = {d for d in deps if not (d.startswith(mod + ".") and (PKG.parent / mod.replace(".", "/")
                                                                              / "__init__.py").exists())}
+    return graph
+
+
+def _closure(graph: dict[str, set[str]], start: str) -> set[str]:
+    seen: set[str] = set()
+    todo = [start]
+    while todo:
+        m = todo.pop()
+        for d in graph.get(m, ()):
+            if d not in seen:
+                seen.add(d)
+                todo.append(d)
+    return seen
+
+
+def test_no_import_cycles_in_the_package():
+    graph = _graph()
     state: dict[str, int] = {}
     stack: list[str] = []
     cycles: list[list[str]] = []
@@ -76,7 +97,42 @@ def test_no_import_cycles_in_the_package():
         if m not in state:
             visit(m)
     assert not cycles, "import cycles: " + "; ".join(" -> ".join(c) for c in cycles)
-    assert graph["particleviz.integrators.base"] == set()  # the contract depends on nothing
+    # the plain records and the integrator contract sit at the bottom
+    assert graph["particleviz.records"] == set()
+    assert graph["particleviz.integrators.base"] == {"particleviz.records"}
+    assert _closure(graph, "particleviz.kernels") <= {m for m in graph if m.startswith("particleviz.kernels")}
+
+
+def test_the_layers_below_the_simulation_never_import_it_nor_the_recording_nor_the_cli():
+    graph = _graph()
+    core = _closure(graph, "particleviz.simulation")
+    upper = ("particleviz.simulation", "particleviz.record", "particleviz.cli", "particleviz.bench",
+             "particleviz.shots", "particleviz.sweep")
+    assert "particleviz.system" in core and "particleviz.compiled_run" in core  # the test reads the code
+    wrong = {m: sorted(d for d in graph[m] if d.startswith(upper)) for m in core}
+    assert not {m: d for m, d in wrong.items() if d}, wrong
+
+
+def _private_reaches(path: Path) -> list[tuple[int, str]]:
+    """``obj._name`` where ``obj`` is not ``self``/``cls``: another object's (or module's) private field."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if (isinstance(node, ast.Attribute) and node.attr.startswith("_")
+                and not (node.attr.startswith("__") and node.attr.endswith("__"))
+                and not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"))):
+            out.append((node.lineno, ast.unparse(node)))
+    return out
+
+
+def test_few_private_fields_are_reached_across_objects_and_each_says_why():
+    found = []
+    for path in sorted(PKG.rglob("*.py")):
+        lines = path.read_text().splitlines()
+        for lineno, expr in _private_reaches(path):
+            line = lines[lineno - 1]
+            found.append(f"{path.relative_to(PKG.parent)}:{lineno}: {expr}")
+            assert "# private:" in line, f"{found[-1]} has no '# private: <why>' comment on its line"
+    assert len(found) <= 10, "\n".join(found)
 
 
 def test_design_public_api_still_works(tmp_path):

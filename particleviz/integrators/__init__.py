@@ -27,7 +27,6 @@ from .base import (
     INTEGRATORS,
     FusedCollider,
     FusedColliders,
-    FusedPlanes,
     Integrator,
     make_integrator,
     register,
@@ -44,7 +43,7 @@ for _module in pkgutil.iter_modules(__path__):
 
 __all__ = [
     "ALIASES", "DOP853", "EmbeddedRK", "Euler", "FUSED_KINDS", "FusedCollider", "FusedColliders",
-    "FusedPlanes", "INTEGRATORS", "ImplicitEuler", "Integrator",
+    "INTEGRATORS", "ImplicitEuler", "Integrator",
     "Midpoint", "RK23", "RK4", "RK45", "SymplecticEuler", "Verlet", "make_integrator", "register",
     "stamp_valid",
 ]

@@ -22,9 +22,10 @@ from __future__ import annotations
 import numpy as np
 
 from .. import kernels
+from ..records import FusedColliders
 from ..validation import as_real
 from . import tableaux
-from .base import FusedPlanes, Integrator, register, stamp_valid
+from .base import Integrator, register, stamp_valid
 
 
 class EmbeddedRK(Integrator):
@@ -86,7 +87,7 @@ class EmbeddedRK(Integrator):
         """K[0] = f(y1, t_new) for the next substep: first same as last (the last stage is f(y1))."""
         K[0, :, :, :n] = K[len(self.c) - 1, :, :, :n]
 
-    def step(self, system, h, planes: FusedPlanes | None = None) -> None:
+    def step(self, system, h, planes: FusedColliders | None = None) -> None:
         b = system.buffers()
         self._buffers(system, self._n_buffers)
         y1 = self._bufs[1]

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from .. import kernels
-from .base import FusedPlanes, Integrator, register
+from ..records import FusedColliders
+from .base import Integrator, register
 
 
 @register
@@ -15,7 +16,7 @@ class Euler(Integrator):
     def compiled(self):
         return self._compiled_as(Euler, "euler")
 
-    def step(self, system, h, planes: FusedPlanes | None = None) -> None:
+    def step(self, system, h, planes: FusedColliders | None = None) -> None:
         b = system.buffers()
         (dy,) = self._buffers(system, 1)
         Y, n = b.y, system.n
@@ -33,7 +34,7 @@ class Midpoint(Integrator):
     def compiled(self):
         return self._compiled_as(Midpoint, "midpoint")
 
-    def step(self, system, h, planes: FusedPlanes | None = None) -> None:
+    def step(self, system, h, planes: FusedColliders | None = None) -> None:
         b = system.buffers()
         k1, ym = self._buffers(system, 2)
         Y, n, t = b.y, system.n, system.time
@@ -53,7 +54,7 @@ class RK4(Integrator):
     def compiled(self):
         return self._compiled_as(RK4, "rk4")
 
-    def step(self, system, h, planes: FusedPlanes | None = None) -> None:
+    def step(self, system, h, planes: FusedColliders | None = None) -> None:
         b = system.buffers()
         k1, k2, k3, k4, tmp = self._buffers(system, 5)
         Y, n, t = b.y, system.n, system.time

@@ -7,8 +7,9 @@ import numpy as np
 from .. import kernels
 from ..jacobian import SpringJacobian
 from ..kernels import jacobian as jacobian_kernels
+from ..records import FusedColliders
 from ..validation import as_real
-from .base import FusedPlanes, Integrator, register
+from .base import Integrator, register
 
 #: how close (relative to the collider's feature size, or to 1 m) a particle must start the step to count
 #: as touching (sustained contact: no restitution)
@@ -136,7 +137,7 @@ class ImplicitEuler(Integrator):
         self.last_contacts = 0
         self._jacobian = SpringJacobian()
 
-    def step(self, system, h, planes: FusedPlanes | None = None) -> None:
+    def step(self, system, h, planes: FusedColliders | None = None) -> None:
         b = system.buffers()
         plan = system.plan()
         n, dim, t = system.n, system.dim, system.time

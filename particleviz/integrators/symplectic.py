@@ -5,14 +5,16 @@ from __future__ import annotations
 import numpy as np
 
 from .. import kernels
+from ..contact import contact_table
 from ..kernels import symplectic as sym
-from .base import FusedColliders, FusedPlanes, Integrator, contact_table, register, stamp_valid
+from ..records import FusedColliders
+from .base import Integrator, register, stamp_valid
 
 
 def pack_fused(colliders: FusedColliders, dim: int) -> tuple[tuple[int, ...], np.ndarray, np.ndarray]:
     """The kernel's form of ``colliders``: the kind code of each of the ``FUSED_SLOTS`` slots (0 = empty),
     their ``(FUSED_SLOTS, PARAM_COLUMNS)`` parameter rows and the codes of the filled slots as an array
-    (see :func:`~particleviz.integrators.base.contact_table`)."""
+    (see :func:`~particleviz.contact.contact_table`)."""
     items = colliders.items
     if len(items) > sym.FUSED_SLOTS:
         raise ValueError(f"a fused pass takes at most {sym.FUSED_SLOTS} colliders, got {len(items)}")
@@ -32,7 +34,6 @@ class SymplecticEuler(Integrator):
     """
 
     name, order = "symplectic_euler", 1
-    fuses_planes = True
     fuses_colliders = True
     contact_forces = False  # its fused pass resolves contact by impulses (first order either way)
 
@@ -56,14 +57,12 @@ class SymplecticEuler(Integrator):
                             np.zeros(1, np.int64))
         return self._packed[2:]
 
-    def step(self, system, h, planes: FusedColliders | FusedPlanes | None = None) -> int:
+    def step(self, system, h, planes: FusedColliders | None = None) -> int:
         b = system.buffers()
         plan = system.plan()
         use_f = system.eval_forces(b.y, system.time)
         if planes is None:
             planes = FusedColliders.none()
-        elif isinstance(planes, FusedPlanes):
-            planes = FusedColliders.from_planes(planes)
         slots, table, codes, flags, rested = self._pack(planes, system.dim, system.capacity)
         if slots[0] in sym.AXIS_PLANE_CODES and rested[0] * self.INLINE_REST > b.n and not any(slots[1:]):
             # many particles rest on the only collider, an axis plane: resolve them inline
@@ -107,7 +106,7 @@ class Verlet(Integrator):
         kernels.accelerations(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k,
                               self._a, system.n, use_f)
 
-    def step(self, system, h, planes: FusedPlanes | None = None) -> None:
+    def step(self, system, h, planes: FusedColliders | None = None) -> None:
         b = system.buffers()
         self._buffers(system, 0)
         n, t = system.n, system.time

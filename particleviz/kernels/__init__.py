@@ -16,7 +16,7 @@ does not see edits to a helper in another file.
 - ``nbody``: n-body gravity, the blocked direct sum and the Barnes-Hut tree (``NBodyGravity``);
 - ``constraints``: constraint rows and the Lagrange-multiplier CG (``Rods``, ``OnCircle``, ``Pins``,
   ``ConstraintSolver``);
-- ``multistep``: whole runs of steps in one call (``particleviz.multistep``; imported only there).
+- ``step_loops``: whole runs of steps in one call (``particleviz.compiled_run``; imported only there).
 
 Conventions (all float64):
 - ``Y`` is a phase-space buffer of shape ``(2, dim, cap)``: ``Y[0]`` positions, ``Y[1]`` velocities, each

@@ -1,18 +1,18 @@
 """Runs that stay in compiled code between frames: the compiled scene program and its runner.
 
 When a scene uses only built-in forces, colliders and integrators, :meth:`Simulation.run` advances all
-the steps between two frames in one call of a compiled loop (:mod:`particleviz.kernels.multistep`)
+the steps between two frames in one call of a compiled loop (:mod:`particleviz.kernels.step_loops`)
 instead of one Python call per kernel per step. Every part of the scene opts in through a protocol
 method that returns a small typed record, or None when it must run in Python:
 
 - ``Force.compiled(n)``: :class:`SpringSet` (``DampedSprings``) or :class:`MouseRecord`
   (``MouseSpring``); gravity and drag are already folded into the force plan (``Force.folded``);
-- colliders: the same :class:`~particleviz.integrators.FusedCollider` record ``Collider.fused()`` gives
+- colliders: the same :class:`~particleviz.records.FusedCollider` record ``Collider.fused()`` gives
   the fused symplectic-Euler pass (one typed description of a collider for both). Under symplectic Euler
   the colliders the simulation fuses run in the compiled loop through the very step kernel
   ``Simulation.step`` calls; every collider resolved after the step (all of them under the other
-  integrators, a fifth one under symplectic Euler) must be a built-in ``Plane``, ``Sphere`` or ``Box``
-  with its own ``resolve`` (:func:`post_record`);
+  integrators, a fifth one under symplectic Euler) must give ``Collider.contact_record()`` (the built-in
+  ones that keep their own ``resolve``);
 - ``Integrator.compiled()``: :class:`IntegratorRecord` (symplectic Euler, Euler, midpoint, RK4, Verlet,
   RK23, RK45, DOP853; implicit Euler runs in Python).
 
@@ -27,14 +27,14 @@ step whose state is not finite, which raises the same :class:`~particleviz.error
 from __future__ import annotations
 
 import time as _time
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import StabilityError
+from .records import FusedColliders, MouseRecord, SpringSet
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .integrators.base import FusedCollider
     from .simulation import Simulation
 
 #: particles from which a run steps in Python again: there the per-step kernels (specialised at compile
@@ -43,65 +43,6 @@ MAX_PARTICLES = 20_000
 #: wall-clock seconds a compiled chunk may last before control returns to Python (Ctrl-C, reset
 #: requests, progress)
 MAX_CHUNK_SECONDS = 0.2
-
-
-class SpringSet(NamedTuple):
-    """One ``DampedSprings`` object, as the compiled force pass reads it (views, not copies).
-
-    ``si``, ``sj`` (M,) int64 endpoints; ``rest`` m, ``ks`` N/m, ``kd`` kg/s (M,); ``damped`` (any kd > 0),
-    ``uniform_k`` with ``ks0``, ``kd0``; the per-particle CSR lists: ``csr_ptr`` (n+1,), ``nbr``/``spr``
-    (int32, 3-D gather), ``csr_spring``/``csr_sign`` (2-D gather).
-    """
-
-    si: np.ndarray
-    sj: np.ndarray
-    rest: np.ndarray
-    ks: np.ndarray
-    kd: np.ndarray
-    damped: bool
-    uniform_k: bool
-    ks0: float
-    kd0: float
-    csr_ptr: np.ndarray
-    nbr: np.ndarray
-    spr: np.ndarray
-    csr_spring: np.ndarray
-    csr_sign: np.ndarray
-
-
-class MouseRecord(NamedTuple):
-    """Witkin's mouse spring: particle ``index`` (-1: none held) pulled to ``anchor`` (dim,) m with
-    ``stiffness`` N/m and ``damping`` kg/s."""
-
-    index: int
-    anchor: np.ndarray
-    stiffness: float
-    damping: float
-
-
-class IntegratorRecord(NamedTuple):
-    """Which compiled loop runs an integrator: ``kind`` one of ``symplectic_euler``, ``euler``,
-    ``midpoint``, ``rk4``, ``verlet``, ``embedded`` (RK23/RK45), ``dop853``."""
-
-    kind: str
-
-
-def own_methods(obj, cls: type, *names: str) -> bool:
-    """True when ``obj``'s class uses ``cls``'s own ``names`` (a subclass that overrides one of them is
-    not what the compiled record describes)."""
-    return all(getattr(type(obj), name) is getattr(cls, name) for name in names)
-
-
-def post_record(collider) -> FusedCollider | None:
-    """The record of a collider the compiled loops resolve after the step (``Plane.resolve``,
-    ``Sphere.resolve``, ``Box.resolve`` replicated or called there): its ``fused()`` record when the
-    collider is a built-in one with its own ``resolve``; None (it runs in Python) otherwise, e.g. a user
-    collider that fuses through ``fused_plane()`` but resolves after the step in its own way."""
-    from .colliders import Box, Plane, Sphere
-
-    if type(collider).resolve not in (Plane.resolve, Sphere.resolve, Box.resolve):
-        return None
-    return collider.fused()
 
 
 def why_not(sim: Simulation) -> str | None:
@@ -121,7 +62,7 @@ def why_not(sim: Simulation) -> str | None:
         if force.compiled(system.n) is None:
             return f"force {type(force).__name__} runs in Python"
     for collider in sim._post_colliders:  # the fused ones run in the step kernel, as step() runs them
-        if post_record(collider) is None:
+        if collider.contact_record() is None:
             return f"collider {type(collider).__name__} runs in Python"
     return None
 
@@ -130,7 +71,7 @@ def why_not(sim: Simulation) -> str | None:
 def pack_forces(system, n: int) -> tuple:
     """The force pass of ``system`` as the compiled loops' ``prog = (I, Fl, S, FS)``.
 
-    ``I`` (int64) starts with a header (``kernels.multistep.H_*``: where each segment starts, and the
+    ``I`` (int64) starts with a header (``kernels.step_loops.H_*``: where each segment starts, and the
     number of operations), then the segments: operation kinds (0 spring set, 1 mouse spring) and their
     set or mouse number, spring-set offsets, endpoints ``si``/``sj``, per set (damped, uniform_k), the
     CSR row pointers (n+1 per set), per-set offsets into the neighbour lists, ``nbr``/``spr`` (3-D) and
@@ -138,7 +79,7 @@ def pack_forces(system, n: int) -> tuple:
     (ks0, kd0), ``csr_sign``, per mouse (anchor..., ks, kd). Segment order follows the system's force
     pass, so the compiled pass sums in the same order as the per-step one.
     """
-    from .kernels import multistep as km
+    from .kernels import step_loops as km
 
     dim = system.dim
     ops, oarg, sets, mice = [], [], [], []
@@ -204,22 +145,19 @@ def _collider_program(sim: Simulation) -> tuple:
     integrators) and its rest speed, and the colliders resolved after the step as the contact table
     ``cols = (codes, rows)`` that ``Simulation.step`` hands the contact pass.
     """
-    from .integrators.base import FusedColliders, FusedPlanes
     from .integrators.symplectic import pack_fused
 
     dim = sim.system.dim
     fused = sim._fused  # what Simulation.step hands the integrator (None under the non-fusing ones)
     if fused is None:
         fused = FusedColliders.none()
-    elif isinstance(fused, FusedPlanes):
-        fused = FusedColliders.from_planes(fused)
     slots, table, codes = pack_fused(fused, dim)
     return slots, table, codes, float(fused.rest_speed), contact_arrays(sim._contact, sim.system)
 
 
 def contact_arrays(contact, system) -> tuple:
     """A :class:`~particleviz.contact.ContactPass` as the compiled loops' ``cols`` (see
-    :mod:`particleviz.kernels.multistep`): its tables and its own buffers (empty tables without one)."""
+    :mod:`particleviz.kernels.step_loops`): its tables and its own buffers (empty tables without one)."""
     from .kernels.contact import PARAM_COLUMNS
 
     none = (np.zeros(0, np.int64), np.zeros((0, PARAM_COLUMNS)))
@@ -269,7 +207,7 @@ def advance(sim: Simulation, program: Program, steps: int) -> int:
     them unless a step's state became non-finite, which raises :class:`StabilityError` as the per-step
     path does, after the state, clock and counters were brought up to that step)."""
     from .integrators.base import stamp_valid
-    from .kernels import multistep as ms
+    from .kernels import step_loops as ms
 
     system, integ = sim.system, sim.integrator
     b = system.buffers()

@@ -1,5 +1,5 @@
 """Compiled multi-step loops: many steps of a whole scene (forces, integrator, colliders, watchdog) in one
-call, for :mod:`particleviz.multistep`.
+call, for :mod:`particleviz.compiled_run`.
 
 Each loop is the per-step path written once more in compiled code, calling the kernels the per-step path
 calls (derivative gather, Runge–Kutta stages, the fused symplectic-Euler pass, the contact kernels) in the
@@ -11,12 +11,12 @@ spring passes are written out here over all spring sets at once (the same arithm
 :mod:`.springs`, without a call and array slices per set: measured 2.0 against 0.5 us per force pass of
 the 21-particle rope).
 
-The scene comes as two tuples of arrays (see :mod:`particleviz.multistep` for how they are built):
+The scene comes as two tuples of arrays (see :mod:`particleviz.compiled_run` for how they are built):
 
 - ``prog`` (the force program, after gravity and drag were folded into ``g`` and ``drag_k``):
   ``(I, Fl, S, FS)``, everything packed into one int64 and one float64 array (a call passes four arrays,
   not twenty: measured 1.3 us less per RK4 step of the rope), laid out by
-  :func:`particleviz.multistep.pack_forces`: operation ``o`` is a spring set (0) or a mouse spring (1),
+  :func:`particleviz.compiled_run.pack_forces`: operation ``o`` is a spring set (0) or a mouse spring (1),
   in the order the system's force pass runs them; ``S`` (M,) and ``FS`` (dim, M) are scratch.
 - ``cols`` (the colliders resolved after the step, ``ContactPass``'s arrays): ``(codes, C, scodes, SC,
   active, pushing, count)``: the contact table of :mod:`.contact` (kind codes and parameter rows, from
@@ -79,7 +79,7 @@ _DEPENDS = (contact, springs, state, symplectic)
 STEP = None
 
 
-# the header of the packed force program ``I`` (see :func:`particleviz.multistep.pack_forces`): offsets of
+# the header of the packed force program ``I`` (see :func:`particleviz.compiled_run.pack_forces`): offsets of
 # the int64 segments in I, of the float64 segments in Fl, and the number of force operations
 H_OPS, H_OARG, H_SOFF, H_SI, H_SJ, H_SFLAG, H_PTR, H_POFF, H_NBR, H_SPR, H_CSPR, H_MIDX = range(12)
 H_REST, H_KS, H_KD, H_SK0, H_CSGN, H_MPAR = range(12, 18)

@@ -1,5 +1,5 @@
-"""Runs that stay in compiled code between frames (particleviz.multistep): the same results as step by step,
-bit for bit; the same as an independent numpy implementation; fallbacks; the watchdog inside a chunk."""
+"""Runs that stay in compiled code between frames (particleviz.compiled_run): the same results as step by
+step, bit for bit; the same as an independent numpy implementation; fallbacks; the watchdog inside a chunk."""
 
 from __future__ import annotations
 
@@ -340,14 +340,14 @@ def test_colliders_are_described_by_their_fused_record(integrator):
 def test_loop_names_carry_the_sources_of_the_kernels_they_call():
     """numba's disk cache keys a loop on its own file: the loops' names carry a hash of the kernel
     modules they call, so an edit of one of them compiles new loops instead of loading stale ones."""
-    from particleviz.kernels import _compile, multistep
+    from particleviz.kernels import _compile, step_loops
 
-    salt = _compile.source_salt(multistep._DEPENDS)
+    salt = _compile.source_salt(step_loops._DEPENDS)
     assert len(salt) == 9
-    for loop in (multistep.run_fixed, multistep.run_verlet, multistep.run_embedded):
+    for loop in (step_loops.run_fixed, step_loops.run_verlet, step_loops.run_embedded):
         assert loop.py_func.__qualname__.endswith(salt)
-    assert multistep.run_symplectic[(1, 1, 1, 1, 0, 0, 0)].serial.py_func.__qualname__.endswith(salt)
-    assert _compile.source_salt((multistep,)) != salt
+    assert step_loops.run_symplectic[(1, 1, 1, 1, 0, 0, 0)].serial.py_func.__qualname__.endswith(salt)
+    assert _compile.source_salt((step_loops,)) != salt
 
 
 def test_held_mouse_spring_runs_compiled_and_bit_for_bit():
