@@ -27,15 +27,18 @@ step whose state is not finite, which raises the same :class:`~particleviz.error
 from __future__ import annotations
 
 import time as _time
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
-from .errors import StabilityError
+from .clock import Clock, stability_error
 from .records import FusedColliders, MouseRecord, SpringSet
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .simulation import Simulation
+    from .contact import ContactPass
+    from .integrators.base import Integrator
+    from .step_plan import StepPlan
+    from .system import ParticleSystem
 
 #: particles from which a run steps in Python again: there the per-step kernels (specialised at compile
 #: time, threaded) are faster than the compiled loop's serial ones and Python's per-step cost is small
@@ -45,30 +48,31 @@ MAX_PARTICLES = 20_000
 MAX_CHUNK_SECONDS = 0.2
 
 
-def why_not(sim: Simulation) -> str | None:
-    """Why the next steps of ``sim`` cannot run compiled, or None when they can. One line per condition."""
-    system = sim.system
-    if sim.controllers:
+def why_not(system: ParticleSystem, integrator: Integrator, plan: StepPlan, *, controllers: bool = False,
+            emitters: bool = False) -> str | None:
+    """Why the next steps of ``system`` under ``integrator`` and ``plan`` cannot run compiled, or None
+    when they can. One line per condition; ``controllers``/``emitters``: the simulation has some."""
+    if controllers:
         return "controllers run before every step"
-    if sim.emitters:
+    if emitters:
         return "emitters run before every step"
     if system.plan().constrained:
         return "constraints are enforced in Python"
     if system.n > MAX_PARTICLES:
         return f"more than {MAX_PARTICLES} particles: the per-step kernels are faster"
-    if sim.integrator.compiled() is None:
-        return f"integrator {sim.integrator.name!r} runs in Python"
+    if integrator.compiled() is None:
+        return f"integrator {integrator.name!r} runs in Python"
     for force in system.plan().accumulating:
         if force.compiled(system.n) is None:
             return f"force {type(force).__name__} runs in Python"
-    for collider in sim._post_colliders:  # the fused ones run in the step kernel, as step() runs them
+    for collider in plan.post_colliders:  # the fused ones run in the step kernel, as step() runs them
         if collider.contact_record() is None:
             return f"collider {type(collider).__name__} runs in Python"
     return None
 
 
 # ---------------------------------------------------------------------------------------------- program
-def pack_forces(system, n: int) -> tuple:
+def pack_forces(system: ParticleSystem, n: int) -> tuple:
     """The force pass of ``system`` as the compiled loops' ``prog = (I, Fl, S, FS)``.
 
     ``I`` (int64) starts with a header (``kernels.step_loops.H_*``: where each segment starts, and the
@@ -135,27 +139,7 @@ def pack_forces(system, n: int) -> tuple:
     return I, Fl, np.zeros(m), np.zeros((dim, m))
 
 
-def _collider_program(sim: Simulation) -> tuple:
-    """The adapter to the simulation's collider split (``Simulation._prepare``), from the colliders'
-    :class:`~particleviz.integrators.FusedCollider` records.
-
-    Returns ``(slots, table, codes, fused_rest_speed, cols)``: the fused pass's slot kind codes, its
-    parameter rows and the codes of its filled slots (``pack_fused`` of what ``Simulation.step`` hands
-    the integrator, converted as ``SymplecticEuler.step`` converts it; empty under the non-fusing
-    integrators) and its rest speed, and the colliders resolved after the step as the contact table
-    ``cols = (codes, rows)`` that ``Simulation.step`` hands the contact pass.
-    """
-    from .integrators.symplectic import pack_fused
-
-    dim = sim.system.dim
-    fused = sim._fused  # what Simulation.step hands the integrator (None under the non-fusing ones)
-    if fused is None:
-        fused = FusedColliders.none()
-    slots, table, codes = pack_fused(fused, dim)
-    return slots, table, codes, float(fused.rest_speed), contact_arrays(sim._contact, sim.system)
-
-
-def contact_arrays(contact, system) -> tuple:
+def contact_arrays(contact: ContactPass | None, system: ParticleSystem) -> tuple:
     """A :class:`~particleviz.contact.ContactPass` as the compiled loops' ``cols`` (see
     :mod:`particleviz.kernels.step_loops`): its tables and its own buffers (empty tables without one)."""
     from .kernels.contact import PARAM_COLUMNS
@@ -176,22 +160,37 @@ def contact_arrays(contact, system) -> tuple:
 
 class Program:
     """A scene compiled for :func:`advance`: the force program, the colliders and the integrator's loop,
-    built once per change of the scene (or of a force's parameters: ``system.edits``)."""
+    built once per change of the scene (or of a force's parameters: ``system.edits``).
 
-    def __init__(self, sim: Simulation) -> None:
-        system = sim.system
-        self.kind = sim.integrator.compiled().kind
+    Args:
+        system, integrator: the scene and what steps it. plan: their
+            :class:`~particleviz.step_plan.StepPlan` (what the integrator fuses, the contact pass after
+            the step).
+    """
+
+    def __init__(self, system: ParticleSystem, integrator: Integrator, plan: StepPlan) -> None:
+        from .integrators.symplectic import pack_fused
+
+        record = integrator.compiled()
+        if record is None:  # pragma: no cover - why_not refused the scene
+            raise ValueError(f"integrator {integrator.name!r} has no compiled loop")
+        self.kind = record.kind
         self.n = system.n
         self.prog = pack_forces(system, system.n)
-        codes, self.table, self.fcodes, self.fused_rest_speed, self.cols = _collider_program(sim)
+        #: the fused pass's slot kind codes, its parameter rows and the codes of its filled slots (as
+        #: SymplecticEuler.step packs what the plan fuses; empty under the non-fusing integrators)
+        fused = plan.fused if plan.fused is not None else FusedColliders.none()
+        codes, self.table, self.fcodes = pack_fused(fused, system.dim)
+        self.fused_rest_speed = float(fused.rest_speed)
+        #: the colliders resolved after the step, as the contact pass's arrays
+        self.cols = contact_arrays(plan.contact, system)
+        self.rest_speed = float(plan.rest_speed)
         self.flags_buf = np.zeros(system.capacity, np.uint8)
-        packed = getattr(sim.integrator, "_packed", None)  # the per-step path's count, shared
-        self.rested = packed[6] if packed is not None and len(packed) > 6 else np.zeros(1, np.int64)
-        plan = system.plan()
+        forces = system.plan()
         #: the switches of the step kernel variant (and of its run_symplectic loop), as
         #: SymplecticEuler.step picks them: 3-D, the mass code, the accumulator written, the slot kinds
-        self.flags = (int(system.dim == 3), plan.mass_code, int(bool(plan.accumulating)), *codes)
-        self.need_prev = bool(sim._needs_prev)
+        self.flags = (int(system.dim == 3), forces.mass_code, int(bool(forces.accumulating)), *codes)
+        self.need_prev = bool(plan.needs_prev)
         #: 1 when the last chunk's contacts bumped ``system.edits`` (see Simulation._advance)
         self.bumped = 0
         dim, cap = system.dim, system.capacity
@@ -202,56 +201,63 @@ class Program:
             self.VH = np.zeros((dim, cap))
 
 
-def advance(sim: Simulation, program: Program, steps: int) -> int:
-    """Advance ``sim`` by up to ``steps`` steps in one compiled call; returns the steps taken (all of
-    them unless a step's state became non-finite, which raises :class:`StabilityError` as the per-step
-    path does, after the state, clock and counters were brought up to that step)."""
-    from .integrators.base import stamp_valid
+class Chunk(NamedTuple):
+    """What one :func:`advance` did: ``steps`` taken, their wall-clock ``seconds``, and the error that
+    ended it early (a :class:`~particleviz.errors.StabilityError` or the adaptive step's
+    ``RuntimeError``), for the caller to raise once it has counted the steps."""
+
+    steps: int
+    seconds: float
+    error: Exception | None
+
+
+def _run_loop(program: Program, system: ParticleSystem, integrator: Any, carried: Any, clock: Clock,
+              step0: int, steps: int, stats: np.ndarray, fstats: np.ndarray) -> int:
+    """One call of the integrator's compiled loop over up to ``steps`` steps; returns its status."""
     from .kernels import step_loops as ms
 
-    system, integ = sim.system, sim.integrator
     b = system.buffers()
-    n, dt = system.n, sim.dt
+    n, dt, t0 = system.n, clock.dt, system.time
     plan = system.plan()
-    origin, cstep, _ = sim._clock
-    step0, t0 = sim.step_count, system.time
-    stats = np.zeros(7, np.int64)
-    fstats = np.zeros(2)
     kind, prog, cols = program.kind, program.prog, program.cols
-    rest_speed = float(sim.rest_speed)
-    start = _time.perf_counter()
+    rest_speed = program.rest_speed
     if kind == "symplectic_euler":
         loop = ms.run_symplectic[program.flags].serial
-        status = loop(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, n, plan.inv_m0, prog,
-                      program.table, program.fcodes, program.flags_buf, program.rested,
-                      program.fused_rest_speed, cols,
-                      program.need_prev, program.XP,
-                      rest_speed, dt, steps, stats)
-    elif kind in ("euler", "midpoint", "rk4"):
+        return loop(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, n, plan.inv_m0, prog,
+                    program.table, program.fcodes, program.flags_buf, carried.rested,
+                    program.fused_rest_speed, cols, program.need_prev, program.XP,
+                    rest_speed, dt, steps, stats)
+    if kind in ("euler", "midpoint", "rk4"):
         method = ("euler", "midpoint", "rk4").index(kind)
-        status = ms.run_fixed(method, b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, n, prog, cols,
-                              program.need_prev, program.XP, program.K, rest_speed, dt, steps, stats)
-    elif kind == "verlet":
-        integ._buffers(system, 0)
-        valid = stamp_valid(integ._a_stamp, (system.version, system.edits, t0))
-        status = ms.run_verlet(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, n, prog,
-                               plan.velocity_dependent, valid, integ._a, program.VH, cols, program.need_prev,
-                               program.XP, rest_speed, dt, steps, stats)
-    else:
-        if integ._h is None:  # Hairer's starting step, as the first per-step call takes it
-            integ._h = integ._initial_step(system, dt)
-        bufs = integ._buffers(system, integ._n_buffers)
-        dop = kind == "dop853"
-        tmp, y1 = bufs[0], bufs[1]
-        E5, E3 = (bufs[2], bufs[3]) if dop else (tmp, y1)
-        e5, e3 = (integ._e5, integ._e3) if dop else (integ.e, integ.e)
-        valid = stamp_valid(integ._fsal_stamp, (system.version, system.edits, t0))
-        status = ms.run_embedded(dop, b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, n, prog,
-                                 integ.c, np.ascontiguousarray(integ.A), integ.b, integ.e, e5, e3,
-                                 float(integ.error_order), integ._K, tmp, y1, E5, E3, integ.rtol, integ.atol,
-                                 integ.max_substeps, valid, float(integ._h), cols, program.need_prev,
-                                 program.XP, rest_speed, t0, float(origin), cstep, step0, dt, steps, stats,
-                                 fstats)
+        return ms.run_fixed(method, b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, n, prog, cols,
+                            program.need_prev, program.XP, program.K, rest_speed, dt, steps, stats)
+    if kind == "verlet":
+        return ms.run_verlet(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, n, prog,
+                             plan.velocity_dependent, carried.valid, carried.a, program.VH, cols,
+                             program.need_prev, program.XP, rest_speed, dt, steps, stats)
+    c = carried
+    return ms.run_embedded(kind == "dop853", b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, n, prog,
+                           integrator.c, np.ascontiguousarray(integrator.A), integrator.b, integrator.e,
+                           c.e5, c.e3, float(integrator.error_order), c.K, c.tmp, c.y1, c.E5, c.E3,
+                           integrator.rtol, integrator.atol, integrator.max_substeps, c.fsal_valid,
+                           float(c.h), cols, program.need_prev, program.XP, rest_speed, t0,
+                           float(clock.origin), clock.origin_step, step0, dt, steps, stats, fstats)
+
+
+def advance(program: Program, system: ParticleSystem, integrator: Any, clock: Clock, step0: int,
+            steps: int) -> Chunk:
+    """Advance ``system`` by up to ``steps`` steps of ``clock.dt`` in one compiled call, from step count
+    ``step0``. All of them are taken unless a step's state became non-finite or the adaptive step
+    failed; either way the state, ``system.time`` (from ``clock``), the force-evaluation count and what
+    the integrator carries (``carry``/``restore``) are brought up to the last step taken, and the error
+    is returned in the :class:`Chunk`, not raised."""
+    t0 = system.time
+    dt = clock.dt
+    stats = np.zeros(7, np.int64)
+    fstats = np.zeros(2)
+    carried = integrator.carry(system, dt)
+    start = _time.perf_counter()
+    status = _run_loop(program, system, integrator, carried, clock, step0, steps, stats, fstats)
     elapsed = _time.perf_counter() - start
     done = int(stats[0])
     system.force_evaluations += int(stats[1])
@@ -259,29 +265,22 @@ def advance(sim: Simulation, program: Program, steps: int) -> int:
     if program.bumped:
         system.edits += 1  # collision responses wrote into the state: cached derivatives are stale
     if done:
-        sim.step_count = step0 + done
-        system.time = origin + (sim.step_count - cstep) * dt
-        sim.last_step_seconds = elapsed / done
-    carried = (system.version, system.edits, system.time) if stats[3] == 0 and not stats[6] else None
-    if kind == "verlet":
-        integ._a_stamp = carried
-    elif kind in ("embedded", "dop853"):
-        integ._h = float(fstats[1])
-        integ.accepted += int(stats[4])
-        integ.rejected += int(stats[5])
-        if status != 2 and status != 3:
-            integ._fsal_stamp = carried
-        else:  # the failing step changed the state mid-frame, as the per-step path leaves it
-            integ._fsal_stamp = None
+        system.time = clock.time(step0 + done)
+    # what a step carries on holds only after a step without contacts whose state was handed on finite
+    holds = bool(stats[3] == 0 and not stats[6])
+    if program.kind == "verlet":
+        integrator.restore(system, carried._replace(valid=holds))
+    elif program.kind in ("embedded", "dop853"):
+        fsal = holds and status not in (2, 3)  # a failed frame changed the state mid-frame
+        integrator.restore(system, carried._replace(h=float(fstats[1]), fsal_valid=fsal,
+                                                    accepted=int(stats[4]), rejected=int(stats[5])))
+    error: Exception | None = None
     if status == 1:
-        t_fail = t0 if done == 1 else origin + (step0 + done - 1 - cstep) * dt
-        y = system._y[:, :, :n]
-        idx = np.flatnonzero(~np.all(np.isfinite(y), axis=(0, 1)))
-        raise StabilityError(sim.step_count, t_fail, idx,
-                             hint=f"try a smaller dt than {dt:g} s or integrator='implicit_euler'")
-    if status == 2:
-        raise RuntimeError(f"{integ.name}: step size underflow at t = {fstats[0]:.9g} s")
-    if status == 3:
-        raise RuntimeError(f"{integ.name}: more than {integ.max_substeps} substeps in one frame at "
-                           f"t = {float(fstats[0])}")
-    return done
+        t_fail = t0 if done == 1 else clock.time(step0 + done - 1)
+        error = stability_error(step0 + done, t_fail, system.buffers().y[:, :, :system.n], dt)
+    elif status == 2:
+        error = RuntimeError(f"{integrator.name}: step size underflow at t = {fstats[0]:.9g} s")
+    elif status == 3:
+        error = RuntimeError(f"{integrator.name}: more than {integrator.max_substeps} substeps in one frame "
+                             f"at t = {float(fstats[0])}")
+    return Chunk(done, elapsed, error)

@@ -148,6 +148,17 @@ class Emitter:
                 f"{need / 1e9:.3g} GB, but only {free / 1e9:.3g} GB of memory is available; lower the rate "
                 "or dt, or set max_particles")
 
+    def snapshot(self) -> tuple:
+        """What a reset restores: the generator's state, the fractional particle carried, the count
+        emitted and the death times tracked."""
+        return (copy.deepcopy(self.rng.bit_generator.state), self._carry, self.emitted, self._deaths.copy())
+
+    def restore(self, state: tuple) -> None:
+        """Put back a :meth:`snapshot`."""
+        rng_state, self._carry, self.emitted, deaths = state
+        self.rng.bit_generator.state = copy.deepcopy(rng_state)
+        self._deaths = deaths.copy()
+
     def alive(self, system) -> int:
         """How many of this emitter's particles are alive (needs ``max_particles``; else all emitted)."""
         if self.max_particles is None:

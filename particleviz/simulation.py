@@ -13,14 +13,15 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from . import compiled_run, kernels
-from .colliders import Collider
-from .contact import ContactPass
+from .clock import Clock, stability_error
 from .errors import StabilityError
 from .frames import Frame, SceneInfo
 from .integrators import Integrator, make_integrator
 from .paths import check_distinct
+from .progress import Progress
 from .record.base import Sink
-from .records import FusedColliders
+from .state import ParticleState
+from .step_plan import StepPlan, plan_key, plan_step
 from .system import ParticleSystem
 from .validation import as_real
 
@@ -80,14 +81,11 @@ class Simulation:
         self.view_bounds: np.ndarray | None = None
         self.extra: dict = {}
         self.last_step_seconds = 0.0
-        self._prepared_key: tuple | None = None
-        self._fused = None  # what the integrator fuses (set by _prepare)
+        self._plan: StepPlan | None = None  # what each step does (see step_plan), until the scene changes
         self._y0: np.ndarray | None = None  # the state at the start of the step (for the contact pass)
-        self._contact: ContactPass | None = None  # the built-in colliders resolved after the step
-        self._user_colliders: list[Collider] = []
         self._points32 = np.zeros((0, 3), np.float32)  # float32 positions of the frame, reused
-        self._clock = (system.time, 0, self.dt)  # (time origin, step at origin, dt)
-        self._snapshot = None
+        self._clock = Clock(system.time, 0, self.dt)
+        self._snapshot: _Snapshot | None = None
         self._reset_requested = threading.Event()
         self._program: compiled_run.Program | None = None
         self._program_key: tuple | None = None
@@ -123,45 +121,21 @@ class Simulation:
         """Call ``fn(simulation)`` before every step (e.g. to animate spring rest lengths)."""
         self.controllers.append(fn)
 
-    def _plan_key(self) -> tuple:
-        """What the per-step plan depends on: the scene, the integrator (fused planes) and dt (rest speed)."""
-        return (self.system.version, id(self.integrator), self.dt)
+    @property
+    def rest_speed(self) -> float:
+        """Normal speed (m/s) below which a collision is resting contact (the given one, or the default
+        ``2 dt |g|`` of the scene as it is now)."""
+        return self.step_plan().rest_speed
 
-    def _prepare(self) -> None:
-        """Decide once per scene change what each step must do (pay only for what the scene uses).
-
-        A fusing integrator (``fuses_colliders``) gets every collider whose ``fused()`` describes it, up
-        to ``FusedColliders.capacity``, in the scene's order, as one :class:`FusedColliders`; one that
-        Every other collider is resolved after the step, and only those decide whether the step needs a
-        copy of the start positions.
-        """
-        system = self.system
-        plan = system.plan()
-        g = float(np.linalg.norm(plan.g))
-        self.rest_speed = self._rest_speed if self._rest_speed is not None else 2.0 * self.dt * g
-        fused: list = []  # (collider, FusedCollider)
-        if self.integrator.fuses_colliders:
-            for c in system.colliders:
-                record = c.fused()
-                if record is not None and len(fused) < FusedColliders.capacity:
-                    fused.append((c, record))
-        taken = [c for c, _ in fused]
-        self._post_colliders = [c for c in system.colliders if not any(c is t for t in taken)]
-        # the built-in ones go to the one contact implementation together (the earliest impact first),
-        # with the step's start state; a user collider's own resolve runs after them
-        records = [(c, c.contact_record()) for c in self._post_colliders]
-        builtin = [r for _, r in records if r is not None]
-        self._contact = (ContactPass(builtin, system.dim, self.rest_speed, self.integrator.contact_forces)
-                         if builtin else None)
-        system.contact = self._contact
-        self._user_colliders = [c for c, r in records if r is None]
-        # the start state is copied only for a contact pass after the whole step (an integrator that
-        # locates contacts runs it per substep from its own buffers) or a user collider that reads it
-        self._needs_prev = ((self._contact is not None and not self.integrator.locates_contacts)
-                            or any(c.needs_previous_positions for c in self._user_colliders))
-        self._fused = FusedColliders(tuple(r for _, r in fused), self.rest_speed) if fused else None
-        self._prepared_key = self._plan_key()
-        self._forget_program()
+    def step_plan(self) -> StepPlan:
+        """What each step does for the scene as it is now (:func:`~particleviz.step_plan.plan_step`:
+        the colliders the integrator fuses, the contact pass after the step, the user colliders), made
+        again only when the scene, the integrator or dt changed."""
+        if self._plan is None or self._plan.key != plan_key(self.system, self.integrator, self.dt):
+            self._plan = plan_step(self.system, self.integrator, self.dt, self._rest_speed)
+            self.system.contact = self._plan.contact
+            self._forget_program()
+        return self._plan
 
     # ------------------------------------------------------------------ compiled runs
     def _forget_program(self) -> None:
@@ -172,18 +146,19 @@ class Simulation:
     def compiled_reason(self) -> str | None:
         """Why :meth:`run` would take the next steps one Python step at a time (None: it advances them in
         compiled chunks, see :mod:`particleviz.compiled_run`)."""
-        if self._plan_key() != self._prepared_key:
-            self._prepare()
-        return compiled_run.why_not(self)
+        return compiled_run.why_not(self.system, self.integrator, self.step_plan(),
+                                    controllers=bool(self.controllers), emitters=bool(self.emitters))
 
     def _program_now(self) -> compiled_run.Program | None:
         """The compiled program for the scene as it is now, or None when it must step in Python."""
+        plan = self.step_plan()
         refused = self._program is None and self._program_key is not None
-        if refused and self._program_key[0] == self._prepared_key:
+        if refused and self._program_key[0] == plan.key:
             return None  # what keeps a scene in Python changes only with the scene (a new plan key)
-        key = (self._prepared_key, self.system.edits, self.system.n, self.system.capacity)
+        key = (plan.key, self.system.edits, self.system.n, self.system.capacity)
         if key != self._program_key:
-            self._program = None if compiled_run.why_not(self) else compiled_run.Program(self)
+            self._program = (None if self.compiled_reason()
+                             else compiled_run.Program(self.system, self.integrator, plan))
             self._program_key = key
         return self._program
 
@@ -194,30 +169,34 @@ class Simulation:
             self.step()
             return 1
         self._begin()
-        if self._plan_key() != self._prepared_key:
-            self._prepare()
         program = self._program_now()
         if program is None:
             self.step()
             return 1
         edits = self.system.edits
-        done = compiled_run.advance(self, program, min(steps, self._chunk_cap))
+        chunk = compiled_run.advance(program, self.system, self.integrator, self._clock, self.step_count,
+                                     min(steps, self._chunk_cap))
+        self.step_count += chunk.steps
+        if chunk.steps:
+            self.last_step_seconds = chunk.seconds / chunk.steps
+        if chunk.error is not None:
+            raise chunk.error
         if self.system.edits == edits + program.bumped:
             # only the chunk's own contacts bumped system.edits: no parameter of the program changed
             # (a grab or a move from a viewer thread during the chunk does change it: then it is rebuilt)
             self._program_key = (*self._program_key[:1], self.system.edits, *self._program_key[2:])
         self._chunk_cap = max(1, min(1 << 22, int(compiled_run.MAX_CHUNK_SECONDS
                                                   / max(self.last_step_seconds, 1e-9))))
-        return done
+        return chunk.steps
 
     # ------------------------------------------------------------------ stepping
     def _begin(self) -> None:
         """What every step or compiled chunk starts with: the reset snapshot (once), the clock's origin
         after a change of dt, and a reset the viewer asked for."""
         if self._snapshot is None:
-            self._snapshot = self._take_snapshot()
-        if self._clock[2] != self.dt:
-            self._clock = (self.system.time, self.step_count, self.dt)
+            self._snapshot = _Snapshot.take(self)
+        if self._clock.dt != self.dt:
+            self._clock = Clock(self.system.time, self.step_count, self.dt)
         if self._reset_requested.is_set():
             self.reset()
 
@@ -232,46 +211,41 @@ class Simulation:
             system.edits += 1
         for em in self.emitters:
             em.update(system, self.dt)
-        if self._plan_key() != self._prepared_key:
-            self._prepare()
-        n = system.n
+        plan = self.step_plan()
+        b = system.buffers()
+        n = b.n
         t0 = system.time
         start = _time.perf_counter()
         y0 = None
-        if self._needs_prev:  # the contact pass after the step needs where each particle started it
-            if self._y0 is None or self._y0.shape != system._y.shape:
-                self._y0 = np.empty_like(system._y)
+        if plan.needs_prev:  # the contact pass after the step needs where each particle started it
+            if self._y0 is None or self._y0.shape != b.y.shape:
+                self._y0 = np.empty_like(b.y)
             y0 = self._y0
-            np.copyto(y0[:, :, :n], system._y[:, :, :n])
-        cp = self._contact
+            np.copyto(y0[:, :, :n], b.y[:, :, :n])
+        cp = plan.contact
         inside = cp is not None and self.integrator.locates_contacts  # per substep, by the integrator
         if cp is not None and not inside:
-            cp.begin(system._y, system._free, n, self.dt)
-        bad = self.integrator.step(system, self.dt, self._fused)
+            cp.begin(b.y, b.free, n, self.dt)
+        bad = self.integrator.step(system, self.dt, plan.fused)
         contacts = 0
         if inside:
             contacts += self.integrator.last_contacts
         elif cp is not None:
-            contacts += cp.finish(y0, system._y, system._free, n, self.dt)
-        for collider in self._user_colliders:
-            prev = y0[0] if collider.needs_previous_positions else None
-            contacts += collider.resolve(system._y[0], system._y[1], prev, system._free, n, self.rest_speed)
+            contacts += cp.finish(y0, b.y, b.free, n, self.dt)
+        for collider in plan.user_colliders:
+            prev = y0[0] if y0 is not None and collider.needs_previous_positions else None
+            contacts += collider.resolve(b.y[0], b.y[1], prev, b.free, n, plan.rest_speed)
         if contacts:
             system.edits += 1
         self.last_step_seconds = _time.perf_counter() - start
         self.step_count += 1
-        # the clock is origin + steps * dt, not a running sum, so t has no accumulated round-off
-        system.time = self._clock[0] + (self.step_count - self._clock[1]) * self.dt
-        if bad is None or self._post_colliders:
-            bad = kernels.count_nonfinite(system._y, n)
+        system.time = self._clock.time(self.step_count)
+        if bad is None or plan.post_colliders:
+            bad = kernels.count_nonfinite(b.y, n)
         if bad:
-            y = system._y[:, :, :n]
-            idx = np.flatnonzero(~np.all(np.isfinite(y), axis=(0, 1)))
-            raise StabilityError(self.step_count, t0, idx,
-                                 hint=f"try a smaller dt than {self.dt:g} s or integrator='implicit_euler'")
+            raise stability_error(self.step_count, t0, b.y[:, :, :n], self.dt)
         if self.emitters:
-            if system.remove_expired():
-                self._prepare()
+            system.remove_expired()
 
     def run(self, steps: int | None = None, duration: float | None = None, sinks: Sequence[Sink] = (),
             every: int = 1, progress: bool = False) -> RunSummary:
@@ -307,7 +281,7 @@ class Simulation:
         wall0 = _time.perf_counter()
         frames = 0
         opened: list[Sink] = []
-        bar = _Progress(total) if progress else None
+        bar = Progress(total) if progress else None
         try:
             if sinks:
                 for sink in sinks:
@@ -442,46 +416,38 @@ class Simulation:
         """Ask for a reset to the initial state before the next step (safe from another thread)."""
         self._reset_requested.set()
 
-    def _take_snapshot(self) -> dict:
-        s = self.system
-        n = s.n
-        return {
-            "n": n, "time": s.time, "step": self.step_count,
-            "y": s._y[:, :, :n].copy(), "mass": s._mass[:n].copy(), "free": s._free[:n].copy(),
-            "death": s._death[:n].copy(),
-            "forces": [(f, f.snapshot()) for f in s.forces],
-            "emitters": [(e, e.rng.bit_generator.state, e._carry, e.emitted, e._deaths.copy())
-                         for e in self.emitters],
-        }
-
     def reset(self) -> None:
         """Restore the state the simulation had before its first step."""
         self._reset_requested.clear()
         snap = self._snapshot
         if snap is None:
             return
-        s = self.system
-        n = snap["n"]
-        s._ensure_capacity(n)
-        s._n = n
-        s._y[:, :, :n] = snap["y"]
-        s._mass[:n] = snap["mass"]
-        s._inv_mass[:n] = 1.0 / snap["mass"]
-        s._free[:n] = snap["free"]
-        s._death[:n] = snap["death"]
-        s.time = snap["time"]
-        self.step_count = snap["step"]
-        self._clock = (s.time, self.step_count, self.dt)
-        for f, state in snap["forces"]:
-            f.restore(state, n)
-        for e, state, carry, emitted, deaths in snap["emitters"]:
-            e.rng.bit_generator.state = state
-            e._carry, e.emitted, e._deaths = carry, emitted, deaths.copy()
-        for force in s.forces:
+        self.system.restore(snap.particles)
+        self.step_count = snap.step
+        self._clock = Clock(self.system.time, self.step_count, self.dt)
+        for f, state in snap.forces:
+            f.restore(state, snap.particles.n)
+        for e, state in snap.emitters:
+            e.restore(state)
+        for force in self.system.forces:
             force.release()
         self.integrator.reset()
-        s.version += 1
-        s.edits += 1
+
+
+@dataclass(frozen=True)
+class _Snapshot:
+    """What :meth:`Simulation.reset` restores: the particles, the step count, and each force's and
+    emitter's own snapshot."""
+
+    particles: ParticleState
+    step: int
+    forces: list
+    emitters: list
+
+    @classmethod
+    def take(cls, sim: Simulation) -> _Snapshot:
+        return cls(sim.system.snapshot(), sim.step_count, [(f, f.snapshot()) for f in sim.system.forces],
+                   [(e, e.snapshot()) for e in sim.emitters])
 
 
 def _note_step(exc: BaseException, step: int, t: float) -> None:
@@ -495,29 +461,3 @@ def _read_only(view: np.ndarray) -> np.ndarray:
     out = view.view()
     out.flags.writeable = False
     return out
-
-
-class _Progress:
-    """A minimal progress bar on stderr (only when stderr is a terminal or asked for)."""
-
-    def __init__(self, total: int) -> None:
-        self.total = max(total, 1)
-        self.t0 = _time.perf_counter()
-        self.last = 0.0
-
-    def update(self, k: int) -> None:
-        now = _time.perf_counter()
-        if now - self.last < 0.2 and k < self.total:
-            return
-        self.last = now
-        frac = k / self.total
-        width = 30
-        filled = int(width * frac)
-        rate = k / max(now - self.t0, 1e-9)
-        sys.stderr.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {k}/{self.total} steps "
-                         f"{rate:,.0f} steps/s")
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        sys.stderr.write("\n")
-        sys.stderr.flush()

@@ -15,6 +15,7 @@ import numpy as np
 
 from . import kernels
 from .indices import as_indices
+from .state import ParticleState
 from .validation import as_bool_per_particle, as_masses, as_points
 
 
@@ -384,6 +385,28 @@ class ParticleSystem:
         if not isinstance(solver, ConstraintSolver):
             raise TypeError(f"constraint_solver must be a ConstraintSolver, got {type(solver).__name__}")
         self._constraint_solver = solver
+        self.edits += 1
+
+    def snapshot(self) -> ParticleState:
+        """A copy of everything about the particles that changes as the system runs (state, masses, pins,
+        lifetimes, time); :meth:`restore` puts it back."""
+        n = self._n
+        return ParticleState(self._y[:, :, :n].copy(), self._mass[:n].copy(), self._free[:n].copy(),
+                             self._death[:n].copy(), float(self.time))
+
+    def restore(self, state: ParticleState) -> None:
+        """Put back a :meth:`snapshot`: the particles (their number too), masses, pins, lifetimes and the
+        time. Forces and constraints are restored by their own ``restore``."""
+        n = state.n
+        self._ensure_capacity(n)
+        self._n = n
+        self._y[:, :, :n] = state.y
+        self._mass[:n] = state.mass
+        self._inv_mass[:n] = 1.0 / state.mass
+        self._free[:n] = state.free
+        self._death[:n] = state.death
+        self.time = state.time
+        self.version += 1
         self.edits += 1
 
     # ------------------------------------------------------------------ Witkin's solver interface

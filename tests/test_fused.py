@@ -159,10 +159,10 @@ def test_fused_step_equals_the_reference(dim, names, masses):
     x0, v0 = system.positions.copy(), system.velocities.copy()
     twin, _, _ = scene(dim, names, masses)
     sim = run_fused(system)
-    assert len(sim._post_colliders) == 0  # all fused: no post-step pass, no copy of the state
-    assert not sim._needs_prev
+    assert len(sim.step_plan().post_colliders) == 0  # all fused: no post-step pass, no copy of the state
+    assert not sim.step_plan().needs_prev
     post = run_fused(twin, integrator=PostStepEuler())
-    assert len(post._post_colliders) == len(names)
+    assert len(post.step_plan().post_colliders) == len(names)
     np.testing.assert_allclose(system.positions, twin.positions, rtol=0, atol=1e-12)
     np.testing.assert_allclose(system.velocities, twin.velocities, rtol=0, atol=1e-12)
     if len(names) <= 1 and all(c in ("plane", "wall", "slope") for c in names):
@@ -208,7 +208,7 @@ def test_fused_and_post_step_colliders_agree(names):
     b, _, _ = scene(3, names, "mass", seed=1)
     sim_a = run_fused(a)
     sim_b = run_fused(b, integrator=PostStepEuler())
-    assert len(sim_a._post_colliders) == 0 and len(sim_b._post_colliders) == len(names)
+    assert len(sim_a.step_plan().post_colliders) == 0 and len(sim_b.step_plan().post_colliders) == len(names)
     np.testing.assert_allclose(a.positions, b.positions, rtol=0, atol=1e-12)
     np.testing.assert_allclose(a.velocities, b.velocities, rtol=0, atol=1e-12)
 
@@ -260,10 +260,10 @@ def test_more_colliders_than_slots_and_user_colliders_run_after_the_step():
     assert Bounce().fused() is None and MySphere().fused() is None and MyPlane().fused() is None
     assert pv.Plane().fused().kind == "plane" and pv.Box(inside=True).fused().kind == "box_inside"
     sim = run_fused(system)
-    kinds = [r.kind for r in sim._fused.items]
+    kinds = [r.kind for r in sim.step_plan().fused.items]
     assert kinds == ["plane", "sphere", "box", "box_inside"]  # the first four, in the scene's order
-    assert [type(c).__name__ for c in sim._post_colliders] == ["Plane", "Bounce", "MySphere"]
-    assert sim._needs_prev  # the post-step sphere needs the start positions
+    assert [type(c).__name__ for c in sim.step_plan().post_colliders] == ["Plane", "Bounce", "MySphere"]
+    assert sim.step_plan().needs_prev  # the post-step sphere needs the start positions
     assert bounce.calls == STEPS  # the user collider ran after every step
 
 

@@ -38,6 +38,8 @@ Writing an integrator (a checklist, as scipy's ``OdeSolver`` has one):
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from ..records import CONTACT_TOL, FUSED_KINDS, FusedCollider, FusedColliders, IntegratorRecord, own_methods
@@ -99,11 +101,20 @@ class Integrator:
     def reset(self) -> None:
         """Forget state carried between steps (cached derivatives, step-size guesses)."""
 
-    def compiled(self):
+    def compiled(self) -> IntegratorRecord | None:
         """The compiled loop that runs this integrator's steps, or None (default: steps run in Python)."""
         return None
 
-    def _compiled_as(self, cls: type, kind: str, *methods: str):
+    def carry(self, system, h: float) -> Any:
+        """What this integrator carries from one step to the next, for a compiled run of steps of ``h``
+        seconds on ``system`` to read (a NamedTuple of arrays and scalars; None: nothing)."""
+        return None
+
+    def restore(self, system, carried: Any) -> None:
+        """Take back what a compiled run leaves: ``carried`` is :meth:`carry`'s record with the fields the
+        run changed replaced."""
+
+    def _compiled_as(self, cls: type, kind: str, *methods: str) -> IntegratorRecord | None:
         """``IntegratorRecord(kind)`` when this object's class keeps ``cls``'s own ``step`` and
         ``methods`` (a subclass that overrides one of them runs in Python)."""
         return IntegratorRecord(kind) if own_methods(self, cls, "step", *methods) else None

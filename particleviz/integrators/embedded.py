@@ -19,6 +19,8 @@ step is limited by stability rather than accuracy: use ``implicit_euler`` there.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from .. import kernels
@@ -26,6 +28,26 @@ from ..records import FusedColliders
 from ..validation import as_real
 from . import tableaux
 from .base import Integrator, register, stamp_valid
+
+
+class EmbeddedCarry(NamedTuple):
+    """What an embedded pair carries between frames, for a compiled run: the substep size ``h`` (s),
+    whether the first stage ``K[0]`` holds the derivative of the current state (``fsal_valid``), the
+    stage buffers ``K`` (stages, 2, dim, capacity), the scratch states ``tmp``, ``y1``, ``E5``, ``E3``
+    (2, dim, capacity), the error weights ``e5``, ``e3`` (DOP853's fifth- and third-order ones; the
+    pair's own ``e`` twice otherwise), and the substeps ``accepted``/``rejected`` by the run."""
+
+    h: float
+    fsal_valid: bool
+    K: np.ndarray
+    tmp: np.ndarray
+    y1: np.ndarray
+    E5: np.ndarray
+    E3: np.ndarray
+    e5: np.ndarray
+    e3: np.ndarray
+    accepted: int = 0
+    rejected: int = 0
 
 
 class EmbeddedRK(Integrator):
@@ -72,6 +94,24 @@ class EmbeddedRK(Integrator):
 
     #: scratch state buffers the substep needs (tmp, y1, and what subclasses add)
     _n_buffers = 2
+
+    def _error_weights(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.e, self.e
+
+    def carry(self, system, h: float) -> EmbeddedCarry:
+        if self._h is None:  # Hairer's starting step, as the first per-step call takes it
+            self._h = self._initial_step(system, h)
+        bufs = self._buffers(system, self._n_buffers)
+        tmp, y1 = bufs[0], bufs[1]
+        E5, E3 = (bufs[2], bufs[3]) if len(bufs) > 3 else (tmp, y1)
+        valid = stamp_valid(self._fsal_stamp, (system.version, system.edits, system.time))
+        return EmbeddedCarry(float(self._h), valid, self._K, tmp, y1, E5, E3, *self._error_weights())
+
+    def restore(self, system, carried: EmbeddedCarry) -> None:
+        self._h = float(carried.h)
+        self.accepted += int(carried.accepted)
+        self.rejected += int(carried.rejected)
+        self._fsal_stamp = (system.version, system.edits, system.time) if carried.fsal_valid else None
 
     def _attempt(self, system, Y, K, t: float, hs: float, n: int) -> float:
         """One trial substep of size ``hs`` from (Y, t): stages into K, the new state into the y1 buffer;
@@ -212,6 +252,9 @@ class DOP853(EmbeddedRK):
     _e3 = np.ascontiguousarray(tableaux.DOP853[4][:12])
 
     _n_buffers = 4  # tmp, y1, and the two error vectors
+
+    def _error_weights(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._e5, self._e3
 
     def compiled(self):
         return self._compiled_as(DOP853, "dop853", "_attempt", "_first_stage_after")

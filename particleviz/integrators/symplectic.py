@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from .. import kernels
@@ -21,6 +23,21 @@ def pack_fused(colliders: FusedColliders, dim: int) -> tuple[tuple[int, ...], np
     codes, table = contact_table(items, dim, sym.FUSED_SLOTS)
     slots = tuple(int(c) for c in codes) + (sym.NO_COLLIDER,) * (sym.FUSED_SLOTS - len(items))
     return slots, table, codes
+
+
+class SymplecticCarry(NamedTuple):
+    """Symplectic Euler's count of particles that rested in the last step ``rested`` (1,) int64: it
+    chooses the inline resting path of the next step."""
+
+    rested: np.ndarray
+
+
+class VerletCarry(NamedTuple):
+    """Velocity Verlet's acceleration of the current state ``a`` (dim, capacity) m/s^2, and whether it
+    is ``valid`` (the closing kick's evaluation is the next step's first)."""
+
+    a: np.ndarray
+    valid: bool
 
 
 @register
@@ -45,6 +62,10 @@ class SymplecticEuler(Integrator):
     def __init__(self) -> None:
         super().__init__()
         self._packed: tuple | None = None
+        self._rested = np.zeros(1, np.int64)
+
+    def carry(self, system, h: float) -> SymplecticCarry:
+        return SymplecticCarry(self._rested)
 
     def compiled(self):
         return self._compiled_as(SymplecticEuler, "symplectic_euler", "_pack")
@@ -54,7 +75,7 @@ class SymplecticEuler(Integrator):
         if (self._packed is None or self._packed[0] is not colliders or self._packed[1] != dim
                 or self._packed[5].shape[0] != cap):
             self._packed = (colliders, dim, *pack_fused(colliders, dim), np.zeros(cap, np.uint8),
-                            np.zeros(1, np.int64))
+                            self._rested)
         return self._packed[2:]
 
     def step(self, system, h, planes: FusedColliders | None = None) -> int:
@@ -98,6 +119,13 @@ class Verlet(Integrator):
     def _on_realloc(self, system) -> None:
         self._a = np.zeros((system.dim, system.capacity))
         self._a_stamp = None
+
+    def carry(self, system, h: float) -> VerletCarry:
+        self._buffers(system, 0)
+        return VerletCarry(self._a, stamp_valid(self._a_stamp, (system.version, system.edits, system.time)))
+
+    def restore(self, system, carried: VerletCarry) -> None:
+        self._a_stamp = (system.version, system.edits, system.time) if carried.valid else None
 
     def _accel(self, system, t) -> None:
         b = system.buffers()
