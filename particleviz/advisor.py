@@ -35,7 +35,6 @@ How it works:
 from __future__ import annotations
 
 import argparse
-import copy
 import math
 import sys
 from dataclasses import dataclass, field
@@ -114,13 +113,13 @@ def _fd_apply(system, forces, u, velocity: bool = False) -> np.ndarray:
     norm = float(np.sqrt(np.vdot(u, u)))
     if norm == 0.0 or not forces:
         return np.zeros_like(u)
-    X0 = system._y[0]
+    X0 = system.buffers().y[0]
     scale = float(np.max(np.abs(X0[:, :n]))) if n else 1.0
     eps = 1e-6 * max(scale, 1e-3) / norm
     res = []
     for sign in (1.0, -1.0):
         X = X0.copy()
-        V = system._y[1].copy()
+        V = system.buffers().y[1].copy()
         (V if velocity else X)[:, :n] += sign * eps * u
         F = np.zeros((dim, system.capacity))
         for f in forces:
@@ -209,10 +208,7 @@ def fastest_mode(system, iterations: int = 120, seed: int = 0) -> Modes:
 
 # ---------------------------------------------------------------------- stability limit of an integrator
 def _test_integrator(integrator: Integrator) -> Integrator:
-    clone = copy.deepcopy(integrator)
-    clone.reset()
-    clone._cap = -1  # force fresh buffers for the test system
-    return clone
+    return integrator.fresh()
 
 
 def one_step_matrix(integrator: Integrator, omega: float, c: float, h: float) -> np.ndarray:

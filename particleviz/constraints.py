@@ -85,8 +85,9 @@ class Constraint:
     def on_reindex(self, old_to_new: np.ndarray) -> None:
         pass
 
-    def values(self, X) -> np.ndarray:
-        """``(rows,)`` constraint values C at a ``(dim, capacity)`` position buffer (metres)."""
+    def values(self, positions) -> np.ndarray:
+        """``(rows,)`` constraint values C (m) at ``(N, dim)`` positions (m), e.g. ``system.positions``."""
+        X = np.ascontiguousarray(np.asarray(positions, dtype=np.float64).T)
         m = self.rows
         idx, J = np.zeros((m, 2), np.int64), np.zeros((m, 2, X.shape[0]))
         C, rhs = np.zeros(m), np.zeros(m)
@@ -136,7 +137,7 @@ class Rods(Constraint):
             raise ValueError(f"Rods pairs: rod {loops[0]} connects particle {p[loops[0], 0]} to itself")
         self.a, self.b = np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1])
         if self._lengths_raw is None:
-            X = system._y[0]
+            X = system.buffers().y[0]
             lengths = np.sqrt(((X[:, self.a] - X[:, self.b]) ** 2).sum(axis=0))
             if np.any(lengths <= 0):
                 bad = int(np.flatnonzero(lengths <= 0)[0])
@@ -180,9 +181,11 @@ class Rods(Constraint):
         self._lengths = np.ascontiguousarray(self._lengths[keep])
         self._segments = None
 
-    def stretch(self, X) -> np.ndarray:
-        """``(M,)`` relative length errors ``|x_a - x_b| / L - 1`` at a ``(dim, capacity)`` buffer."""
-        return np.sqrt(((X[:, self.a] - X[:, self.b]) ** 2).sum(axis=0)) / self._lengths - 1.0
+    def stretch(self, positions) -> np.ndarray:
+        """``(M,)`` relative length errors ``|x_a - x_b| / L - 1`` at ``(N, dim)`` positions (m), e.g.
+        ``system.positions``."""
+        x = np.asarray(positions, dtype=np.float64)
+        return np.sqrt(((x[self.a] - x[self.b]) ** 2).sum(axis=1)) / self._lengths - 1.0
 
 
 class OnCircle(Constraint):
@@ -221,7 +224,7 @@ class OnCircle(Constraint):
             if self._normal_raw is not None:
                 raise ValueError("OnCircle normal must be None in 2-D (the wire lies in the plane)")
             self.normal = np.zeros(2)
-        r = system._y[0][:, self.p] - self.center[:, None]
+        r = system.buffers().y[0][:, self.p] - self.center[:, None]
         if np.any(np.sqrt((r**2).sum(axis=0)) == 0.0):
             raise ValueError("OnCircle: a bead sits at the circle's centre (its direction is undefined)")
 
@@ -274,7 +277,7 @@ class Pins(Constraint):
         super().bind(system)
         self.p = _particles(self._particles_raw, system.n, "Pins particles")
         if self._points_raw is None:
-            pts = system._y[0][:, self.p]
+            pts = system.buffers().y[0][:, self.p]
         else:
             pts = as_points(self._points_raw, system.dim, "Pins points", self.p.size).T
         self.points = np.ascontiguousarray(pts, dtype=np.float64)
@@ -355,8 +358,9 @@ class ConstraintSolver:
         stamp = (system.version, system.edits)
         if not (self.warm_start and self._stamp == stamp):
             self._lam[:] = 0.0
-        it, res, nb = kernels.constraint_pcg(self._J, self._idx, self._rhs, Y, F, system._inv_mass,
-                                             system._free, g, float(drag_k), self._lam, self.tolerance,
+        b = system.buffers()
+        it, res, nb = kernels.constraint_pcg(self._J, self._idx, self._rhs, Y, F, b.inv_mass,
+                                             b.free, g, float(drag_k), self._lam, self.tolerance,
                                              self.max_iterations, m, self._U, self._work)
         self._stamp = stamp
         kernels.apply_constraint_forces(self._J, self._idx, self._lam, F, m)

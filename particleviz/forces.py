@@ -117,11 +117,11 @@ class Gravity(Force):
         self.g = as_vector(self._g_raw, system.dim, "g")
 
     def accumulate(self, X, V, t, F, n, system) -> None:
-        kernels.accumulate_gravity(F, system._mass, self.g, n)
+        kernels.accumulate_gravity(F, system.buffers().mass, self.g, n)
 
     def potential_energy(self, X, n, system) -> float:
         """-sum m g . x (zero at the origin), joules."""
-        return float(kernels.gravity_energy(X, system._mass, self.g, n))
+        return float(kernels.gravity_energy(X, system.buffers().mass, self.g, n))
 
     def folded(self):
         return ("gravity", self.g)
@@ -219,7 +219,7 @@ class DampedSprings(Force):
         self.si = np.ascontiguousarray(p[:, 0])
         self.sj = np.ascontiguousarray(p[:, 1])
         if self._rest_raw is None:
-            X = system._y[0]
+            X = system.buffers().y[0]
             self.rest = np.sqrt(((X[:, self.si] - X[:, self.sj]) ** 2).sum(axis=0))
         else:
             self.rest = self._rest_raw.copy()
@@ -451,14 +451,15 @@ class NBodyGravity(Force):
 
     def accumulate(self, X, V, t, F, n, system) -> None:
         if self.uses_tree(n):
-            kernels.nbody_tree(X, system._mass, self.G, self.softening**2, self.theta, F, n)
+            kernels.nbody_tree(X, system.buffers().mass, self.G, self.softening**2, self.theta, F, n)
         else:
-            kernels.nbody_direct(X, system._mass, self.G, self.softening**2, F, n)
+            kernels.nbody_direct(X, system.buffers().mass, self.G, self.softening**2, F, n)
 
     def potential_energy(self, X, n, system) -> float:
+        mass = system.buffers().mass
         if self.uses_tree(n):
-            return kernels.nbody_tree_energy(X, system._mass, self.G, self.softening**2, self.theta, n)
-        return kernels.nbody_direct_energy(X, system._mass, self.G, self.softening**2, n)
+            return kernels.nbody_tree_energy(X, mass, self.G, self.softening**2, self.theta, n)
+        return kernels.nbody_direct_energy(X, mass, self.G, self.softening**2, n)
 
 
 class SoftSpheres(Force):

@@ -281,7 +281,7 @@ def test_hanging_chain_of_100_rods_rests_on_the_catenary():
     err = np.abs(x[:, 2] - truth).max()
     assert err < 0.01 * span
     assert err < 1e-3 * span  # measured 3.7e-5 span after 6 s (3.2e-5 after 8 s)
-    assert np.abs(x[:, 1]).max() < 1e-9 and np.abs(rods.stretch(s._y[0])).max() < 1e-9
+    assert np.abs(x[:, 1]).max() < 1e-9 and np.abs(rods.stretch(s.positions)).max() < 1e-9
     np.testing.assert_allclose(x[[0, -1]], [[-1.0, 0, height], [1.0, 0, height]], atol=1e-9)
 
 
@@ -294,7 +294,7 @@ def test_every_integrator_keeps_the_pendulum_on_its_rods(integrator):
     s = sim.system
     e0 = pendulum_energy(s)
     sim.run(steps=1000)
-    stretch = np.abs(s.constraints[0].stretch(s._y[0])).max()
+    stretch = np.abs(s.constraints[0].stretch(s.positions)).max()
     order = pv.INTEGRATORS[integrator].order
     assert stretch < {1: 2e-2, 2: 1e-4}.get(order, 1e-7), stretch
     assert abs(pendulum_energy(s) - e0) < 0.1 * (e0 + 3 * G)
@@ -524,7 +524,7 @@ def test_readme_constraints_example_runs_and_keeps_the_rods(capsys):
     assert system.time == pytest.approx(2.0)
     lengths = np.linalg.norm(np.diff(system.positions, axis=0), axis=1)
     np.testing.assert_allclose(lengths, 1.0, atol=1e-10)  # "[1. 1.] to ~1e-11"
-    assert np.abs(rods.stretch(system._y[0])).max() < 1e-10
+    assert np.abs(rods.stretch(system.positions)).max() < 1e-10
     assert "iterations" in capsys.readouterr().out
 
 
@@ -555,7 +555,7 @@ def test_a_user_constraint_subclass_works_through_the_protocol():
     pv.Simulation(s, "rk4", 1e-3).run(duration=1.0)
     along = np.array([-np.cos(a), 0.0, -np.sin(a)])  # down the slope
     np.testing.assert_allclose(s.positions[0], 0.5 * G * np.sin(a) * along, rtol=1e-9, atol=1e-12)
-    assert abs(c.values(s._y[0])[0]) < 1e-12
+    assert abs(c.values(s.positions)[0]) < 1e-12
 
 
 @pytest.mark.timeout(60)

@@ -38,6 +38,7 @@ Writing an integrator (a checklist, as scipy's ``OdeSolver`` has one):
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import numpy as np
@@ -100,6 +101,14 @@ class Integrator:
 
     def reset(self) -> None:
         """Forget state carried between steps (cached derivatives, step-size guesses)."""
+
+    def fresh(self) -> Integrator:
+        """A copy of this integrator (same settings) with nothing carried between steps and no scratch
+        buffers, for stepping another system."""
+        clone = copy.deepcopy(self)
+        clone.reset()
+        clone._cap = -1  # its buffers are reallocated for the first system it steps
+        return clone
 
     def compiled(self) -> IntegratorRecord | None:
         """The compiled loop that runs this integrator's steps, or None (default: steps run in Python)."""

@@ -49,5 +49,5 @@ def build(
 def metrics(sim: pv.Simulation) -> dict[str, float]:
     """``energy`` (J) and ``max_violation``: the largest distance of a bead off its wire (m)."""
     s = sim.system
-    off = max(float(np.abs(c.values(s._y[0])).max()) for c in s.constraints)
+    off = max(float(np.abs(c.values(s.positions)).max()) for c in s.constraints)
     return {"energy": s.total_energy(), "max_violation": off}

@@ -62,4 +62,4 @@ def metrics(sim: pv.Simulation) -> dict[str, float]:
     s = sim.system
     rods = s.constraints[0]
     return {"lowest_height": float(s.positions[:, 2].min()),
-            "max_stretch": float(np.abs(rods.stretch(s._y[0])).max())}
+            "max_stretch": float(np.abs(rods.stretch(s.positions)).max())}

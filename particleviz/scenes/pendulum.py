@@ -51,5 +51,5 @@ def metrics(sim: pv.Simulation) -> dict[str, float]:
     rod length error) and the lower bob's position ``x2``, ``y2`` (m)."""
     s = sim.system
     rods = s.constraints[0]
-    return {"energy": s.total_energy(), "max_stretch": float(np.abs(rods.stretch(s._y[0])).max()),
+    return {"energy": s.total_energy(), "max_stretch": float(np.abs(rods.stretch(s.positions)).max()),
             "x2": float(s.positions[2, 0]), "y2": float(s.positions[2, 1])}
