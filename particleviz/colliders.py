@@ -26,9 +26,9 @@ from __future__ import annotations
 import numpy as np
 
 from .contact import contact_table
-from .frames import ColliderInfo
 from .kernels import contact as contact_kernels
 from .records import FusedCollider
+from .sink import ColliderInfo
 from .validation import as_real, as_vector
 
 

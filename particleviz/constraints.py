@@ -21,8 +21,8 @@ from typing import Any
 import numpy as np
 
 from . import kernels
-from .frames import ColliderInfo
 from .indices import as_indices
+from .sink import ColliderInfo
 from .validation import as_int, as_points, as_positive_per_particle, as_real, as_vector
 
 
@@ -47,7 +47,7 @@ class Constraint:
       rows; the solver subtracts ``J W Q`` itself.
     - ``feedback``: ``(ks, kd)``, 1/s^2 and 1/s, >= 0 (see the module docstring).
     - what to draw: ``segments()`` ``(M, 2)`` particle pairs drawn as lines (rods; default None) and
-      ``guides()`` static :class:`~particleviz.frames.ColliderInfo` primitives (``"polyline"`` wires,
+      ``guides()`` static :class:`~particleviz.sink.ColliderInfo` primitives (``"polyline"`` wires,
       ``"markers"`` pins; default none).
     - ``on_reindex(old_to_new)``: particles were removed (-1 = removed); drop what touched them.
     """

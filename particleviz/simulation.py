@@ -15,11 +15,10 @@ import numpy as np
 from . import compiled_run, kernels
 from .clock import Clock, stability_error
 from .errors import StabilityError
-from .frames import Frame, SceneInfo
 from .integrators import Integrator, make_integrator
 from .paths import check_distinct
 from .progress import Progress
-from .record.base import Sink
+from .sink import Controls, Frame, SceneInfo, Sink, auto_bounds, pad_bounds
 from .state import ParticleState
 from .step_plan import StepPlan, plan_key, plan_step
 from .system import ParticleSystem
@@ -284,8 +283,9 @@ class Simulation:
         bar = Progress(total) if progress else None
         try:
             if sinks:
+                controls = Controls(self.mouse_grab, self.request_reset, lambda: self.system.fixed)
                 for sink in sinks:
-                    sink.bind(self)
+                    sink.bind(controls)
                 info = self.scene_info(every)
                 for sink in sinks:
                     sink.open(info)
@@ -381,8 +381,6 @@ class Simulation:
 
     def scene_info(self, every: int = 1) -> SceneInfo:
         """The static description sinks receive when they open."""
-        from .record.framing import auto_bounds, pad_bounds
-
         extra = {"integrator": self.integrator.name, **self.extra}
         colliders = [c.info() for c in self.system.colliders]
         colliders += [g for c in self.system.constraints for g in c.guides()]  # wires, pins

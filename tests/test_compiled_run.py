@@ -302,7 +302,7 @@ class Trapdoor(pv.Collider):
         return 0
 
     def info(self):
-        from particleviz.frames import ColliderInfo
+        from particleviz.sink import ColliderInfo
 
         return ColliderInfo("plane", {"point": [0.0, 0.0, 0.25], "normal": [0.0, 0.0, 1.0]})
 

@@ -109,15 +109,19 @@ def test_the_layers_below_the_simulation_never_import_it_nor_the_recording_nor_t
     upper = ("particleviz.simulation", "particleviz.record", "particleviz.cli", "particleviz.bench",
              "particleviz.shots", "particleviz.sweep")
     assert "particleviz.system" in core and "particleviz.compiled_run" in core  # the test reads the code
-    wrong = {m: sorted(d for d in graph[m] if d.startswith(upper)) for m in core}
+    wrong = {m: sorted(d for d in graph[m] if any(d == u or d.startswith(u + ".") for u in upper)) for m in core}
     assert not {m: d for m, d in wrong.items() if d}, wrong
+
+
+#: a NamedTuple's public methods, underscored only to keep them apart from its fields
+_NAMEDTUPLE_API = {"_replace", "_asdict", "_fields", "_make", "_field_defaults"}
 
 
 def _private_reaches(path: Path) -> list[tuple[int, str]]:
     """``obj._name`` where ``obj`` is not ``self``/``cls``: another object's (or module's) private field."""
     out = []
     for node in ast.walk(ast.parse(path.read_text())):
-        if (isinstance(node, ast.Attribute) and node.attr.startswith("_")
+        if (isinstance(node, ast.Attribute) and node.attr.startswith("_") and node.attr not in _NAMEDTUPLE_API
                 and not (node.attr.startswith("__") and node.attr.endswith("__"))
                 and not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"))):
             out.append((node.lineno, ast.unparse(node)))

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from _viser_helpers import ViserClient, fetch, free_port
 
-from particleviz.record.base import ColliderInfo, Frame, SceneInfo
+from particleviz.record.base import ColliderInfo, Controls, Frame, SceneInfo
 from particleviz.record.viser_sink import ViserSink, nearest_to_ray
 
 pytestmark = pytest.mark.timeout(60)
@@ -304,12 +304,11 @@ class FakeSpring:
 def test_click_grab_drag_release_and_reset(sink):
     pos, springs = cloth(n=5)
     resets = []
-    system = types.SimpleNamespace(fixed=np.zeros(len(pos), bool), touch=lambda: None)
-    system.fixed[0] = True  # a pinned corner cannot be grabbed
-    sim = types.SimpleNamespace(system=system, request_reset=lambda: resets.append(1))
+    fixed = np.zeros(len(pos), bool)
+    fixed[0] = True  # a pinned corner cannot be grabbed
+    spring = FakeSpring()
     s = sink(pick_radius=0.3)  # grid spacing 0.25
-    s._simulation = sim
-    s._spring = spring = FakeSpring()
+    s.bind(Controls(lambda stiffness, damping: spring, lambda: resets.append(1), lambda: fixed))
     s.open(SceneInfo("cloth", 3, springs=springs))
     s.write(Frame(0, 0.0, pos))
     s.flush()

@@ -7,51 +7,17 @@ frames a scene the same way. All lengths in metres.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
 
 import numpy as np
 
-from .base import ColliderInfo, SceneInfo
+from ..sink import auto_bounds, pad_bounds
+from .base import SceneInfo
+
+__all__ = ["EYE_DIRECTION", "auto_bounds", "eye", "nice_cell", "pad_bounds", "plane_patch", "radius_of",
+           "scene_box"]
 
 #: the direction (from the scene's centre) an oblique 3-D camera looks from, before scaling
 EYE_DIRECTION = np.array([1.0, -1.5, 0.8])
-
-
-def _pad3(v: object) -> np.ndarray:
-    a = np.asarray(v, dtype=np.float64).reshape(-1)
-    out = np.zeros(3)
-    out[: min(a.size, 3)] = a[:3]
-    return out
-
-
-def auto_bounds(positions: np.ndarray, colliders: Iterable[ColliderInfo]) -> np.ndarray | None:
-    """``(2, 3)`` box around the finite ``positions`` ((N, dim), metres) and the finite colliders.
-
-    Planes are infinite and do not count; a container box (``inside``) bounds the scene by itself. None
-    when there is nothing finite to frame.
-    """
-    boxes: list[np.ndarray] = []
-    p = np.asarray(positions, dtype=np.float64)
-    if p.ndim == 2 and p.shape[0]:
-        p = p[np.isfinite(p).all(axis=1)]
-        if p.shape[0]:
-            boxes.append(np.stack([_pad3(p.min(axis=0)), _pad3(p.max(axis=0))]))
-    for c in colliders:
-        if c.kind == "sphere":
-            ctr, r = _pad3(c.params["center"]), float(c.params["radius"])
-            if len(np.asarray(c.params["center"]).ravel()) == 2:
-                boxes.append(np.stack([ctr - [r, r, 0], ctr + [r, r, 0]]))
-            else:
-                boxes.append(np.stack([ctr - r, ctr + r]))
-        elif c.kind == "box":
-            boxes.append(np.stack([_pad3(c.params["lower"]), _pad3(c.params["upper"])]))
-        elif c.kind in ("polyline", "markers") and len(c.params["points"]):
-            pts = np.array([_pad3(q) for q in c.params["points"]])
-            boxes.append(np.stack([pts.min(axis=0), pts.max(axis=0)]))
-    if not boxes:
-        return None
-    b = np.stack(boxes)
-    return np.stack([b[:, 0].min(axis=0), b[:, 1].max(axis=0)])
 
 
 def scene_box(scene: SceneInfo, first: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -109,11 +75,3 @@ def plane_patch(
     size = margin * max(across, 2.0 * float(half.max()) * 0.5, 0.1)
     cell = nice_cell(size)
     return foot, cell * math.ceil(size / cell)
-
-
-def pad_bounds(bounds: object) -> np.ndarray:
-    """``(2, dim)`` lower/upper corners (dim 2 or 3) as ``(2, 3)`` float64 (z = 0 in 2-D)."""
-    b = np.asarray(bounds, dtype=np.float64)
-    if b.ndim != 2 or b.shape[0] != 2 or b.shape[1] not in (2, 3):
-        raise ValueError(f"view_bounds must have shape (2, dim), got {b.shape}")
-    return np.stack([_pad3(b[0]), _pad3(b[1])])

@@ -33,7 +33,7 @@ from ._viser_scene import MOUSE_COLOR, SceneDrawer, pad3, sleep_until_interrupte
 from .base import Frame, SceneInfo, Sink
 
 if TYPE_CHECKING:  # pragma: no cover
-    from ..simulation import Simulation
+    from ..sink import Controls
 
 #: a simulation falling this far (seconds) behind real time is re-synchronised instead of bursting
 _REALTIME_SLACK = 0.25
@@ -172,7 +172,7 @@ class ViserSink(Sink):
         self.push_count = 0  #: frames actually sent to the browser
         self.write_count = 0  #: frames received from the simulation
         self._drawer: SceneDrawer | None = None
-        self._simulation: Simulation | None = None
+        self._controls: Controls | None = None
         self._spring: Any = None
         self._cond = threading.Condition()
         self._push_lock = threading.Lock()
@@ -243,11 +243,12 @@ class ViserSink(Sink):
             self._cond.notify_all()
 
     # ---------------------------------------------------------------------------------------- sink hooks
-    def bind(self, simulation: Simulation) -> None:
-        """Remember the simulation (for Reset) and take its mouse interaction (``Simulation.mouse_grab``):
-        the spring is the simulation's; the page only turns clicks and drags into grab/move/release."""
-        self._simulation = simulation
-        self._spring = simulation.mouse_grab(self.mouse_stiffness, self.mouse_damping)
+    def bind(self, controls: Controls) -> None:
+        """Keep the simulation's controls (for Reset) and take its mouse interaction
+        (``Controls.mouse_grab``): the spring is the simulation's; the page only turns clicks and drags
+        into grab/move/release."""
+        self._controls = controls
+        self._spring = controls.mouse_grab(self.mouse_stiffness, self.mouse_damping)
 
     def open(self, scene: SceneInfo) -> None:
         """Start the server (printing its URL), build the GUI and start the push thread."""
@@ -467,9 +468,8 @@ class ViserSink(Sink):
     def _reset(self) -> None:
         """Release the mouse spring and ask the simulation to return to its initial state."""
         self.release()
-        sim = self._simulation
-        if sim is not None and hasattr(sim, "request_reset"):
-            sim.request_reset()
+        if self._controls is not None:
+            self._controls.request_reset()
         with self._cond:
             self._rt_ref = None
             if self._paused:  # let the reset happen and show it
@@ -506,10 +506,9 @@ class ViserSink(Sink):
         if frame is None:
             return
         movable = None
-        system = getattr(self._simulation, "system", None)
-        fixed = getattr(system, "fixed", None)
+        fixed = self._controls.pinned() if self._controls is not None else None
         if fixed is not None and len(fixed) == len(frame.positions):
-            movable = ~np.asarray(fixed, dtype=bool)  # pinned particles cannot be pulled
+            movable = ~fixed  # pinned particles cannot be pulled
         idx = nearest_to_ray(
             to_xyz32(frame.positions), event.ray_origin, event.ray_direction, self._pick_tolerance(), movable
         )
@@ -533,7 +532,6 @@ class ViserSink(Sink):
         self._grabbed, self._anchor = int(index), a3
         if self._spring is not None:
             self._spring.grab(int(index), a3[:dim].copy())
-            self._touch()
         self._show_handle(a3)
 
     def move_anchor(self, anchor: Any) -> None:
@@ -547,14 +545,12 @@ class ViserSink(Sink):
         self._anchor = a3
         if self._spring is not None:
             self._spring.move(a3[:dim].copy())
-            self._touch()
 
     def release(self) -> None:
         """Detach the mouse spring and hide the handle."""
         self._grabbed, self._anchor = None, None
         if self._spring is not None and self._spring.grabbed is not None:
             self._spring.release()
-            self._touch()
         drawer = self._drawer
         if drawer is None:
             return
@@ -565,12 +561,6 @@ class ViserSink(Sink):
                     with contextlib.suppress(Exception):
                         h.remove()
                     setattr(self, name, None)
-
-    def _touch(self) -> None:
-        """Tell the system a force changed between steps (integrators caching derivatives re-evaluate)."""
-        touch = getattr(getattr(self._simulation, "system", None), "touch", None)
-        if callable(touch):
-            touch()
 
     def _show_handle(self, a3: np.ndarray) -> None:
         if self.server is None or self._drawer is None:
