@@ -109,7 +109,10 @@ def test_the_layers_below_the_simulation_never_import_it_nor_the_recording_nor_t
     upper = ("particleviz.simulation", "particleviz.record", "particleviz.cli", "particleviz.bench",
              "particleviz.shots", "particleviz.sweep")
     assert "particleviz.system" in core and "particleviz.compiled_run" in core  # the test reads the code
-    wrong = {m: sorted(d for d in graph[m] if any(d == u or d.startswith(u + ".") for u in upper)) for m in core}
+    def above(d: str) -> bool:
+        return any(d == u or d.startswith(u + ".") for u in upper)
+
+    wrong = {m: sorted(d for d in graph[m] if above(d)) for m in core}
     assert not {m: d for m, d in wrong.items() if d}, wrong
 
 
