@@ -15,17 +15,18 @@ import numpy as np
 from . import compiled_run, kernels
 from .clock import Clock, stability_error
 from .errors import StabilityError
+from .frame_source import FrameSource
 from .integrators import Integrator, make_integrator
 from .paths import check_distinct
 from .progress import Progress
-from .sink import Controls, Frame, SceneInfo, Sink, auto_bounds, pad_bounds
+from .sink import Controls, SceneInfo, Sink, auto_bounds, pad_bounds
 from .state import ParticleState
 from .step_plan import StepPlan, plan_key, plan_step
-from .system import ParticleSystem
+from .system import ParticleSystem, StateBuffers
 from .validation import as_real
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .interaction import MouseGrab
+    from .mouse import MouseGrab
 
 
 @dataclass
@@ -82,7 +83,7 @@ class Simulation:
         self.last_step_seconds = 0.0
         self._plan: StepPlan | None = None  # what each step does (see step_plan), until the scene changes
         self._y0: np.ndarray | None = None  # the state at the start of the step (for the contact pass)
-        self._points32 = np.zeros((0, 3), np.float32)  # float32 positions of the frame, reused
+        self._frames = FrameSource(system)
         self._clock = Clock(system.time, 0, self.dt)
         self._snapshot: _Snapshot | None = None
         self._reset_requested = threading.Event()
@@ -202,34 +203,21 @@ class Simulation:
     def step(self) -> None:
         """Advance the simulation by one step of ``dt`` seconds."""
         self._begin()
+        self._before_step()
         system = self.system
-        for fn in self.controllers:
-            fn(self)
-        if self.controllers:
-            # controllers may write into the state views in place: cached derivatives are stale
-            system.edits += 1
-        for em in self.emitters:
-            em.update(system, self.dt)
         plan = self.step_plan()
         b = system.buffers()
         n = b.n
         t0 = system.time
         start = _time.perf_counter()
-        y0 = None
-        if plan.needs_prev:  # the contact pass after the step needs where each particle started it
-            if self._y0 is None or self._y0.shape != b.y.shape:
-                self._y0 = np.empty_like(b.y)
-            y0 = self._y0
-            np.copyto(y0[:, :, :n], b.y[:, :, :n])
+        y0 = self._start_state(b) if plan.needs_prev else None
         cp = plan.contact
         inside = cp is not None and self.integrator.locates_contacts  # per substep, by the integrator
         if cp is not None and not inside:
             cp.begin(b.y, b.free, n, self.dt)
         bad = self.integrator.step(system, self.dt, plan.fused)
-        contacts = 0
-        if inside:
-            contacts += self.integrator.last_contacts
-        elif cp is not None:
+        contacts = self.integrator.last_contacts if inside else 0
+        if cp is not None and not inside:
             contacts += cp.finish(y0, b.y, b.free, n, self.dt)
         for collider in plan.user_colliders:
             prev = y0[0] if y0 is not None and collider.needs_previous_positions else None
@@ -246,6 +234,24 @@ class Simulation:
         if self.emitters:
             system.remove_expired()
 
+    def _before_step(self) -> None:
+        """The controllers, then the emitters."""
+        for fn in self.controllers:
+            fn(self)
+        if self.controllers:
+            # controllers may write into the state views in place: cached derivatives are stale
+            self.system.edits += 1
+        for em in self.emitters:
+            em.update(self.system, self.dt)
+
+    def _start_state(self, b: StateBuffers) -> np.ndarray:
+        """A copy of the state at the start of the step (the contact pass after it reads where each
+        particle started), in a buffer kept between steps."""
+        if self._y0 is None or self._y0.shape != b.y.shape:
+            self._y0 = np.empty_like(b.y)
+        np.copyto(self._y0[:, :, :b.n], b.y[:, :, :b.n])
+        return self._y0
+
     def run(self, steps: int | None = None, duration: float | None = None, sinks: Sequence[Sink] = (),
             every: int = 1, progress: bool = False) -> RunSummary:
         """Run ``steps`` steps (or ``duration`` seconds), writing every ``every``-th step to ``sinks``.
@@ -258,52 +264,23 @@ class Simulation:
         most ~0.2 s, so Ctrl-C and reset requests are seen), with the same results bit for bit as
         :meth:`step` in a loop; :meth:`compiled_reason` says why a scene steps in Python instead.
         """
-        if (steps is None) == (duration is None):
-            raise ValueError("give exactly one of steps or duration")
-        if steps is not None:
-            if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
-                raise ValueError(f"steps must be a non-negative integer, got {steps!r}")
-            total = int(steps)
-        else:
-            d = as_real(duration, "duration", nonnegative=True)
-            total = int(math.ceil(d / self.dt - 1e-9))
-        if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
-            raise ValueError(f"every must be a positive integer, got {every!r}")
-        every = int(every)
-        for i, sink in enumerate(sinks):
-            if not isinstance(sink, Sink):
-                raise TypeError(f"sinks must be particleviz.record.Sink objects, got {type(sink).__name__}")
-            if any(s is sink for s in sinks[:i]):
-                raise ValueError(f"sinks[{i}]: the same {type(sink).__name__} object is given twice")
-        check_distinct([(f"sinks[{i}] ({type(s).__name__})", p)
-                        for i, s in enumerate(sinks) for p in s.outputs()])
+        total = _total_steps(steps, duration, self.dt)
+        every = _checked_every(every)
+        _check_sinks(sinks)
         wall0 = _time.perf_counter()
         frames = 0
         opened: list[Sink] = []
         bar = Progress(total) if progress else None
         try:
             if sinks:
-                controls = Controls(self.mouse_grab, self.request_reset, lambda: self.system.fixed)
-                for sink in sinks:
-                    sink.bind(controls)
-                info = self.scene_info(every)
-                for sink in sinks:
-                    sink.open(info)
-                    opened.append(sink)
-                self._spring_count = len(info.springs)
+                self._open(sinks, every, opened)
                 self._write(sinks)
                 frames += 1
             k = 0
             while k < total:
                 # all the steps up to the next frame in one compiled chunk where the scene allows it
                 stop = min(total, (k // every + 1) * every) if sinks else total
-                try:
-                    k += self._advance(stop - k)
-                except (StabilityError, KeyboardInterrupt):
-                    raise
-                except Exception as exc:  # the user's force field or controller: say when, keep the type
-                    _note_step(exc, self.step_count + 1, self.system.time)
-                    raise
+                k += self._advance_noting_step(stop - k)
                 if sinks and k % every == 0:
                     self._write(sinks)
                     frames += 1
@@ -312,72 +289,40 @@ class Simulation:
         finally:
             if bar is not None:
                 bar.close()
-            errors = []
-            for sink in opened:
-                try:
-                    sink.close()
-                except Exception as exc:  # keep closing the others
-                    errors.append(exc)
-            if errors and sys.exc_info()[0] is None:
-                raise errors[0]
+            _close(opened)
         outputs = [p for s in sinks for p in s.outputs()]
         return RunSummary(total, total * self.dt, _time.perf_counter() - wall0, frames, outputs)
 
+    def _advance_noting_step(self, steps: int) -> int:
+        """:meth:`_advance`; an error from the user's code (a force field, a controller) says when."""
+        try:
+            return self._advance(steps)
+        except (StabilityError, KeyboardInterrupt):
+            raise
+        except Exception as exc:  # keep the type, add the step and time
+            _note_step(exc, self.step_count + 1, self.system.time)
+            raise
+
+    def _open(self, sinks: Sequence[Sink], every: int, opened: list[Sink]) -> None:
+        """Bind and open ``sinks`` (appended to ``opened`` as each opens, so a failure closes those)."""
+        controls = Controls(self.mouse_grab, self.request_reset, lambda: self.system.fixed)
+        for sink in sinks:
+            sink.bind(controls)
+        info = self.scene_info(every)
+        for sink in sinks:
+            sink.open(info)
+            opened.append(sink)
+        self._frames.opened(len(info.springs))
+
     def _write(self, sinks: Sequence[Sink]) -> None:
-        system = self.system
-        want_v = any(s.wants_velocities for s in sinks)
-        copy = any(s.keeps_frames for s in sinks)
-        springs = None
-        count = sum(len(seg) for seg in self._segment_sets())
-        if count != self._spring_count:  # the topology changed (particles removed with their springs)
-            springs = self.spring_pairs()
-            self._spring_count = count
-        n = system.n
-        points32 = None
-        for sink in sinks:  # a sink may offer its own buffer: then nothing is copied for it
-            points32 = sink.points_buffer(n)
-            if points32 is not None:
-                if (points32.shape != (n, 3) or points32.dtype != np.float32
-                        or not points32.flags.c_contiguous):
-                    raise ValueError(f"{type(sink).__name__}.points_buffer({n}) must return an ({n}, 3) "
-                                     f"C-contiguous float32 array, got {points32.dtype} {points32.shape}")
-                break
-        if points32 is None:
-            if len(self._points32) < n:
-                self._points32 = np.empty((max(n, system.capacity), 3), np.float32)
-            points32 = self._points32[:n]
-        kinetic, potential = system.frame_state(points32)
-        positions, velocities = system.positions, system.velocities
-        if copy:
-            positions, velocities = positions.copy(), velocities.copy() if want_v else None
-            points32 = points32.copy()
-        else:
-            positions, velocities = _read_only(positions), _read_only(velocities) if want_v else None
-            points32 = _read_only(points32)
-        frame = Frame(
-            step=self.step_count,
-            time=system.time,
-            positions=positions,
-            velocities=velocities,
-            kinetic_energy=kinetic,
-            potential_energy=potential,
-            step_seconds=self.last_step_seconds,
-            springs=springs,
-            points32=points32,
-        )
+        frame = self._frames.frame(sinks, self.step_count, self.last_step_seconds)
         for sink in sinks:
             sink.write(frame)
 
     # ------------------------------------------------------------------ scene description
-    def _segment_sets(self) -> list[np.ndarray]:
-        """What forces and constraints (rods) draw as lines, one ``(M, 2)`` array each."""
-        owners = [*self.system.forces, *self.system.constraints]
-        return [seg for seg in (o.segments() for o in owners) if seg is not None]
-
     def spring_pairs(self) -> np.ndarray:
         """``(M, 2)`` all springs and rods of the system, for drawing."""
-        sets = self._segment_sets()
-        return np.concatenate(sets) if sets else np.zeros((0, 2), dtype=np.int64)
+        return self._frames.spring_pairs()
 
     def scene_info(self, every: int = 1) -> SceneInfo:
         """The static description sinks receive when they open."""
@@ -400,7 +345,7 @@ class Simulation:
         """The simulation's mouse interaction (created on first use, with its spring in the system):
         grab a particle with Witkin's mouse spring, move the anchor, release. Viewers call it; the
         constants are updated on later calls."""
-        from .interaction import MouseGrab
+        from .mouse import MouseGrab
 
         grab = getattr(self, "_mouse_grab", None)
         if grab is None:
@@ -455,7 +400,42 @@ def _note_step(exc: BaseException, step: int, t: float) -> None:
         exc.add_note(f"particleviz: raised during step {step} (t = {t:.6g} s at its start)")
 
 
-def _read_only(view: np.ndarray) -> np.ndarray:
-    out = view.view()
-    out.flags.writeable = False
-    return out
+def _total_steps(steps: int | None, duration: float | None, dt: float) -> int:
+    """The number of steps of a run of ``steps`` steps or ``duration`` seconds (exactly one given)."""
+    if (steps is None) == (duration is None):
+        raise ValueError("give exactly one of steps or duration")
+    if steps is not None:
+        if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
+            raise ValueError(f"steps must be a non-negative integer, got {steps!r}")
+        return int(steps)
+    d = as_real(duration, "duration", nonnegative=True)
+    return int(math.ceil(d / dt - 1e-9))
+
+
+def _checked_every(every: int) -> int:
+    if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
+        raise ValueError(f"every must be a positive integer, got {every!r}")
+    return int(every)
+
+
+def _check_sinks(sinks: Sequence[Sink]) -> None:
+    for i, sink in enumerate(sinks):
+        if not isinstance(sink, Sink):
+            raise TypeError(f"sinks must be particleviz.record.Sink objects, got {type(sink).__name__}")
+        if any(s is sink for s in sinks[:i]):
+            raise ValueError(f"sinks[{i}]: the same {type(sink).__name__} object is given twice")
+    check_distinct([(f"sinks[{i}] ({type(s).__name__})", p)
+                    for i, s in enumerate(sinks) for p in s.outputs()])
+
+
+def _close(opened: list[Sink]) -> None:
+    """Close every opened sink, also when one fails; the first failure is raised unless an exception is
+    already on its way."""
+    errors = []
+    for sink in opened:
+        try:
+            sink.close()
+        except Exception as exc:  # keep closing the others
+            errors.append(exc)
+    if errors and sys.exc_info()[0] is None:
+        raise errors[0]

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .interaction import MouseGrab
+    from .mouse import MouseGrab
 
 
 @dataclass(frozen=True)

@@ -354,7 +354,7 @@ def test_click_grab_drag_release_and_reset(sink):
 
 def test_bind_takes_the_simulations_mouse_grab(sink):
     import particleviz as pv
-    from particleviz.interaction import MouseGrab
+    from particleviz.mouse import MouseGrab
 
     system = pv.ParticleSystem(dim=2)
     pos, _ = cloth(n=3, dim=2)
