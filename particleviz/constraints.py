@@ -50,9 +50,22 @@ class Constraint:
       ``guides()`` static :class:`~particleviz.sink.ColliderInfo` primitives (``"polyline"`` wires,
       ``"markers"`` pins; default none).
     - ``on_reindex(old_to_new)``: particles were removed (-1 = removed); drop what touched them.
+    - ``snapshot()`` / ``restore(state, n)``: what a simulation's reset puts back (the attributes named in
+      ``indexed``: what reindexing or a controller changes).
     """
 
     rows: int = 0
+    #: the array attributes that removing particles (or a controller) changes: a reset restores them
+    indexed: tuple[str, ...] = ()
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """Copies of the :attr:`indexed` attributes."""
+        return {name: np.array(getattr(self, name), copy=True) for name in self.indexed}
+
+    def restore(self, state: dict[str, np.ndarray], n: int) -> None:
+        """Put back a :meth:`snapshot` (``n``: the particles after the reset)."""
+        for name, value in state.items():
+            setattr(self, name, np.ascontiguousarray(value.copy()))
 
     def __init__(self, feedback=(0.0, 0.0)) -> None:
         self.feedback = feedback
@@ -174,6 +187,12 @@ class Rods(Constraint):
             self._segments = self.pairs
         return self._segments
 
+    indexed = ("a", "b", "_lengths")
+
+    def restore(self, state: dict[str, np.ndarray], n: int) -> None:
+        super().restore(state, n)
+        self._segments = None
+
     def on_reindex(self, old_to_new: np.ndarray) -> None:
         a, b = old_to_new[self.a], old_to_new[self.b]
         keep = (a >= 0) & (b >= 0)
@@ -251,6 +270,8 @@ class OnCircle(Constraint):
     def guides(self) -> list[ColliderInfo]:
         return [ColliderInfo("polyline", {"points": self.circle_points().tolist(), "closed": True})]
 
+    indexed = ("p",)
+
     def on_reindex(self, old_to_new: np.ndarray) -> None:
         q = old_to_new[self.p]
         self.p = np.ascontiguousarray(q[q >= 0])
@@ -292,6 +313,8 @@ class Pins(Constraint):
 
     def guides(self) -> list[ColliderInfo]:
         return [ColliderInfo("markers", {"points": self.points.T.tolist()})]
+
+    indexed = ("p", "points")
 
     def on_reindex(self, old_to_new: np.ndarray) -> None:
         q = old_to_new[self.p]

@@ -204,6 +204,8 @@ class Simulation:
         """Advance the simulation by one step of ``dt`` seconds."""
         self._begin()
         self._before_step()
+        if self._clock.dt != self.dt:  # a controller changed dt: the new clock starts at this step
+            self._clock = Clock(self.system.time, self.step_count, self.dt)
         system = self.system
         plan = self.step_plan()
         b = system.buffers()
@@ -370,6 +372,8 @@ class Simulation:
         self._clock = Clock(self.system.time, self.step_count, self.dt)
         for f, state in snap.forces:
             f.restore(state, snap.particles.n)
+        for c, state in snap.constraints:
+            c.restore(state, snap.particles.n)
         for e, state in snap.emitters:
             e.restore(state)
         for force in self.system.forces:
@@ -379,18 +383,20 @@ class Simulation:
 
 @dataclass(frozen=True)
 class _Snapshot:
-    """What :meth:`Simulation.reset` restores: the particles, the step count, and each force's and
-    emitter's own snapshot."""
+    """What :meth:`Simulation.reset` restores: the particles, the step count, and each force's,
+    constraint's and emitter's own snapshot."""
 
     particles: ParticleState
     step: int
     forces: list
+    constraints: list
     emitters: list
 
     @classmethod
     def take(cls, sim: Simulation) -> _Snapshot:
-        return cls(sim.system.snapshot(), sim.step_count, [(f, f.snapshot()) for f in sim.system.forces],
-                   [(e, e.snapshot()) for e in sim.emitters])
+        system = sim.system
+        return cls(system.snapshot(), sim.step_count, [(f, f.snapshot()) for f in system.forces],
+                   [(c, c.snapshot()) for c in system.constraints], [(e, e.snapshot()) for e in sim.emitters])
 
 
 def _note_step(exc: BaseException, step: int, t: float) -> None:

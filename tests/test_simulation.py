@@ -366,3 +366,51 @@ def test_changing_integrator_or_dt_between_runs_keeps_colliders_working():
     sim.run(steps=200)
     assert s.positions[0, 2] >= -1e-12
     assert np.linalg.norm(s.velocities[0]) < 1e-9
+
+
+def test_a_controller_that_changes_dt_keeps_the_clock():
+    """100 steps of 1 ms, then a controller halves dt: 100 more end at t = 0.15 s, where free flight at
+    1 m/s has gone 0.15 m (the clock re-bases at the change, after the controllers ran)."""
+    s = pv.ParticleSystem(dim=3)
+    s.add_particles([[0.0, 0.0, 0.0]], velocities=[[1.0, 0.0, 0.0]])
+    sim = pv.Simulation(s, "rk4", dt=1e-3)
+    times = []
+
+    def halve_at_100(sim: pv.Simulation) -> None:
+        if sim.step_count == 100:
+            sim.dt = 5e-4
+        times.append(sim.system.time)
+
+    sim.add_controller(halve_at_100)
+    summary = sim.run(steps=200)
+    assert s.time == pytest.approx(0.15, abs=1e-12)
+    assert s.positions[0, 0] == pytest.approx(0.15, abs=1e-12)
+    assert np.all(np.diff(times) > 0)  # time never jumps back
+    assert summary.steps == 200
+
+
+def test_reset_after_removing_particles_restores_the_constraints():
+    """A chain of rods of lengths 1, 2, 3 m; a controller removes the second particle after 5 steps;
+    the reset puts back the four particles and the three rods as they were."""
+    s = pv.ParticleSystem(dim=3)
+    x = np.array([[0.0, 0, 0], [1.0, 0, 0], [3.0, 0, 0], [6.0, 0, 0]])
+    s.add_particles(x, fixed=[True, False, False, False])
+    rods = s.add_constraint(pv.Rods([[0, 1], [1, 2], [2, 3]]))
+    s.add_force(pv.Gravity((0.0, 0.0, -9.81)))
+    sim = pv.Simulation(s, "rk4", dt=1e-3)
+
+    def remove_second(sim: pv.Simulation) -> None:
+        if sim.step_count == 5:
+            sim.system.remove_particles([1])
+
+    sim.add_controller(remove_second)
+    sim.run(steps=10)
+    assert s.n == 3 and len(rods.lengths) == 1
+    sim.controllers.clear()
+    sim.reset()
+    assert s.n == 4 and s.time == 0.0
+    np.testing.assert_array_equal(rods.pairs, [[0, 1], [1, 2], [2, 3]])
+    np.testing.assert_array_equal(rods.lengths, [1.0, 2.0, 3.0])
+    np.testing.assert_array_equal(s.positions, x)
+    sim.run(steps=200)
+    assert np.abs(rods.stretch(s.positions)).max() < 1e-6  # and the rods hold again
