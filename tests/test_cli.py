@@ -525,13 +525,13 @@ def test_stop_request_unblocks_a_paused_live_view():
         writer.start()
         writer.join(0.5)
         assert writer.is_alive() and sink.paused  # blocked: paused
-        stop = cli._StopRequest(sink)
-        stop._handle(signal.SIGINT, None)
+        stop = cli.StopRequest(sink)
+        stop.handle(signal.SIGINT, None)
         writer.join(2.0)
         assert not writer.is_alive() and not sink.paused
         with pytest.raises(KeyboardInterrupt):
             stop.check(None)
         with pytest.raises(KeyboardInterrupt):  # a second Ctrl-C does not wait for the step boundary
-            stop._handle(signal.SIGINT, None)
+            stop.handle(signal.SIGINT, None)
     finally:
         sink.close()

@@ -153,13 +153,13 @@ def test_an_error_in_build_shows_the_users_traceback(tmp_path):
     assert r.returncode == 1
     assert "Traceback" in r.stderr and 'bad.py", line 12, in build' in r.stderr
     assert "count = int(\"twelve\")" in r.stderr
-    assert "particleviz/cli.py" not in r.stderr  # only the user's frames
+    assert "particleviz/cli/" not in r.stderr  # only the user's frames
     last = r.stderr.strip().splitlines()[-1]
     assert last.startswith("particleviz: error: scene bad: build() raised ValueError: invalid literal"), last
     assert not (tmp_path / "x.rrd").exists()
     r = subprocess.run([CONSOLE, "run", str(scene)], cwd=tmp_path, capture_output=True, text=True,
                        timeout=60, env={**os.environ, "PARTICLEVIZ_DEBUG": "1"})
-    assert r.returncode == 1 and "particleviz/cli.py" in r.stderr  # the whole traceback
+    assert r.returncode == 1 and "particleviz/cli/" in r.stderr  # the whole traceback
 
 
 def test_an_error_in_a_force_field_names_the_step_and_what_was_recorded(tmp_path):

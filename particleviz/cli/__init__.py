@@ -1,0 +1,78 @@
+"""The ``particleviz`` command: list scenes, run one into recordings, sweep one, view a recording, benchmarks.
+
+Exit status: 0 success; 1 the run failed (``StabilityError``, an error raised by a scene); 2 a user error
+(bad arguments, unknown scene, unwritable path, unreadable recording); 128 + signal number when a run
+was stopped by Ctrl-C (SIGINT, 130), SIGTERM (143) or SIGHUP (129). Errors are one line on stderr; an
+error in the user's own code (a scene's ``build()``, a force field, a controller) is preceded by the
+user's part of the traceback. Set ``PARTICLEVIZ_DEBUG=1`` to see whole tracebacks. ``particleviz sweep``
+exits 0 once every run has its row in ``results.csv``, also when runs were unstable or failed (their
+``outcome`` says so); the engine is :mod:`particleviz.sweep`.
+
+Outputs are never the scene file nor each other, and an existing file that is not a recording of its
+format is only replaced with ``--force``. A full disk stops the run at the first failed write (exit 1).
+
+Crash safety of ``particleviz run``: the first Ctrl-C (or SIGTERM, SIGHUP) stops the run at the next step
+boundary and closes every recording, so the files are complete and hold every frame written; a second
+Ctrl-C interrupts at once. A process killed outright (SIGKILL) loses at most the frames written since
+the last periodic flush (``--flush-seconds``, default 1 s); ``particleviz view`` opens such files.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+from .delegated import cmd_bench, cmd_check, cmd_record_review, cmd_screenshots
+from .errors import CliError, RunFailed, print_error
+from .parser import build_parser
+from .run import cmd_run
+from .scene import cmd_list
+from .stop import StopRequest
+from .sweep import cmd_sweep
+from .view import cmd_view
+
+__all__ = ["CliError", "RunFailed", "StopRequest", "build_parser", "cmd_bench", "cmd_check", "cmd_list",
+           "cmd_record_review", "cmd_run", "cmd_screenshots", "cmd_sweep", "cmd_view", "main"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = os.environ.get("PARTICLEVIZ_DEBUG", "") not in ("", "0")
+    try:
+        if argv and argv[0] == "bench":
+            return cmd_bench(argv[1:])
+        if argv and argv[0] == "record-review":
+            return cmd_record_review(argv[1:])
+        if argv and argv[0] == "screenshots":
+            return cmd_screenshots(argv[1:])
+        if argv and argv[0] == "check":
+            return cmd_check(argv[1:])
+        args = build_parser().parse_args(argv)
+        if args.command == "list":
+            return cmd_list(args)
+        if args.command == "run":
+            return cmd_run(args)
+        if args.command == "sweep":
+            return cmd_sweep(args)
+        if args.command == "view":
+            return cmd_view(args)
+        raise CliError(f"unknown command {args.command}")
+    except CliError as exc:
+        print_error(str(exc))
+        return 2
+    except RunFailed as exc:
+        print_error(str(exc))
+        return 1
+    except KeyboardInterrupt:
+        print("particleviz: interrupted", file=sys.stderr, flush=True)
+        return 130
+    except OSError as exc:
+        if debug:
+            raise
+        print_error(str(exc))
+        return 2
+    except Exception as exc:
+        if debug:
+            raise
+        print_error(f"{type(exc).__name__}: {exc} (PARTICLEVIZ_DEBUG=1 shows the traceback)")
+        return 1
