@@ -15,15 +15,23 @@ Crash safety of ``particleviz run``: the first Ctrl-C (or SIGTERM, SIGHUP) stops
 boundary and closes every recording, so the files are complete and hold every frame written; a second
 Ctrl-C interrupts at once. A process killed outright (SIGKILL) loses at most the frames written since
 the last periodic flush (``--flush-seconds``, default 1 s); ``particleviz view`` opens such files.
+
+The package, one job a module: :mod:`~particleviz.cli.parser` the grammar and argument types,
+:mod:`~particleviz.cli.errors` the errors and traceback trimming, :mod:`~particleviz.cli.paths` output
+paths and ``--host``, :mod:`~particleviz.cli.stop` signals, :mod:`~particleviz.cli.scene` loading and
+building scenes (and ``list``), then one module a command: :mod:`~particleviz.cli.run`,
+:mod:`~particleviz.cli.sweep`, :mod:`~particleviz.cli.view`, and :mod:`~particleviz.cli.delegated` for
+those that parse their own arguments (``bench``, ``record-review``, ``screenshots``, ``check``).
 """
 
 from __future__ import annotations
 
-import os
+import argparse
 import sys
+from collections.abc import Callable
 
 from .delegated import cmd_bench, cmd_check, cmd_record_review, cmd_screenshots
-from .errors import CliError, RunFailed, print_error
+from .errors import CliError, RunFailed, debug_enabled, print_error
 from .parser import build_parser
 from .run import cmd_run
 from .scene import cmd_list
@@ -35,28 +43,33 @@ __all__ = ["CliError", "RunFailed", "StopRequest", "build_parser", "cmd_bench", 
            "cmd_record_review", "cmd_run", "cmd_screenshots", "cmd_sweep", "cmd_view", "main"]
 
 
-def main(argv: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    debug = os.environ.get("PARTICLEVIZ_DEBUG", "") not in ("", "0")
-    try:
-        if argv and argv[0] == "bench":
-            return cmd_bench(argv[1:])
-        if argv and argv[0] == "record-review":
-            return cmd_record_review(argv[1:])
-        if argv and argv[0] == "screenshots":
-            return cmd_screenshots(argv[1:])
-        if argv and argv[0] == "check":
-            return cmd_check(argv[1:])
-        args = build_parser().parse_args(argv)
-        if args.command == "list":
-            return cmd_list(args)
-        if args.command == "run":
-            return cmd_run(args)
-        if args.command == "sweep":
-            return cmd_sweep(args)
-        if args.command == "view":
-            return cmd_view(args)
+#: The commands that parse their own arguments: everything after the command's name is theirs.
+_DELEGATED: dict[str, Callable[[list[str]], int]] = {
+    "bench": cmd_bench, "record-review": cmd_record_review, "screenshots": cmd_screenshots,
+    "check": cmd_check,
+}
+#: The commands of :func:`~particleviz.cli.parser.build_parser`.
+_COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
+    "list": cmd_list, "run": cmd_run, "sweep": cmd_sweep, "view": cmd_view,
+}
+
+
+def _dispatch(argv: list[str]) -> int:
+    if argv and argv[0] in _DELEGATED:
+        return _DELEGATED[argv[0]](argv[1:])
+    args = build_parser().parse_args(argv)
+    command = _COMMANDS.get(args.command)
+    if command is None:
         raise CliError(f"unknown command {args.command}")
+    return command(args)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The ``particleviz`` command on ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = debug_enabled()
+    try:
+        return _dispatch(argv)
     except CliError as exc:
         print_error(str(exc))
         return 2

@@ -1,4 +1,8 @@
-"""``particleviz run``: run a scene into recordings (and a live view), stopping cleanly on a signal."""
+"""``particleviz run``: run a scene into recordings (and a live view), stopping cleanly on a signal.
+
+Everything the command line can get wrong is checked before the scene is built, and the scene is built
+before any folder or file is made, so a run that fails early leaves nothing behind.
+"""
 
 from __future__ import annotations
 
@@ -6,13 +10,21 @@ import argparse
 import signal
 import sys
 import warnings
+from dataclasses import dataclass, field
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
 
 from .. import scenes
 from ..record.base import Frame, SceneInfo, Sink
 from .errors import CliError, RunFailed, user_traceback
-from .paths import check_host, file_size, make_parents, run_outputs
+from .paths import Output, check_host, file_size, make_parents, run_outputs
 from .scene import build_scene, load_scene, scene_params
-from .stop import StopRequest, stop_viewer
+from .stop import StopRequest, describe_stop, stop_exit_status, stop_viewer
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..errors import RecordingError, StabilityError
+    from ..record.viser_sink import ViserSink
+    from ..simulation import RunSummary, Simulation
 
 
 class _Tally(Sink):
@@ -38,15 +50,51 @@ class _Tally(Sink):
         return f"{self.frames} frame{'s' * (self.frames != 1)} (steps 0..{self.last.step})"
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    from ..errors import RecordingError, StabilityError
-    from ..integrators import make_integrator
-    from ..record import McapSink, RerunSink
-    from ..simulation import Simulation
+@dataclass
+class _Recorders:
+    """Where the run's frames go: the recording files, the live view (``--serve``) and the tally."""
 
+    files: list[str]
+    sinks: list[Sink] = field(default_factory=list)
+    viewer: ViserSink | None = None
+    tally: _Tally = field(default_factory=_Tally)
+
+    def written(self) -> str:
+        """What reached the recordings, for the messages: frames, steps, files and their sizes."""
+        if not self.files:
+            return self.tally.describe()
+        where = ", ".join(f"{p} ({file_size(p)})" for p in self.files)
+        return f"{self.tally.describe()} to {where}"
+
+
+def cmd_run(args: argparse.Namespace) -> int:
     module = load_scene(args.scene)
     name = scenes.scene_name(args.scene)
     params = scene_params(module, args.scene, args.set)
+    outputs = _check_options(args, name)
+    sim = _build_simulation(module, name, args, params)
+    _warn_if_unstable(sim)
+    steps, every = _run_length(args, module)
+    recorders = _open_recorders(args, outputs)
+    _announce(sim, name, params, args, steps, every, recorders.files)
+    stop = StopRequest(recorders.viewer)
+    sim.controllers.insert(0, stop.check)
+    try:
+        summary = _simulate(sim, args, steps, every, recorders, stop)
+    except KeyboardInterrupt:  # a stop request: the recordings are closed, the live view stopped
+        return _interrupted(sim, stop, recorders)
+    _report_done(summary)
+    if recorders.viewer is not None and args.keep_serving:
+        recorders.viewer.wait()  # prints the URL, serves until Ctrl-C, then stops the server
+    return 0
+
+
+def _check_options(args: argparse.Namespace, name: str) -> list[Output]:
+    """The flags that need no scene built: ``--integrator``, the outputs, ``--keep-serving``, ``--host``
+    and ``--threads`` (in that order, so the first wrong one is the one reported); returns the outputs."""
+    from ..integrators import make_integrator
+    from ..kernels import set_threads
+
     if args.integrator is not None:
         try:
             make_integrator(args.integrator)
@@ -57,91 +105,125 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise CliError("--keep-serving needs --serve")
     if args.serve:
         check_host(args.host)
-    from ..kernels import set_threads
-
     try:
         set_threads(args.threads)
     except (ValueError, TypeError) as exc:
         raise CliError(f"--threads: {exc}") from None
+    return outputs
+
+
+def _build_simulation(module: ModuleType, name: str, args: argparse.Namespace,
+                      params: dict[str, Any]) -> Simulation:
+    from ..simulation import Simulation
+
     sim = build_scene(module, name, args, params)
     if not isinstance(sim, Simulation):
         got = type(sim).__name__
         raise CliError(f"scene {name}: build() must return a particleviz.Simulation, got {got}")
+    return sim
+
+
+def _warn_if_unstable(sim: Simulation) -> None:
+    """Warn before running when the dt looks unstable, suggesting a dt or an integrator."""
     from ..advisor import advise
 
     advice = advise(sim)
-    if not advice.ok:  # warn before running, suggesting a dt or an integrator
+    if not advice.ok:
         print(f"particleviz: warning: {' '.join(advice.message.split())}", file=sys.stderr, flush=True)
-    steps = args.steps
+
+
+def _run_length(args: argparse.Namespace, module: ModuleType) -> tuple[int | None, int]:
+    """``(steps, every)``: the flags', else the scene's defaults (``steps`` is ``None`` with
+    ``--duration``)."""
+    steps: int | None = args.steps
     if steps is None and args.duration is None:
         steps = int(getattr(module, "DEFAULT_STEPS", 1000))
     every = args.every or int(getattr(module, "DEFAULT_EVERY", 1))
+    return steps, every
 
-    sinks: list[Sink] = []
+
+def _open_recorders(args: argparse.Namespace, outputs: list[Output]) -> _Recorders:
+    """The sinks of the checked outputs (their folders made now), the live view, then the tally."""
+    from ..record import McapSink, RerunSink
+
+    recorders = _Recorders(files=[str(p) for _, p, _ in outputs])
     for kind, path, flag in outputs:
         make_parents(path, flag)
         cls = RerunSink if kind == "rrd" else McapSink
-        sinks.append(cls(str(path), flush_seconds=args.flush_seconds, overwrite=args.force))
-    viewer = None
+        recorders.sinks.append(cls(str(path), flush_seconds=args.flush_seconds, overwrite=args.force))
     if args.serve:
         from ..record import ViserSink
 
-        viewer = ViserSink(host=args.host, port=args.port, keep_alive=args.keep_serving)
-        sinks.append(viewer)
-    tally = _Tally()
-    sinks.append(tally)
-    files = [str(p) for _, p, _ in outputs]
+        recorders.viewer = ViserSink(host=args.host, port=args.port, keep_alive=args.keep_serving)
+        recorders.sinks.append(recorders.viewer)
+    recorders.sinks.append(recorders.tally)
+    return recorders
 
+
+def _announce(sim: Simulation, name: str, params: dict[str, Any], args: argparse.Namespace,
+              steps: int | None, every: int, files: list[str]) -> None:
     length = f"{steps} steps" if steps is not None else f"{args.duration:g} s"
     given = "".join(f", {k}={v!r}" for k, v in params.items())
     print(f"{name}{given}: {sim.system.n} particles, integrator {sim.integrator.name}, dt {sim.dt:g} s, "
           f"{length}, "
           f"recording every {every}" + (f" to {', '.join(files)}" if files else ""), flush=True)
 
-    def written() -> str:
-        where = ", ".join(f"{p} ({file_size(p)})" for p in files)
-        return f"{tally.describe()} to {where}" if files else tally.describe()
+
+def _simulate(sim: Simulation, args: argparse.Namespace, steps: int | None, every: int,
+              recorders: _Recorders, stop: StopRequest) -> RunSummary:
+    """``sim.run`` into the recorders; a failure stops the live view and becomes :class:`RunFailed`
+    naming what was recorded. A stop request stops the live view and reaches the caller as
+    ``KeyboardInterrupt``."""
+    from ..errors import RecordingError, StabilityError
 
     progress = not args.no_progress and sys.stderr.isatty()
-    stop = StopRequest(viewer)
-    sim.controllers.insert(0, stop.check)
     try:
         with stop, warnings.catch_warnings():
             # a blowing-up state overflows float32 in the recorders: those values are stored as inf
             warnings.filterwarnings("ignore", "overflow encountered in cast", RuntimeWarning)
-            summary = sim.run(steps=steps, duration=args.duration, sinks=sinks, every=every,
-                              progress=progress)
-    except StabilityError as exc:
-        stop_viewer(viewer)
-        raise RunFailed(f"{exc}; recorded {written()}") from None
-    except RecordingError as exc:
-        stop_viewer(viewer)
-        raise RunFailed(f"{exc}; the run stopped at step {sim.step_count} (t = {sim.system.time:.6g} s) "
-                        f"after handing {written()}; the files are closed and keep, readable, every frame "
-                        "that reached them before the failure") from None
-    except KeyboardInterrupt:
-        stop_viewer(viewer)
-        signum = stop.signum or signal.SIGINT
-        what = "interrupted" if signum == signal.SIGINT else f"stopped by {signal.Signals(signum).name}"
-        print(f"particleviz: {what} after {sim.step_count} steps (t = {sim.system.time:.6g} s); recordings "
-              f"closed: {written()}", file=sys.stderr, flush=True)
-        return 128 + int(signum)
+            return sim.run(steps=steps, duration=args.duration, sinks=recorders.sinks, every=every,
+                           progress=progress)
+    except (StabilityError, RecordingError) as exc:
+        stop_viewer(recorders.viewer)
+        raise RunFailed(_failure_message(exc, sim, recorders)) from None
     except Exception as exc:  # an error in the user's code (a force field, a controller) or ours
-        stop_viewer(viewer)
+        stop_viewer(recorders.viewer)
         print(user_traceback(exc), file=sys.stderr, flush=True)
-        where = getattr(exc, "particleviz_step", None)
-        at = (f" at step {where[0]} (t = {where[1]:.6g} s)" if where else "")
-        raise RunFailed(f"{type(exc).__name__}{at}: {exc}; recordings closed: {written()}") from None
-    except BaseException:
-        stop_viewer(viewer)
+        raise RunFailed(_error_message(exc, recorders)) from None
+    except BaseException:  # a stop request (KeyboardInterrupt), SystemExit
+        stop_viewer(recorders.viewer)
         raise
+
+
+def _failure_message(exc: StabilityError | RecordingError, sim: Simulation, recorders: _Recorders) -> str:
+    from ..errors import StabilityError
+
+    if isinstance(exc, StabilityError):
+        return f"{exc}; recorded {recorders.written()}"
+    return (f"{exc}; the run stopped at step {sim.step_count} (t = {sim.system.time:.6g} s) "
+            f"after handing {recorders.written()}; the files are closed and keep, readable, every frame "
+            "that reached them before the failure")
+
+
+def _error_message(exc: Exception, recorders: _Recorders) -> str:
+    """An error in the scene's code while running: its type, the step it happened at and what was
+    recorded (its traceback was printed before)."""
+    where = getattr(exc, "particleviz_step", None)
+    at = (f" at step {where[0]} (t = {where[1]:.6g} s)" if where else "")
+    return f"{type(exc).__name__}{at}: {exc}; recordings closed: {recorders.written()}"
+
+
+def _interrupted(sim: Simulation, stop: StopRequest, recorders: _Recorders) -> int:
+    """Say where the run stopped and what the closed recordings hold; the exit status for the signal."""
+    signum = stop.signum or signal.SIGINT
+    print(f"particleviz: {describe_stop(signum)} after {sim.step_count} steps (t = {sim.system.time:.6g} s); "
+          f"recordings closed: {recorders.written()}", file=sys.stderr, flush=True)
+    return stop_exit_status(signum)
+
+
+def _report_done(summary: RunSummary) -> None:
     rate = summary.steps / max(summary.wall_time, 1e-9)
     print(f"done: {summary.steps} steps, {summary.sim_time:.4g} s simulated in {summary.wall_time:.2f} s "
           f"wall ({rate:,.0f} steps/s), {summary.frames} frames", flush=True)
     for path in summary.outputs:
         print(f"  wrote {path} ({file_size(path)})", flush=True)
-    if viewer is not None and args.keep_serving:
-        viewer.wait()  # prints the URL, serves until Ctrl-C, then stops the server
-    return 0
-
-

@@ -1,60 +1,82 @@
 """``particleviz sweep``: a scene over a grid of parameters, seeds and integrators (the engine is
-:mod:`particleviz.sweep`); exits 0 once every run has its row in ``results.csv``."""
+:mod:`particleviz.sweep`); exits 0 once every run has its row in ``results.csv``, also when runs were
+unstable or failed (their ``outcome`` says so)."""
 
 from __future__ import annotations
 
 import argparse
 import signal
 import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .errors import CliError
 from .paths import file_size
+from .stop import TerminateAsInterrupt, describe_stop, stop_exit_status
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..sweep import SweepResult
+
+
+@dataclass
+class _Plan:
+    """The sweep's axes, parsed from the flags."""
+
+    grid: dict[str, list[Any]]
+    fixed: dict[str, Any]
+    seeds: list[int]
+    integrators: Sequence[str | None]
+    dts: Sequence[float | None]
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    from ..sweep import SweepError, run_sweep
+
+    plan = _plan(args)
+    with TerminateAsInterrupt() as terminate:
+        try:
+            result = run_sweep(args.scene, plan.grid, out=args.out, set_params=plan.fixed, seeds=plan.seeds,
+                               integrators=plan.integrators, dts=plan.dts, steps=args.steps,
+                               duration=args.duration, every=args.every, jobs=args.jobs,
+                               scheduler=args.scheduler, record=args.record, metric=args.metric,
+                               maximize=args.maximize, resume=args.resume, overwrite=args.overwrite,
+                               threads=args.threads, plot=not args.no_plot, progress=not args.no_progress)
+        except SweepError as exc:
+            raise CliError(str(exc)) from None
+        except KeyboardInterrupt:
+            signum = terminate.signum or signal.SIGINT
+            print(f"particleviz: sweep {describe_stop(signum)}; {Path(args.out) / 'results.csv'} holds every "
+                  "finished run: continue with the same command and --resume", file=sys.stderr, flush=True)
+            return stop_exit_status(signum)
+    _report(result, plan, args)
+    return 0
+
+
+def _plan(args: argparse.Namespace) -> _Plan:
     from ..params import ParameterError, parse_grid, parse_sets
-    from ..sweep import SweepError, parse_dts, parse_integrators, parse_seeds, run_sweep
-    from ..sweep.engine import show_columns
-    from ..sweep.report import summary_table
+    from ..sweep import SweepError, parse_dts, parse_integrators, parse_seeds
 
     try:
         grid = parse_grid(args.grid)
         fixed = parse_sets(args.set)
         seeds = parse_seeds(args.seeds)
-        integrators = parse_integrators(args.integrator) if args.integrator else [None]
-        dts = parse_dts(args.dt) if args.dt else [None]
+        integrators: Sequence[str | None] = parse_integrators(args.integrator) if args.integrator else [None]
+        dts: Sequence[float | None] = parse_dts(args.dt) if args.dt else [None]
     except (ParameterError, SweepError) as exc:
         raise CliError(str(exc)) from None
+    return _Plan(grid, fixed, seeds, integrators, dts)
 
-    stopped_by: list[int] = []
 
-    def terminate(signum: int, _frame: Any) -> None:
-        stopped_by.append(signum)
-        raise KeyboardInterrupt
+def _report(result: SweepResult, plan: _Plan, args: argparse.Namespace) -> None:
+    """The table of the runs, their outcomes, the best run and the files written."""
+    from ..sweep.engine import show_columns
+    from ..sweep.report import summary_table
 
-    previous = signal.signal(signal.SIGTERM, terminate)
-    try:
-        result = run_sweep(args.scene, grid, out=args.out, set_params=fixed, seeds=seeds,
-                           integrators=integrators, dts=dts, steps=args.steps, duration=args.duration,
-                           every=args.every, jobs=args.jobs, scheduler=args.scheduler, record=args.record,
-                           metric=args.metric, maximize=args.maximize, resume=args.resume,
-                           overwrite=args.overwrite, threads=args.threads, plot=not args.no_plot,
-                           progress=not args.no_progress)
-    except SweepError as exc:
-        raise CliError(str(exc)) from None
-    except KeyboardInterrupt:
-        signum = stopped_by[0] if stopped_by else signal.SIGINT
-        what = "interrupted" if signum == signal.SIGINT else f"stopped by {signal.Signals(signum).name}"
-        print(f"particleviz: sweep {what}; {Path(args.out) / 'results.csv'} holds every finished run: "
-              "continue with the same command and --resume", file=sys.stderr, flush=True)
-        return 128 + int(signum)
-    finally:
-        signal.signal(signal.SIGTERM, previous)
     counts = result.counts
     goal = "largest" if args.maximize else "smallest"
-    print(summary_table(result.rows, show_columns(result.rows, grid), args.metric, result.best,
+    print(summary_table(result.rows, show_columns(result.rows, plan.grid), args.metric, result.best,
                         args.maximize))
     n = len(result.rows)
     print(f"{n} run{'s' * (n != 1)}: {counts['ok']} ok, {counts['unstable']} unstable, "
@@ -66,5 +88,3 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     for path in (result.csv, result.parquet, result.plot):
         if path is not None:
             print(f"  wrote {path} ({file_size(path)})")
-    return 0
-
