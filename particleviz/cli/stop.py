@@ -9,11 +9,16 @@ from __future__ import annotations
 
 import signal
 import threading
+from collections.abc import Callable
 from types import FrameType, TracebackType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeAlias
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..record.viser_sink import ViserSink
+
+#: What ``signal.signal`` takes and returns: a function, ``SIG_DFL``/``SIG_IGN``, or ``None`` (a handler
+#: not installed from Python).
+_Handler: TypeAlias = Callable[[int, FrameType | None], Any] | int | signal.Handlers | None
 
 
 class StopRequest:
@@ -30,7 +35,7 @@ class StopRequest:
     def __init__(self, viewer: ViserSink | None = None) -> None:
         self.signum: int | None = None
         self.viewer = viewer
-        self._previous: dict[int, Any] = {}
+        self._previous: dict[int, _Handler] = {}
 
     def __enter__(self) -> StopRequest:
         if threading.current_thread() is threading.main_thread():
@@ -64,7 +69,7 @@ class TerminateAsInterrupt:
 
     def __init__(self) -> None:
         self.signum: int | None = None
-        self._previous: Any = None
+        self._previous: _Handler = None
 
     def __enter__(self) -> TerminateAsInterrupt:
         self._previous = signal.signal(signal.SIGTERM, self.handle)
