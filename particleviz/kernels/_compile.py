@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import inspect
 import types
+from typing import Literal, TypedDict
 
 import numba
 import numpy as np
@@ -17,7 +18,16 @@ from numba import njit
 
 # error_model="numpy": no ZeroDivisionError checks inside loops (they block vectorisation; measured 3.7x on
 # the fused symplectic-Euler pass). Every division here is guarded or intended to give inf/nan.
-_JIT = dict(cache=True, nogil=True, error_model="numpy")
+class _JitSettings(TypedDict):
+    """The keyword arguments of :data:`_JIT`, typed as ``njit`` expects them (a plain ``dict[str, object]``
+    matches none of its overloads)."""
+
+    cache: bool
+    nogil: bool
+    error_model: Literal["python", "numpy"]
+
+
+_JIT: _JitSettings = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 #: particles (or springs) below which a kernel runs serially even when more threads are allowed: a
 #: parallel launch costs ~15 us with two threads here, the cost of ~20k particle updates
@@ -31,7 +41,8 @@ def set_threads(count: int) -> None:
     if isinstance(count, bool) or not isinstance(count, (int, np.integer)):
         raise TypeError(f"threads must be an integer, got {type(count).__name__} {count!r}")
     count = int(count)
-    limit = int(numba.config.NUMBA_NUM_THREADS)
+    # set by numba.config at import (through globals()), so the checker does not see it
+    limit = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
     if not 1 <= count <= limit:
         raise ValueError(f"threads must be 1..{limit} (the cores numba may use here), got {count}")
     numba.set_num_threads(count)
