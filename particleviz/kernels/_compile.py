@@ -16,8 +16,7 @@ import numba
 import numpy as np
 from numba import njit
 
-# error_model="numpy": no ZeroDivisionError checks inside loops (they block vectorisation; measured 3.7x on
-# the fused symplectic-Euler pass). Every division here is guarded or intended to give inf/nan.
+
 class _JitSettings(TypedDict):
     """The keyword arguments of :data:`_JIT`, typed as ``njit`` expects them (a plain ``dict[str, object]``
     matches none of its overloads)."""
@@ -27,6 +26,8 @@ class _JitSettings(TypedDict):
     error_model: Literal["python", "numpy"]
 
 
+# error_model="numpy": no ZeroDivisionError checks inside loops (they block vectorisation; measured 3.7x on
+# the fused symplectic-Euler pass). Every division here is guarded or intended to give inf/nan.
 _JIT: _JitSettings = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 #: particles (or springs) below which a kernel runs serially even when more threads are allowed: a
@@ -140,7 +141,7 @@ class _SpecialisedKernel:
         # numba's on-disk cache only sees the kernel's own file: the source of the modules its inline
         # helpers come from goes into the variants' names, so editing them recompiles
         self._salt = source_salt(depends)
-        self._variants: dict[tuple[bool, ...], _DualKernel] = {}
+        self._variants: dict[tuple[int, ...], _DualKernel] = {}
         self.__doc__ = fn.__doc__
 
     def __getitem__(self, flags: tuple[int, ...]) -> _DualKernel:
