@@ -41,7 +41,7 @@ import types
 import numpy as np
 from numba import njit, prange
 
-from ._compile import _JIT, get_threads
+from ._compile import _JIT, _JitSettings, get_threads
 
 #: targets per block of the direct sum; 16 = four ymm registers per value
 LANES = 16
@@ -53,8 +53,14 @@ GROUP = 16
 LEVELS = 21
 #: compile-time switch, replaced per variant: float32-seeded Newton inverse square root
 NEWTON = True
+
+
+class _FastSettings(_JitSettings):
+    fastmath: set[str]
+
+
 #: fused multiply-add only; no reassociation (sums keep their order)
-_FAST = dict(_JIT, fastmath={"contract"})
+_FAST: _FastSettings = {**_JIT, "fastmath": {"contract"}}
 #: pair interactions below which a kernel stays serial (a parallel launch costs ~15 us here)
 _PARALLEL_PAIRS = 40_000
 
@@ -324,9 +330,10 @@ def build_tree(X, mass, n, theta, leaf):
     for i in range(n):
         key = 0
         for d in range(dim):
-            c = np.int64((X[d, i] - lo[d]) * scale)
-            c = min(max(c, 0), top)
-            q[d, i] = c
+            cq = np.int64((X[d, i] - lo[d]) * scale)
+            # numpy's stubs want one type for min/max; numba types 0, top and cq all int64
+            cq = min(max(cq, 0), top)  # type: ignore[arg-type]
+            q[d, i] = cq
         for bit in range(nbits - 1, -1, -1):
             for d in range(dim):
                 key = (key << 1) | ((q[d, i] >> bit) & 1)
