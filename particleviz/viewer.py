@@ -175,7 +175,7 @@ def serve_recording(
         path = Path(source)
         if not path.is_file():
             raise FileNotFoundError(f"recording {str(path)!r} does not exist")
-        from .record.readers import load_recording  # type: ignore[import-not-found]
+        from .record.readers import load_recording
 
         scene, frames = load_recording(path)
     return RecordingViewer(scene, frames, host, port, **options)

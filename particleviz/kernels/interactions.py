@@ -58,7 +58,7 @@ def build_cell_list(X, n, cell, table_size):
     bucket = np.empty(n, dtype=np.int64)
     count = np.zeros(table_size + 1, dtype=np.int64)
     for i in range(n):
-        h = 0
+        h = np.int64(0)  # the hash is int64 arithmetic (numba typed the literal 0 so too)
         for d in range(dim):
             k = np.int64(np.floor(X[d, i] / cell))
             keys[d, i] = k

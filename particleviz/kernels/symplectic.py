@@ -13,6 +13,8 @@ detection); the response itself is :mod:`particleviz.kernels.contact`'s, the sam
 
 from __future__ import annotations
 
+from typing import Any
+
 from numba import njit, prange
 
 from . import contact
@@ -42,7 +44,11 @@ from .contact import (  # noqa: F401  (the kind codes are this module's names to
 # default values of the compile-time switches (only for reading the source; variants override them; the
 # slots K0..K3 become detection functions of contact.QUICK)
 UNIFORM = USE_F = DIM3 = True
-K0 = K1 = K2 = K3 = None
+# Any: a slot holds whichever detection function the variant chose (None only in this source)
+K0: Any = None
+K1: Any = None
+K2: Any = None
+K3: Any = None
 
 #: colliders one pass takes (more are resolved after the step)
 FUSED_SLOTS = 4
