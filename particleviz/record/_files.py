@@ -94,13 +94,14 @@ def scene_from_json(text: str) -> SceneInfo:
     """Inverse of :func:`scene_to_json` (vectors come back as lists, springs as ``(M, 2)`` int64)."""
     doc = json.loads(text)
     colors = doc.get("colors")
+    red, green, blue = (int(c) for c in doc.get("color", (70, 130, 230)))
     return SceneInfo(
         name=doc["name"],
         dim=int(doc["dim"]),
         springs=np.asarray(doc.get("springs", []), dtype=np.int64).reshape(-1, 2),
         colliders=[ColliderInfo(c["kind"], dict(c["params"])) for c in doc.get("colliders", [])],
         radius=float(doc.get("radius", 0.02)),
-        color=tuple(int(c) for c in doc.get("color", (70, 130, 230))),
+        color=(red, green, blue),
         colors=None if colors is None else np.asarray(colors, dtype=np.uint8).reshape(-1, 3),
         dt=float(doc.get("dt", 1e-3)),
         every=int(doc.get("every", 1)),

@@ -10,9 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 
-_FLOAT32 = 7  # foxglove.PackedElementField.NumericType.FLOAT32
-_UINT8 = 1  # foxglove.PackedElementField.NumericType.UINT8
-
 
 def varint(n: int) -> bytes:
     """Protobuf base-128 varint of a non-negative int."""
@@ -73,7 +70,7 @@ class PointCloudEncoder:
         msg = PointCloud(frame_id=frame_id, point_stride=12)
         msg.pose.orientation.w = 1.0
         for i, n in enumerate("xyz"):
-            msg.fields.append(PackedElementField(name=n, offset=4 * i, type=_FLOAT32))
+            msg.fields.append(PackedElementField(name=n, offset=4 * i, type=PackedElementField.FLOAT32))
         self._header = msg.SerializeToString()
         self._rgba: np.ndarray | None = None
         if colors is not None and len(colors):
@@ -81,7 +78,7 @@ class PointCloudEncoder:
             self._rgba = np.concatenate([c, np.full((len(c), 1), 255, np.uint8)], axis=1)
             msg.point_stride = 16
             for i, n in enumerate(("red", "green", "blue", "alpha")):
-                msg.fields.append(PackedElementField(name=n, offset=12 + i, type=_UINT8))
+                msg.fields.append(PackedElementField(name=n, offset=12 + i, type=PackedElementField.UINT8))
             self._header_rgba = msg.SerializeToString()
             self._rows = np.zeros(len(c), dtype=[("xyz", "<f4", (3,)), ("rgba", "u1", (4,))])
             self._rows["rgba"] = self._rgba

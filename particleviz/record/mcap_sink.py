@@ -325,7 +325,7 @@ class McapSink(Sink):
         self._points = PointCloudEncoder(colors=scene.colors)
         self._springs = self._spring_encoder(scene.springs)
         self._slot = _Slot()
-        self._pending: _Slot | None = None  # taken for the next frame, not yet submitted
+        self._pending = None  # taken for the next frame, not yet submitted
         slots = [_Slot() for _ in range(self.slots)]
         self._bg = BackgroundWriter("particleviz-mcap", slots) if self.background else None
         self._last_flush = time.monotonic()

@@ -85,6 +85,12 @@ class StreamingMcapWriter:
     Not thread-safe: one thread writes (``McapSink`` runs it on its background writer).
     """
 
+    # the open chunk's state, set by _open_chunk
+    _records: int
+    _chunk_t0: int
+    _chunk_t1: int
+    _chunk_crc: int
+
     def __init__(
         self,
         path: str | os.PathLike[str],
@@ -176,8 +182,9 @@ class StreamingMcapWriter:
         self._index[channel_id].append((t, self._records))
         crc = self._chunk_crc
         if self.crc:
-            for b in (head, *views):
-                crc = zlib.crc32(b, crc)
+            crc = zlib.crc32(head, crc)
+            for v in views:
+                crc = zlib.crc32(v, crc)
         self._write(head, *views)
         self._chunk_crc = crc
         self._records += len(head) + size
@@ -334,21 +341,22 @@ class StreamingMcapWriter:
         raise self.error
 
     def _write(self, *bufs: Buffer) -> None:
-        if self._fd is None:
+        fd = self._fd
+        if fd is None:
             raise ValueError("StreamingMcapWriter: write after finish()")
         if self.error is not None:
             raise self.error
         try:
-            self._write_all(bufs)
+            self._write_all(fd, bufs)
         except OSError as exc:
             self._failed(exc)
 
-    def _write_all(self, bufs: Sequence[Buffer]) -> None:
+    def _write_all(self, fd: int, bufs: Sequence[Buffer]) -> None:
         views = [byte_view(b) for b in bufs]
         size = sum(len(v) for v in views)
         left = size
         while True:
-            done = os.writev(self._fd, views)
+            done = os.writev(fd, views)
             left -= done
             if left <= 0:
                 break

@@ -388,7 +388,7 @@ def _load_rrd(path: str | os.PathLike[str]) -> Recording:
                      if s in ke and (s in crcs or not crcs) and (s in pe or not want_pe)}
     for s in sorted(positions):  # damaged bytes: stop at the first frame that fails its checksum
         want = crcs.get(s)
-        if want is not None and zlib.crc32(np.ascontiguousarray(positions[s][1], np.float32)) != want:
+        if want is not None and zlib.crc32(np.ascontiguousarray(positions[s][1], np.float32).data) != want:
             positions = {k: v for k, v in positions.items() if k < s}
             complete, problem = False, f"damaged: the positions of step {s} fail their CRC-32"
             break

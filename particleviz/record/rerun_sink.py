@@ -331,7 +331,7 @@ class RerunSink(Sink):
             with np.errstate(over="ignore", invalid="ignore"):  # a blowing-up run casts to inf: keep it
                 dst[...] = pos if frame.points32 is None else frame.points32[:, :2]
         self._pos_used += n
-        self._crcs.append(zlib.crc32(dst))  # rrd has no checksum of its own: flipped bytes would pass
+        self._crcs.append(zlib.crc32(dst.data))  # rrd has no checksum of its own: flipped bytes would pass
         if m:
             assert self._spr_buf is not None
             np.take(dst, self._pairs.ravel(), axis=0, out=self._spr_buf[self._spr_used : self._spr_used + m])
@@ -473,6 +473,7 @@ class RerunSink(Sink):
 
         scene, center, half = self._scene, self._center, self._half
         contents = ["/particles", "/springs", "/colliders/**"]
+        spatial: rrb.Spatial3DView | rrb.Spatial2DView
         if self._dim == 3:
             has_plane = any(c.kind == "plane" for c in scene.colliders)
             spatial = rrb.Spatial3DView(
@@ -639,7 +640,7 @@ def _arrow_owner(a: np.ndarray) -> Any:
     """The ``pyarrow.Buffer`` ``a``'s memory belongs to, or None."""
     import pyarrow as pa
 
-    base = a
+    base: Any = a
     while isinstance(base, np.ndarray):
         base = base.base
     if isinstance(base, memoryview):

@@ -329,7 +329,7 @@ class ViserSink(Sink):
                 + (" (thinned to fit memory)" if self.history is not None and self.history.thinned else "")
                 + " below."
             )
-        if not frames or self._drawer is None:
+        if not frames or self._drawer is None or self.scene_info is None:  # open() sets both
             return
         replay_status = self.server.gui.add_markdown("")
 
