@@ -20,7 +20,7 @@ import multiprocessing
 import os
 import signal
 import uuid
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Generator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
@@ -58,7 +58,7 @@ class LocalPool:
     def _new(self, workers: int) -> ProcessPoolExecutor:
         return ProcessPoolExecutor(max_workers=workers, mp_context=self._context, initializer=_ignore_sigint)
 
-    def run(self, tasks: Sequence[dict[str, Any]]) -> Iterator[Pair]:
+    def run(self, tasks: Sequence[dict[str, Any]]) -> Generator[Pair, None, None]:
         """Run ``tasks``; yields ``(task, result)`` as runs finish (see the module docstring on crashes)."""
         queue = list(tasks)
         breakages = {t["index"]: 0 for t in queue}
@@ -111,7 +111,7 @@ class LocalPool:
             self._pool = None
 
 
-def run_local(tasks: Sequence[dict[str, Any]], jobs: int) -> Iterator[Pair]:
+def run_local(tasks: Sequence[dict[str, Any]], jobs: int) -> Generator[Pair, None, None]:
     """Run ``tasks`` in ``jobs`` spawned worker processes; yields ``(task, result)`` as runs finish."""
     pool = LocalPool(jobs)
     try:
@@ -130,9 +130,12 @@ class Executor:
     def __init__(self, jobs: int, scheduler: Any = None, note: Callable[[str], None] = lambda _: None):
         self.note = note
         self.local = LocalPool(jobs) if scheduler is None else None
-        self.client, self._owned = (None, False) if scheduler is None else connect(scheduler)
+        self.client: Any = None  # a dask.distributed.Client
+        self._owned = False
+        if scheduler is not None:
+            self.client, self._owned = connect(scheduler)
 
-    def run(self, tasks: Sequence[dict[str, Any]]) -> Iterator[Pair]:
+    def run(self, tasks: Sequence[dict[str, Any]]) -> Generator[Pair, None, None]:
         """``(task, result)`` pairs as the runs finish."""
         if not tasks:
             return
@@ -172,7 +175,7 @@ def connect(scheduler: Any) -> tuple[Any, bool]:
 
 
 def run_dask(tasks: Sequence[dict[str, Any]], client: Any,
-             note: Callable[[str], None] = lambda _: None) -> Iterator[Pair]:
+             note: Callable[[str], None] = lambda _: None) -> Generator[Pair, None, None]:
     """Run ``tasks`` as Dask tasks on ``client``'s cluster; yields ``(task, result)`` as they finish."""
     from dask.distributed import as_completed as dask_completed
 

@@ -130,9 +130,10 @@ class SweepPlan:
         """One task dict per run (see :func:`particleviz.sweep.worker.run_one`), in grid order."""
         names = list(self.grid)
         tasks = []
-        combos = itertools.product(*(self.grid[n] for n in names), self.integrators, self.dts, self.seeds)
-        for index, combo in enumerate(combos):
-            values, (integrator, dt, seed) = combo[: len(names)], combo[len(names):]
+        # the grid's values as one tuple per combination, so integrator, dt and seed keep their types
+        grid = itertools.product(*(self.grid[n] for n in names))
+        combos = itertools.product(grid, self.integrators, self.dts, self.seeds)
+        for index, (values, integrator, dt, seed) in enumerate(combos):
             params = {**self.fixed, **dict(zip(names, values, strict=True))}
             params = {k: params[k] for k in self.param_names}
             key = run_key(params, seed, integrator, dt, self.steps, self.duration, self.every)

@@ -93,10 +93,10 @@ def summary_table(rows: Sequence[dict[str, Any]], show: Sequence[str], metric: s
     picked = list(rows)
     note = ""
     if len(picked) > limit:
-        ranked = [r for r in picked if _number(r.get(metric)) is not None]
+        ranked = [(v, r) for r in picked if (v := _number(r.get(metric))) is not None]
         sign = -1.0 if maximize else 1.0
-        order = sorted(range(len(ranked)), key=lambda i: sign * _number(ranked[i].get(metric)))
-        picked = [ranked[i] for i in order[:limit]]
+        order = sorted(range(len(ranked)), key=lambda i: sign * ranked[i][0])
+        picked = [ranked[i][1] for i in order[:limit]]
         note = f"({len(picked)} best of {len(rows)} runs by {metric}; all of them are in results.csv)"
     cells = [[_fmt(r.get(c)) for c in cols] for r in picked]
     if any(r.get("outcome") != "ok" for r in picked):

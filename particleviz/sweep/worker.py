@@ -141,10 +141,11 @@ def run_one(task: dict) -> dict[str, Any]:
             raise TypeError(f"build() must return a particleviz.Simulation, got {type(sim).__name__}")
         out["integrator"], out["dt"] = sim.integrator.name, sim.dt
         steps, duration = task.get("steps"), task.get("duration")
-        if steps is None and duration is None:
-            steps = int(getattr(module, "DEFAULT_STEPS", 1000))
         if steps is None:
-            steps = int(math.ceil(float(duration) / sim.dt - 1e-9))
+            if duration is None:
+                steps = int(getattr(module, "DEFAULT_STEPS", 1000))
+            else:
+                steps = int(math.ceil(float(duration) / sim.dt - 1e-9))
         out["steps"] = int(steps)
         probe = EnergyProbe()
         sinks: list[Sink] = [probe]
@@ -185,7 +186,7 @@ def run_one(task: dict) -> dict[str, Any]:
         out["wall_time_s"] = time.perf_counter() - t0
         if ship_dir is not None:
             try:
-                if os.path.exists(record_path):
+                if record_path is not None and os.path.exists(record_path):  # ship_dir: a recording
                     out["recording_bytes"] = Path(record_path).read_bytes()
             finally:
                 for f in Path(ship_dir).iterdir():
