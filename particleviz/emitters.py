@@ -14,6 +14,11 @@ from .validation import as_float_array, as_real, as_seed
 Sampler = Callable[[np.random.Generator, int], np.ndarray]
 
 
+def _returning(out: np.ndarray) -> Sampler:
+    """A sampler that returns ``out`` (samples already drawn) whatever it is asked."""
+    return lambda _rng, _k: out
+
+
 def point(p, name: str = "p") -> Sampler:
     """Every sample at the point ``p`` (dim,)."""
     p = as_float_array(p, name)
@@ -126,7 +131,7 @@ class Emitter:
                 out = sampler(copy.deepcopy(self.rng), 2)
             except Exception:  # noqa: BLE001 - a sampler that needs the running simulation: checked per step
                 continue
-            self._sample(lambda _rng, _k, out=out: out, self.rng, 2, dim, what)
+            self._sample(_returning(out), self.rng, 2, dim, what)
         self._check_memory(int(self.rate * dt + 1.0), dim)
 
     def _sample(self, sampler: Sampler, rng: np.random.Generator, k: int, dim: int, what: str) -> np.ndarray:

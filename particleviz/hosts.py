@@ -109,7 +109,7 @@ def machine_addresses() -> list[str]:
                     found.append(a.address)
     except Exception:  # noqa: BLE001 - psutil missing or failing: use what the OS offers
         try:
-            found.extend(i[4][0] for i in socket.getaddrinfo(socket.gethostname(), None))
+            found.extend(str(i[4][0]) for i in socket.getaddrinfo(socket.gethostname(), None))
         except OSError:
             pass
         try:

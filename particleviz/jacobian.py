@@ -78,6 +78,7 @@ def _params(terms: list[SpringTerms]) -> tuple[np.ndarray, np.ndarray, np.ndarra
     if len(terms) == 1:
         return terms[0].ks, terms[0].kd, terms[0].rest
     if terms:
-        return tuple(np.ascontiguousarray(np.concatenate([getattr(t, a) for t in terms]))
-                     for a in ("ks", "kd", "rest"))
+        ks, kd, rest = (np.ascontiguousarray(np.concatenate([getattr(t, a) for t in terms]))
+                        for a in ("ks", "kd", "rest"))
+        return ks, kd, rest
     return np.zeros(0), np.zeros(0), np.zeros(0)

@@ -55,9 +55,9 @@ def build(
     sim = pv.Simulation(system, integrator or "verlet", dt or 2e-3, name="galaxy")
     # drawing: each galaxy its own colour (stars, then a darker core), stars big enough to see at 12 m
     colors = np.empty((system.n, 3), np.uint8)
-    for k, (star, core) in enumerate((((60, 130, 255), (20, 50, 170)), ((255, 130, 40), (170, 60, 0)))):
+    for k, (star_c, core_c) in enumerate((((60, 130, 255), (20, 50, 170)), ((255, 130, 40), (170, 60, 0)))):
         first = k * (stars + 1)
-        colors[first : first + stars], colors[first + stars] = star, core
+        colors[first : first + stars], colors[first + stars] = star_c, core_c
     sim.radius, sim.color, sim.colors = 0.05, (250, 220, 150), colors
     sim.view_bounds = np.array([[-6.5, -4.5, -2.0], [6.5, 4.5, 2.0]])  # both discs and their tidal tails
     return sim

@@ -15,8 +15,10 @@ scene is not in frame (drawn share under 1 %).
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 from .. import review
@@ -90,13 +92,13 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     bad: list[str] = []
     with tempfile.TemporaryDirectory() as tmp, Browser(W, H) as browser:
-        jobs = []
+        jobs: list[tuple[str, Callable[[], tuple]]] = []
         for name in names:
             rrd, _frames, _size, _wall = review.record(name, Path(tmp))
-            jobs += [(f"rerun_{name}", lambda rrd=rrd: shoot_rerun(browser, rrd)),
-                     (f"viser_{name}", lambda rrd=rrd: shoot_replay(rrd))]  # fmt: skip
+            jobs += [(f"rerun_{name}", functools.partial(shoot_rerun, browser, rrd)),
+                     (f"viser_{name}", functools.partial(shoot_replay, rrd))]  # fmt: skip
         if "cloth" in names:
-            jobs.append(("viser_live_cloth", lambda: shoot_live("cloth")))
+            jobs.append(("viser_live_cloth", functools.partial(shoot_live, "cloth")))
         for label, job in jobs:
             img, cov = job()
             size = save_small(str(out / f"{label}.png"), img, args.width)

@@ -67,7 +67,7 @@ def save_small(path: str, img: np.ndarray, width: int = 640) -> int:
 
     im = Image.fromarray(img)
     if im.width > width:
-        im = im.resize((width, round(im.height * width / im.width)), Image.LANCZOS)
+        im = im.resize((width, round(im.height * width / im.width)), Image.Resampling.LANCZOS)
     im = im.quantize(colors=255, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
     im.save(path, optimize=True)
     return os.path.getsize(path)
