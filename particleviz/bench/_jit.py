@@ -5,10 +5,14 @@
 from __future__ import annotations
 
 import types
+from typing import TYPE_CHECKING
 
 from numba import njit
 
-JIT = dict(cache=True, nogil=True, error_model="numpy")
+if TYPE_CHECKING:
+    from ..kernels._compile import _JitSettings
+
+JIT: _JitSettings = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 
 def serial_and_parallel(fn):

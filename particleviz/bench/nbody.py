@@ -31,7 +31,6 @@ import time
 from collections.abc import Callable
 from functools import partial
 
-import numba
 import numpy as np
 from numba import njit, prange
 
@@ -251,7 +250,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-run", action="store_true", help="skip the galaxy-scene run at the largest N")
     p.add_argument("--no-asm", action="store_true", help="skip counting the kernels' vector instructions")
     a = p.parse_args(argv)
-    limit = int(numba.config.NUMBA_NUM_THREADS)
+    limit = kernels.thread_limit()
     threads = _ints(a.threads) if a.threads else sorted({1, min(2, limit)})
     thetas = [float(v) for v in a.thetas.split(",") if v]
     for t in thetas:

@@ -42,12 +42,17 @@ def set_threads(count: int) -> None:
     if isinstance(count, bool) or not isinstance(count, (int, np.integer)):
         raise TypeError(f"threads must be an integer, got {type(count).__name__} {count!r}")
     count = int(count)
-    # set by numba.config at import (through globals()), so the checker does not see it
-    limit = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
+    limit = thread_limit()
     if not 1 <= count <= limit:
         raise ValueError(f"threads must be 1..{limit} (the cores numba may use here), got {count}")
     numba.set_num_threads(count)
     _threads[0] = count
+
+
+def thread_limit() -> int:
+    """The most threads the kernels may use: ``NUMBA_NUM_THREADS`` (the cores numba found)."""
+    # set by numba.config at import (through globals()), so the checker does not see it
+    return int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
 
 
 def get_threads() -> int:
