@@ -7,6 +7,8 @@ other use: Taichi fixes its thread count (``cpu_max_num_threads``) there.
 """
 
 # no `from __future__ import annotations`: Taichi reads the kernels' annotations as objects
+from typing import Any
+
 import numpy as np
 
 from . import peer_scenes as sc
@@ -33,6 +35,7 @@ def version() -> str:
 class TaichiRain:
     name = "Taichi"
     max_threads = None
+    x: Any  # a Taichi field, made by load()
 
     def __init__(self, threads: int) -> None:
         self.threads = threads
@@ -64,7 +67,8 @@ class TaichiRain:
 
 def _rain_kernel(ti, x, v, inv_m):
     @ti.kernel
-    def step(h: ti.f64, g: ti.f64, k: ti.f64, kr: ti.f64, mu: ti.f64, rest: ti.f64):
+    # Taichi's kernel annotations are its own type objects (of the module passed in), not Python types
+    def step(h: ti.f64, g: ti.f64, k: ti.f64, kr: ti.f64, mu: ti.f64, rest: ti.f64):  # type: ignore[name-defined]
         for i in x:
             im = inv_m[i]
             vi = v[i]
@@ -94,6 +98,7 @@ def _rain_kernel(ti, x, v, inv_m):
 class TaichiCloth:
     name = "Taichi"
     max_threads = None
+    x: Any  # a Taichi field, made by load()
 
     def __init__(self, threads: int) -> None:
         self.threads = threads
@@ -132,7 +137,8 @@ class TaichiCloth:
 
 def _cloth_kernel(ti, x, v, f, free, si, sj, rest):
     @ti.kernel
-    def step(h: ti.f64, g: ti.f64, ks: ti.f64, kd: ti.f64, im: ti.f64):
+    # Taichi's kernel annotations are its own type objects (of the module passed in), not Python types
+    def step(h: ti.f64, g: ti.f64, ks: ti.f64, kd: ti.f64, im: ti.f64):  # type: ignore[name-defined]
         for i in f:
             f[i] = ti.Vector([0.0, 0.0, 0.0])
         for s in si:

@@ -37,6 +37,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -53,9 +54,9 @@ SCENES = ("rain", "cloth")
 #: per-scene unit of work: particle-steps (rain), spring evaluations (cloth)
 UNITS = {"rain": "particle-steps/s", "cloth": "spring evaluations/s"}
 
-FULL = dict(rain_n=1_000_000, cloth_side=256, steps={"rain": 20, "cloth": 40},
+FULL: dict[str, Any] = dict(rain_n=1_000_000, cloth_side=256, steps={"rain": 20, "cloth": 40},
             check_steps={"rain": 20, "cloth": 40}, repeats=3, rounds=2)
-QUICK = dict(rain_n=20_000, cloth_side=24, steps={"rain": 20, "cloth": 20},
+QUICK: dict[str, Any] = dict(rain_n=20_000, cloth_side=24, steps={"rain": 20, "cloth": 20},
              check_steps={"rain": 40, "cloth": 40}, repeats=2, rounds=1)
 WORKER_TIMEOUT_S = 900
 
@@ -100,18 +101,18 @@ def _runner(tool: str, scene: str, threads: int):
     if tool == "particleviz":
         return (ParticlevizRain if scene == "rain" else ParticlevizCloth)(threads)
     if tool == "numba":
-        from . import peer_numba as m
+        from . import peer_numba
 
-        return (m.NumbaRain if scene == "rain" else m.NumbaCloth)(threads)
+        return (peer_numba.NumbaRain if scene == "rain" else peer_numba.NumbaCloth)(threads)
     if tool == "taichi":
-        from . import peer_taichi as m
+        from . import peer_taichi
 
-        m.init(threads)
-        return (m.TaichiRain if scene == "rain" else m.TaichiCloth)(threads)
+        peer_taichi.init(threads)
+        return (peer_taichi.TaichiRain if scene == "rain" else peer_taichi.TaichiCloth)(threads)
     if tool == "warp":
-        from . import peer_warp as m
+        from . import peer_warp
 
-        return (m.WarpRain if scene == "rain" else m.WarpCloth)(threads)
+        return (peer_warp.WarpRain if scene == "rain" else peer_warp.WarpCloth)(threads)
     raise ValueError(f"unknown tool {tool!r}; choose from {', '.join(TOOLS)}")
 
 
@@ -149,7 +150,7 @@ def work(spec: dict) -> dict:
     """Run one tool on one scene in this process (see the module docstring); returns the result dict."""
     scene, size, seed = spec["scene"], int(spec["size"]), int(spec["seed"])
     state = sc.rain_state(size, seed) if scene == "rain" else sc.cloth_state(size, seed)
-    units = state.n if scene == "rain" else state.springs
+    units = state.springs if isinstance(state, sc.ClothState) else state.n
     t0 = time.perf_counter()
     runner = _runner(spec["tool"], scene, int(spec["threads"]))
     runner.load(state)
@@ -345,8 +346,10 @@ def markdown(result: dict) -> str:
         for s in SCENES:
             for th in threads:
                 mine, peer = _find(result, s, "particleviz", th), _find(result, s, tool, th)
-                ok = mine and peer and mine["status"] == "ok" and peer["status"] == "ok"
-                cells.append(f"{mine['rate'] / peer['rate']:.2f}×" if ok else "—")
+                if mine and peer and mine["status"] == "ok" and peer["status"] == "ok":
+                    cells.append(f"{mine['rate'] / peer['rate']:.2f}×")
+                else:
+                    cells.append("—")
         lines.append("| " + " | ".join(cells) + " |")
     lines += ["", "Per CPU second of each worker process (other processes taking the CPU do not lower "
               "it; sharing the memory bus does), and the cores each tool kept busy in its timed runs "
@@ -357,9 +360,9 @@ def markdown(result: dict) -> str:
         cells = [_label(result, tool)]
         for scene in SCENES:
             rows = [_find(result, scene, tool, th) for th in threads]
-            ok = [r if r and r["status"] == "ok" else None for r in rows]
-            cells.append(" / ".join(f"{r['rate_per_cpu_s'] / 1e6:,.0f} M" if r else "—" for r in ok))
-            cells.append(" / ".join(f"{r['cores_used']:.1f}" if r else "—" for r in ok))
+            shown = [r if r and r["status"] == "ok" else None for r in rows]
+            cells.append(" / ".join(f"{r['rate_per_cpu_s'] / 1e6:,.0f} M" if r else "—" for r in shown))
+            cells.append(" / ".join(f"{r['cores_used']:.1f}" if r else "—" for r in shown))
         lines.append("| " + " | ".join(cells) + " |")
     warm = {s: [r["warm_s"] for r in result["rows"] if r["tool"] == "particleviz" and r["scene"] == s
                 and r["status"] == "ok"] for s in SCENES}
