@@ -29,6 +29,7 @@ import platform
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -48,12 +49,14 @@ class BudgetExceeded(Exception):
 
 
 def make_integrator(name: str, rtol: float | None = None):
-    from particleviz.integrators import DOP853, INTEGRATORS
+    from particleviz.integrators import DOP853, INTEGRATORS, EmbeddedRK
 
     table = dict(INTEGRATORS)
     table.setdefault("dop853", DOP853)
     cls = table[name]
     if rtol is not None:
+        if not issubclass(cls, EmbeddedRK):
+            raise TypeError(f"{name} takes no tolerance: it is not an adaptive method")
         return cls(rtol=rtol, atol=rtol, max_substeps=10**8)
     return cls()
 
@@ -79,7 +82,12 @@ def run_particleviz(problem: Problem, seed: int, method: str, param: float, budg
     t0 = time.perf_counter()
     try:
         if problem.colliders:
-            steps = max(1, int(round(T / problem.frame_dt))) if adaptive else int(param)
+            if not adaptive:
+                steps = int(param)
+            elif problem.frame_dt is None:
+                raise ValueError(f"problem {problem.name} has colliders but no frame_dt")
+            else:
+                steps = max(1, int(round(T / problem.frame_dt)))
             sim = Simulation(system, integ, dt=T / steps)
             chunk = 64
             done = 0
@@ -134,7 +142,7 @@ def scipy_rhs(problem: Problem, seed: int, system):
         candidates["numpy"] = problem.numpy_rhs(system)
     if key not in _RHS_CACHE:
         y0 = system.get_state()
-        timing = {}
+        timing: dict[str, float] = {}
         for kind, fun in candidates.items():
             fun(0.0, y0)
             best = math.inf
@@ -144,7 +152,7 @@ def scipy_rhs(problem: Problem, seed: int, system):
                     fun(0.0, y0)
                 best = min(best, (time.perf_counter() - t0) / 100)
             timing[kind] = best
-        _RHS_CACHE[key] = min(timing, key=timing.get)
+        _RHS_CACHE[key] = min(timing, key=timing.__getitem__)
     kind = _RHS_CACHE[key]
     return candidates[kind], kind
 
@@ -202,9 +210,8 @@ def _errors(system, truth: Truth) -> dict:
     out = {"pos_error": pos_err, "energy_error": float(e_err)}
     if truth.angular_momentum is not None:
         L = angular_momentum(system)
-        out["angmom_error"] = float(
-            np.linalg.norm(L - truth.angular_momentum) / max(np.linalg.norm(truth.angular_momentum), 1e-300)
-        )
+        scale = max(float(np.linalg.norm(truth.angular_momentum)), 1e-300)
+        out["angmom_error"] = float(np.linalg.norm(L - truth.angular_momentum) / scale)
     return out
 
 
@@ -246,8 +253,8 @@ def accuracy_task(task: dict) -> dict:
         else:
             run_particleviz(short, seed, method, 1e-3 if adaptive else 2, budget=5.0)
         _WARM.add((problem.name, method))
-    best = None
-    times = []
+    best: tuple[Any, float, int, str] | None = None
+    times: list[float] = []
     for _ in range(max(1, repeats)):
         if is_scipy:
             system, seconds, evals, status, kind = run_scipy(problem, seed, method[6:], param, budget=budget)
@@ -260,6 +267,7 @@ def accuracy_task(task: dict) -> dict:
             best = (system, seconds, evals, status)
         if status != "ok" or sum(times) > float(task.get("repeat_budget", 2.0)):
             break
+    assert best is not None  # the loop ran at least once
     system, seconds, evals, status = best
     row.update({"wall_time": min(times), "repeats": len(times), "force_evals": int(evals), "status": status})
     if status == "ok":
@@ -367,20 +375,20 @@ def build_tasks(probs: dict[str, Problem], truths: dict, full: bool, seeds=(0,),
             for m in FIXED:
                 if methods and m not in methods:
                     continue
-                for p in _fixed_params(problem, m, full):
-                    tasks.append({**base, "method": m, "param": p})
+                for steps in _fixed_params(problem, m, full):
+                    tasks.append({**base, "method": m, "param": steps})
             for m in ADAPTIVE:
                 if methods and m not in methods:
                     continue
-                for p in _adaptive_params(problem, m):
-                    tasks.append({**base, "method": m, "param": p})
+                for rtol in _adaptive_params(problem, m):
+                    tasks.append({**base, "method": m, "param": rtol})
             if problem.scipy:
                 for sm in SCIPY:
                     m = "scipy:" + sm
                     if methods and m not in methods and sm not in methods:
                         continue
-                    for p in _adaptive_params(problem, m):
-                        tasks.append({**base, "method": m, "param": p})
+                    for rtol in _adaptive_params(problem, m):
+                        tasks.append({**base, "method": m, "param": rtol})
     # expensive first, for load balance
     weight = {"chain": 3, "cloth": 2}
     tasks.sort(key=lambda t: -weight.get(t["problem"], 0))
@@ -431,7 +439,7 @@ def head_to_head(
     cands = pv_rows + sp_rows
     for r in cands:  # warm
         run(r)
-    times = {id(r): [] for r in cands}
+    times: dict[int, list[float]] = {id(r): [] for r in cands}
     last = {}
     for _ in range(repeats):
         for r in cands:

@@ -299,6 +299,7 @@ def elastic_gas(integrator: str, kind: str, speed: float, dt: float = 1e-3, dura
     more than 1e-9 m at one step), ``max_outside`` (largest distance outside, m), ``steps``.
     """
     rng = np.random.default_rng(seed)
+    col: pv.Collider
     if kind == "sphere":
         d = rng.normal(size=(n, 3))
         x = d / np.linalg.norm(d, axis=1, keepdims=True) * 0.9 * rng.random((n, 1)) ** (1 / 3)
@@ -487,10 +488,12 @@ def scipy_bounce(e: float, rtol: float, bounces: int = 20, h0: float = H0, metho
     def hit(t, y):
         return y[0]
 
-    hit.terminal, hit.direction = True, -1
+    # solve_ivp reads an event's options from attributes of the function
+    hit.terminal, hit.direction = True, -1  # type: ignore[attr-defined]
     expected = apex_heights(e, bounces, h0)
     t0 = time.perf_counter()
-    y, t, nfev, apexes = [h0, 0.0], 0.0, 0, []
+    apexes: list[float] = []
+    y, t, nfev = [h0, 0.0], 0.0, 0
     while len(apexes) < bounces:
         sol = solve_ivp(rhs, (t, t + 10.0), y, method=method, rtol=rtol, atol=rtol, events=hit)
         nfev += sol.nfev

@@ -134,7 +134,8 @@ def audit_scenes(quick: bool = False) -> tuple[list[EnergyTrace], list[EnergyTra
     300 steps, and each scene built with its ``ENERGY_QUICK`` options, e.g. the rain with 10^4 drops)."""
     from particleviz.scenes import load_scene
 
-    passive, conservative = [], []
+    passive: list[EnergyTrace] = []
+    conservative: list[EnergyTrace] = []
     for name, kind in audited_scenes().items():
         module = load_scene(name)
         sim = module.build(**dict(getattr(module, "ENERGY_QUICK", {}))) if quick else module.build()

@@ -26,8 +26,12 @@ import os
 import tempfile
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from mcap.writer import CompressionType
 
 
 def _frames(points: int, frames: int) -> list[np.ndarray]:
@@ -124,7 +128,7 @@ def write_stream(path: str, clouds: list[np.ndarray], frames: int, chunk_size: i
     w.finish()
 
 
-def _mcap_compression(comp: str) -> object:
+def _mcap_compression(comp: str) -> CompressionType:
     from mcap.writer import CompressionType
 
     return CompressionType.LZ4 if comp == "lz4" else CompressionType.NONE

@@ -119,7 +119,7 @@ def floors(n: int, repeat: int, tmp: str) -> dict[str, float]:
     path = _fresh(os.path.join(tmp, "floor.bin"))
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
     try:
-        best_write = min(_clock(lambda: os.write(fd, out), 100) for _ in range(repeat))
+        best_write = min(_clock(lambda: os.write(fd, out.data), 100) for _ in range(repeat))
     finally:
         os.close(fd)
     return {

@@ -28,6 +28,8 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -74,7 +76,7 @@ def rope_rows(repeats: int = 5, steps: int = 2000) -> list[dict]:
 # ---------------------------------------------------------------------------------------------- chain
 def chain_system(seed: int = 0) -> pv.ParticleSystem:
     p = {k: v for k, v in CHAIN.items() if k not in ("n", "T")}
-    return build_chain(seed, n=CHAIN["n"], **p)
+    return build_chain(seed, n=int(CHAIN["n"]), **p)
 
 
 def chain_reference(seed: int = 0) -> np.ndarray:
@@ -219,6 +221,11 @@ def _fastest(run, truth: np.ndarray) -> tuple[float, float, float] | None:
     return None
 
 
+def _seconds(run: Callable[..., tuple[float, np.ndarray]], tol: float, **options: Any) -> Callable[[], float]:
+    """A timer: the seconds of ``run(tol, **options)``."""
+    return lambda: run(tol, **options)[0]
+
+
 def chain_rows(repeats: int = 5, cold: bool = False) -> list[dict]:
     """Time to 1e-6 m on the chain for every solver available here (see the module docstring)."""
     try:
@@ -227,29 +234,30 @@ def chain_rows(repeats: int = 5, cold: bool = False) -> list[dict]:
         print("chain: skipped, it needs scipy for the reference solution (pip install scipy)")
         return []
     truth = chain_reference()
-    rows, timers = [], []
+    rows: list[dict[str, Any]] = []
+    timers: list[Callable[[], float]] = []
     particleviz_run(1e-4)  # loads (or compiles) the compiled loop
     found = _fastest(lambda tol: particleviz_run(tol), truth)
     if found:
         tol, _, err = found
-        row = {"solver": "particleviz dop853, compiled run", "tol": tol, "error": err}
+        row: dict[str, Any] = {"solver": "particleviz dop853, compiled run", "tol": tol, "error": err}
         row["first_call"] = min(fresh_process_seconds(tol) for _ in range(3))
         row["first_in_process"] = min(fresh_process_seconds(tol, warm=False) for _ in range(3))
         if cold:
             with tempfile.TemporaryDirectory() as tmp:
                 row["cold_compile"] = fresh_process_seconds(tol, tmp)
         rows.append(row)
-        timers.append(lambda tol=tol: particleviz_run(tol)[0])
+        timers.append(_seconds(particleviz_run, tol))
     found = _fastest(lambda tol: particleviz_run(tol, compiled=False), truth)
     if found:
         tol, _, err = found
         rows.append({"solver": "particleviz dop853, per-step path", "tol": tol, "error": err})
-        timers.append(lambda tol=tol: particleviz_run(tol, compiled=False)[0])
+        timers.append(_seconds(particleviz_run, tol, compiled=False))
     found = _fastest(scipy_run, truth)
     if found:
         tol, _, err = found
         rows.append({"solver": "scipy DOP853 (solve_ivp)", "tol": tol, "error": err})
-        timers.append(lambda tol=tol: scipy_run(tol)[0])
+        timers.append(_seconds(scipy_run, tol))
     try:
         solve = diffrax_solver()
     except ImportError:

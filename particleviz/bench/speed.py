@@ -25,6 +25,7 @@ Every ratio compares figures measured in the same run; each figure is the best o
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import subprocess
@@ -33,6 +34,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 from numba import njit, prange
@@ -213,7 +215,8 @@ class NumpyCloth:
         c = -(self.ks * (length - self.rest) + self.kd * np.einsum("dm,dm->m", dv, dx) / length) / length
         f = dx * c
         for d in range(3):
-            force = np.bincount(i, f[d], minlength=n) - np.bincount(j, f[d], minlength=n)
+            # float64 (weighted counts); numpy's stubs type every bincount as intp
+            force: np.ndarray = np.bincount(i, f[d], minlength=n) - np.bincount(j, f[d], minlength=n)
             if d == 2:
                 force += G  # unit masses
             v[d] += H * force * self.free
@@ -339,11 +342,12 @@ def bench_scene_a(sizes: list[int], threads: list[int], repeats: int, seed: int 
         for th in threads:
             kernels.set_threads(th)
             for masses in (False, True):
-                timers = {"stream": _streaming_block(n, masses, _parallel(n, th), inner)}
+                timers: dict[str, Callable[[], object]] = {
+                    "stream": _streaming_block(n, masses, _parallel(n, th), inner)}
                 for collider in SCENE_A_COLLIDERS:
                     sim = sc.rain_simulation(sc.rain_state(n, seed, masses, collider), collider, masses)
                     sim.run(steps=1)  # compile / plan
-                    timers[collider] = lambda s=sim, k=inner: s.run(steps=k)
+                    timers[collider] = functools.partial(sim.run, steps=inner)
                 best = dict.fromkeys(timers, np.inf)
                 for _ in range(ROUND_ROBIN * repeats):
                     for name, fn in timers.items():
@@ -431,13 +435,15 @@ def bench_marginal(n: int, repeats: int) -> list[dict]:
     for label, cfg in configs:
         sim = pv.Simulation(rain(**cfg), "symplectic_euler", H)
         t = _sim_step_time(sim, repeats, inner)
-        base = t if base is None else base
+        if base is None:
+            base = t
         rows.append({"config": label, "ms_per_step": t * 1e3, "relative": t / base})
     # the framework's own overhead: Simulation.step against a direct call of the same kernel
     sim = pv.Simulation(rain(), "symplectic_euler", H)
     sim.step()
     t_direct = _best(_direct_fused_step(sim), repeats, inner)
     t_sim = _best(sim.step, repeats, inner)
+    assert base is not None  # configs is not empty
     rows.append(
         {
             "config": "direct kernel call, same scene",
@@ -456,10 +462,15 @@ def _direct_fused_step(sim: pv.Simulation) -> Callable[[], None]:
     signature, variant switches and the simulation's private buffers as ``SymplecticEuler.step`` uses
     them today. The one place where ``bench speed`` depends on kernel internals (the marginal-cost row
     "direct kernel call"); everything else measures the public API. Update it when the kernel changes."""
+    from particleviz.integrators import FusedColliders, SymplecticEuler
+
     system, plan = sim.system, sim.system.plan()
-    slots, table, codes, flags, rested = sim.integrator._pack(sim._fused, system.dim, system.capacity)
+    integrator = sim.integrator
+    assert isinstance(integrator, SymplecticEuler)  # the scene of this row runs "symplectic_euler"
+    colliders = cast(FusedColliders, sim._fused)  # what SymplecticEuler fuses (see Simulation._prepare)
+    slots, table, codes, flags, rested = integrator._pack(colliders, system.dim, system.capacity)
     fused = kernels.symplectic_euler_step[(system.dim == 3, plan.mass_code, False, *slots)]
-    rest = float(sim._fused.rest_speed)
+    rest = float(colliders.rest_speed)
 
     def direct() -> None:
         fused(system._y, system._f, system._inv_mass, system._free, plan.g, plan.drag_k, H, system.n,
@@ -631,7 +642,8 @@ def run(
         kernels.set_threads(th)
         bandwidth[th] = stream_triad(triad_n, repeats)
     kernels.set_threads(1)
-    result = {"triad_elements": triad_n, "bandwidth": bandwidth, "load_average": os.getloadavg()}
+    result: dict[str, Any] = {"triad_elements": triad_n, "bandwidth": bandwidth,
+                              "load_average": os.getloadavg()}
     result["rain"] = bench_rain(rain_sizes, threads, repeats)
     if scene_a_sizes is None:
         scene_a_sizes = [20_000] if quick else [1_000_000]

@@ -34,6 +34,7 @@ import platform
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -64,12 +65,14 @@ THEORY_TEXT = {
 
 
 def make(name: str):
-    from particleviz.integrators import DOP853
+    from particleviz.integrators import DOP853, EmbeddedRK
 
     if name == "dop853":
         return DOP853(rtol=1e30, atol=1e30)
     if name in ("rk45", "rk23"):
-        return pv.make_integrator(name).__class__(rtol=1e30, atol=1e30)
+        cls = type(pv.make_integrator(name))
+        assert issubclass(cls, EmbeddedRK)  # the adaptive pairs take tolerances
+        return cls(rtol=1e30, atol=1e30)
     return pv.make_integrator(name)
 
 
@@ -299,6 +302,7 @@ def collision_scene(kind: str, n: int, seed: int = 0):
     speed = rng.uniform(0, 1000.0, (n, 1))
     direction = rng.normal(size=(n, 3))
     direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    collider: pv.Collider
     if kind == "plane":
         x = rng.uniform(-5, 5, (n, 3))
         x[:, 2] = rng.uniform(0, 5, n)
@@ -382,7 +386,7 @@ def stability_task(task: dict) -> dict | list:
 
 
 def build_tasks(full: bool) -> list[dict]:
-    tasks = []
+    tasks: list[dict[str, Any]] = []
     for name in INTEGRATORS + ["rk45", "dop853"]:
         tasks.append(
             {"section": "oscillator", "integrator": name, "steps": 8000 if full else 2000, "iterations": 24}
@@ -510,10 +514,10 @@ def summary_markdown(rows: list[dict], meta: dict) -> str:
         cells = []
         om = ""
         for n in names:
-            r = next((r for r in cloth if r["ks"] == ks and r["integrator"] == n), None)
-            if r:
-                om = f"{r['omega_max']:.4g}"
-                cells.append(f"{_fmt(r['measured_dt'])} / {_fmt(r['predicted_dt'])}")
+            found = next((r for r in cloth if r["ks"] == ks and r["integrator"] == n), None)
+            if found:
+                om = f"{found['omega_max']:.4g}"
+                cells.append(f"{_fmt(found['measured_dt'])} / {_fmt(found['predicted_dt'])}")
             else:
                 cells.append("—")
         ir = [r for r in imp if r["ks"] == ks]
