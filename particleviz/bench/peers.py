@@ -92,6 +92,7 @@ class ParticlevizRain:
 class ParticlevizCloth(ParticlevizRain):
     """The cloth as a particleviz user runs it: :func:`peer_scenes.cloth_simulation` then ``sim.run``."""
 
+    # a runner loads its own scene's state only (the rain's base class takes a RainState)
     def load(self, state: sc.ClothState) -> None:  # type: ignore[override]
         self.sim = sc.cloth_simulation(state)
 

@@ -186,7 +186,8 @@ class SceneDrawer:
         c = self.scene.colors
         if c is not None and len(c) == n:
             return np.asarray(c, dtype=np.uint8)
-        return tuple(int(v) for v in self.scene.color)  # type: ignore[return-value]
+        r, g, b = self.scene.color
+        return int(r), int(g), int(b)
 
     def _draw_static(self, xyz: np.ndarray) -> None:
         s, scene = self.server.scene, self.scene

@@ -114,6 +114,7 @@ class _McapBackend:
             self._file = GuardedFile(path, "McapSink")  # keeps the first failed write (see _SdkBackend)
         except OSError as exc:
             raise open_error(path, "McapSink", exc) from None
+        # a GuardedFile is a file by duck typing (write, tell), not an IO subclass
         self._w = Writer(self._file, chunk_size=chunk_size, compression=comp[compression])  # type: ignore[arg-type]
         self._w.start(profile="", library="particleviz")
 
