@@ -10,14 +10,25 @@ from __future__ import annotations
 import hashlib
 import inspect
 import types
+from typing import Literal, TypedDict
 
 import numba
 import numpy as np
 from numba import njit
 
+
+class _JitSettings(TypedDict):
+    """The keyword arguments of :data:`_JIT`, typed as ``njit`` expects them (a plain ``dict[str, object]``
+    matches none of its overloads)."""
+
+    cache: bool
+    nogil: bool
+    error_model: Literal["python", "numpy"]
+
+
 # error_model="numpy": no ZeroDivisionError checks inside loops (they block vectorisation; measured 3.7x on
 # the fused symplectic-Euler pass). Every division here is guarded or intended to give inf/nan.
-_JIT = dict(cache=True, nogil=True, error_model="numpy")
+_JIT: _JitSettings = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 #: particles (or springs) below which a kernel runs serially even when more threads are allowed: a
 #: parallel launch costs ~15 us with two threads here, the cost of ~20k particle updates
@@ -31,11 +42,17 @@ def set_threads(count: int) -> None:
     if isinstance(count, bool) or not isinstance(count, (int, np.integer)):
         raise TypeError(f"threads must be an integer, got {type(count).__name__} {count!r}")
     count = int(count)
-    limit = int(numba.config.NUMBA_NUM_THREADS)
+    limit = thread_limit()
     if not 1 <= count <= limit:
         raise ValueError(f"threads must be 1..{limit} (the cores numba may use here), got {count}")
     numba.set_num_threads(count)
     _threads[0] = count
+
+
+def thread_limit() -> int:
+    """The most threads the kernels may use: ``NUMBA_NUM_THREADS`` (the cores numba found)."""
+    # set by numba.config at import (through globals()), so the checker does not see it
+    return int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
 
 
 def get_threads() -> int:
@@ -129,7 +146,7 @@ class _SpecialisedKernel:
         # numba's on-disk cache only sees the kernel's own file: the source of the modules its inline
         # helpers come from goes into the variants' names, so editing them recompiles
         self._salt = source_salt(depends)
-        self._variants: dict[tuple[bool, ...], _DualKernel] = {}
+        self._variants: dict[tuple[int, ...], _DualKernel] = {}
         self.__doc__ = fn.__doc__
 
     def __getitem__(self, flags: tuple[int, ...]) -> _DualKernel:

@@ -114,6 +114,7 @@ class _McapBackend:
             self._file = GuardedFile(path, "McapSink")  # keeps the first failed write (see _SdkBackend)
         except OSError as exc:
             raise open_error(path, "McapSink", exc) from None
+        # a GuardedFile is a file by duck typing (write, tell), not an IO subclass
         self._w = Writer(self._file, chunk_size=chunk_size, compression=comp[compression])  # type: ignore[arg-type]
         self._w.start(profile="", library="particleviz")
 
@@ -325,7 +326,7 @@ class McapSink(Sink):
         self._points = PointCloudEncoder(colors=scene.colors)
         self._springs = self._spring_encoder(scene.springs)
         self._slot = _Slot()
-        self._pending: _Slot | None = None  # taken for the next frame, not yet submitted
+        self._pending = None  # taken for the next frame, not yet submitted
         slots = [_Slot() for _ in range(self.slots)]
         self._bg = BackgroundWriter("particleviz-mcap", slots) if self.background else None
         self._last_flush = time.monotonic()
