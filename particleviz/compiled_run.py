@@ -86,7 +86,10 @@ def pack_forces(system: ParticleSystem, n: int) -> tuple:
     from .kernels import step_loops as km
 
     dim = system.dim
-    ops, oarg, sets, mice = [], [], [], []
+    ops: list[int] = []
+    oarg: list[int] = []
+    sets: list[SpringSet] = []
+    mice: list[MouseRecord] = []
     for force in system.plan().accumulating:
         rec = force.compiled(n)
         if isinstance(rec, SpringSet):
@@ -107,7 +110,7 @@ def pack_forces(system: ParticleSystem, n: int) -> tuple:
         km.H_SFLAG: [[int(s.damped), int(s.uniform_k)] for s in sets],
         km.H_PTR: [s.csr_ptr for s in sets], km.H_POFF: poff,
         km.H_NBR: [s.nbr for s in sets], km.H_SPR: [s.spr for s in sets],
-        km.H_CSPR: [s.csr_spring for s in sets], km.H_MIDX: [r.index for r in mice],
+        km.H_CSPR: [s.csr_spring for s in sets], km.H_MIDX: [r.particle for r in mice],
     }
     floats = {
         km.H_REST: [s.rest for s in sets], km.H_KS: [s.ks for s in sets], km.H_KD: [s.kd for s in sets],

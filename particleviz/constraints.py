@@ -349,6 +349,7 @@ class ConstraintSolver:
         self.solves = 0
         self.total_iterations = 0
         self._key: tuple | None = None
+        self._stamp: tuple | None = None
         self._lam = np.zeros(0)
         self._warned = False
 

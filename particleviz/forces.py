@@ -242,7 +242,7 @@ class DampedSprings(Force):
     def _rebuild(self, n: int) -> None:
         """CSR adjacency: for particle i, the springs at i and the sign (+1 for end a, -1 for end b)."""
         m = self.si.size
-        self._segments = None
+        self._segments: np.ndarray | None = None
         ends = np.concatenate([self.si, self.sj])
         springs = np.concatenate([np.arange(m), np.arange(m)])
         signs = np.concatenate([np.ones(m), -np.ones(m)])
@@ -400,9 +400,9 @@ class MouseSpring(Force):
         if not own_methods(self, MouseSpring, "accumulate"):
             return None
         i, a = self._index, self._anchor
-        held = i is not None and a is not None
-        return MouseRecord(int(i) if held else -1, a.copy() if held else np.zeros(self.dim),
-                           float(self.stiffness), float(self.damping))
+        if i is None or a is None:
+            return MouseRecord(-1, np.zeros(self.dim), float(self.stiffness), float(self.damping))
+        return MouseRecord(int(i), a.copy(), float(self.stiffness), float(self.damping))
 
 
 class NBodyGravity(Force):

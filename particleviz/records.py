@@ -14,7 +14,8 @@ one of the methods a record stands for runs in Python.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from dataclasses import dataclass
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 
@@ -68,7 +69,8 @@ class FusedCollider(NamedTuple):
         return self
 
 
-class FusedColliders(NamedTuple):
+@dataclass(frozen=True)
+class FusedColliders:
     """The colliders an integrator fuses into its pass, in the scene's order, and the resting speed.
 
     ``items``: :class:`FusedCollider` records (at most :attr:`capacity`); ``rest_speed`` (m/s): normal
@@ -79,7 +81,7 @@ class FusedColliders(NamedTuple):
     rest_speed: float
 
     #: colliders one fused pass takes; the simulation resolves any further ones after the step
-    capacity = 4
+    capacity: ClassVar[int] = 4
 
     @classmethod
     def none(cls) -> FusedColliders:
@@ -112,10 +114,10 @@ class SpringSet(NamedTuple):
 
 
 class MouseRecord(NamedTuple):
-    """Witkin's mouse spring: particle ``index`` (-1: none held) pulled to ``anchor`` (dim,) m with
+    """Witkin's mouse spring: particle ``particle`` (-1: none held) pulled to ``anchor`` (dim,) m with
     ``stiffness`` N/m and ``damping`` kg/s."""
 
-    index: int
+    particle: int
     anchor: np.ndarray
     stiffness: float
     damping: float

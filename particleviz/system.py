@@ -104,8 +104,8 @@ class ParticleSystem:
         self.constraints: list = []
         #: the :class:`~particleviz.contact.ContactPass` of the simulation stepping this system (its
         #: sustained-contact forces enter every force evaluation), or None
-        self.contact = None
-        self._constraint_solver = None
+        self.contact: ContactPass | None = None
+        self._constraint_solver: ConstraintSolver | None = None
         self._n = 0
         self._alloc(max(int(capacity), 1))
         # bumped whenever particles, forces or colliders change: the simulation re-plans on change

@@ -63,7 +63,7 @@ def make_integrator(name: str, rtol: float | None = None):
 
 # ---------------------------------------------------------------------- running one configuration
 def _finite(system) -> bool:
-    return bool(np.all(np.isfinite(system._y[:, :, : system.n])))
+    return bool(np.all(np.isfinite(system.buffers().y[:, :, : system.n])))
 
 
 def run_particleviz(problem: Problem, seed: int, method: str, param: float, budget: float = math.inf):

@@ -189,8 +189,10 @@ def packed_instructions() -> dict[str, dict[str, int]]:
     xs, ys, zs, ms, _ = nbody.pack_soa(X, m, X.shape[1], nbody.LANES)
     lst = np.zeros((8, 5))
     lanes = [np.zeros(nbody.GROUP) for _ in range(7)]
-    cases = (("direct sum", nbody._direct_sums, (xs, ys, zs, ms, 0.01, 64, xs.copy(), xs.copy(), xs.copy())),
-             ("tree list sum", nbody._list_forces, (lst, 8, *lanes[:4], 0.01, *lanes[4:])))
+    # private: the inner loops themselves are what this inspects (their vector instructions)
+    direct, listed = nbody._direct_sums, nbody._list_forces  # private: (see above)
+    cases = (("direct sum", direct, (xs, ys, zs, ms, 0.01, 64, xs.copy(), xs.copy(), xs.copy())),
+             ("tree list sum", listed, (lst, 8, *lanes[:4], 0.01, *lanes[4:])))
     for name, fn, args in cases:
         g = dict(fn.__globals__, NEWTON=True)
         copy = types.FunctionType(fn.__code__, g, fn.__name__ + "_inspect")

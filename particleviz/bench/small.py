@@ -156,7 +156,7 @@ def diffrax_solver(seed: int = 0):
         force = -drag * v + jnp.zeros_like(x).at[:, si].add(fs).at[:, sj].add(-fs)
         return jnp.stack([v * free, (g + force * inv_m) * free])
 
-    y0 = jnp.asarray(system._y[:, :, :n].copy())
+    y0 = jnp.asarray(system.buffers().y[:, :, :n].copy())
     term = diffrax.ODETerm(f)
 
     def solve(tol: float):

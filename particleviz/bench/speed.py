@@ -34,7 +34,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 from numba import njit, prange
@@ -271,8 +271,9 @@ def rain_state(n: int, settled: bool, seed: int = 1) -> pv.ParticleSystem:
     system = make_rain(n, seed=seed)
     if settled:
         k = int(SETTLED_FRACTION * n)
-        system._y[0, 2, :k] = 0.0
-        system._y[1, :, :k] = 0.0
+        y = system.buffers().y
+        y[0, 2, :k] = 0.0
+        y[1, :, :k] = 0.0
     return system
 
 
@@ -467,13 +468,14 @@ def _direct_fused_step(sim: pv.Simulation) -> Callable[[], None]:
     system, plan = sim.system, sim.system.plan()
     integrator = sim.integrator
     assert isinstance(integrator, SymplecticEuler)  # the scene of this row runs "symplectic_euler"
-    colliders = cast(FusedColliders, sim._fused)  # what SymplecticEuler fuses (see Simulation._prepare)
-    slots, table, codes, flags, rested = integrator._pack(colliders, system.dim, system.capacity)
+    colliders = sim.step_plan().fused or FusedColliders.none()  # what SymplecticEuler fuses
+    slots, table, codes, flags, rested = integrator.pack(colliders, system.dim, system.capacity)
     fused = kernels.symplectic_euler_step[(system.dim == 3, plan.mass_code, False, *slots)]
     rest = float(colliders.rest_speed)
+    b = system.buffers()
 
     def direct() -> None:
-        fused(system._y, system._f, system._inv_mass, system._free, plan.g, plan.drag_k, H, system.n,
+        fused(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, H, system.n,
               plan.inv_m0, table, codes, rest, flags, rested)
 
     return direct

@@ -90,7 +90,7 @@ def oscillator_grows(name: str, a: float, steps: int) -> bool:
     integ = make(name)
     q = max(steps // 4, 1)
     first = last = 0.0
-    Y = s._y
+    Y = s.buffers().y
     with np.errstate(all="ignore"):
         for k in range(steps):
             integ.step(s, a)
@@ -159,7 +159,7 @@ def cloth_unstable(name: str, ks: float, dt: float, n: int, steps: int) -> bool:
     integ = pv.make_integrator(name)
     e0 = s.total_energy()
     scale = float(s.masses.sum() * 9.81 * 1.6)
-    Y = s._y
+    Y = s.buffers().y
     with np.errstate(all="ignore"):
         for k in range(steps):
             integ.step(s, dt)

@@ -87,6 +87,7 @@ class Integrator:
     def __init__(self) -> None:
         self._cap = -1
         self._dim = -1
+        self._bufs: list[np.ndarray] = []
 
     def _buffers(self, system, count: int) -> list[np.ndarray]:
         """Scratch state buffers ``(2, dim, capacity)``, reallocated only when the capacity changes."""
@@ -107,7 +108,7 @@ class Integrator:
         buffers, for stepping another system."""
         clone = copy.deepcopy(self)
         clone.reset()
-        clone._cap = -1  # its buffers are reallocated for the first system it steps
+        clone._cap = -1  # private: the copy's own field; its buffers are then made for the system it steps
         return clone
 
     def compiled(self) -> IntegratorRecord | None:

@@ -77,7 +77,7 @@ class EmbeddedRK(Integrator):
         self.atol = as_real(atol, "atol", positive=True)
         self.max_substeps = int(max_substeps)
         self._h: float | None = None
-        self._fsal_stamp = None
+        self._fsal_stamp: tuple | None = None
         self.accepted = 0
         self.rejected = 0
 

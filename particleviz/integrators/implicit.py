@@ -282,7 +282,8 @@ class ImplicitEuler(Integrator):
         vc[:, p1] = rows.target[r1] * nn.T
         y[:, p1] = -(rows.gap[r1] + h * rows.target[r1]) * nn.T
         for p, s0, cnt in zip(pids[~single], starts[~single], counts[~single], strict=True):
-            basis, use = [], []
+            basis: list[np.ndarray] = []
+            use: list[int] = []
             for r in order[s0:s0 + cnt]:
                 u = rows.normal[r].copy()
                 for q in basis:
@@ -331,7 +332,7 @@ class ImplicitEuler(Integrator):
         R = np.empty((dim, n))
         friction = np.zeros(n)  # each contact's tangential drag coefficient (kg): D_i = k_i S_i
         held = np.zeros(n, dtype=bool)
-        state = {}
+        state: dict[str, Any] = {}
 
         def solve_once():
             nonlocal iters

@@ -68,10 +68,12 @@ class SymplecticEuler(Integrator):
         return SymplecticCarry(self._rested)
 
     def compiled(self):
-        return self._compiled_as(SymplecticEuler, "symplectic_euler", "_pack")
+        return self._compiled_as(SymplecticEuler, "symplectic_euler", "pack")
 
-    def _pack(self, colliders: FusedColliders, dim: int, cap: int) -> tuple:
-        # the simulation hands the same record every step until the scene changes: pack it once
+    def pack(self, colliders: FusedColliders, dim: int, cap: int) -> tuple:
+        """The fused kernel's collider arguments for ``colliders`` in a ``dim``-D system of capacity
+        ``cap``: ``(slots, table, codes, flags, rested)`` (packed once while the simulation hands the same
+        record, which it does every step until the scene changes)."""
         if (self._packed is None or self._packed[0] is not colliders or self._packed[1] != dim
                 or self._packed[5].shape[0] != cap):
             self._packed = (colliders, dim, *pack_fused(colliders, dim), np.zeros(cap, np.uint8),
@@ -84,7 +86,7 @@ class SymplecticEuler(Integrator):
         use_f = system.eval_forces(b.y, system.time)
         if planes is None:
             planes = FusedColliders.none()
-        slots, table, codes, flags, rested = self._pack(planes, system.dim, system.capacity)
+        slots, table, codes, flags, rested = self.pack(planes, system.dim, system.capacity)
         if slots[0] in sym.AXIS_PLANE_CODES and rested[0] * self.INLINE_REST > b.n and not any(slots[1:]):
             # many particles rest on the only collider, an axis plane: resolve them inline
             slots = (sym.AXIS_REST_CODES[sym.AXIS_PLANE_CODES.index(slots[0])], *slots[1:])
@@ -108,7 +110,7 @@ class Verlet(Integrator):
 
     def __init__(self) -> None:
         super().__init__()
-        self._a_stamp = None
+        self._a_stamp: tuple | None = None
 
     def reset(self) -> None:
         self._a_stamp = None
