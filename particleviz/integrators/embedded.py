@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import kernels
+from ..kernels import adaptive
 from ..records import FusedColliders
 from ..validation import as_real
 from . import tableaux
@@ -106,16 +107,16 @@ class EmbeddedRK(Integrator):
             system.eval_derivative(Y, t, K[0])
         nonfinite = 0  # substeps rejected for a non-finite error estimate in this frame
         just_rejected = False
+        q = float(self.error_order)
+        h_carry = hs
         for _ in range(self.max_substeps):
-            last = t + hs >= t_end - 1e-12 * max(1.0, abs(t_end))
             proposal = hs
-            if last:
-                hs = t_end - t
+            hs, last = adaptive.substep_trial(t, t_end, hs)
             err = self._attempt(system, Y, K, t, hs, n)
-            if not np.isfinite(err):
-                err = np.inf
-            if err <= 1.0:
-                t_new = t_end if last else t + hs
+            # the controller (one compiled function, as the compiled loop calls it)
+            accepted, outcome, t_new, hs_next, h_carry, just_rejected, nonfinite = adaptive.substep_control(
+                err, q, t, t_end, hs, proposal, last, just_rejected, nonfinite, h_carry)
+            if accepted:
                 changed = contact.finish(Y, y1, b.free, n, hs) if contact is not None else 0
                 self._first_stage_after(system, y1, K, t_new, n)
                 Y[:, :, :n] = y1[:, :, :n]
@@ -127,34 +128,22 @@ class EmbeddedRK(Integrator):
                     if contact.begin(Y, b.free, n, hs) or changed:
                         system.eval_derivative(Y, t, K[0])
                 self.accepted += 1
-                factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** (-1.0 / self.error_order)))
-                if just_rejected:  # no growth right after a rejection (Hairer's rule)
-                    factor = min(1.0, factor)
-                just_rejected = False
-                if last:
-                    # a substep clipped to the frame end says little about the next one: keep the larger
-                    self._h = max(proposal, hs * factor)
+                hs = hs_next
+                if outcome == adaptive.FRAME_DONE:
+                    self._h = h_carry
                     break
-                hs *= factor
             else:
                 self.rejected += 1
-                just_rejected = True
-                if not np.isfinite(err):
-                    hs *= 0.2
-                    nonfinite += 1
-                else:
-                    hs *= max(0.2, 0.9 * err ** (-1.0 / self.error_order))
-                if hs < 1e-14 * max(1.0, abs(t)) or nonfinite > 40:
-                    if not np.isfinite(err):
-                        # the derivative is non-finite however small the step: hand a non-finite
-                        # state on (NaN where any stage derivative was) so the simulation's watchdog
-                        # names the step and the particles
-                        Y[:, :, :n] = y1[:, :, :n]
-                        bad = ~np.all(np.isfinite(K[:, :, :, :n]), axis=(0, 1, 2))
-                        Y[:, :, :n][:, :, bad] = np.nan
-                        system.time = t_end
-                        self._fsal_stamp = None
-                        return
+                hs = hs_next
+                if outcome == adaptive.NONFINITE:
+                    # the derivative is non-finite however small the step: hand a non-finite state on
+                    # (NaN where any stage derivative was) so the simulation's watchdog names the step
+                    # and the particles
+                    adaptive.poison_nonfinite(Y, y1, K, n)
+                    system.time = t_end
+                    self._fsal_stamp = None
+                    return
+                if outcome == adaptive.UNDERFLOW:
                     raise RuntimeError(f"{self.name}: step size underflow at t = {t:.9g} s")
         else:
             raise RuntimeError(f"{self.name}: more than {self.max_substeps} substeps in one frame at t = {t}")

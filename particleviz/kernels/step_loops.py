@@ -2,8 +2,9 @@
 call, for :mod:`particleviz.compiled_run`.
 
 Each loop is the per-step path written once more in compiled code, calling the kernels the per-step path
-calls (derivative gather, Runge–Kutta stages, the fused symplectic-Euler pass, the contact kernels) in the
-same order, so a compiled run equals a step-by-step run bit for bit. The symplectic-Euler loop calls the
+calls (derivative gather, Runge–Kutta stages, the fused symplectic-Euler pass, the contact kernels, the
+adaptive step-size controller of :mod:`.adaptive`) in the same order, so a compiled run equals a
+step-by-step run bit for bit. The symplectic-Euler loop calls the
 very variant of :func:`~particleviz.kernels.symplectic.symplectic_euler_step` the per-step path calls
 (per particle ``kick_drift`` then ``COLLIDE[K0..K3]``, the slot functions chosen in Python): one
 ``run_symplectic`` variant per step variant, and no second compile of the inlined collider code. The
@@ -45,8 +46,17 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from . import contact, springs, state, symplectic
+from . import adaptive, contact, springs, state, symplectic
 from ._compile import _JIT, salted, specialised
+from .adaptive import (
+    FRAME_DONE,
+    NONFINITE,
+    UNDERFLOW,
+    dop853_error,
+    poison_nonfinite,
+    substep_control,
+    substep_trial,
+)
 from .contact import resolve_contacts
 from .springs import _spring_scalar
 from .state import (
@@ -70,10 +80,15 @@ _resolve_contacts = resolve_contacts.serial
 _mark_sustained = contact.mark_sustained
 _sustained_forces = contact.sustained_contact_forces
 _hold_on_surface = contact.hold_on_surface
+# the adaptive controller, as EmbeddedRK.step calls it
+_substep_trial = substep_trial
+_substep_control = substep_control
+_poison_nonfinite = poison_nonfinite
+_dop853_error = dop853_error
 
 
 #: the kernel modules whose kernels the loops call (their sources salt the loops' names)
-_DEPENDS = (contact, springs, state, symplectic)
+_DEPENDS = (adaptive, contact, springs, state, symplectic)
 #: default of the compile-time global of each ``run_symplectic`` variant (only for reading the source):
 #: the serial variant of ``symplectic_euler_step`` with the same switches
 STEP = None
@@ -383,7 +398,8 @@ def run_embedded(dop853, Y, F, inv_mass, free, g, drag_k, n, prog, c, A, b, e, e
                  E5, E3, rtol, atol, max_substeps, fsal_valid, hs0, cols, need_prev, XP, rest_speed, t0,
                  origin, cstep, step0, dt, steps, stats, fstats):
     """``integrators.embedded.EmbeddedRK.step`` (RK23/RK45 with ``e``; DOP853 with ``e5``/``e3`` and
-    its 13th evaluation) for each step; ``fstats[1]`` carries the substep size ``_h`` in and out."""
+    its 13th evaluation) for each step, its substeps clipped and controlled by the very functions of
+    :mod:`.adaptive` the per-step path calls; ``fstats[1]`` carries the substep size ``_h`` in and out."""
     dim = Y.shape[1]
     stages = c.shape[0]
     last_stage = stages - 1
@@ -405,10 +421,8 @@ def run_embedded(dop853, Y, F, inv_mass, free, g, drag_k, n, prog, c, A, b, e, e
         done = False
         poisoned = False
         for _ in range(max_substeps):
-            last = t + hs >= t_end - 1e-12 * max(1.0, abs(t_end))
             proposal = hs
-            if last:
-                hs = t_end - t
+            hs, last = _substep_trial(t, t_end, hs)
             # one trial substep
             top = last_stage if dop853 else stages
             for s in range(1, top):
@@ -418,15 +432,13 @@ def run_embedded(dop853, Y, F, inv_mass, free, g, drag_k, n, prog, c, A, b, e, e
             if dop853:
                 _rk_stage(Y, K, A[last_stage, :last_stage], hs, y1, n)
                 r5, r3 = dual_error_norm(Y, y1, K, e5, e3, hs, atol, rtol, E5, E3, n)
-                den = r5 * r5 + 0.01 * r3 * r3
-                err = r5 * r5 / np.sqrt(den) if den > 0.0 else 0.0
+                err = _dop853_error(r5, r3)
             else:
                 _rk_stage(Y, K, b, hs, y1, n)
                 err = rk_error_norm(Y, y1, K, e, hs, atol, rtol, n)
-            if not np.isfinite(err):
-                err = np.inf
-            if err <= 1.0:
-                t_new = t_end if last else t + hs
+            accepted, outcome, t_next, hs_next, hstate, just_rejected, nonfinite = _substep_control(
+                err, q, t, t_end, hs, proposal, last, just_rejected, nonfinite, hstate)
+            if accepted:
                 # contact within the substep, located on its own path (as EmbeddedRK.step)
                 changed = _finish_contact(Y, y1, free, n, cols, rest_speed, hs)
                 frame_contacts += changed
@@ -442,46 +454,27 @@ def run_embedded(dop853, Y, F, inv_mass, free, g, drag_k, n, prog, c, A, b, e, e
                     for d in range(dim):
                         for i in range(n):
                             Y[s2, d, i] = y1[s2, d, i]
-                t = t_new
+                t = t_next
                 stats[4] += 1
                 _begin_contact(Y, free, n, cols, rest_speed, hs)
                 if cols[6][0] > 0 or changed > 0:  # FSAL no longer holds
                     _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog, cols)
                     stats[1] += 1
-                factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** (-1.0 / q)))
-                if just_rejected:
-                    factor = min(1.0, factor)
-                just_rejected = False
-                if last:
-                    hstate = max(proposal, hs * factor)
+                hs = hs_next
+                if outcome == FRAME_DONE:
                     done = True
                     break
-                hs *= factor
             else:
                 stats[5] += 1
-                just_rejected = True
-                if not np.isfinite(err):
-                    hs *= 0.2
-                    nonfinite += 1
-                else:
-                    hs *= max(0.2, 0.9 * err ** (-1.0 / q))
-                if hs < 1e-14 * max(1.0, abs(t)) or nonfinite > 40:
-                    if not np.isfinite(err):
-                        # hand a non-finite state to the watchdog (NaN where a stage derivative was)
-                        for i in range(n):
-                            ok = True
-                            for s in range(stages):
-                                for s2 in range(2):
-                                    for d in range(dim):
-                                        if not np.isfinite(K[s, s2, d, i]):
-                                            ok = False
-                            for s2 in range(2):
-                                for d in range(dim):
-                                    Y[s2, d, i] = y1[s2, d, i] if ok else np.nan
-                        poisoned = True
-                        stats[6] = 1
-                        done = True
-                        break
+                hs = hs_next
+                if outcome == NONFINITE:
+                    # hand a non-finite state to the watchdog (NaN where a stage derivative was)
+                    _poison_nonfinite(Y, y1, K, n)
+                    poisoned = True
+                    stats[6] = 1
+                    done = True
+                    break
+                if outcome == UNDERFLOW:
                     stats[0] = k
                     fstats[0] = t
                     fstats[1] = hstate
