@@ -1,10 +1,12 @@
 """Compiled multi-step loops: many steps of a whole scene (forces, integrator, colliders, watchdog) in one
 call, for :mod:`particleviz.compiled_run`.
 
-Each loop is the per-step path written once more in compiled code, calling the kernels the per-step path
-calls (derivative gather, Runge–Kutta stages, the fused symplectic-Euler pass, the contact kernels, the
-adaptive step-size controller of :mod:`.adaptive`) in the same order, so a compiled run equals a
-step-by-step run bit for bit. The symplectic-Euler loop calls the
+Each loop is the per-step path's sequence of kernel calls written once more in compiled code: it calls the
+very kernels the per-step path calls (the serial variants of the derivative gather, the state axpy, the
+Runge–Kutta stages and combination, the accelerations, the Verlet kicks, the fused symplectic-Euler pass,
+the contact kernels, and the adaptive step-size controller of :mod:`.adaptive`) in the same order, so a
+compiled run equals a step-by-step run bit for bit and each integrator's arithmetic exists once (the
+loops own only the control flow, the buffer copies and the counters). The symplectic-Euler loop calls the
 very variant of :func:`~particleviz.kernels.symplectic.symplectic_euler_step` the per-step path calls
 (per particle ``kick_drift`` then ``COLLIDE[K0..K3]``, the slot functions chosen in Python): one
 ``run_symplectic`` variant per step variant, and no second compile of the inlined collider code. The
@@ -61,8 +63,10 @@ from .contact import resolve_contacts
 from .springs import _spring_scalar
 from .state import (
     accelerations,
+    axpy_state,
     count_nonfinite,
     dual_error_norm,
+    gather_derivative,
     rk4_combine,
     rk_error_norm,
     rk_stage,
@@ -75,6 +79,8 @@ from .symplectic import symplectic_euler_step
 _rk4_combine = rk4_combine.serial
 _rk_stage = rk_stage.serial
 _accelerations = accelerations.serial
+_axpy_state = axpy_state.serial
+_gather_derivative = gather_derivative.serial
 _nonfinite = count_nonfinite.serial
 _resolve_contacts = resolve_contacts.serial
 _mark_sustained = contact.mark_sustained
@@ -228,31 +234,12 @@ def _begin_contact(Y, free, n, cols, rest_speed, h):
         cols[6][0] = _mark_sustained(Y, free, n, cols[2], cols[3], rest_speed, h, cols[4])
 
 
-@salted(contact)
+@salted(contact, state)
 def _derivative(Y, DY, F, inv_mass, free, g, drag_k, n, prog, cols):
     """``ParticleSystem.eval_derivative``: the force pass and the sustained-contact forces, then the
-    gather ``[v, f/m]`` (the arithmetic of ``state.gather_derivative``, written here so it needs no
-    call)."""
+    gather ``[v, f/m]`` (the serial variant of ``state.gather_derivative`` it calls)."""
     use_f = _forces_c(Y, F, n, prog, inv_mass, free, g, drag_k, cols)
-    for d in range(Y.shape[1]):
-        gd = g[d]
-        for i in range(n):
-            v = Y[1, d, i]
-            f = -drag_k * v
-            if use_f:
-                f += F[d, i]
-            moving = free[i] > 0.0
-            DY[0, d, i] = v if moving else 0.0
-            DY[1, d, i] = (gd + f * inv_mass[i]) if moving else 0.0
-
-
-@njit(**_JIT)
-def _axpy_live(Y0, DY, h, OUT, n):
-    """OUT = Y0 + h DY over the live part (``state.axpy_state``)."""
-    for s in range(2):
-        for d in range(Y0.shape[1]):
-            for i in range(n):
-                OUT[s, d, i] = Y0[s, d, i] + h * DY[s, d, i]
+    _gather_derivative(Y, F, inv_mass, free, g, drag_k, DY, n, use_f)
 
 
 @salted(contact)
@@ -329,21 +316,21 @@ def run_fixed(method, Y, F, inv_mass, free, g, drag_k, n, prog, cols, need_prev,
         _begin_contact(Y, free, n, cols, rest_speed, dt)
         if method == 0:
             _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog, cols)
-            _axpy_live(Y, K[0], h, Y, n)
+            _axpy_state(Y, K[0], h, Y, n)
             stats[1] += 1
         elif method == 1:
             _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog, cols)
-            _axpy_live(Y, K[0], 0.5 * h, K[1], n)
+            _axpy_state(Y, K[0], 0.5 * h, K[1], n)
             _derivative(K[1], K[0], F, inv_mass, free, g, drag_k, n, prog, cols)
-            _axpy_live(Y, K[0], h, Y, n)
+            _axpy_state(Y, K[0], h, Y, n)
             stats[1] += 2
         else:
             _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog, cols)
-            _axpy_live(Y, K[0], 0.5 * h, K[4], n)
+            _axpy_state(Y, K[0], 0.5 * h, K[4], n)
             _derivative(K[4], K[1], F, inv_mass, free, g, drag_k, n, prog, cols)
-            _axpy_live(Y, K[1], 0.5 * h, K[4], n)
+            _axpy_state(Y, K[1], 0.5 * h, K[4], n)
             _derivative(K[4], K[2], F, inv_mass, free, g, drag_k, n, prog, cols)
-            _axpy_live(Y, K[2], h, K[4], n)
+            _axpy_state(Y, K[2], h, K[4], n)
             _derivative(K[4], K[3], F, inv_mass, free, g, drag_k, n, prog, cols)
             _rk4_combine(Y, K[0], K[1], K[2], K[3], h, n)
             stats[1] += 4
