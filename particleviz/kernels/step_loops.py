@@ -6,7 +6,9 @@ very kernels the per-step path calls (the serial variants of the derivative gath
 Runge–Kutta stages and combination, the accelerations, the Verlet kicks, the fused symplectic-Euler pass,
 the contact kernels, and the adaptive step-size controller of :mod:`.adaptive`) in the same order, so a
 compiled run equals a step-by-step run bit for bit and each integrator's arithmetic exists once (the
-loops own only the control flow, the buffer copies and the counters). The symplectic-Euler loop calls the
+loops own only the control flow, the buffer copies and the counters; one exception: DOP853's combined
+error norm, :func:`.adaptive.dop853_error` here, is still written out in ``DOP853._attempt`` too). The
+symplectic-Euler loop calls the
 very variant of :func:`~particleviz.kernels.symplectic.symplectic_euler_step` the per-step path calls
 (per particle ``kick_drift`` then ``COLLIDE[K0..K3]``, the slot functions chosen in Python): one
 ``run_symplectic`` variant per step variant, and no second compile of the inlined collider code. The
