@@ -1,9 +1,14 @@
 """Compiled multi-step loops: many steps of a whole scene (forces, integrator, colliders, watchdog) in one
 call, for :mod:`particleviz.compiled_run`.
 
-Each loop is the per-step path written once more in compiled code, calling the kernels the per-step path
-calls (derivative gather, Runge–Kutta stages, the fused symplectic-Euler pass, the contact kernels) in the
-same order, so a compiled run equals a step-by-step run bit for bit. The symplectic-Euler loop calls the
+Each loop is the per-step path's sequence of kernel calls written once more in compiled code: it calls the
+very kernels the per-step path calls (the serial variants of the derivative gather, the state axpy, the
+Runge–Kutta stages and combination, the accelerations, the Verlet kicks, the fused symplectic-Euler pass,
+the contact kernels, and the adaptive step-size controller of :mod:`.adaptive`) in the same order, so a
+compiled run equals a step-by-step run bit for bit and each integrator's arithmetic exists once (the
+loops own only the control flow, the buffer copies and the counters; one exception: DOP853's combined
+error norm, :func:`.adaptive.dop853_error` here, is still written out in ``DOP853._attempt`` too). The
+symplectic-Euler loop calls the
 very variant of :func:`~particleviz.kernels.symplectic.symplectic_euler_step` the per-step path calls
 (per particle ``kick_drift`` then ``COLLIDE[K0..K3]``, the slot functions chosen in Python): one
 ``run_symplectic`` variant per step variant, and no second compile of the inlined collider code. The
@@ -45,14 +50,25 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from . import contact, springs, state, symplectic
+from . import adaptive, contact, springs, state, symplectic
 from ._compile import _JIT, salted, specialised
+from .adaptive import (
+    FRAME_DONE,
+    NONFINITE,
+    UNDERFLOW,
+    dop853_error,
+    poison_nonfinite,
+    substep_control,
+    substep_trial,
+)
 from .contact import resolve_contacts
 from .springs import _spring_scalar
 from .state import (
     accelerations,
+    axpy_state,
     count_nonfinite,
     dual_error_norm,
+    gather_derivative,
     rk4_combine,
     rk_error_norm,
     rk_stage,
@@ -65,15 +81,22 @@ from .symplectic import symplectic_euler_step
 _rk4_combine = rk4_combine.serial
 _rk_stage = rk_stage.serial
 _accelerations = accelerations.serial
+_axpy_state = axpy_state.serial
+_gather_derivative = gather_derivative.serial
 _nonfinite = count_nonfinite.serial
 _resolve_contacts = resolve_contacts.serial
 _mark_sustained = contact.mark_sustained
 _sustained_forces = contact.sustained_contact_forces
 _hold_on_surface = contact.hold_on_surface
+# the adaptive controller, as EmbeddedRK.step calls it
+_substep_trial = substep_trial
+_substep_control = substep_control
+_poison_nonfinite = poison_nonfinite
+_dop853_error = dop853_error
 
 
 #: the kernel modules whose kernels the loops call (their sources salt the loops' names)
-_DEPENDS = (contact, springs, state, symplectic)
+_DEPENDS = (adaptive, contact, springs, state, symplectic)
 #: default of the compile-time global of each ``run_symplectic`` variant (only for reading the source):
 #: the serial variant of ``symplectic_euler_step`` with the same switches
 STEP = None
@@ -213,31 +236,12 @@ def _begin_contact(Y, free, n, cols, rest_speed, h):
         cols[6][0] = _mark_sustained(Y, free, n, cols[2], cols[3], rest_speed, h, cols[4])
 
 
-@salted(contact)
+@salted(contact, state)
 def _derivative(Y, DY, F, inv_mass, free, g, drag_k, n, prog, cols):
     """``ParticleSystem.eval_derivative``: the force pass and the sustained-contact forces, then the
-    gather ``[v, f/m]`` (the arithmetic of ``state.gather_derivative``, written here so it needs no
-    call)."""
+    gather ``[v, f/m]`` (the serial variant of ``state.gather_derivative`` it calls)."""
     use_f = _forces_c(Y, F, n, prog, inv_mass, free, g, drag_k, cols)
-    for d in range(Y.shape[1]):
-        gd = g[d]
-        for i in range(n):
-            v = Y[1, d, i]
-            f = -drag_k * v
-            if use_f:
-                f += F[d, i]
-            moving = free[i] > 0.0
-            DY[0, d, i] = v if moving else 0.0
-            DY[1, d, i] = (gd + f * inv_mass[i]) if moving else 0.0
-
-
-@njit(**_JIT)
-def _axpy_live(Y0, DY, h, OUT, n):
-    """OUT = Y0 + h DY over the live part (``state.axpy_state``)."""
-    for s in range(2):
-        for d in range(Y0.shape[1]):
-            for i in range(n):
-                OUT[s, d, i] = Y0[s, d, i] + h * DY[s, d, i]
+    _gather_derivative(Y, F, inv_mass, free, g, drag_k, DY, n, use_f)
 
 
 @salted(contact)
@@ -314,21 +318,21 @@ def run_fixed(method, Y, F, inv_mass, free, g, drag_k, n, prog, cols, need_prev,
         _begin_contact(Y, free, n, cols, rest_speed, dt)
         if method == 0:
             _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog, cols)
-            _axpy_live(Y, K[0], h, Y, n)
+            _axpy_state(Y, K[0], h, Y, n)
             stats[1] += 1
         elif method == 1:
             _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog, cols)
-            _axpy_live(Y, K[0], 0.5 * h, K[1], n)
+            _axpy_state(Y, K[0], 0.5 * h, K[1], n)
             _derivative(K[1], K[0], F, inv_mass, free, g, drag_k, n, prog, cols)
-            _axpy_live(Y, K[0], h, Y, n)
+            _axpy_state(Y, K[0], h, Y, n)
             stats[1] += 2
         else:
             _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog, cols)
-            _axpy_live(Y, K[0], 0.5 * h, K[4], n)
+            _axpy_state(Y, K[0], 0.5 * h, K[4], n)
             _derivative(K[4], K[1], F, inv_mass, free, g, drag_k, n, prog, cols)
-            _axpy_live(Y, K[1], 0.5 * h, K[4], n)
+            _axpy_state(Y, K[1], 0.5 * h, K[4], n)
             _derivative(K[4], K[2], F, inv_mass, free, g, drag_k, n, prog, cols)
-            _axpy_live(Y, K[2], h, K[4], n)
+            _axpy_state(Y, K[2], h, K[4], n)
             _derivative(K[4], K[3], F, inv_mass, free, g, drag_k, n, prog, cols)
             _rk4_combine(Y, K[0], K[1], K[2], K[3], h, n)
             stats[1] += 4
@@ -383,7 +387,8 @@ def run_embedded(dop853, Y, F, inv_mass, free, g, drag_k, n, prog, c, A, b, e, e
                  E5, E3, rtol, atol, max_substeps, fsal_valid, hs0, cols, need_prev, XP, rest_speed, t0,
                  origin, cstep, step0, dt, steps, stats, fstats):
     """``integrators.embedded.EmbeddedRK.step`` (RK23/RK45 with ``e``; DOP853 with ``e5``/``e3`` and
-    its 13th evaluation) for each step; ``fstats[1]`` carries the substep size ``_h`` in and out."""
+    its 13th evaluation) for each step, its substeps clipped and controlled by the very functions of
+    :mod:`.adaptive` the per-step path calls; ``fstats[1]`` carries the substep size ``_h`` in and out."""
     dim = Y.shape[1]
     stages = c.shape[0]
     last_stage = stages - 1
@@ -405,10 +410,8 @@ def run_embedded(dop853, Y, F, inv_mass, free, g, drag_k, n, prog, c, A, b, e, e
         done = False
         poisoned = False
         for _ in range(max_substeps):
-            last = t + hs >= t_end - 1e-12 * max(1.0, abs(t_end))
             proposal = hs
-            if last:
-                hs = t_end - t
+            hs, last = _substep_trial(t, t_end, hs)
             # one trial substep
             top = last_stage if dop853 else stages
             for s in range(1, top):
@@ -418,15 +421,13 @@ def run_embedded(dop853, Y, F, inv_mass, free, g, drag_k, n, prog, c, A, b, e, e
             if dop853:
                 _rk_stage(Y, K, A[last_stage, :last_stage], hs, y1, n)
                 r5, r3 = dual_error_norm(Y, y1, K, e5, e3, hs, atol, rtol, E5, E3, n)
-                den = r5 * r5 + 0.01 * r3 * r3
-                err = r5 * r5 / np.sqrt(den) if den > 0.0 else 0.0
+                err = _dop853_error(r5, r3)
             else:
                 _rk_stage(Y, K, b, hs, y1, n)
                 err = rk_error_norm(Y, y1, K, e, hs, atol, rtol, n)
-            if not np.isfinite(err):
-                err = np.inf
-            if err <= 1.0:
-                t_new = t_end if last else t + hs
+            accepted, outcome, t_next, hs_next, hstate, just_rejected, nonfinite = _substep_control(
+                err, q, t, t_end, hs, proposal, last, just_rejected, nonfinite, hstate)
+            if accepted:
                 # contact within the substep, located on its own path (as EmbeddedRK.step)
                 changed = _finish_contact(Y, y1, free, n, cols, rest_speed, hs)
                 frame_contacts += changed
@@ -442,46 +443,27 @@ def run_embedded(dop853, Y, F, inv_mass, free, g, drag_k, n, prog, c, A, b, e, e
                     for d in range(dim):
                         for i in range(n):
                             Y[s2, d, i] = y1[s2, d, i]
-                t = t_new
+                t = t_next
                 stats[4] += 1
                 _begin_contact(Y, free, n, cols, rest_speed, hs)
                 if cols[6][0] > 0 or changed > 0:  # FSAL no longer holds
                     _derivative(Y, K[0], F, inv_mass, free, g, drag_k, n, prog, cols)
                     stats[1] += 1
-                factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** (-1.0 / q)))
-                if just_rejected:
-                    factor = min(1.0, factor)
-                just_rejected = False
-                if last:
-                    hstate = max(proposal, hs * factor)
+                hs = hs_next
+                if outcome == FRAME_DONE:
                     done = True
                     break
-                hs *= factor
             else:
                 stats[5] += 1
-                just_rejected = True
-                if not np.isfinite(err):
-                    hs *= 0.2
-                    nonfinite += 1
-                else:
-                    hs *= max(0.2, 0.9 * err ** (-1.0 / q))
-                if hs < 1e-14 * max(1.0, abs(t)) or nonfinite > 40:
-                    if not np.isfinite(err):
-                        # hand a non-finite state to the watchdog (NaN where a stage derivative was)
-                        for i in range(n):
-                            ok = True
-                            for s in range(stages):
-                                for s2 in range(2):
-                                    for d in range(dim):
-                                        if not np.isfinite(K[s, s2, d, i]):
-                                            ok = False
-                            for s2 in range(2):
-                                for d in range(dim):
-                                    Y[s2, d, i] = y1[s2, d, i] if ok else np.nan
-                        poisoned = True
-                        stats[6] = 1
-                        done = True
-                        break
+                hs = hs_next
+                if outcome == NONFINITE:
+                    # hand a non-finite state to the watchdog (NaN where a stage derivative was)
+                    _poison_nonfinite(Y, y1, K, n)
+                    poisoned = True
+                    stats[6] = 1
+                    done = True
+                    break
+                if outcome == UNDERFLOW:
                     stats[0] = k
                     fstats[0] = t
                     fstats[1] = hstate
