@@ -76,6 +76,10 @@ class Collider:
         """The static description sinks draw (kind and parameters)."""
         raise NotImplementedError
 
+    def signed_distance(self, points) -> np.ndarray:  # pragma: no cover - interface
+        """``(K,)`` signed distances (m) of ``(K, dim)`` points to the surface: > 0 on the allowed side."""
+        raise NotImplementedError
+
     def surface(self, points) -> tuple[np.ndarray, np.ndarray]:
         """``(phi, normal)`` of ``(K, dim)`` points: the signed distance ``phi`` ``(K,)`` (m, > 0 on the
         allowed side, as :meth:`signed_distance`) and the unit normal ``(K, dim)`` of the nearest surface
@@ -185,8 +189,11 @@ class Plane(Collider):
         p = np.asarray(points, dtype=np.float64)
         return self.signed_distance(p), np.broadcast_to(self.normal, p.shape).copy()
 
+    def _record(self) -> FusedCollider:
+        return FusedCollider("plane", self.point, self.normal, 0.0, self.restitution, self.friction)
+
     def resolve(self, X, V, Xprev, free, n, rest_speed) -> int:
-        return _resolve_with_kernel(Collider.fused(self), X, V, Xprev, free, n, rest_speed)
+        return _resolve_with_kernel(self._record(), X, V, Xprev, free, n, rest_speed)
 
     def contact_record(self) -> FusedCollider | None:
         return self.fused() if self._resolve_is(Plane) else None

@@ -21,6 +21,10 @@ def read_only(view: np.ndarray) -> np.ndarray:
     return out
 
 
+def _c_copy(a: np.ndarray) -> np.ndarray:
+    return a.copy()  # C order, as np.copy's order="K" would not give for the (N, dim) transposed views
+
+
 class FrameSource:
     """Builds :class:`~particleviz.sink.Frame` objects of ``system`` for a set of sinks.
 
@@ -74,13 +78,10 @@ class FrameSource:
             self._spring_count = count
         points32 = self._points_buffer(sinks, system.n)
         kinetic, potential = system.frame_state(points32)
-        positions, velocities = system.positions, system.velocities
-        if copy:
-            positions, velocities = positions.copy(), velocities.copy() if want_v else None
-            points32 = points32.copy()
-        else:
-            positions, velocities = read_only(positions), read_only(velocities) if want_v else None
-            points32 = read_only(points32)
+        keep = _c_copy if copy else read_only  # copies for sinks that keep frames, else read-only views
+        positions = keep(system.positions)
+        velocities = keep(system.velocities) if want_v else None
+        points32 = keep(points32)
         return Frame(step=step, time=system.time, positions=positions, velocities=velocities,
                      kinetic_energy=kinetic, potential_energy=potential, step_seconds=step_seconds,
                      springs=springs, points32=points32)

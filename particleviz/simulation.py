@@ -152,8 +152,8 @@ class Simulation:
     def _program_now(self) -> compiled_run.Program | None:
         """The compiled program for the scene as it is now, or None when it must step in Python."""
         plan = self.step_plan()
-        refused = self._program is None and self._program_key is not None
-        if refused and self._program_key[0] == plan.key:
+        known = self._program_key
+        if self._program is None and known is not None and known[0] == plan.key:
             return None  # what keeps a scene in Python changes only with the scene (a new plan key)
         key = (plan.key, self.system.edits, self.system.n, self.system.capacity)
         if key != self._program_key:
@@ -184,7 +184,9 @@ class Simulation:
         if self.system.edits == edits + program.bumped:
             # only the chunk's own contacts bumped system.edits: no parameter of the program changed
             # (a grab or a move from a viewer thread during the chunk does change it: then it is rebuilt)
-            self._program_key = (*self._program_key[:1], self.system.edits, *self._program_key[2:])
+            key = self._program_key
+            if key is not None:
+                self._program_key = (key[0], self.system.edits, *key[2:])
         self._chunk_cap = max(1, min(1 << 22, int(compiled_run.MAX_CHUNK_SECONDS
                                                   / max(self.last_step_seconds, 1e-9))))
         return chunk.steps
@@ -220,6 +222,7 @@ class Simulation:
         bad = self.integrator.step(system, self.dt, plan.fused)
         contacts = self.integrator.last_contacts if inside else 0
         if cp is not None and not inside:
+            assert y0 is not None  # plan.needs_prev holds whenever the contact pass runs after the step
             contacts += cp.finish(y0, b.y, b.free, n, self.dt)
         for collider in plan.user_colliders:
             prev = y0[0] if y0 is not None and collider.needs_previous_positions else None
@@ -331,10 +334,8 @@ class Simulation:
         extra = {"integrator": self.integrator.name, **self.extra}
         colliders = [c.info() for c in self.system.colliders]
         colliders += [g for c in self.system.constraints for g in c.guides()]  # wires, pins
-        if self.view_bounds is not None:
-            bounds = pad_bounds(self.view_bounds)
-        else:
-            bounds = auto_bounds(self.system.positions, colliders)
+        bounds = (pad_bounds(self.view_bounds) if self.view_bounds is not None
+                  else auto_bounds(self.system.positions, colliders))
         has_potential = any(f.has_potential for f in self.system.forces)
         return SceneInfo(
             name=self.name, dim=self.system.dim, springs=self.spring_pairs(), colliders=colliders,

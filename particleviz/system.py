@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -17,6 +18,10 @@ from . import kernels
 from .indices import as_indices
 from .state import ParticleState
 from .validation import as_bool_per_particle, as_masses, as_points
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .constraints import ConstraintSolver
+    from .contact import ContactPass
 
 
 @dataclass
@@ -90,6 +95,14 @@ class ParticleSystem:
     :meth:`set_masses`), ``fixed`` ``(N,)`` bool (read-only; change with :meth:`set_fixed`). ``time`` is
     the simulated time in seconds.
     """
+
+    # the state arrays (see _alloc): (2, dim, capacity) phase space, (dim, capacity) forces, (capacity,) rest
+    _y: np.ndarray
+    _f: np.ndarray
+    _mass: np.ndarray
+    _inv_mass: np.ndarray
+    _free: np.ndarray
+    _death: np.ndarray
 
     def __init__(self, dim: int = 3, capacity: int = 16) -> None:
         if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or int(dim) not in (2, 3):

@@ -257,8 +257,7 @@ class DOP853(EmbeddedRK):
             system.eval_derivative(tmp, t + self.c[s] * hs, K[s])
         kernels.rk_stage(Y, K, self._rows[last_stage], hs, y1, n)  # the new state
         r5, r3 = kernels.dual_error_norm(Y, y1, K, self._e5, self._e3, hs, self.atol, self.rtol, E5, E3, n)
-        den = r5 * r5 + 0.01 * r3 * r3
-        return r5 * r5 / np.sqrt(den) if den > 0.0 else 0.0
+        return adaptive.dop853_error(r5, r3)
 
     def _first_stage_after(self, system, y1, K, t_new: float, n: int) -> None:
         system.eval_derivative(y1, t_new, K[0])  # the 13th evaluation: f(y1) starts the next substep

@@ -16,6 +16,7 @@ does not see edits to a helper in another file.
 - ``nbody``: n-body gravity, the blocked direct sum and the Barnes-Hut tree (``NBodyGravity``);
 - ``constraints``: constraint rows and the Lagrange-multiplier CG (``Rods``, ``OnCircle``, ``Pins``,
   ``ConstraintSolver``);
+- ``adaptive``: the embedded pairs' step-size controller (``EmbeddedRK`` and the compiled loop both call it);
 - ``step_loops``: whole runs of steps in one call (``particleviz.compiled_run``; imported only there).
 
 Conventions (all float64):

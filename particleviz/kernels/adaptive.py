@@ -103,7 +103,6 @@ def poison_nonfinite(Y, y1, K, n):
 @njit(**_JIT)
 def dop853_error(r5, r3):
     """Hairer's DOP853 error norm from the RMS norms of its fifth- and third-order estimates
-    (dimensionless): err5^2 / sqrt(err5^2 + 0.01 err3^2), 0 when both are 0. (``DOP853._attempt`` still
-    writes the same expression out; calling this there would leave it in one place.)"""
+    (dimensionless): err5^2 / sqrt(err5^2 + 0.01 err3^2), 0 when both are 0 (both paths call this)."""
     den = r5 * r5 + 0.01 * r3 * r3
     return r5 * r5 / np.sqrt(den) if den > 0.0 else 0.0

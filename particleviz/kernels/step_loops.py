@@ -47,6 +47,8 @@ loop in the cache.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numba import njit
 
@@ -99,7 +101,7 @@ _dop853_error = dop853_error
 _DEPENDS = (adaptive, contact, springs, state, symplectic)
 #: default of the compile-time global of each ``run_symplectic`` variant (only for reading the source):
 #: the serial variant of ``symplectic_euler_step`` with the same switches
-STEP = None
+STEP: Any = None
 
 
 # the header of the packed force program ``I`` (see :func:`particleviz.compiled_run.pack_forces`): offsets of
