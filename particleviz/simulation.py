@@ -262,7 +262,9 @@ class Simulation:
         """Run ``steps`` steps (or ``duration`` seconds), writing every ``every``-th step to ``sinks``.
 
         Frame 0 (the initial state) is written too. Sinks are always closed, also when the run raises,
-        so recordings hold every frame written before a failure.
+        so recordings hold every frame written before a failure. A :meth:`reset` during the run (a
+        viewer's Reset, :meth:`request_reset`) restarts the count: the run then goes its full length
+        from the initial state again.
 
         When the scene has only built-in forces, colliders and integrators (and no controllers,
         emitters or constraints), the steps between two frames run in one compiled call (in chunks of at
@@ -285,7 +287,11 @@ class Simulation:
             while k < total:
                 # all the steps up to the next frame in one compiled chunk where the scene allows it
                 stop = min(total, (k // every + 1) * every) if sinks else total
-                k += self._advance_noting_step(stop - k)
+                before = self.step_count
+                n = self._advance_noting_step(stop - k)
+                # a reset (a viewer's Reset) happens before the advance's steps and sets step_count back:
+                # the run's budget restarts, counting the n steps taken since the reset
+                k = n if self.step_count - n < before else k + n
                 if sinks and k % every == 0:
                     self._write(sinks)
                     frames += 1
