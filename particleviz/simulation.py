@@ -343,10 +343,11 @@ class Simulation:
         bounds = (pad_bounds(self.view_bounds) if self.view_bounds is not None
                   else auto_bounds(self.system.positions, colliders))
         has_potential = any(f.has_potential for f in self.system.forces)
+        fixed = np.array(self.system.fixed, dtype=bool)  # the pins, drawn apart by viewers
         return SceneInfo(
             name=self.name, dim=self.system.dim, springs=self.spring_pairs(), colliders=colliders,
             radius=self.radius, color=self.color, colors=self.colors, dt=self.dt, every=every, extra=extra,
-            bounds=bounds, has_potential=has_potential,
+            bounds=bounds, has_potential=has_potential, fixed=fixed if fixed.any() else None,
         )
 
     # ------------------------------------------------------------------ interaction

@@ -84,6 +84,9 @@ class SceneInfo:
             None: viewers use the colliders and the first frame.
         has_potential: False when no force of the scene reports a potential energy (then recorders
             plot no potential and no total, which would repeat the kinetic energy).
+        fixed: optional ``(N,)`` bool, True for the particles pinned in place (``ParticleSystem.fixed``)
+            when the scene opened; viewers draw those apart (their own colour). None: no particle is pinned.
+            Like ``colors`` it applies only while the particle count is N.
     """
 
     name: str
@@ -98,6 +101,7 @@ class SceneInfo:
     extra: dict[str, Any] = field(default_factory=dict)
     bounds: np.ndarray | None = None
     has_potential: bool = True
+    fixed: np.ndarray | None = None
 
 
 @dataclass

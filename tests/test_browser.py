@@ -198,3 +198,89 @@ def test_viser_replay_page_2d_up_and_titled(chromium):
     assert ready(img)
     assert_upper_left(img, region)
     assert title == "corner (replay) · particleviz"
+
+
+# ------------------------------------------------------------------------------ drawn particle size
+SIZE_R = 0.15  # the pendulum's bobs
+SIZE_X = (-1.2, 0.0, 1.2)  # three particles on the x axis of a 4 m × 2 m box
+
+
+def size_scene() -> tuple[SceneInfo, list[Frame]]:
+    """Three magenta particles of radius :data:`SIZE_R` inside the outline of a 4 m × 2 m box: the box
+    is the ruler (metres per pixel) for the particles' drawn diameter."""
+    pos = np.array([[x, 0.0] for x in SIZE_X])
+    box = ColliderInfo("box", {"lower": (-2, -1), "upper": (2, 1), "inside": True})
+    bounds = np.array([[-2.0, -1.0, 0.0], [2.0, 1.0, 0.0]])
+    scene = SceneInfo("sizes", 2, colliders=[box], radius=SIZE_R, color=MAGENTA, bounds=bounds,
+                      has_potential=False)
+    frames = [Frame(k, 0.01 * k, pos, kinetic_energy=1.0 + k, step_seconds=1e-3) for k in range(4)]
+    return scene, frames
+
+
+def drawn_diameters(img: np.ndarray, region) -> list[float]:
+    """The particles' drawn diameters in metres: each magenta blob's (runs of columns holding magenta:
+    the particles sit side by side) mean of width and height in pixels, over the pixels per metre of the
+    box outline's 4 m width."""
+    box = hue_mask(img, region, (200, 170, 70), tol=60) | hue_mask(img, region, (210, 160, 40), tol=60)
+    _bys, bxs = np.nonzero(box)  # Rerun's or viser's box colour
+    assert bxs.size > 100, "the box outline is not drawn"
+    px_per_m = (bxs.max() - bxs.min()) / 4.0
+    x0, y0, x1, y1 = region
+    sub = img[y0:y1, x0:x1].astype(np.int16)
+    r, g, b = sub[..., 0], sub[..., 1], sub[..., 2]
+    mask = (r - g > 50) & (b - g > 30)  # magenta's hue, shaded darker towards the rim (Rerun) or not
+    cols = np.flatnonzero(mask.sum(axis=0) > 0)
+    out = []
+    for run in np.split(cols, np.flatnonzero(np.diff(cols) > 1) + 1) if cols.size else []:
+        rows = np.flatnonzero(mask[:, run[0] : run[-1] + 1].any(axis=1))
+        w, h = run[-1] - run[0] + 1, rows[-1] - rows[0] + 1
+        if w * h >= 9:  # not a stray antialiased pixel
+            out.append(0.5 * (w + h) / px_per_m)
+    return out
+
+
+def assert_true_size(img: np.ndarray, region, viewer: str) -> None:
+    d = drawn_diameters(img, region)
+    print(f"{viewer}: drawn diameters {[round(x, 4) for x in d]} m of particles r = {SIZE_R} m")
+    assert len(d) == 3, f"{viewer}: {len(d)} particle blobs, want 3 ({d})"
+    for di in d:  # diameter 2r within 10 %
+        assert abs(di - 2 * SIZE_R) <= 0.1 * 2 * SIZE_R, f"{viewer}: drawn diameters {d} m, want {2 * SIZE_R}"
+
+
+@pytest.mark.slow
+def test_particles_drawn_at_their_diameter_in_viser(chromium):
+    scene, frames = size_scene()
+    viewer = serve_recording((scene, frames), "127.0.0.1", free_port(), autoplay=False, open_message=False,
+                             point_shading="flat")
+    try:
+        region, page_ready = viser_view_region(W, H), viser_ready(W, H)
+
+        def ready(img: np.ndarray) -> bool:
+            return (page_ready(img) and hue_mask(img, region, MAGENTA).sum() > 200
+                    and box_pixels(img, region) > 100)
+
+        img, _cov = _capture_viser(viewer.url + "/", region, ready)
+    finally:
+        viewer.stop()
+    keep("viser_sizes", img)
+    assert ready(img)
+    assert_true_size(img, region, "viser")
+
+
+@pytest.mark.slow
+def test_particles_drawn_at_their_diameter_in_rerun(chromium, tmp_path):
+    path = tmp_path / "sizes.rrd"
+    scene, frames = size_scene()
+    sink = RerunSink(path)
+    sink.open(scene)
+    for f in frames:
+        sink.write(f)
+    sink.close()
+    from particleviz.shots.rerun_web import RerunWebViewer
+
+    region, ready = rerun_view_region(W, H), rerun_ready(W, H)
+    with Browser(W, H) as browser, RerunWebViewer(path) as viewer:
+        img, _cov = capture(browser, viewer.url, region, ready=ready, timeout=60.0)
+    keep("rerun_sizes", img)
+    assert ready(img), "Rerun did not load the recording (no energy plot)"
+    assert_true_size(img, region, "Rerun")

@@ -1,4 +1,4 @@
-"""Simulation.run after a reset (a viewer's Reset): the step budget restarts."""
+"""Simulation.run after a reset (a viewer's Reset): the step budget restarts; SceneInfo names the pins."""
 
 from __future__ import annotations
 
@@ -68,3 +68,10 @@ def test_without_a_reset_the_budget_is_unchanged():
     assert sim.step_count == 30
     assert sink.steps == [0, 5, 10, 15, 20, 23, 28]  # each run: its frame 0, then every 5th of its steps
 
+
+def test_scene_info_names_the_pinned_particles():
+    sim = pv.Simulation(falling(fixed=True), "rk4", dt=0.01)
+    info = sim.scene_info()
+    assert info.fixed is not None and info.fixed.tolist() == [True, False]
+    assert sim.scene_info().fixed is not sim.system.fixed  # a copy: later pins do not change it
+    assert pv.Simulation(falling(), "rk4", dt=0.01).scene_info().fixed is None  # nothing pinned

@@ -24,6 +24,9 @@ BOX_COLOR = (210, 160, 40)
 SPRING_COLOR = (90, 90, 100)
 WIRE_COLOR, PIN_COLOR = (90, 90, 110), (210, 50, 50)  # constraint guides: wires and pins
 MOUSE_COLOR = (240, 120, 20)
+#: pinned particles (``SceneInfo.fixed``), in every viewer: a violet no scene's particles use, seen on
+#: viser's white and Rerun's dark background alike
+PINNED_COLOR = (150, 60, 230)
 #: share of the page's width the GUI panel covers (380 of 1280 px); cameras frame the rest
 PANEL_FRACTION = 0.3
 #: opacity of solid (not container) spheres and boxes
@@ -46,6 +49,33 @@ def pad3(v: Any) -> np.ndarray:
     """A length-2 or length-3 vector → float64 length 3 (z = 0 for 2-D)."""
     a = np.asarray(v, dtype=np.float64).reshape(-1)
     return a if a.size == 3 else np.array([a[0], a[1], 0.0])
+
+
+def point_size_for(radius: float) -> float:
+    """viser's ``point_size`` that draws a point of ``radius`` metres at its true size (diameter 2r).
+
+    viser 1.1's point shader (``client/src/ThreeAssets.tsx``) sets ``gl_PointSize = point_size / (tan(fov/2)
+    · depth) · height`` pixels, while a ball of diameter D at that depth spans ``D / (2 tan(fov/2) ·
+    depth) · height``; the "circle" shape fills the whole point square. So a point of size p is drawn as
+    a disc of diameter 2p metres, and the radius itself is the size to pass.
+    """
+    return float(radius)
+
+
+def particle_colors(scene: SceneInfo, n: int) -> np.ndarray | tuple[int, int, int]:
+    """The colours of ``n`` particles of ``scene``: ``(n, 3)`` uint8 when they differ (``scene.colors``,
+    pinned particles in :data:`PINNED_COLOR`), else the one RGB colour. Per-particle data of another
+    length than ``n`` (emitters changed the count) is not used."""
+    c, fixed = scene.colors, scene.fixed
+    per = c is not None and len(c) == n
+    pins = fixed is not None and len(fixed) == n and bool(np.any(fixed))
+    if not per and not pins:
+        r, g, b = scene.color
+        return int(r), int(g), int(b)
+    out = np.array(c, dtype=np.uint8) if per else np.tile(np.array(scene.color, np.uint8), (n, 1))
+    if pins:
+        out[np.asarray(fixed, dtype=bool)] = PINNED_COLOR
+    return out
 
 
 def spring_segments(xyz: np.ndarray, springs: np.ndarray) -> np.ndarray:
@@ -183,11 +213,7 @@ class SceneDrawer:
         self._n = -1
 
     def _colors(self, n: int) -> np.ndarray | tuple[int, int, int]:
-        c = self.scene.colors
-        if c is not None and len(c) == n:
-            return np.asarray(c, dtype=np.uint8)
-        r, g, b = self.scene.color
-        return int(r), int(g), int(b)
+        return particle_colors(self.scene, n)
 
     def _draw_static(self, xyz: np.ndarray) -> None:
         s, scene = self.server.scene, self.scene
@@ -251,7 +277,7 @@ class SceneDrawer:
             n = xyz.shape[0]
             if self.points is None:
                 self._draw_static(xyz)
-                size = 2.0 * float(self.scene.radius)
+                size = point_size_for(float(self.scene.radius))
                 self.points = self.server.scene.add_point_cloud(
                     "/particles",
                     xyz,

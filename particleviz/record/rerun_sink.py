@@ -3,8 +3,9 @@
 Layout of the recording (application id ``particleviz``):
 
 * timelines ``step`` (sequence) and ``sim_time`` (duration, seconds);
-* ``/particles`` — ``Points3D`` (``Points2D`` for 2-D scenes): positions per frame; radii and colours
-  static;
+* ``/particles`` — ``Points3D`` (``Points2D`` for 2-D scenes): positions per frame; radii (the scene's
+  radius: Rerun's radii are radii, so the drawn diameter is 2r) and colours static, pinned particles
+  (``SceneInfo.fixed``) in the viewers' shared ``PINNED_COLOR``;
 * ``/springs`` — ``LineStrips3D``/``2D``, one 2-point strip per spring and frame, only with springs;
   ``/springs/topology`` — ``AnyValues(pairs=...)`` at the frames whose topology changed;
 * ``/colliders/<i>_<kind>`` — static geometry: planes as a grid of lines sized to the scene (no normal
@@ -14,7 +15,8 @@ Layout of the recording (application id ``particleviz``):
   ``Scalars`` with fixed colours and names (``SeriesLines``, static). A scene without potential energy
   (``SceneInfo.has_potential`` False) records only the kinetic series; the initial state (step 0, no
   step timed yet) has no step-time sample;
-* recording property ``particleviz`` — ``AnyValues(scene=<SceneInfo as JSON>)``, for the reader;
+* recording property ``particleviz`` — ``AnyValues(scene=<SceneInfo as JSON>)`` (with the pins,
+  :func:`~particleviz.record.readers.scene_json`), for the reader;
 * ``/particleviz/checksum`` — ``AnyValues(positions_crc32=...)``: CRC-32 of each frame's float32
   positions, so the reader finds damaged bytes (rrd itself has no checksum);
 * a default blueprint, laid out for what a reviewer looks at first: the motion (the spatial view, framed
@@ -50,9 +52,11 @@ import numpy as np
 from ..paths import check_nonempty, check_overwrite
 from ..validation import as_real
 from ._background import BackgroundWriter
-from ._files import check_writable, frame_points_f32, open_error, plane_basis, scene_to_json, unit, vec
+from ._files import check_writable, frame_points_f32, open_error, plane_basis, unit, vec
 from ._guard import FifoPump
+from ._viser_scene import particle_colors
 from .base import Frame, SceneInfo, Sink, drawable_colliders
+from .readers import scene_json
 
 MODES = ("columns", "log")
 
@@ -69,6 +73,14 @@ MIN_RADIUS_SHARE = 0.003
 PLANE_RGB, SPHERE_RGB, BOX_RGB = (140, 140, 150), (90, 190, 120), (200, 170, 70)
 #: constraint guides: a dark wire, red pins
 WIRE_RGB, PIN_RGB = (90, 90, 110), (210, 50, 50)
+
+
+def _particle_colors(scene: SceneInfo) -> Any:
+    """The particles' static colours: per particle when they differ (``scene.colors``, pinned particles
+    in the viewers' shared pinned colour), else the one scene colour."""
+    n = len(scene.fixed) if scene.fixed is not None else len(scene.colors) if scene.colors is not None else 0
+    colors = particle_colors(scene, n) if n else scene.color
+    return colors if isinstance(colors, np.ndarray) else [colors]
 
 
 def _ui_px(points: float) -> float:
@@ -173,7 +185,7 @@ class RerunSink(Sink):
         if self.mode == "log":
             rec.set_log_tick_enabled(False)
             rec.set_log_time_enabled(False)
-        rec.send_property("particleviz", rr.AnyValues(scene=scene_to_json(scene)))
+        rec.send_property("particleviz", rr.AnyValues(scene=scene_json(scene)))
         rec.send_recording_name(scene.name)
         if self._dim == 3:
             rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -181,7 +193,7 @@ class RerunSink(Sink):
             for entity in ("particles", "springs", "colliders"):
                 rec.log(entity, rr.Transform3D(scale=(1.0, -1.0, 1.0)), static=True)
         self._log_series_style()
-        colors = scene.colors if scene.colors is not None else [scene.color]
+        colors = _particle_colors(scene)
         rec.log(
             "particles", self._Points.from_fields(radii=[self._point_radius()], colors=colors), static=True
         )
