@@ -4,7 +4,8 @@
 does the same and blocks until Ctrl-C. The page is titled with the scene's name; its panel has the
 status line (time, step, and the frame number the slider shows), a frame slider, Play/Pause, "Replay
 from the start", a speed slider (× recorded time), a loop toggle, and the energy plot of the whole
-recording. Particles, springs and colliders are drawn as in the live view.
+recording, with a ring on the frame on screen. Particles, springs and colliders are drawn as in the live
+view (pinned particles apart, when the recording says which: ``.rrd`` files do).
 """
 
 from __future__ import annotations
@@ -80,6 +81,7 @@ class RecordingViewer:
             on_draw=self._on_draw,
         )
         self.times = self.timeline.times
+        self.energy: EnergyPlot | None = None
         self.energy = EnergyPlot(self.server, has_potential=scene.has_potential)
         self.energy.set_frames(self.times, self.frames)
         self.timeline.show(0)
@@ -93,6 +95,8 @@ class RecordingViewer:
 
     def _on_draw(self, index: int, _frame: Frame) -> None:
         self._status.content = self.timeline.label(index)
+        if self.energy is not None:  # the marker on the energy plot follows the frame on screen
+            self.energy.mark(float(self.times[index]))
 
     # -------------------------------------------------------------------------------------------- access
     def get_port(self) -> int:

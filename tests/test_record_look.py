@@ -192,3 +192,48 @@ def test_rerun_batch_buffers_live_in_arrow_memory(tmp_path):
         assert buf.shape == (500, 3) and buf.dtype == np.float32 and _arrow_owner(buf) is not None
     finally:
         sink.close()
+
+
+def test_energy_legend_sits_top_right(tmp_path):
+    """Bottom left (Rerun's place for it here) the legend hid the kinetic energy's rise from 0 and the
+    pendulum's potential minimum; the blueprint puts it top right."""
+    import rerun.blueprint as rrb
+
+    path = tmp_path / "pendulum.rrd"
+    build("pendulum").run(steps=40, every=20, sinks=[RerunSink(path)])
+    bp = static_columns(path, RrdReader(str(path)).blueprints()[0])
+    legends = {k: v for k, v in bp.items() if k.endswith("/PlotLegend")}
+    corners = [v.get("PlotLegend:corner") for v in legends.values() if v.get("PlotLegend:visible") == [True]]
+    assert corners == [[rrb.components.Corner2D.RightTop.value]], legends
+
+
+def test_pinned_particles_coloured_apart_and_read_back(tmp_path):
+    """The pendulum's pivot (a fixed particle) in the pinned colour in the .rrd, named in its scene, and
+    so drawn apart by the replay too."""
+    from _viser_helpers import ViserClient, free_port
+
+    from particleviz.record._viser_scene import PINNED_COLOR
+    from particleviz.viewer import serve_recording
+
+    sim = build("pendulum")
+    path = tmp_path / "pendulum.rrd"
+    sim.run(steps=40, every=20, sinks=[RerunSink(path)])
+    fixed = np.asarray(sim.system.fixed)
+    assert fixed.tolist() == [True, False, False]
+    packed = np.array(static_columns(path)["/particles"]["Points2D:colors"], dtype=np.uint64)
+    rgb = np.stack([(packed >> 24) & 255, (packed >> 16) & 255, (packed >> 8) & 255], axis=1)
+    assert (rgb[fixed] == PINNED_COLOR).all() and (rgb[~fixed] == sim.color).all()
+    scene, frames = load_recording(path)
+    assert scene.fixed is not None and scene.fixed.tolist() == fixed.tolist()
+    viewer = serve_recording(path, "127.0.0.1", free_port(), autoplay=False, open_message=False)
+    try:
+        client = ViserClient(viewer.port)
+        try:
+            pc = client.receive_until(
+                lambda m: m["type"] == "PointCloudMessage" and m["name"] == "/particles")
+            colors = np.asarray(pc["props"]["colors"]).reshape(-1, 3)
+            assert (colors[fixed] == PINNED_COLOR).all() and (colors[~fixed] == sim.color).all()
+        finally:
+            client.close()
+    finally:
+        viewer.stop()

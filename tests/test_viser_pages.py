@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from _viser_helpers import ViserClient, free_port
 
-from particleviz.record._viser_panel import FrameHistory
+from particleviz.record._viser_panel import MARKER_LABEL, FrameHistory
 from particleviz.record._viser_scene import SPHERE_COLOR
 from particleviz.record.base import ColliderInfo, Frame, SceneInfo
 from particleviz.record.viser_sink import ViserSink
@@ -73,14 +73,16 @@ def test_live_page_title_energy_plot_and_visible_sphere():
             assert "document.title=" in html and "cloth (live)" in html
             (plot,) = gui_props(client, "GuiUplotMessage")
             labels = [ser.get("label") for ser in plot["series"]]
-            assert labels == ["t [s]", "kinetic [J]", "potential [J]", "total [J]"]
-            assert len({ser.get("stroke") for ser in plot["series"][1:]}) == 3
-            # the newest data: 12 samples, total = kinetic + potential
+            assert labels == ["t [s]", "kinetic [J]", "potential [J]", "total [J]", MARKER_LABEL]
+            assert len({ser.get("stroke") for ser in plot["series"][1:4]}) == 3
+            assert plot["series"][4]["points"]["filter"] == []  # while the run goes on: no frame marker
+            # the newest data: 12 samples, total = kinetic + potential (the marker rides on the total)
             updates = [m for m in msgs if m["type"] == "GuiUpdateMessage" and "data" in m.get("updates", {})]
             data = updates[-1]["updates"]["data"] if updates else plot["data"]
-            t, ke, pe, total = (np.asarray(a) for a in data)
+            t, ke, pe, total, marker = (np.asarray(a) for a in data)
             assert len(t) == 12
             np.testing.assert_allclose(total, ke + pe)
+            np.testing.assert_allclose(marker, total)
             ball = next(m for m in msgs if m["type"] == "IcosphereMessage")
             assert tuple(ball["props"]["color"]) == SPHERE_COLOR and ball["props"]["opacity"] >= 0.9
             grid = next(m for m in msgs if m["type"] == "GridMessage")
@@ -99,7 +101,7 @@ def test_no_potential_no_potential_series():
         try:
             all_messages(client)
             (plot,) = gui_props(client, "GuiUplotMessage")
-            assert [ser.get("label") for ser in plot["series"]] == ["t [s]", "kinetic [J]"]
+            assert [ser.get("label") for ser in plot["series"]] == ["t [s]", "kinetic [J]", MARKER_LABEL]
         finally:
             client.close()
     finally:
@@ -175,3 +177,54 @@ def test_view_help_describes_the_command():
     cmd = [sys.executable, "-c", "from particleviz.cli import main; main()", "view", "--help"]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=60, check=True).stdout
     assert "Replay a recording written by particleviz" in out and "frame slider" in out
+
+
+def marker_of(m: dict, uuid: str) -> list[int] | None:
+    """The frame-marker indices a message gives the energy plot ``uuid`` (None: it sets none)."""
+    if m.get("uuid") != uuid:
+        return None
+    if m["type"] == "GuiUplotMessage":
+        return m["props"]["series"][-1]["points"]["filter"]
+    if m["type"] == "GuiUpdateMessage" and "series" in m.get("updates", {}):
+        return m["updates"]["series"][-1]["points"]["filter"]
+    return None
+
+
+def marker_filters(client: ViserClient, uuid: str) -> list[list[int]]:
+    """The energy plot's frame-marker indices the page got, in order (creation, then updates)."""
+    return [f for f in (marker_of(m, uuid) for m in client.messages) if f is not None]
+
+
+def test_energy_plot_marks_the_frame_on_screen_after_the_run_and_in_the_replay():
+    recorded = frames()
+    s = ViserSink(port=free_port(), open_message=False, keep_alive=True, realtime=False)
+    s.open(scene())
+    try:
+        for f in recorded:
+            s.write(f)
+        s.close()
+        uuid = s.energy.handle._impl.uuid
+        client = ViserClient(s.port)
+        try:
+            all_messages(client)
+            assert marker_filters(client, uuid)[-1] == [11]  # where the run stopped
+            s.timeline.show(4)  # scrubbing moves the marker to the frame's sample
+            client.receive_until(lambda m: m["type"] == "GuiUpdateMessage" and marker_of(m, uuid) == [4])
+            plot = next(m for m in client.messages if m["type"] == "GuiUplotMessage")
+            t = np.asarray(plot["props"]["data"][0])
+            assert t[4] == recorded[4].time
+        finally:
+            client.close()
+    finally:
+        s.stop()
+    v = serve_recording((scene(), recorded), "127.0.0.1", free_port(), autoplay=False, open_message=False)
+    try:
+        v.show(7)
+        client = ViserClient(v.port)
+        try:
+            all_messages(client)
+            assert marker_filters(client, v.energy.handle._impl.uuid)[-1] == [7]
+        finally:
+            client.close()
+    finally:
+        v.stop()

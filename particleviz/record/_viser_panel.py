@@ -25,6 +25,8 @@ from .base import Frame, SceneInfo
 
 #: series colours as CSS, matching the Rerun recording's (``rerun_sink.SERIES``)
 ENERGY_CSS = {"kinetic": "rgb(230,85,30)", "potential": "rgb(40,120,230)", "total": "rgb(110,110,110)"}
+#: the energy plot's marker of the frame on screen (after the run and in the replay): a ring on the top line
+MARKER_CSS, MARKER_LABEL = "rgb(20,20,20)", "frame on screen"
 
 
 def set_page_title(server: Any, title: str) -> Any:
@@ -69,13 +71,16 @@ class EnergyPlot:
         self._stride = 1  # keep every stride-th sample offered
         self._offered = 0
         self._lock = threading.Lock()  # add() runs on the simulation thread, show() on the push thread
+        self._up = up
+        #: index of the sample the frame marker sits on (None: no marker, as while the run goes on)
+        self.marked: int | None = None
         names = ["kinetic"] + (["potential", "total"] if self.has_potential else [])
-        series = [up.Series(label="t [s]")] + [
+        self._lines = [up.Series(label="t [s]")] + [
             up.Series(label=f"{n} [J]", stroke=ENERGY_CSS[n], width=2) for n in names
         ]
         self.handle = server.gui.add_uplot(
             data=self._arrays(),
-            series=tuple(series),
+            series=self._series(),
             title="energy [J]",
             scales={"x": up.Scale(time=False, auto=True), "y": up.Scale(auto=True)},
             axes=(up.Axis(label="simulated time [s]"), up.Axis(label="J")),
@@ -87,13 +92,51 @@ class EnergyPlot:
         with self._lock:
             return self._arrays_locked()
 
+    def _series(self) -> tuple[Any, ...]:
+        """The energy lines, then the frame marker: a series on the top line (total, or kinetic) with no
+        line of its own whose only point drawn is the marked sample (uPlot's ``points.filter``)."""
+        up = self._up
+        marker = up.Series(
+            label=MARKER_LABEL,
+            stroke="rgba(0,0,0,0)",
+            width=1,
+            points=up.Series_Points(
+                show=False, filter=() if self.marked is None else (self.marked,), size=11, width=2.5,
+                stroke=MARKER_CSS, fill="rgba(255,255,255,0.9)",
+            ),
+        )
+        return (*self._lines, marker)
+
     def _arrays_locked(self) -> tuple[np.ndarray, ...]:
         t = np.asarray(self._t if self._t else [0.0], dtype=np.float64)
         ke = np.asarray(self._ke if self._ke else [0.0], dtype=np.float64)
         if not self.has_potential:
-            return t, ke
+            return t, ke, ke
         pe = np.asarray(self._pe if self._pe else [0.0], dtype=np.float64)
-        return t, ke, pe, ke + pe
+        return t, ke, pe, ke + pe, ke + pe
+
+    def mark(self, t: float | None) -> None:
+        """Put the frame marker on the sample nearest to simulated time ``t`` (s); None removes it."""
+        with self._lock:
+            if t is None or not self._t:
+                index = None
+            else:
+                i = bisect.bisect_left(self._t, float(t))
+                index = min(range(max(i - 1, 0), min(i + 1, len(self._t) - 1) + 1),
+                            key=lambda j: abs(self._t[j] - float(t)))
+            if index == self.marked:
+                return
+            self.marked = index
+        with contextlib.suppress(Exception):
+            self.handle.series = self._series()
+
+    def clear(self) -> None:
+        """Forget every sample (the simulation was reset) and send the empty plot."""
+        with self._lock:
+            self._t, self._ke, self._pe = [], [], []
+            self._stride, self._offered = 1, 0
+        self.mark(None)
+        self.show()
 
     def add(self, t: float, kinetic: float, potential: float) -> None:
         """Offer one sample (s, J, J); kept when it falls on the current stride."""
@@ -170,6 +213,12 @@ class FrameHistory:
     def snapshot(self) -> list[Frame]:
         with self._lock:
             return list(self.frames)
+
+    def clear(self) -> None:
+        """Forget every frame (the simulation was reset: the replay starts from the reset)."""
+        with self._lock:
+            self.frames, self._bytes = [], 0
+            self._stride, self._offered = 1, 0
 
     @property
     def nbytes(self) -> int:

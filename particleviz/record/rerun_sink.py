@@ -21,7 +21,8 @@ Layout of the recording (application id ``particleviz``):
   positions, so the reader finds damaged bytes (rrd itself has no checksum);
 * a default blueprint, laid out for what a reviewer looks at first: the motion (the spatial view, framed
   on ``SceneInfo.bounds`` by an initial eye / 2-D visual bounds), then the energy (a large plot with a
-  legend), then the step time (a small one); side panels collapsed, the ``sim_time`` timeline active.
+  legend top right, where it hides no early or low samples), then the step time (a small one); side
+  panels collapsed, the ``sim_time`` timeline active.
 
 2-D scenes: Rerun's 2-D views draw +y downwards, so ``/particles``, ``/springs`` and ``/colliders`` carry
 a static ``Transform3D(scale=(1, -1, 1))``: the data stay in the scene's coordinates (the reader and a
@@ -517,7 +518,10 @@ class RerunSink(Sink):
                 spatial,
                 rrb.Vertical(
                     rrb.TimeSeriesView(
-                        origin="/energy", name="energy [J]", plot_legend=rrb.PlotLegend(visible=True)
+                        origin="/energy",
+                        name="energy [J]",
+                        # top right: bottom left hid the kinetic energy's rise and a potential's minimum
+                        plot_legend=rrb.PlotLegend(corner=rrb.components.Corner2D.RightTop, visible=True),
                     ),
                     rrb.TimeSeriesView(
                         origin="/timing", name="step time [ms]", plot_legend=rrb.PlotLegend(visible=False)

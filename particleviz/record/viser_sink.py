@@ -271,6 +271,9 @@ class ViserSink(Sink):
         if self.server is None:
             raise RuntimeError("ViserSink.write() before open()")
         self.write_count += 1
+        last = self._latest
+        if last is not None and frame.step < last.step:
+            self._restarted()
         if self.energy is not None:
             self.energy.add(frame.time, frame.kinetic_energy, frame.potential_energy)
         if self.history is not None:
@@ -285,6 +288,15 @@ class ViserSink(Sink):
             self._wait_while_paused()
         if self._realtime:
             self._pace(frame.time)
+
+    def _restarted(self) -> None:
+        """The simulation went back to its initial state (Reset): the energy plot and the replay history
+        start again, so neither shows the old run before the new one."""
+        if self.energy is not None:
+            self.energy.clear()
+        if self.history is not None:
+            self.history.clear()
+        self._last_plot = -math.inf
 
     def flush(self) -> None:
         """Push the newest frame now, ignoring ``max_fps``; returns once the browser messages are queued."""
@@ -334,9 +346,11 @@ class ViserSink(Sink):
             return
         replay_status = self.server.gui.add_markdown("")
 
-        def on_draw(index: int, _frame: Frame) -> None:
+        def on_draw(index: int, frame: Frame) -> None:
             assert self.timeline is not None
             replay_status.content = self.timeline.label(index)
+            if self.energy is not None:
+                self.energy.mark(frame.time)
 
         self.timeline = Timeline(self.server, self._drawer, self.scene_info, frames, on_draw=on_draw)
         self.timeline.show(len(frames) - 1)  # where the run stopped
