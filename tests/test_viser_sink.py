@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 from _viser_helpers import ViserClient, fetch, free_port
 
+from particleviz.record._viser_scene import PINNED_COLOR
 from particleviz.record.base import ColliderInfo, Controls, Frame, SceneInfo
-from particleviz.record.viser_sink import ViserSink, nearest_to_ray
+from particleviz.record.viser_sink import PACE_FAST, PACE_REALTIME, ViserSink, nearest_to_ray
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -34,6 +35,7 @@ def sink():
 
     def make(**kw) -> ViserSink:
         kw.setdefault("open_message", False)
+        kw.setdefault("realtime", False)  # these tests feed frames faster than real time on purpose
         s = ViserSink(port=kw.pop("port", free_port()), **kw)
         sinks.append(s)
         return s
@@ -413,3 +415,108 @@ def test_mouse_spring_is_capped_for_explicit_integrators():
     sim.integrator = pv.make_integrator("implicit_euler")
     grab.grab(1, (0.0, 0.0, 1.0))
     assert (grab.spring.stiffness, grab.spring.damping) == (50.0, 2.0)
+
+
+def test_real_time_is_the_default_and_as_fast_as_possible_a_choice():
+    s = ViserSink(port=free_port(), open_message=False)  # what `particleviz run SCENE --serve` makes
+    assert s.realtime
+    s.open(SceneInfo("t", 3))
+    try:
+        client = ViserClient(s.port)
+        try:
+            client.receive_until(lambda m: m["type"] == "ReplayDoneMessage")
+            (pace,) = [m for m in client.messages if m["type"] == "GuiDropdownMessage"]
+            assert pace["props"]["label"] == "Pace" and pace["value"] == PACE_REALTIME
+            assert list(pace["props"]["options"]) == [PACE_REALTIME, PACE_FAST]
+            speed = next(m for m in client.messages
+                         if m["type"] == "GuiSliderMessage" and m["props"]["label"].startswith("Speed"))
+            assert speed["value"] == 1.0 and not speed["props"]["disabled"]
+        finally:
+            client.close()
+        pos = np.zeros((4, 3))
+        t0 = time.perf_counter()
+        for k in range(31):  # 0.3 s of simulated time at speed 1
+            s.write(Frame(k, k * 0.01, pos))
+        assert time.perf_counter() - t0 > 0.25, "the default paces to real time"
+        s._gui["realtime"].value = PACE_FAST  # the page's choice, through viser's own update path
+        assert not s.realtime and s._gui["speed"].disabled
+        t0 = time.perf_counter()
+        for k in range(31, 331):  # 3 s of simulated time
+            s.write(Frame(k, k * 0.01, pos))
+        assert time.perf_counter() - t0 < 0.5, "as fast as possible does not wait"
+        s._gui["realtime"].value = PACE_REALTIME
+        assert s.realtime and not s._gui["speed"].disabled
+    finally:
+        s.close()
+
+
+def test_reset_clears_the_energy_plot_and_the_replay_history():
+    """The issue's case on a real simulation: Reset mid-run; the run then goes its full length from the
+    initial state, and neither the plot nor the replay holds the old run's samples."""
+    from particleviz import scenes
+    from particleviz.record.base import Sink
+
+    sim = scenes.load_scene("pendulum").build()
+    viewer = ViserSink(port=free_port(), open_message=False, keep_alive=True, realtime=False)
+
+    class PressReset(Sink):  # presses the page's Reset button once, at frame 30 (step 600)
+        keeps_frames = False
+
+        def __init__(self) -> None:
+            self.writes = 0
+
+        def open(self, scene: SceneInfo) -> None:
+            pass
+
+        def write(self, frame: Frame) -> None:
+            self.writes += 1
+            if self.writes == 31:
+                viewer._reset()
+
+        def close(self) -> None:
+            pass
+
+    presser = PressReset()
+    try:
+        sim.run(steps=1000, every=20, sinks=[viewer, presser])
+        assert sim.step_count == 1000, "the budget restarts at the reset: the run goes its full length"
+        assert presser.writes == 1 + 30 + 50  # frame 0, 30 frames, then the full 50 frames again
+        steps = [f.step for f in viewer.history.snapshot()]
+        assert steps == list(range(20, 1001, 20)), "the replay holds only the run after the reset"
+        client = ViserClient(viewer.port)
+        try:
+            client.receive_until(lambda m: m["type"] == "ReplayDoneMessage")
+            (plot,) = [m["props"] for m in client.messages if m["type"] == "GuiUplotMessage"]
+            t = np.asarray(plot["data"][0])
+            assert np.all(np.diff(t) > 0), "the energy plot holds one run: its times only increase"
+            assert len(t) == 50 and t[-1] == pytest.approx(1.0)
+            status = " ".join(m["props"].get("_markdown", "") for m in client.messages
+                              if m["type"] == "GuiMarkdownMessage")
+            assert "The run is over** at step 1000, t = 1.0000 s" in status
+        finally:
+            client.close()
+    finally:
+        viewer.stop()
+
+
+def test_pinned_particles_drawn_apart_at_their_size(sink):
+    pos, springs = cloth(n=3)
+    fixed = np.zeros(len(pos), bool)
+    fixed[[0, 2]] = True
+    s = sink()
+    s.open(SceneInfo("cloth", 3, springs=springs, radius=0.05, color=(230, 90, 60), fixed=fixed))
+    s.write(Frame(0, 0.0, pos))
+    s.flush()
+    client = ViserClient(s.port)
+    try:
+        pc = client.receive_until(lambda m: m["type"] == "PointCloudMessage" and m["name"] == "/particles")
+        colors = np.asarray(pc["props"]["colors"]).reshape(-1, 3)
+        assert (colors[fixed] == PINNED_COLOR).all() and (colors[~fixed] == (230, 90, 60)).all()
+        # viser 1.1 draws a point of size p as a disc 2p across (see point_size_for): size r, diameter 2r
+        assert pc["props"]["point_size"] == pytest.approx(0.05)
+        client.receive_until(lambda m: m["type"] == "ReplayDoneMessage")
+        help_text = " ".join(m["props"].get("_markdown", "") for m in client.messages
+                             if m["type"] == "GuiMarkdownMessage")
+        assert "Violet particles are pinned" in help_text
+    finally:
+        client.close()

@@ -4,14 +4,17 @@
 open the printed URL. Frames are pushed to the browser at most ``max_fps`` times per wall-clock second
 from a background thread that always takes the newest frame, so ``write()`` costs microseconds and a
 watching browser never slows the physics down. The page is titled with the scene's name; the GUI panel
-has Pause/Resume, Single step, Reset, Release, a real-time toggle, a speed slider and the energy plot
-(kinetic, potential, total [J] against simulated time [s]); clicking a particle grabs it with Witkin's
+has Pause/Resume, Single step, Reset, Release, the pace (real time, the default, or as fast as possible), a
+speed slider and the energy plot (kinetic, potential, total [J] against simulated time [s]; Reset starts
+it, and the replay history, again); clicking a particle grabs it with Witkin's
 mouse spring (``particleviz.forces.MouseSpring``) and a draggable handle moves the spring's anchor.
 
 With ``keep_alive`` (the CLI's ``--keep-serving``) the sink keeps the recorded frames in memory (bounded:
 ``history_bytes``, evenly thinned when full) and, when the run ends, the panel says the run is over,
 hides the controls that no longer act (pause, step, reset, real time, dragging) and offers a frame
-slider over the recorded frames, Play and "Replay from the start".
+slider over the recorded frames, Play and "Replay from the start"; a ring on the energy plot marks the
+frame on screen. Pinned particles (``SceneInfo.fixed``) are drawn in
+:data:`~particleviz.record._viser_scene.PINNED_COLOR`, as in the Rerun recording.
 
 viser is imported only when the sink opens.
 """
@@ -41,6 +44,8 @@ _REALTIME_SLACK = 0.25
 _DRAG_CLICK_GUARD = 0.3
 #: the energy plot is re-sent at most this often (seconds)
 _PLOT_PERIOD = 0.25
+#: the choices of the panel's "Pace" control
+PACE_REALTIME, PACE_FAST = "real time", "as fast as possible"
 
 
 def start_viser_server(host: str, port: int, *, quiet: bool = False) -> Any:
@@ -119,8 +124,9 @@ class ViserSink(Sink):
             ``"0.0.0.0"`` serves the network.
         port: requested TCP port; when busy, viser takes the next free one — read :attr:`port` / :attr:`url`.
         max_fps: most frame pushes to the browser per wall-clock second (``inf`` or 0: every frame).
-        realtime: start with real-time pacing on: ``write()`` sleeps so that simulated time advances at
-            ``speed`` × wall-clock time. Off: run as fast as the physics goes.
+        realtime: start with real-time pacing on (the default): ``write()`` sleeps so that simulated time
+            advances at ``speed`` × wall-clock time. False: run as fast as the physics goes (the panel's
+            "Pace" control switches between the two at any time).
         speed: real-time factor (1.0 = real time); also a GUI slider.
         open_message: print the URL when the server starts.
         keep_alive: ``close()`` keeps the page served after the run (see :meth:`wait`); the CLI's ``--serve``.
@@ -142,7 +148,7 @@ class ViserSink(Sink):
         port: int = 8080,
         *,
         max_fps: float = 30.0,
-        realtime: bool = False,
+        realtime: bool = True,
         speed: float = 1.0,
         open_message: bool = True,
         keep_alive: bool = False,
@@ -627,19 +633,35 @@ class ViserSink(Sink):
         g["step"] = gui.add_button("Single step")
         g["reset"] = gui.add_button("Reset")
         g["release"] = gui.add_button("Release particle")
-        g["realtime"] = gui.add_checkbox("Real-time", self._realtime, hint="pace simulated time to wall time")
-        g["speed"] = gui.add_slider(
-            "Speed (× real time)", min=0.1, max=4.0, step=0.05, initial_value=min(max(self._speed, 0.1), 4.0)
+        g["realtime"] = gui.add_dropdown(
+            "Pace",
+            (PACE_REALTIME, PACE_FAST),
+            initial_value=PACE_REALTIME if self._realtime else PACE_FAST,
+            hint="real time: simulated time follows the clock (× speed); as fast as possible: no waiting",
         )
+        g["speed"] = gui.add_slider(
+            "Speed (× real time)", min=0.1, max=4.0, step=0.05, initial_value=min(max(self._speed, 0.1), 4.0),
+            disabled=not self._realtime,
+        )
+        pinned = self.scene_info is not None and self.scene_info.fixed is not None
         g["help"] = gui.add_markdown(
             "Click a particle to grab it; drag the arrows to pull. Click empty space to let go."
+            + (" Violet particles are pinned." if pinned else "")
         )
         g["pause"].on_click(lambda _e: self._toggle_pause())
         g["step"].on_click(lambda _e: self._single_step())
         g["reset"].on_click(lambda _e: self._reset())
         g["release"].on_click(lambda _e: self.release())
-        g["realtime"].on_update(lambda e: setattr(self, "realtime", bool(e.target.value)))
+        g["realtime"].on_update(lambda e: self._set_pace(str(e.target.value)))
         g["speed"].on_update(lambda e: setattr(self, "speed", float(e.target.value)))
+
+    def _set_pace(self, choice: str) -> None:
+        """The "Pace" control: real time (the speed slider applies) or as fast as possible."""
+        self.realtime = choice == PACE_REALTIME
+        speed = self._gui.get("speed")
+        if speed is not None:
+            with contextlib.suppress(Exception):
+                speed.disabled = not self._realtime
 
     def _sync_pause_button(self) -> None:
         button = self._gui.get("pause")
