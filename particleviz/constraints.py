@@ -15,13 +15,16 @@ solution (``Q^ . qdot = lam . J qdot = lam . Cdot = 0``), so energies need no co
 
 from __future__ import annotations
 
+import math
 import warnings
 from typing import Any
 
 import numpy as np
 
 from . import kernels
+from .errors import ConstraintError
 from .indices import as_indices
+from .kernels.constraints import constraint_health
 from .sink import ColliderInfo
 from .validation import as_int, as_points, as_positive_per_particle, as_real, as_vector
 
@@ -32,6 +35,27 @@ def _feedback(value) -> tuple[float, float]:
     except (TypeError, ValueError):
         raise ValueError(f"feedback must be a pair (ks, kd) in 1/s^2 and 1/s, got {value!r}") from None
     return as_real(ks, "feedback ks", nonnegative=True), as_real(kd, "feedback kd", nonnegative=True)
+
+
+#: a solve is singular or ill-conditioned when a row's force exceeds this many times the load the
+#: constraints carry (the applied forces on their particles plus the velocity and feedback terms);
+#: measured: <= 27 on the built-in scenes and the tests, >= 1e6 on collinear rods between pins
+FORCE_RATIO_LIMIT = 1e4
+#: the state is diverging when a row's |C| exceeds this fraction of its length scale (rod length,
+#: wire radius, the scene's size for pins), or twice its value when the constraint was added if larger;
+#: measured: <= 1e-3 on the built-in scenes and the tests, the failing runs pass 1 within a few steps
+VIOLATION_LIMIT = 0.5
+
+
+def _safe_unit(vector: np.ndarray, name: str) -> np.ndarray:
+    """``vector / |vector|`` without overflow or underflow (scaled by its largest component first)."""
+    big = float(np.max(np.abs(vector)))
+    if not np.isfinite(big):
+        raise ValueError(f"{name} must be finite, got {vector.tolist()}")
+    if big == 0.0:
+        raise ValueError(f"{name} must be non-zero")
+    scaled = vector / big
+    return scaled / float(np.sqrt(scaled @ scaled))
 
 
 class Constraint:
@@ -83,8 +107,22 @@ class Constraint:
             system.touch()
 
     def bind(self, system) -> None:
+        other = getattr(self, "_system", None)
+        if other is not None and other is not system and any(c is self for c in other.constraints):
+            raise ValueError(f"add_constraint: this {type(self).__name__} object is already in another "
+                             "system (one object holds one system's rows); make a new one or remove it "
+                             "from the other system first")
         self.dim = system.dim
         self._system = system
+
+    def violation_limit(self) -> np.ndarray | None:
+        """``(rows,)`` the largest ``|C|`` per row (metres) the solver accepts before it stops the run as
+        diverging (:class:`~particleviz.errors.ConstraintError`); None (the default): no bound."""
+        return None
+
+    def describe_rows(self, rows: np.ndarray) -> str:
+        """The object's own ``rows`` in words, for error messages (default: row numbers)."""
+        return "row(s) " + ", ".join(str(int(r)) for r in rows[:8]) + (" ..." if len(rows) > 8 else "")
 
     def fill(self, X, V, off, idx, J, C, rhs) -> None:  # pragma: no cover - interface
         raise NotImplementedError
@@ -106,6 +144,57 @@ class Constraint:
         C, rhs = np.zeros(m), np.zeros(m)
         self.fill(X, np.zeros_like(X), 0, idx, J, C, rhs)
         return C
+
+
+def _relative_violation(values: np.ndarray) -> float:
+    return float(np.max(np.abs(values))) if values.size else 0.0
+
+
+def _limit(baseline: float) -> float:
+    """The relative violation bound of an object whose violation was ``baseline`` when it was added."""
+    return max(VIOLATION_LIMIT, 2.0 * baseline)
+
+
+def _where(system, constraint) -> str:
+    index = next((k for k, c in enumerate(system.constraints) if c is constraint), len(system.constraints))
+    return f"{type(constraint).__name__} (system.constraints[{index}])"
+
+
+def _refuse_duplicate_rods(pairs: np.ndarray, lengths: np.ndarray | None, system) -> None:
+    """Two rods on the same pair are contradictory (different lengths) or redundant (the same: J W J^T is
+    singular): refused, naming both (within this object and against the system's other Rods)."""
+    key = np.sort(pairs, axis=1)
+    order = np.lexsort((key[:, 1], key[:, 0]))
+    same = np.flatnonzero((np.diff(key[order], axis=0) == 0).all(axis=1))
+    if same.size:
+        r1, r2 = sorted((int(order[same[0]]), int(order[same[0] + 1])))
+        a, b = key[r1]
+        if lengths is not None and lengths[r1] != lengths[r2]:
+            why = (f"contradictory: lengths {lengths[r1]:g} and {lengths[r2]:g} m cannot both hold")
+        else:
+            why = "redundant: the same length twice makes J W J^T singular"
+        raise ValueError(f"Rods pairs: rods {r1} and {r2} both join particles {a} and {b} ({why}); "
+                         "give each pair once")
+    mine = {(int(a), int(b)): r for r, (a, b) in enumerate(key)}
+    for c in system.constraints:
+        if isinstance(c, Rods) and c.rows:
+            for r, (a, b) in enumerate(np.sort(c.pairs, axis=1)):
+                hit = mine.get((int(a), int(b)))
+                if hit is not None:
+                    raise ValueError(f"Rods pairs: rod {hit} joins particles {a} and {b}, already joined by "
+                                     f"rod {r} of {_where(system, c)} (a second rod on a pair is "
+                                     "contradictory or redundant: J W J^T singular); give each pair once")
+
+
+def _refuse_double_pins(particles: np.ndarray, system) -> None:
+    """A particle pinned by two Pins objects has dependent rows (J W J^T singular): refused."""
+    for c in system.constraints:
+        if isinstance(c, Pins):
+            both = np.intersect1d(particles, c.p)
+            if both.size:
+                raise ValueError(f"Pins particles: particle {int(both[0])} is already pinned by "
+                                 f"{_where(system, c)} (two pins on a particle are contradictory or "
+                                 "redundant: J W J^T singular)")
 
 
 def _particles(value, n: int, name: str) -> np.ndarray:
@@ -148,6 +237,7 @@ class Rods(Constraint):
         loops = np.flatnonzero(p[:, 0] == p[:, 1])
         if loops.size:
             raise ValueError(f"Rods pairs: rod {loops[0]} connects particle {p[loops[0], 0]} to itself")
+        _refuse_duplicate_rods(p, self._lengths_raw, system)
         self.a, self.b = np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1])
         if self._lengths_raw is None:
             X = system.buffers().y[0]
@@ -159,6 +249,7 @@ class Rods(Constraint):
         else:
             self._lengths = self._lengths_raw.copy()
         self._segments: np.ndarray | None = None
+        self._baseline = _relative_violation(self.stretch(system.positions))
 
     @property
     def rows(self) -> int:  # type: ignore[override]
@@ -172,6 +263,7 @@ class Rods(Constraint):
     @lengths.setter
     def lengths(self, value) -> None:
         self._lengths = self._checked_lengths(value, self.a.size)
+        self._baseline = _relative_violation(self.stretch(self._system.positions))
         self._system.touch()
 
     @property
@@ -199,6 +291,13 @@ class Rods(Constraint):
         self.a, self.b = np.ascontiguousarray(a[keep]), np.ascontiguousarray(b[keep])
         self._lengths = np.ascontiguousarray(self._lengths[keep])
         self._segments = None
+
+    def violation_limit(self) -> np.ndarray:
+        return _limit(self._baseline) * self._lengths
+
+    def describe_rows(self, rows: np.ndarray) -> str:
+        return "rod(s) " + ", ".join(f"{int(r)} ({int(self.a[r])}-{int(self.b[r])}, L = {self._lengths[r]:.4g} m)"
+                                     for r in rows[:8]) + (" ..." if len(rows) > 8 else "")
 
     def stretch(self, positions) -> np.ndarray:
         """``(M,)`` relative length errors ``|x_a - x_b| / L - 1`` at ``(N, dim)`` positions (m), e.g.
@@ -235,10 +334,7 @@ class OnCircle(Constraint):
             if self._normal_raw is None:
                 raise ValueError("OnCircle normal is required in 3-D: the normal of the wire's plane")
             nrm = as_vector(self._normal_raw, 3, "OnCircle normal")
-            length = float(np.linalg.norm(nrm))
-            if length == 0.0:
-                raise ValueError("OnCircle normal must be non-zero")
-            self.normal = np.ascontiguousarray(nrm / length)
+            self.normal = np.ascontiguousarray(_safe_unit(nrm, "OnCircle normal"))
         else:
             if self._normal_raw is not None:
                 raise ValueError("OnCircle normal must be None in 2-D (the wire lies in the plane)")
@@ -246,6 +342,7 @@ class OnCircle(Constraint):
         r = system.buffers().y[0][:, self.p] - self.center[:, None]
         if np.any(np.sqrt((r**2).sum(axis=0)) == 0.0):
             raise ValueError("OnCircle: a bead sits at the circle's centre (its direction is undefined)")
+        self._baseline = _relative_violation(self.values(system.positions) / self.radius)
 
     @property
     def rows(self) -> int:  # type: ignore[override]
@@ -254,6 +351,16 @@ class OnCircle(Constraint):
     def fill(self, X, V, off, idx, J, C, rhs) -> None:
         ks, kd = self.feedback
         kernels.circle_rows(X, V, self.p, self.center, self.normal, self.radius, ks, kd, off, idx, J, C, rhs)
+
+    def violation_limit(self) -> np.ndarray:
+        return np.full(self.rows, _limit(self._baseline) * self.radius)
+
+    def describe_rows(self, rows: np.ndarray) -> str:
+        per = 2 if self.dim == 3 else 1
+        what = ("sphere", "plane")
+        return "bead(s) " + ", ".join(f"{int(r) // per} (particle {int(self.p[int(r) // per])}"
+                                      + (f", {what[int(r) % per]} row)" if per == 2 else ")")
+                                      for r in rows[:8]) + (" ..." if len(rows) > 8 else "")
 
     def circle_points(self, count: int = 96) -> np.ndarray:
         """``(count, dim)`` points around the wire (metres), for drawing."""
@@ -302,6 +409,12 @@ class Pins(Constraint):
         else:
             pts = as_points(self._points_raw, system.dim, "Pins points", self.p.size).T
         self.points = np.ascontiguousarray(pts, dtype=np.float64)
+        _refuse_double_pins(self.p, system)
+        # the length scale of a pin's drift: the scene's size (all particles and the pin points)
+        every = np.concatenate([system.positions, self.points.T]) if system.n else self.points.T
+        extent = float(np.linalg.norm(np.ptp(every, axis=0))) if every.size else 0.0
+        self._scale = extent if extent > 0.0 else 1.0
+        self._baseline = _relative_violation(self.values(system.positions) / self._scale)
 
     @property
     def rows(self) -> int:  # type: ignore[override]
@@ -313,6 +426,14 @@ class Pins(Constraint):
 
     def guides(self) -> list[ColliderInfo]:
         return [ColliderInfo("markers", {"points": self.points.T.tolist()})]
+
+    def violation_limit(self) -> np.ndarray:
+        return np.full(self.rows, _limit(self._baseline) * self._scale)
+
+    def describe_rows(self, rows: np.ndarray) -> str:
+        pins = sorted({int(r) // self.dim for r in rows})
+        return "pin(s) " + ", ".join(f"{q} (particle {int(self.p[q])})" for q in pins[:8]) + (
+            " ..." if len(pins) > 8 else "")
 
     indexed = ("p", "points")
 
@@ -334,7 +455,18 @@ class ConstraintSolver:
             from outside the integrator (deterministic: the same history gives the same start).
 
     After each solve: ``iterations``, ``residual`` (relative, ``|r|/|b|``), ``max_violation`` (largest
-    ``|C|`` at the evaluated state, metres), ``solves`` and ``total_iterations``.
+    ``|C|`` at the evaluated state, metres), ``force_ratio`` (the largest row force over the load the
+    constraints carry), ``solves`` and ``total_iterations``; ``peak_force_ratio`` over all solves.
+
+    Every solve is checked before its forces are applied; :class:`~particleviz.errors.ConstraintError`
+    (a :class:`~particleviz.errors.StabilityError`) names the constraint object, its rows and particles,
+    the step and the time when
+
+    - a multiplier, a constraint value or the residual is not finite (``kind="non-finite"``);
+    - a row's force exceeds :data:`FORCE_RATIO_LIMIT` times the load on the constrained particles: the
+      system is singular or ill-conditioned, e.g. two collinear rods between pins (``"singular"``);
+    - a row's ``|C|`` exceeds the object's :meth:`Constraint.violation_limit` (by default
+      :data:`VIOLATION_LIMIT` of its length scale): the state is diverging (``"diverging"``).
     """
 
     def __init__(self, tolerance: float = 1e-10, max_iterations: int = 1000, warm_start: bool = True) -> None:
@@ -352,6 +484,10 @@ class ConstraintSolver:
         self._stamp: tuple | None = None
         self._lam = np.zeros(0)
         self._warned = False
+        self.force_ratio = 0.0
+        self.peak_force_ratio = 0.0
+        self._limit = np.zeros(0)
+        self._limit_stamp: tuple | None = None
 
     def _layout(self, system) -> int:
         key = (system.version, system.capacity, tuple(c.rows for c in system.constraints))
@@ -387,6 +523,7 @@ class ConstraintSolver:
                                              b.free, g, float(drag_k), self._lam, self.tolerance,
                                              self.max_iterations, m, self._U, self._work)
         self._stamp = stamp
+        self._check(system, Y, F, g, float(drag_k), m, float(res), float(nb))
         kernels.apply_constraint_forces(self._J, self._idx, self._lam, F, m)
         self.iterations = int(it)
         self.residual = float(res / nb) if nb > 0 else 0.0
@@ -399,6 +536,77 @@ class ConstraintSolver:
                           f"residual {self.residual:.3g} > tolerance {self.tolerance:g}; raise "
                           "system.constraint_solver.max_iterations", RuntimeWarning, stacklevel=2)
 
+    def _limits(self, system, m: int) -> np.ndarray:
+        """``(m,)`` every row's violation bound (inf: none), rebuilt when the scene or a length changed."""
+        stamp = (self._key, system.edits)
+        if stamp != self._limit_stamp or self._limit.size != m:
+            parts = []
+            for c in system.constraints:
+                lim = c.violation_limit()
+                parts.append(np.full(c.rows, np.inf) if lim is None else np.asarray(lim, dtype=np.float64))
+            self._limit = np.ascontiguousarray(np.concatenate(parts)) if parts else np.zeros(0)
+            self._limit_stamp = stamp
+        return self._limit
+
+    def _check(self, system, Y, F, g, drag_k: float, m: int, res: float, nb: float) -> None:
+        """Stop on a non-finite, singular or diverging solve (see the class docstring)."""
+        b = system.buffers()
+        bad, fmax, frow, load, over = constraint_health(self._J, self._idx, self._lam, self._C, self._rhs,
+                                                        self._limits(system, m), Y, F, b.inv_mass, b.free,
+                                                        g, drag_k, m)
+        ratio = fmax / load if load > 0.0 else (0.0 if fmax == 0.0 else math.inf)
+        self.force_ratio = ratio
+        self.peak_force_ratio = max(self.peak_force_ratio, ratio)
+        if bad >= 0 or not (math.isfinite(res) and math.isfinite(nb)):
+            row = int(bad) if bad >= 0 else 0
+            raise self._error(system, "non-finite", np.array([row]),
+                              "the constraint solve went non-finite (NaN or inf multipliers or values)",
+                              "the state or the feedback gains overflowed: see the step size and (ks, kd)")
+        if ratio > FORCE_RATIO_LIMIT:
+            J, lam = self._J, self._lam
+            force = np.abs(lam[:m]) * np.sqrt((J[:m] ** 2).sum(axis=2)).max(axis=1)
+            rows = np.flatnonzero(force > FORCE_RATIO_LIMIT * load)
+            if rows.size == 0:
+                rows = np.array([frow])
+            raise self._error(system, "singular", rows,
+                              f"the constraint solve is singular or ill-conditioned: {fmax:.3g} N on one row, "
+                              f"{ratio:.3g}x the load {load:.3g} N on the constrained particles "
+                              f"(limit {FORCE_RATIO_LIMIT:g}x)",
+                              "the constraints are redundant or cannot hold the load in this configuration "
+                              "(e.g. collinear rods between pins, a particle held twice)")
+        if over >= 0:
+            C, lim = np.abs(self._C[:m]), self._limit
+            rows = np.flatnonzero(C > lim)
+            r = int(over)
+            raise self._error(system, "diverging", rows,
+                              f"the state is leaving the constraints: |C| = {C[r]:.3g} m (bound {lim[r]:.3g} m)",
+                              "the step is too long for the constrained motion or the drift feedback (ks, kd) "
+                              "is unstable at this dt (keep sqrt(ks) dt well below the integrator's limit, "
+                              "~2 to 2.8); see `particleviz check SCENE --dt DT`")
+
+    def _error(self, system, kind: str, rows: np.ndarray, what: str, hint: str) -> ConstraintError:
+        """The :class:`ConstraintError` for global ``rows`` (named by the object holding the first)."""
+        off, first = 0, int(rows[0])
+        obj, index = system.constraints[0], 0
+        for index, obj in enumerate(system.constraints):  # noqa: B007
+            if first < off + obj.rows:
+                break
+            off += obj.rows
+        local = rows[(rows >= off) & (rows < off + obj.rows)] - off
+        others = sorted({k for k, c in enumerate(system.constraints) for r in rows
+                         if sum(x.rows for x in system.constraints[:k]) <= r
+                         < sum(x.rows for x in system.constraints[:k + 1])} - {index})
+        particles = np.unique(self._idx[rows[(rows >= off) & (rows < off + obj.rows)]])
+        particles = particles[particles >= 0]
+        step, t = _simulation_step(system)
+        at = f"step {step} (t = {t:.6g} s)" if step > 0 else f"t = {t:.6g} s"
+        also = (" (also " + ", ".join(f"{type(system.constraints[k]).__name__} (system.constraints[{k}])"
+                                      for k in others) + ")") if others else ""
+        ks, kd = obj.feedback
+        msg = (f"constraints cannot be satisfied at {at}: {type(obj).__name__} (system.constraints[{index}]) "
+               f"{obj.describe_rows(local)}, feedback (ks, kd) = ({ks:g}, {kd:g}){also}: {what}; {hint}")
+        return ConstraintError(msg, kind, obj, index, local, particles, step, t)
+
     def multipliers(self) -> np.ndarray:
         """``(rows,)`` the last solve's multipliers (newtons for rods and pins, in row order)."""
         return self._lam.copy()
@@ -406,8 +614,25 @@ class ConstraintSolver:
     def stats(self) -> dict[str, Any]:
         """The last solve's figures, JSON-serialisable."""
         return {"iterations": self.iterations, "residual": self.residual,
-                "max_violation": self.max_violation, "solves": self.solves,
+                "max_violation": self.max_violation, "force_ratio": self.force_ratio,
+                "peak_force_ratio": self.peak_force_ratio, "solves": self.solves,
                 "total_iterations": self.total_iterations}
+
+
+def _simulation_step(system) -> tuple[int, float]:
+    """``(step, t)`` of the :meth:`Simulation.step <particleviz.Simulation.step>` that is evaluating
+    ``system`` (found on the call stack: the solver is called by the integrator, which does not pass it
+    on), or ``(-1, system.time)`` outside one."""
+    import sys
+
+    frame = sys._getframe(1)
+    while frame is not None:
+        owner = frame.f_locals.get("self") if frame.f_code.co_name == "step" else None
+        if owner is not None and getattr(owner, "system", None) is system and hasattr(owner, "step_count"):
+            t0 = frame.f_locals.get("t0", system.time)
+            return int(owner.step_count) + 1, float(t0)
+        frame = frame.f_back  # type: ignore[assignment]
+    return -1, float(system.time)
 
 
 __all__ = ["Constraint", "ConstraintSolver", "OnCircle", "Pins", "Rods"]

@@ -29,6 +29,34 @@ class StabilityError(RuntimeError):
         super().__init__(msg)
 
 
+class ConstraintError(StabilityError):
+    """Constraints that cannot be satisfied: the Lagrange-multiplier solve is singular or ill-conditioned
+    (constraint forces absurd next to the load they carry), it went non-finite, or the state left the
+    constraints beyond a bound (a diverging drift feedback, a step too long for the constrained motion).
+
+    A :class:`StabilityError`, so whatever handles a blown-up run handles this one too.
+
+    Attributes:
+        kind: ``"singular"``, ``"non-finite"`` or ``"diverging"``.
+        constraint: the constraint object; index: its position in ``system.constraints``.
+        rows: the object's own rows involved (e.g. rod indices for :class:`~particleviz.Rods`).
+        particles: the particles of those rows.
+        step: the step being taken (1 = the first), -1 when the solve ran outside a simulation step.
+        time: simulated time in seconds at the start of that step (the system's time when unknown).
+    """
+
+    def __init__(self, message: str, kind: str, constraint: object, index: int, rows, particles,
+                 step: int = -1, time: float = float("nan")) -> None:
+        self.kind = kind
+        self.constraint = constraint
+        self.index = int(index)
+        self.rows = np.asarray(rows, dtype=np.int64)
+        self.particles = np.asarray(particles, dtype=np.int64)
+        self.step = int(step)
+        self.time = float(time)
+        RuntimeError.__init__(self, message)
+
+
 class RecordingError(OSError):
     """Writing a recording failed (the disk is full, the file-size limit was reached, an I/O error).
 

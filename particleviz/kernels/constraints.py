@@ -240,3 +240,58 @@ def apply_constraint_forces(J, idx, lam, F, m):
             if i >= 0:
                 for k in range(dim):
                     F[k, i] += J[r, s, k] * lr
+
+
+@njit(**_JIT)
+def constraint_health(J, idx, lam, C, rhs, limit, Y, F, inv_mass, free, g, drag_k, m):
+    """What :class:`~particleviz.constraints.ConstraintSolver` checks after a solve (before ``J^T lam`` is
+    added: ``F`` holds the applied forces): returns ``(bad, fmax, fmax_row, load, over_row)``.
+
+    - ``bad``: the first row whose multiplier or value is not finite (-1: none);
+    - ``fmax``: the largest row force ``|lam_r| max_k |J_r,k|`` (newtons for unit Jacobian blocks) and its
+      row ``fmax_row`` (rows on fixed particles only are skipped);
+    - ``load``: the applied load on the constrained particles, ``sum_i m_i |a_i|`` over the free particles
+      the rows touch (``a_i = g + (F_i - drag_k v_i) / m_i``), plus ``sum_r |b_r| / (J W J^T)_rr`` of the
+      right-hand side (the velocity and feedback terms: what each row alone would have to carry);
+    - ``over_row``: the first row with ``|C_r| > limit[r]`` (-1: none).
+    """
+    dim = J.shape[2]
+    bad = -1
+    over = -1
+    fmax = 0.0
+    frow = -1
+    load = 0.0
+    seen = np.zeros(inv_mass.shape[0], np.uint8)
+    for r in range(m):
+        if bad < 0 and not (math.isfinite(lam[r]) and math.isfinite(C[r])):
+            bad = r
+        if over < 0 and abs(C[r]) > limit[r]:
+            over = r
+        dg = 0.0
+        acc = 0.0
+        jmax = 0.0
+        for s in range(2):
+            i = idx[r, s]
+            if i >= 0 and free[i] > 0.0:
+                wi = inv_mass[i]
+                jj = 0.0
+                for k in range(dim):
+                    jk = J[r, s, k]
+                    jj += jk * jk
+                    acc += jk * (g[k] + (F[k, i] - drag_k * Y[1, k, i]) * wi)
+                dg += jj * wi
+                jmax = max(jmax, math.sqrt(jj))
+                if seen[i] == 0:
+                    seen[i] = 1
+                    aa = 0.0
+                    for k in range(dim):
+                        ak = g[k] + (F[k, i] - drag_k * Y[1, k, i]) * wi
+                        aa += ak * ak
+                    load += math.sqrt(aa) / wi
+        if dg > 0.0:
+            load += abs(rhs[r] - acc) / dg
+            f = abs(lam[r]) * jmax
+            if not f <= fmax:
+                fmax = f
+                frow = r
+    return bad, fmax, frow, load, over
