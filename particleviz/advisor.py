@@ -29,6 +29,15 @@ How it works:
    smallest collider feature (sphere radius, box side), a warning about the accuracy of the path the
    impacts are located on (implicit Euler solves contact inside the step, linearised at its start).
 
+4. **Constraints.** The drift feedback of each constraint object makes its violation obey
+   ``Cddot = -ks C - kd Cdot`` (exact for an exact solve): that test mode (omega = sqrt(ks), damping kd)
+   enters the limit like a spring mode. The constrained motion itself (a pendulum's swing, a rod's
+   rotation) is not a linear mode and is not analysed; its rate is estimated as
+   ``omega_c = max(sqrt(|a| / L), |v_rel| / L)`` over the rods and wires (applied acceleration ``a``,
+   length or radius ``L``) and a step turning it more than :data:`MAX_TURN` radians is reported as too
+   long (measured: the double pendulum under RK4 at dt = 0.1 s, 0.31 rad per step, leaves its rods at
+   step 67; the built-in scenes turn <= 0.025 rad per step).
+
 ``particleviz check SCENE --dt DT --integrator NAME`` prints the same report (:func:`check_main`).
 """
 
@@ -54,6 +63,8 @@ _RK_TOL = 1e-9
 #: omega*dt below which a "limit" is reported as 0: the method gains energy at every step, only too slowly
 #: to see below it (explicit midpoint gains (omega dt)^4 / 4 per step)
 _TINY = 0.05
+#: the largest rotation per step (rad) of a constrained motion the advisor accepts (see the module docs)
+MAX_TURN = 0.25
 
 
 @dataclass
@@ -363,6 +374,43 @@ def contact_note(system) -> str | None:
     return text
 
 
+# ---------------------------------------------------------------------- constraints
+def constraint_modes(system) -> tuple[list[tuple[str, float, float]], float, str]:
+    """The constraints' feedback test modes ``[(name, omega = sqrt(ks), kd)]`` and the estimated rate
+    ``omega_c`` (rad/s) of the constrained motion with a description (see the module docs)."""
+    from .constraints import OnCircle, Rods
+
+    modes = []
+    omega_c, what = 0.0, ""
+    if not system.constraints or system.n == 0:
+        return modes, omega_c, what
+    free = ~system.fixed
+    mass = system.masses
+    x, v = system.positions, system.velocities
+    f = np.zeros((system.dim, system.capacity))
+    for force in system.plan().accumulating:
+        force.accumulate(system.buffers().y[0], system.buffers().y[1], system.time, f, system.n, system)
+    acc = system.plan().g[None, :] + np.where(free[:, None], f[:, : system.n].T / mass[:, None], 0.0)
+    a_abs = np.linalg.norm(acc, axis=1)
+    for k, c in enumerate(system.constraints):
+        ks, kd = c.feedback
+        name = f"{type(c).__name__} (system.constraints[{k}])"
+        if ks > 0 or kd > 0:
+            modes.append((name, math.sqrt(ks), kd))
+        if isinstance(c, Rods) and c.rows:
+            length = c.lengths
+            a = np.maximum(a_abs[c.a] * free[c.a], a_abs[c.b] * free[c.b])
+            rate = np.maximum(np.sqrt(a / length), np.linalg.norm(v[c.a] - v[c.b], axis=1) / length)
+        elif isinstance(c, OnCircle) and c.p.size:
+            rate = np.maximum(np.sqrt(a_abs[c.p] / c.radius), np.linalg.norm(v[c.p], axis=1) / c.radius)
+        else:
+            continue
+        j = int(np.argmax(rate))
+        if rate[j] > omega_c:
+            omega_c, what = float(rate[j]), f"{name} row {j}"
+    return modes, omega_c, what
+
+
 # ---------------------------------------------------------------------- the advice
 def advise(simulation, iterations: int = 120) -> Advice:
     """Check ``simulation.dt`` against ``simulation.integrator``'s stability limit for its scene."""
@@ -374,6 +422,24 @@ def advise(simulation, iterations: int = 120) -> Advice:
     if modes.drag_rate > 0 and omega > 0:  # a pure drag mode (lightest particle) can be the tighter one
         limit = min(limit, stability_limit(integ, 0.0, modes.drag_rate))
     warnings = []
+    feedback, omega_c, turning = constraint_modes(system)
+    fb_note = ""
+    for fb_name, fb_omega, fb_kd in feedback:
+        fb_limit = stability_limit(integ, fb_omega, fb_kd)
+        if fb_limit < limit:
+            limit = fb_limit
+            fb_note = (f"; the tightest limit is {fb_name}'s drift feedback (omega = sqrt(ks) = {fb_omega:.3g} "
+                       f"rad/s, kd = {fb_kd:.3g} 1/s)")
+    if system.constraints:
+        turn = omega_c * dt
+        text = (f"constraints: the drift feedback modes are in the limit{fb_note}; the constrained motion "
+                f"is not a linear mode and is estimated only: omega_c ~ {omega_c:.3g} rad/s ({turning}), "
+                f"{turn:.3g} rad per step")
+        if turn > MAX_TURN and not integ.adaptive:
+            text += (f", more than {MAX_TURN:g}: the step is too long for the constrained motion "
+                     f"(use dt <= {_nice_floor(MAX_TURN / omega_c):.3g} s)")
+            limit = min(limit, MAX_TURN / omega_c)
+        warnings.append(text)
     note = _collider_note(system, dt)
     contact = contact_note(system)
     if note:
@@ -419,7 +485,8 @@ def advise(simulation, iterations: int = 120) -> Advice:
     ok = dt <= limit
     if ok:
         margin = (
-            "unconditionally stable" if math.isinf(limit) else f"limit {limit:.3g} s ({dt / limit:.0%} of it)"
+            ("unconditionally stable" if not system.constraints else "no limit found on the analysed modes")
+            if math.isinf(limit) else f"limit {limit:.3g} s ({dt / limit:.0%} of it)"
         )
         if math.isinf(limit) and system.colliders and name == "implicit_euler":
             # the oscillator test says nothing about contact: implicit Euler solves it in the step, but
