@@ -380,13 +380,13 @@ def constraint_modes(system) -> tuple[list[tuple[str, float, float]], float, str
     ``omega_c`` (rad/s) of the constrained motion with a description (see the module docs)."""
     from .constraints import OnCircle, Rods
 
-    modes = []
+    modes: list[tuple[str, float, float]] = []
     omega_c, what = 0.0, ""
     if not system.constraints or system.n == 0:
         return modes, omega_c, what
     free = ~system.fixed
     mass = system.masses
-    x, v = system.positions, system.velocities
+    v = system.velocities
     f = np.zeros((system.dim, system.capacity))
     for force in system.plan().accumulating:
         force.accumulate(system.buffers().y[0], system.buffers().y[1], system.time, f, system.n, system)
@@ -428,8 +428,8 @@ def advise(simulation, iterations: int = 120) -> Advice:
         fb_limit = stability_limit(integ, fb_omega, fb_kd)
         if fb_limit < limit:
             limit = fb_limit
-            fb_note = (f"; the tightest limit is {fb_name}'s drift feedback (omega = sqrt(ks) = {fb_omega:.3g} "
-                       f"rad/s, kd = {fb_kd:.3g} 1/s)")
+            fb_note = (f"; the tightest limit is {fb_name}'s drift feedback (omega = sqrt(ks) = "
+                       f"{fb_omega:.3g} rad/s, kd = {fb_kd:.3g} 1/s)")
     if system.constraints:
         turn = omega_c * dt
         text = (f"constraints: the drift feedback modes are in the limit{fb_note}; the constrained motion "

@@ -296,8 +296,9 @@ class Rods(Constraint):
         return _limit(self._baseline) * self._lengths
 
     def describe_rows(self, rows: np.ndarray) -> str:
-        return "rod(s) " + ", ".join(f"{int(r)} ({int(self.a[r])}-{int(self.b[r])}, L = {self._lengths[r]:.4g} m)"
-                                     for r in rows[:8]) + (" ..." if len(rows) > 8 else "")
+        return "rod(s) " + ", ".join(f"{int(r)} ({int(self.a[r])}-{int(self.b[r])}, "
+                                     f"L = {self._lengths[r]:.4g} m)" for r in rows[:8]) + (
+            " ..." if len(rows) > 8 else "")
 
     def stretch(self, positions) -> np.ndarray:
         """``(M,)`` relative length errors ``|x_a - x_b| / L - 1`` at ``(N, dim)`` positions (m), e.g.
@@ -569,7 +570,8 @@ class ConstraintSolver:
             if rows.size == 0:
                 rows = np.array([frow])
             raise self._error(system, "singular", rows,
-                              f"the constraint solve is singular or ill-conditioned: {fmax:.3g} N on one row, "
+                              f"the constraint solve is singular or ill-conditioned: {fmax:.3g} N on one "
+                              f"row, "
                               f"{ratio:.3g}x the load {load:.3g} N on the constrained particles "
                               f"(limit {FORCE_RATIO_LIMIT:g}x)",
                               "the constraints are redundant or cannot hold the load in this configuration "
@@ -579,8 +581,10 @@ class ConstraintSolver:
             rows = np.flatnonzero(C > lim)
             r = int(over)
             raise self._error(system, "diverging", rows,
-                              f"the state is leaving the constraints: |C| = {C[r]:.3g} m (bound {lim[r]:.3g} m)",
-                              "the step is too long for the constrained motion or the drift feedback (ks, kd) "
+                              f"the state is leaving the constraints: |C| = {C[r]:.3g} m "
+                              f"(bound {lim[r]:.3g} m)",
+                              "the step is too long for the constrained motion or the drift feedback "
+                              "(ks, kd) "
                               "is unstable at this dt (keep sqrt(ks) dt well below the integrator's limit, "
                               "~2 to 2.8); see `particleviz check SCENE --dt DT`")
 
@@ -619,19 +623,19 @@ class ConstraintSolver:
                 "total_iterations": self.total_iterations}
 
 
-def _simulation_step(system) -> tuple[int, float]:
+def _simulation_step(system: Any) -> tuple[int, float]:
     """``(step, t)`` of the :meth:`Simulation.step <particleviz.Simulation.step>` that is evaluating
     ``system`` (found on the call stack: the solver is called by the integrator, which does not pass it
     on), or ``(-1, system.time)`` outside one."""
     import sys
 
-    frame = sys._getframe(1)
+    frame: Any = sys._getframe(1)
     while frame is not None:
-        owner = frame.f_locals.get("self") if frame.f_code.co_name == "step" else None
+        owner: Any = frame.f_locals.get("self") if frame.f_code.co_name == "step" else None
         if owner is not None and getattr(owner, "system", None) is system and hasattr(owner, "step_count"):
-            t0 = frame.f_locals.get("t0", system.time)
-            return int(owner.step_count) + 1, float(t0)
-        frame = frame.f_back  # type: ignore[assignment]
+            t0: Any = frame.f_locals.get("t0")
+            return int(owner.step_count) + 1, float(owner.system.time if t0 is None else t0)
+        frame = frame.f_back
     return -1, float(system.time)
 
 

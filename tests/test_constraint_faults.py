@@ -21,7 +21,8 @@ def test_collinear_rods_between_two_pins_stop_as_singular_at_the_first_step():
     sim = pv.Simulation(s, "rk4", 1e-3)
     with pytest.raises(ConstraintError, match=r"at step 1 .*system.constraints\[0\].*singular") as info:
         sim.run(duration=0.2)
-    assert info.value.kind == "singular" and info.value.step == 1 and isinstance(info.value, pv.StabilityError)
+    assert info.value.kind == "singular" and info.value.step == 1
+    assert isinstance(info.value, pv.StabilityError)
     assert np.abs(s.positions).max() < 3.0  # before: the middle particle 1666 m up
 
 
