@@ -602,14 +602,13 @@ class ConstraintSolver:
                          < sum(x.rows for x in system.constraints[:k + 1])} - {index})
         particles = np.unique(self._idx[rows[(rows >= off) & (rows < off + obj.rows)]])
         particles = particles[particles >= 0]
-        step, t = _simulation_step(system)
-        at = f"step {step} (t = {t:.6g} s)" if step > 0 else f"t = {t:.6g} s"
         also = (" (also " + ", ".join(f"{type(system.constraints[k]).__name__} (system.constraints[{k}])"
                                       for k in others) + ")") if others else ""
         ks, kd = obj.feedback
-        msg = (f"constraints cannot be satisfied at {at}: {type(obj).__name__} (system.constraints[{index}]) "
-               f"{obj.describe_rows(local)}, feedback (ks, kd) = ({ks:g}, {kd:g}){also}: {what}; {hint}")
-        return ConstraintError(msg, kind, obj, index, local, particles, step, t)
+        detail = (f"{type(obj).__name__} (system.constraints[{index}]) {obj.describe_rows(local)}, "
+                  f"feedback (ks, kd) = ({ks:g}, {kd:g}){also}: {what}; {hint}")
+        # the simulation stepping the system names the step (ConstraintError.locate)
+        return ConstraintError(detail, kind, obj, index, local, particles, -1, float(system.time))
 
     def multipliers(self) -> np.ndarray:
         """``(rows,)`` the last solve's multipliers (newtons for rods and pins, in row order)."""
@@ -621,22 +620,6 @@ class ConstraintSolver:
                 "max_violation": self.max_violation, "force_ratio": self.force_ratio,
                 "peak_force_ratio": self.peak_force_ratio, "solves": self.solves,
                 "total_iterations": self.total_iterations}
-
-
-def _simulation_step(system: Any) -> tuple[int, float]:
-    """``(step, t)`` of the :meth:`Simulation.step <particleviz.Simulation.step>` that is evaluating
-    ``system`` (found on the call stack: the solver is called by the integrator, which does not pass it
-    on), or ``(-1, system.time)`` outside one."""
-    import sys
-
-    frame: Any = sys._getframe(1)
-    while frame is not None:
-        owner: Any = frame.f_locals.get("self") if frame.f_code.co_name == "step" else None
-        if owner is not None and getattr(owner, "system", None) is system and hasattr(owner, "step_count"):
-            t0: Any = frame.f_locals.get("t0")
-            return int(owner.step_count) + 1, float(owner.system.time if t0 is None else t0)
-        frame = frame.f_back
-    return -1, float(system.time)
 
 
 __all__ = ["Constraint", "ConstraintSolver", "OnCircle", "Pins", "Rods"]

@@ -45,16 +45,23 @@ class ConstraintError(StabilityError):
         time: simulated time in seconds at the start of that step (the system's time when unknown).
     """
 
-    def __init__(self, message: str, kind: str, constraint: object, index: int, rows, particles,
+    def __init__(self, detail: str, kind: str, constraint: object, index: int, rows, particles,
                  step: int = -1, time: float = float("nan")) -> None:
+        self.detail = detail
         self.kind = kind
         self.constraint = constraint
         self.index = int(index)
         self.rows = np.asarray(rows, dtype=np.int64)
         self.particles = np.asarray(particles, dtype=np.int64)
+        self.locate(step, time)
+
+    def locate(self, step: int, time: float) -> None:
+        """Name the step (1 = the first; -1: outside a simulation step) and its start time (s) in the
+        message: the solver does not know them, the simulation stepping the system does."""
         self.step = int(step)
         self.time = float(time)
-        RuntimeError.__init__(self, message)
+        at = f"step {self.step} (t = {self.time:.6g} s)" if self.step > 0 else f"t = {self.time:.6g} s"
+        RuntimeError.__init__(self, f"constraints cannot be satisfied at {at}: {self.detail}")
 
 
 class RecordingError(OSError):

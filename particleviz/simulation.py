@@ -14,7 +14,7 @@ import numpy as np
 
 from . import compiled_run, kernels
 from .clock import Clock, stability_error
-from .errors import StabilityError
+from .errors import ConstraintError, StabilityError
 from .frame_source import FrameSource
 from .integrators import Integrator, make_integrator
 from .paths import check_distinct
@@ -219,7 +219,11 @@ class Simulation:
         inside = cp is not None and self.integrator.locates_contacts  # per substep, by the integrator
         if cp is not None and not inside:
             cp.begin(b.y, b.free, n, self.dt)
-        bad = self.integrator.step(system, self.dt, plan.fused)
+        try:
+            bad = self.integrator.step(system, self.dt, plan.fused)
+        except ConstraintError as exc:  # the solver does not know the step: name it here
+            exc.locate(self.step_count + 1, t0)
+            raise
         contacts = self.integrator.last_contacts if inside else 0
         if cp is not None and not inside:
             assert y0 is not None  # plan.needs_prev holds whenever the contact pass runs after the step
