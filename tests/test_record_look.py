@@ -237,3 +237,15 @@ def test_pinned_particles_coloured_apart_and_read_back(tmp_path):
             client.close()
     finally:
         viewer.stop()
+
+
+def test_pinned_particles_are_named_in_the_mcap_scene_too(tmp_path):
+    """The MCAP's scene metadata carries the pins as the .rrd's does: its reader gives them back."""
+    from particleviz.record import McapSink
+
+    sim = build("pendulum")
+    path = tmp_path / "pendulum.mcap"
+    sim.run(steps=40, every=20, sinks=[McapSink(path)])
+    scene, frames = load_recording(path)
+    assert len(frames) == 3
+    assert scene.fixed is not None and scene.fixed.tolist() == np.asarray(sim.system.fixed).tolist()

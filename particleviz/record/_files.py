@@ -87,6 +87,9 @@ def scene_to_json(scene: SceneInfo) -> str:
         "bounds": None if scene.bounds is None else np.asarray(scene.bounds, dtype=np.float64).tolist(),
         "has_potential": bool(scene.has_potential),
     }
+    if scene.fixed is not None:  # the pinned particles, as their count and indices
+        fixed = np.asarray(scene.fixed, dtype=bool).reshape(-1)
+        doc["fixed"] = {"n": int(fixed.size), "indices": np.flatnonzero(fixed).tolist()}
     return json.dumps(doc, separators=(",", ":"))
 
 
@@ -94,6 +97,11 @@ def scene_from_json(text: str) -> SceneInfo:
     """Inverse of :func:`scene_to_json` (vectors come back as lists, springs as ``(M, 2)`` int64)."""
     doc = json.loads(text)
     colors = doc.get("colors")
+    pins = doc.get("fixed")
+    fixed = None
+    if isinstance(pins, dict) and int(pins.get("n", 0)) > 0:  # absent in recordings made before pins
+        fixed = np.zeros(int(pins["n"]), dtype=bool)
+        fixed[np.asarray(pins.get("indices", []), dtype=np.int64)] = True
     red, green, blue = (int(c) for c in doc.get("color", (70, 130, 230)))
     return SceneInfo(
         name=doc["name"],
@@ -108,6 +116,7 @@ def scene_from_json(text: str) -> SceneInfo:
         extra=dict(doc.get("extra", {})),
         bounds=None if doc.get("bounds") is None else np.asarray(doc["bounds"], np.float64).reshape(2, 3),
         has_potential=bool(doc.get("has_potential", True)),
+        fixed=fixed,
     )
 
 

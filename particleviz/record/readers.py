@@ -20,34 +20,11 @@ from typing import Any
 
 import numpy as np
 
-from ._files import scene_from_json, scene_to_json
+from ._files import scene_from_json
 from .base import Frame, SceneInfo
 
 _RRD_MAGIC = b"RRF"
 _MCAP_MAGIC = b"\x89MCAP"
-
-
-def scene_json(scene: SceneInfo) -> str:
-    """:func:`~particleviz.record._files.scene_to_json` plus the pinned particles (``SceneInfo.fixed``)
-    as ``"fixed": {"n": N, "indices": [...]}``, read back by :func:`scene_from_text`."""
-    text = scene_to_json(scene)
-    if scene.fixed is None:
-        return text
-    doc = json.loads(text)
-    fixed = np.asarray(scene.fixed, dtype=bool).reshape(-1)
-    doc["fixed"] = {"n": int(fixed.size), "indices": np.flatnonzero(fixed).tolist()}
-    return json.dumps(doc, separators=(",", ":"))
-
-
-def scene_from_text(text: str) -> SceneInfo:
-    """Inverse of :func:`scene_json` (a document without ``"fixed"`` gives ``fixed=None``)."""
-    scene = scene_from_json(text)
-    pins = json.loads(text).get("fixed")
-    if isinstance(pins, dict) and int(pins.get("n", 0)) > 0:
-        fixed = np.zeros(int(pins["n"]), dtype=bool)
-        fixed[np.asarray(pins.get("indices", []), dtype=np.int64)] = True
-        scene.fixed = fixed
-    return scene
 
 
 class RecordingWarning(UserWarning):
@@ -182,7 +159,7 @@ def _load_mcap(path: str | os.PathLike[str]) -> Recording:
             channels[r.id] = r
         elif isinstance(r, Metadata):
             if r.name == "particleviz.scene" and "scene" in r.metadata:
-                scene = scene_from_text(r.metadata["scene"])
+                scene = scene_from_json(r.metadata["scene"])
         elif isinstance(r, Message):
             ch = channels.get(r.channel_id)
             if ch is not None:
@@ -364,7 +341,7 @@ def _load_rrd(path: str | os.PathLike[str]) -> Recording:
             col = _column(rb, "scene")
             if col is not None and len(col):
                 v = col[0].as_py()
-                scene = scene_from_text(v[0] if isinstance(v, list) else v)
+                scene = scene_from_json(v[0] if isinstance(v, list) else v)
             continue
         if c.is_static or "step" not in rb.schema.names:
             continue

@@ -16,7 +16,7 @@ Layout of the recording (application id ``particleviz``):
   (``SceneInfo.has_potential`` False) records only the kinetic series; the initial state (step 0, no
   step timed yet) has no step-time sample;
 * recording property ``particleviz`` — ``AnyValues(scene=<SceneInfo as JSON>)`` (with the pins,
-  :func:`~particleviz.record.readers.scene_json`), for the reader;
+  :func:`~particleviz.record._files.scene_to_json`), for the reader;
 * ``/particleviz/checksum`` — ``AnyValues(positions_crc32=...)``: CRC-32 of each frame's float32
   positions, so the reader finds damaged bytes (rrd itself has no checksum);
 * a default blueprint, laid out for what a reviewer looks at first: the motion (the spatial view, framed
@@ -53,11 +53,10 @@ import numpy as np
 from ..paths import check_nonempty, check_overwrite
 from ..validation import as_real
 from ._background import BackgroundWriter
-from ._files import check_writable, frame_points_f32, open_error, plane_basis, unit, vec
+from ._files import check_writable, frame_points_f32, open_error, plane_basis, scene_to_json, unit, vec
 from ._guard import FifoPump
 from ._viser_scene import particle_colors
 from .base import Frame, SceneInfo, Sink, drawable_colliders
-from .readers import scene_json
 
 MODES = ("columns", "log")
 
@@ -186,7 +185,7 @@ class RerunSink(Sink):
         if self.mode == "log":
             rec.set_log_tick_enabled(False)
             rec.set_log_time_enabled(False)
-        rec.send_property("particleviz", rr.AnyValues(scene=scene_json(scene)))
+        rec.send_property("particleviz", rr.AnyValues(scene=scene_to_json(scene)))
         rec.send_recording_name(scene.name)
         if self._dim == 3:
             rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
