@@ -1,0 +1,131 @@
+"""Ctrl-C (or SIGTERM) again and again while ``particleviz run`` stops: the recordings still close whole.
+
+The first signal stops the run at the next step boundary; every later one, while the run unwinds and the
+recordings are being closed, may only say "please wait": the MCAP gets its summary and footer (the ``mcap``
+library's own reader lists every message), the .rrd is complete, and both hold exactly the frames the
+command says it wrote. Each run is a real ``python -m particleviz`` process in its own session, sent the
+signals with ``os.killpg`` as a terminal's Ctrl-C is. Issue #24, item 6.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import pytest
+
+from particleviz.record import load_recording
+
+pytestmark = pytest.mark.timeout(180)
+
+EVERY = 2
+#: rain's full 10^5 drops: 1.2 MB a frame, so closing takes long enough to be hit by a second signal
+COUNT = 100_000
+CLOSED = re.compile(r"after (\d+) steps .*recordings closed: (\d+) frames? \(steps 0\.\.(\d+)\)")
+
+
+def _child() -> None:
+    """SIGINT back to its default in the child (a non-interactive shell may pass it on ignored)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _start(tmp_path: Path) -> tuple[subprocess.Popen[str], Path, Path]:
+    mcap, rrd = tmp_path / "x.mcap", tmp_path / "x.rrd"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "particleviz", "run", "rain", "--set", f"count={COUNT}", "--duration", "1000",
+         "--every", str(EVERY), "--no-progress", "--mcap", str(mcap), "--rrd", str(rrd)],
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
+        start_new_session=True, preexec_fn=_child,
+    )
+    deadline = time.monotonic() + 120
+    while not (mcap.exists() and mcap.stat().st_size > 12 * COUNT * 10):  # ~10 frames are on their way
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            out, err = proc.communicate()
+            raise AssertionError(f"the run did not start recording: exit {proc.returncode}\n{out}\n{err}")
+        time.sleep(0.02)
+    return proc, mcap, rrd
+
+
+def _mcap_library_view(path: Path) -> tuple[int, int | None]:
+    """``(messages on /particles, the summary's count of them)`` by the ``mcap`` library's own reader
+    (``None``: no summary); AssertionError when the reader cannot read the file."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        try:
+            summary = make_reader(f).get_summary()
+            f.seek(0)
+            count = sum(1 for _s, _c, _m in make_reader(f).iter_messages(topics=["/particles"]))
+        except Exception as exc:  # noqa: BLE001 - the library raises its own types for a cut-short file
+            what = f"{type(exc).__name__}: {exc}"
+            raise AssertionError(f"the mcap library cannot read {path}: {what}") from None
+    if summary is None or summary.statistics is None:
+        return count, None
+    ids = [c.id for c in summary.channels.values() if c.topic == "/particles"]
+    return count, sum(summary.statistics.channel_message_counts.get(i, 0) for i in ids)
+
+
+def _check(proc: subprocess.Popen[str], mcap: Path, rrd: Path, first: int) -> None:
+    _out, err = proc.communicate(timeout=120)
+    assert "Traceback" not in err, err
+    # the status of the first signal; a signal that lands once the interpreter is tearing itself down
+    # (after the command returned, its handlers restored) ends the process by that signal instead
+    assert proc.returncode in (128 + first, -signal.SIGINT, -signal.SIGTERM), (proc.returncode, err)
+    lines = [ln for ln in err.splitlines() if "recordings closed" in ln]
+    assert len(lines) == 1, err
+    m = CLOSED.search(lines[0])
+    assert m, lines[0]
+    steps, frames, last = map(int, m.groups())
+    assert last == EVERY * (frames - 1) and last <= steps, lines[0]
+
+    count, in_summary = _mcap_library_view(mcap)
+    assert in_summary is not None, f"{mcap} has no summary (CLI: {lines[0]})"
+    assert count == in_summary == frames, (count, in_summary, lines[0])
+    for path in (mcap, rrd):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # an incomplete recording warns
+            rec = load_recording(path)
+        assert rec.complete, (path, rec.problem)
+        assert [f.step for f in rec.frames] == list(range(0, last + 1, EVERY)), (path, lines[0])
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.02, 0.06, 0.3], ids=["at-once", "20ms", "60ms", "300ms"])
+def test_ctrl_c_twice_keeps_both_recordings_whole(tmp_path, delay):
+    proc, mcap, rrd = _start(tmp_path)
+    try:
+        os.killpg(proc.pid, signal.SIGINT)
+        time.sleep(delay)
+        os.killpg(proc.pid, signal.SIGINT)
+        _check(proc, mcap, rrd, signal.SIGINT)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def test_a_burst_of_ctrl_c_and_sigterm_while_stopping_keeps_both_recordings_whole(tmp_path):
+    """A user hammering Ctrl-C, then a supervisor's SIGTERMs, all through the stop and the close."""
+    proc, mcap, rrd = _start(tmp_path)
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+        for i in range(60):
+            if proc.poll() is not None:
+                break
+            try:
+                os.killpg(proc.pid, signal.SIGINT if i % 3 else signal.SIGTERM)
+            except ProcessLookupError:
+                break
+            time.sleep(0.005)
+        _check(proc, mcap, rrd, signal.SIGTERM)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
