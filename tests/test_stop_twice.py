@@ -14,6 +14,7 @@ import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 import warnings
 from pathlib import Path
@@ -129,3 +130,81 @@ def test_a_burst_of_ctrl_c_and_sigterm_while_stopping_keeps_both_recordings_whol
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+# -- the sinks' own close, interrupted in-process (Ctrl-C delivered to the main thread) ----------------
+
+
+def _interrupt_main_in(seconds: float) -> threading.Timer:
+    """SIGINT to the main thread after ``seconds`` (pthread_kill: the main thread itself gets it, so a
+    blocking ``join`` there is woken up and raises ``KeyboardInterrupt``)."""
+    main = threading.main_thread().ident
+    assert main is not None
+    timer = threading.Timer(seconds, signal.pthread_kill, (main, signal.SIGINT))
+    timer.start()
+    return timer
+
+
+@pytest.fixture
+def ctrl_c_raises():
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
+def test_background_writer_close_runs_every_job_when_interrupted(ctrl_c_raises):
+    from particleviz.record._background import BackgroundWriter
+
+    done: list[str] = []
+    bg = BackgroundWriter("t", [object()])
+    bg.submit(lambda: (time.sleep(0.5), done.append("slow")))
+    bg.submit(lambda: done.append("after"))
+    timer = _interrupt_main_in(0.1)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            bg.close()
+    finally:
+        timer.cancel()
+        timer.join()
+    assert done == ["slow", "after"]  # the worker ran to the end before the interrupt came out
+    bg.close()  # a second close does nothing
+
+
+def test_background_writer_close_runs_the_last_job_also_after_an_error():
+    from particleviz.record._background import BackgroundWriter
+
+    done: list[str] = []
+    bg = BackgroundWriter("t", [object()])
+    bg.submit(lambda: 1 / 0)
+    bg.submit(lambda: done.append("skipped"))
+    with pytest.raises(ZeroDivisionError):
+        bg.close(last=lambda: done.append("last"))
+    assert done == ["last"]
+
+
+def test_mcap_sink_close_interrupted_still_writes_every_frame_and_the_summary(tmp_path, ctrl_c_raises):
+    import numpy as np
+
+    from particleviz.record.base import Frame, SceneInfo
+    from particleviz.record.mcap_sink import McapSink
+
+    path = tmp_path / "i.mcap"
+    sink = McapSink(path, slots=3)
+    sink.open(SceneInfo("t", 3))
+    sink.write(Frame(0, 0.0, np.zeros((50, 3))))
+    assert sink._bg is not None
+    sink._bg.submit(lambda: time.sleep(0.5))  # a slow disk: the next frames wait in the queue
+    for k in range(1, 4):
+        sink.write(Frame(k, 0.01 * k, np.full((50, 3), float(k))))
+    timer = _interrupt_main_in(0.1)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            sink.close()
+    finally:
+        timer.cancel()
+        timer.join()
+    count, in_summary = _mcap_library_view(path)
+    assert count == in_summary == 4
+    rec = load_recording(path)
+    assert rec.complete and [f.step for f in rec.frames] == [0, 1, 2, 3]
+    sink.close()  # closed: a second close does nothing

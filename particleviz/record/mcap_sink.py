@@ -411,11 +411,13 @@ class McapSink(Sink):
                 self._write_colliders(self._last_t)
         finally:
             self._backend, self._bg = None, None
-            try:
-                if bg is not None:
-                    bg.close()  # runs what is queued; raises a writer error
-            finally:
+            if bg is None:
                 b.close()
+            else:
+                # the summary is written on the worker after the queued frames (also after a writer
+                # error), and close() waits for it even when this thread is interrupted (a second
+                # Ctrl-C): the file is never left without its summary, nor written by two threads
+                bg.close(last=b.close)  # raises a writer error (the first one)
         self.frames_flushed = self._frames_done
 
     def outputs(self) -> list[str]:
