@@ -79,10 +79,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     _announce(sim, name, params, args, steps, every, recorders.files)
     stop = StopRequest(recorders.viewer)
     sim.controllers.insert(0, stop.check)
-    try:
-        summary = _simulate(sim, args, steps, every, recorders, stop)
-    except KeyboardInterrupt:  # a stop request: the recordings are closed, the live view stopped
-        return _interrupted(sim, stop, recorders)
+    # the handlers stay until what the closed recordings hold is said: a signal while the run stops, the
+    # recordings close or the message is printed only says "please wait" (see StopRequest)
+    with stop:
+        try:
+            summary = _simulate(sim, args, steps, every, recorders, stop)
+        except KeyboardInterrupt:  # a stop request: the recordings are closed, the live view stopped
+            return _interrupted(sim, stop, recorders)
     _report_done(summary)
     if recorders.viewer is not None and args.keep_serving:
         recorders.viewer.wait()  # prints the URL, serves until Ctrl-C, then stops the server
@@ -171,18 +174,19 @@ def _announce(sim: Simulation, name: str, params: dict[str, Any], args: argparse
 
 def _simulate(sim: Simulation, args: argparse.Namespace, steps: int | None, every: int,
               recorders: _Recorders, stop: StopRequest) -> RunSummary:
-    """``sim.run`` into the recorders; a failure stops the live view and becomes :class:`RunFailed`
-    naming what was recorded. A stop request stops the live view and reaches the caller as
-    ``KeyboardInterrupt``."""
+    """``sim.run`` into the recorders (between ``stop``'s markers: see :meth:`StopRequest.bracket`); a
+    failure stops the live view and becomes :class:`RunFailed` naming what was recorded. A stop request
+    stops the live view and reaches the caller as ``KeyboardInterrupt``. The caller has ``stop``'s
+    handlers installed."""
     from ..errors import RecordingError, StabilityError
 
     progress = not args.no_progress and sys.stderr.isatty()
     try:
-        with stop, warnings.catch_warnings():
+        with warnings.catch_warnings():
             # a blowing-up state overflows float32 in the recorders: those values are stored as inf
             warnings.filterwarnings("ignore", "overflow encountered in cast", RuntimeWarning)
-            return sim.run(steps=steps, duration=args.duration, sinks=recorders.sinks, every=every,
-                           progress=progress)
+            return sim.run(steps=steps, duration=args.duration, sinks=stop.bracket(recorders.sinks),
+                           every=every, progress=progress)
     except (StabilityError, RecordingError) as exc:
         stop_viewer(recorders.viewer)
         raise RunFailed(_failure_message(exc, sim, recorders)) from None

@@ -7,11 +7,16 @@ exits with 128 + the signal's number.
 
 from __future__ import annotations
 
+import atexit
+import os
 import signal
+import sys
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from types import FrameType, TracebackType
 from typing import TYPE_CHECKING, Any, TypeAlias
+
+from ..record.base import Controls, Frame, SceneInfo, Sink
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..record.viser_sink import ViserSink
@@ -27,7 +32,11 @@ class StopRequest:
 
     The handler only sets a flag (and unpauses a paused live view); a controller that runs before every
     step raises ``KeyboardInterrupt`` there, so no sink is ever interrupted half-way through a frame and
-    ``Simulation.run`` closes every recording. A second signal raises at once.
+    ``Simulation.run`` closes every recording. A second signal raises at once when it lands in a step
+    (a slow force field, say), but never inside a sink nor once the run is stopping: while a sink opens,
+    takes a frame or closes (between :meth:`bracket`'s two markers), and while a ``KeyboardInterrupt`` is
+    already on its way to the close, a signal only says "please wait". So any number of signals leave
+    whole files holding exactly the frames the command reports; only SIGKILL cuts them short.
     """
 
     SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
@@ -36,6 +45,10 @@ class StopRequest:
         self.signum: int | None = None
         self.viewer = viewer
         self._previous: dict[int, _Handler] = {}
+        self._raised = False  # the handler raised its KeyboardInterrupt: the run is on its way out
+        self._in_sinks = False  # the main thread is inside a sink (open, a frame): do not raise there
+        self._closing = False  # the sinks are being closed (or are closed): never raise again
+        self._told = False  # "please wait" was said
 
     def __enter__(self) -> StopRequest:
         if threading.current_thread() is threading.main_thread():
@@ -46,21 +59,120 @@ class StopRequest:
     def __exit__(self, *exc: object) -> None:
         for s, handler in self._previous.items():
             signal.signal(s, handler)
+        if self._previous and self.signum is not None:
+            _ignore_signals_at_exit()
         self._previous.clear()
 
     def handle(self, signum: int, _frame: FrameType | None) -> None:
-        """The signal handler: the first signal requests the stop, a second raises ``KeyboardInterrupt``."""
-        if self.signum is not None:  # second signal: do not wait for the step boundary
-            raise KeyboardInterrupt
-        self.signum = signum
-        interrupt = getattr(self.viewer, "interrupt", None)
-        if callable(interrupt):
-            interrupt()
+        """The signal handler: the first signal requests the stop; a second raises ``KeyboardInterrupt``
+        unless that would cut a sink short (see the class), in which case it says "please wait"."""
+        if self.signum is None:
+            self.signum = signum
+            interrupt = getattr(self.viewer, "interrupt", None)
+            if callable(interrupt):
+                interrupt()
+            return
+        if self.stopping():
+            self._say_wait()
+            return
+        self._raised = True  # second signal: do not wait for the step boundary
+        raise KeyboardInterrupt
+
+    def stopping(self) -> bool:
+        """True when a signal must not raise: a sink is busy, the sinks are closing, or the stop's
+        ``KeyboardInterrupt`` is already unwinding the run (raised by :meth:`check` or :meth:`handle`)."""
+        return (self._raised or self._in_sinks or self._closing
+                or isinstance(sys.exc_info()[1], KeyboardInterrupt))
+
+    def _say_wait(self) -> None:
+        if self._told:
+            return
+        self._told = True
+        # os.write, not print: the handler may run inside a print to stderr (a reentrant call fails)
+        try:
+            os.write(2, b"particleviz: stopping: closing the recordings, please wait "
+                        b"(SIGKILL would cut them short)\n")
+        except OSError:
+            pass
 
     def check(self, _sim: object) -> None:
         """A simulation controller: raises ``KeyboardInterrupt`` once a stop was requested."""
         if self.signum is not None:
             raise KeyboardInterrupt
+
+    def bracket(self, sinks: Sequence[Sink]) -> list[Sink]:
+        """``sinks`` between two markers: from the first marker's call (bind, open, the frame's
+        ``points_buffer`` and ``write``) to the last's, the main thread is inside the sinks and a signal
+        does not raise; once the first marker is closed (``Simulation.run`` closes sinks in order), no
+        signal raises any more."""
+        return [_Enter(self), *sinks, _Leave(self)]
+
+
+class _Enter(Sink):
+    """The first sink of :meth:`StopRequest.bracket`: the sinks are busy from here."""
+
+    keeps_frames = False
+
+    def __init__(self, stop: StopRequest) -> None:
+        self._stop = stop
+
+    def bind(self, controls: Controls) -> None:
+        self._stop._in_sinks = True
+
+    def open(self, scene: SceneInfo) -> None:
+        self._stop._in_sinks = True
+
+    def points_buffer(self, n: int) -> None:
+        self._stop._in_sinks = True  # the first call of a frame: other sinks may send batches here
+        return None
+
+    def write(self, frame: Frame) -> None:
+        self._stop._in_sinks = True
+
+    def close(self) -> None:
+        self._stop._closing = True
+
+
+class _Leave(Sink):
+    """The last sink of :meth:`StopRequest.bracket`: every sink has had the call."""
+
+    keeps_frames = False
+
+    def __init__(self, stop: StopRequest) -> None:
+        self._stop = stop
+
+    def bind(self, controls: Controls) -> None:
+        self._stop._in_sinks = False
+
+    def open(self, scene: SceneInfo) -> None:
+        self._stop._in_sinks = False
+
+    def write(self, frame: Frame) -> None:
+        self._stop._in_sinks = False
+
+    def close(self) -> None:
+        pass
+
+
+_IGNORE_AT_EXIT: list[bool] = []
+
+
+def _ignore_signals_at_exit() -> None:
+    """Once a run was stopped by a signal: ignore SIGINT/SIGTERM/SIGHUP while the interpreter tears itself
+    down (an ``atexit`` hook, so a caller that goes on keeps its handlers). The files are closed and the
+    message printed by then; the teardown of the native libraries takes a second or so, and a signal
+    meanwhile would print a stray ``KeyboardInterrupt`` or end the process by the signal instead of
+    exiting with 128 + the first signal's number."""
+    if _IGNORE_AT_EXIT:
+        return
+    _IGNORE_AT_EXIT.append(True)
+
+    def ignore() -> None:
+        if threading.current_thread() is threading.main_thread():
+            for s in StopRequest.SIGNALS:
+                signal.signal(s, signal.SIG_IGN)
+
+    atexit.register(ignore)
 
 
 class TerminateAsInterrupt:
