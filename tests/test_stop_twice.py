@@ -74,14 +74,17 @@ def _mcap_library_view(path: Path) -> tuple[int, int | None]:
     return count, sum(summary.statistics.channel_message_counts.get(i, 0) for i in ids)
 
 
-def _check(proc: subprocess.Popen[str], mcap: Path, rrd: Path, first: int) -> None:
-    _out, err = proc.communicate(timeout=120)
+def _check(proc: subprocess.Popen[str], mcap: Path, rrd: Path, err: str | None = None) -> None:
+    """The command's last message against the files; ``err``: its stderr (default: read it now)."""
+    if err is None:
+        _out, err = proc.communicate(timeout=120)
     assert "Traceback" not in err, err
-    # the status of the first signal; a signal that lands once the interpreter is tearing itself down
-    # (after the command returned, its handlers restored) ends the process by that signal instead
-    assert proc.returncode in (128 + first, -signal.SIGINT, -signal.SIGTERM), (proc.returncode, err)
     lines = [ln for ln in err.splitlines() if "recordings closed" in ln]
     assert len(lines) == 1, err
+    # the status of the signal the message names (the first one handled; a SIGINT pending together with
+    # the first SIGTERM is handled first), also when later ones land while the interpreter tears down
+    first = signal.SIGINT if "interrupted" in lines[0] else signal.SIGTERM
+    assert proc.returncode == 128 + first, (proc.returncode, err)
     m = CLOSED.search(lines[0])
     assert m, lines[0]
     steps, frames, last = map(int, m.groups())
@@ -105,7 +108,8 @@ def test_ctrl_c_twice_keeps_both_recordings_whole(tmp_path, delay):
         os.killpg(proc.pid, signal.SIGINT)
         time.sleep(delay)
         os.killpg(proc.pid, signal.SIGINT)
-        _check(proc, mcap, rrd, signal.SIGINT)
+        _check(proc, mcap, rrd)
+        assert proc.returncode == 128 + signal.SIGINT
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -113,19 +117,30 @@ def test_ctrl_c_twice_keeps_both_recordings_whole(tmp_path, delay):
 
 
 def test_a_burst_of_ctrl_c_and_sigterm_while_stopping_keeps_both_recordings_whole(tmp_path):
-    """A user hammering Ctrl-C, then a supervisor's SIGTERMs, all through the stop and the close."""
+    """A supervisor's SIGTERM, then Ctrl-C and SIGTERM every 5 ms while the run stops and the recordings
+    close, until the command says what they hold (the scope of the promise: signals after its last
+    message land in the interpreter's own exit)."""
     proc, mcap, rrd = _start(tmp_path)
+    lines: list[str] = []
+    assert proc.stderr is not None
+    reader = threading.Thread(target=lambda: lines.extend(proc.stderr or ()), daemon=True)
+    reader.start()
     try:
         os.killpg(proc.pid, signal.SIGTERM)
-        for i in range(60):
-            if proc.poll() is not None:
-                break
+        sent = 1
+        deadline = time.monotonic() + 60
+        while proc.poll() is None and not any("recordings closed" in ln for ln in lines):
+            assert time.monotonic() < deadline, lines
             try:
-                os.killpg(proc.pid, signal.SIGINT if i % 3 else signal.SIGTERM)
+                os.killpg(proc.pid, signal.SIGINT if sent % 3 else signal.SIGTERM)
             except ProcessLookupError:
                 break
+            sent += 1
             time.sleep(0.005)
-        _check(proc, mcap, rrd, signal.SIGTERM)
+        proc.wait(timeout=120)
+        reader.join(timeout=10)
+        assert sent >= 2, "no second signal was sent while the run stopped"
+        _check(proc, mcap, rrd, "".join(lines))
     finally:
         if proc.poll() is None:
             proc.kill()
