@@ -449,11 +449,14 @@ def _check_sinks(sinks: Sequence[Sink]) -> None:
 def _close(opened: list[Sink]) -> None:
     """Close every opened sink, also when one fails; the first failure is raised unless an exception is
     already on its way."""
-    errors = []
+    errors: list[BaseException] = []
     for sink in opened:
         try:
             sink.close()
-        except Exception as exc:  # keep closing the others
+        except BaseException as exc:  # keep closing the others, a Ctrl-C during one's close included
             errors.append(exc)
+    interrupt = next((e for e in errors if isinstance(e, KeyboardInterrupt)), None)
+    if interrupt is not None:
+        raise interrupt
     if errors and sys.exc_info()[0] is None:
         raise errors[0]

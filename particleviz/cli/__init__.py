@@ -13,8 +13,10 @@ format is only replaced with ``--force``. A full disk stops the run at the first
 
 Crash safety of ``particleviz run``: the first Ctrl-C (or SIGTERM, SIGHUP) stops the run at the next step
 boundary and closes every recording, so the files are complete and hold every frame written; a second
-Ctrl-C interrupts at once. A process killed outright (SIGKILL) loses at most the frames written since
-the last periodic flush (``--flush-seconds``, default 1 s); ``particleviz view`` opens such files.
+Ctrl-C during a step (a slow force field) interrupts it at once, but never a recording being written or
+closed (the CLI then says it is closing them). A process killed outright (SIGKILL) loses at most the
+frames written since the last periodic flush (``--flush-seconds``, default 1 s); ``particleviz view``
+opens such files.
 
 The package, one job a module: :mod:`~particleviz.cli.parser` the grammar and argument types,
 :mod:`~particleviz.cli.errors` the errors and traceback trimming, :mod:`~particleviz.cli.paths` output

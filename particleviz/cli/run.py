@@ -30,16 +30,19 @@ if TYPE_CHECKING:  # pragma: no cover
 class _Tally(Sink):
     """Counts the frames handed to the sinks (for the messages after a failure or an interrupt)."""
 
+    #: it keeps only the step number: the simulation need not copy frames for it
+    keeps_frames = False
+
     def __init__(self) -> None:
         self.frames = 0
-        self.last: Frame | None = None
+        self.last: int | None = None
 
     def open(self, scene: SceneInfo) -> None:
         self.frames, self.last = 0, None
 
     def write(self, frame: Frame) -> None:
         self.frames += 1
-        self.last = frame
+        self.last = frame.step
 
     def close(self) -> None:
         pass
@@ -47,7 +50,7 @@ class _Tally(Sink):
     def describe(self) -> str:
         if self.last is None:
             return "no frame"
-        return f"{self.frames} frame{'s' * (self.frames != 1)} (steps 0..{self.last.step})"
+        return f"{self.frames} frame{'s' * (self.frames != 1)} (steps 0..{self.last})"
 
 
 @dataclass
