@@ -6,7 +6,8 @@ plain dict of results; it never raises for a failing run. The outcome is
 - ``ok``: the run finished; ``energy_final`` and the scene's ``metrics(sim)`` are filled in;
 - ``unstable``: it raised :class:`~particleviz.StabilityError`; ``fail_step`` (1 = first step) and
   ``fail_time`` (s, at the start of that step) come from the error;
-- ``error``: ``build()``, the run or ``metrics()`` raised anything else; ``message`` says what.
+- ``error``: ``build()``, the run or ``metrics()`` raised anything else, ``SystemExit`` and
+  ``KeyboardInterrupt`` included; ``message`` says what.
 
 Energies are total energies (kinetic + potential, joules). They are read from the frames the simulation
 hands to its sinks, i.e. at step 0 and every ``every``-th step, and once more from the final state
@@ -180,7 +181,8 @@ def run_one(task: dict) -> dict[str, Any]:
                 except Exception as exc:
                     raise RuntimeError(f"metrics() failed: {_first_line(exc)}") from exc
             out["outcome"] = "ok"
-    except Exception as exc:  # one failing run is a row, never the end of the sweep
+    except BaseException as exc:  # noqa: BLE001 - one failing run is a row, never the end of the sweep:
+        # also sys.exit() or a KeyboardInterrupt raised by the scene's code (the workers ignore SIGINT)
         out.update(outcome="error", message=_first_line(exc), metrics={})
     finally:
         out["wall_time_s"] = time.perf_counter() - t0
