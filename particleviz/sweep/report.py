@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import io
 import math
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, TextIO
+
+from .results import write_atomic
 
 
 def _clock(seconds: float) -> str:
@@ -184,8 +187,8 @@ def plot_summary(rows: Sequence[dict[str, Any]], x_name: str, line_names: Sequen
         ax.legend(fontsize=8)
     ax.grid(True, alpha=0.3)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp)
+    image = io.BytesIO()
+    fig.savefig(image, format="png")
     plt.close(fig)
-    tmp.replace(path)
+    write_atomic(path, image.getvalue())
     return None
