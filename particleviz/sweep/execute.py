@@ -11,10 +11,16 @@ in grid order); close them (``contextlib.closing``) to stop early, which cancels
 - :func:`run_dask`: tasks submitted to ``dask.distributed.Client(address)`` (or a scheduler file). Workers
   must import particleviz (same version); a user's scene file travels with the task. Recordings are
   written on the worker to a temporary file and sent back, so workers need not share the output folder.
+  A task the cluster fails (scheduler or worker lost, future cancelled) is :data:`UNFINISHED`, not an
+  ``error``: it is not the run's result.
+
+A run's own exception, ``SystemExit`` and ``KeyboardInterrupt`` included, is its ``error`` row; it never
+ends the sweep.
 """
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import multiprocessing
 import os
@@ -31,9 +37,43 @@ from .worker import run_one
 Pair = tuple[dict[str, Any], dict[str, Any]]
 
 
+#: the outcome of a run the infrastructure failed (a lost scheduler or worker, a cancelled future): not
+#: the run's result, so it gets no row; the sweep ends non-zero and ``--resume`` runs it again
+UNFINISHED = "unfinished"
+#: how the error rows written for such runs before began (``--resume`` runs them again)
+INFRASTRUCTURE_PREFIX = "Dask task failed: "
+
+
 def failed(message: str) -> dict[str, Any]:
     """A worker result for a run that could not be executed at all."""
     return {"outcome": "error", "message": message, "metrics": {}}
+
+
+def unfinished(message: str) -> dict[str, Any]:
+    """A result for a run the infrastructure failed: no row; the run stays to do."""
+    return {"outcome": UNFINISHED, "message": message, "metrics": {}}
+
+
+def is_infrastructure_error(row: dict[str, Any]) -> bool:
+    """True for an ``error`` row that records an infrastructure failure, not the run's own (written by
+    earlier versions): ``--resume`` runs it again."""
+    return row.get("outcome") == "error" and str(row.get("message") or "").startswith(INFRASTRUCTURE_PREFIX)
+
+
+def _describe(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}"[:300] if text else type(exc).__name__
+
+
+def _run_error(exc: BaseException) -> bool:
+    """True when a Dask task's exception is the run's own doing, not the cluster's.
+
+    ``run_one`` never raises, so nearly every exception is the cluster's (a lost scheduler or worker, a
+    cancelled future, particleviz missing on a worker). The exception: ``KilledWorker``, a task that
+    every worker it was given to died running (Dask already retried it elsewhere), like a run that
+    kills its local worker process twice.
+    """
+    return type(exc).__name__ == "KilledWorker"
 
 
 def _ignore_sigint() -> None:
@@ -78,13 +118,16 @@ class LocalPool:
             try:
                 for fut in as_completed(futures):
                     task = futures[fut]
-                    try:
-                        result = fut.result()
-                    except BrokenProcessPool:
+                    # the stored exception, not fut.result(): whatever the run raised (SystemExit and
+                    # KeyboardInterrupt included) is its row, never this process's exception
+                    exc = fut.exception()
+                    if isinstance(exc, BrokenProcessPool):
                         broken = True
                         break
-                    except Exception as exc:  # e.g. a task that cannot be pickled
+                    if exc is not None:  # e.g. a task that cannot be pickled
                         result = failed(f"{type(exc).__name__}: {exc}")
+                    else:
+                        result = fut.result()
                     finished.add(task["index"])
                     yield task, result
                 clean = True
@@ -186,20 +229,30 @@ def run_dask(tasks: Sequence[dict[str, Any]], client: Any,
     except Exception:  # noqa: BLE001 - only for the note
         pass
     prefix = f"particleviz-sweep-{uuid.uuid4().hex[:12]}"
-    futures = {}
-    for t in tasks:
-        shipped = dict(t, ship=bool(t.get("record")))
-        futures[client.submit(run_one, shipped, key=f"{prefix}-{t['index']}", pure=False)] = t
+    futures: dict[Any, dict[str, Any]] = {}
+    submitted = 0
     try:
+        for t in tasks:
+            shipped = dict(t, ship=bool(t.get("record")))
+            futures[client.submit(run_one, shipped, key=f"{prefix}-{t['index']}", pure=False)] = t
+            submitted += 1
         for fut in dask_completed(list(futures)):
             task = futures.pop(fut)
             try:
                 result = fut.result()
-            except Exception as exc:  # the task could not run (worker lost, import error there, ...)
-                text = " ".join(str(exc).split())
-                result = failed(f"Dask task failed: {type(exc).__name__}: {text}"[:400])
-            fut.release()
+            except (Exception, asyncio.CancelledError) as exc:  # not run: scheduler/worker lost, cancelled
+                if _run_error(exc):
+                    result = failed(f"the Dask workers running it died: {_describe(exc)}")
+                else:
+                    result = unfinished(f"the Dask cluster failed: {_describe(exc)}")
+            with contextlib.suppress(Exception):
+                fut.release()
             yield task, result
+    except (Exception, asyncio.CancelledError) as exc:  # the client failed (scheduler gone): all to do
+        why = unfinished(f"the Dask cluster failed: {_describe(exc)}")
+        for task in [*futures.values(), *tasks[submitted:]]:
+            yield task, dict(why)
+        futures.clear()
     finally:
         if futures:
             with contextlib.suppress(Exception):
