@@ -1,6 +1,7 @@
 """``particleviz sweep``: a scene over a grid of parameters, seeds and integrators (the engine is
 :mod:`particleviz.sweep`); exits 0 once every run has its row in ``results.csv``, also when runs were
-unstable or failed (their ``outcome`` says so)."""
+unstable or failed (their ``outcome`` says so); 1 when runs are left unfinished (a lost Dask cluster) or
+a file cannot be written (a full disk), 2 for a bad argument or output folder."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .errors import CliError
+from .errors import CliError, RunFailed
 from .paths import file_size
 from .stop import TerminateAsInterrupt, describe_stop, stop_exit_status
 
@@ -32,7 +33,7 @@ class _Plan:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from ..sweep import SweepError, run_sweep
+    from ..sweep import SweepError, SweepIncomplete, run_sweep
 
     plan = _plan(args)
     with TerminateAsInterrupt() as terminate:
@@ -45,6 +46,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                                threads=args.threads, plot=not args.no_plot, progress=not args.no_progress)
         except SweepError as exc:
             raise CliError(str(exc)) from None
+        except SweepIncomplete as exc:
+            raise RunFailed(f"sweep incomplete: {exc}") from None
+        except OSError as exc:  # a full disk, a folder removed under the sweep
+            where = exc.filename or args.out
+            raise RunFailed(f"sweep stopped: {where}: {exc.strerror or exc} "
+                            f"[Errno {exc.errno}]; {Path(args.out) / 'results.csv'} holds the runs finished "
+                            "before: make room and continue with the same command and --resume") from None
         except KeyboardInterrupt:
             signum = terminate.signum or signal.SIGINT
             print(f"particleviz: sweep {describe_stop(signum)}; {Path(args.out) / 'results.csv'} holds every "

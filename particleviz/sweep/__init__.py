@@ -7,7 +7,9 @@ each run in a worker process or a Dask task, and writes ``out/results.csv`` (one
 - :mod:`~particleviz.sweep.plan`: the runs and their order, parsing ``--seeds``/``--integrator``/``--dt``;
 - :mod:`~particleviz.sweep.worker`: one run (``run_one``), what is measured and when;
 - :mod:`~particleviz.sweep.execute`: local processes or Dask;
-- :mod:`~particleviz.sweep.results`: the table, CSV/Parquet, reading it back for ``--resume``;
+- :mod:`~particleviz.sweep.results`: the table, CSV/Parquet, written atomically, read back;
+- :mod:`~particleviz.sweep.folder`: the output folder: the sweep's own files (its manifest), the lock;
+- :mod:`~particleviz.sweep.resume`: the finished rows ``--resume`` takes over;
 - :mod:`~particleviz.sweep.report`: progress bar, summary table, plot;
 - :mod:`~particleviz.sweep.engine`: :func:`run_sweep`, tying them together.
 """
@@ -15,8 +17,8 @@ each run in a worker process or a Dask task, and writes ``out/results.csv`` (one
 from __future__ import annotations
 
 from .engine import RECORD_MODES, SweepResult, run_sweep
-from .plan import SweepError, SweepPlan, parse_dts, parse_integrators, parse_seeds
+from .plan import MAX_RUNS, SweepError, SweepIncomplete, SweepPlan, parse_dts, parse_integrators, parse_seeds
 from .worker import run_one
 
-__all__ = ["RECORD_MODES", "SweepError", "SweepPlan", "SweepResult", "parse_dts", "parse_integrators",
-           "parse_seeds", "run_one", "run_sweep"]
+__all__ = ["MAX_RUNS", "RECORD_MODES", "SweepError", "SweepIncomplete", "SweepPlan", "SweepResult",
+           "parse_dts", "parse_integrators", "parse_seeds", "run_one", "run_sweep"]

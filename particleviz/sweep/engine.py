@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import contextlib
-import csv
 import hashlib
-import json
 import math
 import os
 import sys
@@ -17,7 +15,9 @@ from typing import Any, TextIO
 from .. import scenes
 from ..params import ParameterError, check_parameters
 from . import execute, report, results
-from .plan import SweepError, SweepPlan
+from .folder import TABLE, Folder
+from .plan import MAX_RUNS, SweepError, SweepIncomplete, SweepPlan, check_seed, count_runs
+from .resume import finished_rows
 
 RECORD_MODES = ("none", "every", "best")
 
@@ -54,26 +54,22 @@ class SweepResult:
         return out
 
 
-def _prepare_out(out: Path, resume: bool, overwrite: bool) -> None:
-    if out.exists() and not out.is_dir():
-        raise SweepError(f"--out {out}: exists and is not a directory")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".particleviz-write-probe"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        raise SweepError(f"--out {out}: not writable ({exc.strerror or exc})") from None
-    table = out / "results.csv"
-    if table.exists() and not resume:
-        if not overwrite:
-            raise SweepError(f"--out {out}: holds a sweep already (results.csv); pass --resume to continue "
-                             "it or --overwrite to start again")
-        for name in ("results.csv", "results.parquet", "summary.png", "results-unused.csv", "sweep.json"):
-            with contextlib.suppress(FileNotFoundError):
-                (out / name).unlink()
-        for rrd in (out / "runs").glob("*.rrd"):
-            rrd.unlink()
+def _prepare(folder: Folder, name: str, resume: bool, overwrite: bool) -> None:
+    """Refuse a folder holding another sweep (see :mod:`~particleviz.sweep.folder`); ``--overwrite``
+    deletes the sweep's own files there."""
+    out, previous = folder.out, folder.previous
+    has_table = (out / TABLE).exists()
+    if previous is None and not has_table:
+        return
+    other = previous.get("scene") if previous is not None else None
+    if other is not None and other != name and not overwrite:
+        raise SweepError(f"--out {out}: holds a sweep of scene {other}, not {name}; choose another folder "
+                         "(or --overwrite to replace it)")
+    if has_table and not resume and not overwrite:
+        raise SweepError(f"--out {out}: holds a sweep already (results.csv); pass --resume to continue "
+                         "it or --overwrite to start again")
+    if overwrite:
+        folder.remove_all()
 
 
 def _scene_module(scene: str) -> tuple[Any, str, str | None]:
@@ -160,6 +156,8 @@ def run_sweep(
         KeyboardInterrupt: after stopping the workers; the table holds every run finished until then.
     """
     stream = stream if stream is not None else sys.stderr
+    if not os.fspath(out).strip():
+        raise SweepError("--out '': an empty path (it would write into the current directory); name a folder")
     grid = {str(k): list(v) for k, v in (grid or {}).items()}
     fixed = dict(set_params or {})
     if record not in RECORD_MODES:
@@ -176,6 +174,14 @@ def run_sweep(
     for name in fixed:
         if name in grid:
             raise SweepError(f"--set {name}: also swept by --grid {name}")
+    runs = count_runs(grid, len(seeds), len(integrators), len(dts))
+    if runs > MAX_RUNS:
+        axes = [f"{len(v)} {k}" for k, v in grid.items()] + [f"{len(seeds)} seeds"]
+        axes += [f"{len(integrators)} integrators"] * (len(integrators) > 1)
+        axes += [f"{len(dts)} dts"] * (len(dts) > 1)
+        raise SweepError(f"the sweep is {runs:,} runs ({' x '.join(axes)}); at most {MAX_RUNS:,}: split it")
+    for seed in seeds:
+        check_seed(seed)
     module, spec, source = _scene_module(scene)
     name = scenes.scene_name(scene)
     try:
@@ -188,7 +194,7 @@ def run_sweep(
                          f"{', '.join(results.BUILTIN_METRICS)}")
     plan = SweepPlan(scene=spec, scene_source=source, grid=grid, fixed=fixed, seeds=list(seeds),
                      integrators=list(integrators), dts=list(dts), steps=steps, duration=duration,
-                     every=int(every), threads=int(threads))
+                     every=int(every), threads=int(threads), name=scenes.scene_name(scene))
     with contextlib.ExitStack() as stack:
         if scheduler is not None:  # connect first: an unreachable cluster leaves no output folder behind
             client, owned = execute.connect(scheduler)
@@ -198,8 +204,12 @@ def run_sweep(
             scheduler = client
         else:
             where = ""
-        _prepare_out(Path(out), resume, overwrite)
-        sweep = _Sweep(plan, name, Path(out), record, metric, maximize, progress, stream)
+        folder = Folder(Path(out))
+        folder.check()  # before anything is written: a user's folder is refused as it is
+        folder.open()
+        stack.callback(folder.close)
+        _prepare(folder, name, resume, overwrite)
+        sweep = _Sweep(plan, name, folder, record, metric, maximize, progress, stream)
         stack.callback(sweep.close)
         sweep.take_finished_rows(resume)
         sweep.run(jobs, scheduler, where)
@@ -209,9 +219,10 @@ def run_sweep(
 class _Sweep:
     """The state of one sweep while it runs: its tasks, the finished rows, the table, the executor."""
 
-    def __init__(self, plan: SweepPlan, name: str, out: Path, record: str, metric: str, maximize: bool,
-                 progress: bool, stream: TextIO) -> None:
-        self.plan, self.name, self.out = plan, name, out
+    def __init__(self, plan: SweepPlan, name: str, folder: Folder, record: str, metric: str,
+                 maximize: bool, progress: bool, stream: TextIO) -> None:
+        self.plan, self.name, self.folder, self.out = plan, name, folder, folder.out
+        out = folder.out
         self.record, self.metric, self.maximize = record, metric, maximize
         self.progress, self.stream = progress, stream
         self.params = plan.param_names
@@ -219,6 +230,9 @@ class _Sweep:
         self.table = out / "results.csv"
         self.runs_dir = out / "runs"
         self.done: dict[int, dict[str, Any]] = {}
+        self.as_read: dict[str, dict[str, str]] = {}  # cells of the rows taken over, by key
+        self.types: dict[str, list[str]] = {}  # the metric columns' value types, kept in sweep.json
+        self.unfinished: list[str] = []  # why each run the infrastructure failed is not done
         self.executed = 0
         self.notes: list[str] = []
         self.executor: execute.Executor | None = None
@@ -240,49 +254,40 @@ class _Sweep:
             "set": {k: repr(v) for k, v in plan.fixed.items()}, "seeds": plan.seeds,
             "integrators": plan.integrators, "dts": plan.dts, "steps": plan.steps,
             "duration": plan.duration, "every": plan.every, "record": self.record, "metric": self.metric,
-            "maximize": self.maximize,
+            "maximize": self.maximize, "column_types": self.types,
         }
 
     def take_finished_rows(self, resume: bool) -> None:
-        """With ``resume``: keep the rows of ``results.csv`` whose key is one of this sweep's runs."""
-        settings = self.settings()
-        if resume and self.table.exists():
-            previous = _read_settings(self.out)
-            if previous is not None and previous.get("scene") != self.name:
-                raise SweepError(f"--resume: {self.out} holds a sweep of scene {previous.get('scene')}, "
-                                 f"not {self.name}")
-            if previous is not None and previous.get("scene_sha1") != settings["scene_sha1"]:
+        """With ``resume``: keep the rows of ``results.csv`` that are this sweep's runs (see
+        :mod:`~particleviz.sweep.resume`); then write ``sweep.json`` and the table."""
+        previous = self.folder.previous
+        if resume:
+            if previous is not None and previous.get("scene_sha1") != self.settings()["scene_sha1"]:
                 self.note(f"the scene file changed since {self.out} was started: its finished rows are "
                           "kept as they are")
-            try:
-                old = results.read_csv(self.table)
-            except (OSError, ValueError, csv.Error) as exc:
-                raise SweepError(f"--resume: cannot read {self.table}: {exc}") from None
-            by_key = {r["key"]: r for r in old}
-            used = set()
-            for t in self.tasks:
-                row = by_key.get(t["key"])
-                if row is None:
-                    continue
-                used.add(t["key"])
-                if self.record == "every" and row["outcome"] != "error" and not (
-                        row.get("recording") and (self.out / row["recording"]).is_file()):
-                    continue  # finished without its recording: run again to record it
-                self.done[t["index"]] = dict(row, run=t["index"])
-            unused = [r for r in old if r["key"] not in used]
-            if unused:
-                results.write_csv(self.out / "results-unused.csv", unused, [])
-                self.note(f"{len(unused)} finished row(s) of {self.table} are not in this sweep: moved to "
-                          "results-unused.csv")
-        (self.out / "sweep.json").write_text(json.dumps(settings, indent=1, default=repr) + "\n")
+            found = finished_rows(self.folder, self.tasks, self.record, self.note)
+            self.done, self.as_read, self.types = found.rows, found.as_read, found.types
+        self.folder.save(self.settings())
+        self.folder.claim(TABLE)
         self.write()
+
+    def keep_types(self, row: dict[str, Any]) -> None:
+        """Note the types of a new row's metric cells in ``sweep.json`` (to read them back as written)."""
+        changed = False
+        for column, kind in results.value_types(row, self.params).items():
+            kinds = self.types.setdefault(column, [])
+            if kind not in kinds:
+                kinds.append(kind)
+                changed = True
+        if changed:
+            self.folder.save(self.settings())
 
     def rows(self) -> list[dict[str, Any]]:
         """The finished rows, in grid order."""
         return [self.done[i] for i in sorted(self.done)]
 
     def write(self) -> None:
-        results.write_csv(self.table, self.rows(), self.params)
+        results.write_csv(self.table, self.rows(), self.params, self.as_read)
 
     def runner(self) -> execute.Executor:
         """The executor, started (processes) on first use."""
@@ -301,9 +306,7 @@ class _Sweep:
         path = self.runs_dir / task["recording_name"]
         if blob is not None:
             self.runs_dir.mkdir(exist_ok=True)
-            tmp = path.with_name(f".{path.name}.tmp")
-            tmp.write_bytes(blob)
-            tmp.replace(path)
+            results.write_atomic(path, blob)
         if task.get("record") and path.is_file():
             recording = f"runs/{path.name}"
         return results.make_row(task, result, recording)
@@ -311,11 +314,12 @@ class _Sweep:
     def run(self, jobs: int | None, scheduler: Any, where: str) -> None:
         """Run every task without a row, rewriting the table as each finishes."""
         todo = [t for t in self.tasks if t["index"] not in self.done]
-        self._executor_args = (_jobs(jobs, len(todo)), scheduler)
-        if self.record == "every":
+        self._executor_args = (self._jobs(jobs, len(todo)) if scheduler is None else 1, scheduler)
+        if self.record == "every" and todo:
             self.runs_dir.mkdir(exist_ok=True)
-            for t in todo:
-                t["record"] = str(self.runs_dir / t["recording_name"])
+            paths = self.folder.claim(*(f"runs/{t['recording_name']}" for t in todo))
+            for t, path in zip(todo, paths, strict=True):
+                t["record"] = str(path)
         failed_before = sum(r["outcome"] != "ok" for r in self.done.values())
         bar = report.Progress(len(self.tasks), len(self.done), failed_before, self.stream,
                               enabled=self.progress)
@@ -329,13 +333,31 @@ class _Sweep:
         try:
             with contextlib.closing(self.runner().run(todo)) as pairs:
                 for task, result in pairs:
+                    if result["outcome"] == execute.UNFINISHED:  # not the run's result: no row
+                        self.unfinished.append(result["message"])
+                        continue
                     row = self.finish(task, result)
                     self.done[task["index"]] = row
                     self.executed += 1
+                    self.keep_types(row)
                     self.write()
                     bar.update(row["outcome"], _label(row, self.params))
         finally:
             bar.close()
+        if self.unfinished:
+            n = len(self.unfinished)
+            raise SweepIncomplete(
+                f"{n} of {len(self.tasks)} run{'s' * (len(self.tasks) != 1)} unfinished ("
+                f"{self.unfinished[0]}); {self.table} holds the {len(self.done)} finished: continue with "
+                "the same command and --resume", unfinished=n)
+
+    def _jobs(self, jobs: int | None, todo: int) -> int:
+        """Local processes: ``jobs`` (default one per CPU), capped at the CPUs and at the runs to do."""
+        cpus = _cpus()
+        if jobs is not None and int(jobs) > cpus:
+            self.note(f"--jobs {jobs}: capped at {cpus}, the CPUs this process may use (more processes "
+                      "than CPUs only share them, each with its own memory)")
+        return max(1, min(int(jobs) if jobs is not None else cpus, cpus, max(todo, 1)))
 
     def conclude(self, plot: bool) -> SweepResult:
         """The best run (recorded with ``--record best``), Parquet, the plot, the result."""
@@ -347,32 +369,36 @@ class _Sweep:
                              f"{', '.join(header)}); rerun with --resume --metric NAME: nothing runs again")
         best = _choose_best(rows, metric, self.maximize)
         if self.record == "best" and best is not None:
-            best = _record_best(best, self.tasks, rows, self.runs_dir, self.runner, self.note, self.finish)
+            best = _record_best(best, self.tasks, rows, self.folder, self.runner, self.note, self.finish)
             self.write()
-        parquet = self.out / "results.parquet"
-        why = results.write_parquet(parquet, rows, self.params)
+        parquet = self.own("results.parquet")
+        why = results.write_parquet(parquet, rows, self.params) if parquet else "not written by this sweep"
         if why:
             self.note(f"no results.parquet: {why}")
-        plot_path = _plot(rows, self.plan, metric, self.out / "summary.png", self.name, self.note) \
-            if plot else None
+        png = self.own("summary.png") if plot else None
+        plot_path = _plot(rows, self.plan, metric, png, self.name, self.note) if png else None
         return SweepResult(rows=rows, columns=header, executed=self.executed,
                            reused=len(self.tasks) - self.executed, best=best, csv=self.table,
                            parquet=None if why else parquet, plot=plot_path, notes=self.notes)
 
-
-def _read_settings(out: Path) -> dict[str, Any] | None:
-    try:
-        return json.loads((out / "sweep.json").read_text())
-    except (OSError, ValueError):
-        return None
+    def own(self, name: str) -> Path | None:
+        """The path of ``name`` to (over)write, or None (and a note) when that file is not the sweep's."""
+        if not self.folder.may_write(name):
+            self.note(f"{self.out / name} was not written by this sweep: left as it is")
+            return None
+        return self.folder.claim(name)[0]
 
 
 def _runs(n: int) -> str:
     return f"{n} run{'s' * (n != 1)}"
 
 
-def _jobs(jobs: int | None, todo: int) -> int:
-    return max(1, min(int(jobs) if jobs is not None else (os.cpu_count() or 1), max(todo, 1)))
+def _cpus() -> int:
+    """The CPUs this process may run on (its affinity; all of the machine's where that is unknown)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
 
 
 def _label(row: dict[str, Any], params: Sequence[str]) -> str:
@@ -383,24 +409,28 @@ def _label(row: dict[str, Any], params: Sequence[str]) -> str:
 
 
 def _record_best(best: dict[str, Any], tasks: list[dict[str, Any]], rows: list[dict[str, Any]],
-                 runs_dir: Path, runner: Callable[[], execute.Executor], note: Callable[[str], None],
+                 folder: Folder, runner: Callable[[], execute.Executor], note: Callable[[str], None],
                  finish: Callable[[dict, dict], dict]) -> dict[str, Any]:
-    """Record the best run (``--record best``): re-run it with a recording unless it has one already."""
+    """Record the best run (``--record best``): re-run it with a recording unless it has one already.
+    The sweep's other recordings (an earlier best, an earlier ``--record every``) are deleted; no other
+    file in ``runs/``."""
     task = dict(tasks[best["run"]])
-    target = runs_dir / task["recording_name"]
-    stale = [p for p in (runs_dir.glob("*.rrd") if runs_dir.is_dir() else []) if p != target]
-    for rrd in stale:  # recordings of other runs (an earlier best, an earlier --record every)
-        rrd.unlink()
+    name = f"runs/{task['recording_name']}"
+    runs_dir = folder.out / "runs"
+    stale = folder.remove(n for n in folder.recordings() if n != name)
     if stale:
-        note(f"--record best: removed {len(stale)} other recording(s) from {runs_dir}")
+        note(f"--record best: removed {len(stale)} other recording(s) of this sweep from {runs_dir}")
     for r in rows:
         if r is not best and r.get("recording"):
             r["recording"] = ""
-    if best.get("recording") and target.is_file():
+    if best.get("recording") and (folder.out / name).is_file():
         return best
     runs_dir.mkdir(exist_ok=True)
-    task["record"] = str(target)
+    task["record"] = str(folder.claim(name)[0])
     pairs = list(runner().run([task]))
+    if pairs[0][1]["outcome"] == execute.UNFINISHED:
+        note(f"the best run (run {best['run']}) is not recorded: {pairs[0][1]['message']}")
+        return best
     again = finish(*pairs[0])
     same = all(_same(best.get(c), again.get(c)) for c in best if c not in ("wall_time_s", "recording"))
     if not same:
