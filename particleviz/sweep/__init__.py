@@ -10,6 +10,7 @@ each run in a worker process or a Dask task, and writes ``out/results.csv`` (one
 - :mod:`~particleviz.sweep.results`: the table, CSV/Parquet, written atomically, read back;
 - :mod:`~particleviz.sweep.folder`: the output folder: the sweep's own files (its manifest), the lock;
 - :mod:`~particleviz.sweep.resume`: the finished rows ``--resume`` takes over;
+- :mod:`~particleviz.sweep.best`: the best run and its recording (``--record best``);
 - :mod:`~particleviz.sweep.report`: progress bar, summary table, plot;
 - :mod:`~particleviz.sweep.engine`: :func:`run_sweep`, tying them together.
 """

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import math
 import os
 import sys
 from collections.abc import Callable, Mapping, Sequence
@@ -14,6 +13,7 @@ from typing import Any, TextIO
 
 from .. import scenes
 from ..params import ParameterError, check_parameters
+from . import best as best_run
 from . import execute, report, results
 from .folder import TABLE, Folder
 from .plan import MAX_RUNS, SweepError, SweepIncomplete, SweepPlan, check_seed, count_runs
@@ -86,17 +86,6 @@ def _scene_module(scene: str) -> tuple[Any, str, str | None]:
     return module, str(path), path.read_text()
 
 
-def _choose_best(rows: Sequence[dict[str, Any]], metric: str, maximize: bool) -> dict[str, Any] | None:
-    best, best_value = None, None
-    for r in rows:  # ties: the first in grid order
-        v = r.get(metric)
-        if r["outcome"] != "ok" or isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v):
-            continue
-        if best_value is None or (v > best_value if maximize else v < best_value):
-            best, best_value = r, v
-    return best
-
-
 def run_sweep(
     scene: str,
     grid: Mapping[str, Sequence[Any]] | None = None,
@@ -127,7 +116,9 @@ def run_sweep(
         scene: a built-in scene name or the path of a ``.py`` scene file.
         grid: ``{parameter: [values]}`` for ``build()``, swept in order (first = outermost).
         out: output folder: ``results.csv``, ``results.parquet``, ``summary.png``, ``runs/*.rrd``,
-            ``sweep.json`` (the sweep's settings).
+            ``sweep.json`` (the sweep's settings and the files it wrote: the only ones it deletes or
+            overwrites). New, empty or a sweep's; locked while the sweep runs (see
+            :mod:`~particleviz.sweep.folder`).
         set_params: parameters passed unchanged to every run.
         seeds, integrators, dts: swept too; None in ``integrators``/``dts`` = the scene's own.
         steps, duration: run length (steps, or simulated seconds); both None = the scene's
@@ -151,8 +142,12 @@ def run_sweep(
         between two sweeps apart from ``wall_time_s``.
 
     Raises:
-        SweepError: a bad argument or output folder (before anything runs). A failing run never raises:
-            it is a row with outcome ``unstable`` or ``error``.
+        SweepError: a bad argument or output folder (before anything runs; also a folder another sweep
+            is running in). A failing run never raises: it is a row with outcome ``unstable`` or
+            ``error``, whatever it raised (``SystemExit`` and ``KeyboardInterrupt`` included).
+        SweepIncomplete: runs the Dask cluster failed (lost scheduler or worker) have no row; the table
+            holds the others and ``resume=True`` runs them.
+        OSError: a file of the folder cannot be written (a full disk); it names the file.
         KeyboardInterrupt: after stopping the workers; the table holds every run finished until then.
     """
     stream = stream if stream is not None else sys.stderr
@@ -367,9 +362,9 @@ class _Sweep:
         if any(r["outcome"] == "ok" for r in rows) and metric not in header:
             raise SweepError(f"--metric {metric}: not a column of {self.table} (its columns: "
                              f"{', '.join(header)}); rerun with --resume --metric NAME: nothing runs again")
-        best = _choose_best(rows, metric, self.maximize)
+        best = best_run.choose(rows, metric, self.maximize)
         if self.record == "best" and best is not None:
-            best = _record_best(best, self.tasks, rows, self.folder, self.runner, self.note, self.finish)
+            best = best_run.record(best, self.tasks, rows, self.folder, self.runner, self.note, self.finish)
             self.write()
         parquet = self.own("results.parquet")
         why = results.write_parquet(parquet, rows, self.params) if parquet else "not written by this sweep"
@@ -406,44 +401,6 @@ def _label(row: dict[str, Any], params: Sequence[str]) -> str:
     if row.get("integrator"):
         parts.append(str(row["integrator"]))
     return " ".join(parts)
-
-
-def _record_best(best: dict[str, Any], tasks: list[dict[str, Any]], rows: list[dict[str, Any]],
-                 folder: Folder, runner: Callable[[], execute.Executor], note: Callable[[str], None],
-                 finish: Callable[[dict, dict], dict]) -> dict[str, Any]:
-    """Record the best run (``--record best``): re-run it with a recording unless it has one already.
-    The sweep's other recordings (an earlier best, an earlier ``--record every``) are deleted; no other
-    file in ``runs/``."""
-    task = dict(tasks[best["run"]])
-    name = f"runs/{task['recording_name']}"
-    runs_dir = folder.out / "runs"
-    stale = folder.remove(n for n in folder.recordings() if n != name)
-    if stale:
-        note(f"--record best: removed {len(stale)} other recording(s) of this sweep from {runs_dir}")
-    for r in rows:
-        if r is not best and r.get("recording"):
-            r["recording"] = ""
-    if best.get("recording") and (folder.out / name).is_file():
-        return best
-    runs_dir.mkdir(exist_ok=True)
-    task["record"] = str(folder.claim(name)[0])
-    pairs = list(runner().run([task]))
-    if pairs[0][1]["outcome"] == execute.UNFINISHED:
-        note(f"the best run (run {best['run']}) is not recorded: {pairs[0][1]['message']}")
-        return best
-    again = finish(*pairs[0])
-    same = all(_same(best.get(c), again.get(c)) for c in best if c not in ("wall_time_s", "recording"))
-    if not same:
-        note(f"the recorded re-run of the best run (run {best['run']}) did not reproduce its row: the scene "
-             "is not deterministic")
-    best["recording"] = again["recording"]
-    return best
-
-
-def _same(a: Any, b: Any) -> bool:
-    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
-        return True
-    return a == b
 
 
 def _plot(rows: list[dict[str, Any]], plan: SweepPlan, metric: str, path: Path, name: str,
