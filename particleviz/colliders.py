@@ -65,7 +65,8 @@ class Collider:
             raise ValueError(f"restitution must be in [0, 1], got {self.restitution}")
         self.friction = as_real(friction, "friction", nonnegative=True)
 
-    def resolve(self, X, V, Xprev, free, n, rest_speed) -> int:  # pragma: no cover - interface
+    def resolve(self, X: np.ndarray, V: np.ndarray, Xprev: np.ndarray | None, free: np.ndarray, n: int,
+                rest_speed: float) -> int:  # pragma: no cover - interface
         """Put back every free particle among the first ``n`` that ended the step on the wrong side and
         respond to its velocity; returns how many. ``X``, ``V``, ``Xprev`` are ``(dim, capacity)``
         buffers (``Xprev``: where each particle started the step, or None unless
@@ -76,11 +77,11 @@ class Collider:
         """The static description sinks draw (kind and parameters)."""
         raise NotImplementedError
 
-    def signed_distance(self, points) -> np.ndarray:  # pragma: no cover - interface
+    def signed_distance(self, points: np.ndarray) -> np.ndarray:  # pragma: no cover - interface
         """``(K,)`` signed distances (m) of ``(K, dim)`` points to the surface: > 0 on the allowed side."""
         raise NotImplementedError
 
-    def surface(self, points) -> tuple[np.ndarray, np.ndarray]:
+    def surface(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(phi, normal)`` of ``(K, dim)`` points: the signed distance ``phi`` ``(K,)`` (m, > 0 on the
         allowed side, as :meth:`signed_distance`) and the unit normal ``(K, dim)`` of the nearest surface
         point, pointing to the allowed side (the gradient of ``phi``). Contact-aware solvers (implicit

@@ -106,7 +106,7 @@ class Constraint:
         if system is not None:
             system.touch()
 
-    def bind(self, system) -> None:
+    def bind(self, system: Any) -> None:
         other = getattr(self, "_system", None)
         if other is not None and other is not system and any(c is self for c in other.constraints):
             raise ValueError(f"add_constraint: this {type(self).__name__} object is already in another "
@@ -124,7 +124,8 @@ class Constraint:
         """The object's own ``rows`` in words, for error messages (default: row numbers)."""
         return "row(s) " + ", ".join(str(int(r)) for r in rows[:8]) + (" ..." if len(rows) > 8 else "")
 
-    def fill(self, X, V, off, idx, J, C, rhs) -> None:  # pragma: no cover - interface
+    def fill(self, X: np.ndarray, V: np.ndarray, off: int, idx: np.ndarray, J: np.ndarray, C: np.ndarray,
+             rhs: np.ndarray) -> None:  # pragma: no cover - interface
         raise NotImplementedError
 
     def segments(self) -> np.ndarray | None:

@@ -9,7 +9,7 @@ tests for a concrete force type.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -17,6 +17,9 @@ from . import kernels
 from .indices import as_indices
 from .records import MouseRecord, SpringSet, own_methods
 from .validation import as_nonnegative_per_item, as_real, as_vector
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .system import ParticleSystem
 
 
 class SpringTerms(NamedTuple):
@@ -62,16 +65,17 @@ class Force:
     #: True when ``potential_energy`` reports one (recorders plot potential and total energy only then)
     has_potential: bool = False
 
-    def bind(self, system) -> None:
+    def bind(self, system: ParticleSystem) -> None:
         self.dim = system.dim
 
-    def accumulate(self, X, V, t, F, n, system) -> None:  # pragma: no cover - interface
+    def accumulate(self, X: np.ndarray, V: np.ndarray, t: float, F: np.ndarray, n: int,
+                   system: ParticleSystem) -> None:  # pragma: no cover - interface
         raise NotImplementedError
 
-    def potential_energy(self, X, n, system) -> float:
+    def potential_energy(self, X: np.ndarray, n: int, system: ParticleSystem) -> float:
         return 0.0
 
-    def folded(self):
+    def folded(self) -> tuple[str, Any] | None:
         return None
 
     def spring_terms(self) -> SpringTerms | None:
@@ -92,7 +96,7 @@ class Force:
     def release(self) -> None:
         pass
 
-    def compiled(self, n: int):
+    def compiled(self, n: int) -> SpringSet | MouseRecord | None:
         """A record for the compiled loops (see :mod:`particleviz.compiled_run`) for ``n`` live particles;
         None: this force runs in Python (the default: user forces)."""
         return None

@@ -39,9 +39,12 @@ Writing an integrator (a checklist, as scipy's ``OdeSolver`` has one):
 from __future__ import annotations
 
 import copy
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..system import ParticleSystem
 
 from ..records import CONTACT_TOL, FUSED_KINDS, FusedCollider, FusedColliders, IntegratorRecord, own_methods
 
@@ -89,7 +92,7 @@ class Integrator:
         self._dim = -1
         self._bufs: list[np.ndarray] = []
 
-    def _buffers(self, system, count: int) -> list[np.ndarray]:
+    def _buffers(self, system: ParticleSystem, count: int) -> list[np.ndarray]:
         """Scratch state buffers ``(2, dim, capacity)``, reallocated only when the capacity changes."""
         if self._cap != system.capacity or self._dim != system.dim or len(self._bufs) != count:
             self._bufs = [system.new_buffer() for _ in range(count)]
@@ -115,12 +118,12 @@ class Integrator:
         """The compiled loop that runs this integrator's steps, or None (default: steps run in Python)."""
         return None
 
-    def carry(self, system, h: float) -> Any:
+    def carry(self, system: ParticleSystem, h: float) -> Any:
         """What this integrator carries from one step to the next, for a compiled run of steps of ``h``
         seconds on ``system`` to read (a NamedTuple of arrays and scalars; None: nothing)."""
         return None
 
-    def restore(self, system, carried: Any) -> None:
+    def restore(self, system: ParticleSystem, carried: Any) -> None:
         """Take back what a compiled run leaves: ``carried`` is :meth:`carry`'s record with the fields the
         run changed replaced."""
 
@@ -129,7 +132,8 @@ class Integrator:
         ``methods`` (a subclass that overrides one of them runs in Python)."""
         return IntegratorRecord(kind) if own_methods(self, cls, "step", *methods) else None
 
-    def step(self, system, h: float, planes: FusedColliders | None = None) -> int | None:  # pragma: no cover
+    def step(self, system: ParticleSystem, h: float,
+             planes: FusedColliders | None = None) -> int | None:  # pragma: no cover
         """Advance ``system`` by ``h`` seconds. May return the number of non-finite state entries when
         the update computed it anyway (the watchdog then skips its own pass)."""
         raise NotImplementedError
