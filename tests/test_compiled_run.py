@@ -429,15 +429,16 @@ def test_adaptive_stability_error_matches_the_per_step_path():
 
 
 class ResetAt(Frames):
-    """Asks for a reset (as a viewer thread does) when frame ``step`` is written."""
+    """Asks for a reset (as a viewer thread does) the first time frame ``step`` is written."""
 
     def __init__(self, sim, step: int) -> None:
         super().__init__()
-        self.sim, self.step = sim, step
+        self.sim, self.step, self.done = sim, step, False
 
     def write(self, frame) -> None:
         super().write(frame)
-        if frame.step == self.step:
+        if frame.step == self.step and not self.done:
+            self.done = True
             self.sim.request_reset()
 
 
@@ -452,6 +453,7 @@ def test_reset_requests_are_honoured_between_chunks():
         runs.append((sim, sink))
     (a, sa), (b, sb) = runs
     assert a.compiled_reason() is None and b.compiled_reason() is not None
-    assert [f[0] for f in sa.frames] == [f[0] for f in sb.frames] == [0, 30, 60, 30, 60, 30]
+    # the reset restarts the run's budget: 150 steps after it
+    assert [f[0] for f in sa.frames] == [f[0] for f in sb.frames] == [0, 30, 60, 30, 60, 90, 120, 150]
     assert np.array_equal(a.system.get_state(), b.system.get_state())
-    assert a.step_count == b.step_count == 30
+    assert a.step_count == b.step_count == 150
