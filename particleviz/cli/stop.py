@@ -46,8 +46,11 @@ class StopRequest:
         self.viewer = viewer
         self._previous: dict[int, _Handler] = {}
         self._raised = False  # the handler raised its KeyboardInterrupt: the run is on its way out
-        self._in_sinks = False  # the main thread is inside a sink (open, a frame): do not raise there
-        self._closing = False  # the sinks are being closed (or are closed): never raise again
+        #: the main thread is inside a sink (open, a frame): a signal does not raise there (set by the
+        #: markers of :meth:`bracket`)
+        self.in_sinks = False
+        #: the sinks are being closed (or are closed): a signal never raises again
+        self.closing = False
         self._told = False  # "please wait" was said
 
     def __enter__(self) -> StopRequest:
@@ -81,7 +84,7 @@ class StopRequest:
     def stopping(self) -> bool:
         """True when a signal must not raise: a sink is busy, the sinks are closing, or the stop's
         ``KeyboardInterrupt`` is already unwinding the run (raised by :meth:`check` or :meth:`handle`)."""
-        return (self._raised or self._in_sinks or self._closing
+        return (self._raised or self.in_sinks or self.closing
                 or isinstance(sys.exc_info()[1], KeyboardInterrupt))
 
     def _say_wait(self) -> None:
@@ -117,20 +120,20 @@ class _Enter(Sink):
         self._stop = stop
 
     def bind(self, controls: Controls) -> None:
-        self._stop._in_sinks = True
+        self._stop.in_sinks = True
 
     def open(self, scene: SceneInfo) -> None:
-        self._stop._in_sinks = True
+        self._stop.in_sinks = True
 
     def points_buffer(self, n: int) -> None:
-        self._stop._in_sinks = True  # the first call of a frame: other sinks may send batches here
+        self._stop.in_sinks = True  # the first call of a frame: other sinks may send batches here
         return None
 
     def write(self, frame: Frame) -> None:
-        self._stop._in_sinks = True
+        self._stop.in_sinks = True
 
     def close(self) -> None:
-        self._stop._closing = True
+        self._stop.closing = True
 
 
 class _Leave(Sink):
@@ -142,13 +145,13 @@ class _Leave(Sink):
         self._stop = stop
 
     def bind(self, controls: Controls) -> None:
-        self._stop._in_sinks = False
+        self._stop.in_sinks = False
 
     def open(self, scene: SceneInfo) -> None:
-        self._stop._in_sinks = False
+        self._stop.in_sinks = False
 
     def write(self, frame: Frame) -> None:
-        self._stop._in_sinks = False
+        self._stop.in_sinks = False
 
     def close(self) -> None:
         pass
