@@ -108,53 +108,36 @@ class StopRequest:
         ``points_buffer`` and ``write``) to the last's, the main thread is inside the sinks and a signal
         does not raise; once the first marker is closed (``Simulation.run`` closes sinks in order), no
         signal raises any more."""
-        return [_Enter(self), *sinks, _Leave(self)]
+        return [_Marker(self, entering=True), *sinks, _Marker(self, entering=False)]
 
 
-class _Enter(Sink):
-    """The first sink of :meth:`StopRequest.bracket`: the sinks are busy from here."""
+class _Marker(Sink):
+    """A marker of :meth:`StopRequest.bracket`: the first one (``entering``) says the sinks are busy from
+    here and, closed, that they are closing; the last one says every sink has had the call."""
 
     keeps_frames = False
 
-    def __init__(self, stop: StopRequest) -> None:
+    def __init__(self, stop: StopRequest, entering: bool) -> None:
         self._stop = stop
+        self._entering = entering
 
     def bind(self, controls: Controls) -> None:
-        self._stop.in_sinks = True
+        self._stop.in_sinks = self._entering
 
     def open(self, scene: SceneInfo) -> None:
-        self._stop.in_sinks = True
+        self._stop.in_sinks = self._entering
 
     def points_buffer(self, n: int) -> None:
-        self._stop.in_sinks = True  # the first call of a frame: other sinks may send batches here
+        if self._entering:  # the first call of a frame: other sinks may send batches here
+            self._stop.in_sinks = True
         return None
 
     def write(self, frame: Frame) -> None:
-        self._stop.in_sinks = True
+        self._stop.in_sinks = self._entering
 
     def close(self) -> None:
-        self._stop.closing = True
-
-
-class _Leave(Sink):
-    """The last sink of :meth:`StopRequest.bracket`: every sink has had the call."""
-
-    keeps_frames = False
-
-    def __init__(self, stop: StopRequest) -> None:
-        self._stop = stop
-
-    def bind(self, controls: Controls) -> None:
-        self._stop.in_sinks = False
-
-    def open(self, scene: SceneInfo) -> None:
-        self._stop.in_sinks = False
-
-    def write(self, frame: Frame) -> None:
-        self._stop.in_sinks = False
-
-    def close(self) -> None:
-        pass
+        if self._entering:
+            self._stop.closing = True
 
 
 _IGNORE_AT_EXIT: list[bool] = []
