@@ -223,3 +223,42 @@ def test_mcap_sink_close_interrupted_still_writes_every_frame_and_the_summary(tm
     rec = load_recording(path)
     assert rec.complete and [f.step for f in rec.frames] == [0, 1, 2, 3]
     sink.close()  # closed: a second close does nothing
+
+
+
+def test_a_closed_rerun_sink_lets_go_of_its_stream(tmp_path, monkeypatch):
+    """The RerunSink drops every reference to its ``RecordingStream`` in ``close``, so the stream's
+    ``__del__`` (a flush) runs inside the close, where a stopping CLI's second Ctrl-C only says "please
+    wait", and not later, between the closing message and the exit, where it printed a stray
+    ``KeyboardInterrupt`` traceback (seen once in the 60 ms case above on a loaded machine)."""
+    import gc
+
+    import rerun as rr
+
+    import particleviz as pv
+
+    alive: set[int] = set()
+    init, delete = rr.RecordingStream.__init__, rr.RecordingStream.__del__
+
+    def counted_init(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        alive.add(id(self))
+
+    def counted_del(self):
+        alive.discard(id(self))
+        delete(self)
+
+    monkeypatch.setattr(rr.RecordingStream, "__init__", counted_init)
+    monkeypatch.setattr(rr.RecordingStream, "__del__", counted_del)
+    system = pv.ParticleSystem(dim=3)
+    system.add_particles([[0.0, 0.0, 1.0]], masses=1.0)
+    system.add_force(pv.Gravity((0.0, 0.0, -9.81)))
+    sink = pv.record.RerunSink(str(tmp_path / "closed.rrd"))
+    sim = pv.Simulation(system, integrator="symplectic_euler", dt=1e-3)
+    gc.disable()  # only reference counting may free it, i.e. the close itself, not a later collection
+    try:
+        sim.run(steps=4, every=2, sinks=[sink])
+        assert not alive, "a RecordingStream outlived the sink's close"
+    finally:
+        gc.enable()
+    assert len(load_recording(sink.path).frames) == 3
