@@ -9,6 +9,7 @@ import csv
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -305,6 +306,107 @@ def test_a_lost_scheduler_leaves_runs_unfinished_and_resume_finishes_them(tmp_pa
         assert [r["outcome"] for r in table(out / "results.csv")] == ["ok"] * 6
     finally:
         _stop(procs)
+
+
+# -------------------------------------------------------------------------- 9. --scheduler, a wrong address
+LINKS = ["rope", "--set", "links=4", "--steps", "5"]
+
+
+class SilentListener:
+    """A TCP listener on 127.0.0.1 that accepts connections (``accepted`` counts them) and never answers."""
+
+    def __init__(self) -> None:
+        self.server = socket.create_server(("127.0.0.1", 0))
+        self.address = f"tcp://127.0.0.1:{self.server.getsockname()[1]}"
+        self.accepted = threading.Semaphore(0)
+        self.held: list[socket.socket] = []
+        threading.Thread(target=self._accept, daemon=True).start()
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                conn, _ = self.server.accept()
+            except OSError:  # closed
+                return
+            self.held.append(conn)
+            self.accepted.release()
+
+    def close(self) -> None:
+        self.server.close()
+        for conn in self.held:
+            conn.close()
+
+
+@pytest.fixture
+def silent():
+    listener = SilentListener()
+    yield listener
+    listener.close()
+
+
+@pytest.mark.timeout(120)  # the old code waited for the handshake for good
+def test_a_silent_scheduler_address_fails_within_the_timeout(tmp_path, capsys, monkeypatch, silent):
+    monkeypatch.setattr("particleviz.sweep.scheduler.CONNECT_TIMEOUT", 1.0)
+    out = tmp_path / "out"
+    assert sweep(*LINKS, "--scheduler", silent.address, "--out", str(out)) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    assert (f"--scheduler {silent.address}: {silent.address[6:]} accepts connections but gave no Dask "
+            "handshake within 1 s: is it a Dask scheduler's address?") in err
+    assert not out.exists()
+
+
+@pytest.mark.timeout(120)
+def test_sigterm_while_connecting_says_nothing_was_written(tmp_path, capsys, monkeypatch, silent):
+    monkeypatch.setattr("particleviz.sweep.scheduler.CONNECT_TIMEOUT", 60.0)
+    out = tmp_path / "out"
+
+    def terminate_once_waiting_for_the_handshake() -> None:
+        for _ in range(2):  # the probe's plain connection, then Dask's (which waits for an answer)
+            silent.accepted.acquire()
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=terminate_once_waiting_for_the_handshake, daemon=True).start()
+    assert sweep(*LINKS, "--scheduler", silent.address, "--out", str(out)) == 128 + signal.SIGTERM
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    assert f"sweep stopped by SIGTERM; before any run: nothing was written to {out}" in err
+    assert "--resume" not in err and not out.exists()
+
+
+def test_a_refused_scheduler_port_says_so(tmp_path, capsys):
+    with socket.create_server(("127.0.0.1", 0)) as probe:
+        port = probe.getsockname()[1]  # free, and nothing listens there once closed
+    out = tmp_path / "out"
+    assert sweep(*LINKS, "--scheduler", f"tcp://127.0.0.1:{port}", "--out", str(out)) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    assert (f"--scheduler tcp://127.0.0.1:{port}: connection refused at 127.0.0.1:{port}: no Dask scheduler "
+            "listens there") in err
+    assert "Timed out" not in err and not out.exists()
+
+
+@pytest.mark.parametrize("text, why", [("garbage\n", "not JSON"), ('{"address": 5}', 'no "address" text'),
+                                       ("[1, 2]", 'no "address" text'), ("\xff\xfe", "not JSON")])
+def test_a_garbage_scheduler_file_is_named_as_such(tmp_path, capsys, text, why):
+    file = tmp_path / "scheduler.json"
+    file.write_text(text, encoding="latin-1")
+    assert sweep(*LINKS, "--scheduler", str(file), "--out", str(tmp_path / "out")) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    assert f"--scheduler {file}: not a Dask scheduler file ({why}" in err
+    assert "AssertionError" not in err and not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("address, why", [
+    ("127.0.0.1", "no such file, and not a scheduler address (missing port number"),
+    ("tcp://127.0.0.1:99999", "not a scheduler address (no host or port"),
+    ("foo://x", "not a scheduler address (unknown address scheme 'foo'"),
+])
+def test_a_malformed_scheduler_address_is_named(tmp_path, capsys, address, why):
+    assert sweep(*LINKS, "--scheduler", address, "--out", str(tmp_path / "out")) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"--scheduler {address}: {why}" in err, err
 
 
 # ------------------------------------------------------------------------------ 10. runs that exit

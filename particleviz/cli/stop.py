@@ -1,8 +1,8 @@
 """Stopping a command cleanly on SIGINT (Ctrl-C), SIGTERM or SIGHUP, and what it then says and returns.
 
 ``particleviz run`` stops at the next step boundary (:class:`StopRequest`), so every recording is
-closed whole; ``particleviz sweep`` treats SIGTERM as Ctrl-C (:class:`TerminateAsInterrupt`). Either
-exits with 128 + the signal's number.
+closed whole; ``particleviz sweep`` treats SIGTERM and SIGHUP as Ctrl-C (:class:`TerminateAsInterrupt`).
+Either exits with 128 + the signal's number.
 """
 
 from __future__ import annotations
@@ -162,20 +162,26 @@ def _ignore_signals_at_exit() -> None:
 
 
 class TerminateAsInterrupt:
-    """While in the block, SIGTERM raises ``KeyboardInterrupt`` as Ctrl-C does; ``signum`` says which
-    signal stopped the block (``None``: none did, or Ctrl-C). Main thread only."""
+    """While in the block, SIGTERM and SIGHUP (the terminal or ssh session closed) raise
+    ``KeyboardInterrupt`` as Ctrl-C does; ``signum`` says which signal stopped the block (``None``: none
+    did, or Ctrl-C). Main thread only."""
+
+    SIGNALS = tuple(getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n))
 
     def __init__(self) -> None:
         self.signum: int | None = None
-        self._previous: _Handler = None
+        self._previous: dict[int, _Handler] = {}
 
     def __enter__(self) -> TerminateAsInterrupt:
-        self._previous = signal.signal(signal.SIGTERM, self.handle)
+        for s in self.SIGNALS:
+            self._previous[s] = signal.signal(s, self.handle)
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
-        signal.signal(signal.SIGTERM, self._previous)
+        for s, handler in self._previous.items():
+            signal.signal(s, handler)
+        self._previous.clear()
 
     def handle(self, signum: int, _frame: FrameType | None) -> None:
         if self.signum is None:

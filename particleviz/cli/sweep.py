@@ -6,6 +6,7 @@ a file cannot be written (a full disk), 2 for a bad argument or output folder.""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import signal
 import sys
 from collections.abc import Sequence
@@ -55,8 +56,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                             "before: make room and continue with the same command and --resume") from None
         except KeyboardInterrupt:
             signum = terminate.signum or signal.SIGINT
-            print(f"particleviz: sweep {describe_stop(signum)}; {Path(args.out) / 'results.csv'} holds every "
-                  "finished run: continue with the same command and --resume", file=sys.stderr, flush=True)
+            table = Path(args.out) / "results.csv"
+            if table.is_file():
+                advice = f"{table} holds every finished run: continue with the same command and --resume"
+            else:  # stopped before the folder was made (connecting to --scheduler, say)
+                advice = f"before any run: nothing was written to {args.out}"
+            with contextlib.suppress(OSError):  # a hangup: the terminal may be gone
+                print(f"particleviz: sweep {describe_stop(signum)}; {advice}", file=sys.stderr, flush=True)
             return stop_exit_status(signum)
     _report(result, plan, args)
     return 0

@@ -25,13 +25,14 @@ import contextlib
 import multiprocessing
 import os
 import signal
+import threading
 import uuid
 from collections.abc import Callable, Generator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
-from .plan import SweepError
+from .scheduler import connect
 from .worker import run_one
 
 Pair = tuple[dict[str, Any], dict[str, Any]]
@@ -40,6 +41,8 @@ Pair = tuple[dict[str, Any], dict[str, Any]]
 #: the outcome of a run the infrastructure failed (a lost scheduler or worker, a cancelled future): not
 #: the run's result, so it gets no row; the sweep ends non-zero and ``--resume`` runs it again
 UNFINISHED = "unfinished"
+#: the exit status of a worker process whose sweep process died (it stops without finishing its run)
+EXIT_ORPHANED = 3
 #: how the error rows written for such runs before began (``--resume`` runs them again)
 INFRASTRUCTURE_PREFIX = "Dask task failed: "
 
@@ -76,9 +79,42 @@ def _run_error(exc: BaseException) -> bool:
     return type(exc).__name__ == "KilledWorker"
 
 
-def _ignore_sigint() -> None:
-    """Worker initialiser: Ctrl-C goes to the sweep's process, which stops the workers itself."""
+def _init_worker() -> None:
+    """Worker initialiser: Ctrl-C and a hangup (the terminal closed: the whole process group gets both)
+    go to the sweep's process, which stops the workers itself; and a worker whose sweep process is gone
+    (SIGKILL, a crash) exits at once instead of running the runs still queued for it."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "SIGHUP"):
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    parent = multiprocessing.parent_process()
+    if parent is not None:
+        threading.Thread(target=_exit_with, args=(parent,), name="particleviz-parent-watch",
+                         daemon=True).start()
+
+
+def _exit_with(parent: Any) -> None:
+    """Wait for the sweep's process to end, then end this worker (a thread of the worker).
+
+    ``parent.join()`` waits on the read end of a pipe whose write end only the parent holds: it returns
+    when the parent is gone however it ended, without polling."""
+    parent.join()
+    os._exit(EXIT_ORPHANED)
+
+
+@contextlib.contextmanager
+def _hangups_held() -> Generator[None, None, None]:
+    """Block SIGHUP in this thread while the sweep's helper processes start, so they start with it
+    blocked: a terminal's hangup reaches the whole process group, and multiprocessing's resource tracker
+    ignores SIGINT and SIGTERM but dies of SIGHUP (then warns of leaks and prints tracebacks) before the
+    sweep has stopped its workers. A hangup meanwhile waits, and is delivered here once unblocked."""
+    if not hasattr(signal, "SIGHUP") or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGHUP})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def _kill(pool: ProcessPoolExecutor) -> None:
@@ -96,7 +132,12 @@ class LocalPool:
         self._pool: ProcessPoolExecutor | None = None
 
     def _new(self, workers: int) -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(max_workers=workers, mp_context=self._context, initializer=_ignore_sigint)
+        with _hangups_held():
+            from multiprocessing import resource_tracker
+
+            resource_tracker.ensure_running()  # its process starts deaf to hangups (see _hangups_held)
+            return ProcessPoolExecutor(max_workers=workers, mp_context=self._context,
+                                       initializer=_init_worker)
 
     def run(self, tasks: Sequence[dict[str, Any]]) -> Generator[Pair, None, None]:
         """Run ``tasks``; yields ``(task, result)`` as runs finish (see the module docstring on crashes)."""
@@ -111,7 +152,8 @@ class LocalPool:
                 if self._pool is None:
                     self._pool = self._new(min(self.jobs, len(batch)))
                 pool = self._pool
-            futures = {pool.submit(run_one, t): t for t in batch}
+            with _hangups_held():  # the workers start during the submits
+                futures = {pool.submit(run_one, t): t for t in batch}
             finished: set[int] = set()
             broken = False
             clean = False
@@ -198,23 +240,6 @@ class Executor:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def connect(scheduler: Any) -> tuple[Any, bool]:
-    """``(client, owned)`` for ``--scheduler``: a ``tcp://`` address, a scheduler JSON file or a Client."""
-    try:
-        from dask.distributed import Client
-    except ImportError:
-        raise SweepError("--scheduler needs dask.distributed: pip install 'particleviz[dask]'") from None
-    if isinstance(scheduler, Client):
-        return scheduler, False
-    try:
-        if os.path.isfile(str(scheduler)):
-            return Client(scheduler_file=str(scheduler), timeout="15s"), True
-        return Client(str(scheduler), timeout="15s"), True
-    except Exception as exc:  # OSError, TimeoutError, ValueError for a malformed address
-        text = " ".join(str(exc).split()) or type(exc).__name__
-        raise SweepError(f"--scheduler {scheduler}: cannot connect ({text})") from None
 
 
 def run_dask(tasks: Sequence[dict[str, Any]], client: Any,
