@@ -95,9 +95,11 @@ def test_set_unknown_name_is_one_line_listing_the_parameters(tmp_path, capsys):
 def test_list_params(capsys):
     assert cli.main(["list", "--params", "rope"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines == ["links: int = 40", "ks: float = 2000.0", "kd: float = 0.5"]
+    assert lines == ["links: int = 40, in [1, 10000]", "ks: float = 2000.0, in [0, inf)",
+                     "kd: float = 0.5, in [0, inf)"]
     assert cli.main(["list", "--params", "cloth"]) == 0
-    assert capsys.readouterr().out.splitlines() == ["n: int = 24", "ks: float = 800.0", "kd: float = 0.8"]
+    assert capsys.readouterr().out.splitlines() == [
+        "n: int = 24, in [2, 500]", "ks: float = 800.0, in [0, inf)", "kd: float = 0.8, in [0, inf)"]
     assert cli.main(["list", "--params", "nosuchscene"]) == 2
 
 
@@ -319,9 +321,23 @@ def test_resume_redoes_nothing_finished(tmp_path, capsys):
 
 
 # ---------------------------------------------------------------------------------------- failures
+#: the rope, with no annotations (so nothing checks its parameters before build()) and build() failing
+FAILING_ROPE = """
+from particleviz.scenes import rope
+DESCRIPTION = "the rope, failing in build() for links='x'"
+metrics = rope.metrics
+def build(seed=0, dt=None, integrator=None, ks=2000.0, links=40):
+    if links == "x":
+        raise TypeError("links must be a number")
+    return rope.build(seed, dt, integrator, links=links, ks=ks)
+"""
+
+
 def test_an_unstable_corner_is_rows_and_the_sweep_completes(tmp_path, capsys):
     out = tmp_path / "out"
-    rc = cli.main(["sweep", "rope", "--grid", "ks=2000,2e6", "--grid", "links=8,'x'", "--steps", "200",
+    scene = tmp_path / "failing_rope.py"
+    scene.write_text(FAILING_ROPE)
+    rc = cli.main(["sweep", str(scene), "--grid", "ks=2000,2e6", "--grid", "links=8,'x'", "--steps", "200",
                    "--jobs", "2", "--metric", "max_stretch", "--out", str(out)])
     assert rc == 0
     text = capsys.readouterr().out

@@ -23,13 +23,17 @@ def load_scene(spec: str) -> ModuleType:
 
 def scene_params(module: ModuleType, spec: str, items: list[str]) -> dict[str, Any]:
     """The ``--set NAME=VALUE`` items checked against the scene's ``build()``."""
-    from ..params import ParameterError, check_parameters, parse_sets
+    from ..params import ParameterError, check_parameters, check_values, parse_sets
 
+    name = scenes.scene_name(spec)
     try:
         params = parse_sets(items)
-        check_parameters(module, scenes.scene_name(spec), params)
+        check_parameters(module, name, params)
+        check_values(module, name, params)
     except ParameterError as exc:
         raise CliError(str(exc)) from None
+    except ValueError as exc:  # the scene's own LIMITS are malformed
+        raise CliError(f"scene {name}: {exc}") from None
     return params
 
 
@@ -58,12 +62,17 @@ def _list_params(spec: str) -> int:
     from ..params import describe_parameters, scene_parameters
 
     module = load_scene(spec)
-    lines = describe_parameters(module)
+    try:
+        lines = describe_parameters(module)
+    except ValueError as exc:  # the scene's own LIMITS are malformed
+        raise CliError(f"scene {scenes.scene_name(spec)}: {exc}") from None
     for line in lines:
         print(line)
-    if scene_parameters(module)[1]:
-        print("**kwargs: build() also takes any other name")
-    if not lines:
+    takes_any = scene_parameters(module)[1]
+    if takes_any:
+        others = "other names" if lines else "any names besides seed, dt and integrator"
+        print(f"**kwargs: build() also takes {others}, passed to it unchecked")
+    elif not lines:
         print(f"particleviz: scene {scenes.scene_name(spec)} has no parameters besides seed, dt "
               "and integrator", file=sys.stderr)
     return 0

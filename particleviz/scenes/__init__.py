@@ -5,14 +5,17 @@ A scene is a module of this package (or a user's ``.py`` file) that defines
 - ``DESCRIPTION``: one line;
 - ``build(seed=0, dt=None, integrator=None, **params) -> particleviz.Simulation``: the scene, ready to run,
   with the scene's own dt and integrator used where the arguments are None; further keyword arguments
-  with defaults are its parameters (``particleviz run SCENE --set NAME=VALUE``);
+  with defaults are its parameters (``particleviz run SCENE --set NAME=VALUE``), their types the
+  annotations (``int``, ``float``, ``bool``, ``str``);
 - optionally ``DEFAULT_STEPS`` (how many steps ``particleviz run`` takes, 1000), ``DEFAULT_EVERY``
   (record every k-th step, 1), ``ENERGY`` (``"passive"``, ``"conservative"`` or ``"driven"``, for the
   energy audit; a scene that declares none is ``"driven"`` and not audited), ``ENERGY_QUICK``
   (``build()`` options for the quick audit, e.g. fewer particles; default none), ``REVIEW`` (how
   ``particleviz record-review`` records it: a dict with ``steps``, ``every``, ``options`` for
-  ``build()`` and a ``note``; default the scene's own steps and every) and ``metrics(sim) -> dict``
-  (numbers a sweep reports).
+  ``build()`` and a ``note``; default the scene's own steps and every), ``metrics(sim) -> dict``
+  (numbers a sweep reports), ``LIMITS`` (each parameter's interval, ``"[1, 10000]"``, or its allowed
+  values) and ``REQUIRES`` (conditions on several parameters): :mod:`particleviz.params` checks every
+  value against them before ``build()`` runs, with one line naming the parameter.
 
 Dropping ``NAME.py`` with a ``DESCRIPTION`` and a ``build`` into this folder makes ``NAME`` a built-in
 scene everywhere: ``particleviz list``, ``run``, ``sweep``, ``record-review``, ``screenshots``, ``bench

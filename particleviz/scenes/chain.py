@@ -18,6 +18,11 @@ ENERGY = "passive"
 #: how `particleviz record-review` records this scene for recordings/review/
 REVIEW = {"note": "the scene's defaults"}
 
+#: the parameters' types are build()'s annotations; their limits (see particleviz.params)
+LIMITS = {"links": "[1, 10000]", "span": "(0, inf)", "length": "(0, inf)", "drag": "[0, inf)"}
+#: conditions on several parameters, checked before build()
+REQUIRES = [("length > span", "the chain must be longer than the distance between its pins")]
+
 
 def arc(links: int, span: float, length: float, height: float) -> np.ndarray:
     """``(links + 1, 3)`` points of a horizontal circular arc of ``length`` m from (-span/2, 0, height)

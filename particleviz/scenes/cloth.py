@@ -15,6 +15,9 @@ ENERGY = "passive"
 REVIEW = {"steps": 1200, "every": 16, "options": {"n": 16},
           "note": "16x16 cloth instead of 24x24: each frame stores every spring"}
 
+#: the parameters' types are build()'s annotations; their limits (see particleviz.params)
+LIMITS = {"n": "[2, 500]", "ks": "[0, inf)", "kd": "[0, inf)"}
+
 
 def grid_springs(nx: int, ny: int) -> dict[str, np.ndarray]:
     """Index pairs of a nx-by-ny particle grid (row-major): structural, shear and bend springs."""

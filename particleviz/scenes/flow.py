@@ -15,6 +15,9 @@ ENERGY = "driven"
 REVIEW = {"steps": 800, "every": 8, "options": {"count": 2000},
           "note": "2,000 of the default 4,000 particles, 15 frames/s"}
 
+#: the parameters' types are build()'s annotations; their limits (see particleviz.params)
+LIMITS = {"count": "[1, 10000000]"}
+
 
 def flow_velocity(x: np.ndarray, t: float) -> np.ndarray:
     """(N, 2) velocity in m/s of a divergence-free cellular flow whose cells drift and oscillate."""

@@ -14,6 +14,9 @@ ENERGY = "conservative"
 #: how `particleviz record-review` records this scene for recordings/review/
 REVIEW = {"steps": 1500, "every": 10, "note": "3 s, 50 frames/s"}
 
+#: the parameters' types are build()'s annotations; their limits (see particleviz.params)
+LIMITS = {"stars": "[1, 1000000]", "method": ["direct", "barnes_hut", "auto"], "theta": "(0, 1]"}
+
 
 def disc(rng: np.random.Generator, count: int, core_mass: float, radius: float, G: float):
     """Positions and velocities of ``count`` stars on circular orbits around a core at the origin."""

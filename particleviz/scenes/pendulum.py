@@ -19,6 +19,9 @@ ENERGY = "conservative"
 #: how `particleviz record-review` records this scene for recordings/review/
 REVIEW = {"note": "the scene's defaults"}
 
+#: the parameters' types are build()'s annotations; their limits (see particleviz.params)
+LIMITS = {"length": "(0, inf)", "ks": "[0, inf)", "kd": "[0, inf)"}
+
 
 def build(
     seed: int = 0,

@@ -17,6 +17,9 @@ ENERGY_QUICK = {"count": 10_000}
 REVIEW = {"steps": 2000, "every": 25, "options": {"count": 1500},
           "note": "1,500 of 100,000 drops (one full frame is 1.2 MB), 2 s"}
 
+#: the parameters' types are build()'s annotations; their limits (see particleviz.params)
+LIMITS = {"count": "[1, 10000000]"}
+
 
 def make_rain(count: int, seed: int = 0, dim: int = 3) -> pv.ParticleSystem:
     """``count`` unit-mass drops in a 10 m box above the ground, gravity, drag k = 0.1 kg/s, a plane."""

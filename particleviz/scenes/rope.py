@@ -14,6 +14,9 @@ ENERGY = "passive"
 #: how `particleviz record-review` records this scene for recordings/review/
 REVIEW = {"note": "the scene's defaults"}
 
+#: the parameters' types are build()'s annotations; their limits (see particleviz.params)
+LIMITS = {"links": "[1, 10000]", "ks": "[0, inf)", "kd": "[0, inf)"}
+
 
 def build(
     seed: int = 0,

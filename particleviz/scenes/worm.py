@@ -20,6 +20,9 @@ ENERGY = "driven"
 #: how `particleviz record-review` records this scene for recordings/review/
 REVIEW = {"note": "the scene's defaults"}
 
+#: the parameters' types are build()'s annotations; their limits (see particleviz.params)
+LIMITS = {"segments": "[1, 10000]"}
+
 
 class DirectionalFriction(Force):
     """Viscous ground friction that depends on the direction of motion along the body.

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from .. import scenes
-from ..params import ParameterError, check_parameters
+from ..params import ParameterError, check_grid, check_parameters
 from . import best as best_run
 from . import execute, report, results
 from .folder import TABLE, Folder
@@ -182,8 +182,11 @@ def run_sweep(
     try:
         check_parameters(module, name, grid, flag="--grid")
         check_parameters(module, name, fixed, flag="--set")
+        check_grid(module, name, grid, fixed)
     except ParameterError as exc:
         raise SweepError(str(exc)) from None
+    except ValueError as exc:  # the scene's own LIMITS are malformed
+        raise SweepError(f"scene {name}: {exc}") from None
     if metric not in results.BUILTIN_METRICS and not callable(getattr(module, "metrics", None)):
         raise SweepError(f"--metric {metric}: scene {name} defines no metrics(sim); choose one of "
                          f"{', '.join(results.BUILTIN_METRICS)}")
