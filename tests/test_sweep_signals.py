@@ -30,21 +30,23 @@ def table(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def _start(out: Path, *extra: str) -> subprocess.Popen[str]:
-    """The sweep in a session of its own (so its process group can be signalled as a terminal would)."""
+def _start(out: Path, err: Path, *extra: str) -> subprocess.Popen[str]:
+    """The sweep in a session of its own (so its process group can be signalled as a terminal would),
+    its stderr to the file ``err`` (a pipe would stay open as long as any orphaned worker lives)."""
     cmd = [sys.executable, "-m", "particleviz", "sweep", *ARGS, "--no-progress", *extra, "--out", str(out)]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
-    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True, env=env)
+    with open(err, "w") as stderr:
+        return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=stderr, text=True,
+                                start_new_session=True, env=env)
 
 
-def _wait_for_rows(proc: subprocess.Popen[str], out: Path) -> list[psutil.Process]:
+def _wait_for_rows(proc: subprocess.Popen[str], out: Path, err: Path) -> list[psutil.Process]:
     """Wait until the table has a finished row; the sweep's child processes then (its workers)."""
     deadline = time.monotonic() + 240
     while time.monotonic() < deadline:
         if (out / "results.csv").exists() and table(out / "results.csv"):
             break
-        assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+        assert proc.poll() is None, err.read_text()
         time.sleep(0.05)
     else:
         pytest.fail("no finished run in 240 s")
@@ -52,12 +54,17 @@ def _wait_for_rows(proc: subprocess.Popen[str], out: Path) -> list[psutil.Proces
 
 
 def _survivors(procs: list[psutil.Process], wait: float = 60.0) -> list[psutil.Process]:
-    """Those of ``procs`` still running after up to ``wait`` seconds."""
+    """Those of ``procs`` still running after up to ``wait`` seconds (then killed: none is left behind)."""
     _, alive = psutil.wait_procs(procs, timeout=wait)
-    alive = [p for p in alive if p.status() != psutil.STATUS_ZOMBIE]
-    for p in alive:  # do not leave them behind
-        p.kill()
-    return alive
+    running = []
+    for p in alive:
+        try:
+            if p.status() != psutil.STATUS_ZOMBIE:
+                running.append(p)
+                p.kill()
+        except psutil.NoSuchProcess:
+            pass
+    return running
 
 
 def _resume_and_check(out: Path, before: list[dict[str, str]], capsys, *extra: str) -> list[dict[str, str]]:
@@ -75,20 +82,23 @@ def _resume_and_check(out: Path, before: list[dict[str, str]], capsys, *extra: s
 
 @pytest.mark.slow  # spawned workers running real runs: ~20 s
 def test_sighup_stops_the_sweep_like_sigterm_and_resume_finishes_it(tmp_path, capsys):
-    out = tmp_path / "out"
-    proc = _start(out)
+    out, log = tmp_path / "out", tmp_path / "stderr.txt"
+    proc = _start(out, log)
+    workers: list[psutil.Process] = []
     try:
-        workers = _wait_for_rows(proc, out)
+        workers = _wait_for_rows(proc, out, log)
         os.killpg(proc.pid, signal.SIGHUP)  # the terminal closed: the sweep and its workers get it
-        _, err = proc.communicate(timeout=120)
+        proc.wait(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
+        survivors = _survivors(workers)
+    err = log.read_text()
     assert proc.returncode == 128 + signal.SIGHUP, err
     assert f"sweep stopped by SIGHUP; {out / 'results.csv'} holds every finished run" in err
     assert "--resume" in err
     assert "Traceback" not in err
-    assert _survivors(workers) == []
+    assert survivors == []
     before = table(out / "results.csv")
     assert 1 <= len(before) < 8 and all(r["outcome"] == "ok" for r in before)
     _resume_and_check(out, before, capsys)
@@ -96,18 +106,20 @@ def test_sighup_stops_the_sweep_like_sigterm_and_resume_finishes_it(tmp_path, ca
 
 @pytest.mark.slow  # spawned workers running real runs: ~20 s
 def test_workers_exit_when_the_sweep_is_killed_and_resume_finishes_it(tmp_path, capsys):
-    out = tmp_path / "out"
-    proc = _start(out, "--record", "every")
+    out, log = tmp_path / "out", tmp_path / "stderr.txt"
+    proc = _start(out, log, "--record", "every")
+    workers: list[psutil.Process] = []
     try:
-        workers = _wait_for_rows(proc, out)
+        workers = _wait_for_rows(proc, out, log)
         assert workers
         proc.kill()  # SIGKILL: no handler runs, the workers are not told
-        proc.communicate(timeout=60)
-        # the old workers ran the runs queued for them, then waited for more for good
-        assert _survivors(workers) == []
+        proc.wait(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
+        survivors = _survivors(workers)  # (and killed: none is left behind, whatever the outcome)
+    # the old workers ran the runs queued for them, then waited for more for good
+    assert survivors == []
     before = table(out / "results.csv")
     assert 1 <= len(before) < 8
     rows = _resume_and_check(out, before, capsys, "--record", "every")

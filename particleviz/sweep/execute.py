@@ -98,7 +98,7 @@ def _exit_with(parent: Any) -> None:
     ``parent.join()`` waits on the read end of a pipe whose write end only the parent holds: it returns
     when the parent is gone however it ended, without polling."""
     parent.join()
-    os._exit(EXIT_ORPHANED)
+    os._exit(EXIT_ORPHANED)  # private: os._exit (documented) ends a process from a thread, no cleanup
 
 
 @contextlib.contextmanager
