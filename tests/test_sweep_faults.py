@@ -6,6 +6,8 @@ sizes, bad ``--out``/``--seeds`` and a full disk.
 from __future__ import annotations
 
 import csv
+import errno
+import io
 import json
 import os
 import signal
@@ -407,6 +409,25 @@ def test_a_malformed_scheduler_address_is_named(tmp_path, capsys, address, why):
     assert sweep(*LINKS, "--scheduler", address, "--out", str(tmp_path / "out")) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"--scheduler {address}: {why}" in err, err
+
+
+# ------------------------------------------------------------------------------ 11. a hangup
+class ClosedTerminal(io.StringIO):
+    """stderr after the terminal closed: every write fails with EIO."""
+
+    def write(self, text: str) -> int:
+        raise OSError(errno.EIO, "Input/output error")
+
+    def isatty(self) -> bool:
+        return True
+
+
+def test_a_closed_terminal_only_loses_the_progress_text(tmp_path):
+    # after a hangup the bar's writes fail: that must not replace the stop (or the sweep) by an OSError
+    result = run_sweep("rope", {"ks": [1000, 2000]}, out=tmp_path / "out", set_params={"links": 3}, steps=3,
+                       jobs=1, plot=False, stream=ClosedTerminal())
+    assert [r["outcome"] for r in result.rows] == ["ok", "ok"]
+    assert len(table(tmp_path / "out" / "results.csv")) == 2
 
 
 # ------------------------------------------------------------------------------ 10. runs that exit

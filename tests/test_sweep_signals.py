@@ -125,3 +125,19 @@ def test_workers_exit_when_the_sweep_is_killed_and_resume_finishes_it(tmp_path, 
     rows = _resume_and_check(out, before, capsys, "--record", "every")
     # every run's recording, each named by its row, and no recording without a row
     assert sorted(f"runs/{p.name}" for p in (out / "runs").iterdir()) == sorted(r["recording"] for r in rows)
+
+
+def test_terminate_as_interrupt_takes_sighup_and_raises_once():
+    from particleviz.cli.stop import TerminateAsInterrupt
+
+    before = signal.getsignal(signal.SIGHUP)
+    with TerminateAsInterrupt() as stop:
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGHUP)
+            time.sleep(5)  # the handler raises here, long before the end
+        # a second hangup (or SIGTERM) while the sweep stops is not another interrupt
+        os.kill(os.getpid(), signal.SIGTERM)
+        os.kill(os.getpid(), signal.SIGHUP)
+        time.sleep(0.1)
+    assert stop.signum == signal.SIGHUP
+    assert signal.getsignal(signal.SIGHUP) == before

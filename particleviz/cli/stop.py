@@ -184,9 +184,11 @@ class TerminateAsInterrupt:
         self._previous.clear()
 
     def handle(self, signum: int, _frame: FrameType | None) -> None:
+        """The first SIGTERM/SIGHUP raises ``KeyboardInterrupt``; later ones are ignored, so they never
+        interrupt the stop itself (a hangup often comes with a second one)."""
         if self.signum is None:
             self.signum = signum
-        raise KeyboardInterrupt
+            raise KeyboardInterrupt
 
 
 def describe_stop(signum: int) -> str:

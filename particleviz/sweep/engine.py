@@ -239,8 +239,15 @@ class _Sweep:
     def note(self, text: str) -> None:
         self.notes.append(text)
         if self.progress:
-            self.stream.write(f"particleviz: note: {text}\n")
+            self.say(f"particleviz: note: {text}\n")
+
+    def say(self, text: str) -> None:
+        """Write ``text`` on the stream; one that fails (the terminal closed) only loses the text."""
+        try:
+            self.stream.write(text)
             self.stream.flush()
+        except (OSError, ValueError):
+            pass
 
     def settings(self) -> dict[str, Any]:
         """The sweep's settings, kept in ``sweep.json``."""
@@ -323,9 +330,8 @@ class _Sweep:
                               enabled=self.progress)
         if self.progress:
             where = where or f"{self._executor_args[0]} local process(es)"
-            self.stream.write(f"sweep {self.name}: {_runs(len(self.tasks))} ({len(self.done)} finished "
-                              f"already, {len(todo)} to run) on {where} -> {self.table}\n")
-            self.stream.flush()
+            self.say(f"sweep {self.name}: {_runs(len(self.tasks))} ({len(self.done)} finished already, "
+                     f"{len(todo)} to run) on {where} -> {self.table}\n")
         if not todo:
             return
         try:

@@ -59,20 +59,26 @@ class Progress:
         now = time.perf_counter()
         if self.tty:
             if now - self.last >= 0.2 or self.done == self.total:
-                self.stream.write("\r" + self.line() + "\x1b[K")
-                self.stream.flush()
+                self._say("\r" + self.line() + "\x1b[K")
                 self.last = now
             return
         if bad or self.done % self.step == 0 or self.done == self.total or now - self.last >= 15:
             extra = f" (last: {label} {outcome})" if bad and label else ""
-            self.stream.write(self.line() + extra + "\n")
-            self.stream.flush()
+            self._say(self.line() + extra + "\n")
             self.last = now
 
     def close(self) -> None:
         if self.enabled and self.tty:
-            self.stream.write("\n")
+            self._say("\n")
+
+    def _say(self, text: str) -> None:
+        """Write ``text``; a stream that fails (the terminal closed: EIO after a hangup) ends the bar,
+        never the sweep."""
+        try:
+            self.stream.write(text)
             self.stream.flush()
+        except (OSError, ValueError):  # ValueError: a closed file
+            self.enabled = False
 
 
 def _fmt(value: Any) -> str:
