@@ -1,7 +1,8 @@
 """``particleviz sweep``: a scene over a grid of parameters, seeds and integrators (the engine is
 :mod:`particleviz.sweep`); exits 0 once every run has its row in ``results.csv``, also when runs were
 unstable or failed (their ``outcome`` says so); 1 when runs are left unfinished (a lost Dask cluster) or
-a file cannot be written (a full disk), 2 for a bad argument or output folder."""
+a file cannot be written (a full disk), 2 for a bad argument or output folder; stopped by Ctrl-C, SIGTERM or
+SIGHUP (the terminal closed), 128 + the signal's number, with the finished runs' rows kept."""
 
 from __future__ import annotations
 

@@ -7,7 +7,8 @@ in grid order); close them (``contextlib.closing``) to stop early, which cancels
   (a fresh interpreter, no state inherited from the caller), each taking runs one after another. A worker
   that dies (a segfault, the OOM killer) breaks the pool: the unfinished runs are retried in a new pool,
   and runs caught in two breakages are retried alone, so only the run that kills its process becomes an
-  ``error`` row.
+  ``error`` row. The workers leave SIGINT and SIGHUP to the sweep's process (which stops them), and exit
+  as soon as that process is gone (SIGKILL, a crash) rather than run the runs queued for them.
 - :func:`run_dask`: tasks submitted to ``dask.distributed.Client(address)`` (or a scheduler file). Workers
   must import particleviz (same version); a user's scene file travels with the task. Recordings are
   written on the worker to a temporary file and sent back, so workers need not share the output folder.
