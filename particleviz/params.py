@@ -195,11 +195,12 @@ class Interval:
             raise ValueError(f"an empty interval: {text!r}")
         return cls(low, high, m.group(1) == "[", m.group(4) == "]", text.strip())
 
-    def __contains__(self, value: object) -> bool:
-        x = float(value)  # type: ignore[arg-type]
-        above = x >= self.low if self.low_closed else x > self.low
-        below = x <= self.high if self.high_closed else x < self.high
-        return above and below
+    def __contains__(self, value: Any) -> bool:
+        # compared as it is, not as a float: an int too large for a float is still out of range, not
+        # an OverflowError; a NaN is in no interval
+        above = value >= self.low if self.low_closed else value > self.low
+        below = value <= self.high if self.high_closed else value < self.high
+        return bool(above and below)
 
 
 @dataclass(frozen=True)
@@ -243,7 +244,10 @@ def _is_kind(value: Any, kind: type) -> bool:
     if kind is int:
         return isinstance(value, numbers.Integral)
     if kind is float:
-        return isinstance(value, numbers.Real) and math.isfinite(float(value))
+        try:
+            return isinstance(value, numbers.Real) and math.isfinite(float(value))
+        except OverflowError:  # an int beyond the floats
+            return False
     return isinstance(value, kind)
 
 
@@ -303,11 +307,16 @@ def _requires(module: ModuleType) -> list[tuple[str, str]]:
     return [(str(e), str(why)) for e, why in getattr(module, "REQUIRES", None) or ()]
 
 
-def _shown(value: Any, kind: type | None) -> str:
+def _brief(value: Any, width: int = 60) -> str:
     text = repr(value)
+    return text if len(text) <= width else text[: width - 3] + "..."
+
+
+def _shown(value: Any, kind: type | None) -> str:
+    text = _brief(value)
     if isinstance(value, str) and kind is not str:
         text = f"the text {text} (values are Python literals: 3, 2.5, True, 'text')"
-    return text if len(text) <= 120 else text[:117] + "..."
+    return text
 
 
 def check_values(module: ModuleType, scene: str, values: Mapping[str, Any], flag: str = "--set") -> None:
@@ -330,8 +339,8 @@ def check_grid(module: ModuleType, scene: str, grid: Mapping[str, Sequence[Any]]
             for value in options:
                 why = spec.problem(value)
                 if why:
-                    raise ParameterError(f"{which} {name}={value!r}: scene {scene}'s {name}: {why}, got "
-                                         f"{_shown(value, spec.kind)}")
+                    raise ParameterError(f"{which} {name}={_brief(value)}: scene {scene}'s {name}: {why}, "
+                                         f"got {_shown(value, spec.kind)}")
     requires = _requires(module)
     if not requires:
         return

@@ -33,6 +33,8 @@ BAD = [
     ("rope", "links=10**10", "--set links='10**10': scene rope's links: expected an integer, got the text "
                              "'10**10' (values are Python literals"),
     ("rope", "links=True", "--set links=True: scene rope's links: expected an integer, got True"),
+    ("rope", f"links={10**400}", "--set links=1000000000000000000000000000000000000000000000000"),
+    ("rope", f"ks={10**400}", "--set ks=1000000000000000000000000000000000000000000000000"),
     ("cloth", "n=0", "--set n=0: scene cloth's n: expected a value in [2, 500], got 0"),
     ("cloth", "n=100000", "--set n=100000: scene cloth's n: expected a value in [2, 500], got 100000"),
     ("chain", "length=1.5", "--set length=1.5: scene chain requires length > span (the chain must be longer "
