@@ -1,11 +1,13 @@
 """``particleviz sweep``: a scene over a grid of parameters, seeds and integrators (the engine is
 :mod:`particleviz.sweep`); exits 0 once every run has its row in ``results.csv``, also when runs were
 unstable or failed (their ``outcome`` says so); 1 when runs are left unfinished (a lost Dask cluster) or
-a file cannot be written (a full disk), 2 for a bad argument or output folder."""
+a file cannot be written (a full disk), 2 for a bad argument or output folder; stopped by Ctrl-C, SIGTERM or
+SIGHUP (the terminal closed), 128 + the signal's number, with the finished runs' rows kept."""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import signal
 import sys
 from collections.abc import Sequence
@@ -55,8 +57,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                             "before: make room and continue with the same command and --resume") from None
         except KeyboardInterrupt:
             signum = terminate.signum or signal.SIGINT
-            print(f"particleviz: sweep {describe_stop(signum)}; {Path(args.out) / 'results.csv'} holds every "
-                  "finished run: continue with the same command and --resume", file=sys.stderr, flush=True)
+            table = Path(args.out) / "results.csv"
+            if table.is_file():
+                advice = f"{table} holds every finished run: continue with the same command and --resume"
+            else:  # stopped before the folder was made (connecting to --scheduler, say)
+                advice = f"before any run: nothing was written to {args.out}"
+            with contextlib.suppress(OSError):  # a hangup: the terminal may be gone
+                print(f"particleviz: sweep {describe_stop(signum)}; {advice}", file=sys.stderr, flush=True)
             return stop_exit_status(signum)
     _report(result, plan, args)
     return 0

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from .. import scenes
-from ..params import ParameterError, check_parameters
+from ..params import ParameterError, check_grid, check_parameters
 from . import best as best_run
 from . import execute, report, results
 from .folder import TABLE, Folder
@@ -182,8 +182,11 @@ def run_sweep(
     try:
         check_parameters(module, name, grid, flag="--grid")
         check_parameters(module, name, fixed, flag="--set")
+        check_grid(module, name, grid, fixed)
     except ParameterError as exc:
         raise SweepError(str(exc)) from None
+    except ValueError as exc:  # the scene's own LIMITS are malformed
+        raise SweepError(f"scene {name}: {exc}") from None
     if metric not in results.BUILTIN_METRICS and not callable(getattr(module, "metrics", None)):
         raise SweepError(f"--metric {metric}: scene {name} defines no metrics(sim); choose one of "
                          f"{', '.join(results.BUILTIN_METRICS)}")
@@ -236,8 +239,15 @@ class _Sweep:
     def note(self, text: str) -> None:
         self.notes.append(text)
         if self.progress:
-            self.stream.write(f"particleviz: note: {text}\n")
+            self.say(f"particleviz: note: {text}\n")
+
+    def say(self, text: str) -> None:
+        """Write ``text`` on the stream; one that fails (the terminal closed) only loses the text."""
+        try:
+            self.stream.write(text)
             self.stream.flush()
+        except (OSError, ValueError):
+            pass
 
     def settings(self) -> dict[str, Any]:
         """The sweep's settings, kept in ``sweep.json``."""
@@ -320,9 +330,8 @@ class _Sweep:
                               enabled=self.progress)
         if self.progress:
             where = where or f"{self._executor_args[0]} local process(es)"
-            self.stream.write(f"sweep {self.name}: {_runs(len(self.tasks))} ({len(self.done)} finished "
-                              f"already, {len(todo)} to run) on {where} -> {self.table}\n")
-            self.stream.flush()
+            self.say(f"sweep {self.name}: {_runs(len(self.tasks))} ({len(self.done)} finished already, "
+                     f"{len(todo)} to run) on {where} -> {self.table}\n")
         if not todo:
             return
         try:
