@@ -78,6 +78,10 @@ class Folder:
             raise SweepError(f"--out {out}: exists and is not a directory")
         if not out.is_dir():
             return
+        # a running sweep first: it may hold the lock before it has written its sweep.json
+        holder = self._lock_holder()
+        if holder is not None:
+            raise SweepError(self._busy(holder))
         self.previous = read_json(out / SETTINGS)
         if self.previous is not None and "scene" not in self.previous:
             self.previous = None
@@ -108,12 +112,32 @@ class Folder:
             except OSError:
                 pid = os.read(fd, 32).decode(errors="replace").strip() or "unknown"
                 os.close(fd)
-                raise SweepError(f"--out {out}: another sweep (pid {pid}) is running in it; wait for it "
-                                 "or choose another folder") from None
+                raise SweepError(self._busy(pid)) from None
         os.ftruncate(fd, 0)
         os.write(fd, f"{os.getpid()}\n".encode())
         self._lock = fd
         self._load_manifest()
+
+    def _lock_holder(self) -> str | None:
+        """The pid written by the sweep that holds the folder's lock now ("unknown" if it wrote none
+        yet), or None when no sweep holds it."""
+        if fcntl is None:
+            return None
+        try:
+            fd = os.open(self.out / LOCK, os.O_RDONLY)
+        except OSError:
+            return None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except OSError:
+            return os.read(fd, 32).decode(errors="replace").strip() or "unknown"
+        finally:
+            os.close(fd)  # also releases the shared lock taken just now
+        return None
+
+    def _busy(self, pid: str) -> str:
+        return (f"--out {self.out}: another sweep (pid {pid}) is running in it; wait for it or choose "
+                "another folder")
 
     def close(self) -> None:
         """Release the lock (the lock file stays: removing it would race with the next sweep)."""
