@@ -17,6 +17,7 @@ from .clock import Clock, stability_error
 from .errors import ConstraintError, StabilityError
 from .frame_source import FrameSource
 from .integrators import Integrator, make_integrator
+from .kernels.compile_clock import compile_seconds
 from .paths import check_distinct
 from .progress import Progress
 from .sink import Controls, SceneInfo, Sink, auto_bounds, pad_bounds
@@ -38,6 +39,9 @@ class RunSummary:
     wall_time: float
     frames: int
     outputs: list[str] = field(default_factory=list)
+    #: seconds of ``wall_time`` spent compiling kernels (a scene's first run on this machine; 0 once
+    #: numba's cache holds them)
+    compile_time: float = 0.0
 
 
 class Simulation:
@@ -279,6 +283,7 @@ class Simulation:
         every = _checked_every(every)
         _check_sinks(sinks)
         wall0 = _time.perf_counter()
+        compiling0 = compile_seconds()
         frames = 0
         opened: list[Sink] = []
         bar = Progress(total) if progress else None
@@ -306,7 +311,8 @@ class Simulation:
                 bar.close()
             _close(opened)
         outputs = [p for s in sinks for p in s.outputs()]
-        return RunSummary(total, total * self.dt, _time.perf_counter() - wall0, frames, outputs)
+        return RunSummary(total, total * self.dt, _time.perf_counter() - wall0, frames, outputs,
+                          compile_seconds() - compiling0)
 
     def _advance_noting_step(self, steps: int) -> int:
         """:meth:`_advance`; an error from the user's code (a force field, a controller) says when."""

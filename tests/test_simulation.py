@@ -414,3 +414,27 @@ def test_reset_after_removing_particles_restores_the_constraints():
     np.testing.assert_array_equal(s.positions, x)
     sim.run(steps=200)
     assert np.abs(rods.stretch(s.positions)).max() < 1e-6  # and the rods hold again
+
+
+def test_the_summary_counts_kernel_compiles_apart_from_the_simulation():
+    """``RunSummary.compile_time`` is numba's compile time during the run: a force calling a kernel no
+    one has compiled yet makes the first run pay it (within the run's wall time), the second run none."""
+    import numba
+
+    @numba.njit(cache=False)
+    def pull(x, k):  # a fresh dispatcher: its first call compiles
+        return -k * x
+
+    class Spring(pv.Force):
+        def accumulate(self, X, V, t, F, n, system) -> None:
+            F[:, :n] += pull(X[:, :n], 10.0)
+
+    system = pv.ParticleSystem(dim=3)
+    system.add_particles([[1.0, 0.0, 0.0]], masses=1.0)
+    system.add_force(Spring())
+    sim = pv.Simulation(system, integrator="rk4", dt=1e-3)
+    first = sim.run(steps=10)
+    assert 0.0 < first.compile_time <= first.wall_time
+    assert pull.signatures  # it was compiled during the run, and only then
+    second = sim.run(steps=10)
+    assert second.compile_time == 0.0

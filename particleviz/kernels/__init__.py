@@ -33,6 +33,7 @@ the loop is longer than ``PARALLEL_MIN``.
 
 from __future__ import annotations
 
+from . import compile_clock  # noqa: F401  (its listener counts every compile from the first)
 from ._compile import PARALLEL_MIN, dual, get_threads, runs_parallel, set_threads, specialised, thread_limit
 from .constraints import apply_constraint_forces, circle_rows, constraint_pcg, pin_rows, rod_rows
 from .contact import hold_on_surface, mark_sustained, resolve_contacts, sustained_contact_forces

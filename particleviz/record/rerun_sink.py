@@ -181,7 +181,8 @@ class RerunSink(Sink):
             if self._pump is not None:
                 self._pump.abandon()
             raise OSError(f"RerunSink: cannot write recording {self.path!r}: {exc}") from exc
-        self._rec = self._rec_for_worker = rec
+        self._rec = rec
+        self._rec_for_worker: Any = rec
         if self.mode == "log":
             rec.set_log_tick_enabled(False)
             rec.set_log_time_enabled(False)
