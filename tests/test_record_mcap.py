@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -39,7 +40,9 @@ def decoded(path, topics=None):
 def test_round_trip_with_mcap_reader(tmp_path, writer, dim):
     path = tmp_path / "r.mcap"
     scene, frames = rc.scene(dim), rc.frames(12, dim)
+    before = time.time_ns()
     write(path, scene, frames, writer=writer)
+    after = time.time_ns()
     summary, msgs, meta = decoded(path)
     assert summary is not None and summary.chunk_indexes and summary.statistics is not None
     topics = [t for t, _m, _p in msgs]
@@ -48,8 +51,10 @@ def test_round_trip_with_mcap_reader(tmp_path, writer, dim):
     )
     assert topics.count("/colliders") == 1
     clouds = [(m, p) for t, m, p in msgs if t == "/particles"]
+    t0 = clouds[0][0].log_time - round(frames[0].time * 1e9)  # the wall clock when the sink opened
+    assert before <= t0 <= after
     for (m, p), f in zip(clouds, frames, strict=True):
-        assert m.log_time == m.publish_time == round(f.time * 1e9)
+        assert m.log_time == m.publish_time == t0 + round(f.time * 1e9)
         assert p.point_stride == 12 and [(x.name, x.offset) for x in p.fields] == [
             ("x", 0),
             ("y", 4),
@@ -116,11 +121,12 @@ def test_compression_and_chunk_index(tmp_path, writer, compression, tag):
     # every chunk holding messages has message indexes (the SDK may put only schemas in the first)
     assert sum(c.message_index_length > 0 for c in summary.chunk_indexes) >= len(summary.chunk_indexes) - 1
     assert len(msgs) == 200
-    # the index lets a reader seek: a time window yields only its frames
+    # the index lets a reader seek: a time window yields only its frames (0.1-0.2 s into the run)
+    t0 = msgs[0][1].log_time
     with open(path, "rb") as f:
         window = list(
             make_reader(f).iter_messages(
-                topics=["/particles"], starting_at=100_000_000, ending_before=200_000_000
+                topics=["/particles"], starting_at=t0 + 100_000_000, ending_before=t0 + 200_000_000
             )
         )
     assert len(window) == 50  # frames every 2 ms

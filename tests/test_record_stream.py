@@ -315,9 +315,10 @@ def test_second_reader_rerun_decodes_the_streamed_point_clouds(tmp_path):
     assert info.chunks.count > 1 and info.message_count == 2 * 11
     clouds = _rerun_clouds(path)
     _scene, frames = load_recording(path)
-    assert sorted(clouds) == [round(f.time * 1e9) for f in frames]
+    t0 = min(clouds)  # log times: the wall clock at the start plus the simulated time (frame 0 at t = 0)
+    assert sorted(clouds) == [t0 + round(f.time * 1e9) for f in frames]
     for f in frames:
-        np.testing.assert_array_equal(clouds[round(f.time * 1e9)], f.positions)
+        np.testing.assert_array_equal(clouds[t0 + round(f.time * 1e9)], f.positions)
     np.testing.assert_array_equal(clouds[max(clouds)], system.positions.astype(np.float32))
     # a file cut inside its last chunk (what SIGKILL leaves): rerun's recovery keeps the complete chunks
     raw = path.read_bytes()
@@ -345,8 +346,9 @@ def test_rerun_recovers_the_flushed_chunks_of_a_file_with_an_open_chunk(tmp_path
     snapshot.write_bytes(path.read_bytes())
     sink.close()
     recovered = _rerun_clouds(snapshot, recover=True)
-    assert sorted(recovered) == [round(f.time * 1e9) for f in frames[:5]]
+    t0 = min(recovered)  # log times: the wall clock at the start plus the simulated time (frame 0 at t = 0)
+    assert sorted(recovered) == [t0 + round(f.time * 1e9) for f in frames[:5]]
     for f in frames[:5]:
-        np.testing.assert_array_equal(recovered[round(f.time * 1e9)], f.positions.astype(np.float32))
+        np.testing.assert_array_equal(recovered[t0 + round(f.time * 1e9)], f.positions.astype(np.float32))
     _scene, got = load_recording(snapshot)
     rc.assert_frames_equal(got, frames[:5])

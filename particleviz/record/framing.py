@@ -13,8 +13,8 @@ import numpy as np
 from ..sink import auto_bounds, pad_bounds
 from .base import SceneInfo
 
-__all__ = ["EYE_DIRECTION", "auto_bounds", "eye", "nice_cell", "pad_bounds", "plane_patch", "radius_of",
-           "scene_box"]
+__all__ = ["EYE_DIRECTION", "RunBox", "auto_bounds", "eye", "nice_cell", "pad_bounds", "plane_patch",
+           "radius_of", "scene_box", "union_box"]
 
 #: the direction (from the scene's centre) an oblique 3-D camera looks from, before scaling
 EYE_DIRECTION = np.array([1.0, -1.5, 0.8])
@@ -75,3 +75,61 @@ def plane_patch(
     size = margin * max(across, 2.0 * float(half.max()) * 0.5, 0.1)
     cell = nice_cell(size)
     return foot, cell * math.ceil(size / cell)
+
+
+# ------------------------------------------------------------------------------------ the run's own box
+class RunBox:
+    """The box every recorded position of a run fell in: the recorders grow it batch by batch and, at
+    close, widen their opening view to it when the particles went beyond it (a crawling worm, stars
+    flung out of a galaxy).
+
+    One reduction over each batch of float32 points (``np.fmin``/``np.fmax`` skip NaN); a batch with
+    infinite coordinates (a blowing-up run) is reduced again over its finite rows only.
+    """
+
+    def __init__(self) -> None:
+        self.lower = np.full(3, np.inf)
+        self.upper = np.full(3, -np.inf)
+
+    def add(self, xyz: np.ndarray) -> None:
+        """Grow the box by ``(N, d)`` points (d = 2 or 3, metres; 2-D points keep z = 0)."""
+        if not len(xyz):
+            return
+        d = xyz.shape[1]
+        lo, hi = np.fmin.reduce(xyz, axis=0), np.fmax.reduce(xyz, axis=0)
+        if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+            finite = xyz[np.isfinite(xyz).all(axis=1)]
+            if not len(finite):
+                return
+            lo, hi = finite.min(axis=0), finite.max(axis=0)
+        np.minimum(self.lower[:d], lo, out=self.lower[:d])
+        np.maximum(self.upper[:d], hi, out=self.upper[:d])
+        if d == 2:
+            self.lower[2] = min(self.lower[2], 0.0)
+            self.upper[2] = max(self.upper[2], 0.0)
+
+    @property
+    def empty(self) -> bool:
+        return not bool(np.all(self.lower <= self.upper))
+
+    def bounds(self) -> np.ndarray | None:
+        """``(2, 3)`` ``[lower, upper]`` (metres), or None before any finite point."""
+        return None if self.empty else np.stack([self.lower, self.upper])
+
+    def outside(self, center: np.ndarray, half: np.ndarray, dim: int) -> bool:
+        """True when some recorded point lies outside the box ``center`` ± ``half`` (2-D: x and y only)."""
+        if self.empty:
+            return False
+        k = 2 if dim == 2 else 3
+        tol = 1e-6 * max(float(np.max(half)), 1.0)
+        return bool(np.any(self.lower[:k] < center[:k] - half[:k] - tol)
+                    or np.any(self.upper[:k] > center[:k] + half[:k] + tol))
+
+
+def union_box(center: np.ndarray, half: np.ndarray, bounds: np.ndarray | None) -> np.ndarray:
+    """``(2, 3)`` corners of the smallest box holding ``center`` ± ``half`` and ``bounds`` (or only
+    the former when ``bounds`` is None)."""
+    lo, hi = center - half, center + half
+    if bounds is not None:
+        lo, hi = np.minimum(lo, bounds[0]), np.maximum(hi, bounds[1])
+    return np.stack([lo, hi])

@@ -1,21 +1,33 @@
 """MCAP recorder for Foxglove: point clouds, spring lines, collider geometry and energy plots.
 
-Topics (log time = publish time = simulated time in ns, clamped at 0 and made non-decreasing; the step
-number is in the ``/energy`` message, and also in the MCAP ``sequence`` field with ``writer="mcap"`` — the
-SDK numbers messages itself):
+Times: log time = publish time = the wall clock (ns since 1970, ``time.time_ns()``) when the sink opened
+plus the simulated time, so Foxglove shows the run at the date it ran and plays it at simulated speed; a
+frame whose simulated time goes back (a reset of a live run) follows 1 ms after the previous one, so log
+times only increase. The simulated time itself [s] and the step are fields of every frame's ``/energy``
+message (the Foxglove SDK writer sets publish time = log time, so publish time cannot carry it); the
+step is also the MCAP ``sequence`` field with ``writer="mcap"`` and ``"stream"`` (the SDK numbers messages
+itself). Message timestamps (``PointCloud.timestamp``, the scene entities') are the log times.
+
+Topics:
 
 * ``/particles`` — ``foxglove.PointCloud`` (protobuf), packed float32 x, y, z (stride 12; 2-D: z = 0);
   a scene with per-particle colours (``SceneInfo.colors``, e.g. the galaxy's two discs) adds uint8
   ``red``/``green``/``blue``/``alpha`` fields (stride 16) to every frame of that many points;
 * ``/springs`` — ``foxglove.SceneUpdate`` with one ``LINE_LIST`` line, every frame, only when the scene
   has springs;
-* ``/colliders`` — ``foxglove.SceneUpdate`` with one entity per collider, once (at the first frame);
+* ``/colliders`` — ``foxglove.SceneUpdate`` with one entity per collider and constraint guide (wires,
+  pins), and one ``pinned`` entity of spheres (diameter 2.5 r) at the particles pinned in place
+  (``SceneInfo.fixed``: the pendulum's pivot, the cloth's corners), once (at the first frame);
 * ``/energy`` — JSON (with a JSON schema): ``step``, ``time`` [s], ``kinetic``, ``potential``, ``total``
-  [J], ``step_ms`` [ms];
+  [J], ``step_ms`` [ms]; ``potential`` and ``total`` are null when no force of the scene has a potential
+  (``SceneInfo.has_potential`` False: the Rerun recording leaves those series out, Foxglove plots a
+  null as nothing);
 * ``/spring_topology`` — JSON ``{"step", "pairs"}``, only when a frame carries a changed topology.
 
 The full :class:`SceneInfo` is stored as MCAP metadata ``particleviz.scene`` (key ``scene``: JSON), so
-:func:`particleviz.record.readers.load_recording` can rebuild it.
+:func:`particleviz.record.readers.load_recording` can rebuild it. When the particles went beyond the
+scene's ``bounds``, ``close()`` writes that metadata again with ``bounds`` widened to the box of the whole
+run (the later record wins), so ``particleviz view`` frames the whole run.
 
 Files are chunked (lz4 for scenes with springs, else uncompressed: see ``McapSink``), with message indexes,
 a chunk index and statistics in the summary. Uncompressed files are written by
@@ -43,6 +55,7 @@ from ._background import BackgroundWriter
 from ._files import check_writable, frame_points_f32, open_error, quat_between, scene_to_json, unit, vec
 from ._guard import GuardedFile
 from .base import Frame, SceneInfo, Sink, drawable_colliders
+from .framing import RunBox
 from .mcap_encode import LineListEncoder, PointCloudEncoder, descriptor_set
 from .mcap_stream import byte_view
 
@@ -56,8 +69,8 @@ ENERGY_SCHEMA = {
         "step": {"type": "integer"},
         "time": {"type": "number", "description": "simulated time [s]"},
         "kinetic": {"type": "number", "description": "J"},
-        "potential": {"type": "number", "description": "J"},
-        "total": {"type": "number", "description": "J"},
+        "potential": {"type": ["number", "null"], "description": "J; null: the scene has no potential"},
+        "total": {"type": ["number", "null"], "description": "J; null: the scene has no potential"},
         "step_ms": {"type": "number", "description": "wall time of the physics step [ms]"},
     },
 }
@@ -289,6 +302,7 @@ class McapSink(Sink):
         self._pending: _Slot | None = None
         self._scene: SceneInfo | None = None
         self._last_t = 0
+        self._t0 = 0  # ns: the wall clock at open, shifted on by a reset
         #: frames passed to ``write`` / frames in complete chunks flushed to the file
         self.frames_written = 0
         self.frames_flushed = 0
@@ -308,7 +322,10 @@ class McapSink(Sink):
              else _BACKENDS[writer](self.path, compression, self.chunk_size))
         self._backend, self._scene = b, scene
         self.frames_written = self.frames_flushed = self._frames_done = self._last_t = 0
+        self._t0 = time.time_ns()
+        self._run_box = RunBox()
         self._colliders_written = False
+        self._has_potential = bool(scene.has_potential)
         b.metadata("particleviz.scene", {"scene": scene_to_json(scene)})
         pc_schema = descriptor_set("PointCloud")
         su_schema = descriptor_set("SceneUpdate")
@@ -318,7 +335,7 @@ class McapSink(Sink):
         )
         self._ch_colliders = (
             b.channel("/colliders", "foxglove.SceneUpdate", "protobuf", su_schema, "protobuf")
-            if scene.colliders
+            if scene.colliders or scene.fixed is not None
             else None
         )
         self._ch_springs: int | None = None
@@ -346,11 +363,15 @@ class McapSink(Sink):
     def write(self, frame: Frame) -> None:
         if self._backend is None:
             raise RuntimeError("McapSink.write() before open() (or after close())")
-        t = max(int(round(frame.time * 1e9)), self._last_t)  # monotonic, >= 0
+        sim_ns = int(round(frame.time * 1e9)) if math.isfinite(frame.time) else 0
+        t = self._t0 + sim_ns
+        if self.frames_written and t <= self._last_t:  # simulated time went back (a reset): follow on
+            self._t0 = self._last_t + 1_000_000 - sim_ns
+            t = self._last_t + 1_000_000
         self._last_t = t
         seq = int(frame.step) & 0xFFFFFFFF
         if not self._colliders_written:
-            self._write_colliders(t)
+            self._write_colliders(t, frame.positions)
         bg = self._bg
         slot = self._take_slot()
         self._pending = None
@@ -366,10 +387,11 @@ class McapSink(Sink):
         if self._springs is not None and self._ch_springs is not None:
             small.append((self._ch_springs, self._springs.encode(frame.positions, t)))
         ke, pe = float(frame.kinetic_energy), float(frame.potential_energy)
+        potential = (f'"potential":{_json_number(pe)},"total":{_json_number(ke + pe)},' if self._has_potential
+                     else '"potential":null,"total":null,')
         energy = (
             f'{{"step":{int(frame.step)},"time":{_json_number(frame.time)},"kinetic":{_json_number(ke)},'
-            f'"potential":{_json_number(pe)},"total":{_json_number(ke + pe)},'
-            f'"step_ms":{_json_number(1e3 * float(frame.step_seconds))}}}'
+            f'{potential}"step_ms":{_json_number(1e3 * float(frame.step_seconds))}}}'
         )
         small.append((self._ch_energy, energy.encode()))
         if bg is None:
@@ -408,16 +430,23 @@ class McapSink(Sink):
             return
         try:
             if not self._colliders_written:
-                self._write_colliders(self._last_t)
+                self._write_colliders(self._last_t, None)
         finally:
             self._backend, self._bg = None, None
+
+            def last() -> None:
+                try:
+                    self._widen_scene(b)
+                finally:
+                    b.close()
+
             if bg is None:
-                b.close()
+                last()
             else:
                 # the summary is written on the worker after the queued frames (also after a writer
                 # error), and close() waits for it even when this thread is interrupted (a second
                 # Ctrl-C): the file is never left without its summary, nor written by two threads
-                bg.close(last=b.close)  # raises a writer error (the first one)
+                bg.close(last=last)  # raises a writer error (the first one)
         self.frames_flushed = self._frames_done
 
     def outputs(self) -> list[str]:
@@ -425,7 +454,23 @@ class McapSink(Sink):
 
     # -- writer side (the worker thread, or write() itself without one) ------------------------------
 
+    def _widen_scene(self, b: Any) -> None:
+        """The scene metadata again, ``bounds`` widened to the whole run, when the particles left the
+        scene's box (writer side, after the last frame)."""
+        import dataclasses
+
+        from .framing import scene_box, union_box
+
+        scene = self._scene
+        if scene is None:
+            return
+        center, half = scene_box(scene)
+        if self._run_box.outside(center, half, scene.dim):
+            wide = dataclasses.replace(scene, bounds=union_box(center, half, self._run_box.bounds()))
+            b.metadata("particleviz.scene", {"scene": scene_to_json(wide)})
+
     def _write_slot(self, b: Any, slot: _Slot, t: int, seq: int) -> None:
+        self._run_box.add(slot.xyz)  # where the particles went (the scene's bounds are widened at close)
         b.write(self._ch_points, self._points.parts(slot.xyz, t), t, seq)
         for channel, data in slot.small:
             b.write(channel, (data,), t, seq)
@@ -464,17 +509,25 @@ class McapSink(Sink):
         pairs = np.asarray(frame.springs, dtype=np.int64).ravel().tolist()
         return self._ch_topology, json.dumps({"step": int(frame.step), "pairs": pairs}).encode()
 
-    def _write_colliders(self, t: int) -> None:
+    def _write_colliders(self, t: int, positions: np.ndarray | None) -> None:
         self._colliders_written = True
-        if self._ch_colliders is None or self._scene is None or self._backend is None:
+        scene = self._scene
+        if self._ch_colliders is None or scene is None or self._backend is None:
             return
-        data = collider_scene_update(self._scene, t, self.plane_size).SerializeToString()
+        pinned = None
+        if scene.fixed is not None and positions is not None and len(positions) == len(scene.fixed):
+            pinned = np.asarray(positions, dtype=np.float64)[np.asarray(scene.fixed, dtype=bool)]
+        data = collider_scene_update(scene, t, self.plane_size, pinned).SerializeToString()
         channel = self._ch_colliders
         self._call(lambda b: b.write(channel, (data,), t, 0), wait=False)
 
 
-def collider_scene_update(scene: SceneInfo, t_ns: int, plane_size: float | None = None) -> Any:
-    """``foxglove.SceneUpdate`` (protobuf object) with one entity per collider of ``scene``.
+def collider_scene_update(
+    scene: SceneInfo, t_ns: int, plane_size: float | None = None, pinned: np.ndarray | None = None
+) -> Any:
+    """``foxglove.SceneUpdate`` (protobuf object) with one entity per collider of ``scene``, and one
+    ``pinned`` entity of red spheres of diameter 2.5 r at ``pinned`` ``(K, dim)`` (metres: where the
+    particles pinned in place are) when given.
 
     Planes: a thin square ``CubePrimitive`` under the scene, of edge ``plane_size`` (None: sized to the
     scene's bounds, :func:`particleviz.record.framing.plane_patch`), no normal arrow (2-D: a
@@ -504,6 +557,11 @@ def collider_scene_update(scene: SceneInfo, t_ns: int, plane_size: float | None 
             _markers(e, scene.dim, c.params, 0.04 * float(np.max(box[1])))
         else:
             _box(e, scene.dim, c.params, alpha)
+    if pinned is not None and len(pinned):
+        e = update.entities.add()
+        e.timestamp.FromNanoseconds(t_ns)
+        e.frame_id, e.id = "world", "pinned"
+        _markers(e, scene.dim, {"points": np.asarray(pinned).tolist()}, 2.5 * float(scene.radius))
     return update
 
 

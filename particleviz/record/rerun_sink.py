@@ -20,7 +20,9 @@ Layout of the recording (application id ``particleviz``):
 * ``/particleviz/checksum`` — ``AnyValues(positions_crc32=...)``: CRC-32 of each frame's float32
   positions, so the reader finds damaged bytes (rrd itself has no checksum);
 * a default blueprint, laid out for what a reviewer looks at first: the motion (the spatial view, framed
-  on ``SceneInfo.bounds`` by an initial eye / 2-D visual bounds), then the energy (a large plot with a
+  on ``SceneInfo.bounds`` by an initial eye / 2-D visual bounds; when the particles went beyond that box,
+  ``close()`` sends a second blueprint, made active, framing the box of the whole run, resizes the planes'
+  grids to it and rewrites the scene property with those ``bounds``), then the energy (a large plot with a
   legend top right, where it hides no early or low samples), then the step time (a small one); side
   panels collapsed, the ``sim_time`` timeline active.
 
@@ -57,6 +59,7 @@ from ._files import check_writable, frame_points_f32, open_error, plane_basis, s
 from ._guard import FifoPump
 from ._viser_scene import particle_colors
 from .base import Frame, SceneInfo, Sink, drawable_colliders
+from .framing import RunBox
 
 MODES = ("columns", "log")
 
@@ -205,6 +208,7 @@ class RerunSink(Sink):
         # the front of the file and survive a truncation
         rec.flush()
         self._reset_batch()
+        self._run_box = RunBox()
         self._last_flush = time.monotonic()
         self.frames_written = 0
         self.frames_flushed = 0
@@ -260,6 +264,7 @@ class RerunSink(Sink):
                 if bg is not None:
                     bg.close()  # runs the queued batches; raises the worker's error
             finally:
+                self._widen_view(rec)
                 rec.flush()
                 rec.disconnect()
                 if self._pump is not None:
@@ -267,6 +272,34 @@ class RerunSink(Sink):
             self.frames_flushed = self.frames_written
         if self._pump is not None:
             self._pump.check()
+
+    def _widen_view(self, rec: Any) -> None:
+        """At close, when the particles went beyond the opening view: a blueprint framing the whole run
+        (made active, so Rerun opens with it), planes and the particle size re-sized to it, and the
+        scene property's ``bounds`` widened to it (so ``particleviz view`` frames the run too)."""
+        import dataclasses
+        import warnings
+
+        from .framing import scene_box, union_box
+
+        box = self._run_box
+        if not box.outside(self._center, self._half, self._dim):
+            return
+        scene = dataclasses.replace(self._scene, bounds=union_box(self._center, self._half, box.bounds()))
+        radius = self._point_radius()
+        self._scene, self._rec = scene, rec
+        self._center, self._half = scene_box(scene)
+        try:
+            rec.send_blueprint(self._blueprint(), make_active=True, make_default=True)
+            if self._point_radius() != radius:
+                rec.log("particles", self._Points.from_fields(radii=[self._point_radius()]), static=True)
+            self._log_colliders()
+            rec.send_property("particleviz", self._rr.AnyValues(scene=scene_to_json(scene)))
+        except Exception as exc:  # the frames are on disk; a view that frames only the start is no reason to fail
+            warnings.warn(f"RerunSink: could not widen the view of {self.path!r} to the run: {exc}",
+                          stacklevel=3)
+        finally:
+            self._rec = None
 
     def points_buffer(self, n: int) -> np.ndarray | None:
         """The batch buffer's rows for the next 3-D frame: the simulation packs its float32 positions
@@ -377,6 +410,7 @@ class RerunSink(Sink):
             ms=np.asarray(self._ms),
             crcs=np.asarray(self._crcs, dtype=np.uint32),
         )
+        self._run_box.add(batch.points)  # one reduction per batch: where the view must reach at close
         # the buffers go with the batch (Rerun keeps zero-copy references until it has written them)
         self._reset_batch()
         bg = self._bg
@@ -422,6 +456,7 @@ class RerunSink(Sink):
         rec.set_time("step", sequence=int(frame.step))
         rec.set_time("sim_time", duration=float(frame.time))
         pos = np.asarray(frame.positions, dtype=np.float32)
+        self._run_box.add(pos)
         rec.log("particles", self._Points.from_fields(positions=pos))
         if len(self._pairs):
             rec.log("springs", self._Strips.from_fields(strips=pos[self._pairs]))
