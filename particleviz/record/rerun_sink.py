@@ -295,7 +295,7 @@ class RerunSink(Sink):
                 rec.log("particles", self._Points.from_fields(radii=[self._point_radius()]), static=True)
             self._log_colliders()
             rec.send_property("particleviz", self._rr.AnyValues(scene=scene_to_json(scene)))
-        except Exception as exc:  # the frames are on disk; a view that frames only the start is no reason to fail
+        except Exception as exc:  # the frames are on disk: a view of only the start is no reason to fail
             warnings.warn(f"RerunSink: could not widen the view of {self.path!r} to the run: {exc}",
                           stacklevel=3)
         finally:

@@ -6,9 +6,13 @@ import numpy as np
 
 import particleviz as pv
 
-DESCRIPTION = "rain of 100,000 particles under gravity and drag onto a ground plane (symplectic Euler)"
-DEFAULT_STEPS = 500
-DEFAULT_EVERY = 5
+DESCRIPTION = ("rain of 10,000 drops from 1-10 m under gravity and drag onto a ground plane, landing and "
+               "settling within its 3 s (symplectic Euler)")
+#: 3 s: a drop from 10 m lands at 1.4 s and has stopped bouncing (restitution 0.3) by ~2.7 s (measured:
+#: 74 % of the drops on the ground at 2 s, 98 % at 2.5 s, all at 3 s)
+DEFAULT_STEPS = 3000
+#: 40 frames/s: 121 frames of 10^4 drops, ~15 MB per file
+DEFAULT_EVERY = 25
 #: what the energy audit expects: "passive" (never gains energy), "conservative" or "driven"
 ENERGY = "passive"
 #: how the quick energy audit (`particleviz bench energy --quick`, the tests) builds it
@@ -18,12 +22,15 @@ REVIEW = {"steps": 2000, "every": 25, "options": {"count": 1500},
           "note": "1,500 of 100,000 drops (one full frame is 1.2 MB), 2 s"}
 
 
-def make_rain(count: int, seed: int = 0, dim: int = 3) -> pv.ParticleSystem:
-    """``count`` unit-mass drops in a 10 m box above the ground, gravity, drag k = 0.1 kg/s, a plane."""
+def make_rain(
+    count: int, seed: int = 0, dim: int = 3, heights: tuple[float, float] = (1.0, 10.0)
+) -> pv.ParticleSystem:
+    """``count`` unit-mass drops over a 10 m square (2-D: a 10 m line) at ``heights`` (m, lowest and
+    highest) above the ground, velocities N(0, 1 m/s) per axis, gravity, drag k = 0.1 kg/s, a plane."""
     rng = np.random.default_rng(seed)
     system = pv.ParticleSystem(dim=dim, capacity=count)
     lower, upper = np.zeros(dim), np.full(dim, 10.0)
-    lower[-1] = 1.0
+    lower[-1], upper[-1] = heights
     vel = rng.normal(0.0, 1.0, (count, dim))
     system.add_particles(rng.uniform(lower, upper, (count, dim)), vel)
     g = np.zeros(dim)
@@ -37,8 +44,12 @@ def make_rain(count: int, seed: int = 0, dim: int = 3) -> pv.ParticleSystem:
 
 
 def build(
-    seed: int = 0, dt: float | None = None, integrator: str | None = None, count: int = 100_000
+    seed: int = 0, dt: float | None = None, integrator: str | None = None, count: int = 10_000
 ) -> pv.Simulation:
+    """``count`` drops (the speed benchmarks use 10^5 through :func:`make_rain`)."""
     sim = pv.Simulation(make_rain(count, seed), integrator or "symplectic_euler", dt or 1e-3, name="rain")
     sim.radius, sim.color = 0.02, (90, 150, 240)
+    # where the drops go in 3 s: they fall from 1-10 m and, at N(0, 1 m/s) sideways, spread ~4 m beyond
+    # the 10 m square they start over
+    sim.view_bounds = np.array([[-4.0, -4.0, 0.0], [14.0, 14.0, 10.0]])
     return sim

@@ -76,4 +76,5 @@ def build(
     sim = pv.Simulation(system, integrator or "symplectic_euler", dt or 1 / 1000, name="worm")
     sim.add_controller(muscle_wave)
     sim.radius, sim.color = 0.012, (220, 100, 160)
+    sim.view_bounds = np.array([[-0.85, -0.1, 0.0], [0.4, 0.1, 0.05]])  # the body and its 3 s crawl (~0.3 m)
     return sim
