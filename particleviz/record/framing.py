@@ -83,8 +83,8 @@ class RunBox:
     close, widen their opening view to it when the particles went beyond it (a crawling worm, stars
     flung out of a galaxy).
 
-    One reduction over each batch of float32 points (``np.fmin``/``np.fmax`` skip NaN); a batch with
-    infinite coordinates (a blowing-up run) is reduced again over its finite rows only.
+    One compiled pass over each batch of points (:mod:`particleviz.kernels.boxes`: numpy's
+    ``min(axis=0)`` over ``(N, 3)`` rows is ~50x slower), skipping non-finite rows (a blowing-up run).
     """
 
     def __init__(self) -> None:
@@ -93,20 +93,16 @@ class RunBox:
 
     def add(self, xyz: np.ndarray) -> None:
         """Grow the box by ``(N, d)`` points (d = 2 or 3, metres; 2-D points keep z = 0)."""
+        from ..kernels.boxes import box_of, grow_box
+
         if not len(xyz):
             return
-        d = xyz.shape[1]
-        lo, hi = np.fmin.reduce(xyz, axis=0), np.fmax.reduce(xyz, axis=0)
-        if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
-            finite = xyz[np.isfinite(xyz).all(axis=1)]
-            if not len(finite):
-                return
-            lo, hi = finite.min(axis=0), finite.max(axis=0)
-        np.minimum(self.lower[:d], lo, out=self.lower[:d])
-        np.maximum(self.upper[:d], hi, out=self.upper[:d])
-        if d == 2:
-            self.lower[2] = min(self.lower[2], 0.0)
-            self.upper[2] = max(self.upper[2], 0.0)
+        b = box_of(np.ascontiguousarray(xyz))
+        if np.isfinite(b).all():
+            np.minimum(self.lower, b[:3], out=self.lower)
+            np.maximum(self.upper, b[3:], out=self.upper)
+        else:  # an inf (or a nan the fast pass kept): the careful pass over the finite rows
+            grow_box(xyz, self.lower, self.upper)
 
     @property
     def empty(self) -> bool:
