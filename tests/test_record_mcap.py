@@ -101,8 +101,9 @@ def test_no_springs_no_colliders(tmp_path):
     path = tmp_path / "plain.mcap"
     write(path, rc.scene(3, springs=False, colliders=False), rc.frames(3, varying=False))
     summary, msgs, _ = decoded(path)
-    assert {c.topic for c in summary.channels.values()} == {"/particles", "/energy"}
-    assert len(msgs) == 6
+    # 8 particles: a small scene, drawn as spheres too
+    assert {c.topic for c in summary.channels.values()} == {"/particles", "/particle_spheres", "/energy"}
+    assert len(msgs) == 9
 
 
 @pytest.mark.parametrize("writer", WRITERS)

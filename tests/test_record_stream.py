@@ -272,7 +272,8 @@ def test_flush_returns_with_every_frame_in_complete_chunks(tmp_path):
     assert sink.frames_flushed == 7
     records, complete = mcap_records(path)  # read while the sink is still open: no summary yet
     assert not complete
-    assert sum(type(r).__name__ == "Message" for r in records) == 2 * 7 + 1  # points, energy; colliders once
+    # points, spheres (8 particles: a small scene) and energy; colliders once
+    assert sum(type(r).__name__ == "Message" for r in records) == 3 * 7 + 1
     sink.close()
     _scene, got = load_recording(path)
     rc.assert_frames_equal(got, frames)

@@ -174,3 +174,61 @@ class LineListEncoder:
             (self._entity_head, timestamp_field(1, t_ns), varint((11 << 3) | 2), varint(len(line)), line)
         )
         return varint((2 << 3) | 2) + varint(len(entity)) + entity
+
+
+class SphereListEncoder:
+    """Encodes particles as a ``foxglove.SceneUpdate`` of one entity with a ``SpherePrimitive`` per
+    particle, of diameter ``2 * radius`` (metres), so Foxglove draws small scenes at their true size
+    (a ``PointCloud``'s points have a size in pixels only).
+
+    Each sphere is a fixed 111-byte record (pose with position and identity orientation, size, colour:
+    every field written, colour channels kept >= 1/255 so none is left out), serialised once by
+    ``foxglove_schemas_protobuf``; a frame writes its float64 x, y, z into the records' slots, three
+    numpy assignments. ``colors``: ``(N, 3)`` uint8 per particle, or one RGB for all.
+    """
+
+    _MARK = (1.2345678901, -2.3456789012, 3.4567890123)  # placeholders, found by their bytes in a record
+
+    def __init__(
+        self,
+        n: int,
+        radius: float,
+        colors: np.ndarray | tuple[int, int, int],
+        *,
+        entity_id: str = "particles",
+        frame_id: str = "world",
+    ) -> None:
+        from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
+
+        c = np.broadcast_to(np.asarray(colors, dtype=np.float64).reshape(-1, 3), (n, 3))
+        rgb = np.maximum(c / 255.0, 1.0 / 255.0)
+        records = []
+        for k in range(n):
+            e = SceneEntity()
+            s = e.spheres.add()
+            s.pose.position.x, s.pose.position.y, s.pose.position.z = self._MARK
+            s.pose.orientation.w = 1.0
+            s.size.x = s.size.y = s.size.z = 2.0 * float(radius)
+            s.color.r, s.color.g, s.color.b = (float(v) for v in rgb[k])
+            s.color.a = 1.0
+            records.append(e.SerializeToString())
+        sizes = {len(r) for r in records}
+        if len(sizes) > 1:  # pragma: no cover - every field is non-zero, so the length is fixed
+            raise AssertionError(f"sphere records of unequal length: {sizes}")
+        width = sizes.pop() if records else 0
+        self._rows = np.frombuffer(b"".join(records), np.uint8).reshape(n, width).copy()
+        if n:
+            head = records[0]
+            self._at = [head.index(np.float64(v).tobytes()) for v in self._MARK]
+        self._entity_head = SceneEntity(frame_id=frame_id, id=entity_id).SerializeToString()
+        self.n = n
+
+    def encode(self, xyz: np.ndarray, t_ns: int) -> bytes:
+        """``xyz``: ``(n, 3)`` positions in metres (2-D: z = 0); returns the SceneUpdate bytes."""
+        if len(xyz) != self.n:
+            raise ValueError(f"expected {self.n} points, got {len(xyz)}")
+        rows = self._rows
+        for k, at in enumerate(getattr(self, "_at", [])):
+            rows[:, at : at + 8] = np.ascontiguousarray(xyz[:, k], dtype="<f8").view(np.uint8).reshape(-1, 8)
+        entity = self._entity_head + timestamp_field(1, t_ns) + rows.tobytes()
+        return varint((2 << 3) | 2) + varint(len(entity)) + entity

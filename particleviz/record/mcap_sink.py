@@ -13,6 +13,10 @@ Topics:
 * ``/particles`` — ``foxglove.PointCloud`` (protobuf), packed float32 x, y, z (stride 12; 2-D: z = 0);
   a scene with per-particle colours (``SceneInfo.colors``, e.g. the galaxy's two discs) adds uint8
   ``red``/``green``/``blue``/``alpha`` fields (stride 16) to every frame of that many points;
+* ``/particle_spheres`` — ``foxglove.SceneUpdate``: the particles as spheres of their radius (diameter
+  2r, in their colours, pinned ones in the viewers' pinned colour), every frame, for small scenes only
+  (at most :data:`SPHERES_MAX` particles, a fixed count): a ``PointCloud`` has no radius (Foxglove sizes
+  its points in pixels), so three pendulum bobs would be default dots;
 * ``/springs`` — ``foxglove.SceneUpdate`` with one ``LINE_LIST`` line, every frame, only when the scene
   has springs;
 * ``/colliders`` — ``foxglove.SceneUpdate`` with one entity per collider and constraint guide (wires,
@@ -56,10 +60,12 @@ from ._files import check_writable, frame_points_f32, open_error, quat_between, 
 from ._guard import GuardedFile
 from .base import Frame, SceneInfo, Sink, drawable_colliders
 from .framing import RunBox
-from .mcap_encode import LineListEncoder, PointCloudEncoder, descriptor_set
+from .mcap_encode import LineListEncoder, PointCloudEncoder, SphereListEncoder, descriptor_set
 from .mcap_stream import byte_view
 
 COMPRESSIONS = ("auto", "lz4", "zstd", "none")
+#: scenes of up to this many particles also get ``/particle_spheres`` (111 bytes a particle and frame)
+SPHERES_MAX = 200
 WRITERS = ("auto", "stream", "foxglove-sdk", "mcap")
 
 ENERGY_SCHEMA = {
@@ -342,6 +348,9 @@ class McapSink(Sink):
         self._ch_topology: int | None = None
         self._points = PointCloudEncoder(colors=scene.colors)
         self._springs = self._spring_encoder(scene.springs)
+        self._spheres: SphereListEncoder | None = None
+        self._ch_spheres: int | None = None
+        self._spheres_done = False  # decided at the first frame (or given up when the count changes)
         self._slot = _Slot()
         self._pending = None  # taken for the next frame, not yet submitted
         slots = [_Slot() for _ in range(self.slots)]
@@ -384,6 +393,8 @@ class McapSink(Sink):
         if frame.springs is not None:
             self._springs = self._spring_encoder(frame.springs)
             small.append(self._topology_message(frame))
+        if not self._spheres_done or self._spheres is not None:
+            self._sphere_message(small, xyz, t)
         if self._springs is not None and self._ch_springs is not None:
             small.append((self._ch_springs, self._springs.encode(frame.positions, t)))
         ke, pe = float(frame.kinetic_energy), float(frame.potential_energy)
@@ -403,6 +414,28 @@ class McapSink(Sink):
         if time.monotonic() - self._last_flush >= self.flush_seconds:
             self._last_flush = time.monotonic()
             self._call(self._flush_now, wait=False)  # the worker flushes after the frames queued so far
+
+    def _sphere_message(self, small: list[tuple[int, bytes]], xyz: np.ndarray, t: int) -> None:
+        """The ``/particle_spheres`` message of a small scene of fixed size (see the module docstring)."""
+        n = len(xyz)
+        if not self._spheres_done:
+            self._spheres_done = True
+            scene = self._scene
+            if scene is None or not 0 < n <= SPHERES_MAX:
+                return
+            from ._viser_scene import particle_colors
+
+            self._spheres = SphereListEncoder(n, float(scene.radius), particle_colors(scene, n))
+            self._ch_spheres = self._call(
+                lambda b: b.channel("/particle_spheres", "foxglove.SceneUpdate", "protobuf",
+                                    descriptor_set("SceneUpdate"), "protobuf"))
+        enc = self._spheres
+        if enc is None or self._ch_spheres is None:
+            return
+        if n != enc.n:  # the count changed (an emitter): spheres are for scenes of fixed size
+            self._spheres = None
+            return
+        small.append((self._ch_spheres, enc.encode(xyz, t)))
 
     def points_buffer(self, n: int) -> np.ndarray | None:
         """The ``(n, 3)`` float32 buffer the next frame's positions go to (see :class:`Sink`)."""
