@@ -136,13 +136,16 @@ def test_galaxy_groups_coloured_apart_in_both_files(tmp_path):
     from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
 
     cloud = PointCloud.FromString(first_message(mcap, "/particles"))
-    assert cloud.point_stride == 16 and [f.name for f in cloud.fields][3:] == [
+    assert cloud.point_stride == 28 and [f.name for f in cloud.fields][3:] == [
         "red",
         "green",
         "blue",
         "alpha",
+        "vx",  # the velocities follow the colour
+        "vy",
+        "vz",
     ]
-    rows = np.frombuffer(cloud.data, np.uint8).reshape(-1, 16)
+    rows = np.frombuffer(cloud.data, np.uint8).reshape(-1, 28)
     np.testing.assert_array_equal(rows[:, 12:15], colors)
     _scene, frames = load_recording(mcap)
     np.testing.assert_allclose(frames[-1].positions, sim.system.positions, atol=1e-4)

@@ -61,6 +61,10 @@ class PointCloudEncoder:
     ``blue``/``alpha`` uint8 fields at offsets 12..15 (stride 16: Foxglove's "RGBA (separate fields)"
     colour mode) to frames of exactly N points; other frames stay xyz-only. Those frames are interleaved
     in one copy, so this is for scenes of fixed, moderate size (the colour costs 4 bytes per point).
+
+    Velocities (``parts(..., vel=...)``, ``(N, 3)`` float32 m/s) add float32 ``vx``/``vy``/``vz`` fields
+    after the others (offsets 12/16/20, stride 24; after the colour: 16/20/24, stride 28), interleaved in
+    one copy likewise.
     """
 
     def __init__(self, frame_id: str = "world", colors: np.ndarray | None = None) -> None:
@@ -82,26 +86,76 @@ class PointCloudEncoder:
             self._header_rgba = msg.SerializeToString()
             self._rows = np.zeros(len(c), dtype=[("xyz", "<f4", (3,)), ("rgba", "u1", (4,))])
             self._rows["rgba"] = self._rgba
+        self._msg, self._PEF = msg, PackedElementField
+        self._heads: dict[tuple[bool, bool], bytes] = {}
         self._n = -1
         self._head = b""
+        self._key: tuple[bool, bool] = (False, False)
+        self._vrows: dict[tuple[int, bool], np.ndarray] = {}
         self._xyz = np.zeros((0, 3), np.float32)
 
-    def parts(self, xyz: np.ndarray, t_ns: int) -> tuple[bytes, np.ndarray, bytes]:
-        """``xyz``: ``(N, 3)`` float32 C-contiguous points in metres; time in ns. The message bytes are
-        ``b"".join(parts)`` (``xyz`` is returned as is, not copied, unless coloured: then the interleaved
-        rows, valid until the next call)."""
+    def _header_for(self, coloured: bool, with_v: bool) -> bytes:
+        """The serialised header (fields, stride) of frames with/without colour and velocity fields."""
+        key = (coloured, with_v)
+        if key not in self._heads:
+            msg = type(self._msg)()
+            msg.CopyFrom(self._msg)
+            del msg.fields[3:]
+            offset = 12
+            if coloured:
+                for i, n in enumerate(("red", "green", "blue", "alpha")):
+                    msg.fields.append(self._PEF(name=n, offset=12 + i, type=self._PEF.UINT8))
+                offset = 16
+            if with_v:
+                for i, n in enumerate(("vx", "vy", "vz")):
+                    msg.fields.append(self._PEF(name=n, offset=offset + 4 * i, type=self._PEF.FLOAT32))
+                offset += 12
+            msg.point_stride = offset
+            self._heads[key] = msg.SerializeToString()
+        return self._heads[key]
+
+    def parts(
+        self, xyz: np.ndarray, t_ns: int, vel: np.ndarray | None = None
+    ) -> tuple[bytes, np.ndarray, bytes]:
+        """``xyz``: ``(N, 3)`` float32 C-contiguous points in metres; time in ns; ``vel``: optional
+        ``(N, 3)`` float32 velocities (m/s). The message bytes are ``b"".join(parts)`` (``xyz`` is
+        returned as is, not copied, unless coloured or with velocities: then the interleaved rows, valid
+        until the next call)."""
         if xyz.dtype != np.float32 or xyz.ndim != 2 or xyz.shape[1] != 3 or not xyz.flags.c_contiguous:
             raise ValueError(f"xyz must be (N, 3) C-contiguous float32, got {xyz.dtype} {xyz.shape}")
         n = len(xyz)
         coloured = self._rgba is not None and n == len(self._rgba)
-        if n != self._n:
+        if vel is not None:
+            return self._parts_v(xyz, vel, t_ns, coloured)
+        if n != self._n or self._key != (coloured, False):
             head = self._header_rgba if coloured else self._header
             self._head = head + varint((6 << 3) | 2) + varint((16 if coloured else 12) * n)
-            self._n = n
+            self._n, self._key = n, (coloured, False)
         if coloured:
             self._rows["xyz"] = xyz
             return self._head, self._rows.view(np.uint8), timestamp_field(1, t_ns)
         return self._head, xyz, timestamp_field(1, t_ns)
+
+    def _parts_v(
+        self, xyz: np.ndarray, vel: np.ndarray, t_ns: int, coloured: bool
+    ) -> tuple[bytes, np.ndarray, bytes]:
+        n = len(xyz)
+        if vel.shape != (n, 3):
+            raise ValueError(f"vel must be ({n}, 3) like xyz, got {vel.shape}")
+        rows = self._vrows.get((n, coloured))
+        if rows is None:
+            fields = [("xyz", "<f4", (3,))] + ([("rgba", "u1", (4,))] if coloured else [])
+            rows = np.zeros(n, dtype=[*fields, ("v", "<f4", (3,))])
+            if coloured:
+                rows["rgba"] = self._rgba
+            self._vrows = {(n, coloured): rows}  # one size at a time (emitters change it)
+        rows["xyz"] = xyz
+        rows["v"] = vel
+        if n != self._n or self._key != (coloured, True):
+            self._head = (self._header_for(coloured, True) + varint((6 << 3) | 2)
+                          + varint(rows.dtype.itemsize * n))
+            self._n, self._key = n, (coloured, True)
+        return self._head, rows.view(np.uint8), timestamp_field(1, t_ns)
 
     def encode(self, positions: np.ndarray, t_ns: int) -> bytes:
         """``(N, dim)`` positions in metres (any float dtype and strides); returns the message bytes."""

@@ -10,7 +10,9 @@ itself). Message timestamps (``PointCloud.timestamp``, the scene entities') are 
 
 Topics:
 
-* ``/particles`` — ``foxglove.PointCloud`` (protobuf), packed float32 x, y, z (stride 12; 2-D: z = 0);
+* ``/particles`` — ``foxglove.PointCloud`` (protobuf), packed float32 x, y, z (stride 12; 2-D: z = 0)
+  and, by default, float32 ``vx``/``vy``/``vz`` velocities [m/s] after them (stride 24; Foxglove can
+  colour the points by any of them);
   a scene with per-particle colours (``SceneInfo.colors``, e.g. the galaxy's two discs) adds uint8
   ``red``/``green``/``blue``/``alpha`` fields (stride 16) to every frame of that many points;
 * ``/particle_spheres`` — ``foxglove.SceneUpdate``: the particles as spheres of their radius (diameter
@@ -53,6 +55,7 @@ from typing import Any
 
 import numpy as np
 
+from ..kernels import pack_points_f32
 from ..paths import check_nonempty, check_overwrite
 from ..validation import as_real
 from ._background import BackgroundWriter
@@ -226,12 +229,19 @@ class _Slot:
 
     def __init__(self) -> None:
         self.xyz = np.zeros((0, 3), np.float32)
+        self.vel = np.zeros((0, 3), np.float32)
+        self.has_vel = False
         self.small: list[tuple[int, bytes]] = []
 
     def points(self, n: int) -> np.ndarray:
         if len(self.xyz) != n:
             self.xyz = np.empty((n, 3), np.float32)
         return self.xyz
+
+    def velocities(self, n: int) -> np.ndarray:
+        if len(self.vel) != n:
+            self.vel = np.empty((n, 3), np.float32)
+        return self.vel
 
 
 class McapSink(Sink):
@@ -261,11 +271,13 @@ class McapSink(Sink):
             file is refused with ``FileExistsError``; an existing recording or an empty file is replaced).
         plane_size: edge length in metres of the square drawn for a plane collider; None (default): sized
             to the scene (``SceneInfo.bounds``, as in the Rerun recording).
+        velocities: add each particle's velocity to the point cloud (default True: 12 bytes per
+            particle and frame, interleaved with the positions in one copy on the writer thread).
     """
 
     keeps_frames = False  # write() copies what it needs before it returns
 
-    wants_velocities = False
+    wants_velocities = True
 
     def __init__(
         self,
@@ -280,6 +292,7 @@ class McapSink(Sink):
         plane_size: float | None = None,
         overwrite: bool = False,
         crc: bool = True,
+        velocities: bool = True,
     ) -> None:
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression must be one of {COMPRESSIONS}, got {compression!r}")
@@ -303,6 +316,7 @@ class McapSink(Sink):
         self.slots = slots
         self.plane_size = None if plane_size is None else float(plane_size)
         self.crc = bool(crc)
+        self.wants_velocities = bool(velocities)
         self._backend: _McapBackend | _SdkBackend | _StreamBackend | None = None
         self._bg: BackgroundWriter | None = None
         self._pending: _Slot | None = None
@@ -388,6 +402,9 @@ class McapSink(Sink):
         p32 = frame.points32
         if p32 is None or (p32 is not xyz and p32.base is not xyz):  # else packed into it: points_buffer
             frame_points_f32(frame, xyz)
+        slot.has_vel = self.wants_velocities and frame.velocities is not None
+        if slot.has_vel:
+            pack_points_f32(frame.velocities, slot.velocities(len(frame.positions)))
         small = slot.small
         small.clear()
         if frame.springs is not None:
@@ -504,7 +521,8 @@ class McapSink(Sink):
 
     def _write_slot(self, b: Any, slot: _Slot, t: int, seq: int) -> None:
         self._run_box.add(slot.xyz)  # where the particles went (the scene's bounds are widened at close)
-        b.write(self._ch_points, self._points.parts(slot.xyz, t), t, seq)
+        vel = slot.vel if slot.has_vel else None
+        b.write(self._ch_points, self._points.parts(slot.xyz, t, vel), t, seq)
         for channel, data in slot.small:
             b.write(channel, (data,), t, seq)
         self._frames_done += 1

@@ -3,7 +3,9 @@
 Layout of the recording (application id ``particleviz``):
 
 * timelines ``step`` (sequence) and ``sim_time`` (duration, seconds);
-* ``/particles`` — ``Points3D`` (``Points2D`` for 2-D scenes): positions per frame; radii (the scene's
+* ``/particles`` — ``Points3D`` (``Points2D`` for 2-D scenes): positions per frame and, beside them in
+  the same rows, ``velocities`` (a ``Vector3D``/``Vector2D`` component, float32 m/s, one per point, so
+  selecting or hovering a point shows its velocity; ``velocities=False`` leaves it out); radii (the scene's
   radius: Rerun's radii are radii, so the drawn diameter is 2r) and colours static, pinned particles
   (``SceneInfo.fixed``) in the viewers' shared ``PINNED_COLOR``;
 * ``/springs`` — ``LineStrips3D``/``2D``, one 2-point strip per spring and frame, only with springs;
@@ -52,6 +54,7 @@ from typing import Any
 
 import numpy as np
 
+from ..kernels import pack_points_f32
 from ..paths import check_nonempty, check_overwrite
 from ..validation import as_real
 from ._background import BackgroundWriter
@@ -62,6 +65,8 @@ from .base import Frame, SceneInfo, Sink, drawable_colliders
 from .framing import RunBox
 
 MODES = ("columns", "log")
+#: the component of ``/particles`` that holds the velocities (see :mod:`particleviz.record.velocities`)
+VELOCITIES = "velocities"
 
 #: fixed (colour, line width in UI points) of the plotted series: told apart at a glance, light or dark theme
 SERIES: dict[str, tuple[tuple[int, int, int], float]] = {
@@ -111,11 +116,13 @@ class RerunSink(Sink):
         background: send batches to Rerun from a Python worker thread (columns mode; default False,
             see the module docstring).
         inflight: batches that may wait for the worker at once (each up to ``max_batch_bytes``).
+        velocities: record each particle's velocity (float32, m/s) beside its position (default True;
+            columns mode only: 12 bytes per 3-D particle and frame, and one float32 pass).
     """
 
     keeps_frames = False  # write() copies what it keeps into its batch buffer
 
-    wants_velocities = False
+    wants_velocities = True
 
     def __init__(
         self,
@@ -129,6 +136,7 @@ class RerunSink(Sink):
         overwrite: bool = False,
         background: bool = False,
         inflight: int = 2,
+        velocities: bool = True,
     ) -> None:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -142,6 +150,7 @@ class RerunSink(Sink):
         self.flush_seconds = float(flush_seconds)
         self.max_batch_bytes = int(max_batch_bytes)
         self.mode = mode
+        self.wants_velocities = bool(velocities) and mode == "columns"
         self.plane_size = None if plane_size is None else float(plane_size)
         if isinstance(inflight, bool) or not isinstance(inflight, int) or inflight < 1:
             raise ValueError(f"inflight must be a positive integer, got {inflight!r}")
@@ -333,6 +342,8 @@ class RerunSink(Sink):
         self._ms: list[float] = []
         self._lengths: list[int] = []
         self._pos_buf: np.ndarray | None = None
+        self._vel_buf: np.ndarray | None = None  # the velocities, row for row beside _pos_buf
+        self._vel_all = True  # every frame of the batch came with velocities
         self._pos_used = 0
         self._spr_buf: np.ndarray | None = None
         self._spr_used = 0
@@ -358,6 +369,7 @@ class RerunSink(Sink):
             self._send_batch()
         if self._pos_buf is None or self._pos_used + n > len(self._pos_buf):
             self._pos_buf, self._pos_used = self._new_buf(n, n), 0
+            self._vel_buf = self._new_buf(n, n) if self.wants_velocities else None
         if m and self._spr_buf is None:
             self._spr_buf = self._new_buf(m, m)
 
@@ -375,6 +387,15 @@ class RerunSink(Sink):
         else:
             with np.errstate(over="ignore", invalid="ignore"):  # a blowing-up run casts to inf: keep it
                 dst[...] = pos if frame.points32 is None else frame.points32[:, :2]
+        vel = self._vel_buf
+        if vel is not None:
+            if frame.velocities is None:
+                self._vel_all = False
+            elif self._dim == 3:
+                pack_points_f32(frame.velocities, vel[self._pos_used : self._pos_used + n])
+            else:
+                with np.errstate(over="ignore", invalid="ignore"):
+                    vel[self._pos_used : self._pos_used + n] = frame.velocities
         self._pos_used += n
         self._crcs.append(zlib.crc32(dst.data))  # rrd has no checksum of its own: flipped bytes would pass
         if m:
@@ -401,6 +422,8 @@ class RerunSink(Sink):
             steps=np.asarray(self._steps, dtype=np.int64),
             times=np.asarray(self._times, dtype=np.float64),
             points=self._pos_buf[: self._pos_used],
+            velocities=(self._vel_buf[: self._pos_used] if self._vel_buf is not None and self._vel_all
+                        else None),
             lengths=self._lengths,
             springs=None if not self._spr_rows or self._spr_buf is None else self._spr_buf[: self._spr_used],
             spring_rows=np.asarray(self._spr_rows, dtype=np.intp),
@@ -425,7 +448,10 @@ class RerunSink(Sink):
         rr, rec = self._rr, self._rec_for_worker
         steps, times = b.steps, b.times
         idx = [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=times)]
-        rec.send_columns("particles", indexes=idx, columns=[self._arrow.points(b.points, b.lengths)])
+        columns = [self._arrow.points(b.points, b.lengths)]
+        if b.velocities is not None:
+            columns.append(self._arrow.vectors(b.velocities, b.lengths))
+        rec.send_columns("particles", indexes=idx, columns=columns)
         if b.springs is not None:
             rows = b.spring_rows
             sidx = [
@@ -661,6 +687,7 @@ class _Batch:
     steps: np.ndarray
     times: np.ndarray
     points: np.ndarray
+    velocities: np.ndarray | None  # float32, row for row with points (None: some frame had none)
     lengths: list[int]
     springs: np.ndarray | None
     spring_rows: np.ndarray
@@ -727,6 +754,10 @@ class _ArrowColumns:
         import pyarrow as pa
 
         self._rr, self._pa = rr, pa
+        vtype = "rerun.components.Vector3D" if dim == 3 else "rerun.components.Vector2D"
+        self._vel_desc = rr.ComponentDescriptor(VELOCITIES, component_type=vtype)
+        batch = rr.components.Vector3DBatch if dim == 3 else rr.components.Vector2DBatch
+        self._vel_type = batch(np.zeros((1, dim), np.float32)).as_arrow_array().type
         if dim == 3:
             self._pos_desc = rr.Points3D.descriptor_positions()
             self._pos_type = rr.components.Position3DBatch(np.zeros((1, 3), np.float32)).as_arrow_array().type
@@ -757,6 +788,11 @@ class _ArrowColumns:
         pa = self._pa
         arr = pa.FixedSizeListArray.from_arrays(self._flat(xyz), type=self._pos_type)
         return self._rr.ComponentColumn(self._pos_desc, _ArrowBatch(arr, self._pos_desc), lengths=lengths)
+
+    def vectors(self, v: np.ndarray, lengths: list[int]) -> Any:
+        """``v``: ``(sum(lengths), dim)`` float32 C-contiguous velocities, one row per frame."""
+        arr = self._pa.FixedSizeListArray.from_arrays(self._flat(v), type=self._vel_type)
+        return self._rr.ComponentColumn(self._vel_desc, _ArrowBatch(arr, self._vel_desc), lengths=lengths)
 
     def strips(self, ends: np.ndarray, counts: list[int]) -> Any:
         """``ends``: ``(2 * sum(counts), dim)`` float32 segment end points; ``counts`` strips per frame."""
