@@ -57,3 +57,14 @@ def test_velocities_can_be_left_out(tmp_path):
     sim.run(steps=20, every=10, sinks=[RerunSink(rrd, velocities=False), McapSink(mcap, velocities=False)])
     assert load_velocities(rrd) == {} and load_velocities(mcap) == {}
     assert len(load_recording(mcap).frames) == 3
+
+
+def test_big_scenes_record_positions_only_by_default(tmp_path):
+    """Above AUTO_MAX particles the default leaves velocities out (they would double file and cost)."""
+    from particleviz.record.velocities import AUTO_MAX
+
+    rrd, mcap = tmp_path / "r.rrd", tmp_path / "r.mcap"
+    sim = scenes.load_scene("rain").build(seed=0, count=AUTO_MAX + 1)
+    sim.run(steps=2, sinks=[RerunSink(rrd), McapSink(mcap)])
+    assert load_velocities(rrd) == {} and load_velocities(mcap) == {}
+    assert [len(f.positions) for f in load_recording(mcap).frames] == [AUTO_MAX + 1] * 3

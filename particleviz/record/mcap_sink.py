@@ -11,8 +11,8 @@ itself). Message timestamps (``PointCloud.timestamp``, the scene entities') are 
 Topics:
 
 * ``/particles`` — ``foxglove.PointCloud`` (protobuf), packed float32 x, y, z (stride 12; 2-D: z = 0)
-  and, by default, float32 ``vx``/``vy``/``vz`` velocities [m/s] after them (stride 24; Foxglove can
-  colour the points by any of them);
+  and, for scenes of up to 20,000 particles by default, float32 ``vx``/``vy``/``vz`` velocities [m/s]
+  after them (stride 24; Foxglove can colour the points by any of them);
   a scene with per-particle colours (``SceneInfo.colors``, e.g. the galaxy's two discs) adds uint8
   ``red``/``green``/``blue``/``alpha`` fields (stride 16) to every frame of that many points;
 * ``/particle_spheres`` — ``foxglove.SceneUpdate``: the particles as spheres of their radius (diameter
@@ -65,6 +65,7 @@ from .base import Frame, SceneInfo, Sink, drawable_colliders
 from .framing import RunBox
 from .mcap_encode import LineListEncoder, PointCloudEncoder, SphereListEncoder, descriptor_set
 from .mcap_stream import byte_view
+from .velocities import AUTO_MAX
 
 COMPRESSIONS = ("auto", "lz4", "zstd", "none")
 #: scenes of up to this many particles also get ``/particle_spheres`` (111 bytes a particle and frame)
@@ -271,7 +272,8 @@ class McapSink(Sink):
             file is refused with ``FileExistsError``; an existing recording or an empty file is replaced).
         plane_size: edge length in metres of the square drawn for a plane collider; None (default): sized
             to the scene (``SceneInfo.bounds``, as in the Rerun recording).
-        velocities: add each particle's velocity to the point cloud (default True: 12 bytes per
+        velocities: add each particle's velocity to the point cloud: True, False, or None (default): for
+            scenes of up to :data:`~particleviz.record.velocities.AUTO_MAX` particles (12 bytes per
             particle and frame, interleaved with the positions in one copy on the writer thread).
     """
 
@@ -292,7 +294,7 @@ class McapSink(Sink):
         plane_size: float | None = None,
         overwrite: bool = False,
         crc: bool = True,
-        velocities: bool = True,
+        velocities: bool | None = None,
     ) -> None:
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression must be one of {COMPRESSIONS}, got {compression!r}")
@@ -316,7 +318,8 @@ class McapSink(Sink):
         self.slots = slots
         self.plane_size = None if plane_size is None else float(plane_size)
         self.crc = bool(crc)
-        self.wants_velocities = bool(velocities)
+        self._velocities = velocities
+        self.wants_velocities = velocities is not False
         self._backend: _McapBackend | _SdkBackend | _StreamBackend | None = None
         self._bg: BackgroundWriter | None = None
         self._pending: _Slot | None = None
@@ -402,6 +405,8 @@ class McapSink(Sink):
         p32 = frame.points32
         if p32 is None or (p32 is not xyz and p32.base is not xyz):  # else packed into it: points_buffer
             frame_points_f32(frame, xyz)
+        if self._velocities is None and len(frame.positions) > AUTO_MAX:  # big: positions only
+            self.wants_velocities = False
         slot.has_vel = self.wants_velocities and frame.velocities is not None
         if slot.has_vel:
             pack_points_f32(frame.velocities, slot.velocities(len(frame.positions)))

@@ -5,7 +5,8 @@ Layout of the recording (application id ``particleviz``):
 * timelines ``step`` (sequence) and ``sim_time`` (duration, seconds);
 * ``/particles`` — ``Points3D`` (``Points2D`` for 2-D scenes): positions per frame and, beside them in
   the same rows, ``velocities`` (a ``Vector3D``/``Vector2D`` component, float32 m/s, one per point, so
-  selecting or hovering a point shows its velocity; ``velocities=False`` leaves it out); radii (the scene's
+  selecting or hovering a point shows its velocity; by default for scenes of up to 20,000 particles,
+  ``velocities=True``/``False`` for any); radii (the scene's
   radius: Rerun's radii are radii, so the drawn diameter is 2r) and colours static, pinned particles
   (``SceneInfo.fixed``) in the viewers' shared ``PINNED_COLOR``;
 * ``/springs`` — ``LineStrips3D``/``2D``, one 2-point strip per spring and frame, only with springs;
@@ -63,6 +64,7 @@ from ._guard import FifoPump
 from ._viser_scene import particle_colors
 from .base import Frame, SceneInfo, Sink, drawable_colliders
 from .framing import RunBox
+from .velocities import AUTO_MAX
 
 MODES = ("columns", "log")
 #: the component of ``/particles`` that holds the velocities (see :mod:`particleviz.record.velocities`)
@@ -116,8 +118,9 @@ class RerunSink(Sink):
         background: send batches to Rerun from a Python worker thread (columns mode; default False,
             see the module docstring).
         inflight: batches that may wait for the worker at once (each up to ``max_batch_bytes``).
-        velocities: record each particle's velocity (float32, m/s) beside its position (default True;
-            columns mode only: 12 bytes per 3-D particle and frame, and one float32 pass).
+        velocities: record each particle's velocity (float32, m/s) beside its position: True, False, or
+            None (default): for scenes of up to :data:`~particleviz.record.velocities.AUTO_MAX`
+            particles (columns mode only: 12 bytes per 3-D particle and frame, and one float32 pass).
     """
 
     keeps_frames = False  # write() copies what it keeps into its batch buffer
@@ -136,7 +139,7 @@ class RerunSink(Sink):
         overwrite: bool = False,
         background: bool = False,
         inflight: int = 2,
-        velocities: bool = True,
+        velocities: bool | None = None,
     ) -> None:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -150,7 +153,8 @@ class RerunSink(Sink):
         self.flush_seconds = float(flush_seconds)
         self.max_batch_bytes = int(max_batch_bytes)
         self.mode = mode
-        self.wants_velocities = bool(velocities) and mode == "columns"
+        self._velocities = velocities
+        self.wants_velocities = velocities is not False and mode == "columns"
         self.plane_size = None if plane_size is None else float(plane_size)
         if isinstance(inflight, bool) or not isinstance(inflight, int) or inflight < 1:
             raise ValueError(f"inflight must be a positive integer, got {inflight!r}")
@@ -367,6 +371,8 @@ class RerunSink(Sink):
         )
         if not fits and self._steps:
             self._send_batch()
+        if self._velocities is None and n > AUTO_MAX:  # a big scene: positions only (see AUTO_MAX)
+            self.wants_velocities = False
         if self._pos_buf is None or self._pos_used + n > len(self._pos_buf):
             self._pos_buf, self._pos_used = self._new_buf(n, n), 0
             self._vel_buf = self._new_buf(n, n) if self.wants_velocities else None

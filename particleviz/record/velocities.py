@@ -17,7 +17,12 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["load_velocities"]
+__all__ = ["AUTO_MAX", "load_velocities"]
+
+#: the recorders' default (``velocities=None``) records velocities for frames of up to this many
+#: particles: 12 bytes more per particle and frame, which for 10^5 drops doubles the file and, measured
+#: with ``particleviz bench recording``, the recording's cost per step
+AUTO_MAX = 20_000
 
 
 def load_velocities(path: str | os.PathLike[str]) -> dict[int, np.ndarray]:
