@@ -81,7 +81,8 @@ class SceneInfo:
         extra: free-form metadata (integrator name, seed, ...), all JSON-serialisable.
         bounds: optional ``(2, 3)`` float64 ``[lower, upper]`` corners in metres of the box the scene's
             motion fills (2-D: z = 0): what viewers frame their camera on and size ground planes by.
-            None: viewers use the colliders and the first frame.
+            None: viewers use the colliders and the first frame. The recorders store, at close, the box
+            of the whole run when the particles went beyond it (so a recording read back frames them).
         has_potential: False when no force of the scene reports a potential energy (then recorders
             plot no potential and no total, which would repeat the kinetic energy).
         fixed: optional ``(N,)`` bool, True for the particles pinned in place (``ParticleSystem.fixed``)
