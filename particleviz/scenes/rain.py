@@ -11,7 +11,7 @@ DESCRIPTION = ("rain of 10,000 drops from 1-10 m under gravity and drag onto a g
 #: 3 s: a drop from 10 m lands at 1.4 s and has stopped bouncing (restitution 0.3) by ~2.7 s (measured:
 #: 74 % of the drops on the ground at 2 s, 98 % at 2.5 s, all at 3 s)
 DEFAULT_STEPS = 3000
-#: 40 frames/s: 121 frames of 10^4 drops, ~15 MB per file
+#: 40 frames/s: 121 frames of 10^4 drops, 24 MB of .rrd and 28 MB of .mcap with their velocities
 DEFAULT_EVERY = 25
 #: what the energy audit expects: "passive" (never gains energy), "conservative" or "driven"
 ENERGY = "passive"
