@@ -64,11 +64,9 @@ from ._guard import FifoPump
 from ._viser_scene import particle_colors
 from .base import Frame, SceneInfo, Sink, drawable_colliders
 from .framing import RunBox
-from .velocities import AUTO_MAX
+from .velocities import AUTO_MAX, VELOCITIES
 
 MODES = ("columns", "log")
-#: the component of ``/particles`` that holds the velocities (see :mod:`particleviz.record.velocities`)
-VELOCITIES = "velocities"
 
 #: fixed (colour, line width in UI points) of the plotted series: told apart at a glance, light or dark theme
 SERIES: dict[str, tuple[tuple[int, int, int], float]] = {

@@ -17,7 +17,10 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["AUTO_MAX", "load_velocities"]
+__all__ = ["AUTO_MAX", "VELOCITIES", "load_velocities"]
+
+#: the component of the ``.rrd``'s ``/particles`` that holds the velocities
+VELOCITIES = "velocities"
 
 #: the recorders' default (``velocities=None``) records velocities for frames of up to this many
 #: particles: 12 bytes more per particle and frame, which for 10^5 drops doubles the file and, measured
@@ -39,8 +42,6 @@ def load_velocities(path: str | os.PathLike[str]) -> dict[int, np.ndarray]:
 
 def _rrd(path: Path) -> dict[int, np.ndarray]:
     from rerun.chunk import RrdReader
-
-    from .rerun_sink import VELOCITIES
 
     out: dict[int, np.ndarray] = {}
     for chunk in RrdReader(str(path)).stream():
