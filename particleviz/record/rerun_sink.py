@@ -3,7 +3,10 @@
 Layout of the recording (application id ``particleviz``):
 
 * timelines ``step`` (sequence) and ``sim_time`` (duration, seconds);
-* ``/particles`` — ``Points3D`` (``Points2D`` for 2-D scenes): positions per frame; radii (the scene's
+* ``/particles`` — ``Points3D`` (``Points2D`` for 2-D scenes): positions per frame and, beside them in
+  the same rows, ``velocities`` (a ``Vector3D``/``Vector2D`` component, float32 m/s, one per point, so
+  selecting or hovering a point shows its velocity; by default for scenes of up to 20,000 particles,
+  ``velocities=True``/``False`` for any); radii (the scene's
   radius: Rerun's radii are radii, so the drawn diameter is 2r) and colours static, pinned particles
   (``SceneInfo.fixed``) in the viewers' shared ``PINNED_COLOR``;
 * ``/springs`` — ``LineStrips3D``/``2D``, one 2-point strip per spring and frame, only with springs;
@@ -20,7 +23,9 @@ Layout of the recording (application id ``particleviz``):
 * ``/particleviz/checksum`` — ``AnyValues(positions_crc32=...)``: CRC-32 of each frame's float32
   positions, so the reader finds damaged bytes (rrd itself has no checksum);
 * a default blueprint, laid out for what a reviewer looks at first: the motion (the spatial view, framed
-  on ``SceneInfo.bounds`` by an initial eye / 2-D visual bounds), then the energy (a large plot with a
+  on ``SceneInfo.bounds`` by an initial eye / 2-D visual bounds; when the particles went beyond that box,
+  ``close()`` sends a second blueprint, made active, framing the box of the whole run, resizes the planes'
+  grids to it and rewrites the scene property with those ``bounds``), then the energy (a large plot with a
   legend top right, where it hides no early or low samples), then the step time (a small one); side
   panels collapsed, the ``sim_time`` timeline active.
 
@@ -50,6 +55,7 @@ from typing import Any
 
 import numpy as np
 
+from ..kernels import pack_points_f32
 from ..paths import check_nonempty, check_overwrite
 from ..validation import as_real
 from ._background import BackgroundWriter
@@ -57,6 +63,8 @@ from ._files import check_writable, frame_points_f32, open_error, plane_basis, s
 from ._guard import FifoPump
 from ._viser_scene import particle_colors
 from .base import Frame, SceneInfo, Sink, drawable_colliders
+from .framing import RunBox
+from .velocities import AUTO_MAX, VELOCITIES
 
 MODES = ("columns", "log")
 
@@ -108,11 +116,14 @@ class RerunSink(Sink):
         background: send batches to Rerun from a Python worker thread (columns mode; default False,
             see the module docstring).
         inflight: batches that may wait for the worker at once (each up to ``max_batch_bytes``).
+        velocities: record each particle's velocity (float32, m/s) beside its position: True, False, or
+            None (default): for scenes of up to :data:`~particleviz.record.velocities.AUTO_MAX`
+            particles (columns mode only: 12 bytes per 3-D particle and frame, and one float32 pass).
     """
 
     keeps_frames = False  # write() copies what it keeps into its batch buffer
 
-    wants_velocities = False
+    wants_velocities = True
 
     def __init__(
         self,
@@ -126,6 +137,7 @@ class RerunSink(Sink):
         overwrite: bool = False,
         background: bool = False,
         inflight: int = 2,
+        velocities: bool | None = None,
     ) -> None:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -139,6 +151,8 @@ class RerunSink(Sink):
         self.flush_seconds = float(flush_seconds)
         self.max_batch_bytes = int(max_batch_bytes)
         self.mode = mode
+        self._velocities = velocities
+        self.wants_velocities = velocities is not False and mode == "columns"
         self.plane_size = None if plane_size is None else float(plane_size)
         if isinstance(inflight, bool) or not isinstance(inflight, int) or inflight < 1:
             raise ValueError(f"inflight must be a positive integer, got {inflight!r}")
@@ -206,6 +220,7 @@ class RerunSink(Sink):
         # the front of the file and survive a truncation
         rec.flush()
         self._reset_batch()
+        self._run_box = RunBox()
         self._last_flush = time.monotonic()
         self.frames_written = 0
         self.frames_flushed = 0
@@ -263,6 +278,7 @@ class RerunSink(Sink):
                 if bg is not None:
                     bg.close()  # runs the queued batches; raises the worker's error
             finally:
+                self._widen_view(rec)
                 rec.flush()
                 rec.disconnect()
                 if self._pump is not None:
@@ -270,6 +286,34 @@ class RerunSink(Sink):
             self.frames_flushed = self.frames_written
         if self._pump is not None:
             self._pump.check()
+
+    def _widen_view(self, rec: Any) -> None:
+        """At close, when the particles went beyond the opening view: a blueprint framing the whole run
+        (made active, so Rerun opens with it), planes and the particle size re-sized to it, and the
+        scene property's ``bounds`` widened to it (so ``particleviz view`` frames the run too)."""
+        import dataclasses
+        import warnings
+
+        from .framing import scene_box, union_box
+
+        box = self._run_box
+        if not box.outside(self._center, self._half, self._dim):
+            return
+        scene = dataclasses.replace(self._scene, bounds=union_box(self._center, self._half, box.bounds()))
+        radius = self._point_radius()
+        self._scene, self._rec = scene, rec
+        self._center, self._half = scene_box(scene)
+        try:
+            rec.send_blueprint(self._blueprint(), make_active=True, make_default=True)
+            if self._point_radius() != radius:
+                rec.log("particles", self._Points.from_fields(radii=[self._point_radius()]), static=True)
+            self._log_colliders()
+            rec.send_property("particleviz", self._rr.AnyValues(scene=scene_to_json(scene)))
+        except Exception as exc:  # the frames are on disk: a view of only the start is no reason to fail
+            warnings.warn(f"RerunSink: could not widen the view of {self.path!r} to the run: {exc}",
+                          stacklevel=3)
+        finally:
+            self._rec = None
 
     def points_buffer(self, n: int) -> np.ndarray | None:
         """The batch buffer's rows for the next 3-D frame: the simulation packs its float32 positions
@@ -303,6 +347,8 @@ class RerunSink(Sink):
         self._ms: list[float] = []
         self._lengths: list[int] = []
         self._pos_buf: np.ndarray | None = None
+        self._vel_buf: np.ndarray | None = None  # the velocities, row for row beside _pos_buf
+        self._vel_all = True  # every frame of the batch came with velocities
         self._pos_used = 0
         self._spr_buf: np.ndarray | None = None
         self._spr_used = 0
@@ -326,8 +372,11 @@ class RerunSink(Sink):
         )
         if not fits and self._steps:
             self._send_batch()
+        if self._velocities is None and n > AUTO_MAX:  # a big scene: positions only (see AUTO_MAX)
+            self.wants_velocities = False
         if self._pos_buf is None or self._pos_used + n > len(self._pos_buf):
             self._pos_buf, self._pos_used = self._new_buf(n, n), 0
+            self._vel_buf = self._new_buf(n, n) if self.wants_velocities else None
         if m and self._spr_buf is None:
             self._spr_buf = self._new_buf(m, m)
 
@@ -345,6 +394,15 @@ class RerunSink(Sink):
         else:
             with np.errstate(over="ignore", invalid="ignore"):  # a blowing-up run casts to inf: keep it
                 dst[...] = pos if frame.points32 is None else frame.points32[:, :2]
+        vel = self._vel_buf
+        if vel is not None:
+            if frame.velocities is None:
+                self._vel_all = False
+            elif self._dim == 3:
+                pack_points_f32(frame.velocities, vel[self._pos_used : self._pos_used + n])
+            else:
+                with np.errstate(over="ignore", invalid="ignore"):
+                    vel[self._pos_used : self._pos_used + n] = frame.velocities
         self._pos_used += n
         self._crcs.append(zlib.crc32(dst.data))  # rrd has no checksum of its own: flipped bytes would pass
         if m:
@@ -371,6 +429,8 @@ class RerunSink(Sink):
             steps=np.asarray(self._steps, dtype=np.int64),
             times=np.asarray(self._times, dtype=np.float64),
             points=self._pos_buf[: self._pos_used],
+            velocities=(self._vel_buf[: self._pos_used] if self._vel_buf is not None and self._vel_all
+                        else None),
             lengths=self._lengths,
             springs=None if not self._spr_rows or self._spr_buf is None else self._spr_buf[: self._spr_used],
             spring_rows=np.asarray(self._spr_rows, dtype=np.intp),
@@ -380,6 +440,7 @@ class RerunSink(Sink):
             ms=np.asarray(self._ms),
             crcs=np.asarray(self._crcs, dtype=np.uint32),
         )
+        self._run_box.add(batch.points)  # one reduction per batch: where the view must reach at close
         # the buffers go with the batch (Rerun keeps zero-copy references until it has written them)
         self._reset_batch()
         bg = self._bg
@@ -394,7 +455,10 @@ class RerunSink(Sink):
         rr, rec = self._rr, self._rec_for_worker
         steps, times = b.steps, b.times
         idx = [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=times)]
-        rec.send_columns("particles", indexes=idx, columns=[self._arrow.points(b.points, b.lengths)])
+        columns = [self._arrow.points(b.points, b.lengths)]
+        if b.velocities is not None:
+            columns.append(self._arrow.vectors(b.velocities, b.lengths))
+        rec.send_columns("particles", indexes=idx, columns=columns)
         if b.springs is not None:
             rows = b.spring_rows
             sidx = [
@@ -425,6 +489,7 @@ class RerunSink(Sink):
         rec.set_time("step", sequence=int(frame.step))
         rec.set_time("sim_time", duration=float(frame.time))
         pos = np.asarray(frame.positions, dtype=np.float32)
+        self._run_box.add(pos)
         rec.log("particles", self._Points.from_fields(positions=pos))
         if len(self._pairs):
             rec.log("springs", self._Strips.from_fields(strips=pos[self._pairs]))
@@ -629,6 +694,7 @@ class _Batch:
     steps: np.ndarray
     times: np.ndarray
     points: np.ndarray
+    velocities: np.ndarray | None  # float32, row for row with points (None: some frame had none)
     lengths: list[int]
     springs: np.ndarray | None
     spring_rows: np.ndarray
@@ -695,6 +761,10 @@ class _ArrowColumns:
         import pyarrow as pa
 
         self._rr, self._pa = rr, pa
+        vtype = "rerun.components.Vector3D" if dim == 3 else "rerun.components.Vector2D"
+        self._vel_desc = rr.ComponentDescriptor(VELOCITIES, component_type=vtype)
+        batch = rr.components.Vector3DBatch if dim == 3 else rr.components.Vector2DBatch
+        self._vel_type = batch(np.zeros((1, dim), np.float32)).as_arrow_array().type
         if dim == 3:
             self._pos_desc = rr.Points3D.descriptor_positions()
             self._pos_type = rr.components.Position3DBatch(np.zeros((1, 3), np.float32)).as_arrow_array().type
@@ -725,6 +795,11 @@ class _ArrowColumns:
         pa = self._pa
         arr = pa.FixedSizeListArray.from_arrays(self._flat(xyz), type=self._pos_type)
         return self._rr.ComponentColumn(self._pos_desc, _ArrowBatch(arr, self._pos_desc), lengths=lengths)
+
+    def vectors(self, v: np.ndarray, lengths: list[int]) -> Any:
+        """``v``: ``(sum(lengths), dim)`` float32 C-contiguous velocities, one row per frame."""
+        arr = self._pa.FixedSizeListArray.from_arrays(self._flat(v), type=self._vel_type)
+        return self._rr.ComponentColumn(self._vel_desc, _ArrowBatch(arr, self._vel_desc), lengths=lengths)
 
     def strips(self, ends: np.ndarray, counts: list[int]) -> Any:
         """``ends``: ``(2 * sum(counts), dim)`` float32 segment end points; ``counts`` strips per frame."""
