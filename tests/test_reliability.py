@@ -304,6 +304,8 @@ def test_flipped_bytes_in_an_rrd_are_reported_never_read_as_positions(tmp_path):
     bad.write_bytes(bytes(data))
     with pytest.warns(RecordingWarning, match="step 60 fail their CRC-32"):
         got = load_recording(bad)
-    assert not got.complete and [f.step for f in got.frames] == list(range(0, 60, 2))
-    for a, b in zip(got.frames, whole.frames, strict=False):
-        np.testing.assert_array_equal(a.positions, b.positions)
+    # exactly the damaged frame is dropped: the intact frames after it are kept (issue 24, item 7)
+    assert not got.complete and [f.step for f in got.frames] == [s for s in range(0, 101, 2) if s != 60]
+    originals = {f.step: f for f in whole.frames}
+    for a in got.frames:
+        np.testing.assert_array_equal(a.positions, originals[a.step].positions)

@@ -235,61 +235,177 @@ def rrd_chunks(path: str | os.PathLike[str]) -> tuple[list[Any], bool]:
 
 
 def rrd_read(path: str | os.PathLike[str]) -> tuple[list[Any], bool, str | None]:
-    """``(chunks, complete)``: the recording's chunks via ``rerun.chunk.RrdReader(...).stream()``.
+    """``(chunks, complete, problem)``: the recording's chunks, read with rerun's own decoder.
 
-    rerun 0.41 refuses a file whose last message is cut short ("payload exceeds file size"), so a
-    truncated file is first cut back to its last whole message (in a temporary copy) and that is read;
-    ``complete`` is then False.
+    The file is walked and every message checked first (:mod:`._rrd_check`), so that rerun never sees
+    bytes that make it abort the process. An intact file is then streamed in this process with
+    ``rerun.chunk.RrdReader(...).stream()``; a file cut short (a killed writer) likewise, cut back to
+    its whole messages in a temporary copy (rerun refuses a last message cut short). A damaged file
+    (a message or the footer that does not check out, or one rerun refuses) is read without its
+    damaged messages and its footer in a child process (:mod:`._rrd_worker`), so that damage the check
+    missed cannot kill the caller either; ``complete`` is then False and ``problem`` lists the damage.
     """
     import tempfile
+
+    from ._rrd_check import scan_rrd, write_messages
+
+    scan = scan_rrd(path)
+    cut = scan.cut if not scan.cut or scan.cut.startswith("cut") else f"cut short: {scan.cut}"
+    damage = list(scan.damage)
+    if scan.clean:
+        with tempfile.TemporaryDirectory() as tmp:
+            src = str(path)
+            if scan.cut is not None or scan.footer is None:  # no footer: rerun streams front to back
+                src = os.path.join(tmp, "prefix.rrd")
+                write_messages(path, scan, scan.messages, src)
+            chunks, error = _stream_in_process(src)
+        if error is None:
+            return chunks, cut is None, cut
+        damage.append(f"rerun refuses the file ({error})")
+    chunks, lost = _read_in_child(path, scan)
+    problem = "damaged: " + "; ".join(damage + lost) + (f"; {cut}" if cut else "")
+    return chunks, False, problem
+
+
+def _stream_in_process(src: str) -> tuple[list[Any], str | None]:
+    """The chunks of ``src`` (whose messages all checked out), and rerun's error if it refused it."""
     import warnings
 
     from rerun.chunk import RrdReader
 
-    whole = _rrd_whole_prefix(path)
-    size = os.path.getsize(path)
-    complete = whole is None or whole == size
-    problem = None if complete else f"cut short: {size - (whole or 0)} bytes of a last message missing"
     out: list[Any] = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "RRD file has no footer/manifest" for salvaged files
+        try:
+            for chunk in RrdReader(src).stream():
+                out.append(chunk)
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except BaseException as exc:  # rerun's decoder may panic on damaged bytes (PanicException)
+            return out, " ".join(str(exc).split())[:200]
+    return out, None
+
+
+class _Chunk:
+    """A chunk handed back by the child process: what the reader uses of ``rerun.chunk.Chunk``."""
+
+    def __init__(self, entity_path: str, is_static: bool, batch: Any) -> None:
+        self.entity_path, self.is_static, self._batch = entity_path, is_static, batch
+
+    def to_record_batch(self) -> Any:
+        return self._batch
+
+
+#: how many times a damaged file's child process is started at most (each costs ~0.6 s)
+_CHILD_RUNS = 12
+
+
+def _read_in_child(path: str | os.PathLike[str], scan: Any) -> tuple[list[Any], list[str]]:
+    """``(chunks, lost)``: the checked messages of a damaged ``.rrd`` decoded by rerun in child
+    processes. A group of messages the child cannot read (an error, or the child died) is split in
+    halves and read again, down to single messages, which are then lost (``lost`` says where)."""
+    import subprocess
+    import sys
+    import tempfile
+
+    import pyarrow as pa
+
+    from . import _rrd_worker as worker
+    from ._rrd_check import write_messages
+
+    infos = [m for m in scan.messages if m.kind == 1]
+    segments = [[m for m in scan.messages if m.kind != 1]]
+    chunks: list[Any] = []
+    lost: list[str] = []
     with tempfile.TemporaryDirectory() as tmp:
-        src = str(path)
-        if not complete and whole:
-            src = os.path.join(tmp, "prefix.rrd")
-            with open(path, "rb") as f, open(src, "wb") as g:
-                g.write(f.read(whole))
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # "RRD file has no footer/manifest" for salvaged files
-            try:
-                for chunk in RrdReader(src).stream():
-                    out.append(chunk)
-            except (KeyboardInterrupt, SystemExit):
-                raise
-            except BaseException as exc:  # rerun's decoder may panic on damaged bytes (PanicException)
-                complete = False
-                problem = problem or f"damaged: {' '.join(str(exc).split())[:200]}"
-    return out, complete, problem
+
+        def run_child(groups: list[list[Any]], name: str) -> tuple[dict, dict, str]:
+            files = []
+            for i, group in enumerate(groups):
+                files.append(os.path.join(tmp, f"{name}-{i}.rrd"))
+                write_messages(path, scan, group, files[-1])
+            out = os.path.join(tmp, f"{name}.out")
+            proc = subprocess.run([sys.executable, "-I", worker.__file__, out, *files],
+                                  stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.PIPE, check=False)
+            got, status = _child_output(out, pa)
+            return got, status, _died(proc.returncode, proc.stderr)
+
+        # first the store infos alone (a damaged one would fail every group), with everything
+        got, status, died = run_child([[m] for m in infos] + [infos + segments[0]], "first")
+        # (a store info alone holds no recording store: rerun says so when it decoded it)
+        bad_infos = [i for i in range(len(infos))
+                     if status.get(i) != "" and "No recording store" not in status.get(i, "-")]
+        if len(bad_infos) == len(infos):  # none reads alone: keep them, the groups will tell
+            bad_infos = []
+        for i in bad_infos:
+            lost.append(f"the message at byte {infos[i].offset} does not decode "
+                        f"({status.get(i) or died})")
+        if bad_infos:
+            infos = [m for i, m in enumerate(infos) if i not in bad_infos]
+        elif status.get(len(infos)) == "":
+            chunks.extend(got.get(len(infos), []))
+            segments = []
+        for run in range(_CHILD_RUNS):
+            if not segments:
+                break
+            got, status, died = run_child([infos + seg for seg in segments], f"run{run}")
+            retry: list[list[Any]] = []
+            for i, seg in enumerate(segments):
+                if status.get(i) == "":
+                    chunks.extend(got.get(i, []))
+                elif i in status or i == len(status):  # this group failed (or the child died on it)
+                    if len(seg) > 1:
+                        retry.extend([seg[: len(seg) // 2], seg[len(seg) // 2 :]])
+                    elif seg:
+                        lost.append(f"the message at byte {seg[0].offset} does not decode "
+                                    f"({status.get(i) or died})")
+                else:  # not reached: the child died on an earlier group
+                    retry.append(seg)
+            segments = retry
+        if segments:
+            n = sum(len(s) for s in segments)
+            lost.append(f"{n} messages left unread after {_CHILD_RUNS} attempts")
+    return chunks, lost
 
 
-def _rrd_whole_prefix(path: str | os.PathLike[str]) -> int | None:
-    """Byte length of the leading whole messages of an ``.rrd`` (``RRF2`` framing: a 12-byte file
-    header, then messages of ``u64 kind, u64 length, payload``), or None when the framing is not
-    recognised. Equals the file size for an intact file."""
-    import struct
+def _died(returncode: int, stderr: bytes) -> str:
+    lines = [ln for ln in stderr.decode(errors="replace").splitlines() if ln.strip()]
+    first = next((ln for ln in lines if "panicked" in ln or "failed" in ln or "Error" in ln),
+                 lines[0] if lines else "")
+    how = f"signal {-returncode}" if returncode < 0 else f"exit status {returncode}"
+    return f"rerun's decoder died: {how}" + (f", {' '.join(first.split())[:120]}" if first else "")
 
-    size = os.path.getsize(path)
-    with open(path, "rb") as f:
-        if f.read(4) != b"RRF2":
-            return None
-        off = 12
-        while off + 16 <= size:
-            f.seek(off)
-            kind, length = struct.unpack("<QQ", f.read(16))
-            if kind > 255:
-                return None
-            if off + 16 + length > size:
-                return off
-            off += 16 + length
-        return off
+
+def _child_output(out: str, pa: Any) -> tuple[dict[int, list[Any]], dict[int, str]]:
+    """The chunks per input file and the end status per file ("" read to its end, else the error)."""
+    from . import _rrd_worker as worker
+
+    got: dict[int, list[Any]] = {}
+    status: dict[int, str] = {}
+    if not os.path.exists(out):
+        return got, status
+    with open(out, "rb") as f:
+        data = f.read()
+    buf = pa.py_buffer(data)
+    off, head = 0, worker.RECORD.size
+    while off + head <= len(data):
+        index, n_ep, static, n = worker.RECORD.unpack_from(data, off)
+        off += head
+        if n_ep == worker.DONE:
+            if off + n > len(data):
+                break
+            status[index] = data[off : off + n].decode(errors="replace")
+            off += n
+            continue
+        if off + n_ep + n > len(data):
+            break  # the child died while writing this chunk
+        ep = data[off : off + n_ep].decode()
+        off += n_ep
+        batch = pa.ipc.open_stream(buf.slice(off, n)).read_next_batch()
+        off += n
+        got.setdefault(index, []).append(_Chunk(ep, bool(static), batch))
+    return got, status
 
 
 def _list_values(col: Any) -> Iterator[np.ndarray]:
@@ -380,31 +496,51 @@ def _load_rrd(path: str | os.PathLike[str]) -> Recording:
     else:
         scene = SceneInfo(name=Path(path).stem, dim=dim)
     ke, pe, ms = (scalars.get(k, {}) for k in ("/energy/kinetic", "/energy/potential", "/timing/step_ms"))
-    if not complete:  # salvaged: keep only the frames whose every part survived
-        # (kinetic energy and the checksum go with every frame; potential energy only where the scene has
-        # one, the step time from the first step on)
+    bad = [s for s in sorted(positions) if s in crcs
+           and zlib.crc32(np.ascontiguousarray(positions[s][1], np.float32).data) != crcs[s]]
+    if bad:  # damaged bytes that still decoded: drop exactly the frames that fail their checksum
+        positions = {k: v for k, v in positions.items() if k not in set(bad)}
+        complete = False
+        problem = _join(problem, f"damaged: the positions of step{_steps(bad)} fail their CRC-32")
+    if not complete and "damaged" not in (problem or ""):  # cut short: a last frame may be cut between
+        # its messages; keep the frames whose every part arrived (potential energy where the scene has one)
         want_pe = bool(pe) and getattr(scene, "has_potential", True)
         positions = {s: v for s, v in positions.items()
                      if s in ke and (s in crcs or not crcs) and (s in pe or not want_pe)}
-    for s in sorted(positions):  # damaged bytes: stop at the first frame that fails its checksum
-        want = crcs.get(s)
-        if want is not None and zlib.crc32(np.ascontiguousarray(positions[s][1], np.float32).data) != want:
-            positions = {k: v for k, v in positions.items() if k < s}
-            complete, problem = False, f"damaged: the positions of step {s} fail their CRC-32"
-            break
+    # a frame whose checksum or energies were lost with a damaged message keeps its positions: they
+    # come from a message that decoded whole (damage stays inside its message), energies become nan
+    no_crc = sorted(set(positions) - set(crcs)) if crcs else []
+    if no_crc and "damaged" in (problem or ""):
+        problem = _join(problem, f"the checksum of step{_steps(no_crc)} is lost (kept unchecked)")
+    parts = set(crcs) | set(ke)
+    missing = sorted(parts - set(positions) - set(bad))
+    if missing and (complete or "damaged" in (problem or "")):  # frames whose positions are not there
+        complete = False
+        problem = _join(problem, f"damaged: the positions of step{_steps(missing)} are lost")
+    nan = float("nan")
     frames = [
         Frame(
             step=s,
             time=t,
             positions=v.reshape(-1, dim).astype(np.float64),
-            kinetic_energy=ke.get(s, 0.0),
-            potential_energy=pe.get(s, 0.0),
+            kinetic_energy=ke.get(s, nan),  # nan: lost with a damaged message
+            potential_energy=pe.get(s, 0.0 if not pe else nan),
             step_seconds=1e-3 * ms.get(s, 0.0),
             springs=topo.get(s),
         )
         for s, (t, v) in sorted(positions.items())
     ]
     return Recording(scene, frames, complete, problem)
+
+
+def _steps(steps: list[int]) -> str:
+    """``s 4, 6`` or `` 4`` for a message (at most 8 steps named)."""
+    shown = ", ".join(str(s) for s in steps[:8]) + (f", ... ({len(steps)} in all)" if len(steps) > 8 else "")
+    return f"s {shown}" if len(steps) > 1 else f" {shown}"
+
+
+def _join(problem: str | None, more: str) -> str:
+    return more if not problem else f"{problem}; {more}"
 
 
 def _seconds(col: Any) -> np.ndarray:
