@@ -7,6 +7,10 @@ compile-time constants. The conventions of the kernels themselves are in :mod:`p
 
 from __future__ import annotations
 
+from . import _numba_env  # noqa: F401  (checks NUMBA_NUM_THREADS before numba is imported)
+
+# isort: split
+
 import hashlib
 import inspect
 import types

@@ -90,6 +90,7 @@ def _fields(b: bytes | memoryview) -> dict[int, tuple[int, Any]]:
     while i < len(b):
         tag, i = _varint(b, i)
         num, wire = tag >> 3, tag & 7
+        v: Any
         if wire == 0:
             v, i = _varint(b, i)
         elif wire == 2:
@@ -238,7 +239,8 @@ def _scan(data: Any, size: int) -> RrdScan:
         msg = _whole_message(data, off, size)
         if msg is not None:
             if msg.kind != kind:
-                scan.damage.append(f"the message at byte {off} has a damaged kind ({kind}, read as {msg.kind})")
+                scan.damage.append(f"the message at byte {off} has a damaged kind ({kind}, "
+                                   f"read as {msg.kind})")
             scan.messages.append(msg)
             off += 16 + msg.length
             continue

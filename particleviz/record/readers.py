@@ -97,7 +97,28 @@ def mcap_records(path: str | os.PathLike[str]) -> tuple[list[Any], bool]:
     return records, complete
 
 
-def mcap_read(path: str | os.PathLike[str]) -> tuple[list[Any], bool, str | None]:
+def _summary_damaged(path: str | os.PathLike[str]) -> bool:
+    """True when the MCAP's summary section fails the footer's ``summary_crc`` (a CRC-32 of the bytes
+    from the summary's start through the footer's ``summary_offset_start``; 0 means not written).
+    ``mcap``'s reader does not check it, and a damaged schema copy there made decoding fail."""
+    import struct
+
+    size = os.path.getsize(path)
+    footer = 8 + 1 + 8 + 20  # magic, opcode + length, summary_start, summary_offset_start, summary_crc
+    if size < footer + 8:
+        return False
+    with open(path, "rb") as f:
+        f.seek(size - footer)
+        opcode, length, start, _offsets, crc = struct.unpack("<BQQQI", f.read(29))
+        if opcode != 0x02 or length != 20 or start == 0 or crc == 0 or not 8 <= start < size - footer:
+            return False
+        f.seek(start)
+        covered = f.read(size - footer - start + 1 + 8 + 16)  # through summary_offset_start
+    return zlib.crc32(covered) != crc
+
+
+def mcap_read(path: str | os.PathLike[str], *,
+              use_summary: bool = True) -> tuple[list[Any], bool, str | None]:
     """``(records, complete, problem)``: the schema/channel/message/metadata records of an MCAP file.
 
     A file with a summary is read through ``mcap.reader.make_reader`` (seeking, indexed); otherwise, or
@@ -106,14 +127,16 @@ def mcap_read(path: str | os.PathLike[str]) -> tuple[list[Any], bool, str | None
     ``problem`` says why. Chunk CRCs are checked on both paths (a CRC of 0 means "not written").
     """
     from mcap.reader import make_reader
-    from mcap.records import Channel, Message, Metadata, Schema
+    from mcap.records import Channel, DataEnd, Message, Metadata, Schema
     from mcap.stream_reader import StreamReader
 
     problem = "cut short: no summary at the end"
+    if use_summary and _summary_damaged(path):
+        use_summary, problem = False, "damaged: the summary section fails its CRC"
     with open(path, "rb") as f:
         try:
             reader = make_reader(f, validate_crcs=True)
-            summary = reader.get_summary()
+            summary = reader.get_summary() if use_summary else None
         except Exception:
             summary = None
         if summary is not None and summary.chunk_indexes is not None:
@@ -130,12 +153,22 @@ def mcap_read(path: str | os.PathLike[str]) -> tuple[list[Any], bool, str | None
     with open(path, "rb") as f:
         try:
             for rec in StreamReader(f, skip_magic=False, validate_crcs=True).records:
+                if isinstance(rec, DataEnd):  # the summary after it repeats schemas and channels
+                    break
                 if isinstance(rec, Schema | Channel | Message | Metadata):
                     out.append(rec)
         except Exception as exc:  # truncated or damaged: keep everything up to the last intact chunk
             if "crc" in str(exc).lower():
                 problem = f"damaged: {exc}"
+    if not use_summary and problem.startswith("cut short") and _has_footer(path):
+        problem = "damaged: the summary section does not decode"
     return out, False, problem
+
+
+def _has_footer(path: str | os.PathLike[str]) -> bool:
+    with open(path, "rb") as f:
+        f.seek(max(0, os.path.getsize(path) - 8))
+        return f.read(8) == _MCAP_MAGIC + b"0\r\n"
 
 
 def load_mcap(path: str | os.PathLike[str]) -> tuple[SceneInfo, list[Frame]]:
@@ -143,11 +176,11 @@ def load_mcap(path: str | os.PathLike[str]) -> tuple[SceneInfo, list[Frame]]:
     return _load_mcap(path)
 
 
-def _load_mcap(path: str | os.PathLike[str]) -> Recording:
+def _load_mcap(path: str | os.PathLike[str], use_summary: bool = True) -> Recording:
     from mcap.records import Channel, Message, Metadata, Schema
     from mcap_protobuf.decoder import DecoderFactory
 
-    records, complete, problem = mcap_read(path)
+    records, complete, problem = mcap_read(path, use_summary=use_summary)
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     scene: SceneInfo | None = None
@@ -178,7 +211,12 @@ def _load_mcap(path: str | os.PathLike[str]) -> Recording:
     for i, m in enumerate(clouds):
         if decode is None:
             ch = channels[m.channel_id]
-            decode = decoders.decoder_for(ch.message_encoding, schemas.get(ch.schema_id))
+            try:
+                decode = decoders.decoder_for(ch.message_encoding, schemas.get(ch.schema_id))
+            except Exception as exc:  # a damaged schema: the data section holds the other copy
+                if use_summary and complete:
+                    return _load_mcap(path, use_summary=False)
+                raise ValueError(f"{str(path)!r}: the /particles schema does not decode ({exc})") from None
             if decode is None:
                 raise ValueError(f"{str(path)!r}: cannot decode /particles ({ch.message_encoding})")
         try:
@@ -263,7 +301,9 @@ def rrd_read(path: str | os.PathLike[str]) -> tuple[list[Any], bool, str | None]
             return chunks, cut is None, cut
         damage.append(f"rerun refuses the file ({error})")
     chunks, lost = _read_in_child(path, scan)
-    problem = "damaged: " + "; ".join(damage + lost) + (f"; {cut}" if cut else "")
+    found = damage + lost
+    shown = found[:4] + ([f"{len(found) - 4} more damaged messages"] if len(found) > 4 else [])
+    problem = "damaged: " + "; ".join(shown) + (f"; {cut}" if cut else "")
     return chunks, False, problem
 
 

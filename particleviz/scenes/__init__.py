@@ -57,6 +57,8 @@ def load_scene(spec: str) -> ModuleType:
         return importlib.import_module(f"{__name__}.{SCENES[spec]}")
     path = Path(spec)
     if path.suffix == ".py" or path.exists():
+        if path.is_dir():
+            raise SceneError(f"scene {spec} is a directory, not a scene file (.py)")
         if not path.is_file():
             raise SceneError(f"scene file not found: {spec}")
         name = f"particleviz_user_scene_{path.stem}"

@@ -1,0 +1,328 @@
+"""Issue 24, items 7, 8 and 15: a damaged recording gives every intact frame, says it is damaged, and
+never kills the process that reads it; ``view`` and ``run`` name a directory as one; a bad
+``NUMBA_NUM_THREADS`` is one line.
+
+The truth for "intact frames" is the undamaged file read by the libraries' own readers (rerun's
+``RrdReader``, ``mcap``'s reader); the damage is one flipped bit or byte, placed where the trial that
+filed the issue found it: the footer, a message's kind, an Arrow IPC body length (rerun aborted the
+process), the MCAP summary's schema copy.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import struct
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_cli import assert_one_line_error, run_cli
+
+import particleviz as pv
+from particleviz.record import McapSink, RerunSink, load_recording
+from particleviz.record._rrd_check import _fields, scan_rrd
+from particleviz.record.readers import RecordingWarning
+
+pytestmark = pytest.mark.timeout(120)
+
+FRAMES = 21
+
+
+def _sim() -> pv.Simulation:
+    s = pv.ParticleSystem(dim=3)
+    s.add_particles(np.random.default_rng(1).random((20, 3)))
+    s.add_force(pv.Gravity())
+    return pv.Simulation(s, "symplectic_euler", dt=1e-3)
+
+
+def _record(tmp_path: Path, suffix: str, steps: int = 2 * (FRAMES - 1)) -> Path:
+    path = tmp_path / f"whole{suffix}"
+    # a batch a frame: every frame's positions in messages of their own
+    sink = RerunSink(path, flush_seconds=1e-6) if suffix == ".rrd" else McapSink(path, chunk_size=2048)
+    _sim().run(steps=steps, every=2, sinks=[sink])
+    return path
+
+
+def _damaged(tmp_path: Path, src: Path, edit) -> Path:
+    data = bytearray(src.read_bytes())
+    edit(data)
+    out = tmp_path / f"damaged{src.suffix}"
+    out.write_bytes(bytes(data))
+    return out
+
+
+def _read(path: Path):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        rec = load_recording(path)
+    return rec, [w for w in caught if issubclass(w.category, RecordingWarning)]
+
+
+def _assert_intact(got, whole, lost: set[int] = frozenset()) -> None:
+    """``got`` holds every frame of ``whole`` but those of ``lost``, with exactly its positions."""
+    want = [f for f in whole.frames if f.step not in lost]
+    assert [f.step for f in got.frames] == [f.step for f in want]
+    for a, b in zip(got.frames, want, strict=True):
+        np.testing.assert_array_equal(a.positions, b.positions)
+
+
+def _messages(path: Path):
+    """``(offset, kind, length)`` of the messages, and the footer (End) message's offset."""
+    scan = scan_rrd(path)
+    assert scan.clean and scan.footer is not None
+    return [(m.offset, m.kind, m.length) for m in scan.messages], scan.footer.offset
+
+
+def _arrow_ipc(data: bytes | bytearray, off: int, length: int) -> tuple[dict, bytes]:
+    import pyarrow as pa
+
+    fields = _fields(bytes(data[off + 16 : off + 16 + length]))
+    raw = pa.Codec("lz4_raw").decompress(fields[5][1], decompressed_size=fields[3][1]).to_pybytes()
+    return fields, raw
+
+
+def _entity(raw: bytes) -> str:
+    import pyarrow as pa
+
+    meta = pa.ipc.open_stream(raw).schema.metadata or {}
+    return meta.get(b"rerun:entity_path", b"").decode()
+
+
+def _encode(fields: dict) -> bytes:
+    def varint(n: int) -> bytes:
+        out = bytearray()
+        while True:
+            out.append((n & 0x7F) | (0x80 if n > 0x7F else 0))
+            n >>= 7
+            if not n:
+                return bytes(out)
+
+    out = b""
+    for num, (wire, v) in fields.items():
+        out += varint(num << 3 | wire)
+        out += varint(v) if wire == 0 else (varint(len(v)) + bytes(v) if wire == 2 else bytes(v))
+    return out
+
+
+def _with_huge_body_length(data: bytearray, off: int, length: int) -> bytearray:
+    """The file with the message at ``off`` re-encoded so that its Arrow record batch declares a body
+    2**48 bytes longer than it is (one flipped bit of the IPC metadata: what made rerun abort)."""
+    import pyarrow as pa
+
+    fields, raw = _arrow_ipc(data, off, length)
+    reader = pa.ipc.MessageReader.open_stream(raw)
+    body = None
+    for m in reader:
+        if m.type == "record batch":
+            body = m.body.size
+    assert body
+    at = raw.rfind(struct.pack("<q", body))
+    assert at > 0
+    bad = bytearray(raw)
+    bad[at + 6] ^= 0x01
+    fields[5] = (2, pa.Codec("lz4_raw").compress(bytes(bad)).to_pybytes())
+    payload = _encode(fields)
+    data = data[:off] + struct.pack("<QQ", 2, len(payload)) + payload + data[off + 16 + length :]
+    return data[: _footer_offset(data)]  # without the footer (as a killed writer leaves it): rerun then
+    #                                      decodes every message, where the old reader aborted
+
+
+def _footer_offset(data: bytearray) -> int:
+    off = 12
+    while off < len(data):
+        kind, length = struct.unpack_from("<QQ", data, off)
+        if kind == 0:
+            return off
+        off += 16 + length
+    return off
+
+
+def _positions_messages(path: Path) -> list[tuple[int, int]]:
+    data = path.read_bytes()
+    msgs, _ = _messages(path)
+    return [(o, n) for o, k, n in msgs if k == 2 and _entity(_arrow_ipc(data, o, n)[1]) == "/particles"]
+
+
+# -- item 7: the intact frames of a damaged .rrd ---------------------------------------------------------
+
+
+def test_a_flipped_bit_in_the_rrd_footer_keeps_every_frame(tmp_path):
+    whole_path = _record(tmp_path, ".rrd")
+    whole = load_recording(whole_path)
+    assert whole.complete and len(whole.frames) == FRAMES
+    _, footer = _messages(whole_path)
+    bad = _damaged(tmp_path, whole_path, lambda d: d.__setitem__(footer + 60, d[footer + 60] ^ 0x10))
+    got, warned = _read(bad)
+    _assert_intact(got, whole)  # was 0 of 21 frames
+    assert not got.complete and "damaged" in got.problem and warned
+
+
+def test_a_flipped_bit_in_a_message_kind_keeps_every_frame_and_says_so(tmp_path):
+    whole_path = _record(tmp_path, ".rrd")
+    whole = load_recording(whole_path)
+    off, _n = _positions_messages(whole_path)[FRAMES // 2]
+    bad = _damaged(tmp_path, whole_path, lambda d: d.__setitem__(off, d[off] ^ 0x01))  # kind 2 -> 3
+    got, warned = _read(bad)
+    _assert_intact(got, whole)  # was complete=True with 0 frames and no warning
+    assert not got.complete and "damaged kind" in got.problem and warned
+
+
+def test_a_damaged_positions_message_loses_its_frame_only(tmp_path):
+    whole_path = _record(tmp_path, ".rrd")
+    whole = load_recording(whole_path)
+    off, n = _positions_messages(whole_path)[5]
+    data = bytearray(whole_path.read_bytes())
+    lost = {int(s) for s in _steps_of(data, off, n)}
+    bad = _damaged(tmp_path, whole_path, lambda d: d.__setitem__(slice(off + 16 + n // 2, off + 20 + n // 2),
+                                                                  b"\xff\xff\xff\xff"))
+    got, warned = _read(bad)
+    _assert_intact(got, whole, lost)  # the frames after the damage are there too
+    assert not got.complete and warned and len(lost) == 1
+
+
+def _steps_of(data: bytearray, off: int, n: int) -> list[int]:
+    import pyarrow as pa
+
+    _f, raw = _arrow_ipc(data, off, n)
+    table = pa.ipc.open_stream(raw).read_all()
+    return table.column("step").to_pylist()
+
+
+# -- item 8: a damaged .rrd never kills the caller -------------------------------------------------------
+
+_CHILD = """
+import json, sys, warnings
+warnings.simplefilter("ignore")
+from particleviz.record import load_recording
+rec = load_recording(sys.argv[1])
+print(json.dumps({"steps": [f.step for f in rec.frames], "complete": rec.complete, "problem": rec.problem}))
+"""
+
+
+def _load_in_child(path: Path) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(Path(pv.__file__).parents[1]))
+    return subprocess.run([sys.executable, "-c", _CHILD, str(path)], capture_output=True, text=True,
+                          timeout=100, env=env)
+
+
+def test_an_arrow_body_length_rerun_would_allocate_does_not_kill_the_reader(tmp_path):
+    whole_path = _record(tmp_path, ".rrd")
+    whole = load_recording(whole_path)
+    off, n = _positions_messages(whole_path)[7]
+    data = bytearray(whole_path.read_bytes())
+    lost = set(_steps_of(data, off, n))
+    bad = tmp_path / "abort.rrd"
+    bad.write_bytes(bytes(_with_huge_body_length(data, off, n)))
+    r = _load_in_child(bad)  # the old reader died here with SIGABRT ("memory allocation ... failed")
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = json.loads(r.stdout)
+    assert out["steps"] == [f.step for f in whole.frames if f.step not in lost]
+    assert not out["complete"] and "does not decode" in out["problem"]
+    got = load_recording(bad)  # and in this very process
+    _assert_intact(got, whole, lost)
+
+
+@pytest.mark.slow  # 40 damaged files, most read through the child decoder (~40 s)
+def test_random_bit_flips_never_kill_the_reader_nor_alter_positions(tmp_path):
+    whole_path = _record(tmp_path, ".rrd")
+    whole = load_recording(whole_path)
+    data = whole_path.read_bytes()
+    rng = np.random.default_rng(24)
+    for i in range(40):
+        at, bit = int(rng.integers(len(data))), int(rng.integers(8))
+        bad = bytearray(data)
+        bad[at] ^= 1 << bit
+        p = tmp_path / f"flip{i}.rrd"
+        p.write_bytes(bytes(bad))
+        r = _load_in_child(p)
+        assert r.returncode == 0, (at, bit, r.stderr[-1500:])
+        out = json.loads(r.stdout)
+        steps = [f.step for f in whole.frames]
+        assert set(out["steps"]) <= set(steps), (at, bit)
+        if out["steps"] != steps:
+            assert not out["complete"] and out["problem"], (at, bit, out)
+        got = load_recording(p)
+        _assert_intact(got, whole, set(steps) - set(out["steps"]))
+
+
+# -- item 7: the MCAP summary's schema copy ---------------------------------------------------------------
+
+
+def test_a_flipped_byte_in_the_mcap_summary_schema_keeps_every_frame(tmp_path):
+    whole_path = _record(tmp_path, ".mcap")
+    whole = load_recording(whole_path)
+    assert whole.complete and len(whole.frames) == FRAMES
+    data = whole_path.read_bytes()
+    summary_start = struct.unpack_from("<Q", data, len(data) - 8 - 20)[0]
+    op, length = struct.unpack_from("<BQ", data, summary_start)
+    assert op == 0x03  # the summary opens with the schemas
+    at = None
+    while data[summary_start] == 0x03:  # the point cloud's schema: id u16, then name, encoding, data
+        name_len = struct.unpack_from("<I", data, summary_start + 11)[0]
+        name = data[summary_start + 15 : summary_start + 15 + name_len]
+        if name == b"foxglove.PointCloud":
+            enc = summary_start + 15 + name_len
+            body = enc + 4 + struct.unpack_from("<I", data, enc)[0] + 4
+            at = body + 40  # inside its FileDescriptorSet
+        summary_start += 9 + struct.unpack_from("<Q", data, summary_start + 1)[0]
+    assert at is not None
+    bad = _damaged(tmp_path, whole_path, lambda d: d.__setitem__(at, d[at] ^ 0xFF))
+    got, warned = _read(bad)  # raised DecodeError / TypeError before
+    _assert_intact(got, whole)
+    assert not got.complete and "summary" in got.problem and warned
+
+
+# -- the command line ------------------------------------------------------------------------------------
+
+
+def test_view_of_a_file_with_no_intact_frame_says_it_is_damaged(tmp_path):
+    whole_path = _record(tmp_path, ".rrd", steps=4)
+    data = bytearray(whole_path.read_bytes())
+    for off, n in reversed(_positions_messages(whole_path)):  # every frame's positions damaged
+        data = _with_huge_body_length(data, off, n)
+    bad = tmp_path / "none.rrd"
+    bad.write_bytes(bytes(data))
+    r = run_cli("view", str(bad), cwd=tmp_path, timeout=60)
+    assert r.returncode == 2
+    line = assert_one_line_error(r.stderr, "holds no intact frame", "damaged")
+    assert "not a particleviz recording" not in line
+
+
+def test_view_and_run_name_a_directory_as_one(tmp_path):
+    d = tmp_path / "recs"
+    d.mkdir()
+    r = run_cli("view", str(d), cwd=tmp_path, timeout=60)
+    assert r.returncode == 2
+    assert_one_line_error(r.stderr, "is a directory with no recording")
+    (d / "a.rrd").write_bytes(b"x")
+    (d / "b.mcap").write_bytes(b"y")
+    r = run_cli("view", str(d), cwd=tmp_path, timeout=60)
+    assert r.returncode == 2
+    assert_one_line_error(r.stderr, "is a directory with 2 recordings", "a.rrd", "b.mcap")
+    r = run_cli("run", str(d), cwd=tmp_path, timeout=60)
+    assert r.returncode == 2
+    line = assert_one_line_error(r.stderr, "is a directory")
+    assert "not found" not in line
+
+
+def test_view_of_a_directory_with_one_recording_replays_it(tmp_path):
+    from particleviz.cli.view import _recording_path
+
+    d = tmp_path / "recs"
+    d.mkdir()
+    (d / "only.mcap").write_bytes(b"x")
+    (d / "notes.txt").write_text("not a recording")
+    assert _recording_path(d) == d / "only.mcap"
+
+
+@pytest.mark.parametrize("value", ["0", "-3"])
+def test_a_bad_numba_num_threads_is_one_line_even_for_list(tmp_path, value):
+    env = dict(os.environ, NUMBA_NUM_THREADS=value)
+    for cmd in ([sys.executable, "-m", "particleviz", "list"],):
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=env, cwd=tmp_path)
+        assert r.returncode == 2, r.stderr
+        assert_one_line_error(r.stderr, f"NUMBA_NUM_THREADS={value}", "at least 1")
