@@ -163,6 +163,7 @@ def serve_recording(
     source: str | Path | tuple[SceneInfo, Sequence[Frame]],
     host: str = "127.0.0.1",
     port: int = 8080,
+    max_bytes: int | None = None,
     **options: Any,
 ) -> RecordingViewer:
     """Serve a recording for replay in the browser and return the running viewer (call ``.stop()``).
@@ -170,6 +171,8 @@ def serve_recording(
     Args:
         source: path of a ``.rrd`` or ``.mcap`` file written by particleviz, or ``(scene, frames)``.
         host, port: where to serve; the real port is ``viewer.port`` (viser skips busy ports).
+        max_bytes: read a file keeping at most this many bytes of positions (every k-th frame when
+            all would not fit; see :func:`~particleviz.record.readers.load_recording`).
         options: passed to :class:`RecordingViewer` (``autoplay``, ``loop``, ``speed``, ``max_fps``,
             ``open_message``, ``point_shading``).
     """
@@ -181,7 +184,7 @@ def serve_recording(
             raise FileNotFoundError(f"recording {str(path)!r} does not exist")
         from .record.readers import load_recording
 
-        scene, frames = load_recording(path)
+        scene, frames = load_recording(path, max_bytes=max_bytes)
     return RecordingViewer(scene, frames, host, port, **options)
 
 

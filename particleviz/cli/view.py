@@ -1,4 +1,10 @@
-"""``particleviz view``: replay a recording (``.rrd`` or ``.mcap``, also one cut short) in the browser."""
+"""``particleviz view``: replay a recording (``.rrd`` or ``.mcap``, also one cut short or damaged) in the
+browser.
+
+The replay holds at most :data:`DEFAULT_MAX_MB` MB of positions (``PARTICLEVIZ_VIEW_MAX_MB`` sets
+another bound): a larger recording is thinned to every k-th frame as it is read, and the console says
+so. A 1.1 GB MCAP took 3.6 GB of memory when every frame was kept.
+"""
 
 from __future__ import annotations
 
@@ -12,6 +18,25 @@ from ..record.base import Frame, SceneInfo
 from .errors import CliError
 from .paths import check_host
 
+#: the most positions (float64, MB) a replay holds by default
+DEFAULT_MAX_MB = 1024.0
+
+
+def max_view_bytes(args: argparse.Namespace | None = None) -> int:
+    """The replay's bound on positions, in bytes: ``--max-memory`` where the parser has it, else
+    ``PARTICLEVIZ_VIEW_MAX_MB``, else :data:`DEFAULT_MAX_MB`."""
+    import os
+
+    given = getattr(args, "max_memory", None)
+    text = os.environ.get("PARTICLEVIZ_VIEW_MAX_MB", "").strip()
+    try:
+        mb = float(given) if given is not None else (float(text) if text else DEFAULT_MAX_MB)
+    except ValueError:
+        raise CliError(f"PARTICLEVIZ_VIEW_MAX_MB={text}: expected a number of megabytes") from None
+    if not mb > 0:
+        raise CliError(f"the replay's memory bound must be > 0 MB, got {mb:g}")
+    return int(mb * 2**20)
+
 
 def cmd_view(args: argparse.Namespace) -> int:
     path = _recording_path(Path(args.recording))
@@ -20,13 +45,14 @@ def cmd_view(args: argparse.Namespace) -> int:
     from ..viewer import serve_recording
 
     check_host(args.host)
-    scene, frames, problem, notes = _read_recording(path)
+    max_bytes = max_view_bytes(args)
+    scene, frames, problem, notes = _read_recording(path, max_bytes)
     if not frames:
         if problem:  # a damaged file is still a recording: say what is wrong with it
             raise CliError(f"recording {path} holds no intact frame ({problem})")
         raise CliError(f"recording {path} holds no frame (not a particleviz recording?)")
     for note in notes:
-        print(f"particleviz: warning: {note}", file=sys.stderr, flush=True)
+        print(f"particleviz: {note}", file=sys.stderr, flush=True)
     try:
         viewer = serve_recording((scene, frames), host=args.host, port=args.port)
     except OSError as exc:
@@ -55,20 +81,25 @@ def _recording_path(path: Path) -> Path:
     return path
 
 
-def _read_recording(path: Path) -> tuple[SceneInfo, Sequence[Frame], str | None, list[str]]:
-    """The recording's scene, frames, problem (None when whole) and warnings to show: a cut-short or
-    damaged file is a warning (the intact frames are shown), a file that is no recording a one-line
-    error."""
+def _read_recording(path: Path, max_bytes: int | None = None
+                    ) -> tuple[SceneInfo, Sequence[Frame], str | None, list[str]]:
+    """The recording's scene, frames, problem (None when whole) and the lines to show: a cut-short or
+    damaged file is a warning (the intact frames are shown), a thinned one a note; a file that is no
+    recording is a one-line error."""
     from ..record import load_recording
 
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            rec = load_recording(path)
+            rec = load_recording(path, max_bytes=max_bytes)
     except ValueError as exc:  # not a recording: the message names the file and why
         raise CliError(str(exc)) from None
     except Exception as exc:
         raise CliError(f"cannot read recording {path}: {type(exc).__name__}: {exc}") from None
-    notes = [str(w.message) for w in caught
+    notes = [f"warning: {w.message}" for w in caught
              if issubclass(w.category, UserWarning) and "incomplete" in str(w.message)]
+    if rec.stride > 1:
+        notes.append(f"{path} holds {rec.frames_in_file} frames, more than {(max_bytes or 0) / 2**20:g} MB "
+                     f"of positions: replaying one frame in {rec.stride} ({len(rec.frames)} frames; "
+                     "PARTICLEVIZ_VIEW_MAX_MB raises the bound)")
     return rec.scene, rec.frames, rec.problem, notes

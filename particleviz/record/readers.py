@@ -38,28 +38,41 @@ class Recording(tuple):
     Attributes:
         scene: the static :class:`SceneInfo`.
         frames: the :class:`Frame` s, sorted by step (every frame intact in the file, contiguous).
-        complete: False when the file was cut short or damaged and only its intact front was read.
+        complete: False when the file was cut short or damaged and only its intact part was read.
         problem: why it is incomplete (None when complete).
+        stride: 1, or k when only every k-th frame was kept to stay within ``max_bytes``.
+        frames_in_file: how many frames the file holds (those kept, when ``stride`` is 1).
     """
 
     scene: SceneInfo
     frames: list[Frame]
     complete: bool
     problem: str | None
+    stride: int
+    frames_in_file: int
 
     def __new__(cls, scene: SceneInfo, frames: list[Frame], complete: bool = True,
-                problem: str | None = None) -> Recording:
+                problem: str | None = None, *, stride: int = 1, frames_in_file: int | None = None
+                ) -> Recording:
         self = super().__new__(cls, (scene, frames))
         self.scene, self.frames, self.complete, self.problem = scene, frames, bool(complete), problem
+        self.stride = int(stride)
+        self.frames_in_file = len(frames) if frames_in_file is None else int(frames_in_file)
         return self
 
 
-def load_recording(path: str | os.PathLike[str]) -> Recording:
+def load_recording(path: str | os.PathLike[str], *, max_bytes: int | None = None) -> Recording:
     """Load a ``.rrd`` or ``.mcap`` recording (chosen by its magic bytes).
 
     Returns a :class:`Recording` (``scene, frames = load_recording(p)`` works). A file cut short or
-    damaged (an MCAP chunk whose CRC does not match, an undecodable message) gives the frames before the
-    damage, ``complete=False`` and a :class:`RecordingWarning`; it never returns altered positions.
+    damaged gives its intact frames (for an ``.rrd``: every frame whose messages decode and whose
+    positions match their CRC-32; for an MCAP: the frames before a damaged chunk), ``complete=False``
+    and a :class:`RecordingWarning`; it never returns altered positions, and damaged bytes never kill
+    the process (see :func:`rrd_read`).
+
+    ``max_bytes`` bounds the frames' positions (float64, bytes): only every k-th frame is kept when all
+    would not fit (``Recording.stride`` is k). An MCAP is then read as it streams, so the whole read
+    stays near that bound; an ``.rrd``'s decoded chunks are held while it is read (about its size).
 
     Raises:
         FileNotFoundError: no file at ``path``.
@@ -74,10 +87,12 @@ def load_recording(path: str | os.PathLike[str]) -> Recording:
         head = f.read(8)
     if not head:
         raise ValueError(f"{str(p)!r} is not a recording: the file is empty")
+    if max_bytes is not None and not max_bytes > 0:
+        raise ValueError(f"max_bytes must be > 0, got {max_bytes!r}")
     if head.startswith(_MCAP_MAGIC):
-        rec = _load_mcap(p)
+        rec = _load_mcap(p, max_bytes=max_bytes)
     elif head.startswith(_RRD_MAGIC):
-        rec = _load_rrd(p)
+        rec = _load_rrd(p, max_bytes=max_bytes)
     else:
         raise ValueError(f"{str(p)!r} is not a recording: it starts with {head[:8]!r}, neither an .rrd "
                          "(RRF2) nor an .mcap (\\x89MCAP0) file")
@@ -124,13 +139,33 @@ def mcap_read(path: str | os.PathLike[str], *,
     A file with a summary is read through ``mcap.reader.make_reader`` (seeking, indexed); otherwise, or
     when a chunk is damaged, the ``mcap`` stream reader goes front to back and stops at the first
     incomplete record or the first chunk whose CRC does not match; ``complete`` is then False and
-    ``problem`` says why. Chunk CRCs are checked on both paths (a CRC of 0 means "not written").
+    ``problem`` says why. Chunk CRCs are checked on both paths (a CRC of 0 means "not written"), and
+    the summary against the footer's ``summary_crc``.
     """
+    state: dict[str, Any] = {}
+    out: list[Any] = []
+    for rec in _mcap_records(path, use_summary, state):
+        if rec is _RESTART:
+            out.clear()
+        else:
+            out.append(rec)
+    return out, state["complete"], state["problem"]
+
+
+#: yielded by :func:`_mcap_records` when the indexed read failed and the records start over
+_RESTART = object()
+
+
+def _mcap_records(path: str | os.PathLike[str], use_summary: bool, state: dict[str, Any]) -> Iterator[Any]:
+    """The records of :func:`mcap_read`, one at a time (so a reader can keep only what it needs);
+    ``state`` gets ``complete``, ``problem`` and ``counts`` (messages per channel id, from the summary's
+    statistics, when there are any) once the records are done."""
     from mcap.reader import make_reader
     from mcap.records import Channel, DataEnd, Message, Metadata, Schema
     from mcap.stream_reader import StreamReader
 
     problem = "cut short: no summary at the end"
+    state.update(complete=False, problem=problem, counts=None)
     if use_summary and _summary_damaged(path):
         use_summary, problem = False, "damaged: the summary section fails its CRC"
     with open(path, "rb") as f:
@@ -140,29 +175,34 @@ def mcap_read(path: str | os.PathLike[str], *,
         except Exception:
             summary = None
         if summary is not None and summary.chunk_indexes is not None:
-            out: list[Any] = []
+            if summary.statistics is not None:
+                state["counts"] = dict(summary.statistics.channel_message_counts)
             try:
-                out.extend(summary.schemas.values())
-                out.extend(summary.channels.values())
-                out.extend(reader.iter_metadata())
-                out.extend(m for _s, _c, m in reader.iter_messages(log_time_order=False))
-                return out, True, None
+                yield from summary.schemas.values()
+                yield from summary.channels.values()
+                yield from reader.iter_metadata()
+                # in log-time order: mcap then reads a chunk when its messages are due (one or two at
+                # a time); in insertion order it read every chunk before the first message
+                for _s, _c, m in reader.iter_messages(log_time_order=True):
+                    yield m
+                state.update(complete=True, problem=None)
+                return
             except Exception as exc:  # a damaged chunk: read front to back up to it
                 problem = f"damaged: {exc}"
-    out = []
+                yield _RESTART
     with open(path, "rb") as f:
         try:
             for rec in StreamReader(f, skip_magic=False, validate_crcs=True).records:
                 if isinstance(rec, DataEnd):  # the summary after it repeats schemas and channels
                     break
                 if isinstance(rec, Schema | Channel | Message | Metadata):
-                    out.append(rec)
+                    yield rec
         except Exception as exc:  # truncated or damaged: keep everything up to the last intact chunk
             if "crc" in str(exc).lower():
                 problem = f"damaged: {exc}"
     if not use_summary and problem.startswith("cut short") and _has_footer(path):
         problem = "damaged: the summary section does not decode"
-    return out, False, problem
+    state.update(complete=False, problem=problem)
 
 
 def _has_footer(path: str | os.PathLike[str]) -> bool:
@@ -176,67 +216,93 @@ def load_mcap(path: str | os.PathLike[str]) -> tuple[SceneInfo, list[Frame]]:
     return _load_mcap(path)
 
 
-def _load_mcap(path: str | os.PathLike[str], use_summary: bool = True) -> Recording:
+def _load_mcap(path: str | os.PathLike[str], use_summary: bool = True,
+               max_bytes: int | None = None) -> Recording:
+    """The recording, read as it streams: a ``/particles`` message is decoded when it arrives (kept as
+    float32 until the end), and with ``max_bytes`` only every k-th one, k chosen at the first one so that
+    the frames' float64 positions stay within ``max_bytes``."""
     from mcap.records import Channel, Message, Metadata, Schema
     from mcap_protobuf.decoder import DecoderFactory
 
-    records, complete, problem = mcap_read(path, use_summary=use_summary)
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     scene: SceneInfo | None = None
-    by_topic: dict[str, list[Message]] = {}
-    for r in records:
+    state: dict[str, Any] = {}
+    decoders = DecoderFactory()
+    decode = None
+    # kept cloud index -> (sequence, log time [ns], (n, 3) float32 positions)
+    clouds: dict[int, tuple[int, int, np.ndarray]] = {}
+    energy: dict[int, bytes] = {}  # kept energy index -> its JSON
+    topo: dict[int, Any] = {}
+    n_clouds = n_energy = 0
+    stride = 1
+    complete_override: str | None = None
+    for r in _mcap_records(path, use_summary, state):
+        if r is _RESTART:
+            clouds.clear()
+            energy.clear()
+            topo.clear()
+            n_clouds = n_energy = 0
+            continue
         if isinstance(r, Schema):
-            schemas[r.id] = r
+            schemas.setdefault(r.id, r)  # the first copy: the data section's, before the summary's
         elif isinstance(r, Channel):
-            channels[r.id] = r
+            channels.setdefault(r.id, r)
         elif isinstance(r, Metadata):
             if r.name == "particleviz.scene" and "scene" in r.metadata:
                 scene = scene_from_json(r.metadata["scene"])
         elif isinstance(r, Message):
             ch = channels.get(r.channel_id)
-            if ch is not None:
-                by_topic.setdefault(ch.topic, []).append(r)
-    decoders = DecoderFactory()
-    clouds = by_topic.get("/particles", [])
-    energy = [_finite_or_nan(json.loads(m.data)) for m in by_topic.get("/energy", [])]
-    topo = {
-        int(d["step"]): d["pairs"] for d in (json.loads(m.data) for m in by_topic.get("/spring_topology", []))
-    }
+            if ch is None or complete_override is not None:
+                continue
+            if ch.topic == "/energy":
+                if n_energy % stride == 0:
+                    energy[n_energy] = r.data
+                n_energy += 1
+            elif ch.topic == "/spring_topology":
+                d = json.loads(r.data)
+                topo[int(d["step"])] = d["pairs"]
+            elif ch.topic == "/particles":
+                if decode is None:
+                    try:
+                        decode = decoders.decoder_for(ch.message_encoding, schemas.get(ch.schema_id))
+                    except Exception as exc:  # a damaged schema: the data section holds the other copy
+                        if use_summary:
+                            return _load_mcap(path, use_summary=False, max_bytes=max_bytes)
+                        raise ValueError(f"{str(path)!r}: the /particles schema does not decode ({exc})"
+                                         ) from None
+                    if decode is None:
+                        raise ValueError(f"{str(path)!r}: cannot decode /particles ({ch.message_encoding})")
+                    stride = _stride(path, len(r.data), (state.get("counts") or {}).get(ch.id), max_bytes)
+                if n_clouds % stride == 0:
+                    try:
+                        xyz = _cloud_xyz(decode(r.data))
+                    except Exception as exc:  # an undecodable point cloud: the file is damaged from here on
+                        complete_override = f"damaged: /particles message {n_clouds} does not decode ({exc})"
+                        continue
+                    clouds[n_clouds] = (int(r.sequence), int(r.log_time), xyz)
+                n_clouds += 1
+    complete, problem = bool(state["complete"]), state["problem"]
+    if complete_override is not None:
+        complete, problem = False, complete_override
+    if not complete and n_clouds > n_energy:  # the last frame was cut between its messages
+        clouds = {i: c for i, c in clouds.items() if i < n_energy}
     dim = scene.dim if scene is not None else 3
-    decode = None
     frames: list[Frame] = []
-    if not complete and len(clouds) > len(energy):  # the last frame was cut between its messages
-        clouds = clouds[: len(energy)]
-    for i, m in enumerate(clouds):
-        if decode is None:
-            ch = channels[m.channel_id]
-            try:
-                decode = decoders.decoder_for(ch.message_encoding, schemas.get(ch.schema_id))
-            except Exception as exc:  # a damaged schema: the data section holds the other copy
-                if use_summary and complete:
-                    return _load_mcap(path, use_summary=False)
-                raise ValueError(f"{str(path)!r}: the /particles schema does not decode ({exc})") from None
-            if decode is None:
-                raise ValueError(f"{str(path)!r}: cannot decode /particles ({ch.message_encoding})")
-        try:
-            cloud = decode(m.data)
-            pos = _cloud_positions(cloud, dim)
-        except Exception as exc:  # an undecodable point cloud: the file is damaged from here on
-            complete, problem = False, f"damaged: /particles message {i} does not decode ({exc})"
-            break
-        if i < len(energy):
-            e = energy[i]
+    for i in sorted(clouds):
+        seq, log_time, xyz = clouds.pop(i)  # float32 dropped as its float64 frame is made
+        if i in energy:
+            e = _finite_or_nan(json.loads(energy[i]))
             step, t = int(e["step"]), float(e["time"])
             ke, pe, ms = float(e["kinetic"]), float(e["potential"]), float(e["step_ms"])
         else:  # energy message lost in a truncated file: fall back to the cloud's own fields
-            step, t, ke, pe, ms = int(m.sequence), m.log_time * 1e-9, 0.0, 0.0, 0.0
+            step, t, ke, pe, ms = seq, log_time * 1e-9, 0.0, 0.0, 0.0
         springs = topo.get(step)
         frames.append(
             Frame(
                 step=step,
                 time=t,
-                positions=pos,
+                positions=xyz[:, :dim].astype(np.float64),
                 kinetic_energy=ke,
                 potential_energy=pe,
                 step_seconds=1e-3 * ms,
@@ -246,21 +312,36 @@ def _load_mcap(path: str | os.PathLike[str], use_summary: bool = True) -> Record
     if scene is None:
         scene = SceneInfo(name=Path(path).stem, dim=dim)
     frames.sort(key=lambda fr: fr.step)
-    return Recording(scene, frames, complete, problem)
+    return Recording(scene, frames, complete, problem, stride=stride, frames_in_file=n_clouds)
 
 
-def _cloud_positions(cloud: Any, dim: int) -> np.ndarray:
-    """``(N, dim)`` float64 positions from a decoded ``foxglove.PointCloud`` (float32 x/y/z fields)."""
+def _stride(path: str | os.PathLike[str], frame_bytes: int, count: int | None, max_bytes: int | None) -> int:
+    """Keep every k-th frame so that the kept frames' float64 positions (twice their float32 bytes in
+    the file) fit ``max_bytes``; ``count`` frames when the summary says, else as many as fit the file."""
+    if max_bytes is None or frame_bytes <= 0:
+        return 1
+    n = count if count is not None else max(1, os.path.getsize(path) // frame_bytes)
+    return _thin(n, 2 * frame_bytes, max_bytes)
+
+
+def _thin(n: int, frame_bytes: int, max_bytes: int) -> int:
+    """The least k such that one frame in k of ``n`` (``ceil(n / k)`` frames) fits ``max_bytes``."""
+    fit = max(1, max_bytes // max(1, frame_bytes))
+    return max(1, -(-n // fit))
+
+
+def _cloud_xyz(cloud: Any) -> np.ndarray:
+    """``(N, 3)`` float32 positions from a decoded ``foxglove.PointCloud`` (float32 x/y/z fields)."""
     stride = int(cloud.point_stride)
     raw = np.frombuffer(cloud.data, dtype=np.uint8)
     n = raw.size // stride if stride else 0
     offsets = {f.name: int(f.offset) for f in cloud.fields}
     if stride == 12 and [offsets.get(k) for k in "xyz"] == [0, 4, 8]:
-        xyz = np.frombuffer(cloud.data, dtype=np.float32, count=3 * n).reshape(n, 3)
-        return xyz[:, :dim].astype(np.float64)
+        return np.frombuffer(cloud.data, dtype=np.float32, count=3 * n).reshape(n, 3)
     rows = raw[: n * stride].reshape(n, stride)
-    cols = [rows[:, offsets[k] : offsets[k] + 4].copy().view(np.float32).ravel() for k in "xyz"[:dim]]
-    return np.stack(cols, axis=1).astype(np.float64)
+    cols = [rows[:, offsets[k] : offsets[k] + 4].copy().view(np.float32).ravel() if k in offsets
+            else np.zeros(n, np.float32) for k in "xyz"]
+    return np.stack(cols, axis=1)
 
 
 # -- Rerun -------------------------------------------------------------------------------------------
@@ -482,7 +563,7 @@ def load_rrd(path: str | os.PathLike[str]) -> tuple[SceneInfo, list[Frame]]:
     return _load_rrd(path)
 
 
-def _load_rrd(path: str | os.PathLike[str]) -> Recording:
+def _load_rrd(path: str | os.PathLike[str], max_bytes: int | None = None) -> Recording:
     chunks, complete, problem = rrd_read(path)
     scene: SceneInfo | None = None
     positions: dict[int, tuple[float, np.ndarray]] = {}
@@ -558,6 +639,11 @@ def _load_rrd(path: str | os.PathLike[str]) -> Recording:
         complete = False
         problem = _join(problem, f"damaged: the positions of step{_steps(missing)} are lost")
     nan = float("nan")
+    in_file, stride = len(positions), 1
+    if max_bytes is not None and positions:
+        largest = 2 * max(v.nbytes for _t, v in positions.values())  # as float64
+        stride = _thin(len(positions), largest, max_bytes)
+        positions = {s: positions[s] for s in sorted(positions)[::stride]}
     frames = [
         Frame(
             step=s,
@@ -570,7 +656,7 @@ def _load_rrd(path: str | os.PathLike[str]) -> Recording:
         )
         for s, (t, v) in sorted(positions.items())
     ]
-    return Recording(scene, frames, complete, problem)
+    return Recording(scene, frames, complete, problem, stride=stride, frames_in_file=in_file)
 
 
 def _steps(steps: list[int]) -> str:

@@ -1,0 +1,104 @@
+"""Issue 24, item 12: ``particleviz view`` holds a bounded amount of memory (a 1.1 GB MCAP took 3.6 GB).
+
+A 48 MB MCAP (80 frames of 50 000 points; 96 MB as float64 positions) is read with an 8 MB bound in a
+child process under ``tracemalloc``: the peak of traced memory stays far below the file's positions,
+the frames kept fit the bound, and the command says it thinned them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import particleviz as pv
+from particleviz.record import McapSink
+from particleviz.record.base import Frame, SceneInfo
+
+pytestmark = pytest.mark.timeout(120)
+
+FRAMES, POINTS = 80, 50_000
+BOUND_MB = 8.0
+CHUNK_MB = 4.0  # McapSink's default chunk: the reader holds a chunk or two while it decodes one
+
+
+@pytest.fixture(scope="module")
+def big_mcap(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("big") / "big.mcap"
+    sink = McapSink(path)
+    sink.open(SceneInfo(name="big", dim=3))
+    x = np.random.default_rng(0).random((POINTS, 3))
+    for i in range(FRAMES):
+        sink.write(Frame(step=i, time=i * 1e-3, positions=x + i, kinetic_energy=float(i),
+                         potential_energy=0.0, step_seconds=0.0))
+    sink.close()
+    return path
+
+
+_CHILD = """
+import json, sys, tracemalloc, warnings
+import numpy as np
+import mcap_protobuf.decoder, mcap.reader  # imported before the measurement
+from particleviz.record import load_recording
+bound = None if sys.argv[2] == "none" else int(float(sys.argv[2]) * 2**20)
+tracemalloc.start()
+rec = load_recording(sys.argv[1], max_bytes=bound)
+_cur, peak = tracemalloc.get_traced_memory()
+print(json.dumps({"peak": peak, "frames": [f.step for f in rec.frames], "stride": rec.stride,
+                  "held": sum(f.positions.nbytes for f in rec.frames), "in_file": rec.frames_in_file,
+                  "last": rec.frames[-1].positions[:2].tolist()}))
+"""
+
+
+def _read_in_child(path: Path, bound_mb: float | None) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(Path(pv.__file__).parents[1]))
+    bound = "none" if bound_mb is None else str(bound_mb)
+    r = subprocess.run([sys.executable, "-c", _CHILD, str(path), bound],
+                       capture_output=True, text=True, timeout=100, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return json.loads(r.stdout)
+
+
+def test_a_bounded_read_keeps_its_peak_memory_bounded(big_mcap):
+    full_positions = FRAMES * POINTS * 3 * 8  # what every frame as float64 takes: 96 MB
+    got = _read_in_child(big_mcap, BOUND_MB)
+    assert got["in_file"] == FRAMES and got["stride"] > 1
+    assert got["held"] <= BOUND_MB * 2**20  # the frames kept fit the bound
+    assert got["frames"] == list(range(0, FRAMES, got["stride"]))  # evenly thinned, in order
+    # the whole read's peak: the bound plus a chunk or two being decoded, whatever the file's size
+    # (measured here: 12.3 MB; with every frame kept it was 139 MB before, 92 MB now)
+    assert got["peak"] < (BOUND_MB + 2 * CHUNK_MB) * 2**20 < full_positions / 4, got["peak"] / 2**20
+    np.testing.assert_allclose(got["last"], (np.random.default_rng(0).random((POINTS, 3)) + got["frames"][-1])
+                               [:2].astype(np.float32), rtol=0, atol=0)
+
+
+def test_an_unbounded_read_keeps_every_frame(big_mcap):
+    got = _read_in_child(big_mcap, None)
+    assert got["stride"] == 1 and got["frames"] == list(range(FRAMES))
+
+
+def test_view_says_it_thins_a_large_recording(big_mcap, monkeypatch):
+    from particleviz.cli.view import _read_recording, max_view_bytes
+
+    monkeypatch.setenv("PARTICLEVIZ_VIEW_MAX_MB", str(BOUND_MB))
+    bound = max_view_bytes()
+    assert bound == int(BOUND_MB * 2**20)
+    _scene, frames, problem, notes = _read_recording(big_mcap, bound)
+    assert problem is None and 0 < len(frames) < FRAMES
+    assert sum(f.positions.nbytes for f in frames) <= bound
+    assert any(f"holds {FRAMES} frames" in n and "replaying one frame in" in n for n in notes), notes
+
+
+def test_view_refuses_a_bad_memory_bound(monkeypatch):
+    from particleviz.cli.errors import CliError
+    from particleviz.cli.view import max_view_bytes
+
+    for bad in ("0", "-1", "lots"):
+        monkeypatch.setenv("PARTICLEVIZ_VIEW_MAX_MB", bad)
+        with pytest.raises(CliError, match="PARTICLEVIZ_VIEW_MAX_MB|must be > 0"):
+            max_view_bytes()
