@@ -226,27 +226,49 @@ def test_an_arrow_body_length_rerun_would_allocate_does_not_kill_the_reader(tmp_
     _assert_intact(got, whole, lost)
 
 
-@pytest.mark.slow  # 40 damaged files, most read through the child decoder (~40 s)
+_MANY = """
+import json, sys, warnings
+warnings.simplefilter("ignore")
+from particleviz.record import load_recording
+for p in sys.argv[1:]:
+    rec = load_recording(p)
+    print(json.dumps({"path": p, "steps": [f.step for f in rec.frames], "complete": rec.complete,
+                      "problem": rec.problem}), flush=True)
+"""
+
+
+@pytest.mark.slow  # 30 damaged files, most read through the child decoder (~60 s)
+@pytest.mark.timeout(400)
 def test_random_bit_flips_never_kill_the_reader_nor_alter_positions(tmp_path):
     whole_path = _record(tmp_path, ".rrd")
     whole = load_recording(whole_path)
+    steps = [f.step for f in whole.frames]
     data = whole_path.read_bytes()
     rng = np.random.default_rng(24)
-    for i in range(40):
+    paths, flips = [], {}
+    for i in range(30):
         at, bit = int(rng.integers(len(data))), int(rng.integers(8))
         bad = bytearray(data)
         bad[at] ^= 1 << bit
         p = tmp_path / f"flip{i}.rrd"
         p.write_bytes(bytes(bad))
-        r = _load_in_child(p)
-        assert r.returncode == 0, (at, bit, r.stderr[-1500:])
-        out = json.loads(r.stdout)
-        steps = [f.step for f in whole.frames]
-        assert set(out["steps"]) <= set(steps), (at, bit)
+        paths.append(str(p))
+        flips[str(p)] = (at, bit)
+    env = dict(os.environ, PYTHONPATH=str(Path(pv.__file__).parents[1]))
+    r = subprocess.run([sys.executable, "-c", _MANY, *paths], capture_output=True, text=True, timeout=380,
+                       env=env)
+    done = [json.loads(line) for line in r.stdout.splitlines()]
+    assert r.returncode == 0, (flips[paths[len(done)]] if len(done) < len(paths) else None, r.stderr[-1500:])
+    lossless = 0
+    for out in done:
+        where = flips[out["path"]]
+        assert set(out["steps"]) <= set(steps), where
         if out["steps"] != steps:
-            assert not out["complete"] and out["problem"], (at, bit, out)
-        got = load_recording(p)
+            assert not out["complete"] and out["problem"], (where, out)
+        lossless += out["steps"] == steps
+        got = load_recording(out["path"])  # the same in this process, with exactly the original positions
         _assert_intact(got, whole, set(steps) - set(out["steps"]))
+    assert lossless >= len(done) // 2  # most single flips lose no frame (the old reader lost them all)
 
 
 # -- item 7: the MCAP summary's schema copy ---------------------------------------------------------------

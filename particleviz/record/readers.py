@@ -374,7 +374,9 @@ def rrd_read(path: str | os.PathLike[str]) -> tuple[list[Any], bool, str | None]
     if scan.clean:
         with tempfile.TemporaryDirectory() as tmp:
             src = str(path)
-            if scan.cut is not None or scan.footer is None:  # no footer: rerun streams front to back
+            with open(path, "rb") as f:
+                header_ok = f.read(len(scan.header)) == scan.header
+            if scan.cut is not None or not header_ok:  # rerun refuses a last message cut short
                 src = os.path.join(tmp, "prefix.rrd")
                 write_messages(path, scan, scan.messages, src)
             chunks, error = _stream_in_process(src)
