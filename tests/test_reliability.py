@@ -260,9 +260,15 @@ def test_flipped_bytes_in_an_mcap_are_reported_never_read_as_positions(tmp_path)
     assert not got.complete and "damaged" in got.problem and "crc" in got.problem.lower()
     assert any(issubclass(w.category, RecordingWarning) for w in caught)
     assert len(got.frames) < len(whole.frames)
-    for a, b in zip(got.frames, whole.frames, strict=False):  # what is returned is exactly right
-        assert a.step == b.step
+    originals = {f.step: f for f in whole.frames}
+    for a in got.frames:  # what is returned is exactly right
+        b = originals[a.step]
+        assert (a.time, a.kinetic_energy) == (b.time, b.kinetic_energy)
         np.testing.assert_array_equal(a.positions, b.positions)
+    # only the damaged chunk's frames are lost: the intact chunks after it are read (issue 24, item 7)
+    lost = sorted(set(originals) - {f.step for f in got.frames})
+    assert got.frames[-1].step == whole.frames[-1].step
+    assert lost == list(range(lost[0], lost[-1] + 1, 2)) and len(lost) < len(whole.frames) // 4
 
 
 # -- 6. errors in user code ----------------------------------------------------------------------------

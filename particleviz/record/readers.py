@@ -160,9 +160,10 @@ def _mcap_records(path: str | os.PathLike[str], use_summary: bool, state: dict[s
     """The records of :func:`mcap_read`, one at a time (so a reader can keep only what it needs);
     ``state`` gets ``complete``, ``problem`` and ``counts`` (messages per channel id, from the summary's
     statistics, when there are any) once the records are done."""
+    from mcap.data_stream import ReadDataStream
     from mcap.reader import make_reader
-    from mcap.records import Channel, DataEnd, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
+    from mcap.records import Channel, Chunk, DataEnd, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader, breakup_chunk
 
     problem = "cut short: no summary at the end"
     state.update(complete=False, problem=problem, counts=None)
@@ -181,15 +182,28 @@ def _mcap_records(path: str | os.PathLike[str], use_summary: bool, state: dict[s
                 yield from summary.schemas.values()
                 yield from summary.channels.values()
                 yield from reader.iter_metadata()
-                # in log-time order: mcap then reads a chunk when its messages are due (one or two at
-                # a time); in insertion order it read every chunk before the first message
-                for _s, _c, m in reader.iter_messages(log_time_order=True):
-                    yield m
-                state.update(complete=True, problem=None)
-                return
-            except Exception as exc:  # a damaged chunk: read front to back up to it
+            except Exception as exc:  # a damaged summary or metadata: read front to back
                 problem = f"damaged: {exc}"
                 yield _RESTART
+            else:
+                # chunk by chunk in file order (one chunk in memory at a time: mcap's iter_messages in
+                # insertion order reads every chunk before the first message); a chunk that fails its
+                # CRC or does not decode is skipped, so the intact chunks after it are still read
+                bad = []
+                for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+                    try:
+                        f.seek(index.chunk_start_offset + 1 + 8)
+                        chunk = Chunk.read(ReadDataStream(f))
+                        records = [r for r in breakup_chunk(chunk, validate_crc=True)
+                                   if isinstance(r, Message)]
+                    except Exception as exc:
+                        why = " ".join(str(exc).split())[:80]
+                        bad.append(f"the chunk at byte {index.chunk_start_offset} ({why})")
+                        continue
+                    yield from records
+                damaged = "; ".join(bad[:3]) + (f"; {len(bad) - 3} more" if len(bad) > 3 else "")
+                state.update(complete=not bad, problem=f"damaged: {damaged}" if bad else None)
+                return
     with open(path, "rb") as f:
         try:
             for rec in StreamReader(f, skip_magic=False, validate_crcs=True).records:
@@ -230,11 +244,14 @@ def _load_mcap(path: str | os.PathLike[str], use_summary: bool = True,
     state: dict[str, Any] = {}
     decoders = DecoderFactory()
     decode = None
-    # kept cloud index -> (sequence, log time [ns], (n, 3) float32 positions)
-    clouds: dict[int, tuple[int, int, np.ndarray]] = {}
-    energy: dict[int, bytes] = {}  # kept energy index -> its JSON
+    # kept cloud index -> (its rank among the clouds at its log time, log time [ns], sequence,
+    # (n, 3) float32 positions)
+    clouds: dict[int, tuple[int, int, int, np.ndarray]] = {}
+    # log time [ns] -> (step, time [s], energies [J], step time [ms]) of the frames logged at that time
+    energy: dict[int, list[tuple[int, float, float, float, float]]] = {}
+    seen_at: dict[int, int] = {}  # log time [ns] -> clouds seen at that time
     topo: dict[int, Any] = {}
-    n_clouds = n_energy = 0
+    n_clouds = 0
     stride = 1
     complete_override: str | None = None
     for r in _mcap_records(path, use_summary, state):
@@ -242,7 +259,7 @@ def _load_mcap(path: str | os.PathLike[str], use_summary: bool = True,
             clouds.clear()
             energy.clear()
             topo.clear()
-            n_clouds = n_energy = 0
+            n_clouds = 0
             continue
         if isinstance(r, Schema):
             schemas.setdefault(r.id, r)  # the first copy: the data section's, before the summary's
@@ -256,9 +273,10 @@ def _load_mcap(path: str | os.PathLike[str], use_summary: bool = True,
             if ch is None or complete_override is not None:
                 continue
             if ch.topic == "/energy":
-                if n_energy % stride == 0:
-                    energy[n_energy] = r.data
-                n_energy += 1
+                e = _finite_or_nan(json.loads(r.data))
+                energy.setdefault(int(r.log_time), []).append(
+                    (int(e["step"]), float(e["time"]), float(e["kinetic"]), float(e["potential"]),
+                     float(e["step_ms"])))
             elif ch.topic == "/spring_topology":
                 d = json.loads(r.data)
                 topo[int(d["step"])] = d["pairs"]
@@ -274,29 +292,38 @@ def _load_mcap(path: str | os.PathLike[str], use_summary: bool = True,
                     if decode is None:
                         raise ValueError(f"{str(path)!r}: cannot decode /particles ({ch.message_encoding})")
                     stride = _stride(path, len(r.data), (state.get("counts") or {}).get(ch.id), max_bytes)
+                nth = seen_at.get(int(r.log_time), 0)
+                seen_at[int(r.log_time)] = nth + 1
                 if n_clouds % stride == 0:
                     try:
                         xyz = _cloud_xyz(decode(r.data))
                     except Exception as exc:  # an undecodable point cloud: the file is damaged from here on
                         complete_override = f"damaged: /particles message {n_clouds} does not decode ({exc})"
                         continue
-                    clouds[n_clouds] = (int(r.sequence), int(r.log_time), xyz)
+                    clouds[n_clouds] = (nth, int(r.log_time), int(r.sequence), xyz)
                 n_clouds += 1
     complete, problem = bool(state["complete"]), state["problem"]
     if complete_override is not None:
         complete, problem = False, complete_override
-    if not complete and n_clouds > n_energy:  # the last frame was cut between its messages
-        clouds = {i: c for i, c in clouds.items() if i < n_energy}
+    # a frame's cloud and energy share their log time: pairing them by it (not by their counts), a
+    # chunk lost in between cannot shift the energies (and steps) onto other frames
+    def paired(nth: int, log_time: int) -> tuple[int, float, float, float, float] | None:
+        at = energy.get(log_time, [])
+        return at[nth] if nth < len(at) else None
+
+    if not complete and not (problem or "").startswith("damaged"):  # cut short: the last frame may
+        clouds = {i: c for i, c in clouds.items() if paired(c[0], c[1]) is not None}  # be cut
     dim = scene.dim if scene is not None else 3
     frames: list[Frame] = []
     for i in sorted(clouds):
-        seq, log_time, xyz = clouds.pop(i)  # float32 dropped as its float64 frame is made
-        if i in energy:
-            e = _finite_or_nan(json.loads(energy[i]))
-            step, t = int(e["step"]), float(e["time"])
-            ke, pe, ms = float(e["kinetic"]), float(e["potential"]), float(e["step_ms"])
-        else:  # energy message lost in a truncated file: fall back to the cloud's own fields
+        nth, log_time, seq, xyz = clouds.pop(i)  # float32 dropped as its float64 frame is made
+        got = paired(nth, log_time)
+        if got is not None:
+            step, t, ke, pe, ms = got
+        elif not energy:  # a file without energies: the cloud's own fields
             step, t, ke, pe, ms = seq, log_time * 1e-9, 0.0, 0.0, 0.0
+        else:  # its energy message was lost with a damaged chunk: no step to name it by
+            continue
         springs = topo.get(step)
         frames.append(
             Frame(
