@@ -348,3 +348,30 @@ def test_a_bad_numba_num_threads_is_one_line_even_for_list(tmp_path, value):
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=env, cwd=tmp_path)
         assert r.returncode == 2, r.stderr
         assert_one_line_error(r.stderr, f"NUMBA_NUM_THREADS={value}", "at least 1")
+
+
+def test_a_damaged_chunk_in_an_mcap_cut_short_loses_that_chunk_only(tmp_path):
+    whole_path = _record(tmp_path, ".mcap")
+    whole = load_recording(whole_path)
+    data = whole_path.read_bytes()
+    summary_start = struct.unpack_from("<Q", data, len(data) - 8 - 20)[0]
+    cut = bytearray(data[: summary_start - 20])  # a killed writer: no summary, the end cut
+    chunks, off = [], 8
+    while off + 9 <= len(cut):
+        op, length = struct.unpack_from("<BQ", cut, off)
+        if off + 9 + length > len(cut):
+            break
+        if op == 0x06:
+            chunks.append((off, length))
+        off += 9 + length
+    assert len(chunks) >= 4
+    at, length = chunks[len(chunks) // 2]
+    cut[at + 9 + length - 40] ^= 0xFF  # inside the chunk's records: its CRC no longer matches
+    bad = tmp_path / "cut.mcap"
+    bad.write_bytes(bytes(cut))
+    got, warned = _read(bad)
+    assert not got.complete and "damaged" in got.problem and warned
+    lost = {f.step for f in whole.frames} - {f.step for f in got.frames}
+    assert lost and len(lost) < FRAMES // 2
+    assert max(lost) < got.frames[-1].step  # frames after the damaged chunk are read (were lost)
+    _assert_intact(got, whole, lost | {f.step for f in whole.frames if f.step > got.frames[-1].step})

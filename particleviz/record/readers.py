@@ -162,8 +162,8 @@ def _mcap_records(path: str | os.PathLike[str], use_summary: bool, state: dict[s
     statistics, when there are any) once the records are done."""
     from mcap.data_stream import ReadDataStream
     from mcap.reader import make_reader
-    from mcap.records import Channel, Chunk, DataEnd, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader, breakup_chunk
+    from mcap.records import Chunk, Message
+    from mcap.stream_reader import breakup_chunk
 
     problem = "cut short: no summary at the end"
     state.update(complete=False, problem=problem, counts=None)
@@ -189,7 +189,7 @@ def _mcap_records(path: str | os.PathLike[str], use_summary: bool, state: dict[s
                 # chunk by chunk in file order (one chunk in memory at a time: mcap's iter_messages in
                 # insertion order reads every chunk before the first message); a chunk that fails its
                 # CRC or does not decode is skipped, so the intact chunks after it are still read
-                bad = []
+                lost: list[str] = []
                 for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
                     try:
                         f.seek(index.chunk_start_offset + 1 + 8)
@@ -198,25 +198,64 @@ def _mcap_records(path: str | os.PathLike[str], use_summary: bool, state: dict[s
                                    if isinstance(r, Message)]
                     except Exception as exc:
                         why = " ".join(str(exc).split())[:80]
-                        bad.append(f"the chunk at byte {index.chunk_start_offset} ({why})")
+                        lost.append(f"the chunk at byte {index.chunk_start_offset} ({why})")
                         continue
                     yield from records
-                damaged = "; ".join(bad[:3]) + (f"; {len(bad) - 3} more" if len(bad) > 3 else "")
-                state.update(complete=not bad, problem=f"damaged: {damaged}" if bad else None)
+                damaged = "; ".join(lost[:3]) + (f"; {len(lost) - 3} more" if len(lost) > 3 else "")
+                state.update(complete=not lost, problem=f"damaged: {damaged}" if lost else None)
                 return
-    with open(path, "rb") as f:
-        try:
-            for rec in StreamReader(f, skip_magic=False, validate_crcs=True).records:
-                if isinstance(rec, DataEnd):  # the summary after it repeats schemas and channels
-                    break
-                if isinstance(rec, Schema | Channel | Message | Metadata):
-                    yield rec
-        except Exception as exc:  # truncated or damaged: keep everything up to the last intact chunk
-            if "crc" in str(exc).lower():
-                problem = f"damaged: {exc}"
-    if not use_summary and problem.startswith("cut short") and _has_footer(path):
+    bad: list[str] = []
+    yield from _walk_mcap(path, bad)
+    if bad:
+        problem = "damaged: " + "; ".join(bad[:3]) + (f"; {len(bad) - 3} more" if len(bad) > 3 else "")
+    elif not use_summary and problem.startswith("cut short") and _has_footer(path):
         problem = "damaged: the summary section does not decode"
     state.update(complete=False, problem=problem)
+
+
+def _walk_mcap(path: str | os.PathLike[str], bad: list[str]) -> Iterator[Any]:
+    """The schema, channel, metadata and message records of an MCAP's data section, front to back
+    (``mcap``'s stream reader stops at the first damaged chunk): a chunk that fails its CRC or a
+    record that does not decode is skipped and named in ``bad``; the walk ends at the data section's
+    end, at a record cut short (a killed writer) or at a record length beyond the file."""
+    import io
+    import struct
+
+    from mcap.data_stream import ReadDataStream
+    from mcap.opcode import Opcode
+    from mcap.records import Channel, Chunk, Message, Metadata, Schema
+    from mcap.stream_reader import breakup_chunk
+
+    readers = {Opcode.SCHEMA: Schema.read, Opcode.CHANNEL: Channel.read, Opcode.METADATA: Metadata.read}
+    size = os.path.getsize(path)
+    with open(path, "rb") as f:
+        if f.read(8)[:5] != _MCAP_MAGIC:
+            return
+        while True:
+            at = f.tell()
+            head = f.read(9)
+            if len(head) < 9:
+                return
+            op, length = struct.unpack("<BQ", head)
+            if op == Opcode.DATA_END or length > size - at - 9:  # the summary repeats the schemas
+                return
+            body = f.read(length)
+            if op not in readers and op not in (Opcode.MESSAGE, Opcode.CHUNK):
+                continue
+            try:
+                stream = ReadDataStream(io.BytesIO(body))
+                if op == Opcode.CHUNK:
+                    records = [r for r in breakup_chunk(Chunk.read(stream), validate_crc=True)
+                               if isinstance(r, Schema | Channel | Message | Metadata)]
+                elif op == Opcode.MESSAGE:
+                    records = [Message.read(stream, length)]
+                else:
+                    records = [readers[Opcode(op)](stream)]
+            except Exception as exc:  # damaged: skip this record, read on
+                what = "chunk" if op == Opcode.CHUNK else "record"
+                bad.append(f"the {what} at byte {at} ({' '.join(str(exc).split())[:80]})")
+                continue
+            yield from records
 
 
 def _has_footer(path: str | os.PathLike[str]) -> bool:
