@@ -38,28 +38,41 @@ class Recording(tuple):
     Attributes:
         scene: the static :class:`SceneInfo`.
         frames: the :class:`Frame` s, sorted by step (every frame intact in the file, contiguous).
-        complete: False when the file was cut short or damaged and only its intact front was read.
+        complete: False when the file was cut short or damaged and only its intact part was read.
         problem: why it is incomplete (None when complete).
+        stride: 1, or k when only every k-th frame was kept to stay within ``max_bytes``.
+        frames_in_file: how many frames the file holds (those kept, when ``stride`` is 1).
     """
 
     scene: SceneInfo
     frames: list[Frame]
     complete: bool
     problem: str | None
+    stride: int
+    frames_in_file: int
 
     def __new__(cls, scene: SceneInfo, frames: list[Frame], complete: bool = True,
-                problem: str | None = None) -> Recording:
+                problem: str | None = None, *, stride: int = 1, frames_in_file: int | None = None
+                ) -> Recording:
         self = super().__new__(cls, (scene, frames))
         self.scene, self.frames, self.complete, self.problem = scene, frames, bool(complete), problem
+        self.stride = int(stride)
+        self.frames_in_file = len(frames) if frames_in_file is None else int(frames_in_file)
         return self
 
 
-def load_recording(path: str | os.PathLike[str]) -> Recording:
+def load_recording(path: str | os.PathLike[str], *, max_bytes: int | None = None) -> Recording:
     """Load a ``.rrd`` or ``.mcap`` recording (chosen by its magic bytes).
 
     Returns a :class:`Recording` (``scene, frames = load_recording(p)`` works). A file cut short or
-    damaged (an MCAP chunk whose CRC does not match, an undecodable message) gives the frames before the
-    damage, ``complete=False`` and a :class:`RecordingWarning`; it never returns altered positions.
+    damaged gives its intact frames (for an ``.rrd``: every frame whose messages decode and whose
+    positions match their CRC-32; for an MCAP: the frames before a damaged chunk), ``complete=False``
+    and a :class:`RecordingWarning`; it never returns altered positions, and damaged bytes never kill
+    the process (see :func:`rrd_read`).
+
+    ``max_bytes`` bounds the frames' positions (float64, bytes): only every k-th frame is kept when all
+    would not fit (``Recording.stride`` is k). An MCAP is then read as it streams, so the whole read
+    stays near that bound; an ``.rrd``'s decoded chunks are held while it is read (about its size).
 
     Raises:
         FileNotFoundError: no file at ``path``.
@@ -74,10 +87,12 @@ def load_recording(path: str | os.PathLike[str]) -> Recording:
         head = f.read(8)
     if not head:
         raise ValueError(f"{str(p)!r} is not a recording: the file is empty")
+    if max_bytes is not None and not max_bytes > 0:
+        raise ValueError(f"max_bytes must be > 0, got {max_bytes!r}")
     if head.startswith(_MCAP_MAGIC):
-        rec = _load_mcap(p)
+        rec = _load_mcap(p, max_bytes=max_bytes)
     elif head.startswith(_RRD_MAGIC):
-        rec = _load_rrd(p)
+        rec = _load_rrd(p, max_bytes=max_bytes)
     else:
         raise ValueError(f"{str(p)!r} is not a recording: it starts with {head[:8]!r}, neither an .rrd "
                          "(RRF2) nor an .mcap (\\x89MCAP0) file")
@@ -97,45 +112,156 @@ def mcap_records(path: str | os.PathLike[str]) -> tuple[list[Any], bool]:
     return records, complete
 
 
-def mcap_read(path: str | os.PathLike[str]) -> tuple[list[Any], bool, str | None]:
+def _summary_damaged(path: str | os.PathLike[str]) -> bool:
+    """True when the MCAP's summary section fails the footer's ``summary_crc`` (a CRC-32 of the bytes
+    from the summary's start through the footer's ``summary_offset_start``; 0 means not written).
+    ``mcap``'s reader does not check it, and a damaged schema copy there made decoding fail."""
+    import struct
+
+    size = os.path.getsize(path)
+    footer = 8 + 1 + 8 + 20  # magic, opcode + length, summary_start, summary_offset_start, summary_crc
+    if size < footer + 8:
+        return False
+    with open(path, "rb") as f:
+        f.seek(size - footer)
+        opcode, length, start, _offsets, crc = struct.unpack("<BQQQI", f.read(29))
+        if opcode != 0x02 or length != 20 or start == 0 or crc == 0 or not 8 <= start < size - footer:
+            return False
+        f.seek(start)
+        covered = f.read(size - footer - start + 1 + 8 + 16)  # through summary_offset_start
+    return zlib.crc32(covered) != crc
+
+
+def mcap_read(path: str | os.PathLike[str], *,
+              use_summary: bool = True) -> tuple[list[Any], bool, str | None]:
     """``(records, complete, problem)``: the schema/channel/message/metadata records of an MCAP file.
 
     A file with a summary is read through ``mcap.reader.make_reader`` (seeking, indexed); otherwise, or
     when a chunk is damaged, the ``mcap`` stream reader goes front to back and stops at the first
     incomplete record or the first chunk whose CRC does not match; ``complete`` is then False and
-    ``problem`` says why. Chunk CRCs are checked on both paths (a CRC of 0 means "not written").
+    ``problem`` says why. Chunk CRCs are checked on both paths (a CRC of 0 means "not written"), and
+    the summary against the footer's ``summary_crc``.
     """
+    state: dict[str, Any] = {}
+    out: list[Any] = []
+    for rec in _mcap_records(path, use_summary, state):
+        if rec is _RESTART:
+            out.clear()
+        else:
+            out.append(rec)
+    return out, state["complete"], state["problem"]
+
+
+#: yielded by :func:`_mcap_records` when the indexed read failed and the records start over
+_RESTART = object()
+
+
+def _mcap_records(path: str | os.PathLike[str], use_summary: bool, state: dict[str, Any]) -> Iterator[Any]:
+    """The records of :func:`mcap_read`, one at a time (so a reader can keep only what it needs);
+    ``state`` gets ``complete``, ``problem`` and ``counts`` (messages per channel id, from the summary's
+    statistics, when there are any) once the records are done."""
+    from mcap.data_stream import ReadDataStream
     from mcap.reader import make_reader
-    from mcap.records import Channel, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
+    from mcap.records import Chunk, Message
+    from mcap.stream_reader import breakup_chunk
 
     problem = "cut short: no summary at the end"
+    state.update(complete=False, problem=problem, counts=None)
+    if use_summary and _summary_damaged(path):
+        use_summary, problem = False, "damaged: the summary section fails its CRC"
     with open(path, "rb") as f:
         try:
             reader = make_reader(f, validate_crcs=True)
-            summary = reader.get_summary()
+            summary = reader.get_summary() if use_summary else None
         except Exception:
             summary = None
         if summary is not None and summary.chunk_indexes is not None:
-            out: list[Any] = []
+            if summary.statistics is not None:
+                state["counts"] = dict(summary.statistics.channel_message_counts)
             try:
-                out.extend(summary.schemas.values())
-                out.extend(summary.channels.values())
-                out.extend(reader.iter_metadata())
-                out.extend(m for _s, _c, m in reader.iter_messages(log_time_order=False))
-                return out, True, None
-            except Exception as exc:  # a damaged chunk: read front to back up to it
+                yield from summary.schemas.values()
+                yield from summary.channels.values()
+                yield from reader.iter_metadata()
+            except Exception as exc:  # a damaged summary or metadata: read front to back
                 problem = f"damaged: {exc}"
-    out = []
+                yield _RESTART
+            else:
+                # chunk by chunk in file order (one chunk in memory at a time: mcap's iter_messages in
+                # insertion order reads every chunk before the first message); a chunk that fails its
+                # CRC or does not decode is skipped, so the intact chunks after it are still read
+                lost: list[str] = []
+                for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+                    try:
+                        f.seek(index.chunk_start_offset + 1 + 8)
+                        chunk = Chunk.read(ReadDataStream(f))
+                        records = [r for r in breakup_chunk(chunk, validate_crc=True)
+                                   if isinstance(r, Message)]
+                    except Exception as exc:
+                        why = " ".join(str(exc).split())[:80]
+                        lost.append(f"the chunk at byte {index.chunk_start_offset} ({why})")
+                        continue
+                    yield from records
+                damaged = "; ".join(lost[:3]) + (f"; {len(lost) - 3} more" if len(lost) > 3 else "")
+                state.update(complete=not lost, problem=f"damaged: {damaged}" if lost else None)
+                return
+    bad: list[str] = []
+    yield from _walk_mcap(path, bad)
+    if bad:
+        problem = "damaged: " + "; ".join(bad[:3]) + (f"; {len(bad) - 3} more" if len(bad) > 3 else "")
+    elif not use_summary and problem.startswith("cut short") and _has_footer(path):
+        problem = "damaged: the summary section does not decode"
+    state.update(complete=False, problem=problem)
+
+
+def _walk_mcap(path: str | os.PathLike[str], bad: list[str]) -> Iterator[Any]:
+    """The schema, channel, metadata and message records of an MCAP's data section, front to back
+    (``mcap``'s stream reader stops at the first damaged chunk): a chunk that fails its CRC or a
+    record that does not decode is skipped and named in ``bad``; the walk ends at the data section's
+    end, at a record cut short (a killed writer) or at a record length beyond the file."""
+    import io
+    import struct
+
+    from mcap.data_stream import ReadDataStream
+    from mcap.opcode import Opcode
+    from mcap.records import Channel, Chunk, Message, Metadata, Schema
+    from mcap.stream_reader import breakup_chunk
+
+    readers = {Opcode.SCHEMA: Schema.read, Opcode.CHANNEL: Channel.read, Opcode.METADATA: Metadata.read}
+    size = os.path.getsize(path)
     with open(path, "rb") as f:
-        try:
-            for rec in StreamReader(f, skip_magic=False, validate_crcs=True).records:
-                if isinstance(rec, Schema | Channel | Message | Metadata):
-                    out.append(rec)
-        except Exception as exc:  # truncated or damaged: keep everything up to the last intact chunk
-            if "crc" in str(exc).lower():
-                problem = f"damaged: {exc}"
-    return out, False, problem
+        if f.read(8)[:5] != _MCAP_MAGIC:
+            return
+        while True:
+            at = f.tell()
+            head = f.read(9)
+            if len(head) < 9:
+                return
+            op, length = struct.unpack("<BQ", head)
+            if op == Opcode.DATA_END or length > size - at - 9:  # the summary repeats the schemas
+                return
+            body = f.read(length)
+            if op not in readers and op not in (Opcode.MESSAGE, Opcode.CHUNK):
+                continue
+            try:
+                stream = ReadDataStream(io.BytesIO(body))
+                if op == Opcode.CHUNK:
+                    records = [r for r in breakup_chunk(Chunk.read(stream), validate_crc=True)
+                               if isinstance(r, Schema | Channel | Message | Metadata)]
+                elif op == Opcode.MESSAGE:
+                    records = [Message.read(stream, length)]
+                else:
+                    records = [readers[Opcode(op)](stream)]
+            except Exception as exc:  # damaged: skip this record, read on
+                what = "chunk" if op == Opcode.CHUNK else "record"
+                bad.append(f"the {what} at byte {at} ({' '.join(str(exc).split())[:80]})")
+                continue
+            yield from records
+
+
+def _has_footer(path: str | os.PathLike[str]) -> bool:
+    with open(path, "rb") as f:
+        f.seek(max(0, os.path.getsize(path) - 8))
+        return f.read(8) == _MCAP_MAGIC + b"0\r\n"
 
 
 def load_mcap(path: str | os.PathLike[str]) -> tuple[SceneInfo, list[Frame]]:
@@ -143,62 +269,106 @@ def load_mcap(path: str | os.PathLike[str]) -> tuple[SceneInfo, list[Frame]]:
     return _load_mcap(path)
 
 
-def _load_mcap(path: str | os.PathLike[str]) -> Recording:
+def _load_mcap(path: str | os.PathLike[str], use_summary: bool = True,
+               max_bytes: int | None = None) -> Recording:
+    """The recording, read as it streams: a ``/particles`` message is decoded when it arrives (kept as
+    float32 until the end), and with ``max_bytes`` only every k-th one, k chosen at the first one so that
+    the frames' float64 positions stay within ``max_bytes``."""
     from mcap.records import Channel, Message, Metadata, Schema
     from mcap_protobuf.decoder import DecoderFactory
 
-    records, complete, problem = mcap_read(path)
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     scene: SceneInfo | None = None
-    by_topic: dict[str, list[Message]] = {}
-    for r in records:
+    state: dict[str, Any] = {}
+    decoders = DecoderFactory()
+    decode = None
+    # kept cloud index -> (its rank among the clouds at its log time, log time [ns], sequence,
+    # (n, 3) float32 positions)
+    clouds: dict[int, tuple[int, int, int, np.ndarray]] = {}
+    # log time [ns] -> (step, time [s], energies [J], step time [ms]) of the frames logged at that time
+    energy: dict[int, list[tuple[int, float, float, float, float]]] = {}
+    seen_at: dict[int, int] = {}  # log time [ns] -> clouds seen at that time
+    topo: dict[int, Any] = {}
+    n_clouds = 0
+    stride = 1
+    complete_override: str | None = None
+    for r in _mcap_records(path, use_summary, state):
+        if r is _RESTART:
+            clouds.clear()
+            energy.clear()
+            topo.clear()
+            n_clouds = 0
+            continue
         if isinstance(r, Schema):
-            schemas[r.id] = r
+            schemas.setdefault(r.id, r)  # the first copy: the data section's, before the summary's
         elif isinstance(r, Channel):
-            channels[r.id] = r
+            channels.setdefault(r.id, r)
         elif isinstance(r, Metadata):
             if r.name == "particleviz.scene" and "scene" in r.metadata:
                 scene = scene_from_json(r.metadata["scene"])
         elif isinstance(r, Message):
             ch = channels.get(r.channel_id)
-            if ch is not None:
-                by_topic.setdefault(ch.topic, []).append(r)
-    decoders = DecoderFactory()
-    clouds = by_topic.get("/particles", [])
-    energy = [_finite_or_nan(json.loads(m.data)) for m in by_topic.get("/energy", [])]
-    topo = {
-        int(d["step"]): d["pairs"] for d in (json.loads(m.data) for m in by_topic.get("/spring_topology", []))
-    }
+            if ch is None or complete_override is not None:
+                continue
+            if ch.topic == "/energy":
+                e = _finite_or_nan(json.loads(r.data))
+                energy.setdefault(int(r.log_time), []).append(
+                    (int(e["step"]), float(e["time"]), float(e["kinetic"]), float(e["potential"]),
+                     float(e["step_ms"])))
+            elif ch.topic == "/spring_topology":
+                d = json.loads(r.data)
+                topo[int(d["step"])] = d["pairs"]
+            elif ch.topic == "/particles":
+                if decode is None:
+                    try:
+                        decode = decoders.decoder_for(ch.message_encoding, schemas.get(ch.schema_id))
+                    except Exception as exc:  # a damaged schema: the data section holds the other copy
+                        if use_summary:
+                            return _load_mcap(path, use_summary=False, max_bytes=max_bytes)
+                        raise ValueError(f"{str(path)!r}: the /particles schema does not decode ({exc})"
+                                         ) from None
+                    if decode is None:
+                        raise ValueError(f"{str(path)!r}: cannot decode /particles ({ch.message_encoding})")
+                    stride = _stride(path, len(r.data), (state.get("counts") or {}).get(ch.id), max_bytes)
+                nth = seen_at.get(int(r.log_time), 0)
+                seen_at[int(r.log_time)] = nth + 1
+                if n_clouds % stride == 0:
+                    try:
+                        xyz = _cloud_xyz(decode(r.data))
+                    except Exception as exc:  # an undecodable point cloud: the file is damaged from here on
+                        complete_override = f"damaged: /particles message {n_clouds} does not decode ({exc})"
+                        continue
+                    clouds[n_clouds] = (nth, int(r.log_time), int(r.sequence), xyz)
+                n_clouds += 1
+    complete, problem = bool(state["complete"]), state["problem"]
+    if complete_override is not None:
+        complete, problem = False, complete_override
+    # a frame's cloud and energy share their log time: pairing them by it (not by their counts), a
+    # chunk lost in between cannot shift the energies (and steps) onto other frames
+    def paired(nth: int, log_time: int) -> tuple[int, float, float, float, float] | None:
+        at = energy.get(log_time, [])
+        return at[nth] if nth < len(at) else None
+
+    if not complete and not (problem or "").startswith("damaged"):  # cut short: the last frame may
+        clouds = {i: c for i, c in clouds.items() if paired(c[0], c[1]) is not None}  # be cut
     dim = scene.dim if scene is not None else 3
-    decode = None
     frames: list[Frame] = []
-    if not complete and len(clouds) > len(energy):  # the last frame was cut between its messages
-        clouds = clouds[: len(energy)]
-    for i, m in enumerate(clouds):
-        if decode is None:
-            ch = channels[m.channel_id]
-            decode = decoders.decoder_for(ch.message_encoding, schemas.get(ch.schema_id))
-            if decode is None:
-                raise ValueError(f"{str(path)!r}: cannot decode /particles ({ch.message_encoding})")
-        try:
-            cloud = decode(m.data)
-            pos = _cloud_positions(cloud, dim)
-        except Exception as exc:  # an undecodable point cloud: the file is damaged from here on
-            complete, problem = False, f"damaged: /particles message {i} does not decode ({exc})"
-            break
-        if i < len(energy):
-            e = energy[i]
-            step, t = int(e["step"]), float(e["time"])
-            ke, pe, ms = float(e["kinetic"]), float(e["potential"]), float(e["step_ms"])
-        else:  # energy message lost in a truncated file: fall back to the cloud's own fields
-            step, t, ke, pe, ms = int(m.sequence), m.log_time * 1e-9, 0.0, 0.0, 0.0
+    for i in sorted(clouds):
+        nth, log_time, seq, xyz = clouds.pop(i)  # float32 dropped as its float64 frame is made
+        got = paired(nth, log_time)
+        if got is not None:
+            step, t, ke, pe, ms = got
+        elif not energy:  # a file without energies: the cloud's own fields
+            step, t, ke, pe, ms = seq, log_time * 1e-9, 0.0, 0.0, 0.0
+        else:  # its energy message was lost with a damaged chunk: no step to name it by
+            continue
         springs = topo.get(step)
         frames.append(
             Frame(
                 step=step,
                 time=t,
-                positions=pos,
+                positions=xyz[:, :dim].astype(np.float64),
                 kinetic_energy=ke,
                 potential_energy=pe,
                 step_seconds=1e-3 * ms,
@@ -208,21 +378,36 @@ def _load_mcap(path: str | os.PathLike[str]) -> Recording:
     if scene is None:
         scene = SceneInfo(name=Path(path).stem, dim=dim)
     frames.sort(key=lambda fr: fr.step)
-    return Recording(scene, frames, complete, problem)
+    return Recording(scene, frames, complete, problem, stride=stride, frames_in_file=n_clouds)
 
 
-def _cloud_positions(cloud: Any, dim: int) -> np.ndarray:
-    """``(N, dim)`` float64 positions from a decoded ``foxglove.PointCloud`` (float32 x/y/z fields)."""
+def _stride(path: str | os.PathLike[str], frame_bytes: int, count: int | None, max_bytes: int | None) -> int:
+    """Keep every k-th frame so that the kept frames' float64 positions (twice their float32 bytes in
+    the file) fit ``max_bytes``; ``count`` frames when the summary says, else as many as fit the file."""
+    if max_bytes is None or frame_bytes <= 0:
+        return 1
+    n = count if count is not None else max(1, os.path.getsize(path) // frame_bytes)
+    return _thin(n, 2 * frame_bytes, max_bytes)
+
+
+def _thin(n: int, frame_bytes: int, max_bytes: int) -> int:
+    """The least k such that one frame in k of ``n`` (``ceil(n / k)`` frames) fits ``max_bytes``."""
+    fit = max(1, max_bytes // max(1, frame_bytes))
+    return max(1, -(-n // fit))
+
+
+def _cloud_xyz(cloud: Any) -> np.ndarray:
+    """``(N, 3)`` float32 positions from a decoded ``foxglove.PointCloud`` (float32 x/y/z fields)."""
     stride = int(cloud.point_stride)
     raw = np.frombuffer(cloud.data, dtype=np.uint8)
     n = raw.size // stride if stride else 0
     offsets = {f.name: int(f.offset) for f in cloud.fields}
     if stride == 12 and [offsets.get(k) for k in "xyz"] == [0, 4, 8]:
-        xyz = np.frombuffer(cloud.data, dtype=np.float32, count=3 * n).reshape(n, 3)
-        return xyz[:, :dim].astype(np.float64)
+        return np.frombuffer(cloud.data, dtype=np.float32, count=3 * n).reshape(n, 3)
     rows = raw[: n * stride].reshape(n, stride)
-    cols = [rows[:, offsets[k] : offsets[k] + 4].copy().view(np.float32).ravel() for k in "xyz"[:dim]]
-    return np.stack(cols, axis=1).astype(np.float64)
+    cols = [rows[:, offsets[k] : offsets[k] + 4].copy().view(np.float32).ravel() if k in offsets
+            else np.zeros(n, np.float32) for k in "xyz"]
+    return np.stack(cols, axis=1)
 
 
 # -- Rerun -------------------------------------------------------------------------------------------
@@ -235,61 +420,181 @@ def rrd_chunks(path: str | os.PathLike[str]) -> tuple[list[Any], bool]:
 
 
 def rrd_read(path: str | os.PathLike[str]) -> tuple[list[Any], bool, str | None]:
-    """``(chunks, complete)``: the recording's chunks via ``rerun.chunk.RrdReader(...).stream()``.
+    """``(chunks, complete, problem)``: the recording's chunks, read with rerun's own decoder.
 
-    rerun 0.41 refuses a file whose last message is cut short ("payload exceeds file size"), so a
-    truncated file is first cut back to its last whole message (in a temporary copy) and that is read;
-    ``complete`` is then False.
+    The file is walked and every message checked first (:mod:`._rrd_check`), so that rerun never sees
+    bytes that make it abort the process. An intact file is then streamed in this process with
+    ``rerun.chunk.RrdReader(...).stream()``; a file cut short (a killed writer) likewise, cut back to
+    its whole messages in a temporary copy (rerun refuses a last message cut short). A damaged file
+    (a message or the footer that does not check out, or one rerun refuses) is read without its
+    damaged messages and its footer in a child process (:mod:`._rrd_worker`), so that damage the check
+    missed cannot kill the caller either; ``complete`` is then False and ``problem`` lists the damage.
     """
     import tempfile
+
+    from ._rrd_check import scan_rrd, write_messages
+
+    scan = scan_rrd(path)
+    cut = scan.cut if not scan.cut or scan.cut.startswith("cut") else f"cut short: {scan.cut}"
+    damage = list(scan.damage)
+    if scan.clean:
+        with tempfile.TemporaryDirectory() as tmp:
+            src = str(path)
+            with open(path, "rb") as f:
+                header_ok = f.read(len(scan.header)) == scan.header
+            if scan.cut is not None or not header_ok:  # rerun refuses a last message cut short
+                src = os.path.join(tmp, "prefix.rrd")
+                write_messages(path, scan, scan.messages, src)
+            chunks, error = _stream_in_process(src)
+        if error is None:
+            return chunks, cut is None, cut
+        damage.append(f"rerun refuses the file ({error})")
+    chunks, lost = _read_in_child(path, scan)
+    found = damage + lost
+    shown = found[:4] + ([f"{len(found) - 4} more damaged messages"] if len(found) > 4 else [])
+    problem = "damaged: " + "; ".join(shown) + (f"; {cut}" if cut else "")
+    return chunks, False, problem
+
+
+def _stream_in_process(src: str) -> tuple[list[Any], str | None]:
+    """The chunks of ``src`` (whose messages all checked out), and rerun's error if it refused it."""
     import warnings
 
     from rerun.chunk import RrdReader
 
-    whole = _rrd_whole_prefix(path)
-    size = os.path.getsize(path)
-    complete = whole is None or whole == size
-    problem = None if complete else f"cut short: {size - (whole or 0)} bytes of a last message missing"
     out: list[Any] = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "RRD file has no footer/manifest" for salvaged files
+        try:
+            for chunk in RrdReader(src).stream():
+                out.append(chunk)
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except BaseException as exc:  # rerun's decoder may panic on damaged bytes (PanicException)
+            return out, " ".join(str(exc).split())[:200]
+    return out, None
+
+
+class _Chunk:
+    """A chunk handed back by the child process: what the reader uses of ``rerun.chunk.Chunk``."""
+
+    def __init__(self, entity_path: str, is_static: bool, batch: Any) -> None:
+        self.entity_path, self.is_static, self._batch = entity_path, is_static, batch
+
+    def to_record_batch(self) -> Any:
+        return self._batch
+
+
+#: how many times a damaged file's child process is started at most (each costs ~0.6 s)
+_CHILD_RUNS = 12
+
+
+def _read_in_child(path: str | os.PathLike[str], scan: Any) -> tuple[list[Any], list[str]]:
+    """``(chunks, lost)``: the checked messages of a damaged ``.rrd`` decoded by rerun in child
+    processes. A group of messages the child cannot read (an error, or the child died) is split in
+    halves and read again, down to single messages, which are then lost (``lost`` says where)."""
+    import subprocess
+    import sys
+    import tempfile
+
+    import pyarrow as pa
+
+    from . import _rrd_worker as worker
+    from ._rrd_check import write_messages
+
+    infos = [m for m in scan.messages if m.kind == 1]
+    segments = [[m for m in scan.messages if m.kind != 1]]
+    chunks: list[Any] = []
+    lost: list[str] = []
     with tempfile.TemporaryDirectory() as tmp:
-        src = str(path)
-        if not complete and whole:
-            src = os.path.join(tmp, "prefix.rrd")
-            with open(path, "rb") as f, open(src, "wb") as g:
-                g.write(f.read(whole))
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # "RRD file has no footer/manifest" for salvaged files
-            try:
-                for chunk in RrdReader(src).stream():
-                    out.append(chunk)
-            except (KeyboardInterrupt, SystemExit):
-                raise
-            except BaseException as exc:  # rerun's decoder may panic on damaged bytes (PanicException)
-                complete = False
-                problem = problem or f"damaged: {' '.join(str(exc).split())[:200]}"
-    return out, complete, problem
+
+        def run_child(groups: list[list[Any]], name: str) -> tuple[dict, dict, str]:
+            files = []
+            for i, group in enumerate(groups):
+                files.append(os.path.join(tmp, f"{name}-{i}.rrd"))
+                write_messages(path, scan, group, files[-1])
+            out = os.path.join(tmp, f"{name}.out")
+            proc = subprocess.run([sys.executable, "-I", worker.__file__, out, *files],
+                                  stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.PIPE, check=False)
+            got, status = _child_output(out, pa)
+            return got, status, _died(proc.returncode, proc.stderr)
+
+        # first the store infos alone (a damaged one would fail every group), with everything
+        got, status, died = run_child([[m] for m in infos] + [infos + segments[0]], "first")
+        # (a store info alone holds no recording store: rerun says so when it decoded it)
+        bad_infos = [i for i in range(len(infos))
+                     if status.get(i) != "" and "No recording store" not in status.get(i, "-")]
+        if len(bad_infos) == len(infos):  # none reads alone: keep them, the groups will tell
+            bad_infos = []
+        for i in bad_infos:
+            lost.append(f"the message at byte {infos[i].offset} does not decode "
+                        f"({status.get(i) or died})")
+        if bad_infos:
+            infos = [m for i, m in enumerate(infos) if i not in bad_infos]
+        elif status.get(len(infos)) == "":
+            chunks.extend(got.get(len(infos), []))
+            segments = []
+        for run in range(_CHILD_RUNS):
+            if not segments:
+                break
+            got, status, died = run_child([infos + seg for seg in segments], f"run{run}")
+            retry: list[list[Any]] = []
+            for i, seg in enumerate(segments):
+                if status.get(i) == "":
+                    chunks.extend(got.get(i, []))
+                elif i in status or i == len(status):  # this group failed (or the child died on it)
+                    if len(seg) > 1:
+                        retry.extend([seg[: len(seg) // 2], seg[len(seg) // 2 :]])
+                    elif seg:
+                        lost.append(f"the message at byte {seg[0].offset} does not decode "
+                                    f"({status.get(i) or died})")
+                else:  # not reached: the child died on an earlier group
+                    retry.append(seg)
+            segments = retry
+        if segments:
+            n = sum(len(s) for s in segments)
+            lost.append(f"{n} messages left unread after {_CHILD_RUNS} attempts")
+    return chunks, lost
 
 
-def _rrd_whole_prefix(path: str | os.PathLike[str]) -> int | None:
-    """Byte length of the leading whole messages of an ``.rrd`` (``RRF2`` framing: a 12-byte file
-    header, then messages of ``u64 kind, u64 length, payload``), or None when the framing is not
-    recognised. Equals the file size for an intact file."""
-    import struct
+def _died(returncode: int, stderr: bytes) -> str:
+    lines = [ln for ln in stderr.decode(errors="replace").splitlines() if ln.strip()]
+    first = next((ln for ln in lines if "panicked" in ln or "failed" in ln or "Error" in ln),
+                 lines[0] if lines else "")
+    how = f"signal {-returncode}" if returncode < 0 else f"exit status {returncode}"
+    return f"rerun's decoder died: {how}" + (f", {' '.join(first.split())[:120]}" if first else "")
 
-    size = os.path.getsize(path)
-    with open(path, "rb") as f:
-        if f.read(4) != b"RRF2":
-            return None
-        off = 12
-        while off + 16 <= size:
-            f.seek(off)
-            kind, length = struct.unpack("<QQ", f.read(16))
-            if kind > 255:
-                return None
-            if off + 16 + length > size:
-                return off
-            off += 16 + length
-        return off
+
+def _child_output(out: str, pa: Any) -> tuple[dict[int, list[Any]], dict[int, str]]:
+    """The chunks per input file and the end status per file ("" read to its end, else the error)."""
+    from . import _rrd_worker as worker
+
+    got: dict[int, list[Any]] = {}
+    status: dict[int, str] = {}
+    if not os.path.exists(out):
+        return got, status
+    with open(out, "rb") as f:
+        data = f.read()
+    buf = pa.py_buffer(data)
+    off, head = 0, worker.RECORD.size
+    while off + head <= len(data):
+        index, n_ep, static, n = worker.RECORD.unpack_from(data, off)
+        off += head
+        if n_ep == worker.DONE:
+            if off + n > len(data):
+                break
+            status[index] = data[off : off + n].decode(errors="replace")
+            off += n
+            continue
+        if off + n_ep + n > len(data):
+            break  # the child died while writing this chunk
+        ep = data[off : off + n_ep].decode()
+        off += n_ep
+        batch = pa.ipc.open_stream(buf.slice(off, n)).read_next_batch()
+        off += n
+        got.setdefault(index, []).append(_Chunk(ep, bool(static), batch))
+    return got, status
 
 
 def _list_values(col: Any) -> Iterator[np.ndarray]:
@@ -326,7 +631,7 @@ def load_rrd(path: str | os.PathLike[str]) -> tuple[SceneInfo, list[Frame]]:
     return _load_rrd(path)
 
 
-def _load_rrd(path: str | os.PathLike[str]) -> Recording:
+def _load_rrd(path: str | os.PathLike[str], max_bytes: int | None = None) -> Recording:
     chunks, complete, problem = rrd_read(path)
     scene: SceneInfo | None = None
     positions: dict[int, tuple[float, np.ndarray]] = {}
@@ -380,31 +685,56 @@ def _load_rrd(path: str | os.PathLike[str]) -> Recording:
     else:
         scene = SceneInfo(name=Path(path).stem, dim=dim)
     ke, pe, ms = (scalars.get(k, {}) for k in ("/energy/kinetic", "/energy/potential", "/timing/step_ms"))
-    if not complete:  # salvaged: keep only the frames whose every part survived
-        # (kinetic energy and the checksum go with every frame; potential energy only where the scene has
-        # one, the step time from the first step on)
+    bad = [s for s in sorted(positions) if s in crcs
+           and zlib.crc32(np.ascontiguousarray(positions[s][1], np.float32).data) != crcs[s]]
+    if bad:  # damaged bytes that still decoded: drop exactly the frames that fail their checksum
+        positions = {k: v for k, v in positions.items() if k not in set(bad)}
+        complete = False
+        problem = _join(problem, f"damaged: the positions of step{_steps(bad)} fail their CRC-32")
+    if not complete and "damaged" not in (problem or ""):  # cut short: a last frame may be cut between
+        # its messages; keep the frames whose every part arrived (potential energy where the scene has one)
         want_pe = bool(pe) and getattr(scene, "has_potential", True)
         positions = {s: v for s, v in positions.items()
                      if s in ke and (s in crcs or not crcs) and (s in pe or not want_pe)}
-    for s in sorted(positions):  # damaged bytes: stop at the first frame that fails its checksum
-        want = crcs.get(s)
-        if want is not None and zlib.crc32(np.ascontiguousarray(positions[s][1], np.float32).data) != want:
-            positions = {k: v for k, v in positions.items() if k < s}
-            complete, problem = False, f"damaged: the positions of step {s} fail their CRC-32"
-            break
+    # a frame whose checksum or energies were lost with a damaged message keeps its positions: they
+    # come from a message that decoded whole (damage stays inside its message), energies become nan
+    no_crc = sorted(set(positions) - set(crcs)) if crcs else []
+    if no_crc and "damaged" in (problem or ""):
+        problem = _join(problem, f"the checksum of step{_steps(no_crc)} is lost (kept unchecked)")
+    parts = set(crcs) | set(ke)
+    missing = sorted(parts - set(positions) - set(bad))
+    if missing and (complete or "damaged" in (problem or "")):  # frames whose positions are not there
+        complete = False
+        problem = _join(problem, f"damaged: the positions of step{_steps(missing)} are lost")
+    nan = float("nan")
+    in_file, stride = len(positions), 1
+    if max_bytes is not None and positions:
+        largest = 2 * max(v.nbytes for _t, v in positions.values())  # as float64
+        stride = _thin(len(positions), largest, max_bytes)
+        positions = {s: positions[s] for s in sorted(positions)[::stride]}
     frames = [
         Frame(
             step=s,
             time=t,
             positions=v.reshape(-1, dim).astype(np.float64),
-            kinetic_energy=ke.get(s, 0.0),
-            potential_energy=pe.get(s, 0.0),
+            kinetic_energy=ke.get(s, nan),  # nan: lost with a damaged message
+            potential_energy=pe.get(s, 0.0 if not pe else nan),
             step_seconds=1e-3 * ms.get(s, 0.0),
             springs=topo.get(s),
         )
         for s, (t, v) in sorted(positions.items())
     ]
-    return Recording(scene, frames, complete, problem)
+    return Recording(scene, frames, complete, problem, stride=stride, frames_in_file=in_file)
+
+
+def _steps(steps: list[int]) -> str:
+    """``s 4, 6`` or `` 4`` for a message (at most 8 steps named)."""
+    shown = ", ".join(str(s) for s in steps[:8]) + (f", ... ({len(steps)} in all)" if len(steps) > 8 else "")
+    return f"s {shown}" if len(steps) > 1 else f" {shown}"
+
+
+def _join(problem: str | None, more: str) -> str:
+    return more if not problem else f"{problem}; {more}"
 
 
 def _seconds(col: Any) -> np.ndarray:
