@@ -79,6 +79,14 @@ def test_flow_writes_no_zero_potential_or_total_series(tmp_path):
     assert all(isinstance(e["kinetic"], float) for e in energy)
     rec = load_recording(path)  # the library's reader still reads it
     assert rec.complete and len(rec.frames) == 3 and rec.scene.has_potential is False
+    # and it says what the .rrd reader says of a scene without potential energy: 0, not NaN
+    from particleviz.record import RerunSink
+
+    rrd = tmp_path / "flow.rrd"
+    scenes.load_scene("flow").build(seed=0, count=200).run(steps=4, every=2, sinks=[RerunSink(rrd)])
+    from_rrd = load_recording(rrd).frames
+    assert [f.potential_energy for f in rec.frames] == [f.potential_energy for f in from_rrd]
+    assert [f.potential_energy for f in rec.frames] == [0.0, 0.0, 0.0]
 
 
 def test_small_scenes_get_spheres_of_their_radius_and_the_pivot_is_marked(tmp_path):

@@ -359,6 +359,8 @@ def _load_mcap(path: str | os.PathLike[str], use_summary: bool = True,
         got = paired(nth, log_time)
         if got is not None:
             step, t, ke, pe, ms = got
+            if not getattr(scene, "has_potential", True):  # written as null: 0, as the .rrd reader says
+                pe = 0.0
         elif not energy:  # a file without energies: the cloud's own fields
             step, t, ke, pe, ms = seq, log_time * 1e-9, 0.0, 0.0, 0.0
         else:  # its energy message was lost with a damaged chunk: no step to name it by
