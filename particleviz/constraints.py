@@ -16,7 +16,6 @@ solution (``Q^ . qdot = lam . J qdot = lam . Cdot = 0``), so energies need no co
 from __future__ import annotations
 
 import math
-import warnings
 from typing import Any
 
 import numpy as np
@@ -118,6 +117,11 @@ class Constraint:
     def violation_limit(self) -> np.ndarray | None:
         """``(rows,)`` the largest ``|C|`` per row (metres) the solver accepts before it stops the run as
         diverging (:class:`~particleviz.errors.ConstraintError`); None (the default): no bound."""
+        return None
+
+    def length_scale(self) -> np.ndarray | None:
+        """``(rows,)`` each row's length scale (metres): the projection's tolerance is relative to it;
+        None (the default): 1 m."""
         return None
 
     def describe_rows(self, rows: np.ndarray) -> str:
@@ -296,6 +300,9 @@ class Rods(Constraint):
     def violation_limit(self) -> np.ndarray:
         return _limit(self._baseline) * self._lengths
 
+    def length_scale(self) -> np.ndarray:
+        return self._lengths
+
     def describe_rows(self, rows: np.ndarray) -> str:
         return "rod(s) " + ", ".join(f"{int(r)} ({int(self.a[r])}-{int(self.b[r])}, "
                                      f"L = {self._lengths[r]:.4g} m)" for r in rows[:8]) + (
@@ -356,6 +363,9 @@ class OnCircle(Constraint):
 
     def violation_limit(self) -> np.ndarray:
         return np.full(self.rows, _limit(self._baseline) * self.radius)
+
+    def length_scale(self) -> np.ndarray:
+        return np.full(self.rows, self.radius)
 
     def describe_rows(self, rows: np.ndarray) -> str:
         per = 2 if self.dim == 3 else 1
@@ -432,6 +442,9 @@ class Pins(Constraint):
     def violation_limit(self) -> np.ndarray:
         return np.full(self.rows, _limit(self._baseline) * self._scale)
 
+    def length_scale(self) -> np.ndarray:
+        return np.full(self.rows, self._scale)
+
     def describe_rows(self, rows: np.ndarray) -> str:
         pins = sorted({int(r) // self.dim for r in rows})
         return "pin(s) " + ", ".join(f"{q} (particle {int(self.p[q])})" for q in pins[:8]) + (
@@ -446,19 +459,102 @@ class Pins(Constraint):
         self.points = np.ascontiguousarray(self.points[:, keep])
 
 
+#: ``method="auto"`` factors J W J^T directly (SuperLU) from this many rows on, and runs the matrix-free
+#: CG below (measured by ``particleviz bench constraints``: see the README's Constraints section)
+AUTO_DIRECT_ROWS = 2000
+METHODS = ("auto", "cg", "direct")
+
+
+class _Factor:
+    """``J W J^T`` assembled as a scipy CSC matrix and factored by SuperLU, kept while ``J``, ``idx`` (bit
+    for bit) and the masses are the ones it was made from: the solve at a step's end state and the next
+    step's solves at that same state share one factorisation. Serial: the same bits for any thread count."""
+
+    def __init__(self) -> None:
+        self._J: np.ndarray | None = None
+        self._idx: np.ndarray | None = None
+        self._version: tuple | None = None
+        self.factorisations = 0
+
+    def matrix(self, J: np.ndarray, idx: np.ndarray, w: np.ndarray, m: int, key: tuple):
+        """The factored matrix for rows ``0..m`` (``w``: ``(capacity,)`` W's diagonal, 0 when fixed)."""
+        Jm, im = J[:m], idx[:m]
+        if (self._J is not None and self._version == key and self._J.shape == Jm.shape
+                and np.array_equal(self._idx, im) and np.array_equal(self._J, Jm)):
+            return self
+        from scipy.sparse import csr_matrix
+        from scipy.sparse.linalg import splu
+
+        dim = J.shape[2]
+        n = int(w.shape[0])
+        safe = np.where(im >= 0, im, 0)
+        weight = np.where(im >= 0, np.sqrt(w[safe]), 0.0)
+        cols = (safe[:, :, None] * dim + np.arange(dim)).reshape(m, -1)
+        vals = (Jm * weight[:, :, None]).reshape(m, -1)
+        starts = np.arange(0, m * 2 * dim + 1, 2 * dim)
+        B = csr_matrix((vals.ravel(), cols.ravel(), starts), shape=(m, n * dim))
+        A = (B @ B.T).tocsc()
+        diag = A.diagonal()
+        self.dead = diag <= 0.0  # rows on fixed particles only: lam = 0
+        if self.dead.any():
+            A = A + _diag_matrix(self.dead.astype(np.float64))
+        self.A = A
+        try:
+            self.lu = splu(A, permc_spec="MMD_AT_PLUS_A")
+        except RuntimeError as exc:  # "Factor is exactly singular"
+            self._J = None
+            raise _Singular(str(exc)) from None
+        self._J, self._idx, self._version = Jm.copy(), im.copy(), key
+        self.factorisations += 1
+        return self
+
+    def solve(self, b: np.ndarray, out: np.ndarray) -> tuple[float, float]:
+        """``out = (J W J^T)^-1 b`` (rows on fixed particles only: 0); returns ``(|b - A out|, |b|)``."""
+        rhs = np.where(self.dead, 0.0, b)
+        out[:] = self.lu.solve(rhs)
+        out[self.dead] = 0.0
+        return float(np.linalg.norm(rhs - self.A @ out)), float(np.linalg.norm(rhs))
+
+    def forget(self) -> None:
+        self._J = None
+
+
+class _Singular(ArithmeticError):
+    """SuperLU found J W J^T exactly singular."""
+
+
+def _diag_matrix(values: np.ndarray):
+    from scipy.sparse import diags
+
+    return diags(values, format="csc")
+
+
 class ConstraintSolver:
-    """The Lagrange-multiplier solve for all constraints of a system (``system.constraint_solver``).
+    """The Lagrange-multiplier solve and the projection for all constraints of a system
+    (``system.constraint_solver``).
 
     Args:
-        tolerance: CG stops when ``|r| <= tolerance |b|`` (2-norms of the residual and the right-hand
-            side ``-Jdot qdot - J W Q - ks C - kd Cdot``).
-        max_iterations: CG iteration cap per solve; a solve that stops there warns once.
-        warm_start: start CG from the previous solve's multipliers while the state has not been edited
-            from outside the integrator (deterministic: the same history gives the same start).
+        tolerance: a linear solve (the multipliers, each projection step) stops when
+            ``|r| <= tolerance |b|`` (2-norms of the residual and the right-hand side).
+        max_iterations: CG iteration cap per linear solve; a solve that reaches it without meeting the
+            tolerance stops the run (:class:`~particleviz.errors.ConstraintError`, ``kind="unconverged"``).
+        warm_start: start CG from the previous solve's multipliers (deterministic: the same history gives
+            the same start).
+        method: ``"cg"`` (Jacobi-preconditioned conjugate gradients on the matrix-free J W J^T),
+            ``"direct"`` (scipy's SuperLU on the assembled J W J^T, one factorisation shared by the solves
+            at the same state) or ``"auto"`` (direct from :data:`AUTO_DIRECT_ROWS` rows on).
+        projection: after each simulation step, move the state back onto the constraints (see
+            :meth:`project`); on by default.
+        projection_tolerance: the projection's Newton iterations stop when every row's ``|C|`` is at most
+            this fraction of its length scale (rod length, wire radius, the scene's size for pins).
+        projection_max_iterations: Newton iteration cap; a projection that does not reach its tolerance
+            stops the run (``kind="unconverged"``).
 
     After each solve: ``iterations``, ``residual`` (relative, ``|r|/|b|``), ``max_violation`` (largest
     ``|C|`` at the evaluated state, metres), ``force_ratio`` (the largest row force over the load the
-    constraints carry), ``solves`` and ``total_iterations``; ``peak_force_ratio`` over all solves.
+    constraints carry), ``solves`` and ``total_iterations``; ``peak_force_ratio`` over all solves. After
+    each projection: ``projection_iterations`` (Newton iterations), ``projection_violation`` (largest
+    ``|C|`` after it, metres), ``velocity_violation`` (largest ``|J v|`` after it, m/s), ``projections``.
 
     Every solve is checked before its forces are applied; :class:`~particleviz.errors.ConstraintError`
     (a :class:`~particleviz.errors.StabilityError`) names the constraint object, its rows and particles,
@@ -468,28 +564,57 @@ class ConstraintSolver:
     - a row's force exceeds :data:`FORCE_RATIO_LIMIT` times the load on the constrained particles: the
       system is singular or ill-conditioned, e.g. two collinear rods between pins (``"singular"``);
     - a row's ``|C|`` exceeds the object's :meth:`Constraint.violation_limit` (by default
-      :data:`VIOLATION_LIMIT` of its length scale): the state is diverging (``"diverging"``).
+      :data:`VIOLATION_LIMIT` of its length scale): the state is diverging (``"diverging"``);
+    - a linear solve or the projection does not reach its tolerance within its cap (``"unconverged"``).
     """
 
-    def __init__(self, tolerance: float = 1e-10, max_iterations: int = 1000, warm_start: bool = True) -> None:
+    def __init__(self, tolerance: float = 1e-10, max_iterations: int = 1000, warm_start: bool = True, *,
+                 method: str = "auto", projection: bool = True, projection_tolerance: float = 1e-12,
+                 projection_max_iterations: int = 50) -> None:
         self.tolerance = as_real(tolerance, "tolerance", positive=True)
         self.max_iterations = as_int(max_iterations, "max_iterations", minimum=1)
         if not isinstance(warm_start, bool):
             raise TypeError(f"warm_start must be True or False, got {warm_start!r}")
         self.warm_start = warm_start
+        self.method = method
+        if not isinstance(projection, bool):
+            raise TypeError(f"projection must be True or False, got {projection!r}")
+        self.projection = projection
+        self.projection_tolerance = as_real(projection_tolerance, "projection_tolerance", positive=True)
+        self.projection_max_iterations = as_int(projection_max_iterations, "projection_max_iterations",
+                                                minimum=1)
         self.iterations = 0
         self.residual = 0.0
         self.max_violation = 0.0
         self.solves = 0
         self.total_iterations = 0
+        self.projection_iterations = 0
+        self.projection_violation = 0.0
+        self.velocity_violation = 0.0
+        self.projections = 0
         self._key: tuple | None = None
         self._stamp: tuple | None = None
         self._lam = np.zeros(0)
-        self._warned = False
         self.force_ratio = 0.0
         self.peak_force_ratio = 0.0
         self._limit = np.zeros(0)
         self._limit_stamp: tuple | None = None
+        self._scale = np.zeros(0)
+        self._factor = _Factor()
+
+    @property
+    def method(self) -> str:
+        """``"auto"``, ``"cg"`` or ``"direct"`` (see the class docstring)."""
+        return self._method
+
+    @method.setter
+    def method(self, value: str) -> None:
+        if value not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}, got {value!r}")
+        self._method = value
+
+    def _direct(self, m: int) -> bool:
+        return self._method == "direct" or (self._method == "auto" and m >= AUTO_DIRECT_ROWS)
 
     def _layout(self, system) -> int:
         key = (system.version, system.capacity, tuple(c.rows for c in system.constraints))
@@ -500,11 +625,83 @@ class ConstraintSolver:
             self._C, self._rhs = np.zeros(m), np.zeros(m)
             self._work = np.zeros((5, m))
             self._U = np.zeros((system.dim, system.capacity))
+            self._zero_f = np.zeros((system.dim, system.capacity))
+            self._w = np.zeros(system.capacity)
+            self._gzero = np.zeros(system.dim)
+            self._mu, self._b = np.zeros(m), np.zeros(m)
+            self._J0, self._idx0 = np.zeros((m, 2, system.dim)), np.full((m, 2), -1, np.int64)
+            self._C0, self._rhs0 = np.zeros(m), np.zeros(m)
             if self._lam.size != m:
                 self._lam = np.zeros(m)
             self._stamp = None
             self._key = key
+            self._factor.forget()
         return self._idx.shape[0]
+
+    def _fill(self, system, X, V, idx, J, C, rhs) -> None:
+        off = 0
+        for c in system.constraints:
+            c.fill(X, V, off, idx, J, C, rhs)
+            off += c.rows
+
+    def _weights(self, system) -> np.ndarray:
+        """``(capacity,)`` W's diagonal: 1/m, 0 for a fixed particle (and beyond ``n``)."""
+        b = system.buffers()
+        np.multiply(b.inv_mass, b.free, out=self._w)
+        self._w[b.n:] = 0.0
+        return self._w
+
+    def _linear(self, system, J, idx, b: np.ndarray, out: np.ndarray, m: int, what: str) -> int:
+        """``out = (J W J^T)^-1 b`` by the chosen method (``out`` holds CG's start); returns the CG
+        iterations (0 for the direct solve). A solve short of the tolerance stops the run."""
+        buf = system.buffers()
+        if self._direct(m):
+            self._factored(system, J, idx, m, what)
+            res, nb = self._factor.solve(b, out)
+            it = 0
+            resid = self._work[1]
+            resid[:m] = 0.0
+        else:
+            it, res, nb = kernels.constraint_pcg(J, idx, b, buf.y, self._zero_f, buf.inv_mass, buf.free,
+                                                 self._g0(system), 0.0, out, self.tolerance,
+                                                 self.max_iterations, m, self._U, self._work)
+            resid = self._work[1]
+        self._unconverged(system, what, float(res), float(nb), int(it), resid, m)
+        return int(it)
+
+    def _factored(self, system, J, idx, m: int, what: str) -> None:
+        """The SuperLU factorisation of J W J^T (reused at the same state); singular: ConstraintError."""
+        try:
+            self._factor.matrix(J, idx, self._weights(system), m, (system.version, system.n))
+        except _Singular:
+            raise self._error(system, "singular", np.array([0]),
+                              f"the {what} is singular: SuperLU finds J W J^T exactly singular",
+                              "the constraints are redundant or cannot hold in this configuration "
+                              "(e.g. collinear rods between pins, a particle held twice)") from None
+
+    def _g0(self, system) -> np.ndarray:
+        """A zero gravity for the kernels' applied-acceleration argument (a pure linear solve)."""
+        return self._gzero
+
+    def _unconverged(self, system, what: str, res: float, nb: float, it: int, resid: np.ndarray,
+                     m: int) -> None:
+        if not (math.isfinite(res) and math.isfinite(nb)):
+            raise self._error(system, "non-finite", np.array([0]), f"the {what} went non-finite",
+                              "the state or the feedback gains overflowed: see the step size and (ks, kd)")
+        if nb > 0.0 and res > self.tolerance * nb * (1.0 + 1e-9):
+            rows = np.array([int(np.argmax(np.abs(resid[:m])))]) if m else np.array([0])
+            if self._direct(m) or it < self.max_iterations:  # CG broke down (p.Ap <= 0) or LU is inexact
+                raise self._error(system, "singular", rows,
+                                  f"the {what} is singular: J W J^T has no inverse (relative residual "
+                                  f"{res / nb:.3g})",
+                                  "the constraints are redundant or cannot hold in this configuration "
+                                  "(e.g. collinear rods between pins, a particle held twice)")
+            raise self._error(system, "unconverged", rows,
+                              f"the {what} did not converge: CG stopped at max_iterations="
+                              f"{self.max_iterations} with relative residual {res / nb:.3g} > "
+                              f"tolerance {self.tolerance:g}",
+                              "raise system.constraint_solver.max_iterations, or set its method to "
+                              "'direct' (a sparse factorisation, for large or chain-like systems)")
 
     def solve(self, system, Y, F, g, drag_k) -> None:
         """Add the constraint forces ``J^T lam`` into ``F`` for the state buffer ``Y``; ``F`` holds the
@@ -513,40 +710,148 @@ class ConstraintSolver:
         if m == 0:
             return
         X, V = Y[0], Y[1]
-        off = 0
-        for c in system.constraints:
-            c.fill(X, V, off, self._idx, self._J, self._C, self._rhs)
-            off += c.rows
+        self._fill(system, X, V, self._idx, self._J, self._C, self._rhs)
         stamp = (system.version, system.edits)
         if not (self.warm_start and self._stamp == stamp):
             self._lam[:] = 0.0
         b = system.buffers()
-        it, res, nb = kernels.constraint_pcg(self._J, self._idx, self._rhs, Y, F, b.inv_mass,
-                                             b.free, g, float(drag_k), self._lam, self.tolerance,
-                                             self.max_iterations, m, self._U, self._work)
+        if self._direct(m):
+            nb = kernels.reduced_rhs(self._J, self._idx, self._rhs, Y, F, b.inv_mass, b.free, g,
+                                     float(drag_k), m, self._b, self._work[2])
+            self._factored(system, self._J, self._idx, m, "constraint solve")
+            res, _ = self._factor.solve(self._b, self._lam)
+            it = 0
+        else:
+            it, res, nb = kernels.constraint_pcg(self._J, self._idx, self._rhs, Y, F, b.inv_mass,
+                                                 b.free, g, float(drag_k), self._lam, self.tolerance,
+                                                 self.max_iterations, m, self._U, self._work)
         self._stamp = stamp
         self._check(system, Y, F, g, float(drag_k), m, float(res), float(nb))
+        self._unconverged(system, "constraint solve", float(res), float(nb), int(it), self._work[1], m)
         kernels.apply_constraint_forces(self._J, self._idx, self._lam, F, m)
         self.iterations = int(it)
         self.residual = float(res / nb) if nb > 0 else 0.0
         self.max_violation = float(np.max(np.abs(self._C))) if m else 0.0
         self.solves += 1
         self.total_iterations += int(it)
-        if it >= self.max_iterations and self.residual > self.tolerance and not self._warned:
-            self._warned = True
-            warnings.warn(f"constraint solve stopped at max_iterations={self.max_iterations} with relative "
-                          f"residual {self.residual:.3g} > tolerance {self.tolerance:g}; raise "
-                          "system.constraint_solver.max_iterations", RuntimeWarning, stacklevel=2)
+
+    def _scales(self, system, m: int) -> np.ndarray:
+        """``(m,)`` every row's length scale (m), rebuilt with the violation bounds."""
+        self._limits(system, m)
+        return self._scale
+
+    def project(self, system, start: np.ndarray | None = None, h: float | None = None) -> None:
+        """Move the state onto the constraints: :meth:`project_positions`, then :meth:`project_velocities`.
+
+        Positions: Newton steps ``dx = -W J^T (J W J^T)^-1 C(x)`` until every ``|C_r|`` is within
+        ``projection_tolerance`` of its length scale. With ``start`` (the ``(dim, capacity)`` positions at
+        the start of the step) ``J`` is taken there and held (SHAKE; the Newton iteration is then the
+        simplified one, with the matrix at the start) and with ``h`` each position correction also
+        corrects the velocity by ``dx / h`` (the velocity the drift ``x += h v`` used). Without ``start``,
+        ``J`` is taken at the current point (an orthogonal projection in the mass metric). Velocities: one
+        solve ``dv = -W J^T (J W J^T)^-1 J v`` at the projected positions, so ``C-dot = J v = 0`` (the
+        built-in constraints do not depend on time). Fixed particles (``set_fixed``) do not move (W = 0);
+        a pin row puts its particle back on the pin exactly, so pinned particles act as infinitely heavy
+        for the other rows.
+
+        The state changed: ``system.edits`` is bumped (integrators drop derivatives cached at the
+        unprojected state), the warm start of the multipliers is kept.
+        """
+        if self.project_positions(system, start, h):
+            self.project_velocities(system)
+
+    def project_positions(self, system, start: np.ndarray | None = None, h: float | None = None) -> bool:
+        """The position half of :meth:`project` (velocity Verlet calls it between its drift and its
+        closing kick: RATTLE); returns False when there are no constraint rows."""
+        m = self._layout(system)
+        if m == 0:
+            return False
+        b = system.buffers()
+        X, V = b.y[0], b.y[1]
+        scale = self._scales(system, m)
+        if start is not None:
+            self._fill(system, start, V, self._idx0, self._J0, self._C0, self._rhs0)
+            Jd, idd = self._J0, self._idx0
+        else:
+            Jd, idd = self._J, self._idx
+        mu, C, live = self._mu, self._C, self._b
+        inv_scale = 1.0 / scale
+        newton = 0
+        while True:
+            self._fill(system, X, V, self._idx, self._J, C, self._rhs)
+            # C on the rows the projection can move (a row on fixed particles only is inert)
+            kernels.reduced_rhs(self._J, self._idx, C, b.y, self._zero_f, b.inv_mass, b.free,
+                                self._g0(system), 0.0, m, live, self._work[2])
+            rel = np.abs(live) * inv_scale
+            worst = float(rel.max())
+            if not math.isfinite(worst):
+                raise self._error(system, "non-finite", np.array([int(np.argmax(~np.isfinite(rel)))]),
+                                  "the projection onto the constraints went non-finite",
+                                  "the state overflowed: see the step size")
+            if worst <= self.projection_tolerance:
+                break
+            if newton >= self.projection_max_iterations:
+                rows = np.flatnonzero(rel > self.projection_tolerance)
+                rows = rows[np.argsort(-rel[rows], kind="stable")]
+                raise self._error(system, "unconverged", rows,
+                                  f"the projection onto the constraints did not converge: after "
+                                  f"{newton} Newton iterations |C| = {float(np.abs(live[rows[0]])):.3g} m, "
+                                  f"{worst:.3g} of the row's length scale (projection_tolerance "
+                                  f"{self.projection_tolerance:g})",
+                                  "the step is too long for the constrained motion (see `particleviz "
+                                  "check SCENE --dt DT`), or raise system.constraint_solver."
+                                  "projection_max_iterations")
+            mu[:] = 0.0
+            self._linear(system, Jd, idd, live, mu, m, "projection solve")
+            kernels.apply_correction(Jd, idd, mu, b.inv_mass, b.free, X, 1.0, m)
+            if h is not None and start is not None:
+                kernels.apply_correction(Jd, idd, mu, b.inv_mass, b.free, V, 1.0 / h, m)
+            newton += 1
+        self.projection_iterations = newton
+        self.projection_violation = float(np.abs(live).max())
+        self._edited(system)
+        return True
+
+    def project_velocities(self, system) -> None:
+        """The velocity half of :meth:`project`: ``J v = 0`` at the current positions."""
+        m = self._layout(system)
+        if m == 0:
+            return
+        b = system.buffers()
+        X, V = b.y[0], b.y[1]
+        self._fill(system, X, V, self._idx, self._J, self._C, self._rhs)
+        mu, cdot = self._mu, self._b
+        kernels.row_velocities(self._J, self._idx, V, m, cdot)
+        mu[:] = 0.0
+        self._linear(system, self._J, self._idx, cdot, mu, m, "velocity projection")
+        kernels.apply_correction(self._J, self._idx, mu, b.inv_mass, b.free, V, 1.0, m)
+        kernels.row_velocities(self._J, self._idx, V, m, cdot)
+        self.velocity_violation = float(np.abs(cdot[:m]).max())
+        self.projections += 1
+        self._edited(system)
+
+    def _edited(self, system) -> None:
+        """Bump ``system.edits`` for a state the solver itself moved, keeping what it cached current."""
+        current = self._stamp == (system.version, system.edits)
+        limits = self._limit_stamp == (self._key, system.edits)
+        system.edits += 1
+        if current:
+            self._stamp = (system.version, system.edits)
+        if limits:
+            self._limit_stamp = (self._key, system.edits)
 
     def _limits(self, system, m: int) -> np.ndarray:
         """``(m,)`` every row's violation bound (inf: none), rebuilt when the scene or a length changed."""
         stamp = (self._key, system.edits)
         if stamp != self._limit_stamp or self._limit.size != m:
-            parts = []
+            parts, scales = [], []
             for c in system.constraints:
                 lim = c.violation_limit()
                 parts.append(np.full(c.rows, np.inf) if lim is None else np.asarray(lim, dtype=np.float64))
+                sc = c.length_scale()
+                scales.append(np.ones(c.rows) if sc is None else np.asarray(sc, dtype=np.float64))
             self._limit = np.ascontiguousarray(np.concatenate(parts)) if parts else np.zeros(0)
+            self._scale = np.ascontiguousarray(np.concatenate(scales)) if scales else np.zeros(0)
             self._limit_stamp = stamp
         return self._limit
 
@@ -620,7 +925,11 @@ class ConstraintSolver:
         return {"iterations": self.iterations, "residual": self.residual,
                 "max_violation": self.max_violation, "force_ratio": self.force_ratio,
                 "peak_force_ratio": self.peak_force_ratio, "solves": self.solves,
-                "total_iterations": self.total_iterations}
+                "total_iterations": self.total_iterations, "method": self.method,
+                "projection_iterations": self.projection_iterations,
+                "projection_violation": self.projection_violation,
+                "velocity_violation": self.velocity_violation, "projections": self.projections,
+                "factorisations": self._factor.factorisations}
 
 
 __all__ = ["Constraint", "ConstraintSolver", "OnCircle", "Pins", "Rods"]

@@ -83,6 +83,7 @@ class Simulation:
         self.last_step_seconds = 0.0
         self._plan: StepPlan | None = None  # what each step does (see step_plan), until the scene changes
         self._y0: np.ndarray | None = None  # the state at the start of the step (for the contact pass)
+        self._x0: np.ndarray | None = None  # the positions at the start of the step (for the projection)
         self._frames = FrameSource(system)
         self._clock = Clock(system.time, 0, self.dt)
         self._snapshot: _Snapshot | None = None
@@ -219,6 +220,11 @@ class Simulation:
         inside = cp is not None and self.integrator.locates_contacts  # per substep, by the integrator
         if cp is not None and not inside:
             cp.begin(b.y, b.free, n, self.dt)
+        solver = system.constraint_solver if system.constraints else None
+        if solver is not None and (not solver.projection or self.integrator.projection == "own"):
+            solver = None
+        shake = solver is not None and self.integrator.projection == "shake"
+        x0 = self._constraint_start(b) if shake else None
         try:
             bad = self.integrator.step(system, self.dt, plan.fused)
         except ConstraintError as exc:  # the solver does not know the step: name it here
@@ -233,6 +239,12 @@ class Simulation:
             contacts += collider.resolve(b.y[0], b.y[1], prev, b.free, n, plan.rest_speed)
         if contacts:
             system.edits += 1
+        if solver is not None and (bad is None or bad == 0):
+            try:  # back onto the constraints (see ConstraintSolver.project)
+                solver.project(system, x0, self.dt if x0 is not None else None)
+            except ConstraintError as exc:
+                exc.locate(self.step_count + 1, t0)
+                raise
         self.last_step_seconds = _time.perf_counter() - start
         self.step_count += 1
         system.time = self._clock.time(self.step_count)
@@ -252,6 +264,14 @@ class Simulation:
             self.system.edits += 1
         for em in self.emitters:
             em.update(self.system, self.dt)
+
+    def _constraint_start(self, b: StateBuffers) -> np.ndarray:
+        """The positions at the start of the step (``(dim, capacity)``, a buffer kept between steps), where
+        a SHAKE/RATTLE projection takes the constraints' Jacobian."""
+        if self._x0 is None or self._x0.shape != b.y[0].shape:
+            self._x0 = np.empty_like(b.y[0])
+        np.copyto(self._x0[:, :b.n], b.y[0, :, :b.n])
+        return self._x0
 
     def _start_state(self, b: StateBuffers) -> np.ndarray:
         """A copy of the state at the start of the step (the contact pass after it reads where each

@@ -43,7 +43,8 @@ def test_duplicate_rods_are_refused_naming_both(lengths):
 
 def test_diverging_feedback_stops_before_the_state_overflows():
     sim = load_scene("pendulum").build(ks=1e12, kd=1e6)
-    with pytest.raises(ConstraintError, match=r"step 2 .*Rods \(system.constraints\[0\]\).*feedback "
+    # (the projection after each step holds the rods for two steps more than the feedback alone did)
+    with pytest.raises(ConstraintError, match=r"step \d .*Rods \(system.constraints\[0\]\).*feedback "
                        r"\(ks, kd\) = \(1e\+12, 1e\+06\).*leaving the constraints") as info:
         sim.run(steps=200)
     assert info.value.kind == "diverging" and np.all(np.isfinite(sim.system.positions))
@@ -90,9 +91,15 @@ def test_check_pendulum_at_a_long_step_warns_and_the_run_stops_naming_the_rods(c
     out = capsys.readouterr().out
     assert "WARNING" in out and "unconditionally stable" not in out and "constrained motion" in out
     assert advisor.check_main(["pendulum"]) == 0
-    sim = load_scene("pendulum").build(dt=0.1)
+    # feedback alone (the projection off) cannot hold the rods at this step: the run stops naming them
+    sim = load_scene("pendulum").build(dt=0.1, ks=100.0, kd=20.0)
+    sim.system.constraint_solver.projection = False
     with pytest.raises(ConstraintError, match=r"at step \d+ .*Rods \(system.constraints\[0\]\) rod"):
         sim.run(steps=300)
+    # with the projection (the default) the rods hold even at 0.31 rad per step
+    sim = load_scene("pendulum").build(dt=0.1)
+    sim.run(steps=300)
+    assert np.abs(sim.system.constraints[0].stretch(sim.system.positions)).max() < 1e-11
 
 
 def test_legitimate_scenes_stay_far_from_the_thresholds():

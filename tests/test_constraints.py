@@ -187,7 +187,7 @@ def test_bead_on_a_vertical_wire_has_the_elliptic_integral_period(theta_deg):
     periods under RK4 the bead never leaves the wire by 1e-8 R (3-D: off the sphere and off the plane)."""
     radius, theta0 = 0.7, np.radians(theta_deg)
     period = 4.0 * np.sqrt(radius / G) * ellipk(np.sin(theta0 / 2) ** 2)
-    s, _ = bead_system(3, theta0, radius, feedback=(100.0, 20.0))
+    s, _ = bead_system(3, theta0, radius)  # the defaults: no feedback, projection after each step
     sim = pv.Simulation(s, "rk4", 1e-3)
     steps = int(np.ceil(10.2 * period / sim.dt))
     t, xs, worst = np.empty(steps), np.empty(steps), 0.0
@@ -206,7 +206,7 @@ def test_bead_on_a_vertical_wire_has_the_elliptic_integral_period(theta_deg):
 def test_bead_period_in_2d_matches_too():
     radius, theta0 = 1.3, np.radians(120.0)
     period = 4.0 * np.sqrt(radius / G) * ellipk(np.sin(theta0 / 2) ** 2)
-    s, _ = bead_system(2, theta0, radius, feedback=(100.0, 20.0))
+    s, _ = bead_system(2, theta0, radius)
     sim = pv.Simulation(s, "rk4", 1e-3)
     steps = int(3.2 * period / sim.dt)
     t, xs = np.empty(steps), np.empty(steps)
@@ -357,16 +357,19 @@ def test_removing_particles_reindexes_constraints():
     assert s.constraint_solver.iterations >= 0
 
 
-def test_solver_reports_and_warns_when_capped():
+def test_a_capped_solve_stops_the_run_naming_the_step():
+    """A solve that reaches max_iterations short of its tolerance is an error (before: a warning, and the
+    run went on with wrong constraint forces)."""
     sim = load_scene("chain").build(links=60)
     s = sim.system
     s.constraint_solver.max_iterations = 2
     s.constraint_solver.warm_start = False
-    with pytest.warns(RuntimeWarning, match="max_iterations=2"):
+    s.constraint_solver.method = "cg"
+    with pytest.raises(pv.errors.ConstraintError, match=r"at step 1 .*did not converge: CG stopped at "
+                       r"max_iterations=2 .*raise system.constraint_solver.max_iterations") as info:
         sim.step()
-    assert s.constraint_solver.iterations == 2 and s.constraint_solver.residual > 1e-10
-    stats = s.constraint_solver.stats()
-    assert stats["solves"] == 4 and 4 <= stats["total_iterations"] <= 8
+    assert info.value.kind == "unconverged" and info.value.step == 1
+    assert np.all(np.isfinite(s.positions))
 
 
 def test_results_do_not_depend_on_the_thread_count():

@@ -86,6 +86,14 @@ class Integrator:
     #: simulation runs it around the whole step
     locates_contacts: bool = False
     last_contacts: int = 0
+    #: how the simulation projects the state back onto the constraints after each step (see
+    #: :meth:`~particleviz.constraints.ConstraintSolver.project`): ``"shake"`` for a step whose drift is
+    #: ``x += h v`` with the velocity it ends with (symplectic Euler, implicit Euler): J is held at the
+    #: start of the step and each position correction corrects that velocity too; ``"orthogonal"`` (J at
+    #: the end point) otherwise; ``"own"``: the integrator projects inside its step (velocity Verlet's
+    #: RATTLE). Whatever an integrator carries to the next step must be keyed on ``system.edits``, which
+    #: the projection bumps
+    projection: str = "orthogonal"
 
     def __init__(self) -> None:
         self._cap = -1

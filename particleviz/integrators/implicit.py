@@ -128,6 +128,7 @@ class ImplicitEuler(Integrator):
     """
 
     name, order = "implicit_euler", 1
+    projection = "shake"  # its update ends x += h v+, as symplectic Euler's
     contact_forces = False  # contact is the solve's own business (and the contact pass after it)
 
     def __init__(self, tol: float = 1e-8, max_iter: int = 500) -> None:

@@ -52,6 +52,7 @@ class SymplecticEuler(Integrator):
 
     name, order = "symplectic_euler", 1
     fuses_colliders = True
+    projection = "shake"
     contact_forces = False  # its fused pass resolves contact by impulses (first order either way)
 
     #: the inline resting path runs when more than 1/INLINE_REST of the particles rested in the last step
@@ -101,12 +102,18 @@ class SymplecticEuler(Integrator):
 class Verlet(Integrator):
     """Velocity Verlet (kick–drift–kick): second order, time-reversible, energy bounded for omega h < 2.
 
+    With constraints (and ``system.constraint_solver.projection`` on) the step is RATTLE: after the drift
+    the positions are projected onto the constraints along their Jacobian at the start of the step (the
+    half-step velocity corrected with them), the closing kick is evaluated there, and the end velocity is
+    projected so that J v = 0: symplectic and time-reversible on the constraint manifold.
+
     Velocity-dependent forces (drag, damped springs, fields) are second order too: the closing kick
     evaluates them at the Euler-predicted end velocity v0 + h a0 (a Heun corrector on v), which for
     velocity-independent forces is exactly the usual a(x1). Two force evaluations per step either way.
     """
 
     name, order = "verlet", 2
+    projection = "own"  # RATTLE inside the step (see step)
 
     def __init__(self) -> None:
         super().__init__()
@@ -120,6 +127,7 @@ class Verlet(Integrator):
 
     def _on_realloc(self, system) -> None:
         self._a = np.zeros((system.dim, system.capacity))
+        self._x0 = np.zeros((system.dim, system.capacity))
         self._a_stamp = None
 
     def carry(self, system, h: float) -> VerletCarry:
@@ -145,7 +153,14 @@ class Verlet(Integrator):
         if not stamp_valid(self._a_stamp, stamp) or plan.velocity_dependent:
             self._accel(system, t)
         Y = b.y
+        solver = system.constraint_solver if plan.constrained else None
+        if solver is not None and not solver.projection:
+            solver = None
+        if solver is not None:
+            np.copyto(self._x0[:, :n], Y[0, :, :n])
         kernels.velocity_verlet_kick_drift(Y, self._a, b.free, h, n)
+        if solver is not None:  # RATTLE: C(x1) = 0 along J(x0), the half-step velocity corrected with it
+            solver.project_positions(system, self._x0, h)
         if plan.velocity_dependent:
             v_half = Y[1, :, :n].copy()
             kernels.velocity_verlet_kick(Y, self._a, h, n)  # predicted v1 = v0 + h a0
@@ -154,6 +169,8 @@ class Verlet(Integrator):
         else:
             self._accel(system, t + h)
         kernels.velocity_verlet_kick(Y, self._a, h, n)
+        if solver is not None:  # RATTLE's second half: J(x1) v1 = 0
+            solver.project_velocities(system)
         system.time = t + h
         self._a_stamp = (system.version, system.edits, system.time)
 

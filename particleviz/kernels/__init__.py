@@ -34,7 +34,16 @@ the loop is longer than ``PARALLEL_MIN``.
 from __future__ import annotations
 
 from ._compile import PARALLEL_MIN, dual, get_threads, runs_parallel, set_threads, specialised, thread_limit
-from .constraints import apply_constraint_forces, circle_rows, constraint_pcg, pin_rows, rod_rows
+from .constraints import (
+    apply_constraint_forces,
+    apply_correction,
+    circle_rows,
+    constraint_pcg,
+    pin_rows,
+    reduced_rhs,
+    rod_rows,
+    row_velocities,
+)
 from .contact import hold_on_surface, mark_sustained, resolve_contacts, sustained_contact_forces
 from .interactions import build_cell_list, nbody_energy, nbody_gravity, soft_sphere_forces
 from .jacobian import implicit_pcg, implicit_preconditioner, spring_jacobian_cache, spring_jacobian_matvec
@@ -79,4 +88,5 @@ __all__ = [
     "spring_energy", "spring_forces_per_spring", "spring_jacobian_cache",
     "spring_jacobian_matvec", "spring_scalars",
     "symplectic_euler_step", "thread_limit", "velocity_verlet_kick", "velocity_verlet_kick_drift",
+    "apply_correction", "reduced_rhs", "row_velocities",
 ]

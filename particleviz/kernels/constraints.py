@@ -144,18 +144,11 @@ def _matvec(J, idx, w, x, U, out, m, dim):
 
 
 @njit(**_JIT)
-def constraint_pcg(J, idx, rhs, Y, F, inv_mass, free, g, drag_k, lam, tol, max_iter, m, U, work):
-    """Solve ``J W J^T lam = rhs - J W Q`` in place (``lam`` holds the initial guess) and return
-    ``(iterations, |residual|, |b|)``.
-
-    ``W Q`` is each free particle's applied acceleration ``g + (F - drag_k v) / m`` (folded gravity and
-    drag included), 0 for a fixed one, whose inverse mass in ``W`` is 0 too. Rows that touch only fixed
-    particles (zero diagonal) are dropped (lam = 0). Stops when ``|r| <= tol |b|`` (2-norms) or after
-    ``max_iter`` iterations. ``work`` is ``(5, m)`` scratch: b, r, z, p, Ap.
-    """
+def reduced_rhs(J, idx, rhs, Y, F, inv_mass, free, g, drag_k, m, b, inv_diag):
+    """b = rhs - J W Q (``W Q``: each free particle's applied acceleration ``g + (F - drag_k v) / m``) and
+    the Jacobi diagonal ``inv_diag = 1 / (J W J^T)_rr`` (0, and b = 0, for a row on fixed particles only);
+    returns |b| (2-norm)."""
     dim = J.shape[2]
-    b, res, z, p, ap = work[0], work[1], work[2], work[3], work[4]
-    # rhs - J W Q and the Jacobi diagonal (kept in z until the loop)
     nb = 0.0
     for r in range(m):
         acc = rhs[r]
@@ -170,13 +163,31 @@ def constraint_pcg(J, idx, rhs, Y, F, inv_mass, free, g, drag_k, lam, tol, max_i
                     dg += jk * jk * wi
         if dg > 0.0:
             b[r] = acc
-            z[r] = 1.0 / dg
+            inv_diag[r] = 1.0 / dg
         else:
             b[r] = 0.0
-            z[r] = 0.0
-            lam[r] = 0.0
+            inv_diag[r] = 0.0
         nb += b[r] * b[r]
-    nb = math.sqrt(nb)
+    return math.sqrt(nb)
+
+
+@njit(**_JIT)
+def constraint_pcg(J, idx, rhs, Y, F, inv_mass, free, g, drag_k, lam, tol, max_iter, m, U, work):
+    """Solve ``J W J^T lam = rhs - J W Q`` in place (``lam`` holds the initial guess) and return
+    ``(iterations, |residual|, |b|)``.
+
+    ``W Q`` is each free particle's applied acceleration ``g + (F - drag_k v) / m`` (folded gravity and
+    drag included), 0 for a fixed one, whose inverse mass in ``W`` is 0 too. Rows that touch only fixed
+    particles (zero diagonal) are dropped (lam = 0). Stops when ``|r| <= tol |b|`` (2-norms) or after
+    ``max_iter`` iterations. ``work`` is ``(5, m)`` scratch: b, r, z, p, Ap.
+    """
+    dim = J.shape[2]
+    b, res, z, p, ap = work[0], work[1], work[2], work[3], work[4]
+    # rhs - J W Q and the Jacobi diagonal (kept in z until the loop)
+    nb = reduced_rhs(J, idx, rhs, Y, F, inv_mass, free, g, drag_k, m, b, z)
+    for r in range(m):
+        if z[r] == 0.0:
+            lam[r] = 0.0
     if nb == 0.0:
         for r in range(m):
             lam[r] = 0.0
@@ -295,3 +306,33 @@ def constraint_health(J, idx, lam, C, rhs, limit, Y, F, inv_mass, free, g, drag_
                 fmax = f
                 frow = r
     return bad, fmax, frow, load, over
+
+
+@njit(**_JIT)
+def row_velocities(J, idx, V, m, out):
+    """out[r] = J_r v (m/s for unit Jacobian blocks): each row's constraint velocity C-dot."""
+    dim = J.shape[2]
+    for r in range(m):
+        acc = 0.0
+        for s in range(2):
+            i = idx[r, s]
+            if i >= 0:
+                for k in range(dim):
+                    acc += J[r, s, k] * V[k, i]
+        out[r] = acc
+
+
+@njit(**_JIT)
+def apply_correction(J, idx, mu, inv_mass, free, X, scale, m):
+    """X -= scale W J^T mu, row by row in order (W = 1/m, 0 for a fixed particle): the mass-weighted
+    step of a projection onto the constraints (positions, or velocities with ``scale`` 1 / h)."""
+    dim = J.shape[2]
+    for r in range(m):
+        mr = mu[r] * scale
+        if mr != 0.0:
+            for s in range(2):
+                i = idx[r, s]
+                if i >= 0 and free[i] > 0.0:
+                    wi = inv_mass[i] * mr
+                    for k in range(dim):
+                        X[k, i] -= J[r, s, k] * wi

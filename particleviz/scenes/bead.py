@@ -27,8 +27,8 @@ def build(
     dt: float | None = None,
     integrator: str | None = None,
     radius: float = 0.5,
-    ks: float = 100.0,
-    kd: float = 20.0,
+    ks: float = 0.0,
+    kd: float = 0.0,
 ) -> pv.Simulation:
     """One bead (0.1 kg) per wire of ``radius`` m about (0, y_k, 1 m), wires in x-z planes 0.4 m apart,
     released at the angles of ``AMPLITUDES``; drift feedback ``ks`` (1/s^2), ``kd`` (1/s)."""

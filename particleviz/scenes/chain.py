@@ -48,8 +48,8 @@ def build(
     idx = system.add_particles(x, masses=1.0 / (links + 1))
     system.add_force(pv.Gravity((0.0, 0.0, -9.81)))
     system.add_force(pv.ViscousDrag(k=drag))
-    system.add_constraint(pv.Rods(np.stack([idx[:-1], idx[1:]], axis=1), feedback=(400.0, 40.0)))
-    system.add_constraint(pv.Pins([idx[0], idx[-1]], feedback=(400.0, 40.0)))
+    system.add_constraint(pv.Rods(np.stack([idx[:-1], idx[1:]], axis=1)))
+    system.add_constraint(pv.Pins([idx[0], idx[-1]]))
     sim = pv.Simulation(system, integrator or "rk4", dt or 2e-3, name="chain")
     sim.radius, sim.color = 0.04, (120, 120, 140)
     sag = 0.5 * length

@@ -27,8 +27,8 @@ def build(
     theta1: float = 120.0,
     theta2: float = 160.0,
     length: float = 1.0,
-    ks: float = 100.0,
-    kd: float = 20.0,
+    ks: float = 0.0,
+    kd: float = 0.0,
 ) -> pv.Simulation:
     """Two rods of ``length`` m and two 1 kg bobs, released at rest at angles ``theta1``, ``theta2``
     (degrees from straight down); drift feedback ``ks`` (1/s^2), ``kd`` (1/s)."""
