@@ -459,10 +459,22 @@ class Pins(Constraint):
         self.points = np.ascontiguousarray(self.points[:, keep])
 
 
-#: ``method="auto"`` factors J W J^T directly (SuperLU) from this many rows on, and runs the matrix-free
-#: CG below (measured by ``particleviz bench constraints``: see the README's Constraints section)
-AUTO_DIRECT_ROWS = 2000
+#: ``method="auto"`` runs CG and switches to the direct factorisation (SuperLU) for the scene's topology
+#: once a CG solve needs more than this many iterations or misses its tolerance (measured by
+#: ``particleviz bench constraints``, see the README's Constraints section: a factorisation of J W J^T
+#: costs about as much as 80 CG iterations, and one serves every solve at the same state)
+AUTO_CG_ITERATIONS = 100
+#: a direct solve is refined (``x += A^-1 (b - A x)``) up to this many times towards the tolerance, and
+#: it is singular only when its relative residual stays above DIRECT_SINGULAR (round-off on an
+#: ill-conditioned but regular J W J^T, e.g. a 10^5-rod chain, is far below it)
+DIRECT_REFINEMENTS = 2
+DIRECT_SINGULAR = 1e-6
 METHODS = ("auto", "cg", "direct")
+#: the projection's target |C| never goes below this many ulps of the largest coordinate (round-off)
+ROUND_OFF_ULPS = 16
+#: a SHAKE iteration that shrinks the worst violation by less than this factor per step falls back to the
+#: Jacobian at the current point (counted in ``projection_fallbacks``)
+SHAKE_CONTRACTION = 0.5
 
 
 class _Factor:
@@ -489,10 +501,11 @@ class _Factor:
         n = int(w.shape[0])
         safe = np.where(im >= 0, im, 0)
         weight = np.where(im >= 0, np.sqrt(w[safe]), 0.0)
-        cols = (safe[:, :, None] * dim + np.arange(dim)).reshape(m, -1)
-        vals = (Jm * weight[:, :, None]).reshape(m, -1)
-        starts = np.arange(0, m * 2 * dim + 1, 2 * dim)
-        B = csr_matrix((vals.ravel(), cols.ravel(), starts), shape=(m, n * dim))
+        cols = safe[:, :, None] * dim + np.arange(dim)
+        vals = Jm * weight[:, :, None]
+        rows = np.broadcast_to(np.arange(m)[:, None, None], vals.shape)
+        keep = vals != 0.0  # no stored zeros: a row without a second particle would join every such row
+        B = csr_matrix((vals[keep], (rows[keep], cols[keep])), shape=(m, n * dim))
         A = (B @ B.T).tocsc()
         diag = A.diagonal()
         self.dead = diag <= 0.0  # rows on fixed particles only: lam = 0
@@ -508,12 +521,23 @@ class _Factor:
         self.factorisations += 1
         return self
 
-    def solve(self, b: np.ndarray, out: np.ndarray) -> tuple[float, float]:
-        """``out = (J W J^T)^-1 b`` (rows on fixed particles only: 0); returns ``(|b - A out|, |b|)``."""
+    def solve(self, b: np.ndarray, out: np.ndarray, tol: float) -> tuple[float, float]:
+        """``out = (J W J^T)^-1 b`` (rows on fixed particles only: 0), refined towards the relative residual
+        ``tol``; returns ``(|b - A out|, |b|)``."""
         rhs = np.where(self.dead, 0.0, b)
+        nb = float(np.linalg.norm(rhs))
         out[:] = self.lu.solve(rhs)
         out[self.dead] = 0.0
-        return float(np.linalg.norm(rhs - self.A @ out)), float(np.linalg.norm(rhs))
+        r = rhs - self.A @ out
+        res = float(np.linalg.norm(r))
+        for _ in range(DIRECT_REFINEMENTS):
+            if res <= tol * nb:
+                break
+            out += self.lu.solve(r)
+            out[self.dead] = 0.0
+            r = rhs - self.A @ out
+            res = float(np.linalg.norm(r))
+        return res, nb
 
     def forget(self) -> None:
         self._J = None
@@ -542,7 +566,8 @@ class ConstraintSolver:
             the same start).
         method: ``"cg"`` (Jacobi-preconditioned conjugate gradients on the matrix-free J W J^T),
             ``"direct"`` (scipy's SuperLU on the assembled J W J^T, one factorisation shared by the solves
-            at the same state) or ``"auto"`` (direct from :data:`AUTO_DIRECT_ROWS` rows on).
+            at the same state) or ``"auto"`` (CG, switching to direct for the scene's topology once a
+            CG solve needs more than :data:`AUTO_CG_ITERATIONS` iterations or misses the tolerance).
         projection: after each simulation step, move the state back onto the constraints (see
             :meth:`project`); on by default.
         projection_tolerance: the projection's Newton iterations stop when every row's ``|C|`` is at most
@@ -592,6 +617,7 @@ class ConstraintSolver:
         self.projection_violation = 0.0
         self.velocity_violation = 0.0
         self.projections = 0
+        self.projection_fallbacks = 0
         self._key: tuple | None = None
         self._stamp: tuple | None = None
         self._lam = np.zeros(0)
@@ -601,6 +627,8 @@ class ConstraintSolver:
         self._limit_stamp: tuple | None = None
         self._scale = np.zeros(0)
         self._factor = _Factor()
+        self._auto_key: tuple | None = None  # the topology for which "auto" chose the direct solve
+        self._last_residual = (0.0, 0.0)
 
     @property
     def method(self) -> str:
@@ -614,7 +642,8 @@ class ConstraintSolver:
         self._method = value
 
     def _direct(self, m: int) -> bool:
-        return self._method == "direct" or (self._method == "auto" and m >= AUTO_DIRECT_ROWS)
+        """Whether the solves of the current topology run the direct factorisation."""
+        return self._method == "direct" or (self._method == "auto" and self._auto_key == self._key)
 
     def _layout(self, system) -> int:
         key = (system.version, system.capacity, tuple(c.rows for c in system.constraints))
@@ -655,19 +684,36 @@ class ConstraintSolver:
         """``out = (J W J^T)^-1 b`` by the chosen method (``out`` holds CG's start); returns the CG
         iterations (0 for the direct solve). A solve short of the tolerance stops the run."""
         buf = system.buffers()
-        if self._direct(m):
-            self._factored(system, J, idx, m, what)
-            res, nb = self._factor.solve(b, out)
-            it = 0
-            resid = self._work[1]
-            resid[:m] = 0.0
-        else:
+        if not self._direct(m):
             it, res, nb = kernels.constraint_pcg(J, idx, b, buf.y, self._zero_f, buf.inv_mass, buf.free,
                                                  self._g0(system), 0.0, out, self.tolerance,
                                                  self.max_iterations, m, self._U, self._work)
-            resid = self._work[1]
-        self._unconverged(system, what, float(res), float(nb), int(it), resid, m)
-        return int(it)
+            missed = nb > 0.0 and not res <= self.tolerance * nb * (1.0 + 1e-9)
+            if self._method == "auto" and (it > AUTO_CG_ITERATIONS or missed):
+                self._auto_key = self._key  # from now on this topology is solved directly
+                if missed:
+                    return self._linear(system, J, idx, b, out, m, what)
+            self._unconverged(system, what, float(res), float(nb), int(it), self._work[1], m)
+            return int(it)
+        self._factored(system, J, idx, m, what)
+        res, nb = self._factor.solve(b, out, self.tolerance)
+        if not (math.isfinite(res) and math.isfinite(nb)):
+            raise self._error(system, "non-finite", np.array([0]), f"the {what} went non-finite",
+                              "the state or the feedback gains overflowed: see the step size and (ks, kd)")
+        if nb > 0.0 and res > DIRECT_SINGULAR * nb:
+            raise self._error(system, "singular", np.array([0]),
+                              f"the {what} is singular: the factorised J W J^T leaves the relative "
+                              f"residual {res / nb:.3g}",
+                              "the constraints are redundant or cannot hold in this configuration "
+                              "(e.g. collinear rods between pins, a particle held twice)")
+        self._last_residual = (res, nb)
+        return 0
+
+    def _residual(self, m: int, nb: float) -> float:
+        """|r| of the last linear solve (CG leaves its residual in the work rows; direct: kept)."""
+        if self._direct(m):
+            return self._last_residual[0]
+        return float(np.sqrt(self._work[1, :m] @ self._work[1, :m]))
 
     def _factored(self, system, J, idx, m: int, what: str) -> None:
         """The SuperLU factorisation of J W J^T (reused at the same state); singular: ConstraintError."""
@@ -690,7 +736,7 @@ class ConstraintSolver:
                               "the state or the feedback gains overflowed: see the step size and (ks, kd)")
         if nb > 0.0 and res > self.tolerance * nb * (1.0 + 1e-9):
             rows = np.array([int(np.argmax(np.abs(resid[:m])))]) if m else np.array([0])
-            if self._direct(m) or it < self.max_iterations:  # CG broke down (p.Ap <= 0) or LU is inexact
+            if it < self.max_iterations:  # CG broke down (p.Ap <= 0): J W J^T is singular
                 raise self._error(system, "singular", rows,
                                   f"the {what} is singular: J W J^T has no inverse (relative residual "
                                   f"{res / nb:.3g})",
@@ -715,19 +761,12 @@ class ConstraintSolver:
         if not (self.warm_start and self._stamp == stamp):
             self._lam[:] = 0.0
         b = system.buffers()
-        if self._direct(m):
-            nb = kernels.reduced_rhs(self._J, self._idx, self._rhs, Y, F, b.inv_mass, b.free, g,
-                                     float(drag_k), m, self._b, self._work[2])
-            self._factored(system, self._J, self._idx, m, "constraint solve")
-            res, _ = self._factor.solve(self._b, self._lam)
-            it = 0
-        else:
-            it, res, nb = kernels.constraint_pcg(self._J, self._idx, self._rhs, Y, F, b.inv_mass,
-                                                 b.free, g, float(drag_k), self._lam, self.tolerance,
-                                                 self.max_iterations, m, self._U, self._work)
+        nb = kernels.reduced_rhs(self._J, self._idx, self._rhs, Y, F, b.inv_mass, b.free, g, float(drag_k), m,
+                                 self._b, self._work[2])
+        it = self._linear(system, self._J, self._idx, self._b, self._lam, m, "constraint solve")
+        res = self._residual(m, nb)
         self._stamp = stamp
         self._check(system, Y, F, g, float(drag_k), m, float(res), float(nb))
-        self._unconverged(system, "constraint solve", float(res), float(nb), int(it), self._work[1], m)
         kernels.apply_constraint_forces(self._J, self._idx, self._lam, F, m)
         self.iterations = int(it)
         self.residual = float(res / nb) if nb > 0 else 0.0
@@ -775,29 +814,39 @@ class ConstraintSolver:
         else:
             Jd, idd = self._J, self._idx
         mu, C, live = self._mu, self._C, self._b
-        inv_scale = 1.0 / scale
-        newton = 0
+        # the target per row: projection_tolerance of its length scale, but not below the round-off of
+        # the coordinates themselves (a few ulps of the largest)
+        floor = ROUND_OFF_ULPS * np.finfo(np.float64).eps * float(np.abs(X[:, :b.n]).max(initial=0.0))
+        inv_scale = 1.0 / np.maximum(self.projection_tolerance * scale, floor)
+        newton, previous = 0, math.inf
         while True:
             self._fill(system, X, V, self._idx, self._J, C, self._rhs)
             # C on the rows the projection can move (a row on fixed particles only is inert)
             kernels.reduced_rhs(self._J, self._idx, C, b.y, self._zero_f, b.inv_mass, b.free,
                                 self._g0(system), 0.0, m, live, self._work[2])
-            rel = np.abs(live) * inv_scale
+            rel = np.abs(live) * inv_scale  # <= 1: converged
             worst = float(rel.max())
             if not math.isfinite(worst):
                 raise self._error(system, "non-finite", np.array([int(np.argmax(~np.isfinite(rel)))]),
                                   "the projection onto the constraints went non-finite",
                                   "the state overflowed: see the step size")
-            if worst <= self.projection_tolerance:
+            if worst <= 1.0:
                 break
+            if Jd is self._J0 and worst > SHAKE_CONTRACTION * previous:
+                # the simplified (SHAKE) iteration along J(start) stops contracting where the step turned
+                # a row far (a whipping chain's end): go on with J at the current point
+                Jd, idd = self._J, self._idx
+                self.projection_fallbacks += 1
+            previous = worst
             if newton >= self.projection_max_iterations:
-                rows = np.flatnonzero(rel > self.projection_tolerance)
+                rows = np.flatnonzero(rel > 1.0)
                 rows = rows[np.argsort(-rel[rows], kind="stable")]
+                r = int(rows[0])
                 raise self._error(system, "unconverged", rows,
                                   f"the projection onto the constraints did not converge: after "
-                                  f"{newton} Newton iterations |C| = {float(np.abs(live[rows[0]])):.3g} m, "
-                                  f"{worst:.3g} of the row's length scale (projection_tolerance "
-                                  f"{self.projection_tolerance:g})",
+                                  f"{newton} Newton iterations |C| = {float(np.abs(live[r])):.3g} m, "
+                                  f"{float(np.abs(live[r]) / scale[r]):.3g} of the row's length scale "
+                                  f"(projection_tolerance {self.projection_tolerance:g})",
                                   "the step is too long for the constrained motion (see `particleviz "
                                   "check SCENE --dt DT`), or raise system.constraint_solver."
                                   "projection_max_iterations")
@@ -929,6 +978,7 @@ class ConstraintSolver:
                 "projection_iterations": self.projection_iterations,
                 "projection_violation": self.projection_violation,
                 "velocity_violation": self.velocity_violation, "projections": self.projections,
+                "projection_fallbacks": self.projection_fallbacks,
                 "factorisations": self._factor.factorisations}
 
 
