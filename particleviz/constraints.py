@@ -219,8 +219,8 @@ class Rods(Constraint):
     def __init__(self, pairs, lengths=None, feedback=(0.0, 0.0)) -> None:
         super().__init__(feedback)
         arr = np.asarray(pairs)
-        if arr.size == 0:
-            arr = arr.reshape(0, 2)
+        if arr.size == 0 and arr.ndim <= 2 and (arr.ndim < 2 or arr.shape[1] in (0, 2)):
+            arr = np.zeros((0, 2), np.int64)  # no rods: [] (a float array to numpy) is zero pairs
         if arr.ndim != 2 or arr.shape[1] != 2:
             raise ValueError(f"Rods pairs must have shape (M, 2), got {arr.shape}")
         if not np.issubdtype(arr.dtype, np.integer):
