@@ -41,3 +41,15 @@ def test_cloth_of_rods_is_not_pinned_along_a_taut_edge():
     fixed = np.flatnonzero(p.fixed)
     distance = np.linalg.norm(p.x[fixed[0]] - p.x[fixed[1]])
     assert len(fixed) == 2 and distance == pytest.approx(0.3 * np.sqrt(2))  # rods along edges: 0.6 m
+
+
+def test_solver_sweep_and_drift_tables():
+    """The solver-cost rows (every method succeeds on small cloths and chains, beside SuperLU's own time)
+    and the drift rows: with the projection the rods hold, without it they stretch."""
+    costs = bench.solver_costs([bench.cloth(4, spacing=0.25), bench.hanging_chain(50)], steps=1)
+    assert [(c.problem, c.method) for c in costs] == [(p, m) for p in ("cloth", "chain")
+                                                      for m in ("cg", "direct", "auto")]
+    assert all(c.seconds is not None and c.seconds > 0 and c.superlu_seconds > 0 for c in costs)
+    rows = {(d.integrator, d.projection): d for d in bench.drift(["symplectic_euler"], 0.2)}
+    assert rows["symplectic_euler", True].rod_error < 1e-9 < rows["symplectic_euler", False].rod_error
+    assert rows["symplectic_euler", True].energy_error < 1e-3

@@ -61,7 +61,8 @@ def lagrangian_double_pendulum(t_end: float) -> np.ndarray:
         a, b, wa, wb = y
         d = a - b
         den = 3.0 - np.cos(2.0 * d)
-        acc_a = (-3 * G * np.sin(a) - G * np.sin(a - 2 * b) - 2 * np.sin(d) * (wb**2 + wa**2 * np.cos(d))) / den
+        acc_a = (-3 * G * np.sin(a) - G * np.sin(a - 2 * b)
+                 - 2 * np.sin(d) * (wb**2 + wa**2 * np.cos(d))) / den
         acc_b = 2 * np.sin(d) * (2 * wa**2 + 2 * G * np.cos(a) + wb**2 * np.cos(d)) / den
         return [wa, wb, acc_a, acc_b]
 

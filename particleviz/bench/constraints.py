@@ -16,8 +16,14 @@ largest distance at the end from a fine reference (rods, RK4 at ``REFERENCE_DT``
 alone: a symplectic-Euler step (one force evaluation) with and without the rods, one cold solve, and
 the CG iterations, for cloths of rods with 10^2 ... 10^5 constraints.
 
-``particleviz bench constraints [--quick] [--out DIR]`` prints the tables and writes
-``constraints_work_accuracy.png`` and ``constraints_scaling.png``.
+Then, for the solver choice (issue #20): one symplectic-Euler step (the multiplier solve and the
+projection onto the constraints) with CG, the SuperLU factorisation and ``auto``, on cloths of 10^3 to
+10^5 rods and on hanging chains of 10^3 to 10^5 rods, beside scipy's own SuperLU factor-and-solve of the
+same J W J^T in the same run; and the drift of a double pendulum (rod error, energy error, first and last
+quarter) under every integrator with and without the projection.
+
+``particleviz bench constraints [--quick] [--out DIR] [--only solvers|drift] [--drift-seconds S]``
+prints the tables and writes ``constraints_work_accuracy.png`` and ``constraints_scaling.png``.
 """
 
 from __future__ import annotations
@@ -188,6 +194,144 @@ def scaling(sizes: tuple[int, ...], steps: int = 5) -> list[Scaling]:
     return out
 
 
+def hanging_chain(links: int, length: float = 1.0, omega: float = 1.0) -> Problem:
+    """A chain of ``links`` rods hanging straight down from a fixed pivot, set turning about it as a rigid
+    line at ``omega`` rad/s (its rods then turn slowly: a smooth motion at any number of links)."""
+    depth = np.linspace(0.0, length, links + 1)
+    x = np.stack([np.zeros(links + 1), np.zeros(links + 1), -depth], axis=1)
+    pairs = np.stack([np.arange(links), np.arange(1, links + 1)], axis=1)
+    fixed = np.zeros(links + 1, bool)
+    fixed[0] = True
+    problem = Problem("chain", x, pairs, fixed, 1.0 / (links + 1), 1.0)
+    problem.v = np.stack([omega * depth, np.zeros(links + 1), np.zeros(links + 1)], axis=1)  # type: ignore
+    return problem
+
+
+@dataclass
+class SolverCost:
+    """One symplectic-Euler step (the multiplier solve and the projection) of ``problem`` with ``method``
+    (``seconds``: min over the timed steps, None when the method failed: ``note`` says why), and in the
+    same run scipy's SuperLU factorising and solving the same J W J^T (``superlu_seconds``)."""
+
+    problem: str
+    constraints: int
+    method: str
+    seconds: float | None
+    iterations: int
+    superlu_seconds: float
+    note: str = ""
+
+
+def _system_of(problem: Problem, method: str) -> pv.Simulation:
+    s = pv.ParticleSystem(dim=3)
+    s.add_particles(problem.x, getattr(problem, "v", None), masses=problem.mass, fixed=problem.fixed)
+    s.add_force(pv.Gravity((0.0, 0.0, -G)))
+    s.add_constraint(pv.Rods(problem.pairs))
+    s.constraint_solver.method = method
+    return pv.Simulation(s, "symplectic_euler", 1e-3, name=problem.name)
+
+
+def superlu_reference(sim: pv.Simulation) -> float:
+    """Seconds scipy's SuperLU (default options) takes to factor and solve J W J^T at the current state,
+    the matrix assembled by numpy from the rods (outside the timing)."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.linalg import splu
+
+    s = sim.system
+    rods = s.constraints[0]
+    x = s.positions
+    a, b = rods.a, rods.b
+    u = x[a] - x[b]
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    w = np.where(s.fixed, 0.0, 1.0 / s.masses)
+    m, dim = len(a), s.dim
+    cols = np.concatenate([a[:, None] * dim + np.arange(dim), b[:, None] * dim + np.arange(dim)], axis=1)
+    vals = np.concatenate([u * np.sqrt(w[a])[:, None], -u * np.sqrt(w[b])[:, None]], axis=1)
+    keep = vals != 0.0
+    rows = np.broadcast_to(np.arange(m)[:, None], vals.shape)
+    B = csr_matrix((vals[keep], (rows[keep], cols[keep])), shape=(m, dim * s.n))
+    A = (B @ B.T).tocsc()
+    rhs = np.ones(m)
+    t0 = time.perf_counter()
+    splu(A).solve(rhs)
+    return time.perf_counter() - t0
+
+
+def solver_costs(problems: list[Problem], methods=("cg", "direct", "auto"),
+                 steps: int = 3) -> list[SolverCost]:
+    """:class:`SolverCost` of every problem and method (warm: two steps first)."""
+    out = []
+    for problem in problems:
+        reference = None
+        for method in methods:
+            sim = _system_of(problem, method)
+            solver = sim.system.constraint_solver
+            try:
+                sim.run(steps=2)
+                best = min(_timed(sim.step) for _ in range(steps))
+                note = ""
+            except pv.StabilityError as exc:
+                best, note = None, str(exc).split(": ", 2)[-1][:90]
+            if reference is None:
+                reference = min(superlu_reference(sim) for _ in range(2))
+            out.append(SolverCost(problem.name, len(problem.pairs), method, best, solver.iterations,
+                                  reference, note))
+    return out
+
+
+@dataclass
+class Drift:
+    """A double pendulum (two 1 m rods, defaults) run ``duration`` s at ``dt``: the largest rod error (m)
+    and energy error over what it can spend, and the largest energy error in the first and the last
+    quarter (a trend shows as last > first); ``note`` when the run stopped."""
+
+    integrator: str
+    projection: bool
+    rod_error: float
+    energy_error: float
+    first_quarter: float
+    last_quarter: float
+    note: str = ""
+
+
+def _pendulum_energy(s: pv.ParticleSystem) -> float:
+    """Kinetic plus gravitational energy (J) of the 2-D double pendulum of unit masses."""
+    return float(0.5 * (s.velocities**2).sum() + G * s.positions[:, 1].sum())
+
+
+def drift(integrators: list[str], duration: float, dt: float = 5e-4) -> list[Drift]:
+    """:class:`Drift` of each integrator with and without the projection."""
+    out = []
+    for integrator in integrators:
+        for projection in (True, False):
+            s = pv.ParticleSystem(dim=2)
+            t1, t2 = np.radians(120.0), np.radians(160.0)
+            p1 = np.array([np.sin(t1), -np.cos(t1)])
+            s.add_particles(np.array([[0.0, 0.0], p1, p1 + [np.sin(t2), -np.cos(t2)]]),
+                            fixed=np.array([True, False, False]))
+            s.add_force(pv.Gravity((0.0, -G)))
+            s.add_constraint(pv.Rods([[0, 1], [1, 2]]))
+            s.constraint_solver.projection = projection
+            sim = pv.Simulation(s, integrator, dt)
+
+            e0 = _pendulum_energy(s)
+            spend = e0 + 3.0 * G
+            rod, errors, note = 0.0, [], ""
+            try:
+                for _ in range(int(round(duration / dt)) // 20):
+                    sim.run(steps=20)
+                    lengths = np.linalg.norm(np.diff(s.positions, axis=0), axis=1)
+                    rod = max(rod, float(np.abs(lengths - 1.0).max()))
+                    errors.append(abs(_pendulum_energy(s) - e0) / spend)
+            except pv.StabilityError as exc:
+                note = f"stopped at t = {s.time:.3g} s ({getattr(exc, 'kind', 'non-finite')})"
+            e = np.array(errors) if errors else np.array([np.nan])
+            q = max(1, len(e) // 4)
+            out.append(Drift(integrator, projection, rod, float(e.max()), float(e[:q].max()),
+                             float(e[-q:].max()), note))
+    return out
+
+
 def _timed(fn, *args) -> float:
     t0 = time.perf_counter()
     fn(*args)
@@ -252,32 +396,68 @@ def _plot(runs: list[Run], scale: list[Scaling], out: Path) -> list[Path]:
     return paths
 
 
+def _print_costs(costs: list[SolverCost]) -> None:
+    print("\nsolve + projection per symplectic-Euler step, and SuperLU on the same J W J^T:")
+    print(f"{'':<6}{'problem':<6} {'constraints':>11} {'method':<7} {'step ms':>10} {'CG its':>7} "
+          f"{'SuperLU ms':>10}")
+    for c in costs:
+        ms = f"{c.seconds * 1e3:.2f}" if c.seconds is not None else "failed"
+        print(f"solve {c.problem:<6} {c.constraints:>11} {c.method:<7} {ms:>10} {c.iterations:>7} "
+              f"{c.superlu_seconds * 1e3:>10.2f} {c.note}")
+
+
+def _print_drift(drifts: list[Drift], seconds: float) -> None:
+    print(f"\ndouble pendulum, {seconds:g} s at 0.5 ms, defaults (no feedback):")
+    print(f"{'':<6}{'integrator':<17} {'projection':<10} {'rod err m':>10} {'energy err':>10} "
+          f"{'first 1/4':>10} {'last 1/4':>10}")
+    for d in drifts:
+        print(f"drift {d.integrator:<17} {'on' if d.projection else 'off':<10} {d.rod_error:>10.2e} "
+              f"{d.energy_error:>10.2e} {d.first_quarter:>10.2e} {d.last_quarter:>10.2e} {d.note}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="particleviz bench constraints",
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="bench-out", help="folder for the PNG plots (default bench-out/)")
     parser.add_argument("--quick", action="store_true", help="a few seconds: fewer runs, coarse reference")
     parser.add_argument("--repeats", type=int, default=None, help="timing repeats per run (min is kept)")
+    parser.add_argument("--drift-seconds", type=float, default=None,
+                        help="simulated seconds of the drift runs (default 20, --quick 1)")
+    parser.add_argument("--only", choices=("all", "solvers", "drift"), default="all",
+                        help="run only the solver-cost sweep or only the drift runs")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     repeats = args.repeats or (1 if args.quick else 2)
-    problems = [rope(10, 0.2), cloth(5, 0.15)] if args.quick else [rope(), cloth()]
-    runs = [r for p in problems for r in sweep(p, args.quick, repeats)]
-    print(f"{'problem':<6} {'model':<8} {'integrator':<17} {'ks N/m':>8} {'dt s':>8} {'wall s':>8} "
-          f"{'stretch':>9} {'error m':>9}")
-    for r in runs:
-        ks = f"{r.ks:.0e}" if r.model == "springs" else "-"
-        print(f"{r.problem:<6} {r.model:<8} {r.integrator:<17} {ks:>8} {r.dt:>8.1e} {r.seconds:>8.3f} "
-              f"{r.stretch:>9.2e} {r.error:>9.2e}")
-    sizes = (8, 23) if args.quick else (8, 23, 71, 224)
-    scale = scaling(sizes, steps=3 if args.quick else 5)
-    print(f"\n{'constraints':>11} {'particles':>9} {'step ms':>9} {'no rods ms':>10} {'cold ms':>9} "
-          f"{'CG warm':>8} {'CG cold':>8}")
-    for c in scale:
-        print(f"{c.constraints:>11} {c.particles:>9} {c.step_seconds * 1e3:>9.3f} "
-              f"{c.free_step_seconds * 1e3:>10.3f} {c.cold_solve_seconds * 1e3:>9.3f} "
-              f"{c.warm_iterations:>8.1f} {c.cold_iterations:>8d}")
-    paths = _plot(runs, scale, out)
-    print(f"\nwrote {paths[0]} and {paths[1]}")
+    if args.only == "all":
+        problems = [rope(10, 0.2), cloth(5, 0.15)] if args.quick else [rope(), cloth()]
+        runs = [r for p in problems for r in sweep(p, args.quick, repeats)]
+        print(f"{'problem':<6} {'model':<8} {'integrator':<17} {'ks N/m':>8} {'dt s':>8} {'wall s':>8} "
+              f"{'stretch':>9} {'error m':>9}")
+        for r in runs:
+            ks = f"{r.ks:.0e}" if r.model == "springs" else "-"
+            print(f"{r.problem:<6} {r.model:<8} {r.integrator:<17} {ks:>8} {r.dt:>8.1e} {r.seconds:>8.3f} "
+                  f"{r.stretch:>9.2e} {r.error:>9.2e}")
+        sizes = (8, 23) if args.quick else (8, 23, 71, 224)
+        scale = scaling(sizes, steps=3 if args.quick else 5)
+        print(f"\n{'constraints':>11} {'particles':>9} {'step ms':>9} {'no rods ms':>10} {'cold ms':>9} "
+              f"{'CG warm':>8} {'CG cold':>8}")
+        for c in scale:
+            print(f"{c.constraints:>11} {c.particles:>9} {c.step_seconds * 1e3:>9.3f} "
+                  f"{c.free_step_seconds * 1e3:>10.3f} {c.cold_solve_seconds * 1e3:>9.3f} "
+                  f"{c.warm_iterations:>8.1f} {c.cold_iterations:>8d}")
+    if args.only in ("all", "solvers"):
+        if args.quick:
+            problems = [cloth(n, spacing=1.0 / n) for n in (8, 23)] + [hanging_chain(k) for k in (100, 1000)]
+        else:
+            problems = ([cloth(n, spacing=1.0 / n) for n in (23, 71, 224)]
+                        + [hanging_chain(k) for k in (1000, 10_000, 100_000)])
+        _print_costs(solver_costs(problems, steps=2 if args.quick else 3))
+    if args.only in ("all", "drift"):
+        seconds = args.drift_seconds if args.drift_seconds is not None else (1.0 if args.quick else 20.0)
+        names = ["verlet", "symplectic_euler", "rk4"] if args.quick else sorted(pv.INTEGRATORS)
+        _print_drift(drift(names, seconds), seconds)
+    if args.only == "all":
+        paths = _plot(runs, scale, out)
+        print(f"\nwrote {paths[0]} and {paths[1]}")
     return 0
