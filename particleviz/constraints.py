@@ -491,8 +491,9 @@ class _Factor:
     def matrix(self, J: np.ndarray, idx: np.ndarray, w: np.ndarray, m: int, key: tuple):
         """The factored matrix for rows ``0..m`` (``w``: ``(capacity,)`` W's diagonal, 0 when fixed)."""
         Jm, im = J[:m], idx[:m]
-        if (self._J is not None and self._version == key and self._J.shape == Jm.shape
-                and np.array_equal(self._idx, im) and np.array_equal(self._J, Jm)):
+        if (self._J is not None and self._idx is not None and self._version == key
+                and self._J.shape == Jm.shape and np.array_equal(self._idx, im)
+                and np.array_equal(self._J, Jm)):
             return self
         from scipy.sparse import csr_matrix
         from scipy.sparse.linalg import splu
