@@ -37,7 +37,8 @@ class ConstraintError(StabilityError):
     A :class:`StabilityError`, so whatever handles a blown-up run handles this one too.
 
     Attributes:
-        kind: ``"singular"``, ``"non-finite"`` or ``"diverging"``.
+        kind: ``"singular"``, ``"non-finite"``, ``"diverging"`` or ``"unconverged"`` (a linear solve or
+            the projection onto the constraints missed its tolerance within its iteration cap).
         constraint: the constraint object; index: its position in ``system.constraints``.
         rows: the object's own rows involved (e.g. rod indices for :class:`~particleviz.Rods`).
         particles: the particles of those rows.

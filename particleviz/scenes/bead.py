@@ -31,7 +31,8 @@ def build(
     kd: float = 0.0,
 ) -> pv.Simulation:
     """One bead (0.1 kg) per wire of ``radius`` m about (0, y_k, 1 m), wires in x-z planes 0.4 m apart,
-    released at the angles of ``AMPLITUDES``; drift feedback ``ks`` (1/s^2), ``kd`` (1/s)."""
+    released at the angles of ``AMPLITUDES``; drift feedback ``ks`` (1/s^2), ``kd`` (1/s), off by default
+    (the projection after each step keeps the beads on their wires)."""
     system = pv.ParticleSystem(dim=3)
     system.add_force(pv.Gravity((0.0, 0.0, -9.81)))
     for k, amp in enumerate(AMPLITUDES):

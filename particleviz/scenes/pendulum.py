@@ -1,8 +1,9 @@
 """A double pendulum of two rigid rods (Witkin's constrained dynamics): chaotic, and its energy plotted.
 
-The pivot is a fixed particle; the rods are :class:`particleviz.Rods` with drift feedback. Under RK4 at the
-scene's 1 ms step the total energy stays within ~1e-9 of its start over 10 s (the recording's energy plot
-is flat) while the lower bob's path is chaotic.
+The pivot is a fixed particle; the rods are :class:`particleviz.Rods` with the defaults: no drift
+feedback, the state projected back onto the rods after every step (``system.constraint_solver``). Under
+RK4 at the scene's 1 ms step the total energy stays within ~1e-9 of its start over 10 s (the recording's
+energy plot is flat) while the lower bob's path is chaotic.
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ def build(
     kd: float = 0.0,
 ) -> pv.Simulation:
     """Two rods of ``length`` m and two 1 kg bobs, released at rest at angles ``theta1``, ``theta2``
-    (degrees from straight down); drift feedback ``ks`` (1/s^2), ``kd`` (1/s)."""
+    (degrees from straight down); drift feedback ``ks`` (1/s^2), ``kd`` (1/s), off by default (the
+    projection after each step holds the rods)."""
     t1, t2 = np.radians(theta1), np.radians(theta2)
     p1 = length * np.array([np.sin(t1), -np.cos(t1)])
     p2 = p1 + length * np.array([np.sin(t2), -np.cos(t2)])
