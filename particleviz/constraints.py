@@ -7,10 +7,14 @@ Every derivative evaluation, after the applied forces ``Q`` are in the accumulat
     J W J^T lam = -Jdot qdot - J W Q - ks C - kd Cdot
 
 (``J = dC/dq``, ``W`` the inverse masses, 0 for fixed particles) and adds the constraint force
-``Q^ = J^T lam``. On an exact solve ``Cddot = -ks C - kd Cdot``: the feedback ``(ks, kd)`` (1/s^2, 1/s)
-pulls a drifted state back like a critically damped oscillator for ``kd = 2 sqrt(ks)``; ``(0, 0)`` only
-keeps ``Cddot = 0``, so round-off and truncation drift stays. Constraint forces do no work on an exact
-solution (``Q^ . qdot = lam . J qdot = lam . Cdot = 0``), so energies need no constraint term.
+``Q^ = J^T lam``. On an exact solve ``Cddot = -ks C - kd Cdot``. Imposed at the acceleration level only,
+round-off and truncation drift would stay, so after each simulation step the state is projected back
+(on by default, :meth:`ConstraintSolver.project`): Newton steps on ``C(x) = 0`` along the mass-weighted
+``W J^T``, then ``J v = 0`` (RATTLE inside velocity Verlet, SHAKE-style for symplectic and implicit
+Euler, an orthogonal projection for the others). The feedback ``(ks, kd)`` (1/s^2, 1/s), default (0, 0),
+stays available: it pulls a drifted state back like a critically damped oscillator for ``kd = 2
+sqrt(ks)``, which the projection makes unnecessary. Constraint forces do no work on an exact solution
+(``Q^ . qdot = lam . J qdot = lam . Cdot = 0``), so energies need no constraint term.
 """
 
 from __future__ import annotations
