@@ -355,8 +355,9 @@ class ParticleSystem:
         """Add a constraint object (:class:`~particleviz.Rods`, :class:`~particleviz.OnCircle`,
         :class:`~particleviz.Pins` or a :class:`~particleviz.Constraint` subclass); returns it.
 
-        From then on every force evaluation solves for the constraint forces (see
-        :attr:`constraint_solver` for the tolerance, the iteration cap and the last solve's figures).
+        From then on every force evaluation solves for the constraint forces, and a simulation projects
+        the state back onto the constraints after each step (see :attr:`constraint_solver` for the
+        tolerances, the iteration caps and the last solve's and projection's figures).
         """
         from .constraints import Constraint
 
@@ -383,8 +384,9 @@ class ParticleSystem:
     @property
     def constraint_solver(self):
         """The :class:`~particleviz.constraints.ConstraintSolver` (settings ``tolerance``,
-        ``max_iterations``, ``warm_start``; the last solve's ``iterations``, ``residual``,
-        ``max_violation``)."""
+        ``max_iterations``, ``warm_start``, ``method``, ``projection``, ``projection_tolerance``,
+        ``projection_max_iterations``; the last solve's ``iterations``, ``residual``, ``max_violation``
+        and the last projection's figures, all in ``stats()``)."""
         if self._constraint_solver is None:
             from .constraints import ConstraintSolver
 
