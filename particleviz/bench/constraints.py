@@ -194,9 +194,13 @@ def scaling(sizes: tuple[int, ...], steps: int = 5) -> list[Scaling]:
     return out
 
 
-def hanging_chain(links: int, length: float = 1.0, omega: float = 1.0) -> Problem:
-    """A chain of ``links`` rods hanging straight down from a fixed pivot, set turning about it as a rigid
-    line at ``omega`` rad/s (its rods then turn slowly: a smooth motion at any number of links)."""
+def hanging_chain(links: int, length: float = 1.0, omega: float = 0.0) -> Problem:
+    """A chain of ``links`` rods hanging straight down from a fixed pivot (1 kg in all), set turning about
+    it as a rigid line at ``omega`` rad/s. At rest (the default) it is in equilibrium: the solve still
+    finds every rod's tension (J W J^T is the chain's tridiagonal matrix) and the projection its velocity
+    solve. In motion its finest links need short steps: their transverse waves take ~L sqrt(m_link / T)
+    per link (1e-4 s for 10^4 links of 0.1 mm), and at 1 ms the projection of a swinging 10^4-rod chain
+    stops converging after a few steps."""
     depth = np.linspace(0.0, length, links + 1)
     x = np.stack([np.zeros(links + 1), np.zeros(links + 1), -depth], axis=1)
     pairs = np.stack([np.arange(links), np.arange(1, links + 1)], axis=1)
@@ -425,6 +429,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="simulated seconds of the drift runs (default 20, --quick 1)")
     parser.add_argument("--only", choices=("all", "solvers", "drift"), default="all",
                         help="run only the solver-cost sweep or only the drift runs")
+    parser.add_argument("--chains-only", action="store_true", help="with --only solvers: the chains alone")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -452,6 +457,8 @@ def main(argv: list[str] | None = None) -> int:
         else:
             problems = ([cloth(n, spacing=1.0 / n) for n in (23, 71, 224)]
                         + [hanging_chain(k) for k in (1000, 10_000, 100_000)])
+        if args.only == "solvers" and args.chains_only:
+            problems = [p for p in problems if p.name == "chain"]
         _print_costs(solver_costs(problems, steps=2 if args.quick else 3))
     if args.only in ("all", "drift"):
         seconds = args.drift_seconds if args.drift_seconds is not None else (1.0 if args.quick else 20.0)
