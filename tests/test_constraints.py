@@ -372,9 +372,11 @@ def test_a_capped_solve_stops_the_run_naming_the_step():
     assert np.all(np.isfinite(s.positions))
 
 
-def test_results_do_not_depend_on_the_thread_count():
+@pytest.mark.parametrize("method", ["cg", "direct"])
+def test_results_do_not_depend_on_the_thread_count(method):
     """Above numba's parallel threshold (25 000 particles: 5000 short chains on pins) one and two
-    threads give bit-identical states."""
+    threads give bit-identical states, with CG and with the SuperLU factorisation (both serial), the
+    projection after each step included."""
     if pv.kernels.get_threads() < 1 or __import__("numba").config.NUMBA_NUM_THREADS < 2:
         pytest.skip("numba has one thread here")  # pragma: no cover
 
@@ -392,7 +394,9 @@ def test_results_do_not_depend_on_the_thread_count():
             pairs = np.concatenate([np.stack([ids[k], ids[k + 1]], 1) for k in range(links)])
             s.add_constraint(pv.Rods(pairs, feedback=(100.0, 20.0)))
             s.add_constraint(pv.Pins(ids[0]))
+            s.constraint_solver.method = method
             pv.Simulation(s, "rk4", 1e-3).run(steps=3)
+            assert s.constraint_solver.projections == 3
             return s.get_state()
         finally:
             pv.set_threads(1)
