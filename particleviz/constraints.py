@@ -802,7 +802,7 @@ class ConstraintSolver:
         unprojected state), the warm start of the multipliers is kept.
         """
         if self.project_positions(system, start, h):
-            self.project_velocities(system)
+            self._project_velocities(system, refill=False)  # J was just filled at the projected point
 
     def project_positions(self, system, start: np.ndarray | None = None, h: float | None = None) -> bool:
         """The position half of :meth:`project` (velocity Verlet calls it between its drift and its
@@ -813,11 +813,7 @@ class ConstraintSolver:
         b = system.buffers()
         X, V = b.y[0], b.y[1]
         scale = self._scales(system, m)
-        if start is not None:
-            self._fill(system, start, V, self._idx0, self._J0, self._C0, self._rhs0)
-            Jd, idd = self._J0, self._idx0
-        else:
-            Jd, idd = self._J, self._idx
+        Jd, idd = self._J, self._idx  # J at the start is filled when a Newton step needs it
         mu, C, live = self._mu, self._C, self._b
         # the target per row: projection_tolerance of its length scale, but not below the round-off of
         # the coordinates themselves (a few ulps of the largest)
@@ -837,7 +833,10 @@ class ConstraintSolver:
                                   "the state overflowed: see the step size")
             if worst <= 1.0:
                 break
-            if Jd is self._J0 and worst > SHAKE_CONTRACTION * previous:
+            if newton == 0 and start is not None:
+                self._fill(system, start, V, self._idx0, self._J0, self._C0, self._rhs0)
+                Jd, idd = self._J0, self._idx0
+            elif Jd is self._J0 and worst > SHAKE_CONTRACTION * previous:
                 # the simplified (SHAKE) iteration along J(start) stops contracting where the step turned
                 # a row far (a whipping chain's end): go on with J at the current point
                 Jd, idd = self._J, self._idx
@@ -868,12 +867,16 @@ class ConstraintSolver:
 
     def project_velocities(self, system) -> None:
         """The velocity half of :meth:`project`: ``J v = 0`` at the current positions."""
+        self._project_velocities(system, refill=True)
+
+    def _project_velocities(self, system, refill: bool) -> None:
         m = self._layout(system)
         if m == 0:
             return
         b = system.buffers()
         X, V = b.y[0], b.y[1]
-        self._fill(system, X, V, self._idx, self._J, self._C, self._rhs)
+        if refill:
+            self._fill(system, X, V, self._idx, self._J, self._C, self._rhs)
         mu, cdot = self._mu, self._b
         kernels.row_velocities(self._J, self._idx, V, m, cdot)
         mu[:] = 0.0
