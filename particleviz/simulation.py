@@ -239,16 +239,20 @@ class Simulation:
             contacts += collider.resolve(b.y[0], b.y[1], prev, b.free, n, plan.rest_speed)
         if contacts:
             system.edits += 1
-        if solver is not None and (bad is None or bad == 0):
-            try:  # back onto the constraints (see ConstraintSolver.project)
-                solver.project(system, x0, self.dt if x0 is not None else None)
-            except ConstraintError as exc:
-                exc.locate(self.step_count + 1, t0)
-                raise
+        counted = False
+        if solver is not None:
+            if bad is None or plan.post_colliders:  # a non-finite state is the watchdog's to name
+                bad, counted = kernels.count_nonfinite(b.y, n), True
+            if not bad:
+                try:  # back onto the constraints (see ConstraintSolver.project)
+                    solver.project(system, x0, self.dt if x0 is not None else None)
+                except ConstraintError as exc:
+                    exc.locate(self.step_count + 1, t0)
+                    raise
         self.last_step_seconds = _time.perf_counter() - start
         self.step_count += 1
         system.time = self._clock.time(self.step_count)
-        if bad is None or plan.post_colliders:
+        if not counted and (bad is None or plan.post_colliders):
             bad = kernels.count_nonfinite(b.y, n)
         if bad:
             raise stability_error(self.step_count, t0, b.y[:, :, :n], self.dt)
