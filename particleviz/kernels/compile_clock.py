@@ -8,6 +8,10 @@ first run's one-off compile is not counted as simulation.
 
 from __future__ import annotations
 
+from . import _numba_env  # noqa: F401  (checks NUMBA_NUM_THREADS before numba is imported)
+
+# isort: split
+
 import threading
 import time
 

@@ -271,13 +271,15 @@ class RerunSink(Sink):
         try:
             self._send_batch()
         finally:
-            # the worker's reference too: the stream's __del__ (a flush) then runs here, while a
-            # stopping CLI's signals only say "please wait", not during the interpreter's teardown
-            self._rec, self._bg, self._rec_for_worker = None, None, None
+            self._rec, self._bg = None, None
             try:
                 if bg is not None:
                     bg.close()  # runs the queued batches; raises the worker's error
             finally:
+                # the worker's reference too (its queue is done): the stream's __del__ (a flush) then
+                # runs in this close, where a stopping CLI's signals only say "please wait", not during
+                # the interpreter's teardown
+                self._rec_for_worker = None
                 self._widen_view(rec)
                 rec.flush()
                 rec.disconnect()
