@@ -517,16 +517,14 @@ def test_viser_draws_wires_as_segments_and_pins_as_points():
     np.testing.assert_allclose(pts, chain.system.positions[[0, -1]], atol=1e-6)
 
 
-def test_readme_constraints_example_runs_and_keeps_the_rods(capsys):
+def test_the_docs_constraints_example_runs_and_keeps_the_rods(capsys):
     import re
     from pathlib import Path
 
-    text = (Path(__file__).resolve().parent.parent / "README.md").read_text()
-    section = text[text.index("## Constraints"):]
-    section = section[: section.index("\n## ", 10)]
-    code = re.search(r"```python\n(.*?)\n```", section, re.S).group(1)
+    page = Path(__file__).resolve().parent.parent / "docs" / "constraints.md"
+    code = re.search(r"```python\n(.*?)\n```", page.read_text(), re.S).group(1)
     namespace: dict = {}
-    exec(compile(code, "README.md", "exec"), namespace)
+    exec(compile(code, str(page), "exec"), namespace)
     system, rods = namespace["system"], namespace["rods"]
     assert system.time == pytest.approx(2.0)
     lengths = np.linalg.norm(np.diff(system.positions, axis=0), axis=1)

@@ -1,5 +1,5 @@
-"""The README's "Extending particleviz" examples run as written: a force, a collider, an integrator and a
-sink, each one class, and a scene that is one file dropped into particleviz/scenes/."""
+"""The "Extending particleviz" page's examples (docs/extending.md) run as written: a force, a collider, an
+integrator and a sink, each one class, and a scene that is one file dropped into particleviz/scenes/."""
 
 from __future__ import annotations
 
@@ -14,14 +14,11 @@ import particleviz
 from particleviz.record import load_recording
 
 ROOT = Path(__file__).resolve().parent.parent
-README = ROOT / "README.md"
+PAGE = ROOT / "docs" / "extending.md"
 
 
 def _blocks() -> list[str]:
-    text = README.read_text()
-    section = text[text.index("## Extending particleviz"):]
-    section = section[: section.index("\n## ", 10)]
-    return re.findall(r"```python\n(.*?)\n```", section, re.S)
+    return re.findall(r"```python\n(.*?)\n```", PAGE.read_text(), re.S)
 
 
 def test_the_section_has_the_five_kinds_of_extension():
