@@ -6,6 +6,11 @@ site_description: A headless particle-system simulator and recorder (Witkin's Pa
 docs_dir: docs
 site_dir: site
 strict: true
+# docs/_hooks.py: the docstrings' Sphinx roles (:class:`X`) shown as Sphinx shows them
+hooks:
+  - docs/_hooks.py
+exclude_docs: |
+  _hooks.py
 
 theme:
   name: material
