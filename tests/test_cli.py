@@ -247,10 +247,12 @@ def test_progress_bar_on_a_terminal(tmp_path):
                             stdout=subprocess.PIPE, stderr=slave, text=True)
     os.close(slave)
     err = b""
-    while True:
-        ready, _, _ = select.select([master], [], [], 30)
+    while True:  # until the child closes the terminal (a cold run may compile for a minute in silence)
+        ready, _, _ = select.select([master], [], [], 5)
         if not ready:
-            break
+            if proc.poll() is not None:
+                break
+            continue
         try:
             chunk = os.read(master, 4096)
         except OSError:  # EIO: the child closed the terminal
@@ -259,7 +261,7 @@ def test_progress_bar_on_a_terminal(tmp_path):
             break
         err += chunk
     os.close(master)
-    out, _ = proc.communicate(timeout=30)
+    out, _ = proc.communicate(timeout=120)
     assert proc.returncode == 0, err
     assert b"3000/3000 steps" in err and b"steps/s" in err
     assert "done: 3000 steps" in out

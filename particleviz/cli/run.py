@@ -232,8 +232,8 @@ def _report_done(summary: RunSummary) -> None:
     # the one-off compile of a scene's first run on this machine is said apart, not counted in the rate
     compiling = summary.compile_time if summary.compile_time >= 0.05 else 0.0
     rate = summary.steps / max(summary.wall_time - compiling, 1e-9)
-    once = (f", {compiling:.1f} s of it compiling kernels (once: numba caches them)" if compiling else "")
+    once = (f"; {compiling:.1f} s of it compiling kernels, once: numba caches them" if compiling else "")
     print(f"done: {summary.steps} steps, {summary.sim_time:.4g} s simulated in {summary.wall_time:.2f} s "
-          f"wall{once} ({rate:,.0f} steps/s), {summary.frames} frames", flush=True)
+          f"wall ({rate:,.0f} steps/s{once}), {summary.frames} frames", flush=True)
     for path in summary.outputs:
         print(f"  wrote {path} ({file_size(path)})", flush=True)
