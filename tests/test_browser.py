@@ -36,7 +36,8 @@ from particleviz.shots.chromium import Browser, find_chromium
 from particleviz.shots.pixels import save_small
 from particleviz.viewer import serve_recording
 
-pytestmark = [pytest.mark.browser, pytest.mark.timeout(180)]
+# 300 s: three virtual-time budgets, then the real-time fallback, on a loaded machine
+pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 
 W, H = 1280, 800
 MAGENTA = (230, 20, 160)  # a colour no part of either viewer uses
@@ -140,14 +141,9 @@ def test_rerun_web_viewer_frames_the_cloth_and_draws_2d_up(chromium, tmp_path):
 
 
 def _capture_viser(url, region, ready):
-    """A viser page in virtual time, or, where that came back undrawn, in real time (up to 60 s): on a
-    loaded machine the virtual-time budget can run out before the page's script and data arrive (a
-    blank page about one run in three here, the same test passing on the next try)."""
-    img, cov = capture_virtual(url, region, W, H, ready=ready)
-    if not ready(img):
-        with Browser(W, H) as browser:
-            img, cov = capture(browser, url, region, ready=ready, timeout=60.0)
-    return img, cov
+    """A viser page in virtual time, or, where that came back undrawn or never ran out, in real time
+    (``capture_virtual``'s fallback: a blank page about one run in three here on a loaded machine)."""
+    return capture_virtual(url, region, W, H, ready=ready)
 
 
 @pytest.mark.slow

@@ -7,6 +7,7 @@ of a ``width`` × ``height`` page.
 
 from __future__ import annotations
 
+import subprocess
 import time
 from collections.abc import Callable
 
@@ -116,10 +117,16 @@ def capture_virtual(
     budgets_ms: tuple[int, ...] = (12000, 20000, 30000),
 ) -> tuple[np.ndarray, Coverage]:
     """Screenshot ``url`` in virtual time (see :func:`screenshot_virtual_time`), trying longer budgets
-    until ``ready(image)`` holds (software WebGL on a busy machine can need more than the first)."""
+    until ``ready(image)`` holds (software WebGL on a busy machine can need more than the first); where
+    none gives a ready page, or virtual time never runs out, :func:`capture` in real time (up to 60 s):
+    on a loaded machine the budget can run out before the page's script and data arrive."""
     img = np.zeros((height, width, 3), np.uint8)
     for budget in budgets_ms:
-        img = read_png(screenshot_virtual_time(url, width, height, budget))
-        if ready is None or ready(img):
+        try:
+            img = read_png(screenshot_virtual_time(url, width, height, budget))
+        except subprocess.TimeoutExpired:  # the page never let virtual time run out (a loaded machine)
             break
-    return img, coverage(img, region)
+        if ready is None or ready(img):
+            return img, coverage(img, region)
+    with Browser(width, height) as browser:
+        return capture(browser, url, region, ready=ready, timeout=60.0)
