@@ -102,3 +102,43 @@ def test_view_refuses_a_bad_memory_bound(monkeypatch):
         monkeypatch.setenv("PARTICLEVIZ_VIEW_MAX_MB", bad)
         with pytest.raises(CliError, match="PARTICLEVIZ_VIEW_MAX_MB|must be > 0"):
             max_view_bytes()
+
+
+def test_view_max_memory_flag_thins_and_says_so(tmp_path, monkeypatch, capsys):
+    """``particleviz view --max-memory MB`` bounds the replay (it wins over PARTICLEVIZ_VIEW_MAX_MB): a
+    recording bigger than the bound is served thinned, and stderr says so; a bad bound is one line."""
+    import particleviz.viewer
+    from particleviz.cli import main
+
+    frames, points, bound_mb = 40, 1000, 0.1  # 40 x 24 kB of float64 positions: ~1 MB, ten times the bound
+    path = tmp_path / "small.mcap"
+    sink = McapSink(path)
+    sink.open(SceneInfo(name="small", dim=3))
+    x = np.random.default_rng(1).random((points, 3))
+    for i in range(frames):
+        sink.write(Frame(step=i, time=i * 1e-3, positions=x + i, kinetic_energy=0.0, potential_energy=0.0,
+                         step_seconds=0.0))
+    sink.close()
+    served: list = []
+
+    class _Viewer:
+        def wait(self) -> None:
+            pass
+
+    def fake_serve(recording, host, port):
+        served.append(recording[1])
+        return _Viewer()
+
+    monkeypatch.setattr(particleviz.viewer, "serve_recording", fake_serve)
+    monkeypatch.setenv("PARTICLEVIZ_VIEW_MAX_MB", "4096")  # the flag wins over the environment
+    assert main(["view", str(path), "--max-memory", str(bound_mb)]) == 0
+    err = capsys.readouterr().err
+    kept = served[0]
+    assert 0 < len(kept) < frames and sum(f.positions.nbytes for f in kept) <= bound_mb * 2**20
+    stride = kept[1].step - kept[0].step
+    assert [f.step for f in kept] == list(range(0, frames, stride))
+    assert f"holds {frames} frames, more than {bound_mb:g} MB" in err and f"one frame in {stride}" in err, err
+
+    assert main(["view", str(path), "--max-memory", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--max-memory" in err[0], err

@@ -174,3 +174,6 @@ def _add_view_arguments(view: argparse.ArgumentParser) -> None:
     view.add_argument("recording", help="a .rrd or .mcap file written by particleviz")
     view.add_argument("--host", default="127.0.0.1", help="host to serve on (default 127.0.0.1)")
     view.add_argument("--port", type=port, default=8080, help="port (default 8080; busy: the next free one)")
+    view.add_argument("--max-memory", type=positive_float, metavar="MB",
+                      help="hold at most MB megabytes of positions: a larger recording is thinned to every "
+                      "k-th frame, and the console says so (default: PARTICLEVIZ_VIEW_MAX_MB, else 1024)")

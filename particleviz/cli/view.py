@@ -1,9 +1,10 @@
 """``particleviz view``: replay a recording (``.rrd`` or ``.mcap``, also one cut short or damaged) in the
 browser.
 
-The replay holds at most :data:`DEFAULT_MAX_MB` MB of positions (``PARTICLEVIZ_VIEW_MAX_MB`` sets
-another bound): a larger recording is thinned to every k-th frame as it is read, and the console says
-so. A 1.1 GB MCAP took 3.6 GB of memory when every frame was kept.
+The replay holds at most :data:`DEFAULT_MAX_MB` MB of positions (``--max-memory MB`` or
+``PARTICLEVIZ_VIEW_MAX_MB`` sets another bound; the flag wins): a larger recording is thinned to every
+k-th frame as it is read, and the console says so. A 1.1 GB MCAP took 3.6 GB of memory when every frame
+was kept.
 """
 
 from __future__ import annotations
@@ -99,7 +100,7 @@ def _read_recording(path: Path, max_bytes: int | None = None
     notes = [f"warning: {w.message}" for w in caught
              if issubclass(w.category, UserWarning) and "incomplete" in str(w.message)]
     if rec.stride > 1:
-        notes.append(f"{path} holds {rec.frames_in_file} frames, more than {(max_bytes or 0) / 2**20:g} MB "
+        notes.append(f"{path} holds {rec.frames_in_file} frames, more than {(max_bytes or 0) / 2**20:.4g} MB "
                      f"of positions: replaying one frame in {rec.stride} ({len(rec.frames)} frames; "
-                     "PARTICLEVIZ_VIEW_MAX_MB raises the bound)")
+                     "--max-memory MB or PARTICLEVIZ_VIEW_MAX_MB raises the bound)")
     return rec.scene, rec.frames, rec.problem, notes
