@@ -256,6 +256,12 @@ class Rods(Constraint):
                 raise ValueError(f"Rods: rod {bad} joins two particles at the same point; give lengths")
             self._lengths = np.ascontiguousarray(lengths)
         else:
+            X = system.buffers().y[0]
+            same = np.flatnonzero((X[:, self.a] == X[:, self.b]).all(axis=0))
+            if same.size:  # J = (x_a - x_b) / |x_a - x_b| is undefined: the solve would drop the row
+                raise ValueError(f"Rods: rod {int(same[0])} joins particles {int(self.a[same[0]])} and "
+                                 f"{int(self.b[same[0]])} at the same point (its direction is undefined); "
+                                 "move them apart first")
             self._lengths = self._lengths_raw.copy()
         self._segments: np.ndarray | None = None
         self._baseline = _relative_violation(self.stretch(system.positions))
@@ -476,6 +482,12 @@ DIRECT_SINGULAR = 1e-6
 METHODS = ("auto", "cg", "direct")
 #: the projection's target |C| never goes below this many ulps of the largest coordinate (round-off)
 ROUND_OFF_ULPS = 16
+#: a step whose end state (before the projection) has a row's |C| beyond this many times the row's
+#: violation bound stopped resolving the constrained motion: stopped as diverging (measured, before the
+#: projection: <= 0.05 of the bound on the built-in scenes at steps `particleviz check` calls stable,
+#: <= 4.1 on runs that still end on their constraints at steps it calls unstable; 10^4 and more on the
+#: runs whose velocities the projection then left off the constraints, J v != 0)
+PROJECTION_START_LIMIT = 10.0
 #: a SHAKE iteration that shrinks the worst violation by less than this factor per step falls back to the
 #: Jacobian at the current point (counted in ``projection_fallbacks``)
 SHAKE_CONTRACTION = 0.5
@@ -831,8 +843,20 @@ class ConstraintSolver:
                 raise self._error(system, "non-finite", np.array([int(np.argmax(~np.isfinite(rel)))]),
                                   "the projection onto the constraints went non-finite",
                                   "the state overflowed: see the step size")
+            if newton == 0:
+                self._check_start(system, C, live, inv_scale, m)
             if worst <= 1.0:
-                break
+                # converged at the round-off floor of where the projection started; a step that flung a
+                # particle far off its constraint set that floor far above the projected coordinates'
+                now = ROUND_OFF_ULPS * np.finfo(np.float64).eps * float(np.abs(X[:, :b.n]).max(initial=0.0))
+                if now >= floor:
+                    break
+                floor = now
+                inv_scale = 1.0 / np.maximum(self.projection_tolerance * scale, floor)
+                rel = np.abs(live) * inv_scale
+                worst, previous = float(rel.max()), math.inf
+                if worst <= 1.0:
+                    break
             if newton == 0 and start is not None:
                 self._fill(system, start, V, self._idx0, self._J0, self._C0, self._rhs0)
                 Jd, idd = self._J0, self._idx0
@@ -864,6 +888,33 @@ class ConstraintSolver:
         self.projection_violation = float(np.abs(live).max())
         self._edited(system)
         return True
+
+    def _check_start(self, system, C: np.ndarray, live: np.ndarray, inv_scale: np.ndarray, m: int) -> None:
+        """Before the projection moves anything: stop on a step that left the constraints far beyond the
+        bound the solve allows (``diverging``), and on a row on fixed particles only that does not hold:
+        nothing can move it (the projection and the solve drop such rows), and the run went on silently
+        off the constraint."""
+        far = np.flatnonzero(~(np.abs(live[:m]) <= PROJECTION_START_LIMIT * self._limit[:m]))
+        if far.size:
+            r = int(far[np.argmax(np.abs(live[far]) / self._limit[far])])
+            raise self._error(system, "diverging", far,
+                              f"the step left the constraints before the projection: |C| = "
+                              f"{abs(float(live[r])):.3g} m, more than {PROJECTION_START_LIMIT:g}x the bound "
+                              f"{float(self._limit[r]):.3g} m",
+                              "the step is too long for the constrained motion (see `particleviz check "
+                              "SCENE --dt DT`)")
+        stuck = np.flatnonzero((live[:m] == 0.0) & ~(np.abs(C[:m]) * inv_scale <= 1.0))
+        if stuck.size:
+            idx = self._idx[stuck]
+            moves = system.buffers().free[np.where(idx >= 0, idx, 0)] * (idx >= 0)
+            stuck = stuck[~moves.any(axis=1)]  # (a free particle with an undefined J: the solve's to name)
+        if stuck.size:
+            r = int(stuck[0])
+            raise self._error(system, "singular", stuck,
+                              f"a row on fixed particles only does not hold: |C| = {abs(float(C[r])):.3g} m, "
+                              "and no free particle can move to satisfy it",
+                              "give lengths or points that hold where the fixed particles are, or free one "
+                              "of them (system.set_fixed(indices, False))")
 
     def project_velocities(self, system) -> None:
         """The velocity half of :meth:`project`: ``J v = 0`` at the current positions."""
