@@ -39,7 +39,7 @@ pytestmark = [pytest.mark.timeout(300),
 #: few examples on the default line (each runs a short simulation); the slow variant goes deeper
 FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow],
                 derandomize=True)
-DEEP = settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+DEEP = settings(max_examples=1000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 #: values a length, radius or feedback gain is drawn from: ordinary ones mostly, the hostile ones often
 odd = st.sampled_from([0.0, -1.0, math.nan, math.inf, -math.inf, 1e-300, 1e300])
