@@ -184,8 +184,9 @@ def test_an_error_in_a_force_field_names_the_step_and_what_was_recorded(tmp_path
 
 @pytest.mark.slow  # a rain run of 1.2 MB frames and a viewer process (~22 s)
 def test_view_says_a_file_is_incomplete(tmp_path):
-    # rain: 1.2 MB frames, so the file has several chunks
-    r = run_cli("run", "rain", "--steps", "30", "--every", "3", "--mcap", "r.mcap", cwd=tmp_path)
+    # rain of 10^5 drops: 1.2 MB frames, so the file has several chunks
+    r = run_cli("run", "rain", "--set", "count=100000", "--steps", "30", "--every", "3", "--mcap", "r.mcap",
+                cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     data = (tmp_path / "r.mcap").read_bytes()
     cut = tmp_path / "cut.mcap"
