@@ -1,7 +1,7 @@
 """particleviz: Witkin's particle-system dynamics, made fast and inspectable.
 
-The public API (see README.md): build a :class:`ParticleSystem`, add forces and colliders, step it with
-a :class:`Simulation` and stream frames to sinks from :mod:`particleviz.record`.
+The public API (see README.md and the docs/ site): build a :class:`ParticleSystem`, add forces and
+colliders, step it with a :class:`Simulation` and stream frames to sinks from :mod:`particleviz.record`.
 """
 
 from . import record

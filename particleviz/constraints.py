@@ -471,7 +471,7 @@ class Pins(Constraint):
 
 #: ``method="auto"`` runs CG and switches to the direct factorisation (SuperLU) for the scene's topology
 #: once a CG solve needs more than this many iterations or misses its tolerance (measured by
-#: ``particleviz bench constraints``, see the README's Constraints section: a factorisation of J W J^T
+#: ``particleviz bench constraints``, see docs/constraints.md: a factorisation of J W J^T
 #: costs about as much as 80 CG iterations, and one serves every solve at the same state)
 AUTO_CG_ITERATIONS = 100
 #: a direct solve is refined (``x += A^-1 (b - A x)``) up to this many times towards the tolerance, and

@@ -566,7 +566,7 @@ class ParticleSystem:
         Equal to :meth:`kinetic_energy` / :meth:`potential_energy` up to rounding (other summation
         order): uniform gravity's energy comes from the mass moment sum m x of the same pass; other
         forces' energies from their own ``potential_energy``. One pass instead of two energy passes and a
-        numpy float32 conversion (the README's recording section has the figures).
+        numpy float32 conversion (docs/speed.md has the figures).
         """
         ke, sx, sy, sz = kernels.frame_pass(self._y, self._mass, self._n, out)
         plan = self.plan()  # folded gravity is plan.g; folded drag has no energy; the rest accumulate

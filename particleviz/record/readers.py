@@ -66,9 +66,9 @@ def load_recording(path: str | os.PathLike[str], *, max_bytes: int | None = None
 
     Returns a :class:`Recording` (``scene, frames = load_recording(p)`` works). A file cut short or
     damaged gives its intact frames (for an ``.rrd``: every frame whose messages decode and whose
-    positions match their CRC-32; for an MCAP: the frames before a damaged chunk), ``complete=False``
-    and a :class:`RecordingWarning`; it never returns altered positions, and damaged bytes never kill
-    the process (see :func:`rrd_read`).
+    positions match their CRC-32; for an MCAP: the frames of every chunk whose CRC holds, up to a damaged
+    record length, which ends the read), ``complete=False`` and a :class:`RecordingWarning`; it never
+    returns altered positions, and damaged bytes never kill the process (see :func:`rrd_read`).
 
     ``max_bytes`` bounds the frames' positions (float64, bytes): only every k-th frame is kept when all
     would not fit (``Recording.stride`` is k). An MCAP is then read as it streams, so the whole read
