@@ -6,6 +6,7 @@ frames a scene the same way. All lengths in metres.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -14,7 +15,7 @@ from ..sink import auto_bounds, pad_bounds
 from .base import SceneInfo
 
 __all__ = ["EYE_DIRECTION", "RunBox", "auto_bounds", "eye", "nice_cell", "pad_bounds", "plane_patch",
-           "radius_of", "scene_box", "union_box"]
+           "radius_of", "scene_box"]
 
 #: the direction (from the scene's centre) an oblique 3-D camera looks from, before scaling
 EYE_DIRECTION = np.array([1.0, -1.5, 0.8])
@@ -108,24 +109,17 @@ class RunBox:
     def empty(self) -> bool:
         return not bool(np.all(self.lower <= self.upper))
 
-    def bounds(self) -> np.ndarray | None:
-        """``(2, 3)`` ``[lower, upper]`` (metres), or None before any finite point."""
-        return None if self.empty else np.stack([self.lower, self.upper])
-
-    def outside(self, center: np.ndarray, half: np.ndarray, dim: int) -> bool:
-        """True when some recorded point lies outside the box ``center`` ± ``half`` (2-D: x and y only)."""
+    def widened(self, scene: SceneInfo) -> SceneInfo | None:
+        """``scene`` with ``bounds`` widened to hold its opening box (:func:`scene_box`) and every point
+        recorded, or None when no recorded point lies outside that box (2-D: x and y only)."""
         if self.empty:
-            return False
-        k = 2 if dim == 2 else 3
+            return None
+        center, half = scene_box(scene)
+        k = 2 if scene.dim == 2 else 3
         tol = 1e-6 * max(float(np.max(half)), 1.0)
-        return bool(np.any(self.lower[:k] < center[:k] - half[:k] - tol)
-                    or np.any(self.upper[:k] > center[:k] + half[:k] + tol))
-
-
-def union_box(center: np.ndarray, half: np.ndarray, bounds: np.ndarray | None) -> np.ndarray:
-    """``(2, 3)`` corners of the smallest box holding ``center`` ± ``half`` and ``bounds`` (or only
-    the former when ``bounds`` is None)."""
-    lo, hi = center - half, center + half
-    if bounds is not None:
-        lo, hi = np.minimum(lo, bounds[0]), np.maximum(hi, bounds[1])
-    return np.stack([lo, hi])
+        if not (np.any(self.lower[:k] < center[:k] - half[:k] - tol)
+                or np.any(self.upper[:k] > center[:k] + half[:k] + tol)):
+            return None
+        lo = np.minimum(center - half, self.lower)
+        hi = np.maximum(center + half, self.upper)
+        return dataclasses.replace(scene, bounds=np.stack([lo, hi]))

@@ -512,16 +512,8 @@ class McapSink(Sink):
     def _widen_scene(self, b: Any) -> None:
         """The scene metadata again, ``bounds`` widened to the whole run, when the particles left the
         scene's box (writer side, after the last frame)."""
-        import dataclasses
-
-        from .framing import scene_box, union_box
-
-        scene = self._scene
-        if scene is None:
-            return
-        center, half = scene_box(scene)
-        if self._run_box.outside(center, half, scene.dim):
-            wide = dataclasses.replace(scene, bounds=union_box(center, half, self._run_box.bounds()))
+        wide = None if self._scene is None else self._run_box.widened(self._scene)
+        if wide is not None:
             b.metadata("particleviz.scene", {"scene": scene_to_json(wide)})
 
     def _write_slot(self, b: Any, slot: _Slot, t: int, seq: int) -> None:

@@ -293,15 +293,13 @@ class RerunSink(Sink):
         """At close, when the particles went beyond the opening view: a blueprint framing the whole run
         (made active, so Rerun opens with it), planes and the particle size re-sized to it, and the
         scene property's ``bounds`` widened to it (so ``particleviz view`` frames the run too)."""
-        import dataclasses
         import warnings
 
-        from .framing import scene_box, union_box
+        from .framing import scene_box
 
-        box = self._run_box
-        if not box.outside(self._center, self._half, self._dim):
+        scene = self._run_box.widened(self._scene)
+        if scene is None:
             return
-        scene = dataclasses.replace(self._scene, bounds=union_box(self._center, self._half, box.bounds()))
         radius = self._point_radius()
         self._scene, self._rec = scene, rec
         self._center, self._half = scene_box(scene)
