@@ -224,9 +224,8 @@ class Simulation:
         inside = cp is not None and self.integrator.locates_contacts  # per substep, by the integrator
         if cp is not None and not inside:
             cp.begin(b.y, b.free, n, self.dt)
-        solver = system.constraint_solver if system.constraints else None
-        if solver is not None and (not solver.projection or self.integrator.projection == "own"):
-            solver = None
+        # an integrator that projects inside its step ("own": Verlet's RATTLE) needs nothing here
+        solver = None if self.integrator.projection == "own" else system.projecting_solver()
         shake = solver is not None and self.integrator.projection == "shake"
         x0 = self._constraint_start(b) if shake else None
         try:

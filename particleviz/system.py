@@ -402,6 +402,14 @@ class ParticleSystem:
         self._constraint_solver = solver
         self.edits += 1
 
+    def projecting_solver(self):
+        """The :attr:`constraint_solver` when the system has constraints and its projection is on (the
+        step then projects the state back onto them), else None."""
+        if not self.constraints:
+            return None
+        solver = self.constraint_solver
+        return solver if solver.projection else None
+
     def snapshot(self) -> ParticleState:
         """A copy of everything about the particles that changes as the system runs (state, masses, pins,
         lifetimes, time); :meth:`restore` puts it back."""

@@ -153,9 +153,7 @@ class Verlet(Integrator):
         if not stamp_valid(self._a_stamp, stamp) or plan.velocity_dependent:
             self._accel(system, t)
         Y = b.y
-        solver = system.constraint_solver if plan.constrained else None
-        if solver is not None and not solver.projection:
-            solver = None
+        solver = system.projecting_solver()
         if solver is not None:
             np.copyto(self._x0[:, :n], Y[0, :, :n])
         kernels.velocity_verlet_kick_drift(Y, self._a, b.free, h, n)
