@@ -63,11 +63,15 @@ def _read(path: Path):
 
 
 def _assert_intact(got, whole, lost: set[int] = frozenset()) -> None:
-    """``got`` holds every frame of ``whole`` but those of ``lost``, with exactly its positions."""
+    """``got`` holds every frame of ``whole`` but those of ``lost``, with exactly its positions and
+    times, and its energies or nan (an energy lost with a damaged message) but never another value."""
     want = [f for f in whole.frames if f.step not in lost]
     assert [f.step for f in got.frames] == [f.step for f in want]
     for a, b in zip(got.frames, want, strict=True):
         np.testing.assert_array_equal(a.positions, b.positions)
+        assert a.time == b.time, (a.step, a.time, b.time)
+        for e in ("kinetic_energy", "potential_energy"):
+            assert np.isnan(getattr(a, e)) or getattr(a, e) == getattr(b, e), (a.step, e)
 
 
 def _messages(path: Path):
@@ -182,6 +186,91 @@ def test_a_damaged_positions_message_loses_its_frame_only(tmp_path):
     got, warned = _read(bad)
     _assert_intact(got, whole, lost)  # the frames after the damage are there too
     assert not got.complete and warned and len(lost) == 1
+
+
+def _with_flipped_value(data: bytearray, off: int, length: int, value: bytes, bit: int) -> bytearray:
+    """The file with bit ``bit`` of ``value`` (bytes found once in the message at ``off``'s Arrow IPC)
+    flipped and the message re-encoded as the writer would (so the damage decodes)."""
+    import pyarrow as pa
+
+    fields, raw = _arrow_ipc(data, off, length)
+    at = raw.find(value)
+    assert at >= 0 and raw.find(value, at + 1) < 0
+    bad = bytearray(raw)
+    bad[at + bit // 8] ^= 1 << (bit % 8)
+    fields[3] = (0, len(bad))
+    fields[5] = (2, pa.Codec("lz4_raw").compress(bytes(bad)).to_pybytes())
+    payload = _encode(fields)
+    return data[:off] + struct.pack("<QQ", 2, len(payload)) + payload + data[off + 16 + length :]
+
+
+def _entity_messages(path: Path, entity: str) -> list[tuple[int, int]]:
+    data = path.read_bytes()
+    msgs, _ = _messages(path)
+    return [(o, n) for o, k, n in msgs if k == 2 and _entity(_arrow_ipc(data, o, n)[1]) == entity]
+
+
+def test_a_flipped_bit_in_an_energy_is_found_and_the_frame_kept(tmp_path):
+    """The energies had no checksum: a flipped mantissa bit came back as a slightly different energy,
+    ``complete=True``; now the energy is nan, the frame (positions and time) kept, and the file is
+    named damaged."""
+    whole_path = _record(tmp_path, ".rrd")
+    whole = load_recording(whole_path)
+    data = bytearray(whole_path.read_bytes())
+    off, n = _entity_messages(whole_path, "/energy/kinetic")[FRAMES // 2]
+    (step,) = _steps_of(data, off, n)
+    frame = next(f for f in whole.frames if f.step == step)
+    value = struct.pack("<d", frame.kinetic_energy)
+    bad = tmp_path / "energy.rrd"
+    bad.write_bytes(bytes(_with_flipped_value(data, off, n, value, bit=3)))  # a low mantissa bit
+    got, warned = _read(bad)
+    _assert_intact(got, whole)  # every frame, none altered
+    kept = next(f for f in got.frames if f.step == step)
+    assert np.isnan(kept.kinetic_energy)
+    assert not got.complete and warned and f"energies of step {step} fail" in got.problem
+
+
+def test_a_flipped_bit_in_a_frame_time_loses_that_frame_only(tmp_path):
+    """The frame times had no checksum: a flipped bit in a ``/particles`` row's ``sim_time`` moved the
+    frame in time, silently; now that one frame is dropped and named."""
+    whole_path = _record(tmp_path, ".rrd")
+    whole = load_recording(whole_path)
+    data = bytearray(whole_path.read_bytes())
+    off, n = _positions_messages(whole_path)[FRAMES // 2]
+    (step,) = _steps_of(data, off, n)
+    frame = next(f for f in whole.frames if f.step == step)
+    value = struct.pack("<q", int(round(frame.time * 1e9)))
+    bad = tmp_path / "time.rrd"
+    bad.write_bytes(bytes(_with_flipped_value(data, off, n, value, bit=0)))
+    got, warned = _read(bad)
+    _assert_intact(got, whole, {step})
+    assert not got.complete and warned and f"time of step {step} fails" in got.problem
+
+
+def test_a_flipped_bit_in_a_velocity_drops_that_frame_velocities_only(tmp_path):
+    """``load_velocities`` read with rerun's own reader, unchecked (and a damaged file could abort it);
+    it now reads through ``load_recording``: the frame keeps its positions, loses its velocities."""
+    from particleviz.record.velocities import load_velocities
+
+    whole_path = _record(tmp_path, ".rrd")
+    whole = load_recording(whole_path)
+    whole_v = load_velocities(whole_path)
+    assert sorted(whole_v) == [f.step for f in whole.frames]
+    data = bytearray(whole_path.read_bytes())
+    off, n = _positions_messages(whole_path)[FRAMES // 2]
+    (step,) = _steps_of(data, off, n)
+    value = whole_v[step].tobytes()  # the frame's float32 velocities, found once in its message
+    bad = tmp_path / "velocity.rrd"  # a low mantissa bit of particle 5's v_z
+    bad.write_bytes(bytes(_with_flipped_value(data, off, n, value, bit=8 * (5 * 12 + 8) + 3)))
+    got, warned = _read(bad)
+    _assert_intact(got, whole)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        got_v = load_velocities(bad)
+    assert any(f"velocities of step {step} fail" in str(w.message) for w in caught)
+    assert sorted(got_v) == sorted(set(whole_v) - {step})
+    for s, v in got_v.items():
+        np.testing.assert_array_equal(v, whole_v[s])
 
 
 def _steps_of(data: bytearray, off: int, n: int) -> list[int]:
@@ -375,3 +464,38 @@ def test_a_damaged_chunk_in_an_mcap_cut_short_loses_that_chunk_only(tmp_path):
     assert lost and len(lost) < FRAMES // 2
     assert max(lost) < got.frames[-1].step  # frames after the damaged chunk are read (were lost)
     _assert_intact(got, whole, lost | {f.step for f in whole.frames if f.step > got.frames[-1].step})
+
+
+@pytest.mark.parametrize("edit", ["beyond the file", "longer", "shorter"])
+def test_a_damaged_chunk_length_in_an_mcap_cut_short_loses_that_chunk_only(tmp_path, edit):
+    """A chunk's record length is not covered by its CRC: a damaged one used to end the front-to-back
+    read there, losing every intact chunk after it; now the next whole chunk is found."""
+    whole_path = _record(tmp_path, ".mcap")
+    whole = load_recording(whole_path)
+    data = whole_path.read_bytes()
+    summary_start = struct.unpack_from("<Q", data, len(data) - 8 - 20)[0]
+    cut = bytearray(data[: summary_start - 20])  # a killed writer: no summary, the end cut
+    chunks, off = [], 8
+    while off + 9 <= len(cut):
+        op, length = struct.unpack_from("<BQ", cut, off)
+        if off + 9 + length > len(cut):
+            break
+        if op == 0x06:
+            chunks.append((off, length))
+        off += 9 + length
+    assert len(chunks) >= 4
+    at, length = chunks[len(chunks) // 2]
+    undamaged = tmp_path / "undamaged_cut.mcap"
+    undamaged.write_bytes(bytes(cut))
+    ref = load_recording(undamaged)
+    damaged = {"beyond the file": 1 << 40, "longer": length + 7, "shorter": length - 7}[edit]
+    struct.pack_into("<Q", cut, at + 1, damaged)
+    bad = tmp_path / "cut.mcap"
+    bad.write_bytes(bytes(cut))
+    got, warned = _read(bad)
+    assert not got.complete and "length field is damaged" in got.problem and warned
+    lost = {f.step for f in ref.frames} - {f.step for f in got.frames}
+    assert lost and len(lost) < FRAMES // 4  # the frames of the one damaged chunk
+    after = [f.step for f in ref.frames if f.step > max(lost)]
+    assert after and after == [f.step for f in got.frames if f.step > max(lost)]  # were all lost
+    _assert_intact(got, whole, lost | {f.step for f in whole.frames if f.step > ref.frames[-1].step})

@@ -1,8 +1,9 @@
 """Per-particle velocities in both recordings (issue 23): read back equal to the simulation's, as float32.
 
 The truth is the simulation's own velocities at each recorded step (a sink that keeps every frame's
-copy); the files are read with :func:`particleviz.record.velocities.load_velocities` (rerun's
-``RrdReader``, ``mcap``'s reader with the Foxglove schema) and, for positions, the library's reader.
+copy); the files are read with :func:`particleviz.record.velocities.load_velocities` (the library's
+reader, over rerun's ``RrdReader`` and ``mcap``'s reader with the Foxglove schema) and, for positions,
+the same reader.
 """
 
 from __future__ import annotations

@@ -14,6 +14,10 @@ from .base import ColliderInfo, Frame, SceneInfo
 #: format tag stored beside the scene description; bump when the layout changes
 FORMAT = "particleviz-recording/1"
 
+#: the component of the ``.rrd``'s ``/particles`` that holds the velocities (written by the
+#: ``RerunSink``, read by ``load_recording(velocities=True)``)
+VELOCITIES = "velocities"
+
 
 def frame_points_f32(frame: Frame, out: np.ndarray) -> np.ndarray:
     """Fill ``out`` ((N, 3) float32 C-contiguous) with the frame's positions (z = 0 in 2-D); returns it.

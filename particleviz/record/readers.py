@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 import zlib
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -20,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ._files import scene_from_json
+from ._files import VELOCITIES, scene_from_json
 from .base import Frame, SceneInfo
 
 _RRD_MAGIC = b"RRF"
@@ -61,18 +62,24 @@ class Recording(tuple):
         return self
 
 
-def load_recording(path: str | os.PathLike[str], *, max_bytes: int | None = None) -> Recording:
+def load_recording(path: str | os.PathLike[str], *, max_bytes: int | None = None,
+                   velocities: bool = False) -> Recording:
     """Load a ``.rrd`` or ``.mcap`` recording (chosen by its magic bytes).
 
     Returns a :class:`Recording` (``scene, frames = load_recording(p)`` works). A file cut short or
     damaged gives its intact frames (for an ``.rrd``: every frame whose messages decode and whose
-    positions match their CRC-32; for an MCAP: the frames of every chunk whose CRC holds, up to a damaged
-    record length, which ends the read), ``complete=False`` and a :class:`RecordingWarning`; it never
-    returns altered positions, and damaged bytes never kill the process (see :func:`rrd_read`).
+    positions match their CRC-32; for an MCAP: the frames of every chunk whose CRC holds, a damaged
+    record length passed by finding the next whole chunk), ``complete=False`` and a
+    :class:`RecordingWarning`; it never returns altered positions, and damaged bytes never kill the
+    process (see :func:`rrd_read`).
 
     ``max_bytes`` bounds the frames' positions (float64, bytes): only every k-th frame is kept when all
     would not fit (``Recording.stride`` is k). An MCAP is then read as it streams, so the whole read
     stays near that bound; an ``.rrd``'s decoded chunks are held while it is read (about its size).
+
+    ``velocities=True`` also gives each frame the velocities recorded with it (``Frame.velocities``,
+    ``(N, dim)`` float32 m/s, None for a frame recorded without them or whose velocities fail their
+    CRC-32), with the same checks as the positions.
 
     Raises:
         FileNotFoundError: no file at ``path``.
@@ -90,9 +97,9 @@ def load_recording(path: str | os.PathLike[str], *, max_bytes: int | None = None
     if max_bytes is not None and not max_bytes > 0:
         raise ValueError(f"max_bytes must be > 0, got {max_bytes!r}")
     if head.startswith(_MCAP_MAGIC):
-        rec = _load_mcap(p, max_bytes=max_bytes)
+        rec = _load_mcap(p, max_bytes=max_bytes, velocities=velocities)
     elif head.startswith(_RRD_MAGIC):
-        rec = _load_rrd(p, max_bytes=max_bytes)
+        rec = _load_rrd(p, max_bytes=max_bytes, velocities=velocities)
     else:
         raise ValueError(f"{str(p)!r} is not a recording: it starts with {head[:8]!r}, neither an .rrd "
                          "(RRF2) nor an .mcap (\\x89MCAP0) file")
@@ -116,7 +123,6 @@ def _summary_damaged(path: str | os.PathLike[str]) -> bool:
     """True when the MCAP's summary section fails the footer's ``summary_crc`` (a CRC-32 of the bytes
     from the summary's start through the footer's ``summary_offset_start``; 0 means not written).
     ``mcap``'s reader does not check it, and a damaged schema copy there made decoding fail."""
-    import struct
 
     size = os.path.getsize(path)
     footer = 8 + 1 + 8 + 20  # magic, opcode + length, summary_start, summary_offset_start, summary_crc
@@ -216,10 +222,12 @@ def _mcap_records(path: str | os.PathLike[str], use_summary: bool, state: dict[s
 def _walk_mcap(path: str | os.PathLike[str], bad: list[str]) -> Iterator[Any]:
     """The schema, channel, metadata and message records of an MCAP's data section, front to back
     (``mcap``'s stream reader stops at the first damaged chunk): a chunk that fails its CRC or a
-    record that does not decode is skipped and named in ``bad``; the walk ends at the data section's
-    end, at a record cut short (a killed writer) or at a record length beyond the file."""
+    record that does not decode is skipped and named in ``bad``; a record whose length field is
+    damaged (an unknown opcode, a length beyond the file or one that disagrees with the chunk's own
+    fields) is passed by finding the next whole chunk (:func:`_next_chunk`). The walk ends at the
+    data section's end or at a record cut short (a killed writer), where no whole chunk follows."""
     import io
-    import struct
+    import mmap
 
     from mcap.data_stream import ReadDataStream
     from mcap.opcode import Opcode
@@ -227,35 +235,81 @@ def _walk_mcap(path: str | os.PathLike[str], bad: list[str]) -> Iterator[Any]:
     from mcap.stream_reader import breakup_chunk
 
     readers = {Opcode.SCHEMA: Schema.read, Opcode.CHANNEL: Channel.read, Opcode.METADATA: Metadata.read}
-    size = os.path.getsize(path)
+    known = {int(op) for op in Opcode}
     with open(path, "rb") as f:
         if f.read(8)[:5] != _MCAP_MAGIC:
             return
-        while True:
-            at = f.tell()
-            head = f.read(9)
-            if len(head) < 9:
+        size = os.fstat(f.fileno()).st_size
+        if size <= 8:
+            return
+        buf = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+    with buf:
+        at = 8
+        while at + 9 <= size:
+            op, length = struct.unpack_from("<BQ", buf, at)
+            if op == Opcode.DATA_END:  # the summary repeats the schemas
                 return
-            op, length = struct.unpack("<BQ", head)
-            if op == Opcode.DATA_END or length > size - at - 9:  # the summary repeats the schemas
-                return
-            body = f.read(length)
-            if op not in readers and op not in (Opcode.MESSAGE, Opcode.CHUNK):
+            whole = op in known and length <= size - at - 9
+            if op == Opcode.CHUNK and whole:
+                whole = _chunk_length(buf, at + 9, size) == length
+            if not whole:
+                after = _next_chunk(buf, at + 1, size)
+                if after is None:  # nothing whole follows: the file was cut here
+                    return
+                bad.append(f"the record at byte {at} (its length field is damaged)")
+                at = after
                 continue
-            try:
-                stream = ReadDataStream(io.BytesIO(body))
-                if op == Opcode.CHUNK:
-                    records = [r for r in breakup_chunk(Chunk.read(stream), validate_crc=True)
-                               if isinstance(r, Schema | Channel | Message | Metadata)]
-                elif op == Opcode.MESSAGE:
-                    records = [Message.read(stream, length)]
+            body = bytes(buf[at + 9 : at + 9 + length])
+            if op in readers or op in (Opcode.MESSAGE, Opcode.CHUNK):
+                try:
+                    stream = ReadDataStream(io.BytesIO(body))
+                    if op == Opcode.CHUNK:
+                        records = [r for r in breakup_chunk(Chunk.read(stream), validate_crc=True)
+                                   if isinstance(r, Schema | Channel | Message | Metadata)]
+                    elif op == Opcode.MESSAGE:
+                        records = [Message.read(stream, length)]
+                    else:
+                        records = [readers[Opcode(op)](stream)]
+                except Exception as exc:  # damaged: skip this record, read on
+                    what = "chunk" if op == Opcode.CHUNK else "record"
+                    bad.append(f"the {what} at byte {at} ({' '.join(str(exc).split())[:80]})")
                 else:
-                    records = [readers[Opcode(op)](stream)]
-            except Exception as exc:  # damaged: skip this record, read on
-                what = "chunk" if op == Opcode.CHUNK else "record"
-                bad.append(f"the {what} at byte {at} ({' '.join(str(exc).split())[:80]})")
-                continue
-            yield from records
+                    yield from records
+            at += 9 + length
+
+
+#: the compressions a chunk may name (the MCAP spec's, and the empty string for none)
+_COMPRESSIONS = (b"", b"lz4", b"zstd")
+
+
+def _chunk_length(buf: Any, body: int, size: int) -> int | None:
+    """The record length a chunk whose body starts at byte ``body`` has by its own fields (start and
+    end time, sizes, CRC, compression, records length), or None where they do not fit the file."""
+    fixed = 8 + 8 + 8 + 4 + 4  # start, end, uncompressed size, CRC, compression's length
+    if body + fixed > size:
+        return None
+    (n,) = struct.unpack_from("<I", buf, body + fixed - 4)
+    if n > 4 or body + fixed + n + 8 > size:
+        return None
+    if bytes(buf[body + fixed : body + fixed + n]) not in _COMPRESSIONS:
+        return None
+    (records,) = struct.unpack_from("<Q", buf, body + fixed + n)
+    length = fixed + n + 8 + records
+    return length if body + length <= size else None
+
+
+def _next_chunk(buf: Any, start: int, size: int) -> int | None:
+    """The offset of the first chunk record at or after ``start`` whose fields are consistent with
+    each other and with the file (its CRC is checked when it is read), or None."""
+    at = start
+    while True:
+        at = buf.find(b"\x06", at, size - 9)
+        if at < 0:
+            return None
+        (length,) = struct.unpack_from("<Q", buf, at + 1)
+        if _chunk_length(buf, at + 9, size) == length:
+            return at
+        at += 1
 
 
 def _has_footer(path: str | os.PathLike[str]) -> bool:
@@ -270,7 +324,7 @@ def load_mcap(path: str | os.PathLike[str]) -> tuple[SceneInfo, list[Frame]]:
 
 
 def _load_mcap(path: str | os.PathLike[str], use_summary: bool = True,
-               max_bytes: int | None = None) -> Recording:
+               max_bytes: int | None = None, velocities: bool = False) -> Recording:
     """The recording, read as it streams: a ``/particles`` message is decoded when it arrives (kept as
     float32 until the end), and with ``max_bytes`` only every k-th one, k chosen at the first one so that
     the frames' float64 positions stay within ``max_bytes``."""
@@ -284,8 +338,8 @@ def _load_mcap(path: str | os.PathLike[str], use_summary: bool = True,
     decoders = DecoderFactory()
     decode = None
     # kept cloud index -> (its rank among the clouds at its log time, log time [ns], sequence,
-    # (n, 3) float32 positions)
-    clouds: dict[int, tuple[int, int, int, np.ndarray]] = {}
+    # (n, 3) float32 positions, (n, 3) float32 velocities or None)
+    clouds: dict[int, tuple[int, int, int, np.ndarray, np.ndarray | None]] = {}
     # log time [ns] -> (step, time [s], energies [J], step time [ms]) of the frames logged at that time
     energy: dict[int, list[tuple[int, float, float, float, float]]] = {}
     seen_at: dict[int, int] = {}  # log time [ns] -> clouds seen at that time
@@ -325,7 +379,8 @@ def _load_mcap(path: str | os.PathLike[str], use_summary: bool = True,
                         decode = decoders.decoder_for(ch.message_encoding, schemas.get(ch.schema_id))
                     except Exception as exc:  # a damaged schema: the data section holds the other copy
                         if use_summary:
-                            return _load_mcap(path, use_summary=False, max_bytes=max_bytes)
+                            return _load_mcap(path, use_summary=False, max_bytes=max_bytes,
+                                              velocities=velocities)
                         raise ValueError(f"{str(path)!r}: the /particles schema does not decode ({exc})"
                                          ) from None
                     if decode is None:
@@ -335,11 +390,13 @@ def _load_mcap(path: str | os.PathLike[str], use_summary: bool = True,
                 seen_at[int(r.log_time)] = nth + 1
                 if n_clouds % stride == 0:
                     try:
-                        xyz = _cloud_xyz(decode(r.data))
+                        cloud = decode(r.data)
+                        xyz = _cloud_xyz(cloud)
+                        vel = _cloud_fields(cloud, ("vx", "vy", "vz")) if velocities else None
                     except Exception as exc:  # an undecodable point cloud: the file is damaged from here on
                         complete_override = f"damaged: /particles message {n_clouds} does not decode ({exc})"
                         continue
-                    clouds[n_clouds] = (nth, int(r.log_time), int(r.sequence), xyz)
+                    clouds[n_clouds] = (nth, int(r.log_time), int(r.sequence), xyz, vel)
                 n_clouds += 1
     complete, problem = bool(state["complete"]), state["problem"]
     if complete_override is not None:
@@ -355,7 +412,7 @@ def _load_mcap(path: str | os.PathLike[str], use_summary: bool = True,
     dim = scene.dim if scene is not None else 3
     frames: list[Frame] = []
     for i in sorted(clouds):
-        nth, log_time, seq, xyz = clouds.pop(i)  # float32 dropped as its float64 frame is made
+        nth, log_time, seq, xyz, vel = clouds.pop(i)  # float32 dropped as its float64 frame is made
         got = paired(nth, log_time)
         if got is not None:
             step, t, ke, pe, ms = got
@@ -375,6 +432,7 @@ def _load_mcap(path: str | os.PathLike[str], use_summary: bool = True,
                 potential_energy=pe,
                 step_seconds=1e-3 * ms,
                 springs=None if springs is None else np.asarray(springs, dtype=np.int64).reshape(-1, 2),
+                velocities=None if vel is None else vel[:, :dim],
             )
         )
     if scene is None:
@@ -401,14 +459,27 @@ def _thin(n: int, frame_bytes: int, max_bytes: int) -> int:
 def _cloud_xyz(cloud: Any) -> np.ndarray:
     """``(N, 3)`` float32 positions from a decoded ``foxglove.PointCloud`` (float32 x/y/z fields)."""
     stride = int(cloud.point_stride)
+    offsets = {f.name: int(f.offset) for f in cloud.fields}
+    if stride == 12 and [offsets.get(k) for k in "xyz"] == [0, 4, 8]:
+        n = len(cloud.data) // 12
+        return np.frombuffer(cloud.data, dtype=np.float32, count=3 * n).reshape(n, 3)
+    xyz = _cloud_fields(cloud, ("x", "y", "z"), missing_ok=True)
+    assert xyz is not None
+    return xyz
+
+
+def _cloud_fields(cloud: Any, names: tuple[str, ...], missing_ok: bool = False) -> np.ndarray | None:
+    """``(N, len(names))`` float32 of the named float32 fields of a decoded ``foxglove.PointCloud``;
+    None when a field is absent (zeros with ``missing_ok``)."""
+    stride = int(cloud.point_stride)
     raw = np.frombuffer(cloud.data, dtype=np.uint8)
     n = raw.size // stride if stride else 0
     offsets = {f.name: int(f.offset) for f in cloud.fields}
-    if stride == 12 and [offsets.get(k) for k in "xyz"] == [0, 4, 8]:
-        return np.frombuffer(cloud.data, dtype=np.float32, count=3 * n).reshape(n, 3)
+    if not missing_ok and any(k not in offsets for k in names):
+        return None
     rows = raw[: n * stride].reshape(n, stride)
     cols = [rows[:, offsets[k] : offsets[k] + 4].copy().view(np.float32).ravel() if k in offsets
-            else np.zeros(n, np.float32) for k in "xyz"]
+            else np.zeros(n, np.float32) for k in names]
     return np.stack(cols, axis=1)
 
 
@@ -633,13 +704,19 @@ def load_rrd(path: str | os.PathLike[str]) -> tuple[SceneInfo, list[Frame]]:
     return _load_rrd(path)
 
 
-def _load_rrd(path: str | os.PathLike[str], max_bytes: int | None = None) -> Recording:
+def _load_rrd(path: str | os.PathLike[str], max_bytes: int | None = None,
+              velocities: bool = False) -> Recording:
     chunks, complete, problem = rrd_read(path)
     scene: SceneInfo | None = None
     positions: dict[int, tuple[float, np.ndarray]] = {}
     scalars: dict[str, dict[int, float]] = {}
     topo: dict[int, np.ndarray] = {}
     crcs: dict[int, int] = {}
+    time_crcs: dict[int, int] = {}  # CRC-32 of (step, sim_time ns), per step
+    energy_crcs: dict[int, int] = {}  # CRC-32 of (kinetic[, potential]) float64, per step
+    nanos: dict[int, int] = {}  # the positions' sim_time as stored, ns
+    vel: dict[int, np.ndarray] = {}  # flat float32 velocities, per step (with ``velocities`` only)
+    vel_crcs: dict[int, int] = {}
     dim = 3
     for c in chunks:
         ep = c.entity_path
@@ -659,9 +736,15 @@ def _load_rrd(path: str | os.PathLike[str], max_bytes: int | None = None) -> Rec
                 continue
             if "Points2D" in str(rb.schema.names):
                 dim = 2
-            times = _seconds(rb.column("sim_time")) if "sim_time" in rb.schema.names else steps * 0.0
-            for s, t, v in zip(steps, times, _list_values(col), strict=True):
-                positions[int(s)] = (float(t), v)
+            ns = (_nanoseconds(rb.column("sim_time")) if "sim_time" in rb.schema.names
+                  else np.zeros(len(steps), np.int64))
+            for s, t, v in zip(steps, ns, _list_values(col), strict=True):
+                positions[int(s)] = (float(t) * 1e-9, v)
+                nanos[int(s)] = int(t)
+            vcol = _column(rb, VELOCITIES) if velocities else None
+            if vcol is not None:
+                for s, v in zip(steps, _list_values(vcol), strict=True):
+                    vel[int(s)] = v
         elif ep in ("/energy/kinetic", "/energy/potential", "/timing/step_ms"):
             col = _column(rb, "scalars")
             if col is None:
@@ -670,12 +753,14 @@ def _load_rrd(path: str | os.PathLike[str], max_bytes: int | None = None) -> Rec
             for s, v in zip(steps, _list_values(col), strict=True):
                 d[int(s)] = float(v[0]) if len(v) else 0.0
         elif ep == "/particleviz/checksum":
-            col = _column(rb, "positions_crc32")
-            if col is None:
-                continue
-            for s, v in zip(steps, _list_values(col), strict=True):
-                if len(v):
-                    crcs[int(s)] = int(v[0])
+            for name, into in (("positions_crc32", crcs), ("time_crc32", time_crcs),
+                               ("energy_crc32", energy_crcs), ("velocities_crc32", vel_crcs)):
+                col = _column(rb, name)
+                if col is None:  # time and energy checksums: recordings since 2026-12
+                    continue
+                for s, v in zip(steps, _list_values(col), strict=True):
+                    if len(v):
+                        into[int(s)] = int(v[0])
         elif ep == "/springs/topology":
             col = _column(rb, "pairs")
             if col is None:
@@ -693,6 +778,27 @@ def _load_rrd(path: str | os.PathLike[str], max_bytes: int | None = None) -> Rec
         positions = {k: v for k, v in positions.items() if k not in set(bad)}
         complete = False
         problem = _join(problem, f"damaged: the positions of step{_steps(bad)} fail their CRC-32")
+    bad_time = [s for s in sorted(positions) if s in time_crcs
+                and _crc_of(np.int64(s), np.int64(nanos[s])) != time_crcs[s]]
+    if bad_time:  # the frame's step or time is damaged: it cannot be placed
+        positions = {k: v for k, v in positions.items() if k not in set(bad_time)}
+        bad += bad_time
+        complete = False
+        problem = _join(problem, f"damaged: the time of step{_steps(bad_time)} fails its CRC-32")
+    potential = bool(pe) and getattr(scene, "has_potential", True)
+    bad_energy = [s for s in sorted(positions) if s in energy_crcs and s in ke and (s in pe or not potential)
+                  and _crc_of(*([ke[s], pe[s]] if potential else [ke[s]])) != energy_crcs[s]]
+    if bad_energy:  # keep the frame (its positions and time hold), its energies unknown
+        ke = {k: v for k, v in ke.items() if k not in set(bad_energy)}
+        pe = {k: v for k, v in pe.items() if k not in set(bad_energy)}
+        complete = False
+        problem = _join(problem, f"damaged: the energies of step{_steps(bad_energy)} fail their CRC-32")
+    bad_vel = [s for s in sorted(vel) if s in positions and s in vel_crcs
+               and zlib.crc32(np.ascontiguousarray(vel[s], np.float32).data) != vel_crcs[s]]
+    if bad_vel:  # keep the frame, without its velocities
+        vel = {k: v for k, v in vel.items() if k not in set(bad_vel)}
+        complete = False
+        problem = _join(problem, f"damaged: the velocities of step{_steps(bad_vel)} fail their CRC-32")
     if not complete and "damaged" not in (problem or ""):  # cut short: a last frame may be cut between
         # its messages; keep the frames whose every part arrived (potential energy where the scene has one)
         want_pe = bool(pe) and getattr(scene, "has_potential", True)
@@ -723,6 +829,8 @@ def _load_rrd(path: str | os.PathLike[str], max_bytes: int | None = None) -> Rec
             potential_energy=pe.get(s, 0.0 if not pe else nan),
             step_seconds=1e-3 * ms.get(s, 0.0),
             springs=topo.get(s),
+            velocities=(vel[s].astype(np.float32).reshape(-1, dim)
+                        if s in vel and vel[s].size == v.size else None),
         )
         for s, (t, v) in sorted(positions.items())
     ]
@@ -739,11 +847,17 @@ def _join(problem: str | None, more: str) -> str:
     return more if not problem else f"{problem}; {more}"
 
 
-def _seconds(col: Any) -> np.ndarray:
-    """A pyarrow duration column as float64 seconds."""
+def _nanoseconds(col: Any) -> np.ndarray:
+    """A pyarrow duration column as int64 nanoseconds (as Rerun stores it)."""
     import pyarrow as pa
 
-    return col.cast(pa.int64()).to_numpy().astype(np.float64) * 1e-9
+    return col.cast(pa.int64()).to_numpy(zero_copy_only=False).astype(np.int64)
+
+
+def _crc_of(*values: Any) -> int:
+    """CRC-32 of ``values`` as little-endian 8-byte words (the writer's ``row_crc32`` of one frame)."""
+    words = [np.asarray(v, dtype=np.int64 if isinstance(v, np.integer) else np.float64) for v in values]
+    return zlib.crc32(b"".join(w.astype(w.dtype.newbyteorder("<")).tobytes() for w in words))
 
 
 def describe(frames: Iterable[Frame]) -> str:

@@ -20,8 +20,11 @@ Layout of the recording (application id ``particleviz``):
   step timed yet) has no step-time sample;
 * recording property ``particleviz`` — ``AnyValues(scene=<SceneInfo as JSON>)`` (with the pins,
   :func:`~particleviz.record._files.scene_to_json`), for the reader;
-* ``/particleviz/checksum`` — ``AnyValues(positions_crc32=...)``: CRC-32 of each frame's float32
-  positions, so the reader finds damaged bytes (rrd itself has no checksum);
+* ``/particleviz/checksum`` — ``AnyValues(positions_crc32=..., time_crc32=..., energy_crc32=...,
+  velocities_crc32=...)``: CRC-32s of each frame's float32 positions, of its step and ``sim_time``
+  nanoseconds (int64), of its energies (float64, the potential only where recorded) and of its float32
+  velocities (in batches that have them), so the reader finds damaged bytes (rrd itself has no
+  checksum; :func:`row_crc32`);
 * a default blueprint, laid out for what a reviewer looks at first: the motion (the spatial view, framed
   on ``SceneInfo.bounds`` by an initial eye / 2-D visual bounds; when the particles went beyond that box,
   ``close()`` sends a second blueprint, made active, framing the box of the whole run, resizes the planes'
@@ -355,6 +358,7 @@ class RerunSink(Sink):
         self._spr_rows: list[int] = []  # index of the frames that have springs
         self._spr_counts: list[int] = []
         self._crcs: list[int] = []  # CRC-32 of each frame's float32 positions (the reader checks them)
+        self._vel_crcs: list[int] = []  # and of its float32 velocities, while every frame has them
 
     def _new_buf(self, rows_per_frame: int, rows: int) -> np.ndarray:
         """A float32 ``(cap, dim)`` batch buffer in memory Arrow owns (see :func:`arrow_buffer_array`)."""
@@ -398,11 +402,14 @@ class RerunSink(Sink):
         if vel is not None:
             if frame.velocities is None:
                 self._vel_all = False
-            elif self._dim == 3:
-                pack_points_f32(frame.velocities, vel[self._pos_used : self._pos_used + n])
             else:
-                with np.errstate(over="ignore", invalid="ignore"):
-                    vel[self._pos_used : self._pos_used + n] = frame.velocities
+                rows = vel[self._pos_used : self._pos_used + n]
+                if self._dim == 3:
+                    pack_points_f32(frame.velocities, rows)
+                else:
+                    with np.errstate(over="ignore", invalid="ignore"):
+                        rows[...] = frame.velocities
+                self._vel_crcs.append(zlib.crc32(rows.data))
         self._pos_used += n
         self._crcs.append(zlib.crc32(dst.data))  # rrd has no checksum of its own: flipped bytes would pass
         if m:
@@ -439,6 +446,7 @@ class RerunSink(Sink):
             pe=np.asarray(self._pe),
             ms=np.asarray(self._ms),
             crcs=np.asarray(self._crcs, dtype=np.uint32),
+            velocity_crcs=np.asarray(self._vel_crcs, dtype=np.uint32),
         )
         self._run_box.add(batch.points)  # one reduction per batch: where the view must reach at close
         # the buffers go with the batch (Rerun keeps zero-copy references until it has written them)
@@ -453,7 +461,9 @@ class RerunSink(Sink):
     def _send(self, b: _Batch) -> None:
         """Rerun's side of one batch (the worker thread, or the caller without one)."""
         rr, rec = self._rr, self._rec_for_worker
-        steps, times = b.steps, b.times
+        steps = b.steps
+        # the nanoseconds Rerun would store for these seconds, made here so the checksum covers them
+        times = (b.times * 1e9).astype("timedelta64[ns]")
         idx = [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=times)]
         columns = [self._arrow.points(b.points, b.lengths)]
         if b.velocities is not None:
@@ -467,9 +477,13 @@ class RerunSink(Sink):
             ]
             col = self._arrow.strips(b.springs, b.spring_counts)
             rec.send_columns("springs", indexes=sidx, columns=[col])
-        rec.send_columns("particleviz/checksum", indexes=idx,
-                         columns=rr.AnyValues.columns(positions_crc32=b.crcs))
         ke = b.ke
+        energies = [ke, b.pe] if self._scene.has_potential else [ke]
+        sums = {"positions_crc32": b.crcs, "time_crc32": row_crc32(steps, times.view(np.int64)),
+                "energy_crc32": row_crc32(*energies)}
+        if b.velocities is not None:
+            sums["velocities_crc32"] = b.velocity_crcs
+        rec.send_columns("particleviz/checksum", indexes=idx, columns=rr.AnyValues.columns(**sums))
         series = [("energy/kinetic", ke)]
         if self._scene.has_potential:
             series += [("energy/potential", b.pe), ("energy/total", ke + b.pe)]
@@ -703,6 +717,14 @@ class _Batch:
     pe: np.ndarray
     ms: np.ndarray
     crcs: np.ndarray  # (frames,) uint32: CRC-32 of each frame's float32 positions
+    velocity_crcs: np.ndarray  # (frames,) uint32: of its float32 velocities (with velocities only)
+
+
+def row_crc32(*columns: np.ndarray) -> np.ndarray:
+    """``(frames,)`` uint32: for each frame, the CRC-32 of its values in ``columns`` (each ``(frames,)``,
+    int64 or float64) as little-endian 8-byte words in that order (what the reader recomputes)."""
+    rows = np.stack([np.ascontiguousarray(c).view("<u8") for c in columns], axis=1)
+    return np.fromiter((zlib.crc32(r.data) for r in rows), dtype=np.uint32, count=len(rows))
 
 
 def arrow_buffer_array(rows: int, dim: int) -> np.ndarray:
