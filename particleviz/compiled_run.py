@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 
 from .clock import Clock, stability_error
+from .errors import StepSizeError
 from .records import FusedColliders, MouseRecord, SpringSet
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -281,9 +282,8 @@ def advance(program: Program, system: ParticleSystem, integrator: Any, clock: Cl
     if status == 1:
         t_fail = t0 if done == 1 else clock.time(step0 + done - 1)
         error = stability_error(step0 + done, t_fail, system.buffers().y[:, :, :system.n], dt)
-    elif status == 2:
-        error = RuntimeError(f"{integrator.name}: step size underflow at t = {fstats[0]:.9g} s")
-    elif status == 3:
-        error = RuntimeError(f"{integrator.name}: more than {integrator.max_substeps} substeps in one frame "
-                             f"at t = {float(fstats[0])}")
+    elif status in (2, 3):  # the step after the last one done failed
+        t_fail = t0 if done == 0 else clock.time(step0 + done)
+        error = StepSizeError("underflow" if status == 2 else "substeps", integrator.name, float(fstats[0]),
+                              integrator.max_substeps, step0 + done + 1, t_fail)
     return Chunk(done, elapsed, error)

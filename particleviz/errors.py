@@ -65,6 +65,43 @@ class ConstraintError(StabilityError):
         RuntimeError.__init__(self, f"constraints cannot be satisfied at {at}: {self.detail}")
 
 
+class StepSizeError(StabilityError):
+    """An adaptive integrator (``rk45``, ``dop853``, ...) could not keep its tolerance: the step size it
+    needs underflowed, or one step took more than its ``max_substeps``. The state is still finite (the
+    step was not taken); the problem is too stiff or too sharp for an explicit adaptive integrator at
+    this ``rtol``/``atol``.
+
+    A :class:`StabilityError`, so whatever handles a blown-up run handles this one too.
+
+    Attributes:
+        kind: ``"underflow"`` or ``"substeps"``.
+        integrator: the integrator's name; reached: the simulated time it got to within the step [s].
+        step: the step being taken (1 = the first), -1 when unknown; time: that step's start time [s].
+        particles: empty (every particle's error counts in the estimate).
+    """
+
+    def __init__(self, kind: str, integrator: str, reached: float, max_substeps: int = 0,
+                 step: int = -1, time: float = float("nan")) -> None:
+        self.kind = kind
+        self.integrator = integrator
+        self.reached = float(reached)
+        self.max_substeps = int(max_substeps)
+        self.particles = np.zeros(0, dtype=np.int64)
+        self.locate(step, time)
+
+    def locate(self, step: int, time: float) -> None:
+        """Name the step (1 = the first) and its start time [s]: the integrator does not know them."""
+        self.step = int(step)
+        self.time = float(time)
+        at = f"step {self.step} (t = {self.time:.6g} s)" if self.step > 0 else f"t = {self.time:.6g} s"
+        why = ("its step size underflowed" if self.kind == "underflow"
+               else f"it took more than max_substeps={self.max_substeps} substeps")
+        RuntimeError.__init__(
+            self, f"{self.integrator} could not keep its tolerance in {at}: {why} at "
+            f"t = {self.reached:.9g} s; the problem is too stiff or too sharp for it at this rtol/atol: "
+            "loosen them, or use a fixed step (integrator='implicit_euler' for stiff springs)")
+
+
 class RecordingError(OSError):
     """Writing a recording failed (the disk is full, the file-size limit was reached, an I/O error).
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from . import compiled_run, kernels
 from .clock import Clock, stability_error
-from .errors import ConstraintError, StabilityError
+from .errors import ConstraintError, StabilityError, StepSizeError
 from .frame_source import FrameSource
 from .integrators import Integrator, make_integrator
 from .kernels.compile_clock import compile_seconds
@@ -230,7 +230,7 @@ class Simulation:
         x0 = self._constraint_start(b) if shake else None
         try:
             bad = self.integrator.step(system, self.dt, plan.fused)
-        except ConstraintError as exc:  # the solver does not know the step: name it here
+        except (ConstraintError, StepSizeError) as exc:  # the solver does not know the step: name it here
             exc.locate(self.step_count + 1, t0)
             raise
         contacts = self.integrator.last_contacts if inside else 0

@@ -30,7 +30,7 @@ from hypothesis import strategies as st
 
 import particleviz as pv
 from particleviz.constraints import ROUND_OFF_ULPS
-from particleviz.errors import ConstraintError
+from particleviz.errors import ConstraintError, StepSizeError
 from particleviz.integrators.embedded import EmbeddedRK
 
 pytestmark = [pytest.mark.timeout(300),
@@ -267,18 +267,15 @@ def check_case(case: Case) -> str:
     except pv.StabilityError as exc:
         msg = str(exc)
         assert 1 <= exc.step <= case.steps and f"step {exc.step} " in msg, msg
+        if isinstance(exc, StepSizeError):  # the adaptive integrators' documented stop
+            assert isinstance(sim.integrator, EmbeddedRK) and exc.kind in ("substeps", "underflow"), msg
+            return "adaptive integrator's substep cap"
         if isinstance(exc, ConstraintError):
             assert exc.kind in ("singular", "non-finite", "diverging", "unconverged"), exc.kind
             assert s.constraints[exc.index] is exc.constraint, msg
             assert f"{type(exc.constraint).__name__} (system.constraints[{exc.index}])" in msg, msg
             return f"ConstraintError {exc.kind}"
         return "StabilityError"
-    except RuntimeError as exc:
-        # the adaptive integrators' documented stop (too many substeps in one frame, a step size that
-        # underflows): the simulation notes the step it was raised in
-        assert isinstance(sim.integrator, EmbeddedRK) and re.search("substeps|underflow", str(exc)), exc
-        assert getattr(exc, "particleviz_step", (0,))[0] >= 1, exc
-        return "adaptive integrator's substep cap"
     check_held(s, case, x0, v0, g)
     return "held" if s.constraints else "held (every constraint refused)"
 

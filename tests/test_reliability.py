@@ -315,3 +315,44 @@ def test_flipped_bytes_in_an_rrd_are_reported_never_read_as_positions(tmp_path):
     originals = {f.step: f for f in whole.frames}
     for a in got.frames:
         np.testing.assert_array_equal(a.positions, originals[a.step].positions)
+
+
+def test_an_adaptive_integrator_that_cannot_keep_its_tolerance_stops_naming_the_step(tmp_path):
+    """rk45's substep cap used to raise a plain RuntimeError that named no step; it is a StabilityError
+    (StepSizeError) naming the step, the state stays finite and the recording readable."""
+    from particleviz.errors import StepSizeError
+    from particleviz.integrators import RK45
+
+    s = pv.ParticleSystem(dim=3)
+    s.add_particles(np.array([[0.0, 0.0, 1.0]]))
+
+    def field(x, v, t):  # a spring of 1e10 N/m from t = 0.185 s, inside the 19th step (0.18 to 0.19 s)
+        return -1e10 * (x - [0.0, 0.0, 1.0]) - v if t > 0.185 else np.tile([0.0, 0.0, -9.81], (len(x), 1))
+
+    s.add_force(pv.ForceField(field))
+    sim = pv.Simulation(s, RK45(max_substeps=50), dt=0.01)
+    out = tmp_path / "stiff.mcap"
+    with pytest.raises(StepSizeError, match=r"rk45 could not keep its tolerance in step 19 \(t = 0\.18 s\)"
+                       r": it took more than max_substeps=50 substeps at t = 0\.185") as info:
+        sim.run(steps=50, sinks=[McapSink(out)])
+    assert isinstance(info.value, pv.StabilityError) and info.value.step == 19
+    assert np.isfinite(s.positions).all() and sim.step_count == 18
+    got = load_recording(out)
+    assert got.complete and [f.step for f in got.frames] == list(range(19))
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_stiff_spring_under_rk45_stops_with_the_same_error_compiled_or_not(compiled):
+    from particleviz.errors import StepSizeError
+    from particleviz.integrators import RK45
+
+    s = pv.ParticleSystem(dim=3)
+    s.add_particles(np.array([[0.0, 0.0, 0.0], [1.1, 0.0, 0.0]]))
+    s.add_force(pv.DampedSprings([(0, 1)], stiffness=1e9, damping=0.0, rest_lengths=1.0))
+    sim = pv.Simulation(s, RK45(max_substeps=20), dt=0.01)
+    with pytest.raises(StepSizeError, match=r"in step 1 \(t = 0 s\).*max_substeps=20") as info:
+        if compiled:
+            sim.run(steps=10)
+        else:
+            sim.step()
+    assert info.value.kind == "substeps" and info.value.step == 1 and sim.step_count == 0

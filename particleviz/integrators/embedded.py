@@ -24,6 +24,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import kernels
+from ..errors import StepSizeError
 from ..kernels import adaptive
 from ..records import FusedColliders
 from ..validation import as_real
@@ -60,7 +61,7 @@ class EmbeddedRK(Integrator):
 
     Args:
         rtol, atol: relative and absolute tolerances (atol in the state's units: m and m/s).
-        max_substeps: per frame; exceeding it raises RuntimeError naming the time.
+        max_substeps: per frame; exceeding it raises :class:`~particleviz.errors.StepSizeError`.
     """
 
     adaptive = True
@@ -134,7 +135,7 @@ class EmbeddedRK(Integrator):
         y1 = self._bufs[1]
         K = self._K
         Y, n = b.y, system.n
-        t = system.time
+        t = t_start = system.time
         t_end = t + h
         hs = self._h if self._h is not None else self._initial_step(system, h)
         hs = min(hs, h)
@@ -184,9 +185,9 @@ class EmbeddedRK(Integrator):
                     self._fsal_stamp = None
                     return
                 if outcome == adaptive.UNDERFLOW:
-                    raise RuntimeError(f"{self.name}: step size underflow at t = {t:.9g} s")
+                    raise StepSizeError("underflow", self.name, t, time=t_start)
         else:
-            raise RuntimeError(f"{self.name}: more than {self.max_substeps} substeps in one frame at t = {t}")
+            raise StepSizeError("substeps", self.name, t, self.max_substeps, time=t_start)
         system.time = t_end
         self._fsal_stamp = (system.version, system.edits, t_end)
 
