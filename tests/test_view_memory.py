@@ -2,7 +2,10 @@
 
 A 48 MB MCAP (80 frames of 50 000 points; 96 MB as float64 positions) is read with an 8 MB bound in a
 child process under ``tracemalloc``: the peak of traced memory stays far below the file's positions,
-the frames kept fit the bound, and the command says it thinned them.
+the frames kept fit the bound, and the command says it thinned them. An ``.rrd`` of the same frames is
+decoded by rerun and pyarrow, whose memory ``tracemalloc`` does not see: there the child samples its
+anonymous resident memory (``/proc/self/statm``: resident minus file-backed pages, so the file's
+mapped pages do not count) while it reads.
 """
 
 from __future__ import annotations
@@ -55,10 +58,54 @@ print(json.dumps({"peak": peak, "frames": [f.step for f in rec.frames], "stride"
 """
 
 
+@pytest.fixture(scope="module")
+def big_rrd(tmp_path_factory) -> Path:
+    from particleviz.record import RerunSink
+
+    path = tmp_path_factory.mktemp("big") / "big.rrd"
+    sink = RerunSink(path)
+    sink.open(SceneInfo(name="big", dim=3))
+    x = np.random.default_rng(0).random((POINTS, 3))
+    for i in range(FRAMES):
+        sink.write(Frame(step=i, time=i * 1e-3, positions=x + i, kinetic_energy=float(i),
+                         potential_energy=0.0, step_seconds=0.0))
+    sink.close()
+    return path
+
+
+_RRD_CHILD = """
+import json, os, sys, threading, time
+import numpy as np, pyarrow, rerun.chunk  # imported before the measurement
+from particleviz.record import load_recording
+import particleviz.record._rrd_check
+page = os.sysconf("SC_PAGE_SIZE")
+def anon():
+    with open("/proc/self/statm") as f:
+        _size, resident, shared = map(int, f.read().split()[:3])
+    return (resident - shared) * page
+peak, done = [0], threading.Event()
+def sample():
+    while not done.is_set():
+        peak[0] = max(peak[0], anon())
+        time.sleep(0.001)
+bound = None if sys.argv[2] == "none" else int(float(sys.argv[2]) * 2**20)
+base = anon()
+sampler = threading.Thread(target=sample)
+sampler.start()
+rec = load_recording(sys.argv[1], max_bytes=bound)
+done.set()
+sampler.join()
+print(json.dumps({"peak": peak[0] - base, "frames": [f.step for f in rec.frames], "stride": rec.stride,
+                  "held": sum(f.positions.nbytes for f in rec.frames), "in_file": rec.frames_in_file,
+                  "last": rec.frames[-1].positions[:2].tolist()}))
+"""
+
+
 def _read_in_child(path: Path, bound_mb: float | None) -> dict:
     env = dict(os.environ, PYTHONPATH=str(Path(pv.__file__).parents[1]))
     bound = "none" if bound_mb is None else str(bound_mb)
-    r = subprocess.run([sys.executable, "-c", _CHILD, str(path), bound],
+    child = _RRD_CHILD if path.suffix == ".rrd" else _CHILD
+    r = subprocess.run([sys.executable, "-c", child, str(path), bound],
                        capture_output=True, text=True, timeout=100, env=env)
     assert r.returncode == 0, r.stderr[-2000:]
     return json.loads(r.stdout)
@@ -73,6 +120,30 @@ def test_a_bounded_read_keeps_its_peak_memory_bounded(big_mcap):
     # the whole read's peak: the bound plus a chunk or two being decoded, whatever the file's size
     # (measured here: 12.3 MB; with every frame kept it was 139 MB before, 92 MB now)
     assert got["peak"] < (BOUND_MB + 2 * CHUNK_MB) * 2**20 < full_positions / 4, got["peak"] / 2**20
+    np.testing.assert_allclose(got["last"], (np.random.default_rng(0).random((POINTS, 3)) + got["frames"][-1])
+                               [:2].astype(np.float32), rtol=0, atol=0)
+
+
+@pytest.mark.skipif(not Path("/proc/self/statm").exists(), reason="needs Linux's /proc")
+def test_a_bounded_rrd_read_keeps_its_peak_memory_bounded(big_rrd):
+    """The ``.rrd`` reader held every decoded chunk and thinned at the end: its peak was about the
+    whole file's decoded frames (77 MB of anonymous memory for an 8 MB bound on these 80 frames);
+    it now keeps every k-th frame as the chunks stream, k doubled when the bound would be passed."""
+    full_positions = FRAMES * POINTS * 3 * 8
+    got = _read_in_child(big_rrd, BOUND_MB)
+    assert got["in_file"] == FRAMES and got["stride"] > 1
+    assert got["held"] <= BOUND_MB * 2**20
+    assert got["frames"] == list(range(0, FRAMES, got["stride"]))
+    # at most twice the least stride that fits (it cannot know the frame count in advance)
+    least = -(-FRAMES // int(BOUND_MB * 2**20 // (POINTS * 3 * 8)))
+    assert got["stride"] < 2 * least
+    whole = _read_in_child(big_rrd, None)
+    assert whole["stride"] == 1 and whole["frames"] == list(range(FRAMES))
+    # the bound, a batch being decoded (RerunSink's 3 MB of float32 positions, Arrow's copies of it)
+    # and rerun's own buffers; the whole read holds every decoded chunk (measured: 31 MB against
+    # 164 MB unbounded; the old reader, which thinned at the end, peaked at 77 MB)
+    assert got["peak"] < whole["peak"] / 3 and whole["peak"] > full_positions, (got["peak"] / 2**20,
+                                                                               whole["peak"] / 2**20)
     np.testing.assert_allclose(got["last"], (np.random.default_rng(0).random((POINTS, 3)) + got["frames"][-1])
                                [:2].astype(np.float32), rtol=0, atol=0)
 

@@ -15,7 +15,7 @@ import json
 import os
 import struct
 import zlib
-from collections.abc import Iterable, Iterator
+from collections.abc import Generator, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -74,8 +74,10 @@ def load_recording(path: str | os.PathLike[str], *, max_bytes: int | None = None
     process (see :func:`rrd_read`).
 
     ``max_bytes`` bounds the frames' positions (float64, bytes): only every k-th frame is kept when all
-    would not fit (``Recording.stride`` is k). An MCAP is then read as it streams, so the whole read
-    stays near that bound; an ``.rrd``'s decoded chunks are held while it is read (about its size).
+    would not fit (``Recording.stride`` is k). Both formats are then read as they stream, so the whole
+    read stays near that bound (an MCAP's k comes from its summary's message count; an ``.rrd`` says
+    nowhere how many frames it holds, so k is doubled as the bound would be passed: at most twice the
+    least k). A damaged ``.rrd`` read in child processes is held whole while it is read.
 
     ``velocities=True`` also gives each frame the velocities recorded with it (``Frame.velocities``,
     ``(N, dim)`` float32 m/s, None for a frame recorded without them or whose velocities fail their
@@ -503,6 +505,20 @@ def rrd_read(path: str | os.PathLike[str]) -> tuple[list[Any], bool, str | None]
     damaged messages and its footer in a child process (:mod:`._rrd_worker`), so that damage the check
     missed cannot kill the caller either; ``complete`` is then False and ``problem`` lists the damage.
     """
+    state: dict[str, Any] = {}
+    chunks: list[Any] = []
+    for c in _rrd_stream(path, state):
+        if c is _RESTART:
+            chunks.clear()
+        else:
+            chunks.append(c)
+    return chunks, bool(state["complete"]), state["problem"]
+
+
+def _rrd_stream(path: str | os.PathLike[str], state: dict[str, Any]) -> Iterator[Any]:
+    """:func:`rrd_read`'s chunks one at a time, so a reader keeps only what it needs of each (an intact
+    file's chunks are decoded as they stream); :data:`_RESTART` when rerun refused the file part way
+    and the chunks start over from the child processes. ``state`` gets ``complete`` and ``problem``."""
     import tempfile
 
     from ._rrd_check import scan_rrd, write_messages
@@ -518,34 +534,42 @@ def rrd_read(path: str | os.PathLike[str]) -> tuple[list[Any], bool, str | None]
             if scan.cut is not None or not header_ok:  # rerun refuses a last message cut short
                 src = os.path.join(tmp, "prefix.rrd")
                 write_messages(path, scan, scan.messages, src)
-            chunks, error = _stream_in_process(src)
+            error = yield from _stream_in_process(src)
         if error is None:
-            return chunks, cut is None, cut
+            state.update(complete=cut is None, problem=cut)
+            return
         damage.append(f"rerun refuses the file ({error})")
+        yield _RESTART
     chunks, lost = _read_in_child(path, scan)
     found = damage + lost
     shown = found[:4] + ([f"{len(found) - 4} more damaged messages"] if len(found) > 4 else [])
     problem = "damaged: " + "; ".join(shown) + (f"; {cut}" if cut else "")
-    return chunks, False, problem
+    state.update(complete=False, problem=problem)
+    yield from chunks
 
 
-def _stream_in_process(src: str) -> tuple[list[Any], str | None]:
-    """The chunks of ``src`` (whose messages all checked out), and rerun's error if it refused it."""
+def _stream_in_process(src: str) -> Generator[Any, None, str | None]:
+    """Yields the chunks of ``src`` (whose messages all checked out); returns rerun's error if it
+    refused it part way (None when it read the whole file)."""
     import warnings
 
     from rerun.chunk import RrdReader
 
-    out: list[Any] = []
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # "RRD file has no footer/manifest" for salvaged files
+    stream: Iterator[Any] | None = None
+    while True:
         try:
-            for chunk in RrdReader(src).stream():
-                out.append(chunk)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # "RRD file has no footer/manifest" for salvaged files
+                if stream is None:
+                    stream = iter(RrdReader(src).stream())
+                chunk = next(stream)
+        except StopIteration:
+            return None
         except (KeyboardInterrupt, SystemExit):
             raise
         except BaseException as exc:  # rerun's decoder may panic on damaged bytes (PanicException)
-            return out, " ".join(str(exc).split())[:200]
-    return out, None
+            return " ".join(str(exc).split())[:200]
+        yield chunk
 
 
 class _Chunk:
@@ -706,9 +730,10 @@ def load_rrd(path: str | os.PathLike[str]) -> tuple[SceneInfo, list[Frame]]:
 
 def _load_rrd(path: str | os.PathLike[str], max_bytes: int | None = None,
               velocities: bool = False) -> Recording:
-    chunks, complete, problem = rrd_read(path)
+    state: dict[str, Any] = {}
     scene: SceneInfo | None = None
     positions: dict[int, tuple[float, np.ndarray]] = {}
+    thin = _Thinning(max_bytes)
     scalars: dict[str, dict[int, float]] = {}
     topo: dict[int, np.ndarray] = {}
     crcs: dict[int, int] = {}
@@ -718,7 +743,12 @@ def _load_rrd(path: str | os.PathLike[str], max_bytes: int | None = None,
     vel: dict[int, np.ndarray] = {}  # flat float32 velocities, per step (with ``velocities`` only)
     vel_crcs: dict[int, int] = {}
     dim = 3
-    for c in chunks:
+    for c in _rrd_stream(path, state):
+        if c is _RESTART:  # rerun refused the file part way: its chunks start over
+            for held in (positions, scalars, topo, crcs, time_crcs, energy_crcs, nanos, vel, vel_crcs):
+                held.clear()
+            thin = _Thinning(max_bytes)
+            continue
         ep = c.entity_path
         rb = c.to_record_batch()
         if ep == "/__properties/particleviz":
@@ -738,13 +768,16 @@ def _load_rrd(path: str | os.PathLike[str], max_bytes: int | None = None,
                 dim = 2
             ns = (_nanoseconds(rb.column("sim_time")) if "sim_time" in rb.schema.names
                   else np.zeros(len(steps), np.int64))
-            for s, t, v in zip(steps, ns, _list_values(col), strict=True):
-                positions[int(s)] = (float(t) * 1e-9, v)
-                nanos[int(s)] = int(t)
             vcol = _column(rb, VELOCITIES) if velocities else None
-            if vcol is not None:
-                for s, v in zip(steps, _list_values(vcol), strict=True):
-                    vel[int(s)] = v
+            vels = _list_values(vcol) if vcol is not None else iter(())
+            for s, t, v in zip(steps, ns, _list_values(col), strict=True):
+                vs = next(vels, None)
+                if not thin.keep(int(s), v, positions):
+                    continue
+                positions[int(s)] = (float(t) * 1e-9, v if max_bytes is None else v.copy())  # (copies:
+                nanos[int(s)] = int(t)  # the chunk's buffers are then released)
+                if vs is not None:
+                    vel[int(s)] = vs if max_bytes is None else vs.copy()
         elif ep in ("/energy/kinetic", "/energy/potential", "/timing/step_ms"):
             col = _column(rb, "scalars")
             if col is None:
@@ -767,6 +800,7 @@ def _load_rrd(path: str | os.PathLike[str], max_bytes: int | None = None,
                 continue
             for s, v in zip(steps, _list_values(col), strict=True):
                 topo[int(s)] = np.asarray(v, dtype=np.int64).reshape(-1, 2)
+    complete, problem = bool(state["complete"]), state["problem"]
     if scene is not None:
         dim = scene.dim
     else:
@@ -810,16 +844,12 @@ def _load_rrd(path: str | os.PathLike[str], max_bytes: int | None = None,
     if no_crc and "damaged" in (problem or ""):
         problem = _join(problem, f"the checksum of step{_steps(no_crc)} is lost (kept unchecked)")
     parts = set(crcs) | set(ke)
-    missing = sorted(parts - set(positions) - set(bad))
+    missing = sorted(parts - set(positions) - set(bad) - thin.dropped)
     if missing and (complete or "damaged" in (problem or "")):  # frames whose positions are not there
         complete = False
         problem = _join(problem, f"damaged: the positions of step{_steps(missing)} are lost")
     nan = float("nan")
-    in_file, stride = len(positions), 1
-    if max_bytes is not None and positions:
-        largest = 2 * max(v.nbytes for _t, v in positions.values())  # as float64
-        stride = _thin(len(positions), largest, max_bytes)
-        positions = {s: positions[s] for s in sorted(positions)[::stride]}
+    in_file, stride = thin.seen, thin.stride
     frames = [
         Frame(
             step=s,
@@ -835,6 +865,41 @@ def _load_rrd(path: str | os.PathLike[str], max_bytes: int | None = None,
         for s, (t, v) in sorted(positions.items())
     ]
     return Recording(scene, frames, complete, problem, stride=stride, frames_in_file=in_file)
+
+
+class _Thinning:
+    """Which frames of an ``.rrd`` to keep within ``max_bytes`` of float64 positions, deciding as they
+    stream (an ``.rrd`` says nowhere how many frames it holds): every k-th, k doubled, and the kept
+    frames thinned to match, whenever the next kept frame would pass the bound."""
+
+    def __init__(self, max_bytes: int | None) -> None:
+        self.max_bytes = max_bytes
+        self.stride = 1
+        self.seen = 0  # positions rows met so far
+        self.held = 0  # float64 bytes of the frames kept
+        self.ordinal: dict[int, int] = {}  # kept step -> its rank among the rows
+        self.dropped: set[int] = set()  # steps thinned out (not lost)
+
+    def keep(self, step: int, flat: np.ndarray, kept: dict[int, Any]) -> bool:
+        """Whether to keep the next row (step ``step``, float32 positions ``flat``); drops from ``kept``
+        the frames a doubled stride leaves out."""
+        i = self.seen
+        self.seen += 1
+        if self.max_bytes is None:
+            return True
+        size = 2 * flat.nbytes
+        while i % self.stride == 0 and self.held and self.held + size > self.max_bytes:
+            self.stride *= 2
+            for s in [s for s, k in self.ordinal.items() if k % self.stride]:
+                self.held -= 2 * kept.pop(s)[1].nbytes
+                del self.ordinal[s]
+                self.dropped.add(s)
+        if i % self.stride:
+            self.dropped.add(step)
+            return False
+        self.ordinal[step] = i
+        self.held += size
+        return True
 
 
 def _steps(steps: list[int]) -> str:
