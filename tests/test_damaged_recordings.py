@@ -439,12 +439,14 @@ def test_a_bad_numba_num_threads_is_one_line_even_for_list(tmp_path, value):
         assert_one_line_error(r.stderr, f"NUMBA_NUM_THREADS={value}", "at least 1")
 
 
-def test_a_damaged_chunk_in_an_mcap_cut_short_loses_that_chunk_only(tmp_path):
+def _mcap_cut_short(tmp_path: Path):
+    """``(whole, cut, chunks)``: a recording read whole, its file as a killed writer leaves it (no
+    summary, the end cut) and the ``(offset, length)`` of that file's whole chunk records."""
     whole_path = _record(tmp_path, ".mcap")
     whole = load_recording(whole_path)
     data = whole_path.read_bytes()
     summary_start = struct.unpack_from("<Q", data, len(data) - 8 - 20)[0]
-    cut = bytearray(data[: summary_start - 20])  # a killed writer: no summary, the end cut
+    cut = bytearray(data[: summary_start - 20])
     chunks, off = [], 8
     while off + 9 <= len(cut):
         op, length = struct.unpack_from("<BQ", cut, off)
@@ -454,6 +456,11 @@ def test_a_damaged_chunk_in_an_mcap_cut_short_loses_that_chunk_only(tmp_path):
             chunks.append((off, length))
         off += 9 + length
     assert len(chunks) >= 4
+    return whole, cut, chunks
+
+
+def test_a_damaged_chunk_in_an_mcap_cut_short_loses_that_chunk_only(tmp_path):
+    whole, cut, chunks = _mcap_cut_short(tmp_path)
     at, length = chunks[len(chunks) // 2]
     cut[at + 9 + length - 40] ^= 0xFF  # inside the chunk's records: its CRC no longer matches
     bad = tmp_path / "cut.mcap"
@@ -470,20 +477,7 @@ def test_a_damaged_chunk_in_an_mcap_cut_short_loses_that_chunk_only(tmp_path):
 def test_a_damaged_chunk_length_in_an_mcap_cut_short_loses_that_chunk_only(tmp_path, edit):
     """A chunk's record length is not covered by its CRC: a damaged one used to end the front-to-back
     read there, losing every intact chunk after it; now the next whole chunk is found."""
-    whole_path = _record(tmp_path, ".mcap")
-    whole = load_recording(whole_path)
-    data = whole_path.read_bytes()
-    summary_start = struct.unpack_from("<Q", data, len(data) - 8 - 20)[0]
-    cut = bytearray(data[: summary_start - 20])  # a killed writer: no summary, the end cut
-    chunks, off = [], 8
-    while off + 9 <= len(cut):
-        op, length = struct.unpack_from("<BQ", cut, off)
-        if off + 9 + length > len(cut):
-            break
-        if op == 0x06:
-            chunks.append((off, length))
-        off += 9 + length
-    assert len(chunks) >= 4
+    whole, cut, chunks = _mcap_cut_short(tmp_path)
     at, length = chunks[len(chunks) // 2]
     undamaged = tmp_path / "undamaged_cut.mcap"
     undamaged.write_bytes(bytes(cut))

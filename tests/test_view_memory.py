@@ -30,16 +30,20 @@ BOUND_MB = 8.0
 CHUNK_MB = 4.0  # McapSink's default chunk: the reader holds a chunk or two while it decodes one
 
 
-@pytest.fixture(scope="module")
-def big_mcap(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("big") / "big.mcap"
-    sink = McapSink(path)
+def _write_big(sink) -> None:
+    """FRAMES frames of POINTS random points, moved by 1 m a frame, into ``sink``."""
     sink.open(SceneInfo(name="big", dim=3))
     x = np.random.default_rng(0).random((POINTS, 3))
     for i in range(FRAMES):
         sink.write(Frame(step=i, time=i * 1e-3, positions=x + i, kinetic_energy=float(i),
                          potential_energy=0.0, step_seconds=0.0))
     sink.close()
+
+
+@pytest.fixture(scope="module")
+def big_mcap(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("big") / "big.mcap"
+    _write_big(McapSink(path))
     return path
 
 
@@ -63,13 +67,7 @@ def big_rrd(tmp_path_factory) -> Path:
     from particleviz.record import RerunSink
 
     path = tmp_path_factory.mktemp("big") / "big.rrd"
-    sink = RerunSink(path)
-    sink.open(SceneInfo(name="big", dim=3))
-    x = np.random.default_rng(0).random((POINTS, 3))
-    for i in range(FRAMES):
-        sink.write(Frame(step=i, time=i * 1e-3, positions=x + i, kinetic_energy=float(i),
-                         potential_energy=0.0, step_seconds=0.0))
-    sink.close()
+    _write_big(RerunSink(path))
     return path
 
 
