@@ -8,7 +8,7 @@ import threading
 import time as _time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -57,6 +57,8 @@ class Simulation:
         rest_speed: normal speed (m/s) below which a collision is resting contact rather than a bounce;
             default ``2 * dt * |g|`` from the scene's gravity, which makes resting particles settle exactly.
         name: scene name used by sinks.
+        description: one line saying what the scene shows, for the viewers' "about" panel (with the
+            integrator and dt); ``Simulation.legend`` (``[(label, (r, g, b))]``) says what its colours mean.
 
     Each step: controllers and emitters run, the integrator advances the state by ``dt``, colliders
     respond, expired particles are removed, and the watchdog raises :class:`StabilityError` the moment
@@ -64,7 +66,8 @@ class Simulation:
     """
 
     def __init__(self, system: ParticleSystem, integrator: str | Integrator = "rk4", dt: float = 1e-3, *,
-                 emitters: Iterable = (), rest_speed: float | None = None, name: str = "scene") -> None:
+                 emitters: Iterable = (), rest_speed: float | None = None, name: str = "scene",
+                 description: str = "") -> None:
         if not isinstance(system, ParticleSystem):
             raise TypeError(f"system must be a ParticleSystem, got {type(system).__name__}")
         self.system = system
@@ -83,6 +86,10 @@ class Simulation:
         self.colors: np.ndarray | None = None
         #: (2, dim) lower/upper corners (m) of the box viewers frame; None: the colliders and first state
         self.view_bounds: np.ndarray | None = None
+        #: one line saying what the scene shows, and what its colours mean (``[(label, (r, g, b))]``):
+        #: both viewers show them with the integrator and dt (see :class:`~particleviz.sink.SceneInfo`)
+        self.description = _checked_description(description)
+        self.legend: list[tuple[str, tuple[int, int, int]]] = []
         self.extra: dict = {}
         self.last_step_seconds = 0.0
         self._plan: StepPlan | None = None  # what each step does (see step_plan), until the scene changes
@@ -381,6 +388,7 @@ class Simulation:
             name=self.name, dim=self.system.dim, springs=self.spring_pairs(), colliders=colliders,
             radius=self.radius, color=self.color, colors=self.colors, dt=self.dt, every=every, extra=extra,
             bounds=bounds, has_potential=has_potential, fixed=fixed if fixed.any() else None,
+            description=_checked_description(self.description), legend=_checked_legend(self.legend),
         )
 
     # ------------------------------------------------------------------ interaction
@@ -438,6 +446,29 @@ class _Snapshot:
         system = sim.system
         return cls(system.snapshot(), sim.step_count, [(f, f.snapshot()) for f in system.forces],
                    [(c, c.snapshot()) for c in system.constraints], [(e, e.snapshot()) for e in sim.emitters])
+
+
+def _checked_description(description: object) -> str:
+    if not isinstance(description, str):
+        raise TypeError(f"Simulation.description must be a string, got {type(description).__name__}")
+    return description
+
+
+def _checked_legend(legend: object) -> list[tuple[str, tuple[int, int, int]]]:
+    """``Simulation.legend`` as a list of ``(label, (r, g, b))``, or a ValueError naming the bad entry."""
+    out = []
+    entries: list[Any] = list(legend) if isinstance(legend, (list, tuple)) else [legend]
+    for i, entry in enumerate(entries):
+        try:
+            label, rgb = entry
+            r, g, b = (int(c) for c in rgb)
+            if not isinstance(label, str) or not all(0 <= c <= 255 for c in (r, g, b)):
+                raise ValueError
+        except (TypeError, ValueError):
+            raise ValueError(f"Simulation.legend[{i}] must be (label, (r, g, b)) with a string label and "
+                             f"0-255 components, got {entry!r}") from None
+        out.append((label, (r, g, b)))
+    return out
 
 
 def _note_step(exc: BaseException, step: int, t: float) -> None:

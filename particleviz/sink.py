@@ -88,6 +88,10 @@ class SceneInfo:
         fixed: optional ``(N,)`` bool, True for the particles pinned in place (``ParticleSystem.fixed``)
             when the scene opened; viewers draw those apart (their own colour). None: no particle is pinned.
             Like ``colors`` it applies only while the particle count is N.
+        description: one line saying what the scene shows (a built-in scene's ``DESCRIPTION``), shown
+            with the integrator and dt in both viewers' "about" panel; "" for none.
+        legend: ``[(label, (r, g, b)), ...]``: what the particle colours mean, shown in both viewers
+            (the particles whose colour is an entry's are that entry's group); empty for none.
     """
 
     name: str
@@ -103,6 +107,8 @@ class SceneInfo:
     bounds: np.ndarray | None = None
     has_potential: bool = True
     fixed: np.ndarray | None = None
+    description: str = ""
+    legend: list[tuple[str, tuple[int, int, int]]] = field(default_factory=list)
 
 
 @dataclass

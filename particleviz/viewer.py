@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from .record._viser_panel import EnergyPlot, Timeline, frame_times, set_page_title
+from .record._viser_panel import EnergyPlot, Timeline, add_about, frame_times, set_page_title
 from .record._viser_scene import SceneDrawer, sleep_until_interrupted
 from .record.base import Frame, SceneInfo
 from .record.viser_sink import browse_url, start_viser_server
@@ -84,6 +84,7 @@ class RecordingViewer:
         self.energy: EnergyPlot | None = None
         self.energy = EnergyPlot(self.server, has_potential=scene.has_potential)
         self.energy.set_frames(self.times, self.frames)
+        add_about(self.server, scene)
         self.timeline.show(0)
         if autoplay and len(self.frames) > 1:
             self.play()

@@ -157,3 +157,36 @@ def test_bad_arguments(tmp_path):
         RerunSink(tmp_path / "x.rrd", mode="fast")
     with pytest.raises(ValueError, match="batch_frames"):
         RerunSink(tmp_path / "x.rrd", batch_frames=0)
+
+
+def test_the_recording_says_what_the_scene_is_and_what_its_colours_mean(tmp_path):
+    """``/about`` holds the scene's description, integrator and dt; with a legend, hovering a particle
+    in Rerun names its group (``class_ids`` into an ``AnnotationContext``), pins included."""
+    import particleviz as pv
+
+    s = pv.ParticleSystem(dim=3)
+    s.add_particles(np.array([[0.0, 0, 1], [1, 0, 1], [2, 0, 1], [3, 0, 1]]))
+    s.add_force(pv.Gravity())
+    s.set_fixed([3])
+    sim = pv.Simulation(s, "symplectic_euler", dt=1e-3, name="groups", description="two groups falling")
+    sim.colors = np.array([[40, 200, 180], [40, 200, 180], [240, 200, 60], [240, 200, 60]], np.uint8)
+    sim.legend = [("left group", (40, 200, 180)), ("right group", (240, 200, 60))]
+    path = tmp_path / "groups.rrd"
+    sim.run(steps=4, every=2, sinks=[RerunSink(path)])
+    about, ids, labels = None, None, None
+    for c in RrdReader(str(path)).stream():
+        rb = c.to_record_batch()
+        if c.entity_path == "/about":
+            about = rb.column("TextDocument:text").to_pylist()[0][0]
+        elif c.entity_path == "/particles" and "Points3D:class_ids" in rb.schema.names:
+            ids = rb.column("Points3D:class_ids").to_pylist()[0]
+        elif c.entity_path == "/particles" and "AnnotationContext:context" in rb.schema.names:
+            labels = [d["class_description"]["info"]["label"]
+                      for d in rb.column("AnnotationContext:context").to_pylist()[0][0]]
+    assert about is not None and about.startswith("**groups**: two groups falling")
+    assert "integrator `symplectic_euler` · dt = 1 ms · a frame every 2 steps (2 ms)" in about
+    assert "left group = rgb(40, 200, 180); right group = rgb(240, 200, 60); pinned" in about
+    assert labels == ["left group", "right group", "pinned (fixed in place)"]
+    assert ids == [0, 0, 1, 2]  # the pinned particle is drawn (and named) as pinned
+    scene = load_recording(path).scene
+    assert scene.description == "two groups falling" and scene.legend == sim.legend

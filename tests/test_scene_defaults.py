@@ -48,3 +48,16 @@ def test_every_scene_default_rrd_is_at_most_50_mb(tmp_path, name):
     rec = load_recording(path)
     module = scenes.load_scene(name)
     assert rec.complete and len(rec.frames) == module.DEFAULT_STEPS // module.DEFAULT_EVERY + 1
+
+
+@pytest.mark.parametrize("name", list(scenes.SCENES))
+def test_every_scene_says_what_it_shows_and_what_its_colours_mean(name):
+    """The viewers' "about" panel shows the scene's description: every built-in scene gives its
+    DESCRIPTION to the Simulation, and a scene that colours its particles names every colour."""
+    module = scenes.load_scene(name)
+    info = module.build(seed=0).scene_info()  # built, not run: cheap for every scene
+    assert info.description == module.DESCRIPTION
+    if info.colors is not None:
+        named = {tuple(rgb) for _label, rgb in info.legend}
+        used = {tuple(int(c) for c in rgb) for rgb in np.asarray(info.colors).reshape(-1, 3)}
+        assert used <= named, f"{name}: colours {sorted(used - named)} are in no legend entry"

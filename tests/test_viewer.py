@@ -141,6 +141,9 @@ def test_replays_a_recorded_file(viewers, tmp_path, kind):
         sink_mod = importlib.import_module("particleviz.record.mcap_sink")
         sink = sink_mod.McapSink(tmp_path / "r.mcap")
     scene, frames = recording(n_frames=6)
+    scene.description, scene.extra = "a falling chain", {"integrator": "rk4"}
+    scene.colors = np.array([[200, 0, 0], [200, 0, 0], [0, 0, 200]], np.uint8)
+    scene.legend = [("links", (200, 0, 0)), ("end", (0, 0, 200))]
     sink.open(scene)
     for f in frames:
         sink.write(f)
@@ -148,11 +151,20 @@ def test_replays_a_recorded_file(viewers, tmp_path, kind):
     path = tmp_path / f"r.{kind}"
     loaded_scene, loaded = readers.load_recording(path)
     assert len(loaded) == len(frames)
+    assert loaded_scene.description == scene.description and loaded_scene.legend == scene.legend
     v = viewers(path, autoplay=False)
     client = ViserClient(v.get_port())
     try:
         pc = client.receive_until(lambda m: m["type"] == "PointCloudMessage")
         np.testing.assert_allclose(points_of(pc), frames[0].positions, atol=1e-6)
+        # the replay's "About this scene", from the scene the file carries
+        client.receive_until(lambda m: m["type"] == "GuiRgbMessage" and m["props"]["label"] == "end")
+        text = " ".join(m["props"].get("_markdown", "") for m in client.messages
+                        if m["type"] == "GuiMarkdownMessage")
+        assert "**chain**: a falling chain" in text and "integrator `rk4` · dt = 50 ms" in text
+        swatches = {m["props"]["label"]: tuple(m["value"]) for m in client.messages
+                    if m["type"] == "GuiRgbMessage"}
+        assert swatches == dict(scene.legend)
     finally:
         client.close()
     v.show(len(frames) - 1)

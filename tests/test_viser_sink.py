@@ -520,3 +520,35 @@ def test_pinned_particles_drawn_apart_at_their_size(sink):
         assert "Violet particles are pinned" in help_text
     finally:
         client.close()
+
+
+def test_the_panel_says_what_the_scene_is_and_what_its_colours_mean(sink):
+    """The live page's "About this scene": the description, integrator, dt and frame interval, and a
+    labelled swatch per legend entry (pinned particles included) in exactly the colours drawn."""
+    pos = np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0]])
+    colors = np.array([[40, 200, 180], [240, 200, 60], [40, 200, 180]], np.uint8)
+    fixed = np.array([False, False, True])
+    s = sink()
+    s.open(SceneInfo("groups", 3, colors=colors, dt=2e-3, every=5, extra={"integrator": "verlet"},
+                     fixed=fixed, description="two groups falling",
+                     legend=[("left group", (40, 200, 180)), ("right group", (240, 200, 60))]))
+    s.write(Frame(0, 0.0, pos))
+    s.flush()
+    client = ViserClient(s.port)
+    try:
+        pc = client.receive_until(lambda m: m["type"] == "PointCloudMessage" and m["name"] == "/particles")
+        drawn = {tuple(c) for c in np.asarray(pc["props"]["colors"]).reshape(-1, 3).tolist()}
+        client.receive_until(lambda m: m["type"] == "ReplayDoneMessage")
+        text = " ".join(m["props"].get("_markdown", "") for m in client.messages
+                        if m["type"] == "GuiMarkdownMessage")
+        assert "**groups**: two groups falling" in text
+        assert "integrator `verlet` · dt = 2 ms · a frame every 5 steps (10 ms)" in text
+        swatches = {m["props"]["label"]: tuple(m["value"]) for m in client.messages
+                    if m["type"] == "GuiRgbMessage"}
+        assert swatches == {"left group": (40, 200, 180), "right group": (240, 200, 60),
+                            "pinned (fixed in place)": PINNED_COLOR}
+        assert set(swatches.values()) == drawn  # every colour on screen is named, and only those
+        folders = [m["props"]["label"] for m in client.messages if m["type"] == "GuiFolderMessage"]
+        assert "About this scene" in folders
+    finally:
+        client.close()

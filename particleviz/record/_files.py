@@ -90,6 +90,8 @@ def scene_to_json(scene: SceneInfo) -> str:
         "extra": _jsonable(scene.extra),
         "bounds": None if scene.bounds is None else np.asarray(scene.bounds, dtype=np.float64).tolist(),
         "has_potential": bool(scene.has_potential),
+        "description": str(scene.description),
+        "legend": [[str(label), [int(c) for c in rgb]] for label, rgb in scene.legend],
     }
     if scene.fixed is not None:  # the pinned particles, as their count and indices
         fixed = np.asarray(scene.fixed, dtype=bool).reshape(-1)
@@ -121,6 +123,8 @@ def scene_from_json(text: str) -> SceneInfo:
         bounds=None if doc.get("bounds") is None else np.asarray(doc["bounds"], np.float64).reshape(2, 3),
         has_potential=bool(doc.get("has_potential", True)),
         fixed=fixed,
+        description=str(doc.get("description", "")),
+        legend=[(str(label), (int(r), int(g), int(b))) for label, (r, g, b) in doc.get("legend", [])],
     )
 
 

@@ -42,6 +42,21 @@ def set_page_title(server: Any, title: str) -> Any:
     )
 
 
+def add_about(server: Any, scene: SceneInfo) -> Any:
+    """The panel's "About this scene" folder: :func:`~particleviz.record._about.about_markdown` (the
+    scene, its integrator, dt and frame interval) and one colour swatch per legend entry (a read-only
+    ``add_rgb``, labelled). Returns the folder handle."""
+    from ._about import about_markdown, legend_entries
+
+    gui = server.gui
+    with gui.add_folder("About this scene") as folder:
+        gui.add_markdown(about_markdown(scene, legend=False))
+        for label, rgb in legend_entries(scene):
+            r, g, b = (int(c) for c in rgb)
+            gui.add_rgb(label, (r, g, b), disabled=True, hint="the colour of these particles")
+    return folder
+
+
 def frame_times(scene: SceneInfo, frames: Sequence[Frame]) -> np.ndarray:
     """Recorded times (s), or step-derived times when those are not non-decreasing."""
     times = np.array([f.time for f in frames], dtype=np.float64)

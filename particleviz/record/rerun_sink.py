@@ -25,12 +25,16 @@ Layout of the recording (application id ``particleviz``):
   nanoseconds (int64), of its energies (float64, the potential only where recorded) and of its float32
   velocities (in batches that have them), so the reader finds damaged bytes (rrd itself has no
   checksum; :func:`row_crc32`);
+* ``/about`` — a static markdown ``TextDocument``: the scene's name and description, integrator, dt and
+  frame interval, and its colour legend (:func:`~particleviz.record._about.about_markdown`); with a
+  legend (``SceneInfo.legend``, pinned particles) ``/particles`` also carries ``class_ids`` and an
+  ``AnnotationContext``, so hovering a particle names its group;
 * a default blueprint, laid out for what a reviewer looks at first: the motion (the spatial view, framed
   on ``SceneInfo.bounds`` by an initial eye / 2-D visual bounds; when the particles went beyond that box,
   ``close()`` sends a second blueprint, made active, framing the box of the whole run, resizes the planes'
-  grids to it and rewrites the scene property with those ``bounds``), then the energy (a large plot with a
-  legend top right, where it hides no early or low samples), then the step time (a small one); side
-  panels collapsed, the ``sim_time`` timeline active.
+  grids to it and rewrites the scene property with those ``bounds``); beside it the "about" text
+  (small), then the energy (a large plot with a legend top right, where it hides no early or low
+  samples), then the step time (a small one); side panels collapsed, the ``sim_time`` timeline active.
 
 2-D scenes: Rerun's 2-D views draw +y downwards, so ``/particles``, ``/springs`` and ``/colliders`` carry
 a static ``Transform3D(scale=(1, -1, 1))``: the data stay in the scene's coordinates (the reader and a
@@ -61,6 +65,7 @@ import numpy as np
 from ..kernels import pack_points_f32
 from ..paths import check_nonempty, check_overwrite
 from ..validation import as_real
+from ._about import about_markdown, legend_class_ids, legend_entries
 from ._background import BackgroundWriter
 from ._files import check_writable, frame_points_f32, open_error, plane_basis, scene_to_json, unit, vec
 from ._guard import FifoPump
@@ -212,9 +217,15 @@ class RerunSink(Sink):
                 rec.log(entity, rr.Transform3D(scale=(1.0, -1.0, 1.0)), static=True)
         self._log_series_style()
         colors = _particle_colors(scene)
-        rec.log(
-            "particles", self._Points.from_fields(radii=[self._point_radius()], colors=colors), static=True
-        )
+        ids = legend_class_ids(scene, colors) if isinstance(colors, np.ndarray) else None
+        if ids is not None:  # the legend: hovering a particle names its group
+            rec.log("particles", rr.AnnotationContext(
+                [rr.ClassDescription(info=rr.AnnotationInfo(id=i, label=label, color=rgb))
+                 for i, (label, rgb) in enumerate(legend_entries(scene))]), static=True)
+        rec.log("particles", self._Points.from_fields(radii=[self._point_radius()], colors=colors,
+                                                      class_ids=ids), static=True)
+        about = rr.TextDocument(about_markdown(scene), media_type=rr.MediaType.MARKDOWN)
+        rec.log("about", about, static=True)  # what the scene is, its integrator and dt, its colours
         self._pairs = np.asarray(scene.springs, dtype=np.int64).reshape(-1, 2)
         if len(self._pairs):
             self._log_spring_style()
@@ -598,6 +609,7 @@ class RerunSink(Sink):
             rrb.Horizontal(
                 spatial,
                 rrb.Vertical(
+                    rrb.TextDocumentView(origin="/about", name="about"),
                     rrb.TimeSeriesView(
                         origin="/energy",
                         name="energy [J]",
@@ -607,7 +619,7 @@ class RerunSink(Sink):
                     rrb.TimeSeriesView(
                         origin="/timing", name="step time [ms]", plot_legend=rrb.PlotLegend(visible=False)
                     ),
-                    row_shares=[3, 1],
+                    row_shares=[1, 3, 1],
                 ),
                 column_shares=[3, 2],
             ),

@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ._viser_panel import EnergyPlot, FrameHistory, Timeline, set_page_title
+from ._viser_panel import EnergyPlot, FrameHistory, Timeline, add_about, set_page_title
 from ._viser_scene import MOUSE_COLOR, SceneDrawer, pad3, sleep_until_interrupted, to_xyz32
 from .base import Frame, SceneInfo, Sink
 
@@ -266,6 +266,7 @@ class ViserSink(Sink):
         self._drawer = SceneDrawer(self.server, scene, point_shading=self.point_shading)
         self._build_gui()
         self.energy = EnergyPlot(self.server, has_potential=scene.has_potential)
+        add_about(self.server, scene)
         self.server.scene.on_click()(self._on_scene_click)
         self._pusher = threading.Thread(target=self._push_loop, name="viser-sink-push", daemon=True)
         self._pusher.start()

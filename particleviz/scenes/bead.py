@@ -44,7 +44,7 @@ def build(
         x = center + radius * np.array([np.sin(a), 0.0, -np.cos(a)])
         i = system.add_particles(x, masses=0.1)
         system.add_constraint(pv.OnCircle(i, center, radius, normal=(0.0, 1.0, 0.0), feedback=(ks, kd)))
-    sim = pv.Simulation(system, integrator or "rk4", dt or 1e-3, name="bead")
+    sim = pv.Simulation(system, integrator or "rk4", dt or 1e-3, name="bead", description=DESCRIPTION)
     sim.radius, sim.color = 0.04, (220, 120, 40)
     sim.view_bounds = np.array([[-radius - 0.1, -0.8, 0.9 - radius], [radius + 0.1, 0.8, 1.1 + radius]])
     return sim

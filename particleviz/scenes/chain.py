@@ -55,7 +55,7 @@ def build(
     system.add_force(pv.ViscousDrag(k=drag))
     system.add_constraint(pv.Rods(np.stack([idx[:-1], idx[1:]], axis=1)))
     system.add_constraint(pv.Pins([idx[0], idx[-1]]))
-    sim = pv.Simulation(system, integrator or "rk4", dt or 2e-3, name="chain")
+    sim = pv.Simulation(system, integrator or "rk4", dt or 2e-3, name="chain", description=DESCRIPTION)
     sim.radius, sim.color = 0.04, (120, 120, 140)
     sag = 0.5 * length
     sim.view_bounds = np.array([[-0.5 * span - 0.1, -sag, 2.5 - sag - 0.1], [0.5 * span + 0.1, sag, 2.6]])

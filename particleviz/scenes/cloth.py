@@ -87,7 +87,8 @@ def build(
     # implicit Euler takes the stiff springs at large steps; a loose CG tolerance is plenty for cloth. At
     # 1/400 s rather than a frame-sized 1/200 s: putting particles back on the sphere does work against
     # the cloth's tension, O(dt^2) (bench energy: a local energy rebound of 0.44 J at 1/200, 0.12 J here)
-    sim = pv.Simulation(system, integrator or pv.ImplicitEuler(tol=1e-5), dt or 1 / 400, name="cloth")
+    sim = pv.Simulation(system, integrator or pv.ImplicitEuler(tol=1e-5), dt or 1 / 400, name="cloth",
+                        description=DESCRIPTION)
     sim.radius, sim.color = 0.01, (230, 90, 60)
     sim.view_bounds = np.array([[-0.9, -0.95, 0.0], [0.9, 0.9, 1.2]])  # the cloth as it drapes to the ground
     return sim

@@ -37,6 +37,6 @@ def build(
     coupling = 0.2  # kg/s: response time m/k = 0.05 s
     system.add_force(pv.ForceField(lambda x, v, t: coupling * (flow_velocity(x, t) - v)))
     system.add_collider(pv.Box(lower=(-2.0, -1.0), upper=(2.0, 1.0), inside=True, restitution=0.5))
-    sim = pv.Simulation(system, integrator or "rk4", dt or 1 / 120, name="flow")
+    sim = pv.Simulation(system, integrator or "rk4", dt or 1 / 120, name="flow", description=DESCRIPTION)
     sim.radius, sim.color = 0.01, (20, 170, 120)
     return sim

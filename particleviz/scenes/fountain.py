@@ -30,7 +30,8 @@ def build(seed: int = 0, dt: float | None = None, integrator: str | None = None)
         seed=seed,
     )
     sim = pv.Simulation(
-        system, integrator or "symplectic_euler", dt or 1 / 240, emitters=[nozzle], name="fountain"
+        system, integrator or "symplectic_euler", dt or 1 / 240, emitters=[nozzle], name="fountain",
+        description=DESCRIPTION,
     )
     sim.radius, sim.color = 0.012, (40, 140, 255)
     sim.view_bounds = np.array([[-1.1, -1.95, 0.0], [2.8, 1.95, 1.5]])  # the jet (apex ~1.3 m), its splash

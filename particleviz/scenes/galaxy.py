@@ -28,6 +28,11 @@ def disc(rng: np.random.Generator, count: int, core_mass: float, radius: float, 
     return pos, vel
 
 
+#: (stars, core) colours of the left and the right galaxy: teal and gold, apart from the energy plot's
+#: orange and blue and the pins' red
+GALAXY_COLORS = (((40, 200, 180), (0, 110, 100)), ((240, 200, 60), (150, 110, 0)))
+
+
 def build(
     seed: int = 0,
     dt: float | None = None,
@@ -55,12 +60,15 @@ def build(
         system.add_particles(pos @ rot.T + offset, vel @ rot.T + drift, masses=4.0 / stars)
         system.add_particles(np.array([offset]), np.array([drift]), masses=core)
     system.add_force(gravity)
-    sim = pv.Simulation(system, integrator or "verlet", dt or 2e-3, name="galaxy")
+    sim = pv.Simulation(system, integrator or "verlet", dt or 2e-3, name="galaxy", description=DESCRIPTION)
     # drawing: each galaxy its own colour (stars, then a darker core), stars big enough to see at 12 m
     colors = np.empty((system.n, 3), np.uint8)
-    for k, (star_c, core_c) in enumerate((((60, 130, 255), (20, 50, 170)), ((255, 130, 40), (170, 60, 0)))):
+    for k, (star_c, core_c) in enumerate(GALAXY_COLORS):
         first = k * (stars + 1)
         colors[first : first + stars], colors[first + stars] = star_c, core_c
     sim.radius, sim.color, sim.colors = 0.05, (250, 220, 150), colors
+    sim.legend = [(f"{what}, galaxy {k + 1} ({side})", rgb)
+                  for k, (side, pair) in enumerate(zip(("left", "right"), GALAXY_COLORS, strict=True))
+                  for what, rgb in zip(("stars", "core"), pair, strict=True)]
     sim.view_bounds = np.array([[-6.5, -4.5, -2.0], [6.5, 4.5, 2.0]])  # both discs and their tidal tails
     return sim

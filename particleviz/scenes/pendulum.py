@@ -44,7 +44,7 @@ def build(
     system.add_particles(np.array([[0.0, 0.0], p1, p2]), masses=1.0, fixed=np.array([True, False, False]))
     system.add_force(pv.Gravity((0.0, -9.81)))
     system.add_constraint(pv.Rods([[0, 1], [1, 2]], feedback=(ks, kd)))
-    sim = pv.Simulation(system, integrator or "rk4", dt or 1e-3, name="pendulum")
+    sim = pv.Simulation(system, integrator or "rk4", dt or 1e-3, name="pendulum", description=DESCRIPTION)
     sim.radius, sim.color = 0.15, (200, 80, 60)
     reach = 2.0 * length + 0.1
     sim.view_bounds = np.array([[-reach, -reach, 0.0], [reach, reach, 0.0]])

@@ -50,7 +50,8 @@ def build(
     seed: int = 0, dt: float | None = None, integrator: str | None = None, count: int = 10_000
 ) -> pv.Simulation:
     """``count`` drops (the speed benchmarks use 10^5 through :func:`make_rain`)."""
-    sim = pv.Simulation(make_rain(count, seed), integrator or "symplectic_euler", dt or 1e-3, name="rain")
+    sim = pv.Simulation(make_rain(count, seed), integrator or "symplectic_euler", dt or 1e-3, name="rain",
+                        description=DESCRIPTION)
     sim.radius, sim.color = 0.02, (90, 150, 240)
     # where the drops go in 3 s: they fall from 1-10 m and, at N(0, 1 m/s) sideways, spread ~4 m beyond
     # the 10 m square they start over

@@ -38,7 +38,7 @@ def build(
     system.add_force(pv.Gravity((0.0, 0.0, -9.81)))
     system.add_force(pv.ViscousDrag(k=0.003))
     system.add_collider(pv.Plane(point=(0, 0, 0), normal=(0, 0, 1), restitution=0.1, friction=0.6))
-    sim = pv.Simulation(system, integrator or "verlet", dt or 1 / 500, name="rope")
+    sim = pv.Simulation(system, integrator or "verlet", dt or 1 / 500, name="rope", description=DESCRIPTION)
     sim.radius, sim.color = 0.02, (200, 160, 40)
     sim.view_bounds = np.array([[-2.0, -0.5, 0.0], [2.0, 0.5, 2.2]])  # the arc the rope swings through
     return sim

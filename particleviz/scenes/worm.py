@@ -76,7 +76,8 @@ def build(
         # wave travels from tail (high index) to head (index 0)
         muscles.rest = r0 * (1.0 - amplitude * 0.5 * (1.0 + np.sin(omega * sim.system.time + phase)))
 
-    sim = pv.Simulation(system, integrator or "symplectic_euler", dt or 1 / 1000, name="worm")
+    sim = pv.Simulation(system, integrator or "symplectic_euler", dt or 1 / 1000, name="worm",
+                        description=DESCRIPTION)
     sim.add_controller(muscle_wave)
     sim.radius, sim.color = 0.012, (220, 100, 160)
     sim.view_bounds = np.array([[-0.85, -0.1, 0.0], [0.4, 0.1, 0.05]])  # the body and its 3 s crawl (~0.3 m)
