@@ -252,3 +252,51 @@ def test_contact_kernel_equals_the_numpy_plane_reference_on_the_same_inputs(mu):
         r = contact.resolve_particle(codes, table, 1, *p[:, i], *u[:, i], *x[:, i], *w[:, i], h, rest)
         np.testing.assert_allclose(r[:3], xr[:, c], rtol=0, atol=1e-13)
         np.testing.assert_allclose(r[3:6], vr[:, c], rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("kind", ["sphere", "sphere_inside", "box"])
+def test_a_start_on_the_surface_takes_the_event_search_result(kind):
+    """resolve_particle's short way for one collider and a start on or in its surface (a particle resting
+    or sliding on a ball or a box) against the event search it skips: bit for bit for a start in the
+    surface; within 1e-6 m for a start on it or within ON_SURFACE (64 ulps) off it, where sustained
+    contact leaves a particle and the search finds the surface a few 1e-8 s into the step; impacts
+    (faster than rest_speed into it) take the search either way, bit for bit."""
+    from particleviz.contact import contact_table
+    from particleviz.kernels import contact
+    from particleviz.records import FusedCollider
+
+    rng = np.random.default_rng(7)
+    h, g, rest = 1e-3, np.array([0.0, 0.0, -9.81]), 2e-3 * 9.81
+    if kind == "box":
+        item = FusedCollider("box", np.array([-1.0, -1.0, -1.0]), np.array([1.0, 1.0, 0.0]), 0.0, 0.5, 0.3)
+    else:
+        item = FusedCollider(kind, np.array([0.2, -0.1, 0.3]), np.zeros(3), 1.5, 0.5, 0.3)
+    codes1, t1 = contact_table([item], 3)
+    exact = near = impacts = 0
+    for _ in range(3000):
+        if kind == "box":
+            p = np.array([rng.uniform(-0.9, 0.9), rng.uniform(-0.9, 0.9), 0.0])
+        else:
+            d = rng.normal(size=3)
+            d[2] = abs(d[2])
+            p = item.a + 1.5 * d / np.linalg.norm(d)  # on the ball, within round-off
+        p = p + rng.choice([0.0, -1e-9, 1e-15, -1e-15, 5e-14]) * (1.0 if kind != "sphere_inside" else -1.0)
+        u = rng.normal(0, 0.5, 3)
+        phi, *n = contact.surface_call(codes1[0], t1, 0, *p)
+        n = np.array(n)
+        u -= (u @ n) * n * rng.choice([1.0, 1.0 - 1e-15, 1.0 + 1e-15])  # along the surface, within round-off
+        if rng.random() < 0.2:
+            u -= 1.0 * n  # an impact at 1 m/s
+        w = u + h * g
+        x = p + h * w
+        a = contact.resolve_particle(codes1, t1, 1, *p, *u, *x, *w, h, rest)
+        b = contact.event_search(codes1, t1, 1, *p, *u, *x, *w, h, rest)
+        un = u @ n
+        if phi < 0.0 or un < -rest:
+            assert a == b, (p, u, a, b)
+            exact += 1
+            impacts += un < -rest
+        else:  # the search finds the surface a few 1e-8 s in: measured up to 2.5e-7 m (container)
+            np.testing.assert_allclose(a[:6], b[:6], rtol=0, atol=1e-6)
+            near += 1
+    assert exact > 500 and near > 500 and impacts > 300, (exact, near, impacts)

@@ -57,6 +57,10 @@ PARAM_COLUMNS = 10
 MAX_EVENTS = 16
 #: points at which each remaining piece of a step's path is sampled for a crossing
 SAMPLES = 4
+#: a start within this relative distance (of |x| + the radius) of a ball's or a box's surface, moving
+#: along it within this fraction of its speed, is on the surface (64 ulps: what sustained contact's
+#: projection leaves, on either side)
+ON_SURFACE = 64 * 2.220446049250313e-16
 
 
 # --------------------------------------------------------------------------- geometry
@@ -584,6 +588,39 @@ def resolve_particle(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2
     and the collision-free end ``(x, w)`` of a step of ``h`` seconds, the end state with every impact
     located in time and sustained contact applied. Returns ``(x0, x1, x2, v0, v1, v2, events)``:
     ``events`` the number of responses (0: the input end state, bit for bit)."""
+    kind = codes[0] if m == 1 else NO_COLLIDER
+    if kind == SPHERE or kind == SPHERE_INSIDE or kind == BOX:
+        # one ball or box, and a start in its surface or on it (a particle resting or sliding there:
+        # sustained contact put it back on the surface, which leaves it within round-off on either
+        # side, |phi| ~ 1e-15 R, v.n ~ 1e-16 |v|), not moving into it faster than rest_speed: sustained
+        # contact from the start. The event search below gives the same numbers for a start inside
+        # (its first crossing is the start) and, for a start within ON_SURFACE of the surface, finds
+        # the surface a few 1e-8 s into the step (measured: at most 2.5e-7 m apart at the step's end);
+        # skipping it is most of a sliding particle's step (~1 us on a ball, measured)
+        phi, n0, n1, n2 = surface_call(kind, C, 0, p0, p1, p2)
+        un = u0 * n0 + u1 * n1 + u2 * n2
+        on = phi < 0.0 or (phi <= ON_SURFACE * (abs(p0) + abs(p1) + abs(p2) + abs(C[0, 6]))
+                           and un <= ON_SURFACE * (abs(u0) + abs(u1) + abs(u2)))
+        if on:
+            xa0, xa1, xa2 = p0, p1, p2
+            xe0, xe1, xe2 = x0, x1, x2
+            if phi != 0.0:  # inside, or outside within round-off: from the surface point
+                xa0 -= phi * n0
+                xa1 -= phi * n1
+                xa2 -= phi * n2
+                xe0 -= phi * n0
+                xe1 -= phi * n1
+                xe2 -= phi * n2
+            if un >= -rest_speed:
+                r = _settle(codes, C, m, xa0, xa1, xa2, xe0, xe1, xe2, w0, w1, w2, rest_speed)
+                return r[0], r[1], r[2], r[3], r[4], r[5], 1
+    return event_search(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, h, rest_speed)
+
+
+@njit(**_JIT)
+def event_search(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, h, rest_speed):
+    """:func:`resolve_particle` without its short way for a start on the surface: every impact located
+    along the step's path, then sustained contact (the same arguments and result)."""
     P = np.empty((3, 4))
     ih = 1.0 / h
     _hermite(P, 0, p0, u0, x0, w0, ih)
