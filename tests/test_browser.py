@@ -280,3 +280,82 @@ def test_particles_drawn_at_their_diameter_in_rerun(chromium, tmp_path):
     keep("rerun_sizes", img)
     assert ready(img), "Rerun did not load the recording (no energy plot)"
     assert_true_size(img, region, "Rerun")
+
+
+# -- the live page's controls, pressed in the browser (issue 23) -----------------------------------------
+
+_BUTTONS = "[...document.querySelectorAll('button')].map(b => b.innerText.trim())"
+
+
+def _press(browser: Browser, label: str) -> None:
+    """Click the page's button labelled ``label`` (its DOM element, as a user's click reaches it)."""
+    ok = browser.evaluate(f"(() => {{ const b = [...document.querySelectorAll('button')]"
+                          f".find(b => b.innerText.trim() === {label!r}); if (!b) return false; "
+                          f"b.click(); return true; }})()")
+    assert ok, f"no button {label!r} on the page: {browser.evaluate(_BUTTONS)}"
+
+
+def _until(predicate, timeout: float = 20.0, what: str = "") -> None:
+    end = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.05)
+
+
+@pytest.mark.slow
+def test_the_live_page_controls_pressed_in_the_browser(chromium):
+    """Single step, Reset and the speed slider pressed on the live page in Chromium: Single step
+    advances exactly one step, Reset restarts the run and clears the energy plot, and the slider
+    (moved with the arrow keys, as a user's keyboard does) paces simulated time against the clock."""
+    import threading
+
+    import particleviz as pv
+
+    s = pv.ParticleSystem(dim=3)
+    s.add_particles(np.array([[0.0, 0.0, 100.0], [1.0, 0.0, 100.0]]))
+    s.add_force(pv.Gravity())
+    sim = pv.Simulation(s, "symplectic_euler", dt=1e-3)
+    sink = ViserSink(port=free_port(), open_message=False, start_paused=True, realtime=True, speed=0.5)
+    ran = threading.Thread(target=lambda: sim.run(steps=10**6, sinks=[sink]), daemon=True)
+    ran.start()
+    try:
+        with Browser(W, H) as browser:
+            _until(lambda: sink.server is not None, what="the server")
+            browser.open(sink.url + "/")
+            _until(lambda: "Single step" in (browser.evaluate(_BUTTONS) or []), 60, "the page's buttons")
+            _until(lambda: sink.write_count == 1, what="the first frame (paused)")
+            for presses in (1, 2, 3):
+                _press(browser, "Single step")
+                _until(lambda n=presses: sim.step_count == n, what=f"step {presses}")
+            time.sleep(0.5)
+            assert sim.step_count == 3, "Single step is one step, and the run stays paused"
+            assert len(sink.energy) == 4  # the initial state and three steps
+            _press(browser, "Reset")  # paused: the reset is shown, with at most the one step it lets go
+            _until(lambda: sim.step_count <= 1 and len(sink.energy) <= 2, what="the reset")
+            assert sim.system.positions[0, 2] > 100.0 - 1e-4  # back at the start (3 steps fell 6e-5 m)
+            _press(browser, "Resume")
+
+            def pace() -> float:  # simulated seconds per wall second, over 1.5 s
+                t0, w0 = sim.system.time, time.monotonic()
+                time.sleep(1.5)
+                return (sim.system.time - t0) / (time.monotonic() - w0)
+
+            slow = pace()
+            assert slow == pytest.approx(0.5, rel=0.2), slow
+            thumb = "document.querySelector('[role=slider]')"
+            focused = browser.evaluate(
+                f"(() => {{ {thumb}.focus(); return document.activeElement === {thumb}; }})()")
+            assert focused, "the speed slider's thumb takes the keyboard"
+            for _ in range(30):  # 30 steps of 0.05: 0.5 -> 2.0
+                for kind in ("keyDown", "keyUp"):
+                    browser.call("Input.dispatchKeyEvent", type=kind, key="ArrowRight", code="ArrowRight",
+                                 windowsVirtualKeyCode=39)
+            _until(lambda: sink.speed == pytest.approx(2.0), what=f"the speed slider at 2 (is {sink.speed})")
+            fast = pace()
+            assert fast == pytest.approx(2.0, rel=0.2), fast
+    finally:
+        sink.interrupt()
+        sink.close()
+        sink.stop()
+        ran.join(10)
