@@ -22,8 +22,9 @@ The package, one job a module: :mod:`~particleviz.cli.parser` the grammar and ar
 :mod:`~particleviz.cli.errors` the errors and traceback trimming, :mod:`~particleviz.cli.paths` output
 paths and ``--host``, :mod:`~particleviz.cli.stop` signals, :mod:`~particleviz.cli.scene` loading and
 building scenes (and ``list``), then one module a command: :mod:`~particleviz.cli.run`,
-:mod:`~particleviz.cli.sweep`, :mod:`~particleviz.cli.view`, and :mod:`~particleviz.cli.delegated` for
-those that parse their own arguments (``bench``, ``record-review``, ``screenshots``, ``check``).
+:mod:`~particleviz.cli.sweep`, :mod:`~particleviz.cli.view`, :mod:`~particleviz.cli.warm`, and
+:mod:`~particleviz.cli.delegated` for those that parse their own arguments (``bench``,
+``record-review``, ``screenshots``, ``check``).
 """
 
 from __future__ import annotations
@@ -40,9 +41,10 @@ from .scene import cmd_list
 from .stop import StopRequest
 from .sweep import cmd_sweep
 from .view import cmd_view
+from .warm import cmd_warm
 
 __all__ = ["CliError", "RunFailed", "StopRequest", "build_parser", "cmd_bench", "cmd_check", "cmd_list",
-           "cmd_record_review", "cmd_run", "cmd_screenshots", "cmd_sweep", "cmd_view", "main"]
+           "cmd_record_review", "cmd_run", "cmd_screenshots", "cmd_sweep", "cmd_view", "cmd_warm", "main"]
 
 
 #: The commands that parse their own arguments: everything after the command's name is theirs.
@@ -52,7 +54,7 @@ _DELEGATED: dict[str, Callable[[list[str]], int]] = {
 }
 #: The commands of :func:`~particleviz.cli.parser.build_parser`.
 _COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
-    "list": cmd_list, "run": cmd_run, "sweep": cmd_sweep, "view": cmd_view,
+    "list": cmd_list, "run": cmd_run, "sweep": cmd_sweep, "view": cmd_view, "warm": cmd_warm,
 }
 
 

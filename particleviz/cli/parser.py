@@ -83,6 +83,15 @@ def build_parser() -> argparse.ArgumentParser:
         "a frame slider, Play and Replay from the start, speed, loop and the energy plot. Ctrl-C stops it.",
     ))
 
+    _add_warm_arguments(sub.add_parser(
+        "warm",
+        help="compile once, up front, the kernels the scenes' first runs would wait for",
+        description="Run each scene (default: every built-in one) to its end as `particleviz run` does, "
+        "recording into a temporary folder, in one process per core: numba compiles and caches the "
+        "kernels they use, so their later runs start without the compile. A line per scene says how long "
+        "it took and how much of it was compiling.",
+    ))
+
     # commands that parse their own arguments (see particleviz.cli.delegated); listed here for --help
     sub.add_parser("record-review", help="regenerate the small review recordings in recordings/review/",
                    add_help=False)
@@ -93,6 +102,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("bench", help="benchmarks: particleviz bench speed|accuracy|stability ...",
                    add_help=False)
     return parser
+
+
+def _add_warm_arguments(warm: argparse.ArgumentParser) -> None:
+    warm.add_argument("scenes", nargs="*", metavar="SCENE", help="built-in scenes (default: all)")
+    warm.add_argument("--jobs", type=positive_int, help="scenes at a time (default: one per core)")
 
 
 def _add_list_arguments(lister: argparse.ArgumentParser) -> None:

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from .. import scenes
+from ..cpus import usable_cpus
 from ..params import ParameterError, check_grid, check_parameters
 from . import best as best_run
 from . import execute, report, results
@@ -357,7 +358,7 @@ class _Sweep:
 
     def _jobs(self, jobs: int | None, todo: int) -> int:
         """Local processes: ``jobs`` (default one per CPU), capped at the CPUs and at the runs to do."""
-        cpus = _cpus()
+        cpus = usable_cpus()
         if jobs is not None and int(jobs) > cpus:
             self.note(f"--jobs {jobs}: capped at {cpus}, the CPUs this process may use (more processes "
                       "than CPUs only share them, each with its own memory)")
@@ -395,14 +396,6 @@ class _Sweep:
 
 def _runs(n: int) -> str:
     return f"{n} run{'s' * (n != 1)}"
-
-
-def _cpus() -> int:
-    """The CPUs this process may run on (its affinity; all of the machine's where that is unknown)."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
 
 
 def _label(row: dict[str, Any], params: Sequence[str]) -> str:
