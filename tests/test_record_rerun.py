@@ -185,7 +185,7 @@ def test_the_recording_says_what_the_scene_is_and_what_its_colours_mean(tmp_path
                       for d in rb.column("AnnotationContext:context").to_pylist()[0][0]]
     assert about is not None and about.startswith("**groups**: two groups falling")
     assert "integrator `symplectic_euler` · dt = 1 ms · a frame every 2 steps (2 ms)" in about
-    assert "left group = rgb(40, 200, 180); right group = rgb(240, 200, 60); pinned" in about
+    assert "- left group: rgb(40, 200, 180)\n- right group: rgb(240, 200, 60)\n- pinned" in about
     assert labels == ["left group", "right group", "pinned (fixed in place)"]
     assert ids == [0, 0, 1, 2]  # the pinned particle is drawn (and named) as pinned
     scene = load_recording(path).scene

@@ -34,8 +34,8 @@ def seconds(t: float) -> str:
 
 def about_markdown(scene: SceneInfo, legend: bool = True) -> str:
     """Markdown: the scene's name and description, ``integrator · dt · a frame every k steps (t)``, and
-    with ``legend`` one line per legend entry (its colour as ``rgb(r, g, b)``: the viewers that can
-    draw a swatch draw one beside it)."""
+    with ``legend`` a list item per legend entry (its colour as ``rgb(r, g, b)``; viser's panel draws
+    swatches instead)."""
     integrator = scene.extra.get("integrator", "")
     lines = [f"**{scene.name}**" + (f": {scene.description}" if scene.description else "")]
     steps = "a frame every step" if scene.every == 1 else f"a frame every {scene.every} steps"
@@ -44,7 +44,7 @@ def about_markdown(scene: SceneInfo, legend: bool = True) -> str:
     lines.append(" · ".join(part for part in run if part))
     entries = legend_entries(scene) if legend else []
     if entries:
-        lines.append("colours: " + "; ".join(f"{label} = rgb{tuple(rgb)}" for label, rgb in entries))
+        lines.append("colours:\n" + "\n".join(f"- {label}: rgb{tuple(rgb)}" for label, rgb in entries))
     return "\n\n".join(lines)
 
 

@@ -30,6 +30,29 @@ FLAGS = (
 )  # fmt: skip
 
 
+#: run in every page before its own scripts: WebGL's WEBGL_debug_renderer_info extension is not offered
+#: (so the unmasked renderer, "SwiftShader", is not readable) and UNMASKED_VENDOR/RENDERER read generic
+_MASK_RENDERER = """
+(() => {
+  for (const C of [self.WebGLRenderingContext, self.WebGL2RenderingContext]) {
+    if (!C) continue;
+    const getExtension = C.prototype.getExtension, getParameter = C.prototype.getParameter;
+    const getSupported = C.prototype.getSupportedExtensions;
+    C.prototype.getExtension = function (name) {
+      return name === "WEBGL_debug_renderer_info" ? null : getExtension.call(this, name);
+    };
+    C.prototype.getSupportedExtensions = function () {
+      return (getSupported.call(this) || []).filter(n => n !== "WEBGL_debug_renderer_info");
+    };
+    C.prototype.getParameter = function (p) {
+      if (p === 0x9245 || p === 0x9246) return "WebGL";
+      return getParameter.call(this, p);
+    };
+  }
+})();
+"""
+
+
 def find_chromium() -> str | None:
     """Path of a Chromium binary (``chromium``, Debian's package), or None."""
     return shutil.which("chromium") or ("/usr/bin/chromium" if os.path.exists("/usr/bin/chromium") else None)
@@ -100,6 +123,10 @@ class Browser:
         self._id = 0
         self.width, self.height = width, height
         self.call("Page.enable")
+        # SwiftShader is named to the page through WebGL's renderer string, and Rerun's viewer then
+        # draws a "Software rasterizer" badge into its top bar (on the canvas, where no CSS reaches): the
+        # renderer's name is withheld from pages, nothing else about the rendering changes
+        self.call("Page.addScriptToEvaluateOnNewDocument", source=_MASK_RENDERER)
         self.call(
             "Emulation.setDeviceMetricsOverride",
             width=width,
