@@ -41,11 +41,17 @@ def shoot_rerun(browser: Browser, rrd: Path) -> tuple:
             browser.blank()
 
 
+#: viser's toast "Software WebGL rendering detected" is about the screenshot machine (SwiftShader), not
+#: the page: hidden in the screenshots only, by a style rule sent with the page's GUI
+_HIDE_TOASTS = '<style>[class*="mantine-Notification"] { display: none !important; }</style>'
+
+
 def shoot_replay(rrd: Path) -> tuple:
     from ..viewer import serve_recording
     from .rerun_web import free_port
 
     viewer = serve_recording(rrd, "127.0.0.1", free_port(), autoplay=False, open_message=False)
+    viewer.server.gui.add_html(_HIDE_TOASTS)
     try:
         viewer.show(len(viewer.frames) * 2 // 3)  # mid-motion
         return capture_virtual(viewer.url + "/", viser_view_region(W, H), W, H, ready=viser_ready(W, H))
@@ -58,11 +64,15 @@ def shoot_live(name: str) -> tuple:
     from ..record.viser_sink import ViserSink
     from .rerun_web import free_port
 
-    rv = review.REVIEW[name]
-    sim = scenes.load_scene(name).build(seed=0, **rv.options)
+    # the scene as `particleviz run NAME --serve` makes it (the README shows this picture), not the
+    # review recording's smaller form
+    module = scenes.load_scene(name)
+    sim = module.build(seed=0)
     sink = ViserSink(port=free_port(), open_message=False, keep_alive=True)
     try:
-        sim.run(steps=rv.steps, every=rv.every, sinks=[sink])
+        sim.run(steps=getattr(module, "DEFAULT_STEPS", 1000), every=getattr(module, "DEFAULT_EVERY", 1),
+                sinks=[sink])
+        sink.server.gui.add_html(_HIDE_TOASTS)
         return capture_virtual(sink.url + "/", viser_view_region(W, H), W, H, ready=viser_ready(W, H))
     finally:
         sink.stop()
