@@ -157,6 +157,11 @@ def test_history_is_bounded_and_spans_the_run():
     steps = [f.step for f in kept]
     assert steps[0] == 0 and steps[-1] >= 2 * 100 - 2 * 16  # the whole run, evenly thinned
     assert len(set(np.diff(steps))) == 1
+    assert h.why_thinned().endswith("at most 360 bytes"), h.why_thinned()  # the bound that was hit
+    by_count = FrameHistory(max_bytes=1 << 30, max_frames=20)
+    for f in frames(100):
+        by_count.add(f)
+    assert by_count.why_thinned().endswith("at most 20 frames"), by_count.why_thinned()
 
 
 def test_replay_label_matches_the_slider():

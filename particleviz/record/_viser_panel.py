@@ -198,6 +198,8 @@ class FrameHistory:
         self._bytes = 0
         self._stride = 1
         self._offered = 0
+        #: what the first thinning was for: "" (none yet), "frames" or "bytes"
+        self.limit_hit = ""
         self._lock = threading.Lock()
 
     def add(self, frame: Frame) -> None:
@@ -221,6 +223,8 @@ class FrameHistory:
             while len(self.frames) > 1 and (
                 self._bytes > self.max_bytes or len(self.frames) > self.max_frames
             ):
+                if not self.limit_hit:
+                    self.limit_hit = "bytes" if self._bytes > self.max_bytes else "frames"
                 self.frames = self.frames[::2]
                 self._bytes = sum(f.positions.nbytes for f in self.frames)
                 self._stride *= 2
@@ -234,6 +238,7 @@ class FrameHistory:
         with self._lock:
             self.frames, self._bytes = [], 0
             self._stride, self._offered = 1, 0
+            self.limit_hit = ""
 
     @property
     def nbytes(self) -> int:
@@ -244,6 +249,14 @@ class FrameHistory:
     def thinned(self) -> bool:
         """True once frames were dropped to stay within the bounds."""
         return self._stride > 1
+
+    def why_thinned(self) -> str:
+        """Which bound thinned the history, for the page ("" when it was not thinned)."""
+        if not self.thinned:
+            return ""
+        held = (f"{self.max_bytes / 2**20:.0f} MB" if self.max_bytes >= 2**20 else f"{self.max_bytes} bytes")
+        bound = held if self.limit_hit == "bytes" else f"{self.max_frames} frames"
+        return f"one frame in {self._stride} kept: the replay holds at most {bound}"
 
 
 class Timeline:

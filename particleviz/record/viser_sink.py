@@ -346,7 +346,8 @@ class ViserSink(Sink):
             where = f" at step {last.step}, t = {last.time:.4f} s" if last is not None else ""
             status.content = (
                 f"**The run is over**{where}. Scrub or replay the {len(frames)} recorded frames"
-                + (" (thinned to fit memory)" if self.history is not None and self.history.thinned else "")
+                + (f" ({self.history.why_thinned()})" if self.history is not None and self.history.thinned
+                   else "")
                 + " below."
             )
         if not frames or self._drawer is None or self.scene_info is None:  # open() sets both
