@@ -33,12 +33,14 @@ DEFAULT_OUT = Path("recordings") / "review"
 
 @dataclass(frozen=True)
 class Review:
-    """How one scene is recorded for review: steps, every k-th step, and ``build()`` options."""
+    """How one scene is recorded for review: steps, every k-th step, ``build()`` options, and whether
+    the frames carry velocities (they double a frame: off where the file would pass 2 MB)."""
 
     steps: int
     every: int
     options: dict[str, Any] = field(default_factory=dict)
     note: str = ""
+    velocities: bool = True
 
 
 def _review_of(name: str) -> Review:
@@ -47,7 +49,8 @@ def _review_of(name: str) -> Review:
     spec = dict(getattr(module, "REVIEW", {}))
     return Review(int(spec.get("steps", getattr(module, "DEFAULT_STEPS", 1000))),
                   int(spec.get("every", getattr(module, "DEFAULT_EVERY", 1))),
-                  dict(spec.get("options", {})), str(spec.get("note", "")))
+                  dict(spec.get("options", {})), str(spec.get("note", "")),
+                  bool(spec.get("velocities", True)))
 
 
 #: the review set, from each scene's ``REVIEW``; seed 0 and each scene's own dt and integrator throughout
@@ -66,7 +69,8 @@ def record(name: str, out: Path, review: Review | None = None) -> tuple[Path, in
     tmp = out / f".{name}.rrd.partial"
     t0 = time.perf_counter()
     try:
-        summary = sim.run(steps=review.steps, every=review.every, sinks=[RerunSink(tmp)])
+        summary = sim.run(steps=review.steps, every=review.every,
+                          sinks=[RerunSink(tmp, velocities=None if review.velocities else False)])
         os.replace(tmp, path)
     finally:
         if tmp.exists():

@@ -12,8 +12,8 @@ DEFAULT_EVERY = 2
 #: what the energy audit expects: "passive" (never gains energy), "conservative" or "driven"
 ENERGY = "driven"
 #: how `particleviz record-review` records this scene for recordings/review/
-REVIEW = {"steps": 800, "every": 8, "options": {"count": 2000},
-          "note": "2,000 of the default 4,000 particles, 15 frames/s"}
+REVIEW = {"steps": 800, "every": 8, "options": {"count": 2000}, "velocities": False,
+          "note": "2,000 of the default 4,000 particles, 15 frames/s, positions only"}
 
 #: the parameters' types are build()'s annotations; their limits (see particleviz.params)
 LIMITS = {"count": "[1, 10000000]"}

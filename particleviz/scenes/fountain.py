@@ -12,7 +12,8 @@ DEFAULT_EVERY = 2
 #: what the energy audit expects: "passive" (never gains energy), "conservative" or "driven"
 ENERGY = "driven"
 #: how `particleviz record-review` records this scene for recordings/review/
-REVIEW = {"steps": 1200, "every": 6, "note": "5 s, 40 frames/s (default every 2 writes 4.3 MB)"}
+REVIEW = {"steps": 1200, "every": 6, "velocities": False,
+          "note": "5 s, 40 frames/s (default every 2 writes 4.3 MB), positions only"}
 
 
 def build(seed: int = 0, dt: float | None = None, integrator: str | None = None) -> pv.Simulation:

@@ -12,7 +12,7 @@ DEFAULT_EVERY = 5
 #: what the energy audit expects: "passive" (never gains energy), "conservative" or "driven"
 ENERGY = "conservative"
 #: how `particleviz record-review` records this scene for recordings/review/
-REVIEW = {"steps": 1500, "every": 10, "note": "3 s, 50 frames/s"}
+REVIEW = {"steps": 1500, "every": 10, "velocities": False, "note": "3 s, 50 frames/s, positions only"}
 
 #: the parameters' types are build()'s annotations; their limits (see particleviz.params)
 LIMITS = {"stars": "[1, 1000000]", "method": ["direct", "barnes_hut", "auto"], "theta": "(0, 1]"}

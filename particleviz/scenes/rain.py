@@ -18,8 +18,8 @@ ENERGY = "passive"
 #: how the quick energy audit (`particleviz bench energy --quick`, the tests) builds it
 ENERGY_QUICK = {"count": 10_000}
 #: how `particleviz record-review` records this scene for recordings/review/
-REVIEW = {"steps": 2000, "every": 25, "options": {"count": 1500},
-          "note": "1,500 of 100,000 drops (one full frame is 1.2 MB), 2 s"}
+REVIEW = {"steps": 2000, "every": 25, "options": {"count": 1500}, "velocities": False,
+          "note": "1,500 of the default 10,000 drops, 2 s, positions only"}
 
 #: the parameters' types are build()'s annotations; their limits (see particleviz.params)
 LIMITS = {"count": "[1, 10000000]"}
