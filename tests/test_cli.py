@@ -537,3 +537,18 @@ def test_stop_request_unblocks_a_paused_live_view():
             stop.handle(signal.SIGINT, None)
     finally:
         sink.close()
+
+
+def test_a_serve_only_run_says_nothing_was_recorded_to_a_file():
+    """After a --serve run without --rrd/--mcap, an interrupt said "recordings closed: 4975 frames"
+    though no file was written (issue 23, item 9): now it says no recording file took them."""
+    from particleviz.cli.run import _Recorders
+    from particleviz.record.base import Frame, SceneInfo
+
+    served = _Recorders(files=[], viewer=object())  # type: ignore[arg-type]  (only its presence counts)
+    served.tally.open(SceneInfo("s", 3))
+    for k in range(3):
+        served.tally.write(Frame(k, 0.0, np.zeros((1, 3))))
+    assert served.written() == "no recording file (3 frames (steps 0..2) to the live view only)"
+    recorded = _Recorders(files=[])
+    assert recorded.written() == "no recording file (no frame)"

@@ -64,8 +64,9 @@ class _Recorders:
 
     def written(self) -> str:
         """What reached the recordings, for the messages: frames, steps, files and their sizes."""
-        if not self.files:
-            return self.tally.describe()
+        if not self.files:  # --serve alone: nothing went to a file
+            shown = self.tally.describe() + (" to the live view only" if self.viewer is not None else "")
+            return f"no recording file ({shown})"
         where = ", ".join(f"{p} ({file_size(p)})" for p in self.files)
         return f"{self.tally.describe()} to {where}"
 
