@@ -13,6 +13,21 @@ import particleviz as pv
 PKG = Path(particleviz.__file__).parent
 
 
+def _sources() -> dict[Path, str]:
+    """The package's modules and their text, read once. A scene file another test drops into
+    ``particleviz/scenes/`` for a moment (test_extending's ``drizzle.py``, on the other worker) may be
+    gone between the listing and the read: it is left out, not a failure."""
+    out = {}
+    for path in sorted(PKG.rglob("*.py")):
+        if "__pycache__" in path.parts:
+            continue
+        try:
+            out[path] = path.read_text()
+        except FileNotFoundError:
+            continue
+    return out
+
+
 def _module_name(path: Path) -> str:
     rel = path.relative_to(PKG.parent).with_suffix("")
     parts = list(rel.parts)
@@ -25,12 +40,12 @@ def _is_type_checking(node: ast.AST) -> bool:
     return isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test)
 
 
-def _imports(path: Path, modules: set[str]) -> set[str]:
+def _imports(path: Path, modules: set[str], text: str) -> set[str]:
     """Modules of the package that ``path`` imports, at import time or inside functions (imports under
     ``if TYPE_CHECKING`` excepted: they never run)."""
     name = _module_name(path)
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
-    tree = ast.parse(path.read_text())
+    tree = ast.parse(text)
     skipped = {id(sub) for node in ast.walk(tree) if _is_type_checking(node) for sub in ast.walk(node)}
     out: set[str] = set()
     for sub in ast.walk(tree):
@@ -54,9 +69,9 @@ def _imports(path: Path, modules: set[str]) -> set[str]:
 
 
 def _graph() -> dict[str, set[str]]:
-    files = [p for p in PKG.rglob("*.py") if "__pycache__" not in p.parts]
+    files = _sources()
     modules = {_module_name(p) for p in files}
-    graph = {_module_name(p): _imports(p, modules) for p in files}
+    graph = {_module_name(p): _imports(p, modules, text) for p, text in files.items()}
     # a package's __init__ importing its own submodules is how packages work, not a cycle
     for mod, deps in graph.items():
         graph[mod] = {d for d in deps if not (d.startswith(mod + ".") and (PKG.parent / mod.replace(".", "/")
@@ -120,10 +135,10 @@ def test_the_layers_below_the_simulation_never_import_it_nor_the_recording_nor_t
 _NAMEDTUPLE_API = {"_replace", "_asdict", "_fields", "_make", "_field_defaults"}
 
 
-def _private_reaches(path: Path) -> list[tuple[int, str]]:
+def _private_reaches(text: str) -> list[tuple[int, str]]:
     """``obj._name`` where ``obj`` is not ``self``/``cls``: another object's (or module's) private field."""
     out = []
-    for node in ast.walk(ast.parse(path.read_text())):
+    for node in ast.walk(ast.parse(text)):
         if (isinstance(node, ast.Attribute) and node.attr.startswith("_") and node.attr not in _NAMEDTUPLE_API
                 and not (node.attr.startswith("__") and node.attr.endswith("__"))
                 and not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"))):
@@ -133,9 +148,9 @@ def _private_reaches(path: Path) -> list[tuple[int, str]]:
 
 def test_few_private_fields_are_reached_across_objects_and_each_says_why():
     found = []
-    for path in sorted(PKG.rglob("*.py")):
-        lines = path.read_text().splitlines()
-        for lineno, expr in _private_reaches(path):
+    for path, text in _sources().items():
+        lines = text.splitlines()
+        for lineno, expr in _private_reaches(text):
             line = lines[lineno - 1]
             found.append(f"{path.relative_to(PKG.parent)}:{lineno}: {expr}")
             assert "# private:" in line, f"{found[-1]} has no '# private: <why>' comment on its line"

@@ -70,6 +70,10 @@ def _dispatch(argv: list[str]) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """The ``particleviz`` command on ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
+    if argv is None:  # the console script or python -m particleviz: the command is the process
+        from . import stop
+
+        stop.EXITS_AFTER_COMMAND = True
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = debug_enabled()
     try:

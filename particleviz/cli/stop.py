@@ -60,9 +60,13 @@ class StopRequest:
         return self
 
     def __exit__(self, *exc: object) -> None:
+        stopped = bool(self._previous) and self.signum is not None
         for s, handler in self._previous.items():
-            signal.signal(s, handler)
-        if self._previous and self.signum is not None:
+            # the command is on its way out after saying what the recordings hold: a signal from here on
+            # (a supervisor's burst) must not end the process by the signal instead of 128 + the first's
+            # number; an in-process caller of main() gets its own handlers back
+            signal.signal(s, signal.SIG_IGN if stopped and EXITS_AFTER_COMMAND else handler)
+        if stopped:
             _ignore_signals_at_exit()
         self._previous.clear()
 
@@ -141,6 +145,10 @@ class _Marker(Sink):
 
 
 _IGNORE_AT_EXIT: list[bool] = []
+
+#: True when the command is the process (``particleviz ...``, ``python -m particleviz``: ``main()`` was
+#: called without arguments), so nothing runs after it but the interpreter's exit
+EXITS_AFTER_COMMAND = False
 
 
 def _ignore_signals_at_exit() -> None:
