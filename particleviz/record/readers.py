@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ._files import VELOCITIES, scene_from_json
+from ._files import VELOCITIES, row_crc32, scene_from_json
 from .base import Frame, SceneInfo
 
 _RRD_MAGIC = b"RRF"
@@ -812,16 +812,19 @@ def _load_rrd(path: str | os.PathLike[str], max_bytes: int | None = None,
         positions = {k: v for k, v in positions.items() if k not in set(bad)}
         complete = False
         problem = _join(problem, f"damaged: the positions of step{_steps(bad)} fail their CRC-32")
-    bad_time = [s for s in sorted(positions) if s in time_crcs
-                and _crc_of(np.int64(s), np.int64(nanos[s])) != time_crcs[s]]
+    timed = [s for s in sorted(positions) if s in time_crcs]
+    sums = row_crc32(np.array(timed, np.int64), np.array([nanos[s] for s in timed], np.int64))
+    bad_time = [s for s, crc in zip(timed, sums, strict=True) if crc != time_crcs[s]]
     if bad_time:  # the frame's step or time is damaged: it cannot be placed
         positions = {k: v for k, v in positions.items() if k not in set(bad_time)}
         bad += bad_time
         complete = False
         problem = _join(problem, f"damaged: the time of step{_steps(bad_time)} fails its CRC-32")
     potential = bool(pe) and getattr(scene, "has_potential", True)
-    bad_energy = [s for s in sorted(positions) if s in energy_crcs and s in ke and (s in pe or not potential)
-                  and _crc_of(*([ke[s], pe[s]] if potential else [ke[s]])) != energy_crcs[s]]
+    checked = [s for s in sorted(positions) if s in energy_crcs and s in ke and (s in pe or not potential)]
+    energies = [ke] + ([pe] if potential else [])
+    sums = row_crc32(*(np.array([e[s] for s in checked], np.float64) for e in energies))
+    bad_energy = [s for s, crc in zip(checked, sums, strict=True) if crc != energy_crcs[s]]
     if bad_energy:  # keep the frame (its positions and time hold), its energies unknown
         ke = {k: v for k, v in ke.items() if k not in set(bad_energy)}
         pe = {k: v for k, v in pe.items() if k not in set(bad_energy)}
@@ -917,12 +920,6 @@ def _nanoseconds(col: Any) -> np.ndarray:
     import pyarrow as pa
 
     return col.cast(pa.int64()).to_numpy(zero_copy_only=False).astype(np.int64)
-
-
-def _crc_of(*values: Any) -> int:
-    """CRC-32 of ``values`` as little-endian 8-byte words (the writer's ``row_crc32`` of one frame)."""
-    words = [np.asarray(v, dtype=np.int64 if isinstance(v, np.integer) else np.float64) for v in values]
-    return zlib.crc32(b"".join(w.astype(w.dtype.newbyteorder("<")).tobytes() for w in words))
 
 
 def describe(frames: Iterable[Frame]) -> str:

@@ -24,7 +24,7 @@ Layout of the recording (application id ``particleviz``):
   velocities_crc32=...)``: CRC-32s of each frame's float32 positions, of its step and ``sim_time``
   nanoseconds (int64), of its energies (float64, the potential only where recorded) and of its float32
   velocities (in batches that have them), so the reader finds damaged bytes (rrd itself has no
-  checksum; :func:`row_crc32`);
+  checksum; :func:`~particleviz.record._files.row_crc32`);
 * ``/about`` — a static markdown ``TextDocument``: the scene's name and description, integrator, dt and
   frame interval, and its colour legend (:func:`~particleviz.record._about.about_markdown`); with a
   legend (``SceneInfo.legend``, pinned particles) ``/particles`` also carries ``class_ids`` and an
@@ -67,7 +67,16 @@ from ..paths import check_nonempty, check_overwrite
 from ..validation import as_real
 from ._about import about_markdown, legend_class_ids, legend_entries
 from ._background import BackgroundWriter
-from ._files import check_writable, frame_points_f32, open_error, plane_basis, scene_to_json, unit, vec
+from ._files import (
+    check_writable,
+    frame_points_f32,
+    open_error,
+    plane_basis,
+    row_crc32,
+    scene_to_json,
+    unit,
+    vec,
+)
 from ._guard import FifoPump
 from ._viser_scene import particle_colors
 from .base import Frame, SceneInfo, Sink, drawable_colliders
@@ -730,13 +739,6 @@ class _Batch:
     ms: np.ndarray
     crcs: np.ndarray  # (frames,) uint32: CRC-32 of each frame's float32 positions
     velocity_crcs: np.ndarray  # (frames,) uint32: of its float32 velocities (with velocities only)
-
-
-def row_crc32(*columns: np.ndarray) -> np.ndarray:
-    """``(frames,)`` uint32: for each frame, the CRC-32 of its values in ``columns`` (each ``(frames,)``,
-    int64 or float64) as little-endian 8-byte words in that order (what the reader recomputes)."""
-    rows = np.stack([np.ascontiguousarray(c).view("<u8") for c in columns], axis=1)
-    return np.fromiter((zlib.crc32(r.data) for r in rows), dtype=np.uint32, count=len(rows))
 
 
 def arrow_buffer_array(rows: int, dim: int) -> np.ndarray:
