@@ -335,6 +335,9 @@ def test_the_live_page_controls_pressed_in_the_browser(chromium):
             _until(lambda: sim.step_count <= 1 and len(sink.energy) <= 2, what="the reset")
             assert sim.system.positions[0, 2] > 100.0 - 1e-4  # back at the start (3 steps fell 6e-5 m)
             _press(browser, "Resume")
+            # the click reaches the server over the websocket: on a loaded machine that takes a moment,
+            # which a pace measured from the click would count as slowness
+            _until(lambda: not sink.paused and sim.step_count > 5, what="the run resumed")
 
             def pace() -> float:  # simulated seconds per wall second, over 1.5 s
                 t0, w0 = sim.system.time, time.monotonic()
