@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _slow import slow_except
 
 import particleviz as pv
 from particleviz import kernels
@@ -49,7 +50,8 @@ def numpy_rain_step(x, v, m, fixed, g, k, p, nrm, kr, mu, rest):
     return x, v
 
 
-@pytest.mark.parametrize("uniform", [True, False])
+# per-particle masses slow: a fused variant of their own (~10 s cold); test_fused checks them too
+@pytest.mark.parametrize("uniform", slow_except([True], [True, False]))
 def test_fused_rain_matches_numpy_reference(uniform):
     n = 3000
     masses = 1.0 if uniform else np.random.default_rng(5).uniform(0.5, 2.0, n)
@@ -282,7 +284,7 @@ def test_a_start_on_the_surface_takes_the_event_search_result(kind):
             p = item.a + 1.5 * d / np.linalg.norm(d)  # on the ball, within round-off
         p = p + rng.choice([0.0, -1e-9, 1e-15, -1e-15, 5e-14]) * (1.0 if kind != "sphere_inside" else -1.0)
         u = rng.normal(0, 0.5, 3)
-        phi, *n = contact.surface_call(codes1[0], t1, 0, *p)
+        phi, *n = contact.surface(codes1[0], t1, 0, *p)
         n = np.array(n)
         u -= (u @ n) * n * rng.choice([1.0, 1.0 - 1e-15, 1.0 + 1e-15])  # along the surface, within round-off
         if rng.random() < 0.2:

@@ -64,7 +64,11 @@ ON_SURFACE = 64 * 2.220446049250313e-16
 
 
 # --------------------------------------------------------------------------- geometry
-@njit(inline="always", **_JIT)
+# The event-path helpers (surface, feature, the path's Hermite pieces, the sustained-contact tests) are
+# calls, not numba-inlined: numba types and lowers every inlined copy again, and those copies were ~15 %
+# of a first run's compile (77.7 -> 65.9 s over the twelve order tests, cold); scene A's contact rows
+# measured the same within noise. The per-particle detection below stays inline, in the vectorised loop.
+@njit(**_JIT)
 def surface(kind, C, j, x0, x1, x2):
     """``(phi, n0, n1, n2)``: signed distance (m, > 0 on the allowed side) of the point ``x`` from the
     collider in row ``j`` of ``C`` and the unit normal of its nearest surface point, towards the allowed
@@ -123,7 +127,7 @@ def surface(kind, C, j, x0, x1, x2):
             C[j, 3], C[j, 4], C[j, 5])
 
 
-@njit(inline="always", **_JIT)
+@njit(**_JIT)
 def feature(kind, C, j, w, x0, x1, x2):
     """:func:`surface` of one feature of collider ``j``: for a box container its wall ``w`` (0..5: the
     lower then upper wall of x, y, z) as a plane, so that the event search sees each wall apart (the
@@ -137,12 +141,6 @@ def feature(kind, C, j, w, x0, x1, x2):
     return surface(kind, C, j, x0, x1, x2)
 
 
-#: the same two functions compiled as calls, not inlined into numba's IR, for the sites that run once per
-#: event rather than once per sample of the path (sustained contact, the energy check): numba types and
-#: lowers every inlined copy again, and these copies were most of resolve_particle's compile (measured
-#: 57 -> 35 s cold on a loaded machine, the event pass's run time unchanged, results bit for bit)
-surface_call = njit(**_JIT)(surface.py_func)
-feature_call = njit(**_JIT)(feature.py_func)
 
 
 # --------------------------------------------------------------------------- detection (branch-free)
@@ -257,7 +255,7 @@ def detect(codes, C, m, x0, x1, x2, p0, p1, p2):
 
 
 # --------------------------------------------------------------------------- events (detected particles)
-@njit(inline="always", **_JIT)
+@njit(**_JIT)
 def _at(c0, c1, c2, c3, s):
     """A cubic ``c0 + c1 s + c2 s^2 + c3 s^3`` and its derivative at ``s``."""
     return c0 + s * (c1 + s * (c2 + s * c3)), c1 + s * (2.0 * c2 + s * 3.0 * c3)
@@ -489,14 +487,14 @@ def _sustained(kind, C, j, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, rest_speed):
     if kind == PLANE or kind == PLANE_X or kind == PLANE_Y or kind == PLANE_Z:
         c = (C[j, 0], C[j, 1], C[j, 2], C[j, 3], C[j, 4], C[j, 5], C[j, 6], C[j, 7], C[j, 8], C[j, 9])
         return plane_sustained(c, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, True)
-    phi, n0, n1, n2 = surface_call(kind, C, j, x0, x1, x2)
+    phi, n0, n1, n2 = surface(kind, C, j, x0, x1, x2)
     if phi >= 0.0:
         return x0, x1, x2, v0, v1, v2
     x0 -= phi * n0
     x1 -= phi * n1
     x2 -= phi * n2
     if kind == SPHERE or kind == SPHERE_INSIDE:  # the normal where the particle now is (radial)
-        n0, n1, n2 = surface_call(kind, C, j, x0, x1, x2)[1:]
+        n0, n1, n2 = surface(kind, C, j, x0, x1, x2)[1:]
     vn = v0 * n0 + v1 * n1 + v2 * n2
     if vn >= 0.0:
         return x0, x1, x2, v0, v1, v2
@@ -507,7 +505,7 @@ def _sustained(kind, C, j, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, rest_speed):
     mu = C[j, 8]
     scale = max(0.0, 1.0 - mu * (-vn) / vt) if vt > 0.0 else 1.0
     if scale == 0.0 and vt > 0.0:  # static friction holds: the particle stays where it touched
-        phi_c, m0, m1, m2 = surface_call(kind, C, j, xc0, xc1, xc2)
+        phi_c, m0, m1, m2 = surface(kind, C, j, xc0, xc1, xc2)
         return xc0 - phi_c * m0, xc1 - phi_c * m1, xc2 - phi_c * m2, 0.0, 0.0, 0.0
     if scale < 1.0:
         d0 = x0 - xc0
@@ -518,7 +516,7 @@ def _sustained(kind, C, j, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, rest_speed):
         x1 -= (1.0 - scale) * (d1 - dn * n1)
         x2 -= (1.0 - scale) * (d2 - dn * n2)
         if kind == SPHERE_INSIDE:  # along the tangent plane of a concave wall is outside it: back on it
-            phi_f, f0, f1, f2 = surface_call(kind, C, j, x0, x1, x2)
+            phi_f, f0, f1, f2 = surface(kind, C, j, x0, x1, x2)
             if phi_f < 0.0:
                 x0 -= phi_f * f0
                 x1 -= phi_f * f1
@@ -537,7 +535,7 @@ def _settle(codes, C, m, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, rest_speed):
     return x0, x1, x2, v0, v1, v2
 
 
-@njit(inline="always", **_JIT)
+@njit(**_JIT)
 def _hermite(P, d, p, u, x, w, ih):
     """Row ``d`` of the path: the cubic Hermite interpolant of ``(p, u)`` at 0 and ``(x, w)`` at 1/ih."""
     slope = (x - p) * ih
@@ -547,7 +545,7 @@ def _hermite(P, d, p, u, x, w, ih):
     P[d, 3] = (u + w - 2.0 * slope) * ih * ih
 
 
-@njit(inline="always", **_JIT)
+@njit(**_JIT)
 def _restart(P, d, x, v, s):
     """Row ``d`` of the path restarted at its time ``s`` from position ``x`` and velocity ``v`` with the
     same acceleration and jerk there."""
@@ -574,7 +572,7 @@ def _no_energy_gain(kind, C, j, w, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w
     excess = new_e - free_e
     if not excess > 0.0:
         return y0, y1, y2, v0, v1, v2, events
-    n0, n1, n2 = feature_call(kind, C, j, w, y0, y1, y2)[1:]
+    n0, n1, n2 = feature(kind, C, j, w, y0, y1, y2)[1:]
     vn = v0 * n0 + v1 * n1 + v2 * n2
     if vn <= 0.0:
         return y0, y1, y2, v0, v1, v2, events
@@ -597,7 +595,7 @@ def resolve_particle(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2
         # (its first crossing is the start) and, for a start within ON_SURFACE of the surface, finds
         # the surface a few 1e-8 s into the step (measured: at most 2.5e-7 m apart at the step's end);
         # skipping it is most of a sliding particle's step (~1 us on a ball, measured)
-        phi, n0, n1, n2 = surface_call(kind, C, 0, p0, p1, p2)
+        phi, n0, n1, n2 = surface(kind, C, 0, p0, p1, p2)
         un = u0 * n0 + u1 * n1 + u2 * n2
         on = phi < 0.0 or (phi <= ON_SURFACE * (abs(p0) + abs(p1) + abs(p2) + abs(C[0, 6]))
                            and un <= ON_SURFACE * (abs(u0) + abs(u1) + abs(u2)))
@@ -751,7 +749,7 @@ def resolve_contacts(Y0, Y, free, n, codes, C, rest_speed, h):
 
 
 # --------------------------------------------------------------------------- sustained contact as a force
-@njit(inline="always", **_JIT)
+@njit(**_JIT)
 def _curvature(kind, C, j, x0, x1, x2, v0, v1, v2, n0, n1, n2):
     """``v^T H v`` of collider ``j`` at ``x`` (H the Hessian of phi): ``|v_T|^2 / r`` on a solid ball,
     ``-|v_T|^2 / r`` inside a spherical container, 0 on planes and box faces."""
@@ -766,7 +764,7 @@ def _curvature(kind, C, j, x0, x1, x2, v0, v1, v2, n0, n1, n2):
     return vt2 / r if kind == SPHERE else -vt2 / r
 
 
-@njit(inline="always", **_JIT)
+@njit(**_JIT)
 def _face_contact(kind, n0, n1, n2):
     """Whether the nearest feature is a surface sustained contact can follow: not a box's edge or corner
     (its normal is then not along an axis), which is left to the impact model."""
@@ -782,7 +780,7 @@ def _face_contact(kind, n0, n1, n2):
 CURVE_STEP = 0.1
 
 
-@njit(inline="always", **_JIT)
+@njit(**_JIT)
 def _resolved(kind, C, j, v0, v1, v2, n0, n1, n2, h):
     """Whether a step of ``h`` s resolves the motion along collider ``j``'s curvature (see CURVE_STEP)."""
     if kind != SPHERE and kind != SPHERE_INSIDE:
