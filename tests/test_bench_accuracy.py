@@ -5,6 +5,9 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -112,6 +115,17 @@ def test_jac_sparsity_covers_the_finite_difference_jacobian():
 # ---------------------------------------------------------------------- runners
 def _square(task):
     return task["x"] ** 2
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity on this platform")
+def test_default_jobs_follow_the_cpus_the_process_may_use():
+    """A process pinned to one CPU (as taskset or a container's cpuset pins it) gets one worker by default,
+    in the benches' --jobs too, not one per core of the machine."""
+    code = ("from particleviz.bench import sweep, accuracy; import sys; "
+            "print(sweep.default_jobs(), accuracy.parse_args([]).jobs)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         preexec_fn=lambda: os.sched_setaffinity(0, {min(os.sched_getaffinity(0))}))
+    assert out.stdout.split() == ["1", "1"], out.stdout + out.stderr
 
 
 def test_run_tasks_serial_and_processes_keep_order():

@@ -14,16 +14,18 @@ benchmark re-times its head-to-head pair serially at the end for that reason).
 
 from __future__ import annotations
 
-import os
 import sys
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
+from ..cpus import usable_cpus
+
 
 def default_jobs() -> int:
-    """Worker processes by default: one per core."""
-    return max(1, os.cpu_count() or 1)
+    """Worker processes by default: one per CPU this process may run on (its affinity, as a container's
+    or ``taskset``'s limit sets it), as ``particleviz sweep`` and ``warm`` count them."""
+    return usable_cpus()
 
 
 def run_tasks(
