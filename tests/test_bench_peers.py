@@ -57,6 +57,7 @@ def _numpy_rain_step_located(x, v, m, h):
                                          peer_scenes.FRICTION, peer_scenes.REST_SPEED)
 
 
+@pytest.mark.slow  # ~7-10 s: 10^5 drops through three implementations
 def test_particleviz_rain_and_numba_reference_match_an_independent_numpy_step():
     """The numba peer computes the previous contact model to round-off; particleviz its own (the peers'
     end-of-step reflection differs from a located impact by up to the step's travel), each against its

@@ -9,6 +9,7 @@ import particleviz as pv
 from particleviz.bench import speed
 
 
+@pytest.mark.slow  # ~10-13 s: the numpy peer on 10^5 drops
 def test_numpy_rain_peer_simulates_the_same_scene():
     for settled in (False, True):
         sim = pv.Simulation(speed.rain_state(5000, settled), "symplectic_euler", speed.H)

@@ -94,6 +94,7 @@ def test_collision_stress_full_size():
         assert row["inside_after_step"] == 0 and row["lost_or_duplicated"] == 0
 
 
+@pytest.mark.slow  # ~5-8 s: the whole small benchmark; its tasks are tested above
 def test_stability_benchmark_end_to_end_small(tmp_path, monkeypatch):
     """The whole pipeline with a trimmed task list: files written and parsed back."""
     real = stability.build_tasks

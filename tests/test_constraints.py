@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _slow import slow_except
 from scipy.optimize import brentq
 from scipy.special import ellipk
 
@@ -181,7 +182,8 @@ def upward_crossings(t: np.ndarray, x: np.ndarray) -> np.ndarray:
     return t[k] - x[k] * (t[k + 1] - t[k]) / (x[k + 1] - x[k])
 
 
-@pytest.mark.parametrize("theta_deg", [10.0, 90.0, 170.0])
+# the 90° case in the test line; the small and the near-inverted swing (~12 s each) after it
+@pytest.mark.parametrize("theta_deg", slow_except([90.0], [10.0, 90.0, 170.0]))
 def test_bead_on_a_vertical_wire_has_the_elliptic_integral_period(theta_deg):
     """T = 4 sqrt(R/g) K(m = sin^2(theta0/2)) for the large-amplitude pendulum of length R; over 10
     periods under RK4 the bead never leaves the wire by 1e-8 R (3-D: off the sphere and off the plane)."""
@@ -243,6 +245,7 @@ def test_double_pendulum_over_ten_seconds():
     assert worst_e < 1e-6 and worst_l < 1e-9
 
 
+@pytest.mark.slow  # ~9 s of RK4 on a tight tolerance; energy and rod lengths are checked in the test line
 def test_double_pendulum_is_chaotic():
     """Two starts 1e-9 rad apart end far apart after 10 s at the scene's step (sensitive dependence)."""
     ends = []
@@ -260,6 +263,7 @@ def catenary_z(x: np.ndarray, half_span: float, length: float, height: float) ->
     return height + c * (np.cosh(x / c) - np.cosh(half_span / c))
 
 
+@pytest.mark.slow  # ~19 s: 100 rods settling; the rods' solve and shorter chains are in the test line
 def test_hanging_chain_of_100_rods_rests_on_the_catenary():
     """100 rods (3 m) between pins 2 m apart, released as a V in the vertical plane and slowed by drag,
     come to rest on the cosh through the pins within 1 % of the span (measured: well under that)."""
@@ -373,7 +377,8 @@ def test_a_capped_solve_stops_the_run_naming_the_step():
     assert np.all(np.isfinite(s.positions))
 
 
-@pytest.mark.parametrize("method", ["cg", "direct"])
+# slow: the constraint solve's parallel variants compile for it alone (~8 s cold each)
+@pytest.mark.parametrize("method", slow_except([], ["cg", "direct"]))
 def test_results_do_not_depend_on_the_thread_count(method):
     """Above numba's parallel threshold (25 000 particles: 5000 short chains on pins) one and two
     threads give bit-identical states, with CG and with the SuperLU factorisation (both serial), the

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _slow import slow_except
 from scipy.special import ellipk
 
 import particleviz as pv
@@ -69,8 +70,8 @@ def test_issue_repro_a_particle_on_a_box_top_moves_like_on_a_plane(collider):
     np.testing.assert_allclose(s.velocities[0], [1.0, 0.0, 0.0], atol=1e-12)
 
 
-@pytest.mark.parametrize("integrator, tol", [("symplectic_euler", 0.01), ("rk4", 0.003),
-                                             ("verlet", 0.003), ("implicit_euler", 0.01)])
+@pytest.mark.parametrize("integrator, tol", slow_except([("symplectic_euler", 0.01), ("rk4", 0.003)], [
+    ("symplectic_euler", 0.01), ("rk4", 0.003), ("verlet", 0.003), ("implicit_euler", 0.01)]))
 def test_frictionless_particle_leaves_a_sphere_at_two_thirds_of_its_starting_height(integrator, tol):
     R, theta0, h = 1.0, 0.1, 1e-4
     s = one([R * np.sin(theta0), 0.0, R * np.cos(theta0)])
@@ -92,7 +93,8 @@ def test_frictionless_particle_leaves_a_sphere_at_two_thirds_of_its_starting_hei
 
 
 @pytest.mark.parametrize("theta0", [0.05, 1.5])
-@pytest.mark.parametrize("integrator", ["symplectic_euler", "rk4", "verlet"])
+@pytest.mark.parametrize("integrator", slow_except(["symplectic_euler"],
+                                                   ["symplectic_euler", "rk4", "verlet"]))
 def test_bead_in_a_spherical_bowl_swings_with_the_pendulum_period(integrator, theta0):
     R, h = 1.0, 1e-4
     period = 4.0 * np.sqrt(R / G) * ellipk(np.sin(theta0 / 2.0) ** 2)

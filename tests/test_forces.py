@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _slow import slow_except
 
 import particleviz as pv
 
@@ -251,7 +252,8 @@ def nbody_numpy(x, m, G, eps):
     return f, e
 
 
-@pytest.mark.parametrize("dim", [2, 3])
+# 2-D slow: the 2-D direct sum is a compile of its own (~16 s cold)
+@pytest.mark.parametrize("dim", slow_except([3], [2, 3]))
 def test_nbody_matches_direct_sum(dim):
     rng = np.random.default_rng(5)
     x, m = rng.normal(size=(25, dim)), rng.uniform(0.1, 2.0, 25)

@@ -117,16 +117,18 @@ def run_fused(system, steps=STEPS, integrator="symplectic_euler"):
 
 # (dim, colliders, masses). The default run covers the fused pass with few compiled variants (each costs
 # 1-8 s to compile once, the 3-D mix of four kinds 25-45 s, shared by the tests below that use it): every
-# kind in one pass in 3-D, 0/1/2/3 planes (axis-aligned and general), 2-D and 3-D, unit masses (the
-# uniform path), per-particle masses and pinned particles. The slow set takes every kind in one pass in
-# 2-D, the bowl with a slope or a plane, and each kind alone; test_colliders checks the bowl's geometry
-# in the fused pass in the default run.
+# kind in one pass in 3-D, none or one plane, unit masses (the uniform path), per-particle masses and
+# pinned particles. The slow set takes two and three planes (axis-aligned and general), 2-D, every kind
+# in one pass in 2-D, the bowl with a slope or a plane, and each kind alone; test_colliders checks the
+# bowl's geometry and 2-D in the fused pass in the default run.
 SLOT = pytest.mark.slow
 CASES = [
     (3, [], "unit"), (3, [], "mass"),
     (3, ["plane"], "unit"), (3, ["plane"], "pinned"),
-    (3, ["plane", "wall"], "mass"), (3, ["plane", "wall", "slope"], "mass"),
-    (3, ["plane", "slope"], "free_mass"), (2, ["plane"], "free_mass"),
+    pytest.param(3, ["plane", "wall"], "mass", marks=SLOT),
+    pytest.param(3, ["plane", "wall", "slope"], "mass", marks=SLOT),
+    pytest.param(3, ["plane", "slope"], "free_mass", marks=SLOT),
+    pytest.param(2, ["plane"], "free_mass", marks=SLOT),
     (3, ["plane", "sphere", "box", "container"], "mass"),
     pytest.param(3, ["slope", "bowl"], "pinned", marks=SLOT),
     pytest.param(2, ["plane", "bowl"], "pinned", marks=SLOT),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _slow import slow_except
 
 import particleviz as pv
 
@@ -72,7 +73,8 @@ DTS = {1: [0.04, 0.02, 0.01, 0.005], 2: [0.04, 0.02, 0.01, 0.005], 4: [0.1, 0.05
 
 
 @pytest.mark.parametrize("name", list(ORDERS))
-@pytest.mark.parametrize("dim", [2, 3])
+# 2-D slow: a compiled-loop variant per integrator (~3-10 s cold each); the 2-D spring below stays
+@pytest.mark.parametrize("dim", slow_except([3], [2, 3]))
 def test_order_projectile_with_drag(name, dim):
     m, k = 2.0, 1.5
     g = G3 if dim == 3 else np.array([0.0, -9.81])

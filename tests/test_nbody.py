@@ -6,6 +6,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 import pytest
+from _slow import slow_except
 
 import particleviz as pv
 from particleviz import kernels
@@ -54,7 +55,8 @@ def relative_errors(f, f_ref):
     return np.linalg.norm(f - f_ref, axis=1) / np.linalg.norm(f_ref, axis=1)
 
 
-@pytest.mark.parametrize("dim", [2, 3])
+# 2-D slow here and below: the 2-D sums and tree are compiles of their own (~15-25 s cold)
+@pytest.mark.parametrize("dim", slow_except([3], [2, 3]))
 @pytest.mark.parametrize("softening", [0.05, 0.0])  # the float32-seeded path, and the exact one
 def test_direct_equals_numpy(dim, softening):
     rng = np.random.default_rng(dim)
@@ -83,8 +85,10 @@ def test_direct_keeps_double_precision_at_astronomical_scales():
     assert not nbody.newton_safe(0.0, 1.0)
 
 
-# the tree's parallel walk is slow (~23 s cold, most of it compiling the parallel variants)
-@pytest.mark.parametrize("method", ["direct", pytest.param("barnes_hut", marks=pytest.mark.slow)])
+# slow: the parallel variants compile for these alone (the tree's ~23 s cold); test_kernels keeps a
+# thread test in the test line
+@pytest.mark.parametrize("method", [pytest.param("direct", marks=pytest.mark.slow),
+                                    pytest.param("barnes_hut", marks=pytest.mark.slow)])
 def test_one_and_two_threads_are_bit_identical(method):
     if numba.config.NUMBA_NUM_THREADS < 2:
         pytest.fail("this check needs numba to see at least 2 cores")
@@ -96,7 +100,8 @@ def test_one_and_two_threads_are_bit_identical(method):
     assert (True, True) in variants._compiled  # the parallel variant really ran
 
 
-@pytest.mark.parametrize("dim", [2, 3])
+# 2-D slow: its tree kernels are a compile of their own (~25 s cold)
+@pytest.mark.parametrize("dim", slow_except([3], [2, 3]))
 def test_tree_error_falls_with_theta_and_stays_within_bound(dim):
     x, m = plummer(3000, dim, seed=5)
     f_ref, e_ref, _ = numpy_gravity(x, m, 1.0, 0.01)
@@ -117,7 +122,7 @@ def test_tree_error_falls_with_theta_and_stays_within_bound(dim):
     assert medians[1] < (1.5e-3 if dim == 3 else 1e-2)
 
 
-@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("dim", slow_except([3], [2, 3]))
 def test_tree_with_tiny_theta_is_the_direct_sum(dim):
     x, m = plummer(700, dim, seed=6)
     x[:40] = x[0]  # 40 coincident bodies: more than a leaf holds in the finest cell
@@ -208,6 +213,7 @@ def test_bench_nbody_prints_both_tables(capsys):
     assert "| 200 | 1 |" in out and "| 400 | 1 | barnes_hut | 0.5 |" in out
 
 
+@pytest.mark.slow  # ~7 s of timing the sums at several sizes
 def test_the_sums_vectorise():
     """The inner loops compile to packed instructions: the float32 seed 4 lanes per xmm, float64 fused
     multiply-adds 4 lanes per ymm, and no scalar square root or divide (this machine has AVX2)."""

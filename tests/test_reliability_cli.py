@@ -70,6 +70,7 @@ def test_two_outputs_on_one_file_are_refused(tmp_path, rrd, mcap):
     assert not list(tmp_path.glob("*.out")) and not list(tmp_path.glob("*.rrd"))  # nothing written
 
 
+@pytest.mark.slow  # ~6 s of real processes; test_view_refuses_a_file_that_is_not_a_recording stays
 def test_a_file_that_is_not_a_recording_needs_force(tmp_path):
     scene = str(scene_file(tmp_path))
     notes = tmp_path / "notes.rrd"

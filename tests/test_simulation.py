@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _slow import slow_except
 
 import particleviz as pv
 from particleviz.record.base import Frame, SceneInfo, Sink
@@ -71,7 +72,9 @@ def trajectory(integrator, steps=150, dim=3, **kw):
 
 
 # ---------------------------------------------------------------------- determinism
-@pytest.mark.parametrize("integrator", list(pv.INTEGRATORS))
+# the adaptive pair rk23/dop853 slow (~2-3 s each); rk45 stays
+@pytest.mark.parametrize("integrator", slow_except(set(pv.INTEGRATORS) - {"rk23", "dop853"},
+                                                   list(pv.INTEGRATORS)))
 def test_two_runs_are_bit_identical(integrator):
     a, sim_a = trajectory(integrator)
     b, _ = trajectory(integrator)

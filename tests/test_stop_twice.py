@@ -20,6 +20,7 @@ import warnings
 from pathlib import Path
 
 import pytest
+from _slow import slow_except
 
 from particleviz.record import load_recording
 
@@ -101,7 +102,9 @@ def _check(proc: subprocess.Popen[str], mcap: Path, rrd: Path, err: str | None =
         assert [f.step for f in rec.frames] == list(range(0, last + 1, EVERY)), (path, lines[0])
 
 
-@pytest.mark.parametrize("delay", [0.0, 0.02, 0.06, 0.3], ids=["at-once", "20ms", "60ms", "300ms"])
+# one delay in the test line (~3 s each, real processes); the others after it
+@pytest.mark.parametrize("delay", slow_except([0.06], [0.0, 0.02, 0.06, 0.3]),
+                         ids=["at-once", "20ms", "60ms", "300ms"])
 def test_ctrl_c_twice_keeps_both_recordings_whole(tmp_path, delay):
     proc, mcap, rrd = _start(tmp_path)
     try:

@@ -204,6 +204,7 @@ def dask_cluster(tmp_path_factory):
             log.close()
 
 
+@pytest.mark.slow  # ~11 s with its local cluster
 def test_rope_sweep_is_the_same_locally_and_on_a_dask_cluster(tmp_path, capsys, dask_cluster):
     local, remote = tmp_path / "local", tmp_path / "dask"
     assert sweep("rope", *ROPE_GRID, "--steps", "150", "--jobs", "2", "--out", str(local)) == 0
@@ -361,6 +362,7 @@ def test_an_unstable_corner_is_rows_and_the_sweep_completes(tmp_path, capsys):
     assert bad["message"].startswith("TypeError:")
 
 
+@pytest.mark.slow  # ~9-11 s: a sweep that records
 def test_record_best_keeps_only_the_best_run(tmp_path, capsys):
     out = tmp_path / "out"
     assert sweep("rope", "--grid", "ks=300,1000,4000", "--set", "links=8", "--steps", "120", "--jobs", "2",

@@ -42,6 +42,7 @@ ROPE = ["rope", "--set", "links=4", "--steps", "5", "--jobs", "1"]
 
 
 # ------------------------------------------------------------------------------ 1. the user's files
+@pytest.mark.slow  # 6-8 s of sweeps; the resume and error-row tests stay in the test line
 def test_record_best_leaves_recordings_it_did_not_write(tmp_path, capsys):
     out = tmp_path / "out"
     args = ["rope", "--grid", "ks=300,4000", "--set", "links=4", "--steps", "20", "--jobs", "1",
@@ -84,6 +85,7 @@ def test_a_folder_that_is_not_a_sweep_is_refused_and_left_as_it_is(tmp_path, cap
     assert sweep(*ROPE, "--out", str(empty)) == 0
 
 
+@pytest.mark.slow  # 6-8 s of sweeps; the resume and error-row tests stay in the test line
 def test_overwrite_deletes_only_the_sweeps_own_files(tmp_path, capsys):
     out = tmp_path / "out"
     assert sweep(*ROPE, "--grid", "ks=300,4000", "--record", "every", "--out", str(out)) == 0
@@ -104,6 +106,7 @@ def test_run_keys_name_the_scene():
     assert a != b and json.loads(a)["scene"] == "rope"
 
 
+@pytest.mark.slow  # 6-8 s of sweeps; the resume and error-row tests stay in the test line
 def test_resume_without_sweep_json_takes_no_rows_of_another_scene(tmp_path, capsys):
     out = tmp_path / "out"
     assert sweep("pendulum", "--steps", "5", "--jobs", "1", "--out", str(out)) == 0
@@ -176,6 +179,7 @@ def test_a_metric_named_like_a_column_never_overwrites_another(tmp_path, capsys)
     assert json.loads(alone["key"])["params"] == {"both": False}  # the run's key, not the metric
 
 
+@pytest.mark.slow  # 6-8 s of sweeps; the resume and error-row tests stay in the test line
 def test_resumes_with_other_grids_lose_no_rows(tmp_path, capsys):
     out = tmp_path / "out"
     base = ["rope", "--set", "links=3", "--steps", "3", "--jobs", "1", "--out", str(out)]
