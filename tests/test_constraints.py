@@ -182,8 +182,8 @@ def upward_crossings(t: np.ndarray, x: np.ndarray) -> np.ndarray:
     return t[k] - x[k] * (t[k + 1] - t[k]) / (x[k + 1] - x[k])
 
 
-# the 90° case in the test line; the small and the near-inverted swing (~12 s each) after it
-@pytest.mark.parametrize("theta_deg", slow_except([90.0], [10.0, 90.0, 170.0]))
+# slow (6-12 s each over ten periods); test_bead_period_in_2d_matches_too keeps the period in the test line
+@pytest.mark.parametrize("theta_deg", slow_except([], [10.0, 90.0, 170.0]))
 def test_bead_on_a_vertical_wire_has_the_elliptic_integral_period(theta_deg):
     """T = 4 sqrt(R/g) K(m = sin^2(theta0/2)) for the large-amplitude pendulum of length R; over 10
     periods under RK4 the bead never leaves the wire by 1e-8 R (3-D: off the sphere and off the plane)."""
@@ -231,6 +231,7 @@ def run_double_pendulum(duration: float):
     return s, worst_e, worst_l
 
 
+@pytest.mark.slow  # ~9 s; test_projection's double pendulum holds rods and energy in the test line
 def test_double_pendulum_keeps_energy_and_rod_lengths():
     """RK4 at dt = 1e-4 s over 2 s (the full 10 s is the slow test below): energy to 1e-6 of what the
     pendulum can spend, rods to 1e-9 of their length; and it is really swinging wildly."""

@@ -70,7 +70,7 @@ def test_issue_repro_a_particle_on_a_box_top_moves_like_on_a_plane(collider):
     np.testing.assert_allclose(s.velocities[0], [1.0, 0.0, 0.0], atol=1e-12)
 
 
-@pytest.mark.parametrize("integrator, tol", slow_except([("symplectic_euler", 0.01), ("rk4", 0.003)], [
+@pytest.mark.parametrize("integrator, tol", slow_except([("symplectic_euler", 0.01)], [
     ("symplectic_euler", 0.01), ("rk4", 0.003), ("verlet", 0.003), ("implicit_euler", 0.01)]))
 def test_frictionless_particle_leaves_a_sphere_at_two_thirds_of_its_starting_height(integrator, tol):
     R, theta0, h = 1.0, 0.1, 1e-4

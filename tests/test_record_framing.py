@@ -13,6 +13,7 @@ import math
 import numpy as np
 import pytest
 from _rrd_views import activations, blueprint_columns, outside_opening_view
+from _slow import slow_except
 
 import particleviz as pv
 from particleviz import scenes
@@ -46,7 +47,8 @@ def inside(bounds: np.ndarray, p: np.ndarray) -> bool:
     return bool(np.all(p >= bounds[0, :d] - 1e-6) and np.all(p <= bounds[1, :d] + 1e-6))
 
 
-@pytest.mark.parametrize("dim", [2, 3])
+# 2-D slow: its compiled variants are this test's alone (~6 s cold)
+@pytest.mark.parametrize("dim", slow_except([3], [2, 3]))
 def test_a_run_that_leaves_its_first_frame_opens_framed_on_the_whole_run(tmp_path, dim):
     rrd, mcap = tmp_path / "t.rrd", tmp_path / "t.mcap"
     sim = thrown(dim)

@@ -334,6 +334,7 @@ def build(seed=0, dt=None, integrator=None, ks=2000.0, links=40):
 """
 
 
+@pytest.mark.slow  # ~4 s; the error-row tests of test_sweep_faults stay in the test line
 def test_an_unstable_corner_is_rows_and_the_sweep_completes(tmp_path, capsys):
     out = tmp_path / "out"
     scene = tmp_path / "failing_rope.py"

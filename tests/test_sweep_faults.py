@@ -238,6 +238,7 @@ def test_a_sweep_that_holds_the_lock_before_its_sweep_json_is_named_not_called_a
         os.close(fd)
 
 
+@pytest.mark.slow  # ~5 s of sweeps; resumed rows keep their values in the test line
 def test_resume_runs_again_the_rows_of_an_infrastructure_failure(tmp_path, capsys):
     out = tmp_path / "out"
     args = [*ROPE, "--grid", "ks=1000,2000", "--out", str(out)]
@@ -495,6 +496,7 @@ def test_an_absurd_sweep_is_refused_naming_its_size(tmp_path, capsys):
     assert time.monotonic() - t0 < 30 and not out.exists()
 
 
+@pytest.mark.slow  # ~3.5 s: a sweep on more workers than CPUs
 def test_jobs_above_the_cpus_are_capped_with_a_note(tmp_path, capsys):
     cpus = len(os.sched_getaffinity(0))
     assert sweep("rope", "--grid", f"ks={','.join(str(1000 + i) for i in range(cpus + 1))}",
