@@ -141,8 +141,6 @@ def feature(kind, C, j, w, x0, x1, x2):
     return surface(kind, C, j, x0, x1, x2)
 
 
-
-
 # --------------------------------------------------------------------------- detection (branch-free)
 @njit(inline="always", **_JIT)
 def quick_none(c, x0, x1, x2, p0, p1, p2):
