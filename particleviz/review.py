@@ -47,8 +47,8 @@ def _review_of(name: str) -> Review:
     """A scene's ``REVIEW`` settings (its own steps and every where it gives none)."""
     module = scenes.load_scene(name)
     spec = dict(getattr(module, "REVIEW", {}))
-    return Review(int(spec.get("steps", getattr(module, "DEFAULT_STEPS", 1000))),
-                  int(spec.get("every", getattr(module, "DEFAULT_EVERY", 1))),
+    return Review(int(spec.get("steps", scenes.default_steps(module))),
+                  int(spec.get("every", scenes.default_every(module))),
                   dict(spec.get("options", {})), str(spec.get("note", "")),
                   bool(spec.get("velocities", True)))
 

@@ -132,14 +132,14 @@ def audited_scenes() -> dict[str, str]:
 def audit_scenes(quick: bool = False) -> tuple[list[EnergyTrace], list[EnergyTrace]]:
     """Traces of every passive and every conservative built-in scene at its defaults (``quick``: at most
     300 steps, and each scene built with its ``ENERGY_QUICK`` options, e.g. the rain with 10^4 drops)."""
-    from particleviz.scenes import load_scene
+    from particleviz.scenes import default_steps, load_scene
 
     passive: list[EnergyTrace] = []
     conservative: list[EnergyTrace] = []
     for name, kind in audited_scenes().items():
         module = load_scene(name)
         sim = module.build(**dict(getattr(module, "ENERGY_QUICK", {}))) if quick else module.build()
-        steps = int(getattr(module, "DEFAULT_STEPS", 1000))
+        steps = default_steps(module)
         if quick:
             steps = min(steps, 300)
         trace = energy_trace(sim, steps, every=max(1, steps // 200))

@@ -144,8 +144,8 @@ def _run_length(args: argparse.Namespace, module: ModuleType) -> tuple[int | Non
     ``--duration``)."""
     steps: int | None = args.steps
     if steps is None and args.duration is None:
-        steps = int(getattr(module, "DEFAULT_STEPS", 1000))
-    every = args.every or int(getattr(module, "DEFAULT_EVERY", 1))
+        steps = scenes.default_steps(module)
+    every = args.every or scenes.default_every(module)
     return steps, every
 
 

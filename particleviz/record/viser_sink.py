@@ -344,12 +344,9 @@ class ViserSink(Sink):
         status = self._gui.get("status")
         if status is not None:
             where = f" at step {last.step}, t = {last.time:.4f} s" if last is not None else ""
-            status.content = (
-                f"**The run is over**{where}. Scrub or replay the {len(frames)} recorded frames"
-                + (f" ({self.history.why_thinned()})" if self.history is not None and self.history.thinned
-                   else "")
-                + " below."
-            )
+            thinned = self.history.why_thinned() if self.history is not None else ""
+            status.content = (f"**The run is over**{where}. Scrub or replay the {len(frames)} recorded frames"
+                              + (f" ({thinned})" if thinned else "") + " below.")
         if not frames or self._drawer is None or self.scene_info is None:  # open() sets both
             return
         replay_status = self.server.gui.add_markdown("")

@@ -77,6 +77,16 @@ def load_scene(spec: str) -> ModuleType:
     raise SceneError(f"unknown scene {spec!r}; choose one of {', '.join(SCENES)} or give a .py file")
 
 
+def default_steps(module: ModuleType) -> int:
+    """How many steps ``particleviz run`` takes of the scene: its ``DEFAULT_STEPS``, else 1000."""
+    return int(getattr(module, "DEFAULT_STEPS", 1000))
+
+
+def default_every(module: ModuleType) -> int:
+    """Every how many steps ``particleviz run`` records the scene: its ``DEFAULT_EVERY``, else 1."""
+    return int(getattr(module, "DEFAULT_EVERY", 1))
+
+
 def scene_name(spec: str) -> str:
     """The short name used for default output files."""
     return spec if spec in SCENES else Path(spec).stem

@@ -70,8 +70,7 @@ def shoot_live(name: str) -> tuple:
     sim = module.build(seed=0)
     sink = ViserSink(port=free_port(), open_message=False, keep_alive=True)
     try:
-        sim.run(steps=getattr(module, "DEFAULT_STEPS", 1000), every=getattr(module, "DEFAULT_EVERY", 1),
-                sinks=[sink])
+        sim.run(steps=scenes.default_steps(module), every=scenes.default_every(module), sinks=[sink])
         sink.server.gui.add_html(_HIDE_TOASTS)
         return capture_virtual(sink.url + "/", viser_view_region(W, H), W, H, ready=viser_ready(W, H))
     finally:

@@ -122,6 +122,7 @@ def run_one(task: dict) -> dict[str, Any]:
     """
     from ..errors import StabilityError
     from ..kernels import set_threads
+    from ..scenes import default_steps
     from ..simulation import Simulation
 
     out: dict[str, Any] = {
@@ -144,7 +145,7 @@ def run_one(task: dict) -> dict[str, Any]:
         steps, duration = task.get("steps"), task.get("duration")
         if steps is None:
             if duration is None:
-                steps = int(getattr(module, "DEFAULT_STEPS", 1000))
+                steps = default_steps(module)
             else:
                 steps = int(math.ceil(float(duration) / sim.dt - 1e-9))
         out["steps"] = int(steps)
