@@ -8,8 +8,6 @@ from numba import njit, prange
 
 from ._compile import _JIT, dual
 
-_LANES = 8
-
 
 @dual(size="n")
 def count_nonfinite(Y, n):
@@ -223,50 +221,42 @@ def gravity_energy(X, mass, g, n):
     return e
 
 
-@njit(**_JIT)
+@njit(**_JIT, fastmath={"reassoc"})
 def frame_pass(Y, mass, n, out):
     """Everything a recorded frame needs from the state, in one pass over it.
 
     Packs the positions of the first ``n`` particles into ``out`` ((>= n, 3) float32 C-contiguous, z = 0
     in 2-D; out-of-range and non-finite values become +-inf / nan as a float32 cast does) and returns
     ``(kinetic, mx, my, mz)``: the kinetic energy sum 1/2 m |v|^2 in joules and the mass moment
-    sum m x in kg m (uniform gravity's potential energy is -g . sum m x). Summed in ``_LANES``
-    interleaved partial sums, then the lanes in order: a fixed order, independent of the call.
+    sum m x in kg m (uniform gravity's potential energy is -g . sum m x).
+
+    The sums may be reassociated (``fastmath={"reassoc"}``, nothing else: nan and inf propagate), so
+    the compiler splits them into vector-wide partial sums: a fixed order for the compiled code,
+    independent of the call, and 3x faster than explicit lanes (0.21 against 0.66 ms at 10^5 particles
+    here), which do not vectorise.
     """
     three = Y.shape[1] == 3
-    ke = np.zeros(_LANES)
-    mx = np.zeros(_LANES)
-    my = np.zeros(_LANES)
-    mz = np.zeros(_LANES)
-    blocks = n // _LANES
-    for b in range(blocks + 1):
-        top = _LANES if b < blocks else n - blocks * _LANES
-        for k in range(top):
-            i = b * _LANES + k
-            x0 = Y[0, 0, i]
-            x1 = Y[0, 1, i]
-            x2 = Y[0, 2, i] if three else 0.0
-            v0 = Y[1, 0, i]
-            v1 = Y[1, 1, i]
-            v2 = Y[1, 2, i] if three else 0.0
-            out[i, 0] = np.float32(x0)
-            out[i, 1] = np.float32(x1)
-            out[i, 2] = np.float32(x2)
-            m = mass[i]
-            ke[k] += m * (v0 * v0 + v1 * v1 + v2 * v2)
-            mx[k] += m * x0
-            my[k] += m * x1
-            mz[k] += m * x2
-    e = 0.0
-    sx = 0.0
-    sy = 0.0
-    sz = 0.0
-    for k in range(_LANES):
-        e += ke[k]
-        sx += mx[k]
-        sy += my[k]
-        sz += mz[k]
-    return 0.5 * e, sx, sy, sz
+    f = out.reshape(-1)
+    ke = 0.0
+    mx = 0.0
+    my = 0.0
+    mz = 0.0
+    for i in range(n):
+        x0 = Y[0, 0, i]
+        x1 = Y[0, 1, i]
+        x2 = Y[0, 2, i] if three else 0.0
+        v0 = Y[1, 0, i]
+        v1 = Y[1, 1, i]
+        v2 = Y[1, 2, i] if three else 0.0
+        f[3 * i] = np.float32(x0)
+        f[3 * i + 1] = np.float32(x1)
+        f[3 * i + 2] = np.float32(x2)
+        m = mass[i]
+        ke += m * (v0 * v0 + v1 * v1 + v2 * v2)
+        mx += m * x0
+        my += m * x1
+        mz += m * x2
+    return 0.5 * ke, mx, my, mz
 
 
 @njit(**_JIT)
