@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import json
 import os
-import zlib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ._crc import crc32
 from .base import ColliderInfo, Frame, SceneInfo
 
 #: format tag stored beside the scene description; bump when the layout changes
@@ -24,7 +24,7 @@ def row_crc32(*columns: np.ndarray) -> np.ndarray:
     """``(frames,)`` uint32: for each frame, the CRC-32 of its values in ``columns`` (each ``(frames,)``,
     int64 or float64) as little-endian 8-byte words in that order (what the reader recomputes)."""
     rows = np.stack([np.ascontiguousarray(c).view("<u8") for c in columns], axis=1)
-    return np.fromiter((zlib.crc32(r.data) for r in rows), dtype=np.uint32, count=len(rows))
+    return np.fromiter((crc32(r.data) for r in rows), dtype=np.uint32, count=len(rows))
 
 
 def frame_points_f32(frame: Frame, out: np.ndarray) -> np.ndarray:

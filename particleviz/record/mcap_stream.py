@@ -19,14 +19,13 @@ reader that salvages a truncated file (``mcap.stream_reader.StreamReader``) stop
 by :meth:`StreamingMcapWriter.flush` before the kill is complete.
 
 CRCs are optional (``crc=True``): a chunk CRC of 0 means "not computed" in the spec, and computing it reads
-every payload byte once more (``zlib.crc32``, ~3 GB/s here).
+every payload byte once more (zlib-ng's CRC-32, ~10 GB/s here: :mod:`particleviz.record._crc`).
 """
 
 from __future__ import annotations
 
 import os
 import struct
-import zlib
 from collections.abc import Sequence
 from typing import Any
 
@@ -46,6 +45,8 @@ from mcap.records import (
     Statistics,
     SummaryOffset,
 )
+
+from ._crc import crc32
 
 MAGIC = bytes((137, 77, 67, 65, 80, 48, 13, 10))
 #: chunk record: opcode, record length, start time, end time, uncompressed size, CRC, compression
@@ -79,7 +80,7 @@ class StreamingMcapWriter:
     Args:
         path: output file (created or truncated; must be a regular, seekable file).
         chunk_size: a chunk ends once its records reach this many bytes.
-        crc: compute the chunk CRCs (``zlib.crc32`` over every record byte) instead of writing 0.
+        crc: compute the chunk CRCs (CRC-32 over every record byte) instead of writing 0.
         profile, library: the header's fields.
 
     Not thread-safe: one thread writes (``McapSink`` runs it on its background writer).
@@ -182,9 +183,9 @@ class StreamingMcapWriter:
         self._index[channel_id].append((t, self._records))
         crc = self._chunk_crc
         if self.crc:
-            crc = zlib.crc32(head, crc)
+            crc = crc32(head, crc)
             for v in views:
-                crc = zlib.crc32(v, crc)
+                crc = crc32(v, crc)
         self._write(head, *views)
         self._chunk_crc = crc
         self._records += len(head) + size
@@ -309,7 +310,7 @@ class StreamingMcapWriter:
         body += _serialise(*offsets)
         # the footer's CRC covers the summary through the footer's summary_offset_start field
         footer_head = struct.pack("<BQQQ", Opcode.FOOTER, 20, start, offset_start)
-        crc = zlib.crc32(footer_head, zlib.crc32(body))
+        crc = crc32(footer_head, crc32(body))
         footer = _serialise(Footer(summary_start=start, summary_offset_start=offset_start, summary_crc=crc))
         self._write(bytes(body), footer, MAGIC)
 

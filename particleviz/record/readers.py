@@ -14,13 +14,13 @@ from __future__ import annotations
 import json
 import os
 import struct
-import zlib
 from collections.abc import Generator, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ._crc import crc32
 from ._files import VELOCITIES, row_crc32, scene_from_json
 from .base import Frame, SceneInfo
 
@@ -137,7 +137,7 @@ def _summary_damaged(path: str | os.PathLike[str]) -> bool:
             return False
         f.seek(start)
         covered = f.read(size - footer - start + 1 + 8 + 16)  # through summary_offset_start
-    return zlib.crc32(covered) != crc
+    return crc32(covered) != crc
 
 
 def mcap_read(path: str | os.PathLike[str], *,
@@ -807,7 +807,7 @@ def _load_rrd(path: str | os.PathLike[str], max_bytes: int | None = None,
         scene = SceneInfo(name=Path(path).stem, dim=dim)
     ke, pe, ms = (scalars.get(k, {}) for k in ("/energy/kinetic", "/energy/potential", "/timing/step_ms"))
     bad = [s for s in sorted(positions) if s in crcs
-           and zlib.crc32(np.ascontiguousarray(positions[s][1], np.float32).data) != crcs[s]]
+           and crc32(np.ascontiguousarray(positions[s][1], np.float32).data) != crcs[s]]
     if bad:  # damaged bytes that still decoded: drop exactly the frames that fail their checksum
         positions = {k: v for k, v in positions.items() if k not in set(bad)}
         complete = False
@@ -831,7 +831,7 @@ def _load_rrd(path: str | os.PathLike[str], max_bytes: int | None = None,
         complete = False
         problem = _join(problem, f"damaged: the energies of step{_steps(bad_energy)} fail their CRC-32")
     bad_vel = [s for s in sorted(vel) if s in positions and s in vel_crcs
-               and zlib.crc32(np.ascontiguousarray(vel[s], np.float32).data) != vel_crcs[s]]
+               and crc32(np.ascontiguousarray(vel[s], np.float32).data) != vel_crcs[s]]
     if bad_vel:  # keep the frame, without its velocities
         vel = {k: v for k, v in vel.items() if k not in set(bad_vel)}
         complete = False
