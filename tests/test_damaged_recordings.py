@@ -273,6 +273,35 @@ def test_a_flipped_bit_in_a_velocity_drops_that_frame_velocities_only(tmp_path):
         np.testing.assert_array_equal(v, whole_v[s])
 
 
+def test_checksums_sent_apart_from_their_points_still_find_the_damaged_frame(tmp_path):
+    """``RerunSink`` sends the points in batches of a few big frames and the per-frame scalars
+    (energies, checksums) in batches of up to ``batch_frames`` frames, the checksums computed on a side
+    thread: here every batch of points holds one frame, the 21 frames' scalars one batch. The reader
+    checks every frame's positions and velocities against its checksum (a checksum paired with another
+    frame fails), and a flipped bit in one frame's positions is found in exactly that frame."""
+    from particleviz.record.velocities import load_velocities
+
+    path = tmp_path / "apart.rrd"
+    sink = RerunSink(path, max_batch_bytes=20 * 12, flush_seconds=1e3)
+    _sim().run(steps=2 * (FRAMES - 1), every=2, sinks=[sink])
+    whole = load_recording(path)
+    assert whole.complete and len(whole.frames) == FRAMES
+    assert sorted(load_velocities(path)) == [f.step for f in whole.frames]  # every frame's checked
+    frames = _positions_messages(path)[1:]  # after the static radii and colours
+    assert len(frames) == FRAMES  # a batch of points a frame
+    assert len(_entity_messages(path, "/energy/kinetic")) == 2  # the series' static style, one batch
+    data = bytearray(path.read_bytes())
+    off, n = frames[7]
+    (step,) = _steps_of(data, off, n)
+    frame = next(f for f in whole.frames if f.step == step)
+    bad = tmp_path / "positions.rrd"  # a low mantissa bit of particle 5's z
+    value = frame.positions.astype(np.float32).tobytes()
+    bad.write_bytes(bytes(_with_flipped_value(data, off, n, value, bit=8 * (5 * 12 + 8) + 3)))
+    got, warned = _read(bad)
+    assert warned and not got.complete and f"positions of step {step} fail" in got.problem
+    _assert_intact(got, whole, {step})
+
+
 def _steps_of(data: bytearray, off: int, n: int) -> list[int]:
     import pyarrow as pa
 

@@ -131,6 +131,7 @@ class FifoPump:
             self._opened.set()
             return
         self._opened.set()
+        _widen_pipe(self._rfd)
         while True:
             try:
                 data = os.read(self._rfd, 1 << 20)
@@ -183,3 +184,22 @@ class FifoPump:
             os.rmdir(self._dir)
         except OSError:
             pass
+
+
+#: the pipe's capacity the pump asks for (Linux, bytes): the kernel default of 64 KiB made the writer and
+#: the pump trade ~20 wake-ups for each 1.2 MB frame of 10^5 points; 1 MiB is Linux's default limit for
+#: unprivileged processes (``/proc/sys/fs/pipe-max-size``). 0 leaves the default.
+PIPE_BYTES = 1 << 20
+
+
+def _widen_pipe(fd: int) -> None:
+    """Ask for a pipe of :data:`PIPE_BYTES` (``F_SETPIPE_SZ``, Linux only; refused sizes are left)."""
+    import fcntl
+
+    setsize = getattr(fcntl, "F_SETPIPE_SZ", None)
+    if not PIPE_BYTES or setsize is None:
+        return
+    try:
+        fcntl.fcntl(fd, setsize, PIPE_BYTES)
+    except OSError:  # above the system's limit: keep what the pipe has
+        pass

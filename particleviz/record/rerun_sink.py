@@ -41,22 +41,23 @@ a static ``Transform3D(scale=(1, -1, 1))``: the data stay in the scene's coordin
 hover show them as recorded) and the picture has +y up, as in ``particleviz view``.
 
 Frames are buffered (converted to float32 once; the simulation packs 3-D positions straight into the
-batch buffer, :meth:`RerunSink.points_buffer`) and sent with ``send_columns`` as one columnar batch of up
-to ``batch_frames`` frames / ``max_batch_bytes``; every ``flush_seconds`` of wall time the batch is sent
-and the stream flushed to the file, so a killed process loses at most the frames since the last flush.
-``send_columns`` itself returns in ~0.2 ms per 10^5-point frame: Rerun encodes and writes on its own
-threads. The batch buffers live in Arrow-owned memory so those threads release them without Python's
-GIL (:func:`arrow_buffer_array`). ``background=True`` additionally hands the batches to a Python worker
-thread (:mod:`particleviz.record._background`, at most ``inflight`` waiting); measured here it costs more
-than it saves (rain, 10^5 particles every 5th step: 2.36x against 1.85x the sink-free run time, same
-rounds), because that thread only adds GIL hand-offs, so it is off by default.
+batch buffer, :meth:`RerunSink.points_buffer`) and their points sent with ``send_columns`` as one
+columnar batch of up to ``batch_frames`` frames / ``max_batch_bytes``; the per-frame scalars (energies,
+step times, checksums) go in batches of up to ``batch_frames`` frames of their own, so a batch of points
+holding one or two big frames does not cost five more ``send_columns`` calls. Every ``flush_seconds``
+of wall time both batches are sent and the stream flushed to the file, so a killed process loses at most
+the frames since the last flush. Rerun encodes and writes on its own threads; the batch buffers live in
+Arrow-owned memory so those threads release them without Python's GIL (:func:`arrow_buffer_array`).
+A side thread computes each batch's checksums and run box, sends the scalars and does the periodic
+flushes, beside the simulation (the CRC and box passes release the GIL). ``background=True``
+additionally hands the point batches to a Python worker thread (:mod:`particleviz.record._background`,
+at most ``inflight`` waiting); it only adds GIL hand-offs, so it is off by default.
 """
 
 from __future__ import annotations
 
 import os
 import time
-import zlib
 from dataclasses import dataclass
 from typing import Any
 
@@ -67,6 +68,7 @@ from ..paths import check_nonempty, check_overwrite
 from ..validation import as_real
 from ._about import about_markdown, legend_class_ids, legend_entries
 from ._background import BackgroundWriter
+from ._crc import crc32
 from ._files import (
     check_writable,
     frame_points_f32,
@@ -92,6 +94,8 @@ SERIES: dict[str, tuple[tuple[int, int, int], float]] = {
     "total": ((110, 110, 110), 2.5),
     "step_ms": ((150, 90, 200), 1.5),
 }
+#: batches whose run box the side thread may still owe (each keeps its batch buffer alive meanwhile)
+SIDE_BATCHES = 4
 #: particles smaller than this share of the scene's extent are drawn at a fixed on-screen size instead
 MIN_RADIUS_SHARE = 0.003
 #: collider colours: a grey ground, a green ball, a gold box
@@ -175,6 +179,9 @@ class RerunSink(Sink):
             raise ValueError(f"inflight must be a positive integer, got {inflight!r}")
         self.background, self.inflight = bool(background), inflight
         self._bg: BackgroundWriter | None = None
+        #: the side thread (columns mode): the run box of each batch and the periodic flushes, so the
+        #: simulation thread pays neither (0.2-0.3 ms a 10^5-point frame, 50 ms a flush, here)
+        self._side: BackgroundWriter | None = None
         self._rec: Any = None
         #: frames passed to ``write`` / frames known to be on disk (sent and flushed)
         self.frames_written = 0
@@ -243,12 +250,20 @@ class RerunSink(Sink):
         # the front of the file and survive a truncation
         rec.flush()
         self._reset_batch()
+        self._reset_series()
+        #: CRC-32s of the frames' float32 positions / velocities, in frame order, not yet sent (the side
+        #: thread's: :meth:`_check_batch` appends, :meth:`_send_scalars` takes)
+        self._crcs: list[int] = []
+        self._vel_crcs: list[int | None] = []
         self._run_box = RunBox()
         self._last_flush = time.monotonic()
         self.frames_written = 0
         self.frames_flushed = 0
         if self.background and self.mode == "columns":
             self._bg = BackgroundWriter("particleviz-rerun", [object() for _ in range(self.inflight)])
+        if self.mode == "columns":
+            self._side = BackgroundWriter("particleviz-rerun-side", [object() for _ in range(SIDE_BATCHES)])
+        self._flush_queued = False
 
     def write(self, frame: Frame) -> None:
         if self._rec is None:
@@ -274,30 +289,44 @@ class RerunSink(Sink):
         if self._rec is None:
             return
         self._send_batch()
+        self._send_series()
         self._last_flush = time.monotonic()
         rec, count, pump = self._rec, self.frames_written, self._pump
 
         def job() -> None:
-            rec.flush()
-            if pump is not None:
-                pump.drain()
-            self.frames_flushed = count
+            try:
+                rec.flush()
+                if pump is not None:
+                    pump.drain()
+                self.frames_flushed = count
+            finally:
+                self._flush_queued = False
 
-        self._run(job, wait=wait)
+        side = self._side
+        if wait or self._bg is not None or side is None:
+            self._run(job, wait=wait)  # after the batches queued for the worker, if there is one
+        elif not self._flush_queued:  # a periodic flush: beside the simulation, one at a time
+            self._flush_queued = True
+            side.submit(job)
         if pump is not None:
             pump.check()
 
     def close(self) -> None:
-        rec, bg = self._rec, self._bg
+        rec, bg, side = self._rec, self._bg, self._side
         if rec is None:
             return
         try:
             self._send_batch()
+            self._send_series()
         finally:
-            self._rec, self._bg = None, None
+            self._rec, self._bg, self._side = None, None, None
             try:
-                if bg is not None:
-                    bg.close()  # runs the queued batches; raises the worker's error
+                try:
+                    if bg is not None:
+                        bg.close()  # runs the queued batches; raises the worker's error
+                finally:
+                    if side is not None:
+                        side.close()  # the run box complete, the last periodic flush done
             finally:
                 # the worker's reference too (its queue is done): the stream's __del__ (a flush) then
                 # runs in this close, where a stopping CLI's signals only say "please wait", not during
@@ -363,22 +392,30 @@ class RerunSink(Sink):
     # -- per-frame data -------------------------------------------------------------------------------
 
     def _reset_batch(self) -> None:
+        """A new batch of points (see :meth:`_reset_series` for the per-frame scalars)."""
         self._steps: list[int] = []
         self._times: list[float] = []
-        self._ke: list[float] = []
-        self._pe: list[float] = []
-        self._ms: list[float] = []
         self._lengths: list[int] = []
         self._pos_buf: np.ndarray | None = None
         self._vel_buf: np.ndarray | None = None  # the velocities, row for row beside _pos_buf
         self._vel_all = True  # every frame of the batch came with velocities
+        self._vel_rows: list[bool] = []  # which frames of the batch did
         self._pos_used = 0
         self._spr_buf: np.ndarray | None = None
         self._spr_used = 0
         self._spr_rows: list[int] = []  # index of the frames that have springs
         self._spr_counts: list[int] = []
-        self._crcs: list[int] = []  # CRC-32 of each frame's float32 positions (the reader checks them)
-        self._vel_crcs: list[int] = []  # and of its float32 velocities, while every frame has them
+
+    def _reset_series(self) -> None:
+        """A new batch of the per-frame scalars: energies, step times and checksums. They go to Rerun
+        in batches of up to ``batch_frames`` frames, apart from the points (a batch of 10^5 points holds
+        one or two frames, and each ``send_columns`` call costs ~0.2 ms of Python here)."""
+        self._s_steps: list[int] = []
+        self._s_times: list[float] = []
+        self._ke: list[float] = []
+        self._pe: list[float] = []
+        self._ms: list[float] = []
+        self._s_vel: bool | None = None  # the series' frames came with velocities (None: no frame yet)
 
     def _new_buf(self, rows_per_frame: int, rows: int) -> np.ndarray:
         """A float32 ``(cap, dim)`` batch buffer in memory Arrow owns (see :func:`arrow_buffer_array`)."""
@@ -409,6 +446,11 @@ class RerunSink(Sink):
         n = len(pos)
         m = 2 * len(self._pairs)
         self._make_room(n)
+        has_vel = self._vel_buf is not None and frame.velocities is not None
+        if self._s_vel is not None and has_vel != self._s_vel:  # one velocity checksum column a batch
+            self._send_series()  # (and the points before it)
+            self._make_room(n)
+        self._s_vel = has_vel
         assert self._pos_buf is not None
         dst = self._pos_buf[self._pos_used : self._pos_used + n]
         p32 = frame.points32
@@ -429,9 +471,8 @@ class RerunSink(Sink):
                 else:
                     with np.errstate(over="ignore", invalid="ignore"):
                         rows[...] = frame.velocities
-                self._vel_crcs.append(zlib.crc32(rows.data))
+        self._vel_rows.append(has_vel)
         self._pos_used += n
-        self._crcs.append(zlib.crc32(dst.data))  # rrd has no checksum of its own: flipped bytes would pass
         if m:
             assert self._spr_buf is not None
             np.take(dst, self._pairs.ravel(), axis=0, out=self._spr_buf[self._spr_used : self._spr_used + m])
@@ -441,14 +482,18 @@ class RerunSink(Sink):
         self._lengths.append(n)
         self._steps.append(int(frame.step))
         self._times.append(float(frame.time))
+        self._s_steps.append(int(frame.step))
+        self._s_times.append(float(frame.time))
         self._ke.append(float(frame.kinetic_energy))
         self._pe.append(float(frame.potential_energy))
         self._ms.append(1e3 * float(frame.step_seconds))
         if len(self._steps) >= self.batch_frames:
             self._send_batch()
+        if len(self._s_steps) >= self.batch_frames:
+            self._send_series()
 
     def _send_batch(self) -> None:
-        """Hand the buffered frames to Rerun (on the worker when there is one) and start a new batch."""
+        """Hand the buffered points to Rerun (on the worker when there is one) and start a new batch."""
         if not self._steps:
             return
         assert self._pos_buf is not None
@@ -462,14 +507,18 @@ class RerunSink(Sink):
             springs=None if not self._spr_rows or self._spr_buf is None else self._spr_buf[: self._spr_used],
             spring_rows=np.asarray(self._spr_rows, dtype=np.intp),
             spring_counts=self._spr_counts,
-            ke=np.asarray(self._ke),
-            pe=np.asarray(self._pe),
-            ms=np.asarray(self._ms),
-            crcs=np.asarray(self._crcs, dtype=np.uint32),
-            velocity_crcs=np.asarray(self._vel_crcs, dtype=np.uint32),
         )
-        self._run_box.add(batch.points)  # one reduction per batch: where the view must reach at close
-        # the buffers go with the batch (Rerun keeps zero-copy references until it has written them)
+        # the checksums of its frames and the box where the view must reach at close: on the side
+        # thread (the buffers are never written again; Rerun keeps zero-copy references to them until
+        # it has written them)
+        velocities = self._vel_buf[: self._pos_used] if self._vel_buf is not None else None
+        has_vel = self._vel_rows
+        if self._side is not None:
+            token = self._side.acquire()
+            self._side.submit(lambda: self._check_batch(batch.points, velocities, batch.lengths, has_vel),
+                              token)
+        else:
+            self._check_batch(batch.points, velocities, batch.lengths, has_vel)
         self._reset_batch()
         bg = self._bg
         if bg is None:
@@ -478,13 +527,53 @@ class RerunSink(Sink):
             token = bg.acquire()  # bounds the batches in flight
             bg.submit(lambda: self._send(batch), token)
 
+    def _check_batch(self, points: np.ndarray, velocities: np.ndarray | None, lengths: list[int],
+                     has_vel: list[bool]) -> None:
+        """The CRC-32 of each frame's float32 positions and velocities (None: the frame has none),
+        queued for the series in frame order, and the run box grown by the batch (the side thread; rrd
+        has no checksum of its own: flipped bytes would pass)."""
+        start = 0
+        for n, v in zip(lengths, has_vel, strict=True):
+            self._crcs.append(crc32(points[start : start + n].data))
+            self._vel_crcs.append(crc32(velocities[start : start + n].data)
+                                  if v and velocities is not None else None)
+            start += n
+        self._run_box.add(points)
+
+    def _send_series(self) -> None:
+        """Hand the buffered per-frame scalars to Rerun, after the points of the same frames (the side
+        thread sends them, once it has the frames' checksums)."""
+        if not self._s_steps:
+            return
+        self._send_batch()
+        series = _Series(
+            steps=np.asarray(self._s_steps, dtype=np.int64),
+            times=np.asarray(self._s_times, dtype=np.float64),
+            ke=np.asarray(self._ke),
+            pe=np.asarray(self._pe),
+            ms=np.asarray(self._ms),
+            crcs=np.zeros(0, np.uint32),  # filled in by the side thread (_check_batch)
+            velocity_crcs=np.zeros(0, np.uint32) if self._s_vel else None,
+        )
+        self._reset_series()
+        side = self._side
+        if side is None:
+            self._send_scalars(series)
+        else:
+            side.submit(lambda: self._send_scalars(series))
+
+    def _time_index(self, steps: np.ndarray, seconds: np.ndarray) -> tuple[list[Any], np.ndarray]:
+        """Rerun's time columns of these frames, and their ``sim_time`` as int64 nanoseconds: the
+        nanoseconds Rerun stores for these seconds, made here so the checksum covers them."""
+        rr = self._rr
+        times = (seconds * 1e9).astype("timedelta64[ns]")
+        return [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=times)], times
+
     def _send(self, b: _Batch) -> None:
-        """Rerun's side of one batch (the worker thread, or the caller without one)."""
+        """Rerun's side of one batch of points (the worker thread, or the caller without one)."""
         rr, rec = self._rr, self._rec_for_worker
         steps = b.steps
-        # the nanoseconds Rerun would store for these seconds, made here so the checksum covers them
-        times = (b.times * 1e9).astype("timedelta64[ns]")
-        idx = [rr.TimeColumn("step", sequence=steps), rr.TimeColumn("sim_time", duration=times)]
+        idx, times = self._time_index(steps, b.times)
         columns = [self._arrow.points(b.points, b.lengths)]
         if b.velocities is not None:
             columns.append(self._arrow.vectors(b.velocities, b.lengths))
@@ -497,11 +586,23 @@ class RerunSink(Sink):
             ]
             col = self._arrow.strips(b.springs, b.spring_counts)
             rec.send_columns("springs", indexes=sidx, columns=[col])
+
+    def _send_scalars(self, b: _Series) -> None:
+        """Rerun's side of one batch of per-frame scalars (the side thread, or the caller), with the
+        checksums :meth:`_check_batch` queued for its frames."""
+        rr, rec = self._rr, self._rec_for_worker
+        steps = b.steps
+        k = len(steps)
+        b.crcs, self._crcs = np.asarray(self._crcs[:k], np.uint32), self._crcs[k:]
+        vel_crcs, self._vel_crcs = self._vel_crcs[:k], self._vel_crcs[k:]
+        if b.velocity_crcs is not None:
+            b.velocity_crcs = np.asarray(vel_crcs, np.uint32)
+        idx, times = self._time_index(steps, b.times)
         ke = b.ke
         energies = [ke, b.pe] if self._scene.has_potential else [ke]
         sums = {"positions_crc32": b.crcs, "time_crc32": row_crc32(steps, times.view(np.int64)),
                 "energy_crc32": row_crc32(*energies)}
-        if b.velocities is not None:
+        if b.velocity_crcs is not None:
             sums["velocities_crc32"] = b.velocity_crcs
         rec.send_columns("particleviz/checksum", indexes=idx, columns=rr.AnyValues.columns(**sums))
         series = [("energy/kinetic", ke)]
@@ -724,7 +825,7 @@ class RerunSink(Sink):
 
 @dataclass
 class _Batch:
-    """One columnar batch on its way to Rerun: time columns, float32 points, strips and scalars."""
+    """One columnar batch of points on its way to Rerun: time columns, float32 points and strips."""
 
     steps: np.ndarray
     times: np.ndarray
@@ -734,11 +835,19 @@ class _Batch:
     springs: np.ndarray | None
     spring_rows: np.ndarray
     spring_counts: list[int]
+
+
+@dataclass
+class _Series:
+    """One columnar batch of per-frame scalars on its way to Rerun: energies, step times, checksums."""
+
+    steps: np.ndarray
+    times: np.ndarray
     ke: np.ndarray
     pe: np.ndarray
     ms: np.ndarray
     crcs: np.ndarray  # (frames,) uint32: CRC-32 of each frame's float32 positions
-    velocity_crcs: np.ndarray  # (frames,) uint32: of its float32 velocities (with velocities only)
+    velocity_crcs: np.ndarray | None  # (frames,) uint32: of its float32 velocities (None: without)
 
 
 def arrow_buffer_array(rows: int, dim: int) -> np.ndarray:
