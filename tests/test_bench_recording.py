@@ -21,6 +21,12 @@ def test_recording_bench_rows():
     assert names[0] == "step alone (no sink)" and len(names) == 1 + len(recording.sinks())
     assert result["rows"][0]["overhead_ms"] == 0.0
     assert all(r["ms_per_step"] > 0 for r in result["rows"])
+    # the CPU split: the simulation thread's extra and what the sink's own threads spent, per frame
+    assert result["physics_ms_per_frame"] > 0
+    for r in result["rows"]:
+        assert r["other_threads_ms_per_frame"] >= 0 and abs(r["sim_thread_ms_per_frame"]) < 1e3
+    worker = next(r for r in result["rows"] if r["config"].startswith("McapSink (default"))
+    assert worker["other_threads_ms_per_frame"] > 0  # its writer thread encodes and writes the frames
     assert set(result["floors_ms"]) == {
         "frame pass (float32 positions + energies)",
         "os.write of one frame (12 B/particle)",

@@ -79,11 +79,19 @@ def sinks() -> dict[str, tuple[Callable[[str], Sink], str]]:
     }
 
 
-def _timed_run(n: int, steps: int, sink: Sink | None, every: int = 1) -> float:
+def _cpu() -> float:
+    """CPU seconds of the whole process so far (every thread, also the ones that ended)."""
+    return time.process_time()
+
+
+def _timed_run(n: int, steps: int, sink: Sink | None, every: int = 1) -> tuple[float, float, float]:
+    """Seconds per step of one run: wall time, the simulation thread's CPU time, and the CPU time of
+    the process's other threads (the sink's: its worker, Rerun's encoder, the file pump)."""
     sim = rain(n)
-    t0 = time.perf_counter()
+    c0, m0, t0 = _cpu(), time.thread_time(), time.perf_counter()
     sim.run(steps=steps, every=every, sinks=[sink] if sink is not None else [])
-    return (time.perf_counter() - t0) / steps
+    wall, main = time.perf_counter() - t0, time.thread_time() - m0
+    return wall / steps, main / steps, (_cpu() - c0 - main) / steps
 
 
 def _fresh(path: str) -> str:
@@ -93,10 +101,12 @@ def _fresh(path: str) -> str:
     return path
 
 
-def paired_rounds(n: int, steps: int, rounds: int, tmp: str, every: int = 1) -> dict[str, list[float]]:
-    """Seconds per step of every configuration, one entry per round (after one warm-up round)."""
+def paired_rounds(n: int, steps: int, rounds: int, tmp: str, every: int = 1
+                  ) -> dict[str, list[tuple[float, float, float]]]:
+    """Seconds per step of every configuration (wall, simulation thread's CPU, other threads' CPU),
+    one entry per round (after one warm-up round)."""
     configs: dict[str, tuple[Callable[[str], Sink], str] | None] = {"step alone (no sink)": None, **sinks()}
-    times: dict[str, list[float]] = {name: [] for name in configs}
+    times: dict[str, list[tuple[float, float, float]]] = {name: [] for name in configs}
     for r in range(rounds + 1):
         for name, made in configs.items():
             sink = None
@@ -172,9 +182,13 @@ def run(n: int = 100_000, steps: int = 200, rounds: int = 5, every: int = 1, bus
         if hog is not None:
             hog.terminate()
             hog.wait()
-    bare = times["step alone (no sink)"]
+    runs = times["step alone (no sink)"]
+    bare = [r[0] for r in runs]
+    bare_main = [r[1] for r in runs]
+    per_frame = steps / (steps // every + 1)  # steps per frame written (frame 0 included)
     rows = []
-    for name, ts in times.items():
+    for name, rs in times.items():
+        ts = [r[0] for r in rs]
         over = [t - b for t, b in zip(ts, bare, strict=True)]
         rows.append(
             {
@@ -184,10 +198,18 @@ def run(n: int = 100_000, steps: int = 200, rounds: int = 5, every: int = 1, bus
                 "overhead_steps": statistics.median(o / b for o, b in zip(over, bare, strict=True)),
                 #: the run with the sink over the run without, paired per round: 1.15 = 15 % overhead
                 "ratio": statistics.median(t / b for t, b in zip(ts, bare, strict=True)),
+                #: CPU the sink costs the simulation thread, per frame written (paired per round), and
+                #: what the process's other threads spent per frame: with two cores the run keeps the
+                #: simulation's pace while the latter stays below the physics of a frame
+                "sim_thread_ms_per_frame": 1e3 * per_frame * statistics.median(
+                    r[1] - b for r, b in zip(rs, bare_main, strict=True)),
+                "other_threads_ms_per_frame": 1e3 * per_frame * statistics.median(r[2] for r in rs),
             }
         )
     return {"particles": n, "steps": steps, "rounds": rounds, "every": every, "busy": busy, "rows": rows,
-            "floors_ms": {k: 1e3 * v for k, v in floor.items()}}
+            "floors_ms": {k: 1e3 * v for k, v in floor.items()},
+            #: the simulation thread's CPU per frame written in the sink-free run: the physics of a frame
+            "physics_ms_per_frame": 1e3 * per_frame * statistics.median(bare_main)}
 
 
 def markdown(result: dict) -> str:
@@ -198,14 +220,18 @@ def markdown(result: dict) -> str:
         f"Recording {what}, rain at {result['particles']:,} particles, symplectic Euler, 1 kernel "
         f"thread{busy}; median of {result['rounds']} paired rounds of {result['steps']} steps:",
         "",
-        "| configuration | ms per step | overhead, ms per step | overhead, in steps | run time vs no sink |",
-        "|---|---|---|---|---|",
+        "| configuration | ms per step | overhead, ms per step | run time vs no sink "
+        "| simulation thread, +ms CPU per frame | other threads, ms CPU per frame |",
+        "|---|---|---|---|---|---|",
     ]
     for r in result["rows"]:
         lines.append(
-            f"| {r['config']} | {r['ms_per_step']:.3f} | {r['overhead_ms']:.3f} | {r['overhead_steps']:.2f} "
-            f"| {r['ratio']:.3f}x |"
+            f"| {r['config']} | {r['ms_per_step']:.3f} | {r['overhead_ms']:.3f} | {r['ratio']:.3f}x "
+            f"| {r['sim_thread_ms_per_frame']:.3f} | {r['other_threads_ms_per_frame']:.3f} |"
         )
+    if "physics_ms_per_frame" in result:
+        lines += ["", f"Physics of a frame (the sink-free run's simulation thread): "
+                  f"{result['physics_ms_per_frame']:.3f} ms CPU."]
     lines += ["", "Floors (ms per frame, best of 3):", ""]
     lines += [f"- {k}: {v:.3f}" for k, v in result["floors_ms"].items()]
     return "\n".join(lines)
