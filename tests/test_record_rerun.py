@@ -190,3 +190,29 @@ def test_the_recording_says_what_the_scene_is_and_what_its_colours_mean(tmp_path
     assert ids == [0, 0, 1, 2]  # the pinned particle is drawn (and named) as pinned
     scene = load_recording(path).scene
     assert scene.description == "two groups falling" and scene.legend == sim.legend
+
+
+def test_flush_puts_every_frame_written_so_far_in_the_file_with_its_energies(tmp_path):
+    """``flush()`` returns with the frames' points and their scalars (sent by the side thread, in
+    batches apart from the points) in the file: a copy taken while the sink is still open reads back
+    every frame written so far, with its energies."""
+    import shutil
+    import warnings
+
+    path, copy = tmp_path / "open.rrd", tmp_path / "copy.rrd"
+    frames = rc.frames(30)
+    sink = RerunSink(path, max_batch_bytes=8 * 12 * 3, flush_seconds=1e3)  # points batches of 3 frames
+    sink.open(rc.scene(3))
+    try:
+        for f in frames[:20]:
+            sink.write(f)
+        sink.flush()
+        assert sink.frames_flushed == 20
+        shutil.copyfile(path, copy)
+    finally:
+        sink.close()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the copy has no footer: it is read as cut short
+        got = load_recording(copy)
+    assert [f.step for f in got.frames] == [f.step for f in frames[:20]]
+    assert [g.kinetic_energy for g in got.frames] == [f.kinetic_energy for f in frames[:20]]

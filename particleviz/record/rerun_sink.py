@@ -303,11 +303,16 @@ class RerunSink(Sink):
                 self._flush_queued = False
 
         side = self._side
-        if wait or self._bg is not None or side is None:
-            self._run(job, wait=wait)  # after the batches queued for the worker, if there is one
-        elif not self._flush_queued:  # a periodic flush: beside the simulation, one at a time
-            self._flush_queued = True
-            side.submit(job)
+        if wait:  # the side thread's checksums and scalars first, then the batches queued for a worker
+            if side is not None:
+                side.wait()
+            self._run(job, wait=True)
+        elif side is not None and self._bg is None:
+            if not self._flush_queued:  # a periodic flush: beside the simulation, one at a time
+                self._flush_queued = True
+                side.submit(job)
+        else:
+            self._run(job)  # on the worker, after the batches queued for it
         if pump is not None:
             pump.check()
 
