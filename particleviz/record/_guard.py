@@ -12,6 +12,7 @@ instead of failing again, so no writer (our own, the Foxglove SDK's, rerun's) fl
 from __future__ import annotations
 
 import os
+import select
 import tempfile
 import threading
 import time
@@ -53,6 +54,22 @@ class GuardedFile:
                 self.fail(exc)
         self._pos += n
         return n
+
+    def splice_from(self, rfd: int, count: int) -> int:
+        """Move up to ``count`` bytes waiting in the pipe ``rfd`` to the end of what was written
+        (``os.splice``: no copy through this process; Linux). Returns how many left the pipe (0: the
+        writer closed its end). After a failed write the bytes are read and dropped, so the writer
+        never blocks."""
+        if self.error is None and self._fd is not None:
+            try:
+                n = os.splice(rfd, self._fd, count, offset_dst=self._pos)
+                self._pos += n
+                return n
+            except OSError as exc:
+                self.fail(exc)
+        data = os.read(rfd, count)
+        self._pos += len(data)
+        return len(data)
 
     def fail(self, exc: OSError) -> None:
         """Keep ``exc`` as the file's error (the first one wins)."""
@@ -132,17 +149,26 @@ class FifoPump:
             return
         self._opened.set()
         _widen_pipe(self._rfd)
+        splice = hasattr(os, "splice")  # Linux: the kernel moves the bytes, none pass through Python
+        poller = select.poll()
+        poller.register(self._rfd, select.POLLIN)  # (a closed writer's end reports POLLHUP)
         while True:
             try:
-                data = os.read(self._rfd, 1 << 20)
+                poller.poll()  # until there are bytes, or the writer closed its end
+                self._busy = True
+                if splice:
+                    moved = self.file.splice_from(self._rfd, 1 << 20)
+                else:
+                    data = os.read(self._rfd, 1 << 20)
+                    moved = len(data)
+                    self.file.write(data)  # after a failure: drops the data, so the writer never blocks
             except OSError as exc:
                 self.file.fail(exc)
                 break
-            if not data:
+            finally:
+                self._busy = False
+            if not moved:
                 break
-            self._busy = True
-            self.file.write(data)  # after a failure: drops the data, so the writer never blocks
-            self._busy = False
 
     def abandon(self) -> None:
         """The writer failed to open the pipe: release the thread waiting for it."""

@@ -125,9 +125,11 @@ class RerunSink(Sink):
         batch_frames: frames buffered before one columnar ``send_columns`` batch is sent.
         flush_seconds: send the batch and flush the file at least this often (wall seconds).
         max_batch_bytes: bound of the buffered positions (and, separately, spring points), float32
-            bytes. Rerun's encoder gets much slower per byte for big chunks (measured here at 100k
-            particles: 1.4 ms/frame at 1-2 frames per chunk, 4.9 at 8, 15.5 at 64), so the default keeps
-            chunks to a few MB: many frames per batch for small scenes, one or two for 100k particles.
+            bytes. Each batch costs ~0.5 ms of Python on the simulation thread, while Rerun's encoder
+            (LZ4, on its own thread) costs more per byte for big chunks. Measured here (rain, 10^5
+            particles every 5th step, CPU per frame: simulation thread's extra / Rerun's and the side
+            threads): 1.10 / 2.93 ms at 3 MB, 0.84 / 2.78 at 6 MB, 0.79 / 2.79 at 12 MB (the
+            default) and 0.65 / 3.98 at 24 MB, against 2.76 ms of physics a frame.
         mode: ``"columns"`` (batched ``send_columns``, the default, measured faster) or ``"log"``
             (one ``rr.log`` per entity and frame; kept for comparison, see ``particleviz.bench.recording``).
         overwrite: replace an existing file that is not a recording of this format (by default such a
@@ -152,7 +154,7 @@ class RerunSink(Sink):
         *,
         batch_frames: int = 64,
         flush_seconds: float = 1.0,
-        max_batch_bytes: int = 3 << 20,
+        max_batch_bytes: int = 12 << 20,
         mode: str = "columns",
         plane_size: float | None = None,
         overwrite: bool = False,
