@@ -67,7 +67,10 @@ def big_rrd(tmp_path_factory) -> Path:
     from particleviz.record import RerunSink
 
     path = tmp_path_factory.mktemp("big") / "big.rrd"
-    _write_big(RerunSink(path))
+    # chunks of 3 MB: a bounded read holds the bound plus about ten chunks being decoded (rerun's
+    # reader, Arrow's copies), so the default 12 MB chunks would hide the thinning on a file this
+    # small (measured: 121 MB peak against 214 MB unbounded; 31 MB with these chunks)
+    _write_big(RerunSink(path, max_batch_bytes=3 << 20))
     return path
 
 

@@ -125,11 +125,14 @@ class RerunSink(Sink):
         batch_frames: frames buffered before one columnar ``send_columns`` batch is sent.
         flush_seconds: send the batch and flush the file at least this often (wall seconds).
         max_batch_bytes: bound of the buffered positions (and, separately, spring points), float32
-            bytes. Each batch costs ~0.5 ms of Python on the simulation thread, while Rerun's encoder
-            (LZ4, on its own thread) costs more per byte for big chunks. Measured here (rain, 10^5
-            particles every 5th step, CPU per frame: simulation thread's extra / Rerun's and the side
-            threads): 1.10 / 2.93 ms at 3 MB, 0.84 / 2.78 at 6 MB, 0.79 / 2.79 at 12 MB (the
-            default) and 0.65 / 3.98 at 24 MB, against 2.76 ms of physics a frame.
+            bytes. Each batch costs ~0.5 ms of Python on the simulation thread; bigger batches make
+            bigger chunks, which cost Rerun's encoder (LZ4, on its own thread) more per byte and a
+            bounded read (``load_recording(max_bytes=...)``, ``particleviz view``) more memory.
+            Measured here (rain, 10^5 particles every 5th step, CPU per frame: simulation thread's
+            extra / Rerun's and the side threads, against 2.76 ms of physics a frame): 1.10 / 2.93 ms
+            at 3 MB, 0.84 / 2.78 at 6 MB, 0.79 / 2.79 at 12 MB (the default), 0.65 / 3.98 at 24 MB;
+            the peak memory of an 8 MB-bounded read of 80 frames of 50,000 points was 31 MB at 3 MB,
+            72 MB at 6 MB and 121 MB at 12 MB.
         mode: ``"columns"`` (batched ``send_columns``, the default, measured faster) or ``"log"``
             (one ``rr.log`` per entity and frame; kept for comparison, see ``particleviz.bench.recording``).
         overwrite: replace an existing file that is not a recording of this format (by default such a
