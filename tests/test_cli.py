@@ -1,7 +1,10 @@
 """The ``particleviz`` command end to end: list, run, view, serve, errors, user scenes, crash safety.
 
-Every run is a real subprocess (the installed console script or ``python -m particleviz``) except the
-argument-error cases, which call ``cli.main`` in-process to stay fast. Servers bind 127.0.0.1 only.
+Runs that only check what a command writes and prints call the CLI's entry point, ``cli.main``, in this
+process (:func:`cli_in_process`: no interpreter start and no second load of the compiled kernels), as
+the argument-error cases do; whatever needs a process of its own (signals, exit codes of the console
+script, a terminal, a live server) runs the installed console script or ``python -m particleviz``.
+Servers bind 127.0.0.1 only.
 """
 
 from __future__ import annotations
@@ -92,6 +95,26 @@ def build(seed=0, dt=None, integrator=None):
 def run_cli(*args: str, cwd: Path | None = None, timeout: float = 60.0, module: bool = False):
     cmd = [sys.executable, "-m", "particleviz", *args] if module else [CONSOLE, *args]
     return subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=timeout)
+
+
+def cli_in_process(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """``particleviz *args`` through ``cli.main`` in this process, in ``cwd``: the exit status and what
+    it printed, as :func:`run_cli` returns them (warnings go to pytest, not to ``stderr``)."""
+    import contextlib
+    import io
+
+    import numba
+
+    out, err, here, threads = io.StringIO(), io.StringIO(), os.getcwd(), numba.get_num_threads()
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            code = cli.main(list(args))
+    finally:
+        os.chdir(here)
+        numba.set_num_threads(threads)  # a run sets the kernels' thread count
+    return subprocess.CompletedProcess(list(args), code, out.getvalue(), err.getvalue())
 
 
 def assert_one_line_error(stderr: str, *needles: str) -> str:
@@ -271,7 +294,7 @@ def test_progress_bar_on_a_terminal(tmp_path):
 
 
 def test_run_default_output_and_summary(tmp_path):
-    r = run_cli("run", "worm", "--steps", "30", "--every", "5", cwd=tmp_path)
+    r = cli_in_process("run", "worm", "--steps", "30", "--every", "5", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert r.stderr == ""  # no progress bar when stderr is not a terminal
     out = r.stdout
@@ -285,8 +308,8 @@ def test_run_default_output_and_summary(tmp_path):
 
 def test_run_options_rrd_and_mcap(tmp_path):
     rrd, mcap = tmp_path / "out" / "f.rrd", tmp_path / "out" / "f.mcap"  # out/ is created
-    r = run_cli("run", "fountain", "--duration", "0.1", "--dt", "0.005", "--integrator", "rk4",
-                "--seed", "3", "--every", "2", "--rrd", str(rrd), "--mcap", str(mcap))
+    r = cli_in_process("run", "fountain", "--duration", "0.1", "--dt", "0.005", "--integrator", "rk4",
+                       "--seed", "3", "--every", "2", "--rrd", str(rrd), "--mcap", str(mcap))
     assert r.returncode == 0, r.stderr
     assert "integrator rk4, dt 0.005 s, 0.1 s" in r.stdout
     assert f"wrote {rrd} (" in r.stdout and f"wrote {mcap} (" in r.stdout
@@ -298,7 +321,7 @@ def test_run_options_rrd_and_mcap(tmp_path):
     for a, b in zip(f1, f2, strict=True):
         np.testing.assert_array_equal(a.positions, b.positions)
     # the seed reaches the scene: another seed, other particles
-    r = run_cli("run", "fountain", "--steps", "20", "--dt", "0.005", "--seed", "4", "--rrd", str(rrd))
+    r = cli_in_process("run", "fountain", "--steps", "20", "--dt", "0.005", "--seed", "4", "--rrd", str(rrd))
     assert r.returncode == 0, r.stderr
     other = load_recording(rrd)[1]
     assert other[-1].positions.shape == f1[10].positions.shape
@@ -308,7 +331,7 @@ def test_run_options_rrd_and_mcap(tmp_path):
 def test_user_scene_file(tmp_path):
     (tmp_path / "scenes").mkdir()
     (tmp_path / "scenes" / "balls.py").write_text(BALL_SCENE)
-    r = run_cli("run", "scenes/balls.py", cwd=tmp_path)
+    r = cli_in_process("run", "scenes/balls.py", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert "balls: 12 particles" in r.stdout and "wrote recordings/balls.rrd" in r.stdout
     scene, frames = load_recording(tmp_path / "recordings" / "balls.rrd")
@@ -321,7 +344,7 @@ def test_user_scene_file(tmp_path):
 def run_stiff(tmp_path: Path, out: Path) -> tuple[int, str]:
     scene_file = tmp_path / "stiff.py"
     scene_file.write_text(STIFF_SCENE)
-    r = run_cli("run", str(scene_file), f"--{out.suffix[1:]}", str(out))
+    r = cli_in_process("run", str(scene_file), f"--{out.suffix[1:]}", str(out))
     assert r.returncode == 1
     warning, *rest = r.stderr.strip().splitlines()
     # the step-size advisor saw it coming before the run started
@@ -490,6 +513,9 @@ def test_interrupted_run_closes_its_files(tmp_path, live, sig):
         assert_consecutive(frames, 3)
 
 
+# ~15 s; the sink-level SIGKILL salvage (test_record_rerun, test_record_stream) and the interrupted
+# CLI runs stay in the README's test line
+@pytest.mark.slow
 def test_sigkill_loses_at_most_the_unflushed_frames_and_view_opens_the_file(tmp_path, live):
     rrd, mcap = tmp_path / "k.rrd", tmp_path / "k.mcap"
     p = live("run", "fountain", "--steps", "1000000", "--every", "3", "--flush-seconds", "0.2",

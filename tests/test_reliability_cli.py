@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _viser_helpers import free_port
-from test_cli import CONSOLE, assert_one_line_error, run_cli
+from test_cli import CONSOLE, assert_one_line_error, cli_in_process, run_cli
 
 from particleviz.record import load_recording
 
@@ -52,10 +52,10 @@ def test_the_scene_file_is_never_overwritten(tmp_path):
     scene = scene_file(tmp_path)
     text = scene.read_text()
     for flag in ("--rrd", "--mcap"):
-        r = run_cli("run", str(scene), flag, str(scene), cwd=tmp_path)
+        r = cli_in_process("run", str(scene), flag, str(scene), cwd=tmp_path)
         assert r.returncode == 2
         assert_one_line_error(r.stderr, flag, "is the scene file", "my.py")
-    r = run_cli("run", "my.py", "--rrd", "./my.py", cwd=tmp_path)  # spelled differently: the same file
+    r = cli_in_process("run", "my.py", "--rrd", "./my.py", cwd=tmp_path)  # spelled differently: the same file
     assert r.returncode == 2 and "is the scene file" in r.stderr
     assert scene.read_text() == text
 
@@ -64,7 +64,7 @@ def test_the_scene_file_is_never_overwritten(tmp_path):
                                        ("dup.rrd", "sub/../dup.rrd")])
 def test_two_outputs_on_one_file_are_refused(tmp_path, rrd, mcap):
     (tmp_path / "sub").mkdir()
-    r = run_cli("run", "rope", "--steps", "5", "--rrd", rrd, "--mcap", mcap, cwd=tmp_path)
+    r = cli_in_process("run", "rope", "--steps", "5", "--rrd", rrd, "--mcap", mcap, cwd=tmp_path)
     assert r.returncode == 2
     assert_one_line_error(r.stderr, "--mcap", "--rrd", "same file")
     assert not list(tmp_path.glob("*.out")) and not list(tmp_path.glob("*.rrd"))  # nothing written
@@ -75,14 +75,14 @@ def test_a_file_that_is_not_a_recording_needs_force(tmp_path):
     scene = str(scene_file(tmp_path))
     notes = tmp_path / "notes.rrd"
     notes.write_text("my notes, not a recording\n")
-    r = run_cli("run", scene, "--steps", "5", "--rrd", str(notes), cwd=tmp_path)
+    r = cli_in_process("run", scene, "--steps", "5", "--rrd", str(notes), cwd=tmp_path)
     assert r.returncode == 2
     assert_one_line_error(r.stderr, "refusing to overwrite", "notes.rrd", "--force")
     assert notes.read_text() == "my notes, not a recording\n"
-    r = run_cli("run", scene, "--steps", "5", "--rrd", str(notes), "--force", cwd=tmp_path)
+    r = cli_in_process("run", scene, "--steps", "5", "--rrd", str(notes), "--force", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert len(load_recording(notes)[1]) == 6
-    r = run_cli("run", scene, "--steps", "5", "--rrd", str(notes), cwd=tmp_path)  # now a recording
+    r = cli_in_process("run", scene, "--steps", "5", "--rrd", str(notes), cwd=tmp_path)  # now a recording
     assert r.returncode == 0, r.stderr
 
 
@@ -150,7 +150,7 @@ def test_a_full_disk_stops_the_run_in_one_line_and_keeps_the_frames(tmp_path, sc
 
 def test_an_error_in_build_shows_the_users_traceback(tmp_path):
     scene = scene_file(tmp_path, extra='count = int("twelve")  # the user\'s bug', name="bad.py")
-    r = run_cli("run", str(scene), "--rrd", "x.rrd", cwd=tmp_path)
+    r = cli_in_process("run", str(scene), "--rrd", "x.rrd", cwd=tmp_path)
     assert r.returncode == 1
     assert "Traceback" in r.stderr and 'bad.py", line 12, in build' in r.stderr
     assert "count = int(\"twelve\")" in r.stderr
@@ -170,7 +170,7 @@ def test_an_error_in_a_force_field_names_the_step_and_what_was_recorded(tmp_path
              '        return np.zeros_like(x)\n'
              '    s.add_force(pv.ForceField(field))')
     scene = scene_file(tmp_path, extra=extra, name="windy.py")
-    r = run_cli("run", str(scene), "--steps", "50", "--rrd", "w.rrd", cwd=tmp_path)
+    r = cli_in_process("run", str(scene), "--steps", "50", "--rrd", "w.rrd", cwd=tmp_path)
     assert r.returncode == 1
     assert 'windy.py", line 14, in field' in r.stderr and "KeyError: 'wind speed'" in r.stderr
     last = r.stderr.strip().splitlines()[-1]
