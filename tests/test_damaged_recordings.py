@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_cli import assert_one_line_error, run_cli
+from test_cli import assert_one_line_error, cli_in_process, run_cli
 
 import particleviz as pv
 from particleviz.record import McapSink, RerunSink, load_recording
@@ -435,15 +435,15 @@ def test_view_of_a_file_with_no_intact_frame_says_it_is_damaged(tmp_path):
 def test_view_and_run_name_a_directory_as_one(tmp_path):
     d = tmp_path / "recs"
     d.mkdir()
-    r = run_cli("view", str(d), cwd=tmp_path, timeout=60)
+    r = cli_in_process("view", str(d), cwd=tmp_path)
     assert r.returncode == 2
     assert_one_line_error(r.stderr, "is a directory with no recording")
     (d / "a.rrd").write_bytes(b"x")
     (d / "b.mcap").write_bytes(b"y")
-    r = run_cli("view", str(d), cwd=tmp_path, timeout=60)
+    r = cli_in_process("view", str(d), cwd=tmp_path)
     assert r.returncode == 2
     assert_one_line_error(r.stderr, "is a directory with 2 recordings", "a.rrd", "b.mcap")
-    r = run_cli("run", str(d), cwd=tmp_path, timeout=60)
+    r = cli_in_process("run", str(d), cwd=tmp_path)
     assert r.returncode == 2
     line = assert_one_line_error(r.stderr, "is a directory")
     assert "not found" not in line

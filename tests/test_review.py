@@ -76,14 +76,14 @@ def test_gitignore_allows_exactly_the_review_files():
     assert not verdict["recordings/README.md"]
 
 
-def test_regenerate_some_scenes(tmp_path):
+def test_regenerate_some_scenes(tmp_path, capsys):
     out = tmp_path / "rev"
-    r = subprocess.run([sys.executable, "-m", "particleviz.review", "--out", str(out), "worm", "rope"],
-                       capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr
+    code = review.main(["--out", str(out), "worm", "rope"])  # in-process: test_unknown_scene_is_rejected
+    stdout = capsys.readouterr().out  # runs the command in a process of its own
+    assert code == 0
     assert sorted(p.name for p in out.iterdir()) == ["rope.rrd", "worm.rrd"]  # no partial files left
     for name in ("worm", "rope"):
-        assert f"{name} " in r.stdout and str(out / f"{name}.rrd") in r.stdout
+        assert f"{name} " in stdout and str(out / f"{name}.rrd") in stdout
         _scene, frames = load_recording(out / f"{name}.rrd")
         assert [f.step for f in frames] == expected_steps(name)
 
