@@ -614,12 +614,9 @@ class RerunSink(Sink):
                 "energy_crc32": row_crc32(*energies)}
         if b.velocity_crcs is not None:
             sums["velocities_crc32"] = b.velocity_crcs
-        rec.send_columns("particleviz/checksum", indexes=idx, columns=rr.AnyValues.columns(**sums))
-        series = [("energy/kinetic", ke)]
-        if self._scene.has_potential:
-            series += [("energy/potential", b.pe), ("energy/total", ke + b.pe)]
-        for path, values in series:
-            rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=values))
+        # the kinetic energy last: a file cut short keeps the frames whose kinetic energy arrived
+        # (readers.load_recording), so every other part of those frames is in the file before it (one
+        # thread's send_columns calls reach the file in order)
         ms = b.ms
         timed = ms > 0.0  # the initial state had no step: no 0 ms sample
         if timed.any():
@@ -628,6 +625,12 @@ class RerunSink(Sink):
                 rr.TimeColumn("sim_time", duration=times[timed]),
             ]
             rec.send_columns("timing/step_ms", indexes=tidx, columns=rr.Scalars.columns(scalars=ms[timed]))
+        rec.send_columns("particleviz/checksum", indexes=idx, columns=rr.AnyValues.columns(**sums))
+        series = []
+        if self._scene.has_potential:
+            series += [("energy/potential", b.pe), ("energy/total", ke + b.pe)]
+        for path, values in [*series, ("energy/kinetic", ke)]:
+            rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=values))
 
     def _log_frame(self, frame: Frame) -> None:
         rr, rec = self._rr, self._rec
