@@ -116,9 +116,17 @@ class Gravity(Force):
     def __init__(self, g=(0.0, 0.0, -9.81)) -> None:
         self._g_raw = g
 
+    #: the largest acceleration accepted, m/s^2 per component: far beyond any physical field, and small
+    #: enough that m g stays finite for every mass a scene uses (4.5e307 m/s^2 on a 4 kg particle overflowed)
+    G_MAX = 1e100
+
     def bind(self, system) -> None:
         super().bind(system)
-        self.g = as_vector(self._g_raw, system.dim, "g")
+        g = as_vector(self._g_raw, system.dim, "g")
+        if np.any(np.abs(g) > self.G_MAX):
+            raise ValueError(f"Gravity: g must be at most {self.G_MAX:g} m/s^2 in each component (m g would "
+                             f"overflow), got {g.tolist()}")
+        self.g = g
 
     def accumulate(self, X, V, t, F, n, system) -> None:
         kernels.accumulate_gravity(F, system.buffers().mass, self.g, n)

@@ -10,7 +10,7 @@ import re
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -184,6 +184,8 @@ def test_set_masses(n, sel, masses):
 # pass of its dim and force mix, seconds once; the module's timeout still catches a hang
 @settings(SETTINGS, deadline=None)
 @given(dim=st.sampled_from([2, 3]), g=values(1), k=values(0), pairs=values(2), ks=values(1), kd=values(1))
+# found by a fresh clone's run: a finite g whose m g overflowed for the 4 kg particle
+@example(dim=3, g=np.array([4.49423284e307, 0.0, 0.0]), k=0.004, pairs=0, ks=-1, kd=None)
 def test_force_constructors(dim, g, k, pairs, ks, kd):
     s = system(dim, 4)
     for make, names in ((lambda: pv.Gravity(g), ("g",)), (lambda: pv.ViscousDrag(k), ("k",)),
