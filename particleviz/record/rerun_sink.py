@@ -48,8 +48,8 @@ holding one or two big frames does not cost five more ``send_columns`` calls. Ev
 of wall time both batches are sent and the stream flushed to the file, so a killed process loses at most
 the frames since the last flush. Rerun encodes and writes on its own threads; the batch buffers live in
 Arrow-owned memory so those threads release them without Python's GIL (:func:`arrow_buffer_array`).
-A side thread computes each batch's checksums and run box, sends the scalars and does the periodic
-flushes, beside the simulation (the CRC and box passes release the GIL). ``background=True``
+A side thread computes each batch's checksums and run box and does the periodic flushes, beside the
+simulation (the CRC and box passes release the GIL). ``background=True``
 additionally hands the point batches to a Python worker thread (:mod:`particleviz.record._background`,
 at most ``inflight`` waiting); it only adds GIL hand-offs, so it is off by default.
 """
@@ -57,6 +57,7 @@ at most ``inflight`` waiting); it only adds GIL hand-offs, so it is off by defau
 from __future__ import annotations
 
 import os
+import threading
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -260,6 +261,7 @@ class RerunSink(Sink):
         #: thread's: :meth:`_check_batch` appends, :meth:`_send_scalars` takes)
         self._crcs: list[int] = []
         self._vel_crcs: list[int | None] = []
+        self._crc_ready = threading.Condition()
         self._run_box = RunBox()
         self._last_flush = time.monotonic()
         self.frames_written = 0
@@ -543,16 +545,22 @@ class RerunSink(Sink):
         queued for the series in frame order, and the run box grown by the batch (the side thread; rrd
         has no checksum of its own: flipped bytes would pass)."""
         start = 0
+        crcs: list[int] = []
+        vel_crcs: list[int | None] = []
         for n, v in zip(lengths, has_vel, strict=True):
-            self._crcs.append(crc32(points[start : start + n].data))
-            self._vel_crcs.append(crc32(velocities[start : start + n].data)
-                                  if v and velocities is not None else None)
+            crcs.append(crc32(points[start : start + n].data))
+            vel = velocities[start : start + n] if v and velocities is not None else None
+            vel_crcs.append(None if vel is None else crc32(vel.data))
             start += n
+        with self._crc_ready:
+            self._crcs += crcs
+            self._vel_crcs += vel_crcs
+            self._crc_ready.notify_all()
         self._run_box.add(points)
 
     def _send_series(self) -> None:
-        """Hand the buffered per-frame scalars to Rerun, after the points of the same frames (the side
-        thread sends them, once it has the frames' checksums)."""
+        """Hand the buffered per-frame scalars to Rerun, after the points of the same frames, once the
+        side thread has the frames' checksums."""
         if not self._s_steps:
             return
         self._send_batch()
@@ -566,11 +574,16 @@ class RerunSink(Sink):
             velocity_crcs=np.zeros(0, np.uint32) if self._s_vel else None,
         )
         self._reset_series()
+        # sent from this thread, once the side thread has the frames' checksums (it has, but for the
+        # last batch, as a rule): one thread's sends reach the file in a fixed order, so a run's file
+        # layout does not depend on thread timing
         side = self._side
-        if side is None:
-            self._send_scalars(series)
-        else:
-            side.submit(lambda: self._send_scalars(series))
+        with self._crc_ready:
+            while len(self._crcs) < len(series.steps):
+                if side is not None and side.error is not None:
+                    raise side.error
+                self._crc_ready.wait(0.05)
+        self._send_scalars(series)
 
     def _time_index(self, steps: np.ndarray, seconds: np.ndarray) -> tuple[list[Any], np.ndarray]:
         """Rerun's time columns of these frames, and their ``sim_time`` as int64 nanoseconds: the
@@ -598,13 +611,14 @@ class RerunSink(Sink):
             rec.send_columns("springs", indexes=sidx, columns=[col])
 
     def _send_scalars(self, b: _Series) -> None:
-        """Rerun's side of one batch of per-frame scalars (the side thread, or the caller), with the
-        checksums :meth:`_check_batch` queued for its frames."""
+        """Rerun's side of one batch of per-frame scalars, with the checksums :meth:`_check_batch`
+        queued for its frames."""
         rr, rec = self._rr, self._rec_for_worker
         steps = b.steps
         k = len(steps)
-        b.crcs, self._crcs = np.asarray(self._crcs[:k], np.uint32), self._crcs[k:]
-        vel_crcs, self._vel_crcs = self._vel_crcs[:k], self._vel_crcs[k:]
+        with self._crc_ready:
+            b.crcs, self._crcs = np.asarray(self._crcs[:k], np.uint32), self._crcs[k:]
+            vel_crcs, self._vel_crcs = self._vel_crcs[:k], self._vel_crcs[k:]
         if b.velocity_crcs is not None:
             b.velocity_crcs = np.asarray(vel_crcs, np.uint32)
         idx, times = self._time_index(steps, b.times)
