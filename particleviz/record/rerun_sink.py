@@ -95,7 +95,7 @@ SERIES: dict[str, tuple[tuple[int, int, int], float]] = {
     "total": ((110, 110, 110), 2.5),
     "step_ms": ((150, 90, 200), 1.5),
 }
-#: batches whose run box the side thread may still owe (each keeps its batch buffer alive meanwhile)
+#: batches whose checksums and run box the side thread may still owe (each keeps its buffer alive)
 SIDE_BATCHES = 4
 #: particles smaller than this share of the scene's extent are drawn at a fixed on-screen size instead
 MIN_RADIUS_SHARE = 0.003
@@ -185,8 +185,9 @@ class RerunSink(Sink):
             raise ValueError(f"inflight must be a positive integer, got {inflight!r}")
         self.background, self.inflight = bool(background), inflight
         self._bg: BackgroundWriter | None = None
-        #: the side thread (columns mode): the run box of each batch and the periodic flushes, so the
-        #: simulation thread pays neither (0.2-0.3 ms a 10^5-point frame, 50 ms a flush, here)
+        #: the side thread (columns mode): the checksums and run box of each batch and the periodic
+        #: flushes, so the simulation thread pays none of them (0.3-0.5 ms a 10^5-point frame, 50 ms a
+        #: flush, here)
         self._side: BackgroundWriter | None = None
         self._rec: Any = None
         #: frames passed to ``write`` / frames known to be on disk (sent and flushed)
@@ -258,7 +259,7 @@ class RerunSink(Sink):
         self._reset_batch()
         self._reset_series()
         #: CRC-32s of the frames' float32 positions / velocities, in frame order, not yet sent (the side
-        #: thread's: :meth:`_check_batch` appends, :meth:`_send_scalars` takes)
+        #: thread's: :meth:`_check_batch` appends, :meth:`_send_series` takes)
         self._crcs: list[int] = []
         self._vel_crcs: list[int | None] = []
         self._crc_ready = threading.Condition()
@@ -310,7 +311,7 @@ class RerunSink(Sink):
                 self._flush_queued = False
 
         side = self._side
-        if wait:  # the side thread's checksums and scalars first, then the batches queued for a worker
+        if wait:  # the side thread's queued checksums first, then the batches queued for a worker
             if side is not None:
                 side.wait()
             self._run(job, wait=True)
@@ -564,25 +565,27 @@ class RerunSink(Sink):
         if not self._s_steps:
             return
         self._send_batch()
+        # sent from this thread, once the side thread has the frames' checksums (it has, but for the
+        # last batch, as a rule): one thread's sends reach the file in a fixed order, so a run's file
+        # layout does not depend on thread timing
+        k, side = len(self._s_steps), self._side
+        with self._crc_ready:
+            while len(self._crcs) < k:
+                if side is not None and side.error is not None:
+                    raise side.error
+                self._crc_ready.wait(0.05)
+            crcs, self._crcs = self._crcs[:k], self._crcs[k:]
+            vel_crcs, self._vel_crcs = self._vel_crcs[:k], self._vel_crcs[k:]
         series = _Series(
             steps=np.asarray(self._s_steps, dtype=np.int64),
             times=np.asarray(self._s_times, dtype=np.float64),
             ke=np.asarray(self._ke),
             pe=np.asarray(self._pe),
             ms=np.asarray(self._ms),
-            crcs=np.zeros(0, np.uint32),  # filled in by the side thread (_check_batch)
-            velocity_crcs=np.zeros(0, np.uint32) if self._s_vel else None,
+            crcs=np.asarray(crcs, np.uint32),
+            velocity_crcs=np.asarray(vel_crcs, np.uint32) if self._s_vel else None,
         )
         self._reset_series()
-        # sent from this thread, once the side thread has the frames' checksums (it has, but for the
-        # last batch, as a rule): one thread's sends reach the file in a fixed order, so a run's file
-        # layout does not depend on thread timing
-        side = self._side
-        with self._crc_ready:
-            while len(self._crcs) < len(series.steps):
-                if side is not None and side.error is not None:
-                    raise side.error
-                self._crc_ready.wait(0.05)
         self._send_scalars(series)
 
     def _time_index(self, steps: np.ndarray, seconds: np.ndarray) -> tuple[list[Any], np.ndarray]:
@@ -611,16 +614,9 @@ class RerunSink(Sink):
             rec.send_columns("springs", indexes=sidx, columns=[col])
 
     def _send_scalars(self, b: _Series) -> None:
-        """Rerun's side of one batch of per-frame scalars, with the checksums :meth:`_check_batch`
-        queued for its frames."""
+        """Rerun's side of one batch of per-frame scalars."""
         rr, rec = self._rr, self._rec_for_worker
         steps = b.steps
-        k = len(steps)
-        with self._crc_ready:
-            b.crcs, self._crcs = np.asarray(self._crcs[:k], np.uint32), self._crcs[k:]
-            vel_crcs, self._vel_crcs = self._vel_crcs[:k], self._vel_crcs[k:]
-        if b.velocity_crcs is not None:
-            b.velocity_crcs = np.asarray(vel_crcs, np.uint32)
         idx, times = self._time_index(steps, b.times)
         ke = b.ke
         energies = [ke, b.pe] if self._scene.has_potential else [ke]
