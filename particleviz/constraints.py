@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from . import kernels
+from .constraint_factor import RowFactor, Singular
 from .errors import ConstraintError
 from .indices import as_indices
 from .kernels.constraints import constraint_health
@@ -469,15 +470,14 @@ class Pins(Constraint):
         self.points = np.ascontiguousarray(self.points[:, keep])
 
 
-#: ``method="auto"`` runs CG and switches to the direct factorisation (SuperLU) for the scene's topology
-#: once a CG solve needs more than this many iterations or misses its tolerance (measured by
-#: ``particleviz bench constraints``, see docs/constraints.md: a factorisation of J W J^T
-#: costs about as much as 80 CG iterations, and one serves every solve at the same state)
-AUTO_CG_ITERATIONS = 100
-#: a direct solve is refined (``x += A^-1 (b - A x)``) up to this many times towards the tolerance, and
-#: it is singular only when its relative residual stays above DIRECT_SINGULAR (round-off on an
-#: ill-conditioned but regular J W J^T, e.g. a 10^5-rod chain, is far below it)
-DIRECT_REFINEMENTS = 2
+#: ``method="auto"`` runs CG and switches to the direct factorisation (sparse L D L^T) for the scene's
+#: topology once a CG solve needs more than this many iterations or misses its tolerance (measured by
+#: ``particleviz bench constraints --only solvers``, see docs/constraints.md: at 34-44 iterations the
+#: direct step is already 2-4x faster on 112-1,012 rods, while a double pendulum's 1-3 iterations stay
+#: cheaper than a factorisation's fixed cost)
+AUTO_CG_ITERATIONS = 20
+#: a direct solve is singular when its relative residual stays above this after its refinements
+#: (round-off on an ill-conditioned but regular J W J^T, e.g. a 10^5-rod chain, is far below it)
 DIRECT_SINGULAR = 1e-6
 METHODS = ("auto", "cg", "direct")
 #: the projection's target |C| never goes below this many ulps of the largest coordinate (round-off)
@@ -493,83 +493,6 @@ PROJECTION_START_LIMIT = 10.0
 SHAKE_CONTRACTION = 0.5
 
 
-class _Factor:
-    """``J W J^T`` assembled as a scipy CSC matrix and factored by SuperLU, kept while ``J``, ``idx`` (bit
-    for bit) and the masses are the ones it was made from: the solve at a step's end state and the next
-    step's solves at that same state share one factorisation. Serial: the same bits for any thread count."""
-
-    def __init__(self) -> None:
-        self._J: np.ndarray | None = None
-        self._idx: np.ndarray | None = None
-        self._version: tuple | None = None
-        self.factorisations = 0
-
-    def matrix(self, J: np.ndarray, idx: np.ndarray, w: np.ndarray, m: int, key: tuple):
-        """The factored matrix for rows ``0..m`` (``w``: ``(capacity,)`` W's diagonal, 0 when fixed)."""
-        Jm, im = J[:m], idx[:m]
-        if (self._J is not None and self._idx is not None and self._version == key
-                and self._J.shape == Jm.shape and np.array_equal(self._idx, im)
-                and np.array_equal(self._J, Jm)):
-            return self
-        from scipy.sparse import csr_matrix
-        from scipy.sparse.linalg import splu
-
-        dim = J.shape[2]
-        n = int(w.shape[0])
-        safe = np.where(im >= 0, im, 0)
-        weight = np.where(im >= 0, np.sqrt(w[safe]), 0.0)
-        cols = safe[:, :, None] * dim + np.arange(dim)
-        vals = Jm * weight[:, :, None]
-        rows = np.broadcast_to(np.arange(m)[:, None, None], vals.shape)
-        keep = vals != 0.0  # no stored zeros: a row without a second particle would join every such row
-        B = csr_matrix((vals[keep], (rows[keep], cols[keep])), shape=(m, n * dim))
-        A = (B @ B.T).tocsc()
-        diag = A.diagonal()
-        self.dead = diag <= 0.0  # rows on fixed particles only: lam = 0
-        if self.dead.any():
-            A = A + _diag_matrix(self.dead.astype(np.float64))
-        self.A = A
-        try:
-            self.lu = splu(A, permc_spec="MMD_AT_PLUS_A")
-        except RuntimeError as exc:  # "Factor is exactly singular"
-            self._J = None
-            raise _Singular(str(exc)) from None
-        self._J, self._idx, self._version = Jm.copy(), im.copy(), key
-        self.factorisations += 1
-        return self
-
-    def solve(self, b: np.ndarray, out: np.ndarray, tol: float) -> tuple[float, float]:
-        """``out = (J W J^T)^-1 b`` (rows on fixed particles only: 0), refined towards the relative residual
-        ``tol``; returns ``(|b - A out|, |b|)``."""
-        rhs = np.where(self.dead, 0.0, b)
-        nb = float(np.linalg.norm(rhs))
-        out[:] = self.lu.solve(rhs)
-        out[self.dead] = 0.0
-        r = rhs - self.A @ out
-        res = float(np.linalg.norm(r))
-        for _ in range(DIRECT_REFINEMENTS):
-            if res <= tol * nb:
-                break
-            out += self.lu.solve(r)
-            out[self.dead] = 0.0
-            r = rhs - self.A @ out
-            res = float(np.linalg.norm(r))
-        return res, nb
-
-    def forget(self) -> None:
-        self._J = None
-
-
-class _Singular(ArithmeticError):
-    """SuperLU found J W J^T exactly singular."""
-
-
-def _diag_matrix(values: np.ndarray):
-    from scipy.sparse import diags
-
-    return diags(values, format="csc")
-
-
 class ConstraintSolver:
     """The Lagrange-multiplier solve and the projection for all constraints of a system
     (``system.constraint_solver``).
@@ -582,9 +505,10 @@ class ConstraintSolver:
         warm_start: start CG from the previous solve's multipliers (deterministic: the same history gives
             the same start).
         method: ``"cg"`` (Jacobi-preconditioned conjugate gradients on the matrix-free J W J^T),
-            ``"direct"`` (scipy's SuperLU on the assembled J W J^T, one factorisation shared by the solves
-            at the same state) or ``"auto"`` (CG, switching to direct for the scene's topology once a
-            CG solve needs more than :data:`AUTO_CG_ITERATIONS` iterations or misses the tolerance).
+            ``"direct"`` (a compiled sparse L D L^T of the assembled J W J^T, its order and pattern analysed
+            once per topology, one factorisation shared by the solves at the same state) or ``"auto"``
+            (CG, switching to direct for the scene's topology once a CG solve needs more than
+            :data:`AUTO_CG_ITERATIONS` iterations or misses the tolerance).
         projection: after each simulation step, move the state back onto the constraints (see
             :meth:`project`); on by default.
         projection_tolerance: the projection's Newton iterations stop when every row's ``|C|`` is at most
@@ -643,7 +567,7 @@ class ConstraintSolver:
         self._limit = np.zeros(0)
         self._limit_stamp: tuple | None = None
         self._scale = np.zeros(0)
-        self._factor = _Factor()
+        self._factor = RowFactor()
         self._auto_key: tuple | None = None  # the topology for which "auto" chose the direct solve
         self._last_residual = (0.0, 0.0)
 
@@ -733,12 +657,12 @@ class ConstraintSolver:
         return float(np.sqrt(self._work[1, :m] @ self._work[1, :m]))
 
     def _factored(self, system, J, idx, m: int, what: str) -> None:
-        """The SuperLU factorisation of J W J^T (reused at the same state); singular: ConstraintError."""
+        """The L D L^T factorisation of J W J^T (reused at the same state); singular: ConstraintError."""
         try:
             self._factor.matrix(J, idx, self._weights(system), m, (system.version, system.n))
-        except _Singular:
+        except Singular:
             raise self._error(system, "singular", np.array([0]),
-                              f"the {what} is singular: SuperLU finds J W J^T exactly singular",
+                              f"the {what} is singular: J W J^T has a pivot <= 0 in its L D L^T",
                               "the constraints are redundant or cannot hold in this configuration "
                               "(e.g. collinear rods between pins, a particle held twice)") from None
 

@@ -382,7 +382,7 @@ def test_a_capped_solve_stops_the_run_naming_the_step():
 @pytest.mark.parametrize("method", slow_except([], ["cg", "direct"]))
 def test_results_do_not_depend_on_the_thread_count(method):
     """Above numba's parallel threshold (25 000 particles: 5000 short chains on pins) one and two
-    threads give bit-identical states, with CG and with the SuperLU factorisation (both serial), the
+    threads give bit-identical states, with CG and with the L D L^T factorisation (both serial), the
     projection after each step included."""
     if pv.kernels.get_threads() < 1 or __import__("numba").config.NUMBA_NUM_THREADS < 2:
         pytest.skip("numba has one thread here")  # pragma: no cover

@@ -251,8 +251,8 @@ def test_projection_reports_its_figures_and_its_cap_stops_the_run():
 
 
 def test_direct_and_cg_solves_give_the_same_motion_and_auto_switches_on_a_long_chain():
-    """A 6 x 6 cloth of rods under symplectic Euler: SuperLU and CG agree to 1e-10 m; a 300-rod hanging
-    chain needs more CG iterations than auto allows and is then factorised."""
+    """A 6 x 6 cloth of rods under symplectic Euler: the direct solve and CG agree to 1e-10 m; a 300-rod
+    hanging chain needs more CG iterations than auto allows and is then factorised."""
     from particleviz.bench import constraints as bench
 
     ends = {}

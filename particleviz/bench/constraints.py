@@ -63,17 +63,24 @@ def rope(links: int = 20, duration: float = 1.0) -> Problem:
     return Problem("rope", x, pairs, fixed, 1.0 / (links + 1), duration)
 
 
-def cloth(n: int = 10, duration: float = 0.25, spacing: float = 0.1) -> Problem:
+def cloth(n: int = 10, duration: float = 0.25, spacing: float = 0.1, wave: float = 0.0) -> Problem:
     """An ``n`` x ``n`` grid in the horizontal plane, structural links only, diagonally opposite corners
-    fixed (two corners of one edge would make that edge a taut chain of rods: infinite tension)."""
+    fixed (two corners of one edge would make that edge a taut chain of rods: infinite tension).
+
+    ``wave`` > 0 (metres) drapes it over ``z = wave sin(3 pi u) sin(2 pi v)`` (``u``, ``v`` in 0..1 across
+    the sheet): no two rods are then at right angles, as in a cloth in motion, so every pair of rods
+    sharing a particle couples in J W J^T (a flat sheet's perpendicular rods leave zeros that a
+    factorisation dropping zeros exploits and a moving cloth never has)."""
     i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-    x = np.stack([i.ravel() * spacing, j.ravel() * spacing, np.zeros(n * n)], axis=1)
+    u, v = i.ravel() / max(n - 1, 1), j.ravel() / max(n - 1, 1)
+    z = wave * np.sin(3.0 * np.pi * u) * np.sin(2.0 * np.pi * v)
+    x = np.stack([i.ravel() * spacing, j.ravel() * spacing, z], axis=1)
     ids = np.arange(n * n).reshape(n, n)
     pairs = np.concatenate([np.stack([ids[:-1].ravel(), ids[1:].ravel()], 1),
                             np.stack([ids[:, :-1].ravel(), ids[:, 1:].ravel()], 1)])
     fixed = np.zeros(n * n, bool)
     fixed[[ids[0, 0], ids[n - 1, n - 1]]] = True
-    return Problem("cloth", x, pairs, fixed, 1.0 / (n * n), duration)
+    return Problem("wavy" if wave > 0.0 else "cloth", x, pairs, fixed, 1.0 / (n * n), duration)
 
 
 def build(problem: Problem, model: str, integrator: str, dt: float, ks: float = 0.0) -> pv.Simulation:
@@ -211,6 +218,29 @@ def hanging_chain(links: int, length: float = 1.0, omega: float = 0.0) -> Proble
     return problem
 
 
+def hanging_tree(depth: int, length: float = 1.0) -> Problem:
+    """A binary tree of rods hanging from a fixed root (1 kg in all): every particle above the leaves holds
+    two children, spread sideways so that no rod is vertical, ``depth`` levels, ``2^(depth+1) - 2``
+    rods. At rest under gravity: an acyclic structure (Baraff 1996) whose J W J^T factors without fill."""
+    count = 2 ** (depth + 1) - 1
+    x = np.zeros((count, 3))
+    pairs = []
+    for node in range(1, count):
+        parent = (node - 1) // 2
+        level = int(np.log2(node + 1))
+        side = 1.0 if node % 2 else -1.0
+        x[node] = x[parent] + [side * length / 2.0 ** level, 0.3 * length / 2.0 ** level, -length / depth]
+        pairs.append((parent, node))
+    fixed = np.zeros(count, bool)
+    fixed[0] = True
+    return Problem("tree", x, np.array(pairs), fixed, 1.0 / count, 1.0)
+
+
+#: CG is not timed beyond this many rows: its iterations grow with the size (53 s a step on the
+#: 10^5-rod cloth when it was measured), and the direct solve is what ``auto`` picks there
+CG_ROWS_LIMIT = 20_000
+
+
 @dataclass
 class SolverCost:
     """One symplectic-Euler step (the multiplier solve and the projection) of ``problem`` with ``method``
@@ -270,6 +300,10 @@ def solver_costs(problems: list[Problem], methods=("cg", "direct", "auto"),
         for method in methods:
             sim = _system_of(problem, method)
             solver = sim.system.constraint_solver
+            if method == "cg" and len(problem.pairs) > CG_ROWS_LIMIT:
+                out.append(SolverCost(problem.name, len(problem.pairs), method, None, 0, 0.0,
+                                      f"not run (> {CG_ROWS_LIMIT} rows)"))
+                continue
             try:
                 sim.run(steps=2)
                 best = min(_timed(sim.step) for _ in range(steps))
@@ -280,6 +314,9 @@ def solver_costs(problems: list[Problem], methods=("cg", "direct", "auto"),
                 reference = min(superlu_reference(sim) for _ in range(2))
             out.append(SolverCost(problem.name, len(problem.pairs), method, best, solver.iterations,
                                   reference, note))
+        for cost in out:
+            if cost.problem == problem.name and cost.constraints == len(problem.pairs):
+                cost.superlu_seconds = reference or 0.0
     return out
 
 
@@ -429,7 +466,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="simulated seconds of the drift runs (default 20, --quick 1)")
     parser.add_argument("--only", choices=("all", "solvers", "drift"), default="all",
                         help="run only the solver-cost sweep or only the drift runs")
-    parser.add_argument("--chains-only", action="store_true", help="with --only solvers: the chains alone")
+    parser.add_argument("--chains-only", action="store_true",
+                        help="with --only solvers: the chains and trees alone")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -453,12 +491,16 @@ def main(argv: list[str] | None = None) -> int:
                   f"{c.warm_iterations:>8.1f} {c.cold_iterations:>8d}")
     if args.only in ("all", "solvers"):
         if args.quick:
-            problems = [cloth(n, spacing=1.0 / n) for n in (8, 23)] + [hanging_chain(k) for k in (100, 1000)]
+            problems = ([cloth(n, spacing=1.0 / n) for n in (8, 23)]
+                        + [cloth(n, spacing=1.0 / n, wave=0.1) for n in (8, 23)]
+                        + [hanging_chain(k) for k in (100, 1000)] + [hanging_tree(6)])
         else:
             problems = ([cloth(n, spacing=1.0 / n) for n in (23, 71, 224)]
-                        + [hanging_chain(k) for k in (1000, 10_000, 100_000)])
+                        + [cloth(n, spacing=1.0 / n, wave=0.1) for n in (23, 71, 224)]
+                        + [hanging_chain(k) for k in (1000, 10_000, 100_000)]
+                        + [hanging_tree(d) for d in (9, 12, 16)])
         if args.only == "solvers" and args.chains_only:
-            problems = [p for p in problems if p.name == "chain"]
+            problems = [p for p in problems if p.name in ("chain", "tree")]
         _print_costs(solver_costs(problems, steps=2 if args.quick else 3))
     if args.only in ("all", "drift"):
         seconds = args.drift_seconds if args.drift_seconds is not None else (1.0 if args.quick else 20.0)

@@ -16,6 +16,8 @@ does not see edits to a helper in another file.
 - ``nbody``: n-body gravity, the blocked direct sum and the Barnes-Hut tree (``NBodyGravity``);
 - ``constraints``: constraint rows and the Lagrange-multiplier CG (``Rods``, ``OnCircle``, ``Pins``,
   ``ConstraintSolver``);
+- ``ldlt``: the sparse L D L^T of J W J^T, the constraint solve's direct method
+  (``particleviz.constraint_factor``);
 - ``adaptive``: the embedded pairs' step-size controller (``EmbeddedRK`` and the compiled loop both call it);
 - ``step_loops``: whole runs of steps in one call (``particleviz.compiled_run``; imported only there).
 
@@ -48,6 +50,7 @@ from .constraints import (
 from .contact import hold_on_surface, mark_sustained, resolve_contacts, sustained_contact_forces
 from .interactions import build_cell_list, nbody_energy, nbody_gravity, soft_sphere_forces
 from .jacobian import implicit_pcg, implicit_preconditioner, spring_jacobian_cache, spring_jacobian_matvec
+from .ldlt import ldlt_assemble, ldlt_etree, ldlt_factor, ldlt_solve
 from .nbody import nbody_direct, nbody_direct_energy, nbody_tree, nbody_tree_energy
 from .springs import (
     gather_spring_forces,
@@ -81,7 +84,8 @@ __all__ = [
     "PARALLEL_MIN", "accelerations", "accumulate_drag", "accumulate_gravity", "apply_constraint_forces",
     "axpy_state", "build_cell_list", "circle_rows", "constraint_pcg", "count_nonfinite", "dual",
     "dual_error_norm", "frame_pass", "gather_derivative", "gather_spring_forces", "gather_spring_scalars",
-    "get_threads", "gravity_energy", "implicit_pcg", "implicit_preconditioner", "kinetic_energy",
+    "get_threads", "gravity_energy", "implicit_pcg", "ldlt_assemble", "ldlt_etree", "ldlt_factor",
+    "ldlt_solve", "implicit_preconditioner", "kinetic_energy",
     "nbody_direct", "nbody_direct_energy", "nbody_energy", "nbody_gravity", "nbody_tree", "nbody_tree_energy",
     "pack_points_f32", "pin_rows", "rk4_combine", "rk_error_norm", "rk_stage", "rod_rows", "runs_parallel",
     "hold_on_surface", "mark_sustained", "resolve_contacts", "scatter_spring_forces",
