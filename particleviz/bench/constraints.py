@@ -17,10 +17,11 @@ alone: a symplectic-Euler step (one force evaluation) with and without the rods,
 the CG iterations, for cloths of rods with 10^2 ... 10^5 constraints.
 
 Then, for the solver choice (issue #20): one symplectic-Euler step (the multiplier solve and the
-projection onto the constraints) with CG, the SuperLU factorisation and ``auto``, on cloths of 10^3 to
-10^5 rods and on hanging chains of 10^3 to 10^5 rods, beside scipy's own SuperLU factor-and-solve of the
-same J W J^T in the same run; and the drift of a double pendulum (rod error, energy error, first and last
-quarter) under every integrator with and without the projection.
+projection onto the constraints) with CG, the L D L^T factorisation and ``auto``, on flat and wavy cloths
+of 10^3 to 10^5 rods, hanging chains of 10^3 to 10^5 rods and hanging binary trees of 10^3 to 10^5 rods,
+beside scipy's own SuperLU factor-and-solve of the same J W J^T in the same run; and the drift of a
+double pendulum (rod error, energy error, first and last quarter) under every integrator with and
+without the projection.
 
 ``particleviz bench constraints [--quick] [--out DIR] [--only solvers|drift] [--drift-seconds S]``
 prints the tables and writes ``constraints_work_accuracy.png`` and ``constraints_scaling.png``.
