@@ -63,6 +63,13 @@ SAMPLES = 4
 ON_SURFACE = 64 * 2.220446049250313e-16
 
 
+#: integer arguments the event path passes as constants, typed int64 (numba compiles a callee again for
+#: each literal integer it is called with: a first run compiled surface, feature, the Hermite pieces and
+#: the no-energy-gain check three or four times over)
+ROW0 = np.int64(0)
+AXIS0, AXIS1, AXIS2 = np.int64(0), np.int64(1), np.int64(2)
+
+
 # --------------------------------------------------------------------------- geometry
 # The event-path helpers (surface, feature, the path's Hermite pieces, the sustained-contact tests) are
 # calls, not numba-inlined: numba types and lowers every inlined copy again, and those copies were ~15 %
@@ -593,7 +600,7 @@ def resolve_particle(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2
         # (its first crossing is the start) and, for a start within ON_SURFACE of the surface, finds
         # the surface a few 1e-8 s into the step (measured: at most 2.5e-7 m apart at the step's end);
         # skipping it is most of a sliding particle's step (~1 us on a ball, measured)
-        phi, n0, n1, n2 = surface(kind, C, 0, p0, p1, p2)
+        phi, n0, n1, n2 = surface(kind, C, ROW0, p0, p1, p2)
         un = u0 * n0 + u1 * n1 + u2 * n2
         on = phi < 0.0 or (phi <= ON_SURFACE * (abs(p0) + abs(p1) + abs(p2) + abs(C[0, 6]))
                            and un <= ON_SURFACE * (abs(u0) + abs(u1) + abs(u2)))
@@ -619,18 +626,18 @@ def event_search(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, h,
     along the step's path, then sustained contact (the same arguments and result)."""
     P = np.empty((3, 4))
     ih = 1.0 / h
-    _hermite(P, 0, p0, u0, x0, w0, ih)
-    _hermite(P, 1, p1, u1, x1, w1, ih)
-    _hermite(P, 2, p2, u2, x2, w2, ih)
+    _hermite(P, AXIS0, p0, u0, x0, w0, ih)
+    _hermite(P, AXIS1, p1, u1, x1, w1, ih)
+    _hermite(P, AXIS2, p2, u2, x2, w2, ih)
     L = h
-    last = -1
-    last_w = -1
-    events = 0
+    last = np.int64(-1)
+    last_w = np.int64(-1)
+    events = np.int64(0)
     impacts = 0
     for _ in range(MAX_EVENTS):
         first = np.inf
-        jf = -1
-        wf = 0
+        jf = np.int64(-1)
+        wf = np.int64(0)
         for j in range(m):
             for w in range(6 if codes[j] == BOX_INSIDE else 1):
                 s = _first_crossing(codes[j], C, j, w, P, L, j == last and w == last_w)
@@ -676,9 +683,9 @@ def event_search(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, h,
         f = (1.0 - cut / vt) if vt > 0.0 else 1.0
         nv = -kr * vn
         # the rest of the path: from the impact, the same acceleration and jerk
-        _restart(P, 0, xa0, f * t0 + nv * n0, first)
-        _restart(P, 1, xa1, f * t1 + nv * n1, first)
-        _restart(P, 2, xa2, f * t2 + nv * n2, first)
+        _restart(P, AXIS0, xa0, f * t0 + nv * n0, first)
+        _restart(P, AXIS1, xa1, f * t1 + nv * n1, first)
+        _restart(P, AXIS2, xa2, f * t2 + nv * n2, first)
         L -= first
         last = jf
         last_w = wf
