@@ -642,7 +642,7 @@ def event_search(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, h,
             for w in range(6 if codes[j] == BOX_INSIDE else 1):
                 s = _first_crossing(codes[j], C, j, w, P, L, j == last and w == last_w)
                 if 0.0 <= s < first:
-                    first, jf, wf = s, j, w
+                    first, jf, wf = s, np.int64(j), np.int64(w)
         if jf < 0:
             break
         events += 1
