@@ -346,7 +346,10 @@ class ImplicitEuler(Integrator):
             b = np.where(free > 0.0, rhs - h * kxy - np.einsum("dek,ek->dk", D, v0), 0.0)
             p_inv = np.where(free > 0.0, 1.0 / (1.0 / np.where(free > 0.0, inv_p, 1.0)
                                                + np.einsum("ddk->dk", D)), 0.0)
-            x = np.ascontiguousarray(np.where(free > 0.0, np.einsum("dek,ek->dk", S, guess) + z, 0.0))
+            # the start: the last solution, its constrained components replaced by the prescribed ones
+            # (S and z are zero away from the contacts: there the last solution itself)
+            start = np.where(con, np.einsum("dek,ek->dk", S, guess) + z, guess)
+            x = np.ascontiguousarray(np.where(free > 0.0, start, 0.0))
             iters += jacobian_kernels.implicit_filtered_pcg(b, p_inv, diag, free, con, S, D, si, sj, U, C,
                                                             alpha, beta, self.tol, self.max_iter, x)
             # normal impulses from the spring system alone: the friction block D has no normal part
