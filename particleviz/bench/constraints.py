@@ -164,8 +164,9 @@ def sweep(problem: Problem, quick: bool, repeats: int) -> list[Run]:
 
 @dataclass
 class Scaling:
-    """Per symplectic-Euler step (one force evaluation) of an n x n cloth of rods: seconds with the rods
-    (warm-started solve) and without them, seconds of one cold solve, and the CG iterations of each."""
+    """Per symplectic-Euler step (one force evaluation) of an n x n cloth of rods solved by CG
+    (``method="cg"``): seconds with the rods (warm-started solve) and without them, seconds of one cold
+    solve, and the CG iterations of each."""
 
     constraints: int
     particles: int
@@ -183,6 +184,7 @@ def scaling(sizes: tuple[int, ...], steps: int = 5) -> list[Scaling]:
         problem = cloth(n, duration=1.0, spacing=1.0 / n)
         sim = build(problem, "rods", "symplectic_euler", 1e-3)
         s, solver = sim.system, sim.system.constraint_solver
+        solver.method = "cg"  # the table is CG's cost and iterations (auto would switch to the factorisation)
         sim.run(steps=2)  # compile, warm start
         it0, solves0 = solver.total_iterations, solver.solves
         with_c = min(_timed(sim.step) for _ in range(steps))
