@@ -389,6 +389,70 @@ def test_random_bit_flips_never_kill_the_reader_nor_alter_positions(tmp_path):
     assert lossless >= len(done) // 2  # most single flips lose no frame (the old reader lost them all)
 
 
+def _ipc_stream_with(patch) -> tuple[bytes, bytes]:
+    """An Arrow IPC stream of one float64 column without nulls (as a recording's energies are), and the
+    same stream with ``patch(buf, metadata_of_kind)`` applied to its flatbuffer metadata in place."""
+    import pyarrow as pa
+
+    batch = pa.record_batch([pa.array([1.0, 2.0, 3.0])], names=["x"])
+    sink = pa.BufferOutputStream()
+    with pa.ipc.new_stream(sink, batch.schema) as writer:
+        writer.write_batch(batch)
+    raw = sink.getvalue().to_pybytes()
+    patched = bytearray(raw)
+    for message in pa.ipc.MessageReader.open_stream(raw):
+        meta = message.metadata.to_pybytes()
+        at = raw.index(meta)
+        fixed = bytearray(meta)
+        patch(fixed, message.type)
+        patched[at:at + len(meta)] = fixed
+    return raw, bytes(patched)
+
+
+def _ipc_messages(stream: bytes) -> list[tuple[str, bytes, int]]:
+    import pyarrow as pa
+
+    return [(m.type, m.metadata.to_pybytes(), m.body.size if m.body is not None else 0)
+            for m in pa.ipc.MessageReader.open_stream(stream)]
+
+
+def test_ipc_metadata_that_pyarrow_accepts_and_rerun_aborts_on_is_damage():
+    """The two panics inside rerun's arrow-rs that a bit-flip search found (see _ipc_check): a buffer
+    beyond the body, which pyarrow never reads (the validity bitmap of a column without nulls), and a
+    FloatingPoint precision out of range. pyarrow reads and fully validates both streams; the check
+    names both; an intact stream passes."""
+    import pyarrow as pa
+
+    from particleviz.record._ipc_check import _Buf, check_ipc_metadata
+
+    def long_validity(meta: bytearray, kind: str) -> None:
+        if kind == "record batch":
+            buf = _Buf(bytes(meta))
+            batch = buf.table(buf.deref(buf.field(buf.table(buf.deref(0)), 2)))
+            start, count = buf.vector(buf.field(batch, 2))
+            assert count >= 2 and buf.read("<q", start + 8) == 0  # no nulls: an empty validity bitmap
+            struct.pack_into("<q", meta, start + 8, 1 << 54)
+
+    def bad_precision(meta: bytearray, kind: str) -> None:
+        if kind == "schema":
+            buf = _Buf(bytes(meta))
+            schema = buf.table(buf.deref(buf.field(buf.table(buf.deref(0)), 2)))
+            start, _count = buf.vector(buf.field(schema, 1))
+            field = buf.table(buf.deref(start))
+            float_type = buf.table(buf.deref(buf.field(field, 3)))
+            at = buf.field(float_type, 0)
+            assert buf.read("<h", at) == 2  # DOUBLE
+            struct.pack_into("<h", meta, at, 64)
+
+    for patch, words in ((long_validity, "beyond the body"), (bad_precision, "has the value 64")):
+        raw, bad = _ipc_stream_with(patch)
+        assert all(check_ipc_metadata(*m) is None for m in _ipc_messages(raw))
+        for batch in pa.ipc.open_stream(bad):  # pyarrow is lenient about both
+            batch.validate(full=True)
+        problems = [check_ipc_metadata(*m) for m in _ipc_messages(bad)]
+        assert any(p is not None and words in p for p in problems), problems
+
+
 # -- item 7: the MCAP summary's schema copy ---------------------------------------------------------------
 
 

@@ -8,7 +8,8 @@ whole file at the first bad message or a bad footer. So the reader walks the fil
   message of kind 0 holding the footer, then a 32-byte stream footer ending in ``RRF2FOOT``);
 * each payload against its kind's protobuf shape (1 ``SetStoreInfo``, 2 ``ArrowMsg``, 3
   ``BlueprintActivationCommand``), and for an ``ArrowMsg`` its LZ4 block and Arrow IPC stream, decoded
-  and validated with pyarrow (which refuses lengths beyond the data instead of allocating them).
+  and validated with pyarrow (which refuses lengths beyond the data instead of allocating them), and
+  its IPC metadata walked where pyarrow is lenient and rerun's arrow-rs panics (:mod:`._ipc_check`).
 
 Measured on a 500-frame rope recording (0.9 MB): the check takes ~16 ms beside ~30 ms for the read
 itself, where reading in a child process (the other way to keep a panic away from the caller) added
@@ -23,6 +24,8 @@ import os
 import struct
 from dataclasses import dataclass, field
 from typing import Any
+
+from ._ipc_check import check_ipc_metadata
 
 HEADER = 12
 FOOTER = 32
@@ -147,6 +150,12 @@ def _check_arrow(fields: dict[int, tuple[int, Any]]) -> str | None:
             raw = pa.py_buffer(bytes(body))
         else:
             return f"unknown compression {compression}"
+        for message in pa.ipc.MessageReader.open_stream(raw):
+            # what pyarrow tolerates and arrow-rs panics on (an abort of the whole process)
+            problem = check_ipc_metadata(message.type, message.metadata.to_pybytes(),
+                                         message.body.size if message.body is not None else 0)
+            if problem is not None:
+                return f"Arrow payload does not check out: {problem}"
         reader = pa.ipc.open_stream(raw)
         for batch in reader:
             batch.validate(full=True)
