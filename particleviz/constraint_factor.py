@@ -100,8 +100,7 @@ class RowFactor:
         has = np.zeros(m, bool)
         has[r[r == s]] = True  # rows with a free particle
         dead_rows = np.flatnonzero(~has)
-        self.dead = ~has
-        self.dead_pos = np.ascontiguousarray(self.dead[np.argsort(pos)])
+        self.dead_pos = np.ascontiguousarray(~has[np.argsort(pos)])
         self.dead_e = np.searchsorted(live, pos[dead_rows] * (m + 1)).astype(np.int64)
         self.perm = np.ascontiguousarray(np.argsort(pos).astype(np.int64))  # position -> row
         self.parent = np.zeros(m, np.int64)
@@ -111,7 +110,7 @@ class RowFactor:
         np.cumsum(counts, out=self.Lp[1:])
         self.Li, self.Lx = np.zeros(nnz, np.int64), np.zeros(nnz)
         self.Ax = np.zeros(self.Ai.shape[0])
-        self.D, self.Dinv = np.zeros(m), np.zeros(m)
+        self.Dinv = np.zeros(m)
         self._iwork = np.zeros((4, m), np.int64)
         self._fwork = np.zeros((3, m))
         self.m = m
@@ -138,7 +137,7 @@ class RowFactor:
         kernels.ldlt_assemble(J, idx, w, r, kr, s, ks, p, e, self.dead_e, self.Ax)
         iw, fw = self._iwork, self._fwork
         bad = kernels.ldlt_factor(m, self.Ap, self.Ai, self.Ax, self.parent, self.Lp, self.Li, self.Lx,
-                                  self.D, self.Dinv, iw[0], iw[1], iw[2], iw[3], fw[0])
+                                  self.Dinv, iw[0], iw[1], iw[2], iw[3], fw[0])
         if bad >= 0:
             self._J = None
             raise Singular(int(self.perm[bad]))

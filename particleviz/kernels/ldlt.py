@@ -67,8 +67,9 @@ def ldlt_assemble(J, idx, w, term_r, term_kr, term_s, term_ks, term_p, term_e, d
 
 
 @njit(**_JIT)
-def ldlt_factor(m, Ap, Ai, Ax, parent, Lp, Li, Lx, D, Dinv, marks, y_idx, stack, next_free, y):
-    """The numeric ``L D L^T`` of the pattern :func:`ldlt_etree` analysed (``Lp`` its column starts).
+def ldlt_factor(m, Ap, Ai, Ax, parent, Lp, Li, Lx, Dinv, marks, y_idx, stack, next_free, y):
+    """The numeric ``L D L^T`` of the pattern :func:`ldlt_etree` analysed (``Lp`` its column starts; ``D``
+    kept as its inverse ``Dinv``, all the solves use).
     Returns -1 on success, else the (permuted) column whose pivot is not positive: ``A`` is singular or
     not positive definite there."""
     for i in range(m):
@@ -113,7 +114,6 @@ def ldlt_factor(m, Ap, Ai, Ax, parent, Lp, Li, Lx, D, Dinv, marks, y_idx, stack,
             marks[c] = 0
         if not dk > 0.0:
             return k
-        D[k] = dk
         Dinv[k] = 1.0 / dk
     return -1
 

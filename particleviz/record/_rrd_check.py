@@ -150,15 +150,19 @@ def _check_arrow(fields: dict[int, tuple[int, Any]]) -> str | None:
             raw = pa.py_buffer(bytes(body))
         else:
             return f"unknown compression {compression}"
-        for message in pa.ipc.MessageReader.open_stream(raw):
+        schema = None
+        for message in pa.ipc.MessageReader.open_stream(raw):  # one pass: each message checked, then read
             # what pyarrow tolerates and arrow-rs panics on (an abort of the whole process)
             problem = check_ipc_metadata(message.type, message.metadata.to_pybytes(),
                                          message.body.size if message.body is not None else 0)
             if problem is not None:
                 return f"Arrow payload does not check out: {problem}"
-        reader = pa.ipc.open_stream(raw)
-        for batch in reader:
-            batch.validate(full=True)
+            if message.type == "schema":
+                schema = pa.ipc.read_schema(message)
+            elif schema is None:
+                return "a record batch before its schema"
+            else:
+                pa.ipc.read_record_batch(message, schema).validate(full=True)
     except Exception as exc:  # pyarrow refuses: lengths beyond the data, bad offsets, bad LZ4 block
         return f"Arrow payload does not decode ({' '.join(str(exc).split())[:120]})"
     return None
