@@ -34,6 +34,16 @@ class _JitSettings(TypedDict):
 # the fused symplectic-Euler pass). Every division here is guarded or intended to give inf/nan.
 _JIT: _JitSettings = {"cache": True, "nogil": True, "error_model": "numpy"}
 
+def leaf(fn):
+    """``njit`` with the package's settings and without numba's reference counting (``_nrt=False``), for
+    helpers that take arrays and allocate none (the contact event path's geometry): numba increfs and
+    decrefs an array argument around each call, two atomic operations that cost ~4-8 ns a call here and
+    keep LLVM from inlining small callees. Measured on one landing drop's event search: 1.45 against
+    0.87 us, the same numbers bit for bit. A function that allocates cannot be a leaf, nor call one
+    that does."""
+    return njit(_nrt=False, **_JIT)(fn)  # type: ignore[call-overload]  # numba's stubs omit _nrt
+
+
 #: particles (or springs) below which a kernel runs serially even when more threads are allowed: a
 #: parallel launch costs ~15 us with two threads here, the cost of ~20k particle updates
 PARALLEL_MIN = 20_000

@@ -38,7 +38,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from ._compile import _JIT, dual
+from ._compile import _JIT, dual, leaf
 
 #: collider kind codes (the fused pass's compile-time slots ``K0..K3`` and the ``codes`` of a table)
 NO_COLLIDER, PLANE, SPHERE, SPHERE_INSIDE, BOX, BOX_INSIDE, PLANE_X, PLANE_Y, PLANE_Z = range(9)
@@ -51,6 +51,13 @@ AXIS_PLANE_CODES = (PLANE_X, PLANE_Y, PLANE_Z)
 #: hold them)
 PLANE_X_REST, PLANE_Y_REST, PLANE_Z_REST = 9, 10, 11
 AXIS_REST_CODES = (PLANE_X_REST, PLANE_Y_REST, PLANE_Z_REST)
+#: the same for a solid ball or box as the scene's only collider (:func:`sphere_rest_step`,
+#: :func:`box_rest_step`)
+SPHERE_REST, BOX_REST = 12, 13
+#: a fused slot's kind code -> the code that resolves resting and sliding on it inline, for the kinds
+#: that have one (when it is the scene's only collider)
+INLINE_REST_CODES = {PLANE_X: PLANE_X_REST, PLANE_Y: PLANE_Y_REST, PLANE_Z: PLANE_Z_REST, SPHERE: SPHERE_REST,
+                     BOX: BOX_REST}
 #: columns of a collider's parameter row (see the module docstring)
 PARAM_COLUMNS = 10
 #: impacts one particle may take within one step (more are treated as sustained contact)
@@ -75,66 +82,90 @@ AXIS0, AXIS1, AXIS2 = np.int64(0), np.int64(1), np.int64(2)
 # calls, not numba-inlined: numba types and lowers every inlined copy again, and those copies were ~15 %
 # of a first run's compile (77.7 -> 65.9 s over the twelve order tests, cold); scene A's contact rows
 # measured the same within noise. The per-particle detection below stays inline, in the vectorised loop.
-@njit(**_JIT)
+@leaf
+def _surface_sphere(C, j, x0, x1, x2, inside):
+    """:func:`surface` of the ball (``inside`` False) or spherical container in row ``j``."""
+    q0 = x0 - C[j, 0]
+    q1 = x1 - C[j, 1]
+    q2 = x2 - C[j, 2]
+    r = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+    ir = 1.0 / r if r > 0.0 else 0.0  # one division (sphere_rest_step normalises the same way)
+    if r > 0.0:
+        u0, u1, u2 = q0 * ir, q1 * ir, q2 * ir
+    else:  # at the centre any direction will do
+        u0, u1, u2 = 1.0, 0.0, 0.0
+    if not inside:
+        return r - C[j, 6], u0, u1, u2
+    return C[j, 6] - r, -u0, -u1, -u2
+
+
+@leaf
+def _surface_box(C, j, x0, x1, x2):
+    """:func:`surface` of the solid box in row ``j``."""
+    g0 = max(C[j, 0] - x0, x0 - C[j, 3])
+    g1 = max(C[j, 1] - x1, x1 - C[j, 4])
+    g2 = max(C[j, 2] - x2, x2 - C[j, 5])
+    s0 = 1.0 if x0 - C[j, 3] >= C[j, 0] - x0 else -1.0
+    s1 = 1.0 if x1 - C[j, 4] >= C[j, 1] - x1 else -1.0
+    s2 = 1.0 if x2 - C[j, 5] >= C[j, 2] - x2 else -1.0
+    if g0 <= 0.0 and g1 <= 0.0 and g2 <= 0.0:  # inside: the nearest face
+        if g0 >= g1 and g0 >= g2:
+            return g0, s0, 0.0, 0.0
+        if g1 >= g2:
+            return g1, 0.0, s1, 0.0
+        return g2, 0.0, 0.0, s2
+    o0 = s0 * max(g0, 0.0)
+    o1 = s1 * max(g1, 0.0)
+    o2 = s2 * max(g2, 0.0)
+    d = np.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
+    idd = 1.0 / d if d > 0.0 else 0.0  # one division (box_rest_step normalises the same way)
+    return d, o0 * idd, o1 * idd, o2 * idd
+
+
+@leaf
+def _surface_box_inside(C, j, x0, x1, x2):
+    """:func:`surface` of the box container in row ``j``: its nearest wall."""
+    best = x0 - C[j, 0]
+    n0, n1, n2 = 1.0, 0.0, 0.0
+    w = C[j, 3] - x0
+    if w < best:
+        best, n0, n1, n2 = w, -1.0, 0.0, 0.0
+    w = x1 - C[j, 1]
+    if w < best:
+        best, n0, n1, n2 = w, 0.0, 1.0, 0.0
+    w = C[j, 4] - x1
+    if w < best:
+        best, n0, n1, n2 = w, 0.0, -1.0, 0.0
+    w = x2 - C[j, 2]
+    if w < best:
+        best, n0, n1, n2 = w, 0.0, 0.0, 1.0
+    w = C[j, 5] - x2
+    if w < best:
+        best, n0, n1, n2 = w, 0.0, 0.0, -1.0
+    return best, n0, n1, n2
+
+
+@leaf
 def surface(kind, C, j, x0, x1, x2):
     """``(phi, n0, n1, n2)``: signed distance (m, > 0 on the allowed side) of the point ``x`` from the
     collider in row ``j`` of ``C`` and the unit normal of its nearest surface point, towards the allowed
-    side. Box edges and corners take the direction from the nearest point (a sphere of radius 0)."""
+    side. Box edges and corners take the direction from the nearest point (a sphere of radius 0).
+
+    A small dispatcher, so that LLVM inlines it (and the plane's formula) into its callers: numba calls
+    between jitted functions are real calls, ~4 ns each here, unless LLVM inlines them, which it does
+    only for small bodies."""
     if kind == SPHERE or kind == SPHERE_INSIDE:
-        q0 = x0 - C[j, 0]
-        q1 = x1 - C[j, 1]
-        q2 = x2 - C[j, 2]
-        r = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
-        if r > 0.0:
-            u0, u1, u2 = q0 / r, q1 / r, q2 / r
-        else:  # at the centre any direction will do
-            u0, u1, u2 = 1.0, 0.0, 0.0
-        if kind == SPHERE:
-            return r - C[j, 6], u0, u1, u2
-        return C[j, 6] - r, -u0, -u1, -u2
+        return _surface_sphere(C, j, x0, x1, x2, kind == SPHERE_INSIDE)
     if kind == BOX:
-        g0 = max(C[j, 0] - x0, x0 - C[j, 3])
-        g1 = max(C[j, 1] - x1, x1 - C[j, 4])
-        g2 = max(C[j, 2] - x2, x2 - C[j, 5])
-        s0 = 1.0 if x0 - C[j, 3] >= C[j, 0] - x0 else -1.0
-        s1 = 1.0 if x1 - C[j, 4] >= C[j, 1] - x1 else -1.0
-        s2 = 1.0 if x2 - C[j, 5] >= C[j, 2] - x2 else -1.0
-        if g0 <= 0.0 and g1 <= 0.0 and g2 <= 0.0:  # inside: the nearest face
-            if g0 >= g1 and g0 >= g2:
-                return g0, s0, 0.0, 0.0
-            if g1 >= g2:
-                return g1, 0.0, s1, 0.0
-            return g2, 0.0, 0.0, s2
-        o0 = s0 * max(g0, 0.0)
-        o1 = s1 * max(g1, 0.0)
-        o2 = s2 * max(g2, 0.0)
-        d = np.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
-        return d, o0 / d, o1 / d, o2 / d
-    if kind == BOX_INSIDE:  # the nearest wall
-        best = x0 - C[j, 0]
-        n0, n1, n2 = 1.0, 0.0, 0.0
-        w = C[j, 3] - x0
-        if w < best:
-            best, n0, n1, n2 = w, -1.0, 0.0, 0.0
-        w = x1 - C[j, 1]
-        if w < best:
-            best, n0, n1, n2 = w, 0.0, 1.0, 0.0
-        w = C[j, 4] - x1
-        if w < best:
-            best, n0, n1, n2 = w, 0.0, -1.0, 0.0
-        w = x2 - C[j, 2]
-        if w < best:
-            best, n0, n1, n2 = w, 0.0, 0.0, 1.0
-        w = C[j, 5] - x2
-        if w < best:
-            best, n0, n1, n2 = w, 0.0, 0.0, -1.0
-        return best, n0, n1, n2
+        return _surface_box(C, j, x0, x1, x2)
+    if kind == BOX_INSIDE:
+        return _surface_box_inside(C, j, x0, x1, x2)
     # planes (general and axis-aligned: the row holds the full normal)
     return ((x0 - C[j, 0]) * C[j, 3] + (x1 - C[j, 1]) * C[j, 4] + (x2 - C[j, 2]) * C[j, 5],
             C[j, 3], C[j, 4], C[j, 5])
 
 
-@njit(**_JIT)
+@leaf
 def feature(kind, C, j, w, x0, x1, x2):
     """:func:`surface` of one feature of collider ``j``: for a box container its wall ``w`` (0..5: the
     lower then upper wall of x, y, z) as a plane, so that the event search sees each wall apart (the
@@ -232,7 +263,8 @@ def quick_box_inside(c, x0, x1, x2, p0, p1, p2):
 
 #: kind code -> its detection, ``(c, x0, x1, x2, p0, p1, p2) -> bool`` (``c`` the row as a tuple)
 QUICK = (quick_none, quick_plane, quick_sphere, quick_sphere_inside, quick_box, quick_box_inside,
-         quick_plane_x, quick_plane_y, quick_plane_z, quick_plane_x, quick_plane_y, quick_plane_z)
+         quick_plane_x, quick_plane_y, quick_plane_z, quick_plane_x, quick_plane_y, quick_plane_z,
+         quick_sphere, quick_box)
 
 
 @njit(inline="always", **_JIT)
@@ -260,13 +292,13 @@ def detect(codes, C, m, x0, x1, x2, p0, p1, p2):
 
 
 # --------------------------------------------------------------------------- events (detected particles)
-@njit(**_JIT)
+@leaf
 def _at(c0, c1, c2, c3, s):
     """A cubic ``c0 + c1 s + c2 s^2 + c3 s^3`` and its derivative at ``s``."""
     return c0 + s * (c1 + s * (c2 + s * c3)), c1 + s * (2.0 * c2 + s * 3.0 * c3)
 
 
-@njit(**_JIT)
+@leaf
 def _phi_on_path(kind, C, j, w, P, s):
     """phi of feature ``w`` of collider ``j`` at time ``s`` of the path ``P`` (3, 4): rows x, y, z;
     columns c0..c3."""
@@ -276,12 +308,31 @@ def _phi_on_path(kind, C, j, w, P, s):
     return feature(kind, C, j, w, x0, x1, x2)[0]
 
 
-@njit(**_JIT)
+@leaf
+def _phi_slope_on_path(kind, C, j, w, P, s):
+    """:func:`_phi_on_path` and its rate ``dphi/ds = n . x'(s)`` (``n`` the feature's normal there)."""
+    x0, v0 = _at(P[0, 0], P[0, 1], P[0, 2], P[0, 3], s)
+    x1, v1 = _at(P[1, 0], P[1, 1], P[1, 2], P[1, 3], s)
+    x2, v2 = _at(P[2, 0], P[2, 1], P[2, 2], P[2, 3], s)
+    phi, n0, n1, n2 = feature(kind, C, j, w, x0, x1, x2)
+    return phi, n0 * v0 + n1 * v1 + n2 * v2
+
+
+#: the bracket width (relative to its end) at which a crossing is located: a few ulps
+ROOT_WIDTH = 4e-16
+#: a ball's phi round-off, relative to its radius
+PHI_NOISE = 8 * 2.220446049250313e-16
+
+
+@leaf
 def _root(kind, C, j, w, P, a, fa, b, fb):
-    """The crossing in ``[a, b]`` (``fa >= 0 > fb``) by the Illinois method; returns a time on the allowed
-    side (phi >= 0) within round-off of the root. From a start exactly on the surface (``fa == 0``): the
-    start itself when the path is not moving away from the surface there, else bisection to where it
-    comes back (resting particles take the first answer at once)."""
+    """The crossing in ``[a, b]`` (``fa >= 0 > fb``), by Newton's method on phi along the path kept inside
+    the bracket (bisection where a step leaves it); returns a time on the allowed side (phi >= 0) within
+    :data:`ROOT_WIDTH` (relative) of the root. Each step moves at least half that width, so a converged
+    iterate steps across the root and closes the bracket: 3-5 evaluations where the Illinois method took
+    ~12. From a start exactly on the surface (``fa == 0``): the start itself when the path is not moving
+    away from the surface there, else bisection to where it comes back (resting particles take the first
+    answer at once)."""
     if fa == 0.0:
         x0, v0 = _at(P[0, 0], P[0, 1], P[0, 2], P[0, 3], a)
         x1, v1 = _at(P[1, 0], P[1, 1], P[1, 2], P[1, 3], a)
@@ -298,28 +349,38 @@ def _root(kind, C, j, w, P, a, fa, b, fb):
             else:
                 b = mid
         return a
-    side = 0
-    for _ in range(100):
-        if b - a <= 4e-16 * b:
-            break
-        s = (a * fb - b * fa) / (fb - fa)
-        if not (a < s < b):
-            s = 0.5 * (a + b)
-        fs = _phi_on_path(kind, C, j, w, P, s)
+    # a ball's phi = r - R cancels: it is known to round-off of R, and a point on the allowed side within
+    # that of the surface is the crossing (bisecting on further took ~12 more steps of noise); a plane's
+    # or a box's phi has no such floor, and is bisected to the bracket width
+    noise = PHI_NOISE * abs(C[j, 6]) if kind == SPHERE or kind == SPHERE_INSIDE else 0.0
+    s = (a * fb - b * fa) / (fb - fa)  # the secant's crossing starts the iteration
+    if not (a < s < b):
+        s = 0.5 * (a + b)
+    last = b - a
+    for _ in range(200):
+        fs, slope = _phi_slope_on_path(kind, C, j, w, P, s)
         if fs >= 0.0:
-            a, fa = s, fs
-            if side == 1:
-                fb *= 0.5
-            side = 1
+            a = s
+            if fs <= noise:
+                break
         else:
-            b, fb = s, fs
-            if side == -1:
-                fa *= 0.5
-            side = -1
+            b = s
+        if b - a <= ROOT_WIDTH * b:
+            break
+        step = -fs / slope
+        # converged (or a zero slope): step across the root by at least the bracket's width or phi's noise
+        least = max(0.5 * ROOT_WIDTH * b, noise / abs(slope))
+        if not abs(step) > least:
+            step = least if fs >= 0.0 else -least
+        # bisect where Newton leaves the bracket or does not halve its step
+        if not (a < s + step < b) or abs(step) > 0.5 * last:
+            step = 0.5 * (a + b) - s
+        last = abs(step)
+        s += step
     return a
 
 
-@njit(**_JIT)
+@leaf
 def _chord_inside(kind, C, j, P, a, b):
     """A time in ``(a, b)`` where the straight chord between the path's points at ``a`` and ``b`` is
     inside the solid ball or box ``j`` (its deepest point), or -1 if the chord misses it."""
@@ -347,7 +408,7 @@ def _chord_inside(kind, C, j, P, a, b):
     return s if a < s < b else -1.0
 
 
-@njit(**_JIT)
+@leaf
 def _first_crossing(kind, C, j, w, P, L, from_surface):
     """The earliest time in ``[0, L]`` at which the path ``P`` crosses into feature ``w`` of collider
     ``j`` (phi going negative), or -1. ``from_surface``: the path starts on this collider's surface
@@ -484,14 +545,159 @@ def axis_plane_rest_step(c, axis, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2
     return rests, o0, o1, o2, scale * t0, scale * t1, scale * t2
 
 
-@njit(**_JIT)
+@njit(inline="always", **_JIT)
+def _on_surface(phi, un, p0, p1, p2, u0, u1, u2, size, rest_speed):
+    """Whether a start ``p`` (velocity ``u``) at signed distance ``phi`` from a ball's or box's surface
+    (``un`` = u . n there, ``size`` the collider's radius or 0) is sustained contact from the start: in
+    the solid, or on its surface within :data:`ON_SURFACE` and not moving away, and not moving into it
+    faster than ``rest_speed``. A start within ON_SURFACE outside is what sustained contact's projection
+    leaves (|phi| ~ 1e-15 R, v.n ~ 1e-16 |v|); the event search would find the surface a few 1e-8 s into
+    the step (measured: at most 2.5e-7 m apart at the step's end)."""
+    on = (phi < 0.0) | ((phi <= ON_SURFACE * (abs(p0) + abs(p1) + abs(p2) + size))
+                        & (un <= ON_SURFACE * (abs(u0) + abs(u1) + abs(u2))))
+    return on & (un >= -rest_speed)
+
+
+@njit(inline="always", **_JIT)
+def _slide(mu, a0, a1, a2, y0, y1, y2, w0, w1, w2, m0, m1, m2, below):
+    """Sustained contact's response at the end point ``y`` already on the surface (normal ``m`` there;
+    ``below``: the end point was behind it), from the contact point ``a``: the velocity ``w`` loses its
+    part into the surface, friction ``mu`` shrinks the tangential velocity by mu times that change (never
+    reversing it) and the tangential displacement since ``a`` by the same factor; a particle static
+    friction holds stays at ``a``. Branch-free. Returns ``(x0, x1, x2, v0, v1, v2)``."""
+    vn = w0 * m0 + w1 * m1 + w2 * m2
+    into = below & (vn < 0.0)
+    vi = vn if into else 0.0
+    t0 = w0 - vi * m0
+    t1 = w1 - vi * m1
+    t2 = w2 - vi * m2
+    vt = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+    scale = max(0.0, 1.0 - mu * (-vn) / vt) if (vt > 0.0) & into else 1.0
+    stuck = (scale == 0.0) & (vt > 0.0)
+    f = 1.0 - scale  # 0 unless friction acted
+    d0 = y0 - a0
+    d1 = y1 - a1
+    d2 = y2 - a2
+    dn = d0 * m0 + d1 * m1 + d2 * m2
+    return (a0 if stuck else y0 - f * (d0 - dn * m0), a1 if stuck else y1 - f * (d1 - dn * m1),
+            a2 if stuck else y2 - f * (d2 - dn * m2), scale * t0, scale * t1, scale * t2)
+
+
+@njit(inline="always", **_JIT)
+def sphere_settle(c, a0, a1, a2, x0, x1, x2, w0, w1, w2, active):
+    """Sustained contact with the solid ball ``c`` from the contact point ``a`` to the end of the step
+    ``(x, w)``: an end inside the ball goes back on it along its radius, then :func:`_slide` with the
+    normal there. Branch-free; ``active`` False (or an end outside): the end unchanged. Returns ``(x0,
+    x1, x2, v0, v1, v2)``."""
+    e0 = x0 - c[0]
+    e1 = x1 - c[1]
+    e2 = x2 - c[2]
+    re = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    ie = 1.0 / re if re > 0.0 else 0.0
+    m0 = e0 * ie if re > 0.0 else 1.0
+    m1 = e1 * ie
+    m2 = e2 * ie
+    depth = re - c[6]
+    below = active & (depth < 0.0)
+    pen = depth if below else 0.0
+    return _slide(c[8], a0, a1, a2, x0 - pen * m0, x1 - pen * m1, x2 - pen * m2, w0, w1, w2, m0, m1, m2,
+                  below)
+
+
+@njit(inline="always", **_JIT)
+def sphere_rest_step(c, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, rest_speed, active):
+    """Resting and sliding on the solid ball ``c`` (centre, -, radius, k_r, mu) when it is the only
+    collider: what :func:`resolve_particle` gives a step from ``(p, u)`` to the collision-free end
+    ``(x, w)`` that starts in sustained contact (:func:`_on_surface`), branch-free (the fused pass
+    computes it for every particle; resolve_particle calls it too, and for a start in the ball the
+    event search gives the same numbers bit for bit). The start and the end move out along the start's
+    normal by its depth, then :func:`sphere_settle`. Three square roots and three divisions. Returns
+    ``(rests, x0, x1, x2, v0, v1, v2)``: where ``rests`` and ``active`` the resolved state, else the
+    input unchanged."""
+    q0 = p0 - c[0]
+    q1 = p1 - c[1]
+    q2 = p2 - c[2]
+    rp = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+    ip = 1.0 / rp if rp > 0.0 else 0.0  # as surface() normalises
+    n0 = q0 * ip if rp > 0.0 else 1.0  # at the centre any direction will do
+    n1 = q1 * ip
+    n2 = q2 * ip
+    phi = rp - c[6]
+    rests = _on_surface(phi, u0 * n0 + u1 * n1 + u2 * n2, p0, p1, p2, u0, u1, u2, abs(c[6]), rest_speed)
+    go = rests & active
+    sh = phi if go else 0.0
+    r = sphere_settle(c, p0 - sh * n0, p1 - sh * n1, p2 - sh * n2, x0 - sh * n0, x1 - sh * n1, x2 - sh * n2,
+                      w0, w1, w2, go)
+    return (rests, r[0] if go else x0, r[1] if go else x1, r[2] if go else x2, r[3] if go else w0,
+            r[4] if go else w1, r[5] if go else w2)
+
+
+@njit(inline="always", **_JIT)
+def _box_gaps(c, x0, x1, x2):
+    """Per axis, how far ``x`` is outside the box ``c``'s slab (``g``, < 0 inside) and the side it is
+    nearer (``s``, +-1): ``(g0, g1, g2, s0, s1, s2)``."""
+    return (max(c[0] - x0, x0 - c[3]), max(c[1] - x1, x1 - c[4]), max(c[2] - x2, x2 - c[5]),
+            1.0 if x0 - c[3] >= c[0] - x0 else -1.0, 1.0 if x1 - c[4] >= c[1] - x1 else -1.0,
+            1.0 if x2 - c[5] >= c[2] - x2 else -1.0)
+
+
+@njit(inline="always", **_JIT)
+def box_settle(c, a0, a1, a2, x0, x1, x2, w0, w1, w2, active):
+    """:func:`sphere_settle` for the solid box ``c`` (lower, upper, -, k_r, mu): an end inside the box
+    goes back out through its nearest face (outside and on a face is the allowed side), then
+    :func:`_slide` with that face's normal. Branch-free; returns ``(x0, x1, x2, v0, v1, v2)``."""
+    h0, h1, h2, t0, t1, t2 = _box_gaps(c, x0, x1, x2)
+    below = active & (h0 < 0.0) & (h1 < 0.0) & (h2 < 0.0)
+    bx0 = (h0 >= h1) & (h0 >= h2)
+    bx1 = (not bx0) & (h1 >= h2)
+    m0 = t0 if bx0 else 0.0
+    m1 = t1 if bx1 else 0.0
+    m2 = 0.0 if bx0 | bx1 else t2
+    pen = max(h0, max(h1, h2)) if below else 0.0
+    return _slide(c[8], a0, a1, a2, x0 - pen * m0, x1 - pen * m1, x2 - pen * m2, w0, w1, w2, m0, m1, m2,
+                  below)
+
+
+@njit(inline="always", **_JIT)
+def box_rest_step(c, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, rest_speed, active):
+    """:func:`sphere_rest_step` for the solid box ``c``: the start's distance and normal as
+    :func:`surface` gives them (the nearest face inside, the direction from the nearest point outside),
+    then :func:`box_settle`. Two square roots and two divisions. Returns ``(rests, x0, x1, x2, v0, v1,
+    v2)``."""
+    g0, g1, g2, s0, s1, s2 = _box_gaps(c, p0, p1, p2)
+    inside = (g0 <= 0.0) & (g1 <= 0.0) & (g2 <= 0.0)
+    ax0 = (g0 >= g1) & (g0 >= g2)
+    ax1 = (not ax0) & (g1 >= g2)
+    o0 = s0 * max(g0, 0.0)
+    o1 = s1 * max(g1, 0.0)
+    o2 = s2 * max(g2, 0.0)
+    d = np.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
+    idd = 1.0 / d if d > 0.0 else 0.0  # as surface() normalises
+    phi = max(g0, max(g1, g2)) if inside else d
+    n0 = (s0 if ax0 else 0.0) if inside else o0 * idd
+    n1 = (s1 if ax1 else 0.0) if inside else o1 * idd
+    n2 = (0.0 if ax0 | ax1 else s2) if inside else o2 * idd
+    rests = _on_surface(phi, u0 * n0 + u1 * n1 + u2 * n2, p0, p1, p2, u0, u1, u2, 0.0, rest_speed)
+    go = rests & active
+    sh = phi if go else 0.0
+    r = box_settle(c, p0 - sh * n0, p1 - sh * n1, p2 - sh * n2, x0 - sh * n0, x1 - sh * n1, x2 - sh * n2, w0,
+                   w1, w2, go)
+    return (rests, r[0] if go else x0, r[1] if go else x1, r[2] if go else x2, r[3] if go else w0,
+            r[4] if go else w1, r[5] if go else w2)
+
+
+@leaf
 def _sustained(kind, C, j, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, rest_speed):
     """Sustained contact with collider ``j`` from the contact point ``xc`` to the end of the step ``(x,
     v)``: the end point back on the surface along its normal, the velocity without its part into the
     surface, friction on the tangential velocity and on the tangential displacement since ``xc``."""
+    c = (C[j, 0], C[j, 1], C[j, 2], C[j, 3], C[j, 4], C[j, 5], C[j, 6], C[j, 7], C[j, 8], C[j, 9])
     if kind == PLANE or kind == PLANE_X or kind == PLANE_Y or kind == PLANE_Z:
-        c = (C[j, 0], C[j, 1], C[j, 2], C[j, 3], C[j, 4], C[j, 5], C[j, 6], C[j, 7], C[j, 8], C[j, 9])
         return plane_sustained(c, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, True)
+    if kind == SPHERE:  # the fused pass's and the short way's function (the same numbers)
+        return sphere_settle(c, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, True)
+    if kind == BOX:
+        return box_settle(c, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, True)
     phi, n0, n1, n2 = surface(kind, C, j, x0, x1, x2)
     if phi >= 0.0:
         return x0, x1, x2, v0, v1, v2
@@ -529,7 +735,7 @@ def _sustained(kind, C, j, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, rest_speed):
     return x0, x1, x2, scale * t0, scale * t1, scale * t2
 
 
-@njit(**_JIT)
+@leaf
 def _settle(codes, C, m, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, rest_speed):
     """:func:`_sustained` with every collider the end point is on the wrong side of (a corner where two
     surfaces meet; twice, so the second does not undo the first; once for a single collider)."""
@@ -540,7 +746,7 @@ def _settle(codes, C, m, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, rest_speed):
     return x0, x1, x2, v0, v1, v2
 
 
-@njit(**_JIT)
+@leaf
 def _hermite(P, d, p, u, x, w, ih):
     """Row ``d`` of the path: the cubic Hermite interpolant of ``(p, u)`` at 0 and ``(x, w)`` at 1/ih."""
     slope = (x - p) * ih
@@ -550,7 +756,7 @@ def _hermite(P, d, p, u, x, w, ih):
     P[d, 3] = (u + w - 2.0 * slope) * ih * ih
 
 
-@njit(**_JIT)
+@leaf
 def _restart(P, d, x, v, s):
     """Row ``d`` of the path restarted at its time ``s`` from position ``x`` and velocity ``v`` with the
     same acceleration and jerk there."""
@@ -559,7 +765,7 @@ def _restart(P, d, x, v, s):
     P[d, 1] = v
 
 
-@njit(**_JIT)
+@leaf
 def _no_energy_gain(kind, C, j, w, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, h, y0, y1, y2, v0, v1, v2,
                     events):
     """An impact never adds energy: with the step's mean acceleration ``a = (w - u)/h`` as the field,
@@ -592,31 +798,26 @@ def resolve_particle(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2
     located in time and sustained contact applied. Returns ``(x0, x1, x2, v0, v1, v2, events)``:
     ``events`` the number of responses (0: the input end state, bit for bit)."""
     kind = codes[0] if m == 1 else NO_COLLIDER
-    if kind == SPHERE or kind == SPHERE_INSIDE or kind == BOX:
-        # one ball or box, and a start in its surface or on it (a particle resting or sliding there:
-        # sustained contact put it back on the surface, which leaves it within round-off on either
-        # side, |phi| ~ 1e-15 R, v.n ~ 1e-16 |v|), not moving into it faster than rest_speed: sustained
-        # contact from the start. The event search below gives the same numbers for a start inside
-        # (its first crossing is the start) and, for a start within ON_SURFACE of the surface, finds
-        # the surface a few 1e-8 s into the step (measured: at most 2.5e-7 m apart at the step's end);
-        # skipping it is most of a sliding particle's step (~1 us on a ball, measured)
+    # one ball or box, and a start in it or on its surface (a particle resting or sliding there) not
+    # moving into it faster than rest_speed: sustained contact from the start, the same function the
+    # fused pass inlines (skipping the event search is most of a sliding particle's step)
+    if kind == SPHERE or kind == BOX:
+        c = (C[0, 0], C[0, 1], C[0, 2], C[0, 3], C[0, 4], C[0, 5], C[0, 6], C[0, 7], C[0, 8], C[0, 9])
+        if kind == SPHERE:
+            q = sphere_rest_step(c, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, rest_speed, True)
+        else:
+            q = box_rest_step(c, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, rest_speed, True)
+        if q[0]:
+            return q[1], q[2], q[3], q[4], q[5], q[6], 1
+    if kind == SPHERE_INSIDE:
+        # a start in the container's wall or on it, as above (the event search gives the same numbers
+        # for a start inside: its first crossing is the start)
         phi, n0, n1, n2 = surface(kind, C, ROW0, p0, p1, p2)
         un = u0 * n0 + u1 * n1 + u2 * n2
-        on = phi < 0.0 or (phi <= ON_SURFACE * (abs(p0) + abs(p1) + abs(p2) + abs(C[0, 6]))
-                           and un <= ON_SURFACE * (abs(u0) + abs(u1) + abs(u2)))
-        if on:
-            xa0, xa1, xa2 = p0, p1, p2
-            xe0, xe1, xe2 = x0, x1, x2
-            if phi != 0.0:  # inside, or outside within round-off: from the surface point
-                xa0 -= phi * n0
-                xa1 -= phi * n1
-                xa2 -= phi * n2
-                xe0 -= phi * n0
-                xe1 -= phi * n1
-                xe2 -= phi * n2
-            if un >= -rest_speed:
-                r = _settle(codes, C, m, xa0, xa1, xa2, xe0, xe1, xe2, w0, w1, w2, rest_speed)
-                return r[0], r[1], r[2], r[3], r[4], r[5], 1
+        if _on_surface(phi, un, p0, p1, p2, u0, u1, u2, abs(C[0, 6]), rest_speed):
+            r = _settle(codes, C, m, p0 - phi * n0, p1 - phi * n1, p2 - phi * n2, x0 - phi * n0,
+                        x1 - phi * n1, x2 - phi * n2, w0, w1, w2, rest_speed)
+            return r[0], r[1], r[2], r[3], r[4], r[5], 1
     return event_search(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, h, rest_speed)
 
 
@@ -754,7 +955,7 @@ def resolve_contacts(Y0, Y, free, n, codes, C, rest_speed, h):
 
 
 # --------------------------------------------------------------------------- sustained contact as a force
-@njit(**_JIT)
+@leaf
 def _curvature(kind, C, j, x0, x1, x2, v0, v1, v2, n0, n1, n2):
     """``v^T H v`` of collider ``j`` at ``x`` (H the Hessian of phi): ``|v_T|^2 / r`` on a solid ball,
     ``-|v_T|^2 / r`` inside a spherical container, 0 on planes and box faces."""
@@ -769,7 +970,7 @@ def _curvature(kind, C, j, x0, x1, x2, v0, v1, v2, n0, n1, n2):
     return vt2 / r if kind == SPHERE else -vt2 / r
 
 
-@njit(**_JIT)
+@leaf
 def _face_contact(kind, n0, n1, n2):
     """Whether the nearest feature is a surface sustained contact can follow: not a box's edge or corner
     (its normal is then not along an axis), which is left to the impact model."""
@@ -785,7 +986,7 @@ def _face_contact(kind, n0, n1, n2):
 CURVE_STEP = 0.1
 
 
-@njit(**_JIT)
+@leaf
 def _resolved(kind, C, j, v0, v1, v2, n0, n1, n2, h):
     """Whether a step of ``h`` s resolves the motion along collider ``j``'s curvature (see CURVE_STEP)."""
     if kind != SPHERE and kind != SPHERE_INSIDE:
@@ -795,7 +996,7 @@ def _resolved(kind, C, j, v0, v1, v2, n0, n1, n2, h):
     return vt2 * h * h <= (CURVE_STEP * C[j, 6]) ** 2
 
 
-@njit(**_JIT)
+@leaf
 def mark_sustained(Y, free, n, codes, C, rest_speed, h, active):
     """The particles in sustained contact at the start of a step, for :func:`sustained_contact_forces`:
     ``active[i]`` (int64, ``(cap,)``) becomes ``j + 1`` for the first collider ``j`` whose surface the
@@ -823,7 +1024,7 @@ def mark_sustained(Y, free, n, codes, C, rest_speed, h, active):
     return count
 
 
-@njit(**_JIT)
+@leaf
 def sustained_contact_forces(Y, F, inv_mass, free, g, drag_k, n, codes, C, active, pushing, use_f):
     """Sustained contact as a unilateral constraint (CONTACT.md section 3): every particle ``i`` marked
     by :func:`mark_sustained` (``active[i] = j + 1``) gets the normal force ``lambda n`` of collider ``j``
@@ -863,7 +1064,7 @@ def sustained_contact_forces(Y, F, inv_mass, free, g, drag_k, n, codes, C, activ
     return True
 
 
-@njit(**_JIT)
+@leaf
 def hold_on_surface(Y, n, codes, C, active, pushing):
     """After the step: every particle the sustained-contact force still pushed (``active``, ``pushing``)
     is put back on its collider's surface along the normal and its velocity across it removed (C = 0,
