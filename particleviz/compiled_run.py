@@ -226,11 +226,20 @@ def _run_loop(program: Program, system: ParticleSystem, integrator: Any, carried
     kind, prog, cols = program.kind, program.prog, program.cols
     rest_speed = program.rest_speed
     if kind == "symplectic_euler":
-        loop = ms.run_symplectic[program.flags].serial
-        return loop(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, n, plan.inv_m0, prog,
-                    program.table, program.fcodes, program.flags_buf, carried.rested,
-                    program.fused_rest_speed, cols, program.need_prev, program.XP,
-                    rest_speed, dt, steps, stats)
+        from .kernels.symplectic import INLINE_REST, inline_rest_slots
+
+        done = 0
+        while True:  # a variant stops where the rested count calls for the other (SWITCH_STATUS)
+            slots = inline_rest_slots(program.flags[3:], int(carried.rested[0]), n, INLINE_REST)
+            loop = ms.run_symplectic[(*program.flags[:3], *slots)].serial
+            status = loop(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, n, plan.inv_m0, prog,
+                          program.table, program.fcodes, program.flags_buf, carried.rested,
+                          program.fused_rest_speed, cols, program.need_prev, program.XP,
+                          rest_speed, dt, steps - done, stats)
+            done += int(stats[0])
+            stats[0] = done
+            if status != ms.SWITCH_STATUS:
+                return status
     if kind in ("euler", "midpoint", "rk4"):
         method = ("euler", "midpoint", "rk4").index(kind)
         return ms.run_fixed(method, b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, n, prog, cols,

@@ -56,9 +56,7 @@ class SymplecticEuler(Integrator):
     contact_forces = False  # its fused pass resolves contact by impulses (first order either way)
 
     #: the inline resting path runs when more than 1/INLINE_REST of the particles rested in the last step
-    #: (10^6 drops, same run: detection alone 270-350 M particle-steps/s in flight and ~60 M settled, the
-    #: inline path ~100 M either way)
-    INLINE_REST = 16
+    INLINE_REST = sym.INLINE_REST
 
     def __init__(self) -> None:
         super().__init__()
@@ -88,9 +86,8 @@ class SymplecticEuler(Integrator):
         if planes is None:
             planes = FusedColliders.none()
         slots, table, codes, flags, rested = self.pack(planes, system.dim, system.capacity)
-        if slots[0] in sym.AXIS_PLANE_CODES and rested[0] * self.INLINE_REST > b.n and not any(slots[1:]):
-            # many particles rest on the only collider, an axis plane: resolve them inline
-            slots = (sym.AXIS_REST_CODES[sym.AXIS_PLANE_CODES.index(slots[0])], *slots[1:])
+        # many particles rest on the only collider (an axis plane, a ball or a box): resolve them inline
+        slots = sym.inline_rest_slots(slots, int(rested[0]), b.n, self.INLINE_REST)
         kernel = kernels.symplectic_euler_step[(system.dim == 3, plan.mass_code, use_f, *slots)]
         bad = kernel(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, h, b.n, plan.inv_m0, table, codes,
                      float(planes.rest_speed), flags, rested)

@@ -77,7 +77,7 @@ from .state import (
     velocity_verlet_kick,
     velocity_verlet_kick_drift,
 )
-from .symplectic import symplectic_euler_step
+from .symplectic import INLINE_REST, symplectic_euler_step
 
 # the serial variants of the per-step kernels (a compiled loop never launches threads)
 _rk4_combine = rk4_combine.serial
@@ -102,6 +102,13 @@ _DEPENDS = (adaptive, contact, springs, state, symplectic)
 #: default of the compile-time global of each ``run_symplectic`` variant (only for reading the source):
 #: the serial variant of ``symplectic_euler_step`` with the same switches
 STEP: Any = None
+#: whether the variant's only collider has an inline-rest code, and whether the variant uses it: the
+#: loop then stops (status :data:`SWITCH_STATUS`) when the rested count says the other variant is due
+REST_SWITCH = False
+REST_INLINE = False
+#: ``run_symplectic``'s status when it stopped to hand over to the variant with (without) the inline
+#: resting path: the caller continues with the remaining steps
+SWITCH_STATUS = 4
 
 
 # the header of the packed force program ``I`` (see :func:`particleviz.compiled_run.pack_forces`): offsets of
@@ -280,8 +287,15 @@ def _save_start(Y, XP, n, need_prev):
 
 
 def _step_variant(flags: tuple[int, ...]) -> dict:
-    """The global ``STEP`` of the ``run_symplectic`` variant ``flags``: the step kernel's same variant."""
-    return {"STEP": symplectic_euler_step[flags].serial}
+    """The globals of the ``run_symplectic`` variant ``flags``: ``STEP``, the step kernel's same variant,
+    and ``REST_SWITCH``/``REST_INLINE`` (whether its only collider can take the inline resting path, and
+    whether this variant does)."""
+    slots = tuple(flags[3:])
+    rest_codes = tuple(contact.INLINE_REST_CODES.values())
+    alone = not any(slots[1:])
+    inline = alone and slots[0] in rest_codes
+    switch = inline or (alone and slots[0] in contact.INLINE_REST_CODES)
+    return {"STEP": symplectic_euler_step[flags].serial, "REST_SWITCH": switch, "REST_INLINE": inline}
 
 
 @specialised(("DIM3", "UNIFORM", "USE_F", "K0", "K1", "K2", "K3"), size="n", depends=_DEPENDS,
@@ -292,7 +306,9 @@ def run_symplectic(Y, F, inv_mass, free, g, drag_k, n, inv_m0, prog, C, fcodes, 
     switches of this variant: the dimension, unit masses, whether the force pass writes the accumulator
     (USE_F, known when the program is built) and the kind of each fused collider, its rows ``C``), then
     the colliders after it; as ``Simulation.step`` does (the force pass of the built-in forces does not
-    read the time). Run through ``run_symplectic[flags].serial``."""
+    read the time). Run through ``run_symplectic[flags].serial``. Where the only collider can be resolved
+    inline (REST_SWITCH), the loop returns :data:`SWITCH_STATUS` after the step whose rested count calls
+    for the other variant, as ``SymplecticEuler.step`` would switch: the caller goes on with it."""
     post = cols[0].shape[0] > 0
     for k in range(steps):
         _save_start(Y, XP, n, need_prev)
@@ -307,6 +323,8 @@ def run_symplectic(Y, F, inv_mass, free, g, drag_k, n, inv_m0, prog, C, fcodes, 
         stats[0] = k + 1
         if bad:
             return 1
+        if REST_SWITCH and k + 1 < steps and (rested[0] * INLINE_REST > n) != REST_INLINE:
+            return SWITCH_STATUS
     return 0
 
 

@@ -24,6 +24,8 @@ from .contact import (  # noqa: F401  (the kind codes are this module's names to
     AXIS_REST_CODES,
     BOX,
     BOX_INSIDE,
+    BOX_REST,
+    INLINE_REST_CODES,
     KIND_CODES,
     NO_COLLIDER,
     PARAM_COLUMNS,
@@ -34,10 +36,13 @@ from .contact import (  # noqa: F401  (the kind codes are this module's names to
     QUICK,
     SPHERE,
     SPHERE_INSIDE,
+    SPHERE_REST,
     axis_plane_rest_step,
+    box_rest_step,
     plane_rest_step,
     plane_rests,
     resolve_particle,
+    sphere_rest_step,
     store,
 )
 
@@ -52,6 +57,9 @@ K3: Any = None
 
 #: colliders one pass takes (more are resolved after the step)
 FUSED_SLOTS = 4
+#: the inline resting path runs when more than 1/INLINE_REST of the particles rested in the last step
+#: (:func:`inline_rest_slots`)
+INLINE_REST = 16
 
 
 
@@ -81,14 +89,16 @@ def _row(C, j):
 
 @salted(contact)
 def _events(Y, F, inv_mass, free, g0, g1, g2, drag_k, h, n, inv_m0, C, codes, rest_speed, flags, three,
-            uniform, use_f, solo, rested):
+            uniform, use_f, solo, solid, rested):
     """The event pass after :func:`symplectic_euler_step`'s detection: every flagged particle (its start
     state still in ``Y``) takes the same :func:`kick_drift` again, then
     :func:`~particleviz.kernels.contact.resolve_particle`, or, with ``solo`` (the only collider is a
     plane) for a particle resting or sliding on it, :func:`~particleviz.kernels.contact.plane_rest_step`,
     which gives the same result bit for bit without the event search (measured on a settled rain of
-    10^6 drops: 11 against 60 M particle-steps/s; those are added to ``rested[0]``); returns the
-    non-finite count among them."""
+    10^6 drops: 11 against 60 M particle-steps/s), and with ``solid`` (SPHERE or BOX: the only collider
+    is that solid) :func:`~particleviz.kernels.contact.sphere_rest_step` or ``box_rest_step``, which
+    resolve_particle takes first anyway; those are added to ``rested[0]``. Returns the non-finite count
+    among them."""
     m = codes.shape[0]
     c = (C[0, 0], C[0, 1], C[0, 2], C[0, 3], C[0, 4], C[0, 5], C[0, 6], C[0, 7], C[0, 8], C[0, 9])
     bad = 0
@@ -108,13 +118,18 @@ def _events(Y, F, inv_mass, free, g0, g1, g2, drag_k, h, n, inv_m0, C, codes, re
         f2 = (F[2, i] if three else 0.0) if use_f else 0.0
         x0, x1, x2, w0, w1, w2 = kick_drift(p0, p1, p2, u0, u1, u2, f0, f1, f2, g0, g1, g2, drag_k, im, True,
                                             h)
-        rests = False
-        phi_start = 0.0
         if solo:
-            rests, phi_start = plane_rests(c, p0, p1, p2, u0, u1, u2, rest_speed)
-        if rests:
-            q = plane_rest_step(c, p0, p1, p2, x0, x1, x2, w0, w1, w2, phi_start, True)
-            r = (q[0], q[1], q[2], q[3], q[4], q[5], 1)
+            q = plane_rests(c, p0, p1, p2, u0, u1, u2, rest_speed)
+            r0 = plane_rest_step(c, p0, p1, p2, x0, x1, x2, w0, w1, w2, q[1], q[0])
+            s = (q[0], r0[0], r0[1], r0[2], r0[3], r0[4], r0[5])
+        elif solid == SPHERE:  # resolve_particle's own first test, taken here to count it
+            s = sphere_rest_step(c, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, rest_speed, True)
+        elif solid == BOX:
+            s = box_rest_step(c, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, rest_speed, True)
+        else:
+            s = (False, x0, x1, x2, w0, w1, w2)
+        if s[0]:
+            r = (s[1], s[2], s[3], s[4], s[5], s[6], 1)
             rested[0] += 1
         else:
             r = resolve_particle(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, h, rest_speed)
@@ -125,13 +140,30 @@ def _events(Y, F, inv_mass, free, g0, g1, g2, drag_k, h, n, inv_m0, C, codes, re
 
 
 def _solo_plane(flags: tuple[int, ...]) -> dict:
-    """The global ``SOLO_PLANE`` of a variant: its only collider is a plane (the event pass then takes
-    resting and sliding particles the short way, :func:`~particleviz.kernels.contact.plane_rest_step`)."""
+    """The globals of a variant that depend on its slots together: ``SOLO_PLANE`` (its only collider is a
+    plane: the event pass then takes resting and sliding particles the short way,
+    :func:`~particleviz.kernels.contact.plane_rest_step`), ``SOLO_AXIS`` and ``SOLO_CURVED`` (the only
+    slot holds an inline-rest code, see below)."""
     k = flags[3:]
     planes = (PLANE, PLANE_X, PLANE_Y, PLANE_Z, *AXIS_REST_CODES)
-    solo = k[0] in planes and all(c == NO_COLLIDER for c in k[1:])
+    alone = all(c == NO_COLLIDER for c in k[1:])
+    solo = k[0] in planes and alone
     axis = AXIS_REST_CODES.index(k[0]) if solo and k[0] in AXIS_REST_CODES else -1
-    return {"SOLO_PLANE": solo, "SOLO_AXIS": axis}
+    curved = {SPHERE_REST: SPHERE, BOX_REST: BOX}.get(k[0], NO_COLLIDER) if alone else NO_COLLIDER
+    solids = {SPHERE: SPHERE, SPHERE_REST: SPHERE, BOX: BOX, BOX_REST: BOX}
+    solid = solids.get(k[0], NO_COLLIDER) if alone else NO_COLLIDER
+    return {"SOLO_PLANE": solo, "SOLO_AXIS": axis, "SOLO_CURVED": curved, "SOLO_SOLID": solid}
+
+
+def inline_rest_slots(slots: tuple[int, ...], rested: int, n: int, share: int) -> tuple[int, ...]:
+    """The fused pass's slot codes for the next step: where the scene's only collider is an axis plane,
+    a solid ball or a solid box (``contact.INLINE_REST_CODES``) and more than ``1/share`` of the ``n``
+    particles rested in the last step (``rested``), its inline-rest code, else ``slots`` as they are.
+    The one rule both the per-step and the compiled paths follow."""
+    code = INLINE_REST_CODES.get(slots[0])
+    if code is None or any(slots[1:]) or not rested * share > n:
+        return slots
+    return (code, *slots[1:])
 
 
 SOLO_PLANE = False
@@ -139,6 +171,13 @@ SOLO_PLANE = False
 #: (``contact.AXIS_REST_CODES``), else -1 (compile time): then resting and sliding on it are resolved
 #: inline, branch-free (contact.axis_plane_rest_step)
 SOLO_AXIS = -1
+#: SPHERE or BOX when the only slot holds ``contact.SPHERE_REST`` or ``BOX_REST`` (compile time): then
+#: resting and sliding on that solid are resolved inline, branch-free (contact.sphere_rest_step,
+#: contact.box_rest_step), else NO_COLLIDER
+SOLO_CURVED = NO_COLLIDER
+#: SPHERE or BOX when the only collider is that solid, with either code (compile time; the event pass
+#: counts the particles resting on it), else NO_COLLIDER
+SOLO_SOLID = NO_COLLIDER
 
 
 @specialised(("DIM3", "UNIFORM", "USE_F", "K0", "K1", "K2", "K3"), size="n",
@@ -161,7 +200,9 @@ def symplectic_euler_step(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, C, code
     When the only collider is an axis-aligned plane, particles resting or sliding on it are resolved
     either by the event pass's short path (slot code ``PLANE_X/Y/Z``) or inline, branch-free, for every
     particle (slot code ``PLANE_X/Y/Z_REST``: SOLO_AXIS), the same numbers either way (up to the sign of
-    a zero); ``rested`` (int64, ``(1,)``, out) counts the particles that rested this step, from which
+    a zero); likewise a solid ball or box (``SPHERE_REST``, ``BOX_REST``: SOLO_CURVED), whose inline
+    step is the function the event pass calls (:func:`~particleviz.kernels.contact.resolve_particle`);
+    ``rested`` (int64, ``(1,)``, out) counts the particles that rested this step, from which
     the integrator picks the next step's code.
 
     Returns the number of particles whose new state is not finite (the watchdog needs no extra pass; an
@@ -205,6 +246,16 @@ def symplectic_euler_step(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, C, code
                                                                  x1, x2, w0, w1, w2, rest_speed, hit)
             resting += 1 if hit & rests else 0
             hit = hit & (not rests)
+        elif SOLO_CURVED == SPHERE:
+            rests, x0, x1, x2, w0, w1, w2 = sphere_rest_step(c0, p0, p1, p2, v0, v1, v2, x0, x1, x2, w0, w1,
+                                                             w2, rest_speed, hit)
+            resting += 1 if hit & rests else 0
+            hit = hit & (not rests)
+        elif SOLO_CURVED == BOX:
+            rests, x0, x1, x2, w0, w1, w2 = box_rest_step(c0, p0, p1, p2, v0, v1, v2, x0, x1, x2, w0, w1, w2,
+                                                          rest_speed, hit)
+            resting += 1 if hit & rests else 0
+            hit = hit & (not rests)
         # a detected particle keeps its start state for the event pass
         x0 = p0 if hit else x0
         x1 = p1 if hit else x1
@@ -226,5 +277,5 @@ def symplectic_euler_step(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, C, code
     rested[0] = resting
     if hits > 0:
         bad += _events(Y, F, inv_mass, free, g0, g1, g2, drag_k, h, n, inv_m0, C, codes, rest_speed, flags,
-                       DIM3, UNIFORM, USE_F, SOLO_PLANE, rested)
+                       DIM3, UNIFORM, USE_F, SOLO_PLANE, SOLO_SOLID, rested)
     return bad
