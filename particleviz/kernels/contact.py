@@ -83,83 +83,62 @@ AXIS0, AXIS1, AXIS2 = np.int64(0), np.int64(1), np.int64(2)
 # of a first run's compile (77.7 -> 65.9 s over the twelve order tests, cold); scene A's contact rows
 # measured the same within noise. The per-particle detection below stays inline, in the vectorised loop.
 @leaf
-def _surface_sphere(C, j, x0, x1, x2, inside):
-    """:func:`surface` of the ball (``inside`` False) or spherical container in row ``j``."""
-    q0 = x0 - C[j, 0]
-    q1 = x1 - C[j, 1]
-    q2 = x2 - C[j, 2]
-    r = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
-    ir = 1.0 / r if r > 0.0 else 0.0  # one division (sphere_rest_step normalises the same way)
-    if r > 0.0:
-        u0, u1, u2 = q0 * ir, q1 * ir, q2 * ir
-    else:  # at the centre any direction will do
-        u0, u1, u2 = 1.0, 0.0, 0.0
-    if not inside:
-        return r - C[j, 6], u0, u1, u2
-    return C[j, 6] - r, -u0, -u1, -u2
-
-
-@leaf
-def _surface_box(C, j, x0, x1, x2):
-    """:func:`surface` of the solid box in row ``j``."""
-    g0 = max(C[j, 0] - x0, x0 - C[j, 3])
-    g1 = max(C[j, 1] - x1, x1 - C[j, 4])
-    g2 = max(C[j, 2] - x2, x2 - C[j, 5])
-    s0 = 1.0 if x0 - C[j, 3] >= C[j, 0] - x0 else -1.0
-    s1 = 1.0 if x1 - C[j, 4] >= C[j, 1] - x1 else -1.0
-    s2 = 1.0 if x2 - C[j, 5] >= C[j, 2] - x2 else -1.0
-    if g0 <= 0.0 and g1 <= 0.0 and g2 <= 0.0:  # inside: the nearest face
-        if g0 >= g1 and g0 >= g2:
-            return g0, s0, 0.0, 0.0
-        if g1 >= g2:
-            return g1, 0.0, s1, 0.0
-        return g2, 0.0, 0.0, s2
-    o0 = s0 * max(g0, 0.0)
-    o1 = s1 * max(g1, 0.0)
-    o2 = s2 * max(g2, 0.0)
-    d = np.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
-    idd = 1.0 / d if d > 0.0 else 0.0  # one division (box_rest_step normalises the same way)
-    return d, o0 * idd, o1 * idd, o2 * idd
-
-
-@leaf
-def _surface_box_inside(C, j, x0, x1, x2):
-    """:func:`surface` of the box container in row ``j``: its nearest wall."""
-    best = x0 - C[j, 0]
-    n0, n1, n2 = 1.0, 0.0, 0.0
-    w = C[j, 3] - x0
-    if w < best:
-        best, n0, n1, n2 = w, -1.0, 0.0, 0.0
-    w = x1 - C[j, 1]
-    if w < best:
-        best, n0, n1, n2 = w, 0.0, 1.0, 0.0
-    w = C[j, 4] - x1
-    if w < best:
-        best, n0, n1, n2 = w, 0.0, -1.0, 0.0
-    w = x2 - C[j, 2]
-    if w < best:
-        best, n0, n1, n2 = w, 0.0, 0.0, 1.0
-    w = C[j, 5] - x2
-    if w < best:
-        best, n0, n1, n2 = w, 0.0, 0.0, -1.0
-    return best, n0, n1, n2
-
-
-@leaf
 def surface(kind, C, j, x0, x1, x2):
     """``(phi, n0, n1, n2)``: signed distance (m, > 0 on the allowed side) of the point ``x`` from the
     collider in row ``j`` of ``C`` and the unit normal of its nearest surface point, towards the allowed
-    side. Box edges and corners take the direction from the nearest point (a sphere of radius 0).
-
-    A small dispatcher, so that LLVM inlines it (and the plane's formula) into its callers: numba calls
-    between jitted functions are real calls, ~4 ns each here, unless LLVM inlines them, which it does
-    only for small bodies."""
+    side. Box edges and corners take the direction from the nearest point (a sphere of radius 0). A ball
+    and a box normalise with one division, as :func:`sphere_rest_step` and :func:`box_rest_step` do."""
     if kind == SPHERE or kind == SPHERE_INSIDE:
-        return _surface_sphere(C, j, x0, x1, x2, kind == SPHERE_INSIDE)
+        q0 = x0 - C[j, 0]
+        q1 = x1 - C[j, 1]
+        q2 = x2 - C[j, 2]
+        r = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+        ir = 1.0 / r if r > 0.0 else 0.0
+        if r > 0.0:
+            u0, u1, u2 = q0 * ir, q1 * ir, q2 * ir
+        else:  # at the centre any direction will do
+            u0, u1, u2 = 1.0, 0.0, 0.0
+        if kind == SPHERE:
+            return r - C[j, 6], u0, u1, u2
+        return C[j, 6] - r, -u0, -u1, -u2
     if kind == BOX:
-        return _surface_box(C, j, x0, x1, x2)
-    if kind == BOX_INSIDE:
-        return _surface_box_inside(C, j, x0, x1, x2)
+        g0 = max(C[j, 0] - x0, x0 - C[j, 3])
+        g1 = max(C[j, 1] - x1, x1 - C[j, 4])
+        g2 = max(C[j, 2] - x2, x2 - C[j, 5])
+        s0 = 1.0 if x0 - C[j, 3] >= C[j, 0] - x0 else -1.0
+        s1 = 1.0 if x1 - C[j, 4] >= C[j, 1] - x1 else -1.0
+        s2 = 1.0 if x2 - C[j, 5] >= C[j, 2] - x2 else -1.0
+        if g0 <= 0.0 and g1 <= 0.0 and g2 <= 0.0:  # inside: the nearest face
+            if g0 >= g1 and g0 >= g2:
+                return g0, s0, 0.0, 0.0
+            if g1 >= g2:
+                return g1, 0.0, s1, 0.0
+            return g2, 0.0, 0.0, s2
+        o0 = s0 * max(g0, 0.0)
+        o1 = s1 * max(g1, 0.0)
+        o2 = s2 * max(g2, 0.0)
+        d = np.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
+        idd = 1.0 / d if d > 0.0 else 0.0
+        return d, o0 * idd, o1 * idd, o2 * idd
+    if kind == BOX_INSIDE:  # the nearest wall
+        best = x0 - C[j, 0]
+        n0, n1, n2 = 1.0, 0.0, 0.0
+        w = C[j, 3] - x0
+        if w < best:
+            best, n0, n1, n2 = w, -1.0, 0.0, 0.0
+        w = x1 - C[j, 1]
+        if w < best:
+            best, n0, n1, n2 = w, 0.0, 1.0, 0.0
+        w = C[j, 4] - x1
+        if w < best:
+            best, n0, n1, n2 = w, 0.0, -1.0, 0.0
+        w = x2 - C[j, 2]
+        if w < best:
+            best, n0, n1, n2 = w, 0.0, 0.0, 1.0
+        w = C[j, 5] - x2
+        if w < best:
+            best, n0, n1, n2 = w, 0.0, 0.0, -1.0
+        return best, n0, n1, n2
     # planes (general and axis-aligned: the row holds the full normal)
     return ((x0 - C[j, 0]) * C[j, 3] + (x1 - C[j, 1]) * C[j, 4] + (x2 - C[j, 2]) * C[j, 5],
             C[j, 3], C[j, 4], C[j, 5])
@@ -687,6 +666,19 @@ def box_rest_step(c, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, rest_speed,
 
 
 @leaf
+def _sphere_settle_call(c, a0, a1, a2, x0, x1, x2, w0, w1, w2):
+    """:func:`sphere_settle` as a call, for :func:`_sustained` (inlined there it cost 3.5 s of a cold
+    compile; a call costs less than the sustained step)."""
+    return sphere_settle(c, a0, a1, a2, x0, x1, x2, w0, w1, w2, True)
+
+
+@leaf
+def _box_settle_call(c, a0, a1, a2, x0, x1, x2, w0, w1, w2):
+    """:func:`box_settle` as a call (see :func:`_sphere_settle_call`)."""
+    return box_settle(c, a0, a1, a2, x0, x1, x2, w0, w1, w2, True)
+
+
+@leaf
 def _sustained(kind, C, j, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, rest_speed):
     """Sustained contact with collider ``j`` from the contact point ``xc`` to the end of the step ``(x,
     v)``: the end point back on the surface along its normal, the velocity without its part into the
@@ -695,9 +687,9 @@ def _sustained(kind, C, j, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, rest_speed):
     if kind == PLANE or kind == PLANE_X or kind == PLANE_Y or kind == PLANE_Z:
         return plane_sustained(c, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, True)
     if kind == SPHERE:  # the fused pass's and the short way's function (the same numbers)
-        return sphere_settle(c, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, True)
+        return _sphere_settle_call(c, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2)
     if kind == BOX:
-        return box_settle(c, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, True)
+        return _box_settle_call(c, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2)
     phi, n0, n1, n2 = surface(kind, C, j, x0, x1, x2)
     if phi >= 0.0:
         return x0, x1, x2, v0, v1, v2
@@ -791,33 +783,37 @@ def _no_energy_gain(kind, C, j, w, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w
     return y0, y1, y2, v0 - cut * n0, v1 - cut * n1, v2 - cut * n2, events
 
 
+@leaf
+def rest_short(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, rest_speed):
+    """:func:`resolve_particle`'s short way: with one collider, a ball (solid or container) or a box, and
+    a start in it or on its surface (:func:`_on_surface`: a particle resting or sliding there) not moving
+    into it faster than ``rest_speed``, sustained contact from the start; skipping the event search is
+    most of a sliding particle's step. For a lone solid ball or box this is what the fused pass's
+    :func:`sphere_rest_step` and :func:`box_rest_step` compute (the same operations, so the same
+    numbers), and what the event search gives for a start inside. Returns ``(rests, x0, x1, x2, v0, v1,
+    v2)``, the input end where it does not apply."""
+    kind = codes[0] if m == 1 else NO_COLLIDER
+    if kind == SPHERE or kind == SPHERE_INSIDE or kind == BOX:
+        phi, n0, n1, n2 = surface(kind, C, ROW0, p0, p1, p2)
+        size = abs(C[0, 6]) if kind != BOX else 0.0
+        if _on_surface(phi, u0 * n0 + u1 * n1 + u2 * n2, p0, p1, p2, u0, u1, u2, size, rest_speed):
+            if phi != 0.0:  # in it, or outside within round-off: from the surface point
+                p0, p1, p2 = p0 - phi * n0, p1 - phi * n1, p2 - phi * n2
+                x0, x1, x2 = x0 - phi * n0, x1 - phi * n1, x2 - phi * n2
+            r = _settle(codes, C, m, p0, p1, p2, x0, x1, x2, w0, w1, w2, rest_speed)
+            return True, r[0], r[1], r[2], r[3], r[4], r[5]
+    return False, x0, x1, x2, w0, w1, w2
+
+
 @njit(**_JIT)
 def resolve_particle(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, h, rest_speed):
     """The events of one detected particle's step (see the module docstring): from the start ``(p, u)``
     and the collision-free end ``(x, w)`` of a step of ``h`` seconds, the end state with every impact
     located in time and sustained contact applied. Returns ``(x0, x1, x2, v0, v1, v2, events)``:
     ``events`` the number of responses (0: the input end state, bit for bit)."""
-    kind = codes[0] if m == 1 else NO_COLLIDER
-    # one ball or box, and a start in it or on its surface (a particle resting or sliding there) not
-    # moving into it faster than rest_speed: sustained contact from the start, the same function the
-    # fused pass inlines (skipping the event search is most of a sliding particle's step)
-    if kind == SPHERE or kind == BOX:
-        c = (C[0, 0], C[0, 1], C[0, 2], C[0, 3], C[0, 4], C[0, 5], C[0, 6], C[0, 7], C[0, 8], C[0, 9])
-        if kind == SPHERE:
-            q = sphere_rest_step(c, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, rest_speed, True)
-        else:
-            q = box_rest_step(c, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, rest_speed, True)
-        if q[0]:
-            return q[1], q[2], q[3], q[4], q[5], q[6], 1
-    if kind == SPHERE_INSIDE:
-        # a start in the container's wall or on it, as above (the event search gives the same numbers
-        # for a start inside: its first crossing is the start)
-        phi, n0, n1, n2 = surface(kind, C, ROW0, p0, p1, p2)
-        un = u0 * n0 + u1 * n1 + u2 * n2
-        if _on_surface(phi, un, p0, p1, p2, u0, u1, u2, abs(C[0, 6]), rest_speed):
-            r = _settle(codes, C, m, p0 - phi * n0, p1 - phi * n1, p2 - phi * n2, x0 - phi * n0,
-                        x1 - phi * n1, x2 - phi * n2, w0, w1, w2, rest_speed)
-            return r[0], r[1], r[2], r[3], r[4], r[5], 1
+    q = rest_short(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, rest_speed)
+    if q[0]:
+        return q[1], q[2], q[3], q[4], q[5], q[6], 1
     return event_search(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, h, rest_speed)
 
 

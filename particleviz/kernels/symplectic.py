@@ -42,6 +42,7 @@ from .contact import (  # noqa: F401  (the kind codes are this module's names to
     plane_rest_step,
     plane_rests,
     resolve_particle,
+    rest_short,
     sphere_rest_step,
     store,
 )
@@ -96,8 +97,8 @@ def _events(Y, F, inv_mass, free, g0, g1, g2, drag_k, h, n, inv_m0, C, codes, re
     plane) for a particle resting or sliding on it, :func:`~particleviz.kernels.contact.plane_rest_step`,
     which gives the same result bit for bit without the event search (measured on a settled rain of
     10^6 drops: 11 against 60 M particle-steps/s), and with ``solid`` (SPHERE or BOX: the only collider
-    is that solid) :func:`~particleviz.kernels.contact.sphere_rest_step` or ``box_rest_step``, which
-    resolve_particle takes first anyway; those are added to ``rested[0]``. Returns the non-finite count
+    is that solid) :func:`~particleviz.kernels.contact.rest_short`, which resolve_particle takes first
+    anyway; those are added to ``rested[0]``. Returns the non-finite count
     among them."""
     m = codes.shape[0]
     c = (C[0, 0], C[0, 1], C[0, 2], C[0, 3], C[0, 4], C[0, 5], C[0, 6], C[0, 7], C[0, 8], C[0, 9])
@@ -122,10 +123,8 @@ def _events(Y, F, inv_mass, free, g0, g1, g2, drag_k, h, n, inv_m0, C, codes, re
             q = plane_rests(c, p0, p1, p2, u0, u1, u2, rest_speed)
             r0 = plane_rest_step(c, p0, p1, p2, x0, x1, x2, w0, w1, w2, q[1], q[0])
             s = (q[0], r0[0], r0[1], r0[2], r0[3], r0[4], r0[5])
-        elif solid == SPHERE:  # resolve_particle's own first test, taken here to count it
-            s = sphere_rest_step(c, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, rest_speed, True)
-        elif solid == BOX:
-            s = box_rest_step(c, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, rest_speed, True)
+        elif solid != NO_COLLIDER:  # resolve_particle's own first test, taken here to count it
+            s = rest_short(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, rest_speed)
         else:
             s = (False, x0, x1, x2, w0, w1, w2)
         if s[0]:
