@@ -2,9 +2,9 @@
 
 Two checks: against an independent numpy reference (kick and drift written out, then the point-plane
 contact of :mod:`particleviz.bench.numpy_contact`, which finds crossings by bisection where the kernel
-samples and takes Illinois steps) on scenes of at most one plane, and against the post-step contact pass
-(nothing fused: the kernel's detection and event pass against the pass every other integrator takes) on
-every scene, where most particles touch a surface during the steps. Both to 1e-12.
+samples and takes bracketed Newton steps) on scenes of at most one plane, and against the post-step
+contact pass (nothing fused: the kernel's detection and event pass against the pass every other
+integrator takes) on every scene, where most particles touch a surface during the steps. Both to 1e-12.
 """
 
 from __future__ import annotations

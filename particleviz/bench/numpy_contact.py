@@ -2,7 +2,7 @@
 
 The numpy peers of the speed benchmark use it, and the tests use it as an independent reference for
 :mod:`particleviz.kernels.contact` (a different root finder: vectorised bisection on the cubic, where
-the kernel samples and takes Illinois steps). The model, for a plane ``(x - P) . N >= 0``:
+the kernel samples and takes bracketed Newton steps). The model, for a plane ``(x - P) . N >= 0``:
 
 - the step's path is the cubic Hermite interpolant of ``(p, u)`` at 0 and ``(x, w)`` at ``h``;
 - where it first crosses the plane, a normal velocity below ``-rest`` is an impact: reflected with

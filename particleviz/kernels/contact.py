@@ -10,7 +10,8 @@ normal/tangential split), with impacts located in time:
 3. **Events** (:func:`resolve_particle`, only detected particles): the step's path is the cubic Hermite
    interpolant of ``(p, u, x, w)`` (exact under constant forces, third-order otherwise). The first time
    ``tau`` where it crosses a surface (``phi(x(t)) = 0`` going negative, over all colliders) is found by
-   sampling and the Illinois method to round-off. There the velocity's normal part ``v_N = n . v`` decides:
+   sampling and Newton's method kept in the bracket, to round-off. There the velocity's normal part
+   ``v_N = n . v`` decides:
 
    - **impact**, ``v_N < -rest_speed``: ``v+ = v_T - e v_N n`` with Coulomb friction on the impulse,
      ``dv_T = -min(mu (1 + e) |v_N|, |v_T|) v_T/|v_T|``; the rest of the step, ``h - tau``, follows the
