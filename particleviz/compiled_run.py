@@ -230,7 +230,7 @@ def _run_loop(program: Program, system: ParticleSystem, integrator: Any, carried
 
         done = 0
         while True:  # a variant stops where the rested count calls for the other (SWITCH_STATUS)
-            slots = inline_rest_slots(program.flags[3:], int(carried.rested[0]), n, INLINE_REST)
+            slots = inline_rest_slots(program.flags[3:], carried.rested, n, INLINE_REST)
             loop = ms.run_symplectic[(*program.flags[:3], *slots)].serial
             status = loop(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, n, plan.inv_m0, prog,
                           program.table, program.fcodes, program.flags_buf, carried.rested,

@@ -74,3 +74,20 @@ def test_compiled_run_switches_to_the_inline_path_as_the_step_does(surface):
     code = contact.INLINE_REST_CODES[b.integrator._packed[2][0]]
     assert any(flags[3] == code for flags in ms.run_symplectic._variants)
     assert int(a.integrator._rested[0]) * sym.INLINE_REST > N
+
+
+def test_the_inline_rule_holds_its_choice_while_the_count_wavers():
+    """On above 1/16 of the particles resting, off only below 1/32: a count wavering at the threshold
+    keeps one variant (each change costs a compiled run a return to Python)."""
+    slots = (contact.SPHERE, 0, 0, 0)
+    rested = np.zeros(2, np.int64)
+    chosen = []
+    for count in (10, 70, 60, 40, 70, 30, 40, 60, 70):  # of n = 1000: 1/16 = 62.5, 1/32 = 31.25
+        rested[0] = count
+        chosen.append(sym.inline_rest_slots(slots, rested, 1000, 16)[0] == contact.SPHERE_REST)
+    assert chosen == [False, True, True, True, True, False, False, False, True]
+    rested[:] = (500, 0)  # two colliders, or a container: never inline
+    two = (contact.SPHERE, contact.PLANE_Z, 0, 0)
+    assert sym.inline_rest_slots(two, rested, 1000, 16) == two
+    container = (contact.SPHERE_INSIDE, 0, 0, 0)
+    assert sym.inline_rest_slots(container, rested, 1000, 16) == container

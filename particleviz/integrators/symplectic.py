@@ -26,8 +26,9 @@ def pack_fused(colliders: FusedColliders, dim: int) -> tuple[tuple[int, ...], np
 
 
 class SymplecticCarry(NamedTuple):
-    """Symplectic Euler's count of particles that rested in the last step ``rested`` (1,) int64: it
-    chooses the inline resting path of the next step."""
+    """Symplectic Euler's ``rested`` (2,) int64: how many particles rested in the last step and whether
+    it took the inline resting path, from which the next step's path is chosen
+    (:func:`~particleviz.kernels.symplectic.inline_rest_slots`)."""
 
     rested: np.ndarray
 
@@ -61,7 +62,7 @@ class SymplecticEuler(Integrator):
     def __init__(self) -> None:
         super().__init__()
         self._packed: tuple | None = None
-        self._rested = np.zeros(1, np.int64)
+        self._rested = np.zeros(2, np.int64)
 
     def carry(self, system, h: float) -> SymplecticCarry:
         return SymplecticCarry(self._rested)
@@ -87,7 +88,7 @@ class SymplecticEuler(Integrator):
             planes = FusedColliders.none()
         slots, table, codes, flags, rested = self.pack(planes, system.dim, system.capacity)
         # many particles rest on the only collider (an axis plane, a ball or a box): resolve them inline
-        slots = sym.inline_rest_slots(slots, int(rested[0]), b.n, self.INLINE_REST)
+        slots = sym.inline_rest_slots(slots, rested, b.n, self.INLINE_REST)
         kernel = kernels.symplectic_euler_step[(system.dim == 3, plan.mass_code, use_f, *slots)]
         bad = kernel(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, h, b.n, plan.inv_m0, table, codes,
                      float(planes.rest_speed), flags, rested)

@@ -323,8 +323,10 @@ def run_symplectic(Y, F, inv_mass, free, g, drag_k, n, inv_m0, prog, C, fcodes, 
         stats[0] = k + 1
         if bad:
             return 1
-        if REST_SWITCH and k + 1 < steps and (rested[0] * INLINE_REST > n) != REST_INLINE:
-            return SWITCH_STATUS
+        if REST_SWITCH and k + 1 < steps:  # symplectic.inline_rest_slots' rule
+            count = rested[0] * INLINE_REST
+            if (count > n or (REST_INLINE and 2 * count > n)) != REST_INLINE:
+                return SWITCH_STATUS
     return 0
 
 

@@ -98,8 +98,7 @@ def _events(Y, F, inv_mass, free, g0, g1, g2, drag_k, h, n, inv_m0, C, codes, re
     which gives the same result bit for bit without the event search (measured on a settled rain of
     10^6 drops: 11 against 60 M particle-steps/s), and with ``solid`` (SPHERE or BOX: the only collider
     is that solid) :func:`~particleviz.kernels.contact.rest_short`, which resolve_particle takes first
-    anyway; those are added to ``rested[0]``. Returns the non-finite count
-    among them."""
+    anyway; those are added to ``rested[0]``. Returns the non-finite count among them."""
     m = codes.shape[0]
     c = (C[0, 0], C[0, 1], C[0, 2], C[0, 3], C[0, 4], C[0, 5], C[0, 6], C[0, 7], C[0, 8], C[0, 9])
     bad = 0
@@ -154,13 +153,21 @@ def _solo_plane(flags: tuple[int, ...]) -> dict:
     return {"SOLO_PLANE": solo, "SOLO_AXIS": axis, "SOLO_CURVED": curved, "SOLO_SOLID": solid}
 
 
-def inline_rest_slots(slots: tuple[int, ...], rested: int, n: int, share: int) -> tuple[int, ...]:
+def inline_rest_slots(slots: tuple[int, ...], rested: Any, n: int, share: int) -> tuple[int, ...]:
     """The fused pass's slot codes for the next step: where the scene's only collider is an axis plane,
-    a solid ball or a solid box (``contact.INLINE_REST_CODES``) and more than ``1/share`` of the ``n``
-    particles rested in the last step (``rested``), its inline-rest code, else ``slots`` as they are.
-    The one rule both the per-step and the compiled paths follow."""
+    a solid ball or a solid box (``contact.INLINE_REST_CODES``), its inline-rest code once more than
+    ``1/share`` of the ``n`` particles rested in the last step, kept while more than ``1/(2 share)`` do
+    (so that a count wavering at the threshold does not change the variant every step; a compiled run
+    returns to Python at each change), else ``slots`` as they are. ``rested`` (int64 ``(2,)``): the last
+    step's count, and whether the inline code was chosen (written here). The one rule both the
+    per-step and the compiled paths follow (``run_symplectic`` applies it inside its loop)."""
     code = INLINE_REST_CODES.get(slots[0])
-    if code is None or any(slots[1:]) or not rested * share > n:
+    on = False
+    if code is not None and not any(slots[1:]):
+        count = int(rested[0]) * share
+        on = count > n or (rested[1] != 0 and 2 * count > n)
+    rested[1] = 1 if on else 0
+    if code is None or not on:
         return slots
     return (code, *slots[1:])
 
@@ -200,9 +207,10 @@ def symplectic_euler_step(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, C, code
     either by the event pass's short path (slot code ``PLANE_X/Y/Z``) or inline, branch-free, for every
     particle (slot code ``PLANE_X/Y/Z_REST``: SOLO_AXIS), the same numbers either way (up to the sign of
     a zero); likewise a solid ball or box (``SPHERE_REST``, ``BOX_REST``: SOLO_CURVED), whose inline
-    step is the function the event pass calls (:func:`~particleviz.kernels.contact.resolve_particle`);
-    ``rested`` (int64, ``(1,)``, out) counts the particles that rested this step, from which
-    the integrator picks the next step's code.
+    step takes the operations of the event pass's short way
+    (:func:`~particleviz.kernels.contact.rest_short`), so the same numbers;
+    ``rested[0]`` (int64, out) counts the particles that rested this step, from which the integrator
+    picks the next step's code (:func:`inline_rest_slots`).
 
     Returns the number of particles whose new state is not finite (the watchdog needs no extra pass; an
     integer count, because a floating-point reduction would pin the loop to scalar order).
