@@ -418,6 +418,31 @@ def _first_crossing(kind, C, j, w, P, L, from_surface):
 
 
 @njit(inline="always", **_JIT)
+def _slide(mu, a0, a1, a2, y0, y1, y2, w0, w1, w2, m0, m1, m2, below):
+    """Sustained contact's response at the end point ``y`` already on the surface (normal ``m`` there;
+    ``below``: the end point was behind it), from the contact point ``a``: the velocity ``w`` loses its
+    part into the surface, friction ``mu`` shrinks the tangential velocity by mu times that change (never
+    reversing it) and the tangential displacement since ``a`` by the same factor; a particle static
+    friction holds stays at ``a``. Branch-free. Returns ``(x0, x1, x2, v0, v1, v2)``."""
+    vn = w0 * m0 + w1 * m1 + w2 * m2
+    into = below & (vn < 0.0)
+    vi = vn if into else 0.0
+    t0 = w0 - vi * m0
+    t1 = w1 - vi * m1
+    t2 = w2 - vi * m2
+    vt = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+    scale = max(0.0, 1.0 - mu * (-vn) / vt) if (vt > 0.0) & into else 1.0
+    stuck = (scale == 0.0) & (vt > 0.0)
+    f = 1.0 - scale  # 0 unless friction acted
+    d0 = y0 - a0
+    d1 = y1 - a1
+    d2 = y2 - a2
+    dn = d0 * m0 + d1 * m1 + d2 * m2
+    return (a0 if stuck else y0 - f * (d0 - dn * m0), a1 if stuck else y1 - f * (d1 - dn * m1),
+            a2 if stuck else y2 - f * (d2 - dn * m2), scale * t0, scale * t1, scale * t2)
+
+
+@njit(inline="always", **_JIT)
 def plane_sustained(c, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, active):
     """:func:`_sustained` for the plane row ``c`` (P, N, -, k_r, mu, -), branch-free (the fused pass
     inlines it for resting and sliding particles, so they need no event pass): the end point back on the
@@ -431,28 +456,9 @@ def plane_sustained(c, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, active):
     phi = (x0 - c[0]) * n0 + (x1 - c[1]) * n1 + (x2 - c[2]) * n2
     below = (phi < 0.0) & active
     pen = phi if below else 0.0
-    y0 = x0 - pen * n0
-    y1 = x1 - pen * n1
-    y2 = x2 - pen * n2
-    vn = v0 * n0 + v1 * n1 + v2 * n2
-    into = below & (vn < 0.0)
-    vi = vn if into else 0.0
-    t0 = v0 - vi * n0
-    t1 = v1 - vi * n1
-    t2 = v2 - vi * n2
-    vt = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
-    scale = max(0.0, 1.0 - c[8] * (-vn) / vt) if (vt > 0.0) & into else 1.0
-    stuck = (scale == 0.0) & (vt > 0.0)
     phi_c = (xc0 - c[0]) * n0 + (xc1 - c[1]) * n1 + (xc2 - c[2]) * n2
-    d0 = y0 - xc0
-    d1 = y1 - xc1
-    d2 = y2 - xc2
-    dn = d0 * n0 + d1 * n1 + d2 * n2
-    f = 1.0 - scale  # 0 unless friction acted
-    return ((xc0 - phi_c * n0) if stuck else (y0 - f * (d0 - dn * n0)),
-            (xc1 - phi_c * n1) if stuck else (y1 - f * (d1 - dn * n1)),
-            (xc2 - phi_c * n2) if stuck else (y2 - f * (d2 - dn * n2)),
-            scale * t0, scale * t1, scale * t2)
+    return _slide(c[8], xc0 - phi_c * n0, xc1 - phi_c * n1, xc2 - phi_c * n2, x0 - pen * n0, x1 - pen * n1,
+                  x2 - pen * n2, v0, v1, v2, n0, n1, n2, below)
 
 
 @njit(inline="always", **_JIT)
@@ -536,31 +542,6 @@ def _on_surface(phi, un, p0, p1, p2, u0, u1, u2, size, rest_speed):
     on = (phi < 0.0) | ((phi <= ON_SURFACE * (abs(p0) + abs(p1) + abs(p2) + size))
                         & (un <= ON_SURFACE * (abs(u0) + abs(u1) + abs(u2))))
     return on & (un >= -rest_speed)
-
-
-@njit(inline="always", **_JIT)
-def _slide(mu, a0, a1, a2, y0, y1, y2, w0, w1, w2, m0, m1, m2, below):
-    """Sustained contact's response at the end point ``y`` already on the surface (normal ``m`` there;
-    ``below``: the end point was behind it), from the contact point ``a``: the velocity ``w`` loses its
-    part into the surface, friction ``mu`` shrinks the tangential velocity by mu times that change (never
-    reversing it) and the tangential displacement since ``a`` by the same factor; a particle static
-    friction holds stays at ``a``. Branch-free. Returns ``(x0, x1, x2, v0, v1, v2)``."""
-    vn = w0 * m0 + w1 * m1 + w2 * m2
-    into = below & (vn < 0.0)
-    vi = vn if into else 0.0
-    t0 = w0 - vi * m0
-    t1 = w1 - vi * m1
-    t2 = w2 - vi * m2
-    vt = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
-    scale = max(0.0, 1.0 - mu * (-vn) / vt) if (vt > 0.0) & into else 1.0
-    stuck = (scale == 0.0) & (vt > 0.0)
-    f = 1.0 - scale  # 0 unless friction acted
-    d0 = y0 - a0
-    d1 = y1 - a1
-    d2 = y2 - a2
-    dn = d0 * m0 + d1 * m1 + d2 * m2
-    return (a0 if stuck else y0 - f * (d0 - dn * m0), a1 if stuck else y1 - f * (d1 - dn * m1),
-            a2 if stuck else y2 - f * (d2 - dn * m2), scale * t0, scale * t1, scale * t2)
 
 
 @njit(inline="always", **_JIT)
