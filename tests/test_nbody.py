@@ -215,10 +215,11 @@ def test_bench_nbody_prints_both_tables(capsys):
 
 @pytest.mark.slow  # ~7 s of timing the sums at several sizes
 def test_the_sums_vectorise():
-    """The inner loops compile to packed instructions: the float32 seed 4 lanes per xmm, float64 fused
-    multiply-adds 4 lanes per ymm, and no scalar square root or divide (this machine has AVX2)."""
+    """The inner loops compile to packed instructions on whatever vector width this CPU has (AVX2 or
+    AVX-512; the machines here have had both): the float32 seed's square roots and divides cover at least
+    the kernel's lanes, float64 fused multiply-adds are packed, and no scalar square root or divide."""
     from particleviz.bench.nbody import packed_instructions
 
     for name, ops in packed_instructions().items():
-        assert ops["vsqrtps"] >= nbody.LANES // 4 and ops["vdivps"] >= nbody.LANES // 4, name
-        assert ops["vfmadd/vfnmadd...pd ymm"] > 0 and ops["scalar vsqrtsd/vdivsd"] == 0, name
+        assert ops["vsqrtps lanes"] >= nbody.LANES and ops["vdivps lanes"] >= nbody.LANES, (name, ops)
+        assert ops["vfmadd/vfnmadd...pd ymm/zmm"] > 0 and ops["scalar vsqrtsd/vdivsd"] == 0, (name, ops)

@@ -166,18 +166,32 @@ def galaxy_run(n: int, theta: float, threads: int, steps: int = 5) -> dict:
     return dict(n=sim.system.n, theta=theta, threads=threads, seconds_per_step=s)
 
 
-#: instructions counted in the compiled kernels: packed float32 seed (4 lanes in an xmm register), packed
-#: float64 arithmetic on ymm (4 lanes), and the scalar square roots and divides a scalar loop would use
-PACKED = {"vsqrtps": r"vsqrtps\s[^\n]*%xmm", "vdivps": r"vdivps\s[^\n]*%xmm",
-          "vfmadd/vfnmadd...pd ymm": r"vfn?m(?:add|sub)\d{3}pd\s[^\n]*%ymm",
-          "vmulpd ymm": r"vmulpd\s[^\n]*%ymm", "vsubpd ymm": r"vsubpd\s[^\n]*%ymm",
+#: what is counted in the compiled kernels, on whichever vector registers LLVM chose for this CPU (xmm,
+#: ymm, or zmm with AVX-512): the float32 seed's packed square roots and divides as the float32 lanes
+#: they cover (an xmm holds 4, a ymm 8, a zmm 16), float64 packed arithmetic on ymm or zmm as
+#: instructions, and the scalar float64 square roots and divides a scalar loop would use
+PACKED = {"vsqrtps lanes": r"vsqrtps\s[^\n]*%([xyz])mm", "vdivps lanes": r"vdivps\s[^\n]*%([xyz])mm",
+          "vfmadd/vfnmadd...pd ymm/zmm": r"vfn?m(?:add|sub)\d{3}pd\s[^\n]*%[yz]mm",
+          "vmulpd ymm/zmm": r"vmulpd\s[^\n]*%[yz]mm", "vsubpd ymm/zmm": r"vsubpd\s[^\n]*%[yz]mm",
           "scalar vsqrtsd/vdivsd": r"v(?:sqrt|div)sd\s"}
+#: float32 lanes of a register by its letter
+_PS_LANES = {"x": 4, "y": 8, "z": 16}
+
+
+def _count(pattern: str, asm: str) -> int:
+    """Matches of ``pattern`` in ``asm``; a pattern with a group (the register letter) counts float32
+    lanes instead."""
+    import re
+
+    found = re.findall(pattern, asm)
+    if re.compile(pattern).groups:
+        return sum(_PS_LANES[r] for r in found)
+    return len(found)
 
 
 def packed_instructions() -> dict[str, dict[str, int]]:
-    """Counts of packed float instructions on ymm/zmm registers in the machine code of the direct sum's
-    kernel and the tree's list sum (fresh, uncached compiles of the same source; numba's inspect_asm)."""
-    import re
+    """Counts of :data:`PACKED` in the machine code of the direct sum's kernel and the tree's list sum
+    (fresh, uncached compiles of the same source; numba's inspect_asm)."""
     import types
 
     from numba import njit as _njit
@@ -199,7 +213,7 @@ def packed_instructions() -> dict[str, dict[str, int]]:
         kernel = _njit(nogil=True, error_model="numpy", fastmath={"contract"})(copy)
         kernel(*args)
         asm = kernel.inspect_asm(kernel.signatures[0])
-        out[name] = {op: len(re.findall(pattern, asm)) for op, pattern in PACKED.items()}
+        out[name] = {op: _count(pattern, asm) for op, pattern in PACKED.items()}
     return out
 
 

@@ -8,8 +8,8 @@ potential energy ``-G/2 sum_i m_i phi_i``.
 **Blocked direct sum.** Positions and masses are copied into padded structure-of-arrays vectors. Targets
 are taken ``LANES`` at a time; for each source ``j`` (ascending) every lane adds its own term, so a lane's
 sum runs over ``j = 0 .. n-1`` in the same order as a plain scalar loop and the lanes are independent:
-the lane loop vectorises (packed ``vsqrtps``/``vdivps`` and ``vfmadd...pd`` on ``ymm`` here) with no
-reordering of any sum. Parallel runs split the target blocks between threads, so results are
+the lane loop vectorises (packed ``vsqrtps``/``vdivps`` and ``vfmadd...pd`` on ``ymm``, ``zmm`` with
+AVX-512) with no reordering of any sum. Parallel runs split the target blocks between threads, so results are
 bit-identical for any thread count.
 
 **Inverse square root.** ``1/sqrt(r2)`` is seeded in float32 (one correctly rounded ``sqrt`` and divide,
