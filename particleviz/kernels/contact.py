@@ -309,10 +309,10 @@ def _root(kind, C, j, w, P, a, fa, b, fb):
     """The crossing in ``[a, b]`` (``fa >= 0 > fb``), by Newton's method on phi along the path kept inside
     the bracket (bisection where a step leaves it); returns a time on the allowed side (phi >= 0) within
     :data:`ROOT_WIDTH` (relative) of the root. Each step moves at least half that width, so a converged
-    iterate steps across the root and closes the bracket: 3-5 evaluations where the Illinois method took
-    ~12. From a start exactly on the surface (``fa == 0``): the start itself when the path is not moving
-    away from the surface there, else bisection to where it comes back (resting particles take the first
-    answer at once)."""
+    iterate steps across the root and closes the bracket: ~4 evaluations a crossing where the Illinois
+    method took ~20 (50 drops landing on a plane). From a start exactly on the surface (``fa == 0``):
+    the start itself when the path is not moving away from the surface there, else bisection to where it
+    comes back (resting particles take the first answer at once)."""
     if fa == 0.0:
         x0, v0 = _at(P[0, 0], P[0, 1], P[0, 2], P[0, 3], a)
         x1, v1 = _at(P[1, 0], P[1, 1], P[1, 2], P[1, 3], a)
