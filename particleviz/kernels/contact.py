@@ -570,11 +570,11 @@ def sphere_rest_step(c, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, rest_spe
     """Resting and sliding on the solid ball ``c`` (centre, -, radius, k_r, mu) when it is the only
     collider: what :func:`resolve_particle` gives a step from ``(p, u)`` to the collision-free end
     ``(x, w)`` that starts in sustained contact (:func:`_on_surface`), branch-free (the fused pass
-    computes it for every particle; resolve_particle calls it too, and for a start in the ball the
-    event search gives the same numbers bit for bit). The start and the end move out along the start's
-    normal by its depth, then :func:`sphere_settle`. Three square roots and three divisions. Returns
-    ``(rests, x0, x1, x2, v0, v1, v2)``: where ``rests`` and ``active`` the resolved state, else the
-    input unchanged."""
+    computes it for every particle; the event passes' :func:`rest_short` takes the same operations, and
+    for a start in the ball the event search gives the same numbers bit for bit). The start and the end
+    move out along the start's normal by its depth, then :func:`sphere_settle`. Three square roots and
+    three divisions. Returns ``(rests, x0, x1, x2, v0, v1, v2)``: where ``rests`` and ``active`` the
+    resolved state, else the input unchanged."""
     q0 = p0 - c[0]
     q1 = p1 - c[1]
     q2 = p2 - c[2]

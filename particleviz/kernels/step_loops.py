@@ -77,7 +77,7 @@ from .state import (
     velocity_verlet_kick,
     velocity_verlet_kick_drift,
 )
-from .symplectic import INLINE_REST, symplectic_euler_step
+from .symplectic import INLINE_REST, inline_rest_due, symplectic_euler_step
 
 # the serial variants of the per-step kernels (a compiled loop never launches threads)
 _rk4_combine = rk4_combine.serial
@@ -323,9 +323,8 @@ def run_symplectic(Y, F, inv_mass, free, g, drag_k, n, inv_m0, prog, C, fcodes, 
         stats[0] = k + 1
         if bad:
             return 1
-        if REST_SWITCH and k + 1 < steps:  # symplectic.inline_rest_slots' rule
-            count = rested[0] * INLINE_REST
-            if (count > n or (REST_INLINE and 2 * count > n)) != REST_INLINE:
+        if REST_SWITCH and k + 1 < steps:  # the rule of symplectic.inline_rest_slots
+            if inline_rest_due(rested[0], n, INLINE_REST, REST_INLINE) != REST_INLINE:
                 return SWITCH_STATUS
     return 0
 

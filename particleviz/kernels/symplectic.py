@@ -16,6 +16,7 @@ from __future__ import annotations
 from typing import Any
 
 from numba import njit, prange
+from numba.extending import register_jitable
 
 from . import contact
 from ._compile import _JIT, salted, specialised
@@ -119,9 +120,12 @@ def _events(Y, F, inv_mass, free, g0, g1, g2, drag_k, h, n, inv_m0, C, codes, re
         x0, x1, x2, w0, w1, w2 = kick_drift(p0, p1, p2, u0, u1, u2, f0, f1, f2, g0, g1, g2, drag_k, im, True,
                                             h)
         if solo:
-            q = plane_rests(c, p0, p1, p2, u0, u1, u2, rest_speed)
-            r0 = plane_rest_step(c, p0, p1, p2, x0, x1, x2, w0, w1, w2, q[1], q[0])
-            s = (q[0], r0[0], r0[1], r0[2], r0[3], r0[4], r0[5])
+            rests, phi_start = plane_rests(c, p0, p1, p2, u0, u1, u2, rest_speed)
+            if rests:
+                q = plane_rest_step(c, p0, p1, p2, x0, x1, x2, w0, w1, w2, phi_start, True)
+                s = (True, q[0], q[1], q[2], q[3], q[4], q[5])
+            else:
+                s = (False, x0, x1, x2, w0, w1, w2)
         elif solid != NO_COLLIDER:  # resolve_particle's own first test, taken here to count it
             s = rest_short(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, rest_speed)
         else:
@@ -153,6 +157,15 @@ def _solo_plane(flags: tuple[int, ...]) -> dict:
     return {"SOLO_PLANE": solo, "SOLO_AXIS": axis, "SOLO_CURVED": curved, "SOLO_SOLID": solid}
 
 
+@register_jitable
+def inline_rest_due(count, n, share, on):
+    """Whether the next step takes the inline resting path, from the last step's ``count`` of rested
+    particles of ``n`` and whether it took it (``on``): more than ``1/share`` rested, or more than
+    ``1/(2 share)`` while on. Plain Python from :func:`inline_rest_slots`, compiled inside
+    ``run_symplectic``'s loop: one rule for both paths."""
+    return count * share > n or (on and 2 * count * share > n)
+
+
 def inline_rest_slots(slots: tuple[int, ...], rested: Any, n: int, share: int) -> tuple[int, ...]:
     """The fused pass's slot codes for the next step: where the scene's only collider is an axis plane,
     a solid ball or a solid box (``contact.INLINE_REST_CODES``), its inline-rest code once more than
@@ -162,10 +175,7 @@ def inline_rest_slots(slots: tuple[int, ...], rested: Any, n: int, share: int) -
     step's count, and whether the inline code was chosen (written here). The one rule both the
     per-step and the compiled paths follow (``run_symplectic`` applies it inside its loop)."""
     code = INLINE_REST_CODES.get(slots[0])
-    on = False
-    if code is not None and not any(slots[1:]):
-        count = int(rested[0]) * share
-        on = count > n or (rested[1] != 0 and 2 * count > n)
+    on = code is not None and not any(slots[1:]) and inline_rest_due(int(rested[0]), n, share, rested[1] != 0)
     rested[1] = 1 if on else 0
     if code is None or not on:
         return slots
