@@ -101,7 +101,9 @@ class Simulation:
         self._reset_requested = threading.Event()
         self._program: compiled_run.Program | None = None
         self._program_key: tuple | None = None
-        self._chunk_cap = 64  # steps per compiled chunk, adapted to last at most MAX_CHUNK_SECONDS
+        # steps per compiled chunk, adapted to last at most MAX_CHUNK_SECONDS; the first is one step, as
+        # its time is unknown (a first run's kernels may run as Python: see kernels.interpreted)
+        self._chunk_cap = 1
 
     def _checked_emitters(self, emitters: Iterable) -> list:
         from .emitters import Emitter

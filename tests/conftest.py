@@ -10,7 +10,13 @@ first, as xdist orders them by default.
 
 from __future__ import annotations
 
+import os
+
 import pytest
+
+# the suite's runs compile in their own process, as numba does: a first run's background compile
+# (particleviz.cli.background) has its own tests, which ask for it
+os.environ["PARTICLEVIZ_COMPILE"] = "wait"
 
 #: the first files, in the order the workers take them (xdist hands each worker two files to start)
 FIRST = ("test_colliders.py", "test_nbody.py", "test_integrators.py", "test_forces.py")

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 from typing import NoReturn
 
+from . import background
 from .errors import CliError
 
 
@@ -140,6 +141,10 @@ def _add_run_arguments(run: argparse.ArgumentParser) -> None:
     run.add_argument("--force", action="store_true",
                      help="overwrite output files that exist and are not recordings of their format")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.add_argument("--compile", choices=background.CHOICES, default=background.default_mode(),
+                     help="kernels missing from numba's cache: compiled by a background process while "
+                     "this run steps their Python code (background, the default), or compiled here "
+                     f"first (wait); default from ${background.ENV}")
     run.add_argument("--keep-serving", action="store_true",
                      help="with --serve: keep the page up after the run until Ctrl-C")
 

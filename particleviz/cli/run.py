@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 from .. import scenes
 from ..record.base import Frame, SceneInfo, Sink
+from . import background
 from .errors import CliError, RunFailed, user_traceback
 from .paths import Output, check_host, file_size, make_parents, run_outputs
 from .scene import build_scene, load_scene, scene_params
@@ -23,6 +24,7 @@ from .stop import StopRequest, describe_stop, stop_exit_status, stop_viewer
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..errors import RecordingError, StabilityError
+    from ..kernels.interpreted import Background
     from ..record.viser_sink import ViserSink
     from ..simulation import RunSummary, Simulation
 
@@ -76,6 +78,18 @@ def cmd_run(args: argparse.Namespace) -> int:
     name = scenes.scene_name(args.scene)
     params = scene_params(module, args.scene, args.set)
     outputs = _check_options(args, name)
+    compiling = background.arm_for(args)
+    try:
+        return _run(module, name, params, outputs, args, compiling)
+    finally:
+        if compiling is not None:
+            from ..kernels import interpreted
+
+            interpreted.disarm()
+
+
+def _run(module: ModuleType, name: str, params: dict[str, Any], outputs: list[Output],
+         args: argparse.Namespace, compiling: Background | None) -> int:
     sim = _build_simulation(module, name, args, params)
     _warn_if_unstable(sim)
     steps, every = _run_length(args, module)
@@ -90,7 +104,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             summary = _simulate(sim, args, steps, every, recorders, stop)
         except KeyboardInterrupt:  # a stop request: the recordings are closed, the live view stopped
             return _interrupted(sim, stop, recorders)
-    _report_done(summary)
+    _report_done(summary, background.describe(compiling))
     if recorders.viewer is not None and args.keep_serving:
         recorders.viewer.wait()  # prints the URL, serves until Ctrl-C, then stops the server
     return 0
@@ -229,12 +243,12 @@ def _interrupted(sim: Simulation, stop: StopRequest, recorders: _Recorders) -> i
     return stop_exit_status(signum)
 
 
-def _report_done(summary: RunSummary) -> None:
+def _report_done(summary: RunSummary, background_said: str = "") -> None:
     # the one-off compile of a scene's first run on this machine is said apart, not counted in the rate
     compiling = summary.compile_time if summary.compile_time >= 0.05 else 0.0
     rate = summary.steps / max(summary.wall_time - compiling, 1e-9)
     once = (f"; {compiling:.1f} s of it compiling kernels, once: numba caches them" if compiling else "")
     print(f"done: {summary.steps} steps, {summary.sim_time:.4g} s simulated in {summary.wall_time:.2f} s "
-          f"wall ({rate:,.0f} steps/s{once}), {summary.frames} frames", flush=True)
+          f"wall ({rate:,.0f} steps/s{once}{background_said}), {summary.frames} frames", flush=True)
     for path in summary.outputs:
         print(f"  wrote {path} ({file_size(path)})", flush=True)

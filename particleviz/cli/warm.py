@@ -61,7 +61,7 @@ def cmd_warm(args: argparse.Namespace) -> int:
 def _run_scene(name: str, tmp: Path) -> tuple[bool, float, float | None, str]:
     """``particleviz run NAME`` into ``tmp``: (ok, wall seconds, compile seconds it reported, error)."""
     cmd = [sys.executable, "-m", "particleviz", "run", name, "--rrd", str(tmp / f"{name}.rrd"),
-           "--mcap", str(tmp / f"{name}.mcap"), "--no-progress"]
+           "--mcap", str(tmp / f"{name}.mcap"), "--no-progress", "--compile", "wait"]
     start = time.perf_counter()
     r = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True, text=True, check=False)
     seconds = time.perf_counter() - start

@@ -19,6 +19,9 @@ from numba.core import event
 
 _lock = threading.Lock()
 _total = [0.0]
+#: perf_counter() when the last outermost compile ended (this module's import before any), and the depth
+_last = [time.perf_counter()]
+_depth = [0]
 
 
 class _CompileListener(event.Listener):
@@ -32,12 +35,15 @@ class _CompileListener(event.Listener):
         if self._depth == 0:
             self._start = time.perf_counter()
         self._depth += 1
+        _depth[0] = self._depth
 
     def on_end(self, event: event.Event) -> None:
         self._depth -= 1
+        _depth[0] = self._depth
         if self._depth == 0:
             with _lock:
-                _total[0] += time.perf_counter() - self._start
+                _last[0] = time.perf_counter()
+                _total[0] += _last[0] - self._start
 
 
 event.register("numba:compile", _CompileListener())
@@ -47,3 +53,9 @@ def compile_seconds() -> float:
     """Wall-clock seconds spent compiling kernels since this module was imported (monotonic)."""
     with _lock:
         return _total[0]
+
+
+def idle_seconds() -> float:
+    """Seconds since the last compile ended (since this module's import if none has), 0 while one runs."""
+    with _lock:
+        return 0.0 if _depth[0] else time.perf_counter() - _last[0]
