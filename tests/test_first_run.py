@@ -40,7 +40,8 @@ SCENE = textwrap.dedent("""
                                           stiffness=50.0, damping=0.1))
         system.add_collider(pv.Plane(point=(0, 0, 0), normal=(0, 0, 1), restitution=0.5, friction=0.3))
         system.add_collider(pv.Sphere(center=(0, 0, 1), radius=0.5, restitution=0.8, friction=0.2))
-        system.add_collider(pv.Box(lower=(0.3, 0.3, 0.0), upper=(0.9, 0.9, 0.6), restitution=0.2, friction=0.5))
+        system.add_collider(pv.Box(lower=(0.3, 0.3, 0.0), upper=(0.9, 0.9, 0.6), restitution=0.2,
+                                   friction=0.5))
         return pv.Simulation(system, integrator, 1 / 200)
 """)
 

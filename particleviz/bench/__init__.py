@@ -1,5 +1,5 @@
 """Benchmarks: ``particleviz bench accuracy|stability|energy|constraints|contact|speed|peers|small|nbody|
-recording|mcap-writers [options]``.
+recording|mcap-writers|first-run [options]``.
 
 - ``accuracy``: work against error of every integrator and scipy's solve_ivp (:mod:`.accuracy`).
 - ``stability``: stability limits, stiffness sweeps, long-run drift, collision stress (:mod:`.stability`).
@@ -14,6 +14,8 @@ recording|mcap-writers [options]``.
 - ``nbody``: n-body gravity, previous gather against the blocked direct sum and Barnes-Hut (:mod:`.nbody`).
 - ``recording``: cost of recording sinks against a physics step (:mod:`.recording`).
 - ``mcap-writers``: MCAP writer comparison (:mod:`.mcap_writers`).
+- ``first-run``: ``particleviz run`` on an empty numba cache, compiling in the background or first
+  (:mod:`.first_run`).
 
 Each takes ``--help``. Modules are imported only when their benchmark runs.
 """
@@ -35,6 +37,7 @@ BENCHMARKS = {
     "nbody": "nbody",
     "recording": "recording",
     "mcap-writers": "mcap_writers",
+    "first-run": "first_run",
 }
 
 

@@ -78,10 +78,10 @@ def describe(background: Background | None) -> str:
     if background.returncode:
         return (f"; {said}; the compiling process failed (exit {background.returncode}), so the rest "
                 "compiled here")
-    if background.interpreting:
+    if background.compiling:
         pid = background.process.pid
         return f"; {said} while another process compiles them (pid {pid}, for the next run)"
-    return f"; {said} until another process had compiled them"
+    return f"; {said} while another process compiled them"
 
 
 #: the compiling process stops once it has compiled nothing for this many seconds: by then its run, compiled,

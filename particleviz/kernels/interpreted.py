@@ -35,7 +35,8 @@ PROBE_EVERY = 0.5
 
 #: numba's dispatcher class, untyped: what is patched and read here is outside numba's type stubs
 _DISPATCHER: Any = Dispatcher
-_original_compile_for_args = _DISPATCHER._compile_for_args
+# numba's dispatcher calls this method for a call whose argument types have no compiled code yet
+_original_compile_for_args = _DISPATCHER._compile_for_args  # private: the hook's fallback (numba's own)
 
 
 @dataclass
@@ -60,11 +61,6 @@ class Background:
     _done: threading.Event = field(default_factory=threading.Event)
     _lock: threading.Lock = field(default_factory=threading.Lock)
     _pending: dict[int, tuple[Callable, float]] = field(default_factory=dict)
-
-    @property
-    def interpreting(self) -> int:
-        """How many kernels still run as Python (0: every kernel called runs compiled now)."""
-        return len(self._pending)
 
     @property
     def compiling(self) -> bool:
@@ -132,14 +128,18 @@ def arm(spawn: Callable[[], Any]) -> Background:
     disarm()
     background = Background(spawn)
     _armed.append(background)
-    _DISPATCHER._compile_for_args = _compile_for_args
+    _install(_compile_for_args)
     return background
 
 
 def disarm() -> None:
     """Back to numba's own behaviour: a call without compiled code compiles (the process keeps running)."""
     _armed.clear()
-    _DISPATCHER._compile_for_args = _original_compile_for_args
+    _install(_original_compile_for_args)
+
+
+def _install(hook: Callable) -> None:
+    _DISPATCHER._compile_for_args = hook  # private: what a call without compiled code runs (see arm)
 
 
 def _compile_for_args(self: Dispatcher, *args, **kws):
@@ -159,9 +159,9 @@ def in_cache(dispatcher: Any, signature: tuple) -> bool:
     try:
         if signature in dispatcher.overloads:
             return True
-        cache = dispatcher._cache
-        key = cache._index_key(signature, dispatcher.targetctx.codegen())
-        return key in cache._cache_file._load_index()
+        cache = dispatcher._cache  # private: numba has no public "is this in the cache" (see above)
+        key = cache._index_key(signature, dispatcher.targetctx.codegen())  # private: numba's index key
+        return key in cache._cache_file._load_index()  # private: the index numba's compile reads first
     except Exception:  # noqa: BLE001 - numba's private cache API moved: fall back to numba's behaviour
         return True
 
