@@ -298,7 +298,8 @@ class Simulation:
         return self._y0
 
     def run(self, steps: int | None = None, duration: float | None = None, sinks: Sequence[Sink] = (),
-            every: int = 1, progress: bool = False) -> RunSummary:
+            every: int = 1, progress: bool = False, *,
+            check: Callable[[Simulation], None] | None = None) -> RunSummary:
         """Run ``steps`` steps (or ``duration`` seconds), writing every ``every``-th step to ``sinks``.
 
         Frame 0 (the initial state) is written too. Sinks are always closed, also when the run raises,
@@ -310,6 +311,11 @@ class Simulation:
         emitters or constraints), the steps between two frames run in one compiled call (in chunks of at
         most ~0.2 s, so Ctrl-C and reset requests are seen), with the same results bit for bit as
         :meth:`step` in a loop; :meth:`compiled_reason` says why a scene steps in Python instead.
+
+        ``check(simulation)``, if given, is called before every step or compiled chunk; it may raise to
+        end the run (the sinks are closed as for any failure), e.g. ``KeyboardInterrupt`` once a stop was
+        requested. Unlike a controller it must not change the scene, and the run keeps its compiled
+        chunks.
         """
         total = _total_steps(steps, duration, self.dt)
         every = _checked_every(every)
@@ -329,6 +335,8 @@ class Simulation:
                 # all the steps up to the next frame in one compiled chunk where the scene allows it
                 stop = min(total, (k // every + 1) * every) if sinks else total
                 before = self.step_count
+                if check is not None:
+                    check(self)
                 n = self._advance_noting_step(stop - k)
                 # a reset (a viewer's Reset) happens before the advance's steps and sets step_count back:
                 # the run's budget restarts, counting the n steps taken since the reset

@@ -441,3 +441,41 @@ def test_the_summary_counts_kernel_compiles_apart_from_the_simulation():
     assert pull.signatures  # it was compiled during the run, and only then
     second = sim.run(steps=10)
     assert second.compile_time == 0.0
+
+
+def _check_rope() -> pv.Simulation:
+    from particleviz.scenes import rope
+
+    return rope.build(links=10)
+
+
+def test_a_runs_check_is_called_between_compiled_chunks_and_can_end_the_run(tmp_path):
+    """``run(check=...)`` (what ``particleviz run`` stops with) keeps the compiled chunks: a rope run of
+    300 steps recorded every 30 calls it once a chunk (at least once a frame, far fewer than 300 times),
+    with the same positions bit for bit as the run without it; a controller instead is called every
+    step. A check that raises ends the run there, its recording closed with the frames before."""
+    from particleviz.record import RerunSink, load_recording
+
+    plain, checked, controlled = _check_rope(), _check_rope(), _check_rope()
+    assert checked.compiled_reason() is None
+    plain.run(steps=300, every=30, sinks=[RerunSink(str(tmp_path / "a.rrd"))])
+    calls = []
+    checked.run(steps=300, every=30, sinks=[RerunSink(str(tmp_path / "b.rrd"))],
+                check=lambda sim: calls.append(sim.step_count))
+    assert 10 <= len(calls) < 100 and calls[0] == 0
+    assert np.array_equal(plain.system.positions, checked.system.positions)
+    stepped = []
+    controlled.add_controller(lambda sim: stepped.append(sim.step_count))
+    controlled.run(steps=300, every=30)
+    assert len(stepped) == 300
+
+    def stop_at_150(sim: pv.Simulation) -> None:
+        if sim.step_count >= 150:
+            raise KeyboardInterrupt
+
+    stopped = _check_rope()
+    with pytest.raises(KeyboardInterrupt):
+        stopped.run(steps=300, every=30, sinks=[RerunSink(str(tmp_path / "c.rrd"))], check=stop_at_150)
+    assert stopped.step_count == 150
+    _, frames = load_recording(tmp_path / "c.rrd")
+    assert [f.step for f in frames] == list(range(0, 151, 30))

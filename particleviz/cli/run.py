@@ -96,7 +96,6 @@ def _run(module: ModuleType, name: str, params: dict[str, Any], outputs: list[Ou
     recorders = _open_recorders(args, outputs)
     _announce(sim, name, params, args, steps, every, recorders.files)
     stop = StopRequest(recorders.viewer)
-    sim.controllers.insert(0, stop.check)
     # the handlers stay until what the closed recordings hold is said: a signal while the run stops, the
     # recordings close or the message is printed only says "please wait" (see StopRequest)
     with stop:
@@ -204,7 +203,7 @@ def _simulate(sim: Simulation, args: argparse.Namespace, steps: int | None, ever
             # a blowing-up state overflows float32 in the recorders: those values are stored as inf
             warnings.filterwarnings("ignore", "overflow encountered in cast", RuntimeWarning)
             return sim.run(steps=steps, duration=args.duration, sinks=stop.bracket(recorders.sinks),
-                           every=every, progress=progress)
+                           every=every, progress=progress, check=stop.check)
     except (StabilityError, RecordingError) as exc:
         stop_viewer(recorders.viewer)
         raise RunFailed(_failure_message(exc, sim, recorders)) from None

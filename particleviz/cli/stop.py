@@ -1,8 +1,8 @@
 """Stopping a command cleanly on SIGINT (Ctrl-C), SIGTERM or SIGHUP, and what it then says and returns.
 
-``particleviz run`` stops at the next step boundary (:class:`StopRequest`), so every recording is
-closed whole; ``particleviz sweep`` treats SIGTERM and SIGHUP as Ctrl-C (:class:`TerminateAsInterrupt`).
-Either exits with 128 + the signal's number.
+``particleviz run`` stops at the next step or compiled chunk (:class:`StopRequest`), so every
+recording is closed whole; ``particleviz sweep`` treats SIGTERM and SIGHUP as Ctrl-C
+(:class:`TerminateAsInterrupt`). Either exits with 128 + the signal's number.
 """
 
 from __future__ import annotations
@@ -28,15 +28,16 @@ _Handler: TypeAlias = Callable[[int, FrameType | None], Any] | int | signal.Hand
 
 class StopRequest:
     """SIGINT/SIGTERM/SIGHUP (the terminal or ssh session closed) while a run is going: stop cleanly at
-    the next step boundary.
+    the next step boundary (the next compiled chunk's, at most ~0.2 s away, where the run takes them).
 
-    The handler only sets a flag (and unpauses a paused live view); a controller that runs before every
-    step raises ``KeyboardInterrupt`` there, so no sink is ever interrupted half-way through a frame and
-    ``Simulation.run`` closes every recording. A second signal raises at once when it lands in a step
-    (a slow force field, say), but never inside a sink nor once the run is stopping: while a sink opens,
-    takes a frame or closes (between :meth:`bracket`'s two markers), and while a ``KeyboardInterrupt`` is
-    already on its way to the close, a signal only says "please wait". So any number of signals leave
-    whole files holding exactly the frames the command reports; only SIGKILL cuts them short.
+    The handler only sets a flag (and unpauses a paused live view); the run's ``check`` (see
+    :meth:`~particleviz.Simulation.run`), called before every step or chunk, raises ``KeyboardInterrupt``
+    there, so no sink is ever interrupted half-way through a frame and ``Simulation.run`` closes every
+    recording. A second signal raises at once when it lands in a step (a slow force field, say), but never
+    inside a sink nor once the run is stopping: while a sink opens, takes a frame or closes (between
+    :meth:`bracket`'s two markers), and while a ``KeyboardInterrupt`` is already on its way to the close,
+    a signal only says "please wait". So any number of signals leave whole files holding exactly the
+    frames the command reports; only SIGKILL cuts them short.
     """
 
     SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
@@ -103,7 +104,7 @@ class StopRequest:
             pass
 
     def check(self, _sim: object) -> None:
-        """A simulation controller: raises ``KeyboardInterrupt`` once a stop was requested."""
+        """``Simulation.run``'s check: raises ``KeyboardInterrupt`` once a stop was requested."""
         if self.signum is not None:
             raise KeyboardInterrupt
 
