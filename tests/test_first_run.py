@@ -146,3 +146,18 @@ def _alive(pid: int) -> bool:
     except ProcessLookupError:
         return False
     return Path(f"/proc/{pid}").exists() and "Z" not in Path(f"/proc/{pid}/stat").read_text().split()[2]
+
+
+def test_an_unknown_compile_mode_in_the_environment_is_an_error_naming_it(monkeypatch, tmp_path):
+    """``PARTICLEVIZ_COMPILE=soon`` is refused before anything runs, with one line naming the variable."""
+    from particleviz.cli import main
+    from particleviz.cli.errors import CliError
+
+    monkeypatch.setenv("PARTICLEVIZ_COMPILE", "soon")
+    with pytest.raises(CliError, match=r"\$PARTICLEVIZ_COMPILE must be one of background, wait, got 'soon'"):
+        from particleviz.cli.parser import build_parser
+        from particleviz.cli.run import cmd_run
+
+        cmd_run(build_parser().parse_args(["run", "rope", "--steps", "3", "--rrd", str(tmp_path / "r.rrd")]))
+    assert not (tmp_path / "r.rrd").exists()
+    assert main(["run", "rope", "--steps", "3", "--rrd", str(tmp_path / "r.rrd")]) == 2

@@ -20,6 +20,8 @@ import threading
 import time
 from typing import TYPE_CHECKING
 
+from .errors import CliError
+
 if TYPE_CHECKING:  # pragma: no cover
     from ..kernels.interpreted import Background
 
@@ -30,14 +32,15 @@ CHOICES = ("background", "wait")
 
 
 def default_mode() -> str:
-    """``--compile``'s default: ``$PARTICLEVIZ_COMPILE`` when it is one of :data:`CHOICES`, else
+    """``--compile``'s default: ``$PARTICLEVIZ_COMPILE`` if set (checked by :func:`arm_for`), else
     ``background``."""
-    mode = os.environ.get(ENV, "")
-    return mode if mode in CHOICES else "background"
+    return os.environ.get(ENV) or "background"
 
 
 def arm_for(args: argparse.Namespace) -> Background | None:
     """Arm the interpreted first run for ``particleviz run``'s ``args`` (None with ``--compile wait``)."""
+    if args.compile not in CHOICES:  # only the environment's default can be other than a choice
+        raise CliError(f"${ENV} must be one of {', '.join(CHOICES)}, got {args.compile!r}")
     if args.compile != "background":
         return None
     from ..kernels import interpreted
