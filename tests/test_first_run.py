@@ -161,3 +161,40 @@ def test_an_unknown_compile_mode_in_the_environment_is_an_error_naming_it(monkey
         cmd_run(build_parser().parse_args(["run", "rope", "--steps", "3", "--rrd", str(tmp_path / "r.rrd")]))
     assert not (tmp_path / "r.rrd").exists()
     assert main(["run", "rope", "--steps", "3", "--rrd", str(tmp_path / "r.rrd")]) == 2
+
+
+#: a slow interpreted call (here every call: SLOW_CALL = 0) makes the next call wait for the compiling
+#: process, then compile in the process: nothing else than numba's own behaviour is left
+SLOW_CHILD = textwrap.dedent("""
+    import json, subprocess, sys
+    import numpy as np
+    from particleviz import kernels
+    from particleviz.kernels import interpreted
+    from particleviz.kernels.compile_clock import compile_seconds
+
+    interpreted.SLOW_CALL = 0.0
+    ends = lambda: subprocess.Popen([sys.executable, "-c", "import time; time.sleep(2)"])
+    background = interpreted.arm(ends)
+    y = np.zeros((2, 3, 4))
+    y[1, 2, 3] = np.nan
+    first = kernels.count_nonfinite(y, 4)
+    before = compile_seconds()
+    second = kernels.count_nonfinite(y, 4)
+    print(json.dumps({"first": first, "second": second, "calls": background.calls,
+                      "waited": background.waited, "before": before, "after": compile_seconds(),
+                      "slow": background.slow}))
+""")
+
+
+def test_after_a_slow_interpreted_call_the_run_waits_for_the_compiler_then_compiles(tmp_path):
+    """The first call runs as Python (and is "slow"); the second waits for the compiling process to end
+    (2 s) and then compiles here. Both count the one non-finite entry."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    r = subprocess.run([sys.executable, "-c", SLOW_CHILD], capture_output=True, text=True, env=env,
+                       timeout=300, check=False)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["first"] == out["second"] == 1
+    assert out["calls"] == 1 and out["slow"]
+    assert out["waited"] > 1.0
+    assert out["before"] == 0.0 and out["after"] > 0.0
