@@ -3,7 +3,8 @@
 - **rope**: the rope scene with 20 links (21 particles, two spring sets, gravity, drag, a ground plane
   with friction): microseconds per step of ``Simulation.run`` (the steps between frames in one compiled
   call) against the per-step path (``Simulation.step`` in a Python loop, what ``run`` did before), for
-  symplectic Euler, RK4 and Verlet at the scene's dt;
+  symplectic Euler, RK4 and Verlet at the scene's dt; and under RK4 against a hand-written numba loop of
+  the same forces (:mod:`.peer_rope`), in interleaved rounds;
 - **chain**: 200 particles hanging on damped springs (ks 2000 N/m, kd 0.5 kg/s, 10 g each, top pinned,
   pushed sideways), T = 1 s: the wall time to reach a final position error <= 1e-6 m (max over particles,
   against scipy DOP853 at rtol = atol = 1e-12) for particleviz DOP853 (compiled run, and the per-step
@@ -71,6 +72,35 @@ def rope_rows(repeats: int = 5, steps: int = 2000) -> list[dict]:
                      "compiled_cpu_us": best["c_cpu"] * 1e6, "per_step_cpu_us": best["s_cpu"] * 1e6,
                      "bit_identical": same, "reason": compiled.compiled_reason()})
     return rows
+
+
+def hand_written_rk4(repeats: int = 5, steps: int = 2000) -> dict:
+    """The rope under RK4: particleviz's compiled ``run`` against the hand-written numba loop
+    (:mod:`.peer_rope`), rounds interleaved: best microseconds per step of each (wall and thread CPU),
+    and the largest position difference after 0.3 s, before the rope can reach the ground (where the
+    two contact treatments differ)."""
+    from particleviz.scenes import rope
+
+    from . import peer_rope
+
+    h = 1 / 500
+    peer_rope.run(peer_rope.rope_arrays(20), h, 10)  # compile (or load from the cache)
+    best = {"p": np.inf, "h": np.inf, "p_cpu": np.inf, "h_cpu": np.inf}
+    for _ in range(repeats):
+        sim = rope.build(integrator="rk4", links=20)
+        sim.run(steps=50)  # its chunk size settles
+        arrays = peer_rope.rope_arrays(20)
+        for key, fn in (("p", lambda sim=sim: sim.run(steps=steps)),
+                        ("h", lambda arrays=arrays: peer_rope.run(arrays, h, steps))):
+            wall, cpu = _per_step(fn, steps)
+            best[key], best[key + "_cpu"] = min(best[key], wall), min(best[key + "_cpu"], cpu)
+    sim = rope.build(integrator="rk4", links=20)
+    sim.run(steps=150)
+    arrays = peer_rope.rope_arrays(20)
+    peer_rope.run(arrays, h, 150)
+    return {"particleviz_us": best["p"] * 1e6, "hand_us": best["h"] * 1e6,
+            "particleviz_cpu_us": best["p_cpu"] * 1e6, "hand_cpu_us": best["h_cpu"] * 1e6,
+            "difference_m": float(np.abs(arrays["x"].T - sim.system.positions).max())}
 
 
 # ---------------------------------------------------------------------------------------------- chain
@@ -296,6 +326,13 @@ def main(argv: list[str] | None = None) -> int:
               f"  {r['bit_identical']}" + (f"  (not compiled: {r['reason']})" if r["reason"] else ""))
     print("(best of the repeats; CPU time excludes the time the thread waited for a core on a shared "
           "machine)")
+    hw = hand_written_rk4(args.repeats, args.steps)
+    print(f"\nrope under rk4 against a hand-written numba loop (bench/peer_rope.py; the same forces, "
+          f"positions {hw['difference_m']:.1e} m apart after 0.3 s):")
+    ratio, cpu_ratio = hw["particleviz_us"] / hw["hand_us"], hw["particleviz_cpu_us"] / hw["hand_cpu_us"]
+    print(f"  particleviz compiled run {hw['particleviz_us']:.2f} us per step "
+          f"(CPU {hw['particleviz_cpu_us']:.2f}), hand-written loop {hw['hand_us']:.2f} us "
+          f"(CPU {hw['hand_cpu_us']:.2f}): {ratio:.2f}x (CPU {cpu_ratio:.2f}x)")
     if args.skip_chain:
         return 0
     print(f"\nchain, {CHAIN['n']} particles, ks {CHAIN['ks']:g} N/m, kd {CHAIN['kd']:g} kg/s, "
