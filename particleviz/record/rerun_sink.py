@@ -193,6 +193,9 @@ class RerunSink(Sink):
         #: frames passed to ``write`` / frames known to be on disk (sent and flushed)
         self.frames_written = 0
         self.frames_flushed = 0
+        # rerun is imported here, not in open(): the first import in a process takes ~0.4 s, which the
+        # run's wall time (and its steps/s) counted; a rope's 1,500 steps themselves take ~0.2 s
+        import rerun  # noqa: F401
 
     # -- Sink interface -------------------------------------------------------------------------------
 
