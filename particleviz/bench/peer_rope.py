@@ -44,6 +44,15 @@ def _accelerations(x, v, inv_m, si, sj, rest, ks, kd, g, drag, a):
 
 
 @njit(**JIT)
+def _stage(x, v, kx, kv, c, xs, vs):
+    """An RK4 stage's state: ``xs = x + c kx``, ``vs = v + c kv`` (3, n)."""
+    for i in range(x.shape[1]):
+        for d in range(3):
+            xs[d, i] = x[d, i] + c * kx[d, i]
+            vs[d, i] = v[d, i] + c * kv[d, i]
+
+
+@njit(**JIT)
 def rope_rk4(x, v, inv_m, si, sj, rest, ks, kd, g, drag, restitution, friction, h, steps):
     """``steps`` RK4 steps of ``h`` s on the rope, in place on ``x``, ``v`` (3, n)."""
     n = x.shape[1]
@@ -55,22 +64,13 @@ def rope_rk4(x, v, inv_m, si, sj, rest, ks, kd, g, drag, restitution, friction, 
     for _ in range(steps):
         k1x[:] = v
         _accelerations(x, v, inv_m, si, sj, rest, ks, kd, g, drag, k1v)
-        for i in range(n):
-            for d in range(3):
-                xs[d, i] = x[d, i] + 0.5 * h * k1x[d, i]
-                vs[d, i] = v[d, i] + 0.5 * h * k1v[d, i]
+        _stage(x, v, k1x, k1v, 0.5 * h, xs, vs)
         k2x[:] = vs
         _accelerations(xs, vs, inv_m, si, sj, rest, ks, kd, g, drag, k2v)
-        for i in range(n):
-            for d in range(3):
-                xs[d, i] = x[d, i] + 0.5 * h * k2x[d, i]
-                vs[d, i] = v[d, i] + 0.5 * h * k2v[d, i]
+        _stage(x, v, k2x, k2v, 0.5 * h, xs, vs)
         k3x[:] = vs
         _accelerations(xs, vs, inv_m, si, sj, rest, ks, kd, g, drag, k3v)
-        for i in range(n):
-            for d in range(3):
-                xs[d, i] = x[d, i] + h * k3x[d, i]
-                vs[d, i] = v[d, i] + h * k3v[d, i]
+        _stage(x, v, k3x, k3v, h, xs, vs)
         k4x[:] = vs
         _accelerations(xs, vs, inv_m, si, sj, rest, ks, kd, g, drag, k4v)
         for i in range(n):
