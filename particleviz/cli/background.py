@@ -48,11 +48,11 @@ def arm_for(args: argparse.Namespace) -> Background | None:
     argv = _run_options(args)
 
     def spawn() -> subprocess.Popen:
-        env = {**os.environ, ENV: "wait"}
         # its own session: a Ctrl-C at the terminal stops the run, not the compile the next run wants
+        # (it compiles in its own process: main() passes --compile wait)
         return subprocess.Popen([sys.executable, "-m", "particleviz.cli.background", *argv],
                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL, env=env, start_new_session=True)
+                                stderr=subprocess.DEVNULL, start_new_session=True)
 
     return interpreted.arm(spawn)
 

@@ -28,19 +28,16 @@ class _CompileListener(event.Listener):
     """Adds the wall time of every outermost ``numba:compile`` event to :data:`_total`."""
 
     def __init__(self) -> None:
-        self._depth = 0
         self._start = 0.0
 
     def on_start(self, event: event.Event) -> None:  # numba compiles under its global lock: no race
-        if self._depth == 0:
+        if _depth[0] == 0:
             self._start = time.perf_counter()
-        self._depth += 1
-        _depth[0] = self._depth
+        _depth[0] += 1
 
     def on_end(self, event: event.Event) -> None:
-        self._depth -= 1
-        _depth[0] = self._depth
-        if self._depth == 0:
+        _depth[0] -= 1
+        if _depth[0] == 0:
             with _lock:
                 _last[0] = time.perf_counter()
                 _total[0] += _last[0] - self._start

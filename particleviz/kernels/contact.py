@@ -678,7 +678,7 @@ def _sustained(kind, C, j, xc0, xc1, xc2, x0, x1, x2, v0, v1, v2, rest_speed):
     x0 -= phi * n0
     x1 -= phi * n1
     x2 -= phi * n2
-    if kind == SPHERE or kind == SPHERE_INSIDE:  # the normal where the particle now is (radial)
+    if kind == SPHERE_INSIDE:  # the normal where the particle now is (radial); SPHERE returned above
         n0, n1, n2 = surface(kind, C, j, x0, x1, x2)[1:]
     vn = v0 * n0 + v1 * n1 + v2 * n2
     if vn >= 0.0:

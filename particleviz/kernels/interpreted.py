@@ -44,15 +44,14 @@ class Background:
     """One armed run's compiling process and what ran interpreted meanwhile.
 
     ``spawn()`` starts the compiling process (a ``subprocess.Popen``); ``calls`` and ``seconds``: the
-    interpreted kernel calls and their wall time; ``started`` / ``ready``: ``time.perf_counter()`` when
-    the process started and when it ended (None before); ``returncode``: its exit status; ``waited``:
+    interpreted kernel calls and their wall time; ``started``: ``time.perf_counter()`` when the process
+    started (None before); ``returncode``: its exit status once it ended; ``waited``:
     seconds the run waited for it (after a slow interpreted call).
     """
 
     spawn: Callable[[], Any]
     process: Any = None
     started: float | None = None
-    ready: float | None = None
     returncode: int | None = None
     calls: int = 0
     seconds: float = 0.0
@@ -72,7 +71,7 @@ class Background:
         pending = self._pending.get(id(dispatcher))
         if (pending is not None and time.perf_counter() < pending[1] and not self._done.is_set()
                 and not self.slow):
-            return self._timed(pending[0])
+            return pending[0]
         with self._lock:
             signature = tuple(dispatcher.typeof_pyval(a) for a in args)
             if self._done.is_set() or in_cache(dispatcher, signature):
@@ -84,10 +83,10 @@ class Background:
             if self.slow:
                 self._wait()
                 return _original_compile_for_args(dispatcher, *args)
-            twin = pending[0] if pending is not None else python_version(dispatcher)
+            timed = pending[0] if pending is not None else self._timed(python_version(dispatcher))
             # look in the cache again after a while: the compiler writes each kernel as it finishes it
-            self._pending[id(dispatcher)] = (twin, time.perf_counter() + PROBE_EVERY)
-        return self._timed(twin)
+            self._pending[id(dispatcher)] = (timed, time.perf_counter() + PROBE_EVERY)
+        return timed
 
     def _start(self) -> None:
         self.process = self.spawn()
@@ -96,7 +95,6 @@ class Background:
 
     def _watch(self) -> None:
         self.returncode = self.process.wait()
-        self.ready = time.perf_counter()
         self._done.set()
 
     def _wait(self) -> None:

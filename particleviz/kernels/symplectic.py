@@ -40,6 +40,7 @@ from .contact import (  # noqa: F401  (the kind codes are this module's names to
     SPHERE_REST,
     axis_plane_rest_step,
     box_rest_step,
+    event_search,
     plane_rest_step,
     plane_rests,
     resolve_particle,
@@ -99,7 +100,8 @@ def _events(Y, F, inv_mass, free, g0, g1, g2, drag_k, h, n, inv_m0, C, codes, re
     which gives the same result bit for bit without the event search (measured on a settled rain of
     10^6 drops: 11 against 60 M particle-steps/s), and with ``solid`` (SPHERE or BOX: the only collider
     is that solid) :func:`~particleviz.kernels.contact.rest_short`, which resolve_particle takes first
-    anyway; those are added to ``rested[0]``. Returns the non-finite count among them."""
+    anyway; those are added to ``rested[0]``, and the others go on to resolve_particle's event search
+    (the short way is not tried twice). Returns the non-finite count among them."""
     m = codes.shape[0]
     c = (C[0, 0], C[0, 1], C[0, 2], C[0, 3], C[0, 4], C[0, 5], C[0, 6], C[0, 7], C[0, 8], C[0, 9])
     bad = 0
@@ -133,6 +135,8 @@ def _events(Y, F, inv_mass, free, g0, g1, g2, drag_k, h, n, inv_m0, C, codes, re
         if s[0]:
             r = (s[1], s[2], s[3], s[4], s[5], s[6], 1)
             rested[0] += 1
+        elif solo or solid != NO_COLLIDER:  # the short way was tried above: resolve_particle's other half
+            r = event_search(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, h, rest_speed)
         else:
             r = resolve_particle(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, h, rest_speed)
         store(Y, i, r, three)
