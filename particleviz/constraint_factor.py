@@ -2,11 +2,13 @@
 ``L D L^T`` whose order and pattern are analysed once per topology (:mod:`particleviz.kernels.ldlt`).
 
 The topology is which rows touch which free particles. For it, once: the terms of every entry of
-``J W J^T`` (two rows sharing a particle), a fill-reducing order (approximate minimum degree), the
-elimination tree and the pattern of ``L``. Then each new ``J`` (or new masses) costs an assembly and
-a numeric factorisation, compiled and linear in the nonzeros of ``L``; every solve at the same state
-reuses them. Measured (``particleviz bench constraints --only solvers``): a step of a moving 71 x 71
-cloth of rods 21 ms against 450-550 ms with SuperLU's factorisation, which this replaced.
+``J W J^T`` (two rows sharing a particle), a fill-reducing order (approximate minimum degree, then
+postordered along its elimination tree), the pattern of ``L`` and, where the work per nonzero is high
+enough (:data:`SUPERNODAL_SWITCH`: cloths, not chains or trees), its relaxed supernodes. Then each new
+``J`` (or new masses) costs an assembly and a numeric factorisation, compiled and linear in the
+nonzeros of ``L``; every solve at the same state reuses them. Measured by stepping (symplectic Euler,
+solve and projection, interleaved with the previous code in one session): a moving 71 x 71 cloth of
+rods 1.55-1.7x faster in supernodes than column by column, a 224 x 224 one 2-2.3x.
 """
 
 from __future__ import annotations
@@ -14,6 +16,16 @@ from __future__ import annotations
 import numpy as np
 
 from . import kernels
+
+#: CHOLMOD's relaxed supernodes: merge into the parent when the merged width is at most the first of a pair
+#: and the explicit zeros at most the second share of the merged panel
+RELAX = ((4, 1.0), (16, 0.8), (48, 0.1), (1 << 62, 0.05))
+
+#: supernodes when the factorisation's work per nonzero of L (sum of squared column counts over nnz(L)) is at
+#: least this, else column by column (CHOLMOD makes the same switch at 40; measured here on a symplectic-Euler
+#: step: chains (1.0) and trees (1.8) 10-20 % faster by columns, wavy cloths of rods faster in supernodes
+#: from 112 rods (7.8, 30 %) to 9,940 (40, 20 % in that run; 1.5x against the columns code alone))
+SUPERNODAL_SWITCH = 4.0
 
 #: a direct solve is refined (``x += A^-1 (b - A x)``) up to this many times towards the tolerance
 REFINEMENTS = 2
@@ -88,14 +100,14 @@ class RowFactor:
     def _analyse(self, idx: np.ndarray, free: np.ndarray, m: int) -> None:
         r, kr, s, ks, p = _terms(idx, free, m)
         pos = _order(r, s, m) if m > 1 else np.zeros(m, np.int64)
-        i, j = pos[r], pos[s]
-        lo, hi = np.minimum(i, j), np.maximum(i, j)
-        # entries in column-major order of the permuted upper triangle (the diagonal is last in its column)
-        key = hi * m + lo
-        live = np.unique(np.r_[key, np.arange(m) * (m + 1)])  # every diagonal, even of a dead row
-        self.Ai = np.ascontiguousarray(live % m)
-        cols = live // m
-        self.Ap = np.ascontiguousarray(np.searchsorted(cols, np.arange(m + 1)).astype(np.int64))
+        iw = np.zeros((4, m), np.int64)
+        counts = np.zeros(m, np.int64)
+        self.parent = np.zeros(m, np.int64)
+        self._pattern(pos, r, s, m, counts, iw[0])
+        # the same order postordered along its elimination tree: the same L, its supernodes contiguous
+        kernels.ldlt_postorder(m, self.parent, iw[0], iw[1], iw[2], iw[3])
+        pos = np.ascontiguousarray(iw[3][pos])
+        live, key = self._pattern(pos, r, s, m, counts, iw[0])
         self.terms = (r, kr, s, ks, p, np.searchsorted(live, key).astype(np.int64))
         has = np.zeros(m, bool)
         has[r[r == s]] = True  # rows with a free particle
@@ -103,18 +115,105 @@ class RowFactor:
         self.dead_pos = np.ascontiguousarray(~has[np.argsort(pos)])
         self.dead_e = np.searchsorted(live, pos[dead_rows] * (m + 1)).astype(np.int64)
         self.perm = np.ascontiguousarray(np.argsort(pos).astype(np.int64))  # position -> row
-        self.parent = np.zeros(m, np.int64)
-        counts = np.zeros(m, np.int64)
-        nnz = kernels.ldlt_etree(m, self.Ap, self.Ai, self.parent, counts, np.zeros(m, np.int64))
         self.Lp = np.zeros(m + 1, np.int64)
         np.cumsum(counts, out=self.Lp[1:])
-        self.Li, self.Lx = np.zeros(nnz, np.int64), np.zeros(nnz)
+        nnz = int(self.Lp[-1])
+        self.supernodal = float(np.dot(counts, counts)) >= SUPERNODAL_SWITCH * max(nnz, 1)
+        if self.supernodal:
+            Li = np.zeros(nnz, np.int64)
+            kernels.ldlt_pattern(m, self.Ap, self.Ai, self.parent, self.Lp, Li, iw[0], iw[1], iw[2])
+            self._supernodes(m, counts, Li, live // m)
+        else:  # compressed columns, in the slots the solve shares (Rp, Ri, Lx)
+            self.Rp, self.Ri, self.Lx = self.Lp, np.zeros(nnz, np.int64), np.zeros(nnz)
+            self.ns, self.first, self.Xp = 0, np.zeros(1, np.int64), np.zeros(1, np.int64)
+            self._iwork = np.zeros((4, m), np.int64)
         self.Ax = np.zeros(self.Ai.shape[0])
-        self.Dinv = np.zeros(m)
-        self._iwork = np.zeros((4, m), np.int64)
-        self._fwork = np.zeros((3, m))
+        self.D, self.Dinv = np.zeros(m), np.zeros(m)
+        self._fwork = np.zeros((4, m))
         self.m = m
         self.analyses += 1
+
+    def _pattern(self, pos: np.ndarray, r: np.ndarray, s: np.ndarray, m: int, counts: np.ndarray,
+                 work: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The upper triangle's pattern ``Ap``, ``Ai`` of ``P A P^T`` for the order ``pos`` (row -> place),
+        its elimination tree ``parent`` and ``L``'s nonzeros per column ``counts``; returns the sorted
+        entry keys ``live`` and the key of every term pair."""
+        i, j = pos[r], pos[s]
+        lo, hi = np.minimum(i, j), np.maximum(i, j)
+        # entries in column-major order of the permuted upper triangle (the diagonal is last in its column)
+        key = hi * m + lo
+        live = np.unique(np.r_[key, np.arange(m) * (m + 1)])  # every diagonal, even of a dead row
+        self.Ai = np.ascontiguousarray(live % m)
+        self.Ap = np.ascontiguousarray(np.searchsorted(live // m, np.arange(m + 1)).astype(np.int64))
+        kernels.ldlt_etree(m, self.Ap, self.Ai, self.parent, counts, work)
+        return live, key
+
+    def _supernodes(self, m: int, counts: np.ndarray, Li: np.ndarray, cols: np.ndarray) -> None:
+        """Group the columns of ``L`` into supernodes and lay out their panels (see
+        :func:`kernels.ldlt_factor`); ``cols`` ``(nnz,)`` the column of each stored entry of ``A``.
+
+        Fundamental supernodes first (a column whose pattern is its parent's plus the parent itself joins
+        the parent's), then relaxed as CHOLMOD does: a supernode merges into its parent when they are
+        adjacent and the explicit zeros that adds stay below :data:`RELAX` of the merged panel."""
+        parent = self.parent
+        joins = np.zeros(m, bool)
+        joins[1:] = (parent[:-1] == np.arange(1, m)) & (counts[1:] == counts[:-1] - 1)
+        first = np.r_[np.flatnonzero(~joins), m]
+        first = self._relaxed(first, counts)
+        ns = first.size - 1
+        self.first = np.ascontiguousarray(first.astype(np.int64))
+        self.super_of = np.ascontiguousarray(np.repeat(np.arange(ns), np.diff(first)).astype(np.int64))
+        width = np.diff(self.first)
+        last = self.first[1:] - 1
+        below = counts[last]
+        # row lists: a supernode's own columns, then the rows below its last column (ascending)
+        starts = self.Lp[last]
+        pieces = np.repeat(starts - np.r_[0, np.cumsum(below)[:-1]], below) + np.arange(int(below.sum()))
+        sup = np.r_[self.super_of, np.repeat(np.arange(ns), below)]
+        rows = np.r_[np.arange(m), Li[pieces]]
+        order = np.lexsort((rows, sup))
+        self.Ri = np.ascontiguousarray(rows[order].astype(np.int64))
+        nr = width + below
+        self.Rp = np.zeros(ns + 1, np.int64)
+        np.cumsum(nr, out=self.Rp[1:])
+        self.Xp = np.zeros(ns + 1, np.int64)
+        np.cumsum(nr * width, out=self.Xp[1:])
+        self.Lx = np.zeros(int(self.Xp[-1]))
+        # where each stored entry of A (row lo <= column hi of the upper triangle) goes: L's column lo,
+        # row hi
+        lo, hi = self.Ai, cols
+        s = self.super_of[lo]
+        keys = sup[order] * m + self.Ri
+        place = np.searchsorted(keys, s * m + hi) - self.Rp[s]
+        self.to_panel = np.ascontiguousarray((self.Xp[s] + (lo - self.first[s]) * nr[s] + place)
+                                             .astype(np.int64))
+        self.ns = ns
+        self._C = np.zeros(int(nr.max()))
+        self._iwork = np.zeros((3, ns), np.int64)
+        self._relpos, self._rel = np.zeros(m, np.int64), np.zeros(int(nr.max()), np.int64)
+
+    def _relaxed(self, first: np.ndarray, counts: np.ndarray) -> np.ndarray:
+        """The column starts ``first`` ``(ns + 1,)`` of fundamental supernodes merged into their parents
+        (top down, so a merged parent can take its next child) where :data:`RELAX` allows."""
+        ns = first.size - 1
+        last = first[1:] - 1
+        top = self.parent[last]
+        up = np.where(top >= 0, np.searchsorted(first, top, side="right") - 1, -1)
+        width = np.diff(first).tolist()
+        below = counts[last].tolist()
+        exact = np.add.reduceat(counts + 1, first[:-1]).tolist() if ns else []
+        keep = [True] * ns
+        for j in range(ns - 2, -1, -1):
+            if up[j] != j + 1:
+                continue
+            t = j + 1  # a head: merges only ever extend the group above downwards
+            c = width[j] + width[t]
+            panel = c * (c + below[t]) - c * (c - 1) // 2
+            zeros = panel - exact[j] - exact[t]
+            if any(c <= cols and zeros <= share * panel for cols, share in RELAX):
+                width[j], below[j], exact[j] = c, below[t], exact[j] + exact[t]
+                keep[t] = False
+        return first[np.r_[np.flatnonzero(keep), ns]]
 
     @property
     def nnz_L(self) -> int:
@@ -135,9 +234,14 @@ class RowFactor:
             self._topology = topology
         r, kr, s, ks, p, e = self.terms
         kernels.ldlt_assemble(J, idx, w, r, kr, s, ks, p, e, self.dead_e, self.Ax)
-        iw, fw = self._iwork, self._fwork
-        bad = kernels.ldlt_factor(m, self.Ap, self.Ai, self.Ax, self.parent, self.Lp, self.Li, self.Lx,
-                                  self.Dinv, iw[0], iw[1], iw[2], iw[3], fw[0])
+        iw = self._iwork
+        if self.supernodal:
+            bad = kernels.ldlt_factor(self.ns, self.first, self.Rp, self.Ri, self.Xp, self.Lx, self.Ax,
+                                      self.to_panel, self.super_of, self.D, self.Dinv, iw[0], iw[1], iw[2],
+                                      self._relpos, self._rel, self._C)
+        else:
+            bad = kernels.ldlt_factor_columns(m, self.Ap, self.Ai, self.Ax, self.parent, self.Lp, self.Ri,
+                                              self.Lx, self.Dinv, iw[0], iw[1], iw[2], iw[3], self._fwork[0])
         if bad >= 0:
             self._J = None
             raise Singular(int(self.perm[bad]))
@@ -148,7 +252,9 @@ class RowFactor:
     def solve(self, b: np.ndarray, out: np.ndarray, tol: float) -> tuple[float, float]:
         """``out = (J W J^T)^-1 b`` (rows on fixed particles only: 0), refined up to :data:`REFINEMENTS`
         times towards the relative residual ``tol``; returns ``(|b - A out|, |b|)``."""
-        res, nb = kernels.ldlt_solve(self.m, self.perm, self.dead_pos, self.Lp, self.Li, self.Lx, self.Dinv,
+        res, nb = kernels.ldlt_solve(self.m, self.perm, self.dead_pos, self.supernodal, self.ns, self.first,
+                                     self.Rp, self.Ri,
+                                     self.Xp, self.Lx, self.Dinv,
                                      self.Ap, self.Ai, self.Ax, b, out, tol, REFINEMENTS, self._fwork)
         return float(res), float(nb)
 

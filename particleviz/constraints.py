@@ -137,6 +137,14 @@ class Constraint:
              rhs: np.ndarray) -> None:  # pragma: no cover - interface
         raise NotImplementedError
 
+    def fill_values(self, X: np.ndarray, off: int, C: np.ndarray) -> None:
+        """``C[off:off + rows]`` alone, as :meth:`fill` writes it (the projection's Newton iterations need
+        no ``J`` while they hold the Jacobian at the start). Default: :meth:`fill` into scratch rows."""
+        m = self.rows
+        idx, J = np.zeros((off + m, 2), np.int64), np.zeros((off + m, 2, X.shape[0]))
+        rhs = np.zeros(off + m)
+        self.fill(X, np.zeros_like(X), off, idx, J, C, rhs)
+
     def segments(self) -> np.ndarray | None:
         return None
 
@@ -289,6 +297,9 @@ class Rods(Constraint):
     def fill(self, X, V, off, idx, J, C, rhs) -> None:
         ks, kd = self.feedback
         kernels.rod_rows(X, V, self.a, self.b, self._lengths, ks, kd, off, idx, J, C, rhs)
+
+    def fill_values(self, X, off, C) -> None:
+        kernels.rod_values(X, self.a, self.b, self._lengths, off, C)
 
     def segments(self) -> np.ndarray:
         if self._segments is None:
@@ -559,6 +570,7 @@ class ConstraintSolver:
         self.velocity_violation = 0.0
         self.projections = 0
         self.projection_fallbacks = 0
+        self._jacobian_current = False
         self._key: tuple | None = None
         self._stamp: tuple | None = None
         self._lam = np.zeros(0)
@@ -612,6 +624,12 @@ class ConstraintSolver:
         off = 0
         for c in system.constraints:
             c.fill(X, V, off, idx, J, C, rhs)
+            off += c.rows
+
+    def _fill_values(self, system, X, C) -> None:
+        off = 0
+        for c in system.constraints:
+            c.fill_values(X, off, C)
             off += c.rows
 
     def _weights(self, system) -> np.ndarray:
@@ -738,7 +756,7 @@ class ConstraintSolver:
         unprojected state), the warm start of the multipliers is kept.
         """
         if self.project_positions(system, start, h):
-            self._project_velocities(system, refill=False)  # J was just filled at the projected point
+            self._project_velocities(system, refill=not self._jacobian_current)
 
     def project_positions(self, system, start: np.ndarray | None = None, h: float | None = None) -> bool:
         """The position half of :meth:`project` (velocity Verlet calls it between its drift and its
@@ -756,11 +774,18 @@ class ConstraintSolver:
         floor = ROUND_OFF_ULPS * np.finfo(np.float64).eps * float(np.abs(X[:, :b.n]).max(initial=0.0))
         inv_scale = 1.0 / np.maximum(self.projection_tolerance * scale, floor)
         newton, previous = 0, math.inf
+        movable = None
         while True:
-            self._fill(system, X, V, self._idx, self._J, C, self._rhs)
-            # C on the rows the projection can move (a row on fixed particles only is inert)
-            kernels.reduced_rhs(self._J, self._idx, C, b.y, self._zero_f, b.inv_mass, b.free,
-                                self._g0(system), 0.0, m, live, self._work[2])
+            if movable is None or Jd is self._J:
+                self._fill(system, X, V, self._idx, self._J, C, self._rhs)
+                # C on the rows the projection can move (a row on fixed particles only is inert)
+                kernels.reduced_rhs(self._J, self._idx, C, b.y, self._zero_f, b.inv_mass, b.free,
+                                    self._g0(system), 0.0, m, live, self._work[2])
+                movable, filled = self._work[2] != 0.0, True
+            else:  # J here is needed only once converged (the velocity projection's)
+                self._fill_values(system, X, C)
+                live[:] = np.where(movable, C, 0.0)
+                filled = False
             rel = np.abs(live) * inv_scale  # <= 1: converged
             worst = float(rel.max())
             if not math.isfinite(worst):
@@ -808,6 +833,7 @@ class ConstraintSolver:
             if h is not None and start is not None:
                 kernels.apply_correction(Jd, idd, mu, b.inv_mass, b.free, V, 1.0 / h, m)
             newton += 1
+        self._jacobian_current = filled  # J (self._J) was filled at the projected point
         self.projection_iterations = newton
         self.projection_violation = float(np.abs(live).max())
         self._edited(system)

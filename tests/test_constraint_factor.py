@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import particleviz as pv
+from particleviz import constraint_factor
 from particleviz.bench import constraints as bench
 from particleviz.constraint_factor import RowFactor, Singular
 
@@ -35,30 +36,44 @@ def _rows(system: pv.ParticleSystem):
     return solver._J, solver._idx, solver._weights(system).copy(), m
 
 
-def _mixed_scene() -> pv.ParticleSystem:
-    """A wavy 7 x 7 cloth of rods with unequal masses, two fixed corners and a fixed inner particle, a
-    pin, a bead on a wire (two rows on one particle) and a rod between two fixed particles."""
-    problem = bench.cloth(7, spacing=0.2, wave=0.15)
+def _mixed_scene(size: int = 7) -> pv.ParticleSystem:
+    """A wavy ``size`` x ``size`` cloth of rods with unequal masses, two fixed corners and a fixed inner
+    particle, a pin, a bead on a wire (two rows on one particle) and a rod between two fixed particles."""
+    problem = bench.cloth(size, spacing=0.2, wave=0.15)
     s = pv.ParticleSystem(dim=3)
     masses = 0.05 + 0.1 * np.random.default_rng(3).random(len(problem.x))
     fixed = problem.fixed.copy()
-    fixed[16] = True  # an inner particle: the added rod 0-16 is on fixed particles only (a dead row)
+    inner, pin, bead = 2 * size + 2, 3 * size + 3, 5 * size + 5  # (2, 2), (3, 3), (5, 5) of the grid
+    fixed[inner] = True  # an inner particle: the added rod 0-inner is on fixed particles only (a dead row)
     s.add_particles(problem.x, masses=masses, fixed=fixed)
     s.add_force(pv.Gravity((0.0, 0.0, -G)))
-    s.add_constraint(pv.Rods(np.concatenate([problem.pairs, [[0, 16]]])))
-    s.add_constraint(pv.Pins([24]))
-    s.add_constraint(pv.OnCircle([40], center=s.positions[40] + [0.0, 0.0, 0.3], radius=0.3,
+    s.add_constraint(pv.Rods(np.concatenate([problem.pairs, [[0, inner]]])))
+    s.add_constraint(pv.Pins([pin]))
+    s.add_constraint(pv.OnCircle([bead], center=s.positions[bead] + [0.0, 0.0, 0.3], radius=0.3,
                                  normal=(1.0, 0.0, 0.0)))
     return s
 
 
-def test_the_factored_solve_matches_a_dense_solve_of_the_same_matrix():
-    s = _mixed_scene()
+@pytest.fixture(params=["supernodal", "columns"])
+def form(request, monkeypatch) -> str:
+    """Both storage forms of L, whatever the switch would pick for the scene."""
+    monkeypatch.setattr(constraint_factor, "SUPERNODAL_SWITCH", 0.0 if request.param == "supernodal" else np.inf)
+    return request.param
+
+
+@pytest.mark.parametrize("size", [7, 16])
+def test_the_factored_solve_matches_a_dense_solve_of_the_same_matrix(form, size):
+    """7 x 7 and 16 x 16 cloths (the larger one's separators are relaxed supernodes many columns wide,
+    each updated by several below it)."""
+    s = _mixed_scene(size)
     J, idx, w, m = _rows(s)
     A = _dense(J, idx, w, m)
     dead = np.diag(A) == 0.0
     assert dead.sum() == 1  # the rod between the two fixed particles
     factor = RowFactor().matrix(J, idx, w, m, (s.version, s.n))
+    assert factor.supernodal == (form == "supernodal")
+    if factor.supernodal and size == 16:
+        assert np.diff(factor.first).max() >= 8
     rng = np.random.default_rng(0)
     for _ in range(3):
         b = rng.standard_normal(m)
@@ -71,7 +86,7 @@ def test_the_factored_solve_matches_a_dense_solve_of_the_same_matrix():
         assert res <= 1e-12 * nb and nb == pytest.approx(np.linalg.norm(b[live]))
 
 
-def test_a_new_state_refactors_and_the_same_state_does_not():
+def test_a_new_state_refactors_and_the_same_state_does_not(form):
     s = _mixed_scene()
     J, idx, w, m = _rows(s)
     factor = RowFactor()
@@ -119,7 +134,7 @@ def test_a_moving_cloth_gives_the_same_motion_direct_and_with_cg():
     assert np.abs(ends["direct"] - ends["cg"]).max() < 1e-9
 
 
-def test_collinear_rods_between_fixed_ends_are_singular():
+def test_collinear_rods_between_fixed_ends_are_singular(form):
     """Two rods in a straight line between two fixed particles: the middle particle's row space is one
     direction for two rows, J W J^T is singular; the direct solve stops the run naming it."""
     s = pv.ParticleSystem(dim=2)

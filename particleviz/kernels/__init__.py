@@ -45,12 +45,21 @@ from .constraints import (
     pin_rows,
     reduced_rhs,
     rod_rows,
+    rod_values,
     row_velocities,
 )
 from .contact import hold_on_surface, mark_sustained, resolve_contacts, sustained_contact_forces
 from .interactions import build_cell_list, nbody_energy, nbody_gravity, soft_sphere_forces
 from .jacobian import implicit_pcg, implicit_preconditioner, spring_jacobian_cache, spring_jacobian_matvec
-from .ldlt import ldlt_assemble, ldlt_etree, ldlt_factor, ldlt_solve
+from .ldlt import (
+    ldlt_assemble,
+    ldlt_etree,
+    ldlt_factor,
+    ldlt_factor_columns,
+    ldlt_pattern,
+    ldlt_postorder,
+    ldlt_solve,
+)
 from .nbody import nbody_direct, nbody_direct_energy, nbody_tree, nbody_tree_energy
 from .springs import (
     gather_spring_forces,
@@ -85,9 +94,11 @@ __all__ = [
     "axpy_state", "build_cell_list", "circle_rows", "constraint_pcg", "count_nonfinite", "dual",
     "dual_error_norm", "frame_pass", "gather_derivative", "gather_spring_forces", "gather_spring_scalars",
     "get_threads", "gravity_energy", "implicit_pcg", "ldlt_assemble", "ldlt_etree", "ldlt_factor",
-    "ldlt_solve", "implicit_preconditioner", "kinetic_energy",
+    "ldlt_factor_columns", "ldlt_pattern", "ldlt_postorder", "ldlt_solve", "implicit_preconditioner",
+    "kinetic_energy",
     "nbody_direct", "nbody_direct_energy", "nbody_energy", "nbody_gravity", "nbody_tree", "nbody_tree_energy",
-    "pack_points_f32", "pin_rows", "rk4_combine", "rk_error_norm", "rk_stage", "rod_rows", "runs_parallel",
+    "pack_points_f32", "pin_rows", "rk4_combine", "rk_error_norm", "rk_stage", "rod_rows", "rod_values",
+    "runs_parallel",
     "hold_on_surface", "mark_sustained", "resolve_contacts", "scatter_spring_forces",
     "sustained_contact_forces", "set_threads", "soft_sphere_forces", "specialised",
     "spring_energy", "spring_forces_per_spring", "spring_jacobian_cache",

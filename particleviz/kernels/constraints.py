@@ -52,6 +52,19 @@ def rod_rows(X, V, a, b, length, ks, kd, off, idx, J, C, rhs):
 
 
 @njit(**_JIT)
+def rod_values(X, a, b, length, off, C):
+    """``C[off + r] = |x_a - x_b| - L`` for rods ``r`` alone (the bits :func:`rod_rows` writes), metres."""
+    dim = X.shape[0]
+    for r in range(a.shape[0]):
+        i, j = a[r], b[r]
+        dd = 0.0
+        for k in range(dim):
+            dk = X[k, i] - X[k, j]
+            dd += dk * dk
+        C[off + r] = math.sqrt(dd) - length[r]
+
+
+@njit(**_JIT)
 def circle_rows(X, V, p, center, normal, radius, ks, kd, off, idx, J, C, rhs):
     """Rows for particles ``p`` on the circle of ``radius`` about ``center`` (in 3-D in the plane through
     it with unit ``normal``): a sphere row C = |r| - R (r = x - c, J = r/|r|, Jdot qdot = (|v|^2 -

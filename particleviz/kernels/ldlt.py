@@ -1,18 +1,21 @@
 """Sparse LDL^T of ``A = J W J^T`` for the constraint solve. Called by
 :class:`particleviz.constraints.ConstraintSolver` (its direct method).
 
-The pattern of ``A`` (rows that share a free particle), its fill-reducing order and the pattern of ``L``
-depend only on the topology (which rows touch which particles, which particles are fixed), so they are
-made once per topology (:func:`ldlt_terms`, :func:`ldlt_etree`); every change of ``J`` or the masses then
-costs one assembly (:func:`ldlt_assemble`) and one numeric factorisation (:func:`ldlt_factor`, the
-up-looking algorithm of QDLDL: Stellato, Goulart, Banjac et al., OSQP), linear in the nonzeros of ``L``.
-A chain's ``A`` is tridiagonal and a tree's is chordal, so a minimum-degree order leaves no fill and the
-whole solve is linear time.
+The pattern of ``A`` (rows that share a free particle), its fill-reducing order, the pattern of ``L`` and
+its supernodes depend only on the topology (which rows touch which particles, which particles are
+fixed), so they are made once per topology (:func:`ldlt_etree`, :func:`ldlt_pattern`); every change of
+``J`` or the masses then costs one assembly (:func:`ldlt_assemble`) and one numeric factorisation
+(:func:`ldlt_factor`, left-looking and supernodal as in CHOLMOD: Chen, Davis, Hager, Rajamanickam,
+ACM TOMS 35(3), 2008), linear in the nonzeros of ``L``. The columns of ``L`` that share one row pattern
+(a supernode: most of the work on a cloth is in the separators, 16 to 40 columns wide) are one dense
+panel, so the inner loops run over contiguous values with no index per entry. A chain's ``A`` is
+tridiagonal and a tree's is chordal, so a minimum-degree order leaves no fill and the whole solve is
+linear time.
 
 Matrices are stored as the upper triangle of the permuted ``P A P^T`` in compressed columns
 (``Ap`` ``(m + 1,)``, ``Ai`` ``(nnz,)`` row indices, ``Ax`` ``(nnz,)`` values, the diagonal last in each
-column); ``L`` is unit lower triangular in compressed columns (``Lp``, ``Li``, ``Lx``) and ``D`` its
-diagonal. All loops are serial: the same bits for any thread count.
+column); ``L`` is unit lower triangular and ``D`` its diagonal. All loops are serial: the same bits for any
+thread count.
 """
 
 from __future__ import annotations
@@ -67,9 +70,268 @@ def ldlt_assemble(J, idx, w, term_r, term_kr, term_s, term_ks, term_p, term_e, d
 
 
 @njit(**_JIT)
-def ldlt_factor(m, Ap, Ai, Ax, parent, Lp, Li, Lx, Dinv, marks, y_idx, stack, next_free, y):
-    """The numeric ``L D L^T`` of the pattern :func:`ldlt_etree` analysed (``Lp`` its column starts; ``D``
-    kept as its inverse ``Dinv``, all the solves use).
+def ldlt_postorder(m, parent, head, sibling, stack, rank):
+    """``rank`` ``(m,)``: every node's place in a postorder of the elimination tree ``parent`` (children
+    in ascending order, each subtree contiguous and just before its root). Reordering by it keeps the
+    fill of ``L`` and makes a supernode's columns, and a parent's last child, adjacent."""
+    for j in range(m):
+        head[j] = -1
+    for j in range(m - 1, -1, -1):
+        p = parent[j]
+        if p != -1:
+            sibling[j] = head[p]
+            head[p] = j
+    k = 0
+    for j in range(m):
+        if parent[j] != -1:
+            continue
+        top = 0
+        stack[0] = j
+        while top >= 0:
+            p = stack[top]
+            c = head[p]
+            if c == -1:
+                top -= 1
+                rank[p] = k
+                k += 1
+            else:
+                head[p] = sibling[c]
+                top += 1
+                stack[top] = c
+
+
+@njit(**_JIT)
+def ldlt_pattern(m, Ap, Ai, parent, Lp, Li, marks, stack, next_free):
+    """The row indices ``Li`` of ``L`` (ascending in each column; ``Lp`` the column starts
+    :func:`ldlt_etree` counted): row ``k`` of ``L`` is the part of the elimination tree reached from the
+    entries of ``A``'s column ``k``."""
+    for i in range(m):
+        marks[i] = -1
+        next_free[i] = Lp[i]
+    for k in range(m):
+        marks[k] = k
+        for p in range(Ap[k], Ap[k + 1]):
+            i = Ai[p]
+            ns = 0
+            while i != k and marks[i] != k:
+                marks[i] = k
+                stack[ns] = i
+                ns += 1
+                i = parent[i]
+            for q in range(ns):
+                c = stack[q]
+                Li[next_free[c]] = k
+                next_free[c] += 1
+
+
+@njit(**_JIT)
+def _columns_into(Lx, out, n, src, stride, count, D, d0, sign):
+    """``out[:n] = sign * sum_k c_k Lx[src + k stride:][:n]`` for ``k < count`` (``sign`` 0: the sum
+    replaces ``out``; -1: it is subtracted from it), with ``c_k = Lx[src + k stride] D[d0 + k]`` (each
+    column's first entry times its pivot: the block product of an update). Four columns a pass, so
+    ``out`` is loaded and stored once per four, over views from 0 (numba then drops its negative-index
+    wraparound and the loop vectorises)."""
+    if sign == 0:
+        for i in range(n):
+            out[i] = 0.0
+        sign = 1.0
+    k = 0
+    while k + 4 <= count:
+        o = src + k * stride
+        c0 = sign * Lx[o] * D[d0 + k]
+        c1 = sign * Lx[o + stride] * D[d0 + k + 1]
+        c2 = sign * Lx[o + 2 * stride] * D[d0 + k + 2]
+        c3 = sign * Lx[o + 3 * stride] * D[d0 + k + 3]
+        l0 = Lx[o:o + n]
+        l1 = Lx[o + stride:o + stride + n]
+        l2 = Lx[o + 2 * stride:o + 2 * stride + n]
+        l3 = Lx[o + 3 * stride:o + 3 * stride + n]
+        for i in range(n):
+            out[i] += l0[i] * c0 + l1[i] * c1 + l2[i] * c2 + l3[i] * c3
+        k += 4
+    while k < count:
+        o = src + k * stride
+        c0 = sign * Lx[o] * D[d0 + k]
+        if c0 != 0.0:
+            l0 = Lx[o:o + n]
+            for i in range(n):
+                out[i] += l0[i] * c0
+        k += 1
+
+
+@njit(**_JIT)
+def ldlt_factor(ns, first, Rp, Ri, Xp, Lx, Ax, to_panel, super_of, D, Dinv, head, link, pos, relpos, rel, C):
+    """The numeric ``L D L^T`` (left-looking, supernodal): supernode ``s`` is the columns
+    ``first[s]..first[s + 1]`` of ``L``, which share the row list ``Ri[Rp[s]:Rp[s + 1]]`` (its own columns
+    first); its values are a dense column-major panel at ``Lx[Xp[s]:]``, one column per column of ``L``
+    and one row per entry of the row list. ``A``'s entry ``e`` goes to ``Lx[to_panel[e]]``.
+
+    Each supernode gathers the updates of the supernodes below it in the elimination tree that reach its
+    columns (a linked list per supernode: ``head``, ``link``; ``pos[d]`` is the first row of ``d`` not yet
+    used), a column at a time into ``C`` ``(>= the longest row list,)`` and subtracted through ``relpos``
+    ``(m,)`` (a row's place in the current row list; ``rel`` the same for the rows of ``d``); then the
+    panel is factored dense. ``D`` and its inverse ``Dinv`` ``(m,)``.
+    Returns -1 on success, else the (permuted) column whose pivot is not positive: ``A`` is singular or
+    not positive definite there."""
+    for e in range(Lx.shape[0]):
+        Lx[e] = 0.0
+    for e in range(Ax.shape[0]):
+        Lx[to_panel[e]] = Ax[e]
+    for s in range(ns):
+        head[s] = -1
+    for s in range(ns):
+        f, last = first[s], first[s + 1]
+        w = last - f
+        r0 = Rp[s]
+        nr = Rp[s + 1] - r0
+        base = Xp[s]
+        for i in range(nr):
+            relpos[Ri[r0 + i]] = i
+        d = head[s]
+        while d != -1:
+            after = link[d]
+            fd = first[d]
+            wd = first[d + 1] - fd
+            rd0 = Rp[d]
+            nrd = Rp[d + 1] - rd0
+            bd = Xp[d]
+            p1 = pos[d]
+            p2 = p1
+            while p2 < nrd and Ri[rd0 + p2] < last:
+                p2 += 1
+            ncol = p2 - p1
+            nrow = nrd - p1
+            # column jj of the update (rows ii >= jj of d from p1): sum_k L[ii, k] D[k] L[jj, k] over d's
+            # columns k, into C, then subtracted from s's column at those rows' places ``rel``
+            for ii in range(nrow):
+                rel[ii] = relpos[Ri[rd0 + p1 + ii]]
+            for jj in range(ncol):
+                n = nrow - jj
+                _columns_into(Lx, C, n, bd + p1 + jj, nrd, wd, D, fd, 0.0)
+                tb = base + rel[jj] * nr  # (the rows of s's own columns are those columns, in order)
+                rv = rel[jj:nrow]
+                for ii in range(n):
+                    Lx[tb + rv[ii]] -= C[ii]
+            pos[d] = p2
+            if p2 < nrd:
+                t = super_of[Ri[rd0 + p2]]
+                link[d] = head[t]
+                head[t] = d
+            d = after
+        for j in range(w):  # the panel itself, dense and left-looking: column j from columns k < j
+            n = nr - j
+            cj = base + j * nr + j
+            target = Lx[cj:cj + n]
+            _columns_into(Lx, target, n, base + j, nr, j, D, f, -1.0)
+            dj = target[0]
+            if not dj > 0.0:
+                return f + j
+            inv = 1.0 / dj
+            D[f + j] = dj
+            Dinv[f + j] = inv
+            for i in range(1, n):
+                target[i] *= inv
+        if nr > w:
+            pos[s] = w
+            t = super_of[Ri[r0 + w]]
+            link[s] = head[t]
+            head[t] = s
+    return -1
+
+
+@njit(**_JIT)
+def _solve_in_place(ns, first, Rp, Ri, Xp, Lx, Dinv, x, below):
+    """``x = (L D L^T)^-1 x`` in the permuted order (``L`` as :func:`ldlt_factor` stores it). Per
+    supernode: its triangular block, then the rows below it as one dense product through ``below``
+    ``(>= the longest row list,)`` (one indexed access per row, not per entry; four columns a pass)."""
+    for s in range(ns):
+        f, w = first[s], first[s + 1] - first[s]
+        r0, nr, base = Rp[s], Rp[s + 1] - Rp[s], Xp[s]
+        nb = nr - w
+        xb = x[f:f + w]
+        for k in range(w):
+            xk = xb[k]
+            if xk != 0.0:
+                block = Lx[base + k * nr + k + 1:base + k * nr + w]
+                for i in range(w - k - 1):
+                    xb[k + 1 + i] -= block[i] * xk
+        if nb == 0:
+            continue
+        for i in range(nb):
+            below[i] = 0.0
+        k = 0
+        while k < w:
+            o = base + k * nr + w
+            if k + 4 <= w:
+                c0, c1, c2, c3 = xb[k], xb[k + 1], xb[k + 2], xb[k + 3]
+                l0 = Lx[o:o + nb]
+                l1 = Lx[o + nr:o + nr + nb]
+                l2 = Lx[o + 2 * nr:o + 2 * nr + nb]
+                l3 = Lx[o + 3 * nr:o + 3 * nr + nb]
+                for i in range(nb):
+                    below[i] += l0[i] * c0 + l1[i] * c1 + l2[i] * c2 + l3[i] * c3
+                k += 4
+            else:
+                c0 = xb[k]
+                l0 = Lx[o:o + nb]
+                for i in range(nb):
+                    below[i] += l0[i] * c0
+                k += 1
+        rows = Ri[r0 + w:r0 + nr]
+        for i in range(nb):
+            x[rows[i]] -= below[i]
+    for i in range(x.shape[0]):
+        x[i] *= Dinv[i]
+    for s in range(ns - 1, -1, -1):
+        f, w = first[s], first[s + 1] - first[s]
+        r0, nr, base = Rp[s], Rp[s + 1] - Rp[s], Xp[s]
+        nb = nr - w
+        xb = x[f:f + w]
+        if nb > 0:
+            rows = Ri[r0 + w:r0 + nr]
+            for i in range(nb):
+                below[i] = x[rows[i]]
+            k = 0
+            while k < w:
+                o = base + k * nr + w
+                if k + 4 <= w:
+                    s0 = s1 = s2 = s3 = 0.0
+                    l0 = Lx[o:o + nb]
+                    l1 = Lx[o + nr:o + nr + nb]
+                    l2 = Lx[o + 2 * nr:o + 2 * nr + nb]
+                    l3 = Lx[o + 3 * nr:o + 3 * nr + nb]
+                    for i in range(nb):
+                        b = below[i]
+                        s0 += l0[i] * b
+                        s1 += l1[i] * b
+                        s2 += l2[i] * b
+                        s3 += l3[i] * b
+                    xb[k] -= s0
+                    xb[k + 1] -= s1
+                    xb[k + 2] -= s2
+                    xb[k + 3] -= s3
+                    k += 4
+                else:
+                    s0 = 0.0
+                    l0 = Lx[o:o + nb]
+                    for i in range(nb):
+                        s0 += l0[i] * below[i]
+                    xb[k] -= s0
+                    k += 1
+        for k in range(w - 1, -1, -1):
+            sm = xb[k]
+            block = Lx[base + k * nr + k + 1:base + k * nr + w]
+            for i in range(w - k - 1):
+                sm -= block[i] * xb[k + 1 + i]
+            xb[k] = sm
+
+
+@njit(**_JIT)
+def ldlt_factor_columns(m, Ap, Ai, Ax, parent, Lp, Li, Lx, Dinv, marks, y_idx, stack, next_free, y):
+    """The numeric ``L D L^T`` column by column (the up-looking algorithm of QDLDL: Stellato, Goulart,
+    Banjac et al., OSQP), ``L`` in compressed columns (``Lp`` the column starts :func:`ldlt_etree`
+    counted, ``Li``, ``Lx``); ``D`` kept as its inverse ``Dinv``. For patterns whose supernodes are a
+    few columns wide (chains, trees), where it is 2-4x faster than :func:`ldlt_factor`.
     Returns -1 on success, else the (permuted) column whose pivot is not positive: ``A`` is singular or
     not positive definite there."""
     for i in range(m):
@@ -119,8 +381,8 @@ def ldlt_factor(m, Ap, Ai, Ax, parent, Lp, Li, Lx, Dinv, marks, y_idx, stack, ne
 
 
 @njit(**_JIT)
-def _solve_in_place(m, Lp, Li, Lx, Dinv, x):
-    """``x = (L D L^T)^-1 x`` in the permuted order."""
+def _solve_columns(m, Lp, Li, Lx, Dinv, x):
+    """``x = (L D L^T)^-1 x`` in the permuted order, ``L`` as :func:`ldlt_factor_columns` stores it."""
     for j in range(m):
         xj = x[j]
         if xj != 0.0:
@@ -157,25 +419,37 @@ def _residual_in_place(m, Ap, Ai, Ax, b, x, r):
 
 
 @njit(**_JIT)
-def ldlt_solve(m, perm, dead, Lp, Li, Lx, Dinv, Ap, Ai, Ax, b, x, tol, refinements, work):
-    """``x = A^-1 b`` for ``P A P^T = L D L^T`` (``perm[i]``: the row of ``A`` at position ``i``; rows
-    with ``dead[i]`` get 0), refined (``x += A^-1 (b - A x)``) up to ``refinements`` times until
-    ``|b - A x| <= tol |b|`` or a refinement no longer halves the residual. ``work`` ``(3, m)``.
+def _apply_inverse(supernodal, ns, first, Rp, Ri, Xp, Lx, Dinv, x, below):
+    if supernodal:
+        _solve_in_place(ns, first, Rp, Ri, Xp, Lx, Dinv, x, below)
+    else:
+        _solve_columns(x.shape[0], Rp, Ri, Lx, Dinv, x)
+
+
+@njit(**_JIT)
+def ldlt_solve(m, perm, dead, supernodal, ns, first, Rp, Ri, Xp, Lx, Dinv, Ap, Ai, Ax, b, x, tol, refinements,
+               work):
+    """``x = A^-1 b`` for ``P A P^T = L D L^T``, refined (``x += A^-1 (b - A x)``) up to ``refinements``
+    times until ``|b - A x| <= tol |b|`` or a refinement no longer halves the residual. ``perm[i]``: the
+    row of ``A`` at position ``i``; rows with ``dead[i]`` get 0. ``L`` is in supernodes as
+    :func:`ldlt_factor` stores it or, with ``supernodal`` False, in compressed columns as
+    :func:`ldlt_factor_columns` does (``Rp``, ``Ri``, ``Lx`` its column starts, rows and values; ``ns``,
+    ``first``, ``Xp`` unused). ``work`` ``(4, m)``.
     Returns ``(|b - A x|, |b|)`` (2-norms, dead rows' right-hand sides taken as 0)."""
-    bh, xh, rh = work[0], work[1], work[2]
+    bh, xh, rh, below = work[0], work[1], work[2], work[3]
     bb = 0.0
     for i in range(m):
         v = 0.0 if dead[i] else b[perm[i]]
         bh[i] = v
         xh[i] = v
         bb += v * v
-    _solve_in_place(m, Lp, Li, Lx, Dinv, xh)
+    _apply_inverse(supernodal, ns, first, Rp, Ri, Xp, Lx, Dinv, xh[:m], below)
     rr = _residual_in_place(m, Ap, Ai, Ax, bh, xh, rh)
     tol2 = tol * tol * bb
     for _ in range(refinements):
         if rr <= tol2:
             break
-        _solve_in_place(m, Lp, Li, Lx, Dinv, rh)
+        _apply_inverse(supernodal, ns, first, Rp, Ri, Xp, Lx, Dinv, rh[:m], below)
         for i in range(m):
             xh[i] += rh[i]
         before = rr
