@@ -93,6 +93,7 @@ class RowFactor:
         self._w: np.ndarray | None = None
         self._version: tuple | None = None
         self._topology: tuple | None = None
+        self._tokens: set[tuple] = set()
         self.factorisations = 0
         self.analyses = 0
         self.m = 0
@@ -220,14 +221,22 @@ class RowFactor:
         """Nonzeros of ``L`` below the diagonal (the fill-in measure)."""
         return int(self.Lp[-1]) if self.m else 0
 
-    def matrix(self, J: np.ndarray, idx: np.ndarray, w: np.ndarray, m: int, key: tuple) -> RowFactor:
+    def matrix(self, J: np.ndarray, idx: np.ndarray, w: np.ndarray, m: int, key: tuple,
+               token: tuple | None = None) -> RowFactor:
         """The factored matrix for rows ``0..m`` (``w``: ``(capacity,)`` W's diagonal, 0 when fixed; ``key``
-        changes whenever the particles or which are fixed do). Raises :class:`Singular`."""
+        changes whenever the particles or which are fixed do). ``token``: the caller's name for the
+        contents of ``J`` and ``idx`` (a new one whenever it writes them): a token seen with the current
+        factorisation skips comparing them. Raises :class:`Singular`."""
         Jm, im = J[:m], idx[:m]
         topology = (key, m)
+        if (self._J is not None and self._w is not None and self._version == (key, m)
+                and token is not None and token in self._tokens and np.array_equal(self._w, w)):
+            return self
         if (self._J is not None and self._idx is not None and self._version == (key, m)
                 and self._J.shape == Jm.shape and np.array_equal(self._idx, im)
                 and self._w is not None and np.array_equal(self._J, Jm) and np.array_equal(self._w, w)):
+            if token is not None:
+                self._tokens.add(token)
             return self
         if topology != self._topology or self._idx is None or not np.array_equal(self._idx, im):
             self._analyse(im, (w > 0.0).astype(np.float64), m)
@@ -246,6 +255,7 @@ class RowFactor:
             self._J = None
             raise Singular(int(self.perm[bad]))
         self._J, self._idx, self._w, self._version = Jm.copy(), im.copy(), w.copy(), (key, m)
+        self._tokens = {token} if token is not None else set()
         self.factorisations += 1
         return self
 
@@ -261,3 +271,4 @@ class RowFactor:
     def forget(self) -> None:
         """Drop the numeric factorisation (the next :meth:`matrix` makes it again)."""
         self._J = None
+        self._tokens = set()

@@ -571,6 +571,8 @@ class ConstraintSolver:
         self.projections = 0
         self.projection_fallbacks = 0
         self._jacobian_current = False
+        self._fills = 0
+        self._filled: dict[int, int] = {}
         self._key: tuple | None = None
         self._stamp: tuple | None = None
         self._lam = np.zeros(0)
@@ -618,6 +620,7 @@ class ConstraintSolver:
             self._stamp = None
             self._key = key
             self._factor.forget()
+            self._filled = {}  # (new buffers may reuse an old one's id)
         return self._idx.shape[0]
 
     def _fill(self, system, X, V, idx, J, C, rhs) -> None:
@@ -625,6 +628,8 @@ class ConstraintSolver:
         for c in system.constraints:
             c.fill(X, V, off, idx, J, C, rhs)
             off += c.rows
+        self._fills += 1  # the factorisation's token for what J and idx now hold
+        self._filled[id(J)] = self._fills
 
     def _fill_values(self, system, X, C) -> None:
         off = 0
@@ -677,7 +682,8 @@ class ConstraintSolver:
     def _factored(self, system, J, idx, m: int, what: str) -> None:
         """The L D L^T factorisation of J W J^T (reused at the same state); singular: ConstraintError."""
         try:
-            self._factor.matrix(J, idx, self._weights(system), m, (system.version, system.n))
+            self._factor.matrix(J, idx, self._weights(system), m, (system.version, system.n),
+                                (id(J), id(idx), self._filled.get(id(J), -1)))
         except Singular:
             raise self._error(system, "singular", np.array([0]),
                               f"the {what} is singular: J W J^T has a pivot <= 0 in its L D L^T",
@@ -829,9 +835,8 @@ class ConstraintSolver:
                                   "projection_max_iterations")
             mu[:] = 0.0
             self._linear(system, Jd, idd, live, mu, m, "projection solve")
-            kernels.apply_correction(Jd, idd, mu, b.inv_mass, b.free, X, 1.0, m)
-            if h is not None and start is not None:
-                kernels.apply_correction(Jd, idd, mu, b.inv_mass, b.free, V, 1.0 / h, m)
+            v_scale = 1.0 / h if h is not None and start is not None else 0.0
+            kernels.apply_correction(Jd, idd, mu, b.inv_mass, b.free, X, 1.0, V, v_scale, m)
             newton += 1
         self._jacobian_current = filled  # J (self._J) was filled at the projected point
         self.projection_iterations = newton
@@ -882,7 +887,7 @@ class ConstraintSolver:
         kernels.row_velocities(self._J, self._idx, V, m, cdot)
         mu[:] = 0.0
         self._linear(system, self._J, self._idx, cdot, mu, m, "velocity projection")
-        kernels.apply_correction(self._J, self._idx, mu, b.inv_mass, b.free, V, 1.0, m)
+        kernels.apply_correction(self._J, self._idx, mu, b.inv_mass, b.free, V, 1.0, V, 0.0, m)
         kernels.row_velocities(self._J, self._idx, V, m, cdot)
         self.velocity_violation = float(np.abs(cdot[:m]).max())
         self.projections += 1

@@ -57,7 +57,8 @@ def _mixed_scene(size: int = 7) -> pv.ParticleSystem:
 @pytest.fixture(params=["supernodal", "columns"])
 def form(request, monkeypatch) -> str:
     """Both storage forms of L, whatever the switch would pick for the scene."""
-    monkeypatch.setattr(constraint_factor, "SUPERNODAL_SWITCH", 0.0 if request.param == "supernodal" else np.inf)
+    switch = 0.0 if request.param == "supernodal" else np.inf
+    monkeypatch.setattr(constraint_factor, "SUPERNODAL_SWITCH", switch)
     return request.param
 
 

@@ -336,16 +336,22 @@ def row_velocities(J, idx, V, m, out):
 
 
 @njit(**_JIT)
-def apply_correction(J, idx, mu, inv_mass, free, X, scale, m):
-    """X -= scale W J^T mu, row by row in order (W = 1/m, 0 for a fixed particle): the mass-weighted
-    step of a projection onto the constraints (positions, or velocities with ``scale`` 1 / h)."""
+def apply_correction(J, idx, mu, inv_mass, free, X, scale, V, v_scale, m):
+    """X -= scale W J^T mu and, unless ``v_scale`` is 0, V -= v_scale W J^T mu (one pass), row by row in
+    order (W = 1/m, 0 for a fixed particle): the mass-weighted step of a projection onto the constraints
+    (positions, with the velocities' matching ``v_scale`` 1 / h; or velocities alone, ``X`` = V)."""
     dim = J.shape[2]
     for r in range(m):
         mr = mu[r] * scale
-        if mr != 0.0:
+        mv = mu[r] * v_scale
+        if mr != 0.0 or mv != 0.0:
             for s in range(2):
                 i = idx[r, s]
                 if i >= 0 and free[i] > 0.0:
                     wi = inv_mass[i] * mr
                     for k in range(dim):
                         X[k, i] -= J[r, s, k] * wi
+                    if v_scale != 0.0:
+                        wv = inv_mass[i] * mv
+                        for k in range(dim):
+                            V[k, i] -= J[r, s, k] * wv
