@@ -573,6 +573,8 @@ class ConstraintSolver:
         self._jacobian_current = False
         self._fills = 0
         self._filled: dict[int, int] = {}
+        self._x_of_J = np.zeros((0, 0))
+        self._x_of_J_n = -1
         self._key: tuple | None = None
         self._stamp: tuple | None = None
         self._lam = np.zeros(0)
@@ -621,6 +623,7 @@ class ConstraintSolver:
             self._key = key
             self._factor.forget()
             self._filled = {}  # (new buffers may reuse an old one's id)
+            self._x_of_J_n = -1
         return self._idx.shape[0]
 
     def _fill(self, system, X, V, idx, J, C, rhs) -> None:
@@ -630,6 +633,12 @@ class ConstraintSolver:
             off += c.rows
         self._fills += 1  # the factorisation's token for what J and idx now hold
         self._filled[id(J)] = self._fills
+        if J is self._J:  # where self._J was taken (the projection's start may reuse it)
+            n = system.n
+            if self._x_of_J.shape != X.shape:
+                self._x_of_J = np.empty_like(X)
+            np.copyto(self._x_of_J[:, :n], X[:, :n])
+            self._x_of_J_n = n
 
     def _fill_values(self, system, X, C) -> None:
         off = 0
@@ -773,7 +782,10 @@ class ConstraintSolver:
         b = system.buffers()
         X, V = b.y[0], b.y[1]
         scale = self._scales(system, m)
-        Jd, idd = self._J, self._idx  # J at the start is filled when a Newton step needs it
+        Jd, idd = self._J, self._idx
+        if start is not None:  # SHAKE: the Newton steps along J at the start
+            self._jacobian_at_start(system, start, V)
+            Jd, idd = self._J0, self._idx0
         mu, C, live = self._mu, self._C, self._b
         # the target per row: projection_tolerance of its length scale, but not below the round-off of
         # the coordinates themselves (a few ulps of the largest)
@@ -782,16 +794,18 @@ class ConstraintSolver:
         newton, previous = 0, math.inf
         movable = None
         while True:
-            if movable is None or Jd is self._J:
+            filled = Jd is self._J  # with J held at the start, J here is needed only once converged
+            if filled:
                 self._fill(system, X, V, self._idx, self._J, C, self._rhs)
-                # C on the rows the projection can move (a row on fixed particles only is inert)
-                kernels.reduced_rhs(self._J, self._idx, C, b.y, self._zero_f, b.inv_mass, b.free,
-                                    self._g0(system), 0.0, m, live, self._work[2])
-                movable, filled = self._work[2] != 0.0, True
-            else:  # J here is needed only once converged (the velocity projection's)
+            else:
                 self._fill_values(system, X, C)
+            if movable is None or filled:
+                # C on the rows the projection can move (a row on fixed particles only is inert)
+                kernels.reduced_rhs(Jd, idd, C, b.y, self._zero_f, b.inv_mass, b.free,
+                                    self._g0(system), 0.0, m, live, self._work[2])
+                movable = self._work[2] != 0.0
+            else:
                 live[:] = np.where(movable, C, 0.0)
-                filled = False
             rel = np.abs(live) * inv_scale  # <= 1: converged
             worst = float(rel.max())
             if not math.isfinite(worst):
@@ -812,10 +826,7 @@ class ConstraintSolver:
                 worst, previous = float(rel.max()), math.inf
                 if worst <= 1.0:
                     break
-            if newton == 0 and start is not None:
-                self._fill(system, start, V, self._idx0, self._J0, self._C0, self._rhs0)
-                Jd, idd = self._J0, self._idx0
-            elif Jd is self._J0 and worst > SHAKE_CONTRACTION * previous:
+            if Jd is self._J0 and worst > SHAKE_CONTRACTION * previous:
                 # the simplified (SHAKE) iteration along J(start) stops contracting where the step turned
                 # a row far (a whipping chain's end): go on with J at the current point
                 Jd, idd = self._J, self._idx
@@ -843,6 +854,19 @@ class ConstraintSolver:
         self.projection_violation = float(np.abs(live).max())
         self._edited(system)
         return True
+
+    def _jacobian_at_start(self, system, start: np.ndarray, V: np.ndarray) -> None:
+        """``self._J0`` and ``self._idx0`` at the positions ``start`` ``(dim, capacity)``: the Jacobian the
+        last solve left in ``self._J`` when it was taken there (symplectic Euler's solve at the start of
+        its step, velocity Verlet's at the end of the step before: the buffers swap), else filled."""
+        n = system.n
+        if self._x_of_J_n == n and np.array_equal(self._x_of_J[:, :n], start[:, :n]):
+            self._J, self._J0 = self._J0, self._J
+            np.copyto(self._idx0, self._idx)  # (the rows' particles: the same for every fill)
+            self._x_of_J_n = -1
+        else:
+            self._fill(system, start, V, self._idx0, self._J0, self._C0, self._rhs0)
+            np.copyto(self._idx, self._idx0)  # (what the error messages name, whatever filled it last)
 
     def _check_start(self, system, C: np.ndarray, live: np.ndarray, inv_scale: np.ndarray, m: int) -> None:
         """Before the projection moves anything: stop on a step that left the constraints far beyond the
