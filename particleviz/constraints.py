@@ -692,7 +692,7 @@ class ConstraintSolver:
         """The L D L^T factorisation of J W J^T (reused at the same state); singular: ConstraintError."""
         try:
             self._factor.matrix(J, idx, self._weights(system), m, (system.version, system.n),
-                                (id(J), id(idx), self._filled.get(id(J), -1)))
+                                (id(J), self._filled.get(id(J), -1)))
         except Singular:
             raise self._error(system, "singular", np.array([0]),
                               f"the {what} is singular: J W J^T has a pivot <= 0 in its L D L^T",
@@ -800,15 +800,13 @@ class ConstraintSolver:
             else:
                 self._fill_values(system, X, C)
             if movable is None or filled:
-                # C on the rows the projection can move (a row on fixed particles only is inert)
+                # the rows the projection can move (a row on fixed particles only is inert)
                 kernels.reduced_rhs(Jd, idd, C, b.y, self._zero_f, b.inv_mass, b.free,
                                     self._g0(system), 0.0, m, live, self._work[2])
                 movable = self._work[2] != 0.0
-            else:
-                live[:] = np.where(movable, C, 0.0)
-            rel = np.abs(live) * inv_scale  # <= 1: converged
-            worst = float(rel.max())
+            worst = float(kernels.projection_worst(C, movable, inv_scale, live, m))  # <= 1: converged
             if not math.isfinite(worst):
+                rel = np.abs(live) * inv_scale
                 raise self._error(system, "non-finite", np.array([int(np.argmax(~np.isfinite(rel)))]),
                                   "the projection onto the constraints went non-finite",
                                   "the state overflowed: see the step size")
@@ -822,8 +820,8 @@ class ConstraintSolver:
                     break
                 floor = now
                 inv_scale = 1.0 / np.maximum(self.projection_tolerance * scale, floor)
-                rel = np.abs(live) * inv_scale
-                worst, previous = float(rel.max()), math.inf
+                worst = float(kernels.projection_worst(C, movable, inv_scale, live, m))
+                previous = math.inf
                 if worst <= 1.0:
                     break
             if Jd is self._J0 and worst > SHAKE_CONTRACTION * previous:
@@ -833,6 +831,7 @@ class ConstraintSolver:
                 self.projection_fallbacks += 1
             previous = worst
             if newton >= self.projection_max_iterations:
+                rel = np.abs(live) * inv_scale
                 rows = np.flatnonzero(rel > 1.0)
                 rows = rows[np.argsort(-rel[rows], kind="stable")]
                 r = int(rows[0])

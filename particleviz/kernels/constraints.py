@@ -65,6 +65,23 @@ def rod_values(X, a, b, length, off, C):
 
 
 @njit(**_JIT)
+def projection_worst(C, movable, inv_scale, live, m):
+    """``live = C`` on the rows the projection can move (``movable``), 0 elsewhere; returns the largest
+    ``|live| * inv_scale`` (NaN when any is): the projection has converged at <= 1."""
+    worst = 0.0
+    bad = False
+    for r in range(m):
+        c = C[r] if movable[r] else 0.0
+        live[r] = c
+        v = abs(c) * inv_scale[r]
+        if v > worst:
+            worst = v
+        elif v != v:
+            bad = True
+    return np.nan if bad else worst
+
+
+@njit(**_JIT)
 def circle_rows(X, V, p, center, normal, radius, ks, kd, off, idx, J, C, rhs):
     """Rows for particles ``p`` on the circle of ``radius`` about ``center`` (in 3-D in the plane through
     it with unit ``normal``): a sphere row C = |r| - R (r = x - c, J = r/|r|, Jdot qdot = (|v|^2 -
