@@ -30,6 +30,7 @@ prints the tables and writes ``constraints_work_accuracy.png`` and ``constraints
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -295,8 +296,10 @@ def superlu_reference(sim: pv.Simulation) -> float:
 
 
 def solver_costs(problems: list[Problem], methods=("cg", "direct", "auto"),
-                 steps: int = 3) -> list[SolverCost]:
-    """:class:`SolverCost` of every problem and method (warm: two steps first)."""
+                 steps: int = 3, repeats: int = 1) -> list[SolverCost]:
+    """:class:`SolverCost` of every problem and method (warm: two steps first). With ``repeats`` the same
+    steps from the same start are timed that many times (the min is kept: on a shared machine one
+    sequence can run 1.5x slow)."""
     out = []
     for problem in problems:
         reference = None
@@ -308,8 +311,13 @@ def solver_costs(problems: list[Problem], methods=("cg", "direct", "auto"),
                                       f"not run (> {CG_ROWS_LIMIT} rows)"))
                 continue
             try:
-                sim.run(steps=2)
-                best = min(_timed(sim.step) for _ in range(steps))
+                best = math.inf
+                for rep in range(repeats):
+                    if rep:
+                        sim = _system_of(problem, method)
+                        solver = sim.system.constraint_solver
+                    sim.run(steps=2)
+                    best = min(best, min(_timed(sim.step) for _ in range(steps)))
                 note = ""
             except pv.StabilityError as exc:
                 best, note = None, str(exc).split(": ", 2)[-1][:90]
@@ -504,7 +512,7 @@ def main(argv: list[str] | None = None) -> int:
                         + [hanging_tree(d) for d in (9, 12, 16)])
         if args.only == "solvers" and args.chains_only:
             problems = [p for p in problems if p.name in ("chain", "tree")]
-        _print_costs(solver_costs(problems, steps=2 if args.quick else 3))
+        _print_costs(solver_costs(problems, steps=2 if args.quick else 3, repeats=repeats))
     if args.only in ("all", "drift"):
         seconds = args.drift_seconds if args.drift_seconds is not None else (1.0 if args.quick else 20.0)
         names = ["verlet", "symplectic_euler", "rk4"] if args.quick else sorted(pv.INTEGRATORS)
