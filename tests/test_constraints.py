@@ -411,6 +411,29 @@ def test_results_do_not_depend_on_the_thread_count(method):
     assert np.array_equal(run(1), run(2))
 
 
+@pytest.mark.slow
+def test_a_cloth_factored_in_supernodes_does_not_depend_on_the_thread_count():
+    """A wavy 160 x 160 cloth of rods (25,600 particles, above numba's parallel threshold; 50,880 rods,
+    factored in supernodes): one and two threads give bit-identical states over 3 symplectic-Euler steps
+    with the direct solve and the projection."""
+    if pv.kernels.get_threads() < 1 or __import__("numba").config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("numba has one thread here")  # pragma: no cover
+    from particleviz.bench import constraints as bench
+
+    def run(threads: int) -> np.ndarray:
+        pv.set_threads(threads)
+        try:
+            sim = bench._system_of(bench.cloth(160, spacing=1.0 / 160, wave=0.1), "direct")
+            sim.run(steps=3)
+            assert sim.system.constraint_solver._factor.supernodal
+            assert sim.system.constraint_solver.projections == 3
+            return sim.system.get_state()
+        finally:
+            pv.set_threads(1)
+
+    assert np.array_equal(run(1), run(2))
+
+
 # ---------------------------------------------------------------------------------------------- bad input
 @pytest.mark.parametrize(
     ("make", "error", "match"),
