@@ -125,12 +125,12 @@ def ldlt_pattern(m, Ap, Ai, parent, Lp, Li, marks, stack, next_free):
 
 
 @njit(**_JIT)
-def _columns_into(Lx, out, n, src, stride, count, D, d0, sign):
+def _columns_into(Lx, out, n, src, stride, count, D, d0, sign, scaled):
     """``out[:n] = sign * sum_k c_k Lx[src + k stride:][:n]`` for ``k < count`` (``sign`` 0: the sum
-    replaces ``out``; -1: it is subtracted from it), with ``c_k = Lx[src + k stride] D[d0 + k]`` (each
-    column's first entry times its pivot: the block product of an update). Four columns a pass, so
-    ``out`` is loaded and stored once per four, over views from 0 (numba then drops its negative-index
-    wraparound and the loop vectorises)."""
+    replaces ``out``; -1: it is subtracted from it), the block product of an update or a solve: with
+    ``scaled`` ``c_k = Lx[src + k stride] D[d0 + k]`` (each column's first entry times its pivot), else
+    ``c_k = D[d0 + k]``. Four columns a pass, so ``out`` is loaded and stored once per four, over views
+    from 0 (numba then drops its negative-index wraparound and the loop vectorises)."""
     if sign == 0:
         for i in range(n):
             out[i] = 0.0
@@ -138,10 +138,12 @@ def _columns_into(Lx, out, n, src, stride, count, D, d0, sign):
     k = 0
     while k + 4 <= count:
         o = src + k * stride
-        c0 = sign * Lx[o] * D[d0 + k]
-        c1 = sign * Lx[o + stride] * D[d0 + k + 1]
-        c2 = sign * Lx[o + 2 * stride] * D[d0 + k + 2]
-        c3 = sign * Lx[o + 3 * stride] * D[d0 + k + 3]
+        c0 = sign * D[d0 + k]
+        c1 = sign * D[d0 + k + 1]
+        c2 = sign * D[d0 + k + 2]
+        c3 = sign * D[d0 + k + 3]
+        if scaled:
+            c0, c1, c2, c3 = c0 * Lx[o], c1 * Lx[o + stride], c2 * Lx[o + 2 * stride], c3 * Lx[o + 3 * stride]
         l0 = Lx[o:o + n]
         l1 = Lx[o + stride:o + stride + n]
         l2 = Lx[o + 2 * stride:o + 2 * stride + n]
@@ -151,7 +153,7 @@ def _columns_into(Lx, out, n, src, stride, count, D, d0, sign):
         k += 4
     while k < count:
         o = src + k * stride
-        c0 = sign * Lx[o] * D[d0 + k]
+        c0 = sign * D[d0 + k] * (Lx[o] if scaled else 1.0)
         if c0 != 0.0:
             l0 = Lx[o:o + n]
             for i in range(n):
@@ -207,7 +209,7 @@ def ldlt_factor(ns, first, Rp, Ri, Xp, Lx, Ax, to_panel, super_of, D, Dinv, head
                 rel[ii] = relpos[Ri[rd0 + p1 + ii]]
             for jj in range(ncol):
                 n = nrow - jj
-                _columns_into(Lx, C, n, bd + p1 + jj, nrd, wd, D, fd, 0.0)
+                _columns_into(Lx, C, n, bd + p1 + jj, nrd, wd, D, fd, 0.0, True)
                 tb = base + rel[jj] * nr  # (the rows of s's own columns are those columns, in order)
                 rv = rel[jj:nrow]
                 for ii in range(n):
@@ -222,7 +224,7 @@ def ldlt_factor(ns, first, Rp, Ri, Xp, Lx, Ax, to_panel, super_of, D, Dinv, head
             n = nr - j
             cj = base + j * nr + j
             target = Lx[cj:cj + n]
-            _columns_into(Lx, target, n, base + j, nr, j, D, f, -1.0)
+            _columns_into(Lx, target, n, base + j, nr, j, D, f, -1.0, True)
             dj = target[0]
             if not dj > 0.0:
                 return f + j
@@ -257,26 +259,7 @@ def _solve_in_place(ns, first, Rp, Ri, Xp, Lx, Dinv, x, below):
                     xb[k + 1 + i] -= block[i] * xk
         if nb == 0:
             continue
-        for i in range(nb):
-            below[i] = 0.0
-        k = 0
-        while k < w:
-            o = base + k * nr + w
-            if k + 4 <= w:
-                c0, c1, c2, c3 = xb[k], xb[k + 1], xb[k + 2], xb[k + 3]
-                l0 = Lx[o:o + nb]
-                l1 = Lx[o + nr:o + nr + nb]
-                l2 = Lx[o + 2 * nr:o + 2 * nr + nb]
-                l3 = Lx[o + 3 * nr:o + 3 * nr + nb]
-                for i in range(nb):
-                    below[i] += l0[i] * c0 + l1[i] * c1 + l2[i] * c2 + l3[i] * c3
-                k += 4
-            else:
-                c0 = xb[k]
-                l0 = Lx[o:o + nb]
-                for i in range(nb):
-                    below[i] += l0[i] * c0
-                k += 1
+        _columns_into(Lx, below, nb, base + w, nr, w, x, f, 0.0, False)
         rows = Ri[r0 + w:r0 + nr]
         for i in range(nb):
             x[rows[i]] -= below[i]
