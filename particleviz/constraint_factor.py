@@ -190,8 +190,16 @@ class RowFactor:
                                              .astype(np.int64))
         self.ns = ns
         self._C = np.zeros(int(nr.max()))
-        self._iwork = np.zeros((3, ns), np.int64)
-        self._relpos, self._rel = np.zeros(m, np.int64), np.zeros(int(nr.max()), np.int64)
+        # the updates' order and the rows' places, for every numeric factorisation of this topology
+        iw, relpos = np.zeros((3, ns), np.int64), np.zeros(m, np.int64)
+        self.starts = np.zeros(ns + 1, np.int64)
+        tree = (ns, self.first, self.Rp, self.Ri, self.super_of, iw[0], iw[1], iw[2], relpos, self.starts)
+        none = np.zeros(0, np.int64)
+        pairs, nrel = kernels.ldlt_schedule(*tree, none, none, none, none, none, True)
+        self.pair_d, self.pair_p1, self.pair_p2, self.rel_at = (np.zeros(int(pairs), np.int64)
+                                                                for _ in range(4))
+        self.rel = np.zeros(int(nrel), np.int64)
+        kernels.ldlt_schedule(*tree, self.pair_d, self.pair_p1, self.pair_p2, self.rel_at, self.rel, False)
 
     def _relaxed(self, first: np.ndarray, counts: np.ndarray) -> np.ndarray:
         """The column starts ``first`` ``(ns + 1,)`` of fundamental supernodes merged into their parents
@@ -243,12 +251,12 @@ class RowFactor:
             self._topology = topology
         r, kr, s, ks, p, e = self.terms
         kernels.ldlt_assemble(J, idx, w, r, kr, s, ks, p, e, self.dead_e, self.Ax)
-        iw = self._iwork
         if self.supernodal:
-            bad = kernels.ldlt_factor(self.ns, self.first, self.Rp, self.Ri, self.Xp, self.Lx, self.Ax,
-                                      self.to_panel, self.super_of, self.D, self.Dinv, iw[0], iw[1], iw[2],
-                                      self._relpos, self._rel, self._C)
+            bad = kernels.ldlt_factor(self.ns, self.first, self.Rp, self.Xp, self.Lx, self.Ax, self.to_panel,
+                                      self.D, self.Dinv, self.starts, self.pair_d, self.pair_p1, self.pair_p2,
+                                      self.rel_at, self.rel, self._C)
         else:
+            iw = self._iwork
             bad = kernels.ldlt_factor_columns(m, self.Ap, self.Ai, self.Ax, self.parent, self.Lp, self.Ri,
                                               self.Lx, self.Dinv, iw[0], iw[1], iw[2], iw[3], self._fwork[0])
         if bad >= 0:

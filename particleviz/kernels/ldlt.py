@@ -162,17 +162,71 @@ def _columns_into(Lx, out, n, src, stride, count, D, d0, sign, scaled):
 
 
 @njit(**_JIT)
-def ldlt_factor(ns, first, Rp, Ri, Xp, Lx, Ax, to_panel, super_of, D, Dinv, head, link, pos, relpos, rel, C):
+def ldlt_schedule(ns, first, Rp, Ri, super_of, head, link, pos, relpos, starts, pair_d, pair_p1, pair_p2,
+                  rel_at, rel, count_only):
+    """The updates of the left-looking supernodal factorisation, in its order (symbolic: made once per
+    topology): for each supernode ``s`` the pairs ``starts[s]..starts[s + 1]``, each a supernode
+    ``d`` below it in the elimination tree whose rows ``pair_p1[q]..pair_p2[q]`` (of d's row list) are
+    columns of ``s``; ``rel[rel_at[q]:]`` holds the place in ``s``'s row list of each of d's rows from
+    ``pair_p1[q]`` on. Each ``s`` finds its pairs on a linked list (``head``, ``link``; ``pos[d]`` the
+    first row of ``d`` not yet used; ``relpos`` ``(m,)`` a row's place in the current row list), as
+    CHOLMOD does. With ``count_only`` nothing but ``starts`` is written; returns ``(pairs, rel entries)``."""
+    for s in range(ns):
+        head[s] = -1
+    q = 0
+    nrel = 0
+    for s in range(ns):
+        last = first[s + 1]
+        r0 = Rp[s]
+        nr = Rp[s + 1] - r0
+        if not count_only:
+            for i in range(nr):
+                relpos[Ri[r0 + i]] = i
+        starts[s] = q
+        d = head[s]
+        while d != -1:
+            after = link[d]
+            rd0 = Rp[d]
+            nrd = Rp[d + 1] - rd0
+            p1 = pos[d]
+            p2 = p1
+            while p2 < nrd and Ri[rd0 + p2] < last:
+                p2 += 1
+            if not count_only:
+                pair_d[q] = d
+                pair_p1[q] = p1
+                pair_p2[q] = p2
+                rel_at[q] = nrel
+                for ii in range(nrd - p1):
+                    rel[nrel + ii] = relpos[Ri[rd0 + p1 + ii]]
+            q += 1
+            nrel += nrd - p1
+            pos[d] = p2
+            if p2 < nrd:
+                t = super_of[Ri[rd0 + p2]]
+                link[d] = head[t]
+                head[t] = d
+            d = after
+        if nr > last - first[s]:
+            pos[s] = last - first[s]
+            t = super_of[Ri[r0 + last - first[s]]]
+            link[s] = head[t]
+            head[t] = s
+    starts[ns] = q
+    return q, nrel
+
+
+@njit(**_JIT)
+def ldlt_factor(ns, first, Rp, Xp, Lx, Ax, to_panel, D, Dinv, starts, pair_d, pair_p1, pair_p2, rel_at, rel,
+                C):
     """The numeric ``L D L^T`` (left-looking, supernodal): supernode ``s`` is the columns
-    ``first[s]..first[s + 1]`` of ``L``, which share the row list ``Ri[Rp[s]:Rp[s + 1]]`` (its own columns
+    ``first[s]..first[s + 1]`` of ``L``, which share a row list (``Rp[s]``: its start; its own columns
     first); its values are a dense column-major panel at ``Lx[Xp[s]:]``, one column per column of ``L``
     and one row per entry of the row list. ``A``'s entry ``e`` goes to ``Lx[to_panel[e]]``.
 
-    Each supernode gathers the updates of the supernodes below it in the elimination tree that reach its
-    columns (a linked list per supernode: ``head``, ``link``; ``pos[d]`` is the first row of ``d`` not yet
-    used), a column at a time into ``C`` ``(>= the longest row list,)`` and subtracted through ``relpos``
-    ``(m,)`` (a row's place in the current row list; ``rel`` the same for the rows of ``d``); then the
-    panel is factored dense. ``D`` and its inverse ``Dinv`` ``(m,)``.
+    Each supernode takes the updates :func:`ldlt_schedule` lists for it, a column at a time into ``C``
+    ``(>= the longest row list,)`` and subtracted at the rows' places the schedule holds; then its panel
+    is factored dense. ``D`` and its inverse ``Dinv`` ``(m,)``.
     Returns -1 on success, else the (permuted) column whose pivot is not positive: ``A`` is singular or
     not positive definite there."""
     for e in range(Lx.shape[0]):
@@ -180,46 +234,29 @@ def ldlt_factor(ns, first, Rp, Ri, Xp, Lx, Ax, to_panel, super_of, D, Dinv, head
     for e in range(Ax.shape[0]):
         Lx[to_panel[e]] = Ax[e]
     for s in range(ns):
-        head[s] = -1
-    for s in range(ns):
         f, last = first[s], first[s + 1]
         w = last - f
-        r0 = Rp[s]
-        nr = Rp[s + 1] - r0
+        nr = Rp[s + 1] - Rp[s]
         base = Xp[s]
-        for i in range(nr):
-            relpos[Ri[r0 + i]] = i
-        d = head[s]
-        while d != -1:
-            after = link[d]
+        for q in range(starts[s], starts[s + 1]):
+            d = pair_d[q]
             fd = first[d]
             wd = first[d + 1] - fd
-            rd0 = Rp[d]
-            nrd = Rp[d + 1] - rd0
+            nrd = Rp[d + 1] - Rp[d]
             bd = Xp[d]
-            p1 = pos[d]
-            p2 = p1
-            while p2 < nrd and Ri[rd0 + p2] < last:
-                p2 += 1
-            ncol = p2 - p1
+            p1 = pair_p1[q]
+            ncol = pair_p2[q] - p1
             nrow = nrd - p1
+            places = rel[rel_at[q]:rel_at[q] + nrow]
             # column jj of the update (rows ii >= jj of d from p1): sum_k L[ii, k] D[k] L[jj, k] over d's
-            # columns k, into C, then subtracted from s's column at those rows' places ``rel``
-            for ii in range(nrow):
-                rel[ii] = relpos[Ri[rd0 + p1 + ii]]
+            # columns k, into C, then subtracted from s's column at those rows' places
             for jj in range(ncol):
                 n = nrow - jj
                 _columns_into(Lx, C, n, bd + p1 + jj, nrd, wd, D, fd, 0.0, True)
-                tb = base + rel[jj] * nr  # (the rows of s's own columns are those columns, in order)
-                rv = rel[jj:nrow]
+                tb = base + places[jj] * nr  # (the rows of s's own columns are those columns, in order)
+                rv = places[jj:nrow]
                 for ii in range(n):
                     Lx[tb + rv[ii]] -= C[ii]
-            pos[d] = p2
-            if p2 < nrd:
-                t = super_of[Ri[rd0 + p2]]
-                link[d] = head[t]
-                head[t] = d
-            d = after
         for j in range(w):  # the panel itself, dense and left-looking: column j from columns k < j
             n = nr - j
             cj = base + j * nr + j
@@ -233,11 +270,6 @@ def ldlt_factor(ns, first, Rp, Ri, Xp, Lx, Ax, to_panel, super_of, D, Dinv, head
             Dinv[f + j] = inv
             for i in range(1, n):
                 target[i] *= inv
-        if nr > w:
-            pos[s] = w
-            t = super_of[Ri[r0 + w]]
-            link[s] = head[t]
-            head[t] = s
     return -1
 
 
