@@ -149,3 +149,28 @@ def test_collinear_rods_between_fixed_ends_are_singular(form):
     with pytest.raises(pv.StabilityError, match="singular") as info:
         pv.Simulation(s, "symplectic_euler", 1e-3).run(steps=1)
     assert info.value.kind == "singular"
+
+
+def test_fixing_particles_mid_run_analyses_the_new_topology(form):
+    """Two particles of a moving cloth fixed after 5 steps: the factorisation analyses the new topology
+    (their rows' terms drop out) and the next 5 steps match a fresh simulation started from that state
+    with them fixed (to round-off: 1e-12 m)."""
+    problem = bench.cloth(16, spacing=1.0 / 16, wave=0.1)
+    a = bench._system_of(problem, "direct")
+    a.run(steps=5)
+    x, v = a.system.positions.copy(), a.system.velocities.copy()
+    a.system.set_fixed([100, 200])
+    a.run(steps=5)
+    factor = a.system.constraint_solver._factor
+    assert factor.analyses == 2 and factor.supernodal == (form == "supernodal")
+    s = pv.ParticleSystem(dim=3)
+    fixed = problem.fixed.copy()
+    fixed[[100, 200]] = True
+    s.add_particles(x, v, masses=problem.mass, fixed=fixed)
+    s.add_force(pv.Gravity((0.0, 0.0, -G)))
+    s.add_constraint(pv.Rods(problem.pairs))
+    s.constraint_solver.method = "direct"
+    b = pv.Simulation(s, "symplectic_euler", 1e-3)
+    b.run(steps=5)
+    assert np.abs(a.system.positions - b.system.positions).max() < 1e-12
+    assert np.all(a.system.positions[[100, 200]] == x[[100, 200]])
