@@ -270,9 +270,9 @@ class RowFactor:
     def solve(self, b: np.ndarray, out: np.ndarray, tol: float) -> tuple[float, float]:
         """``out = (J W J^T)^-1 b`` (rows on fixed particles only: 0), refined up to :data:`REFINEMENTS`
         times towards the relative residual ``tol``; returns ``(|b - A out|, |b|)``."""
-        res, nb = kernels.ldlt_solve(self.m, self.perm, self.dead_pos, self.supernodal, self.ns, self.first,
-                                     self.Rp, self.Ri, self.Xp, self.Lx, self.Dinv, self.Ap, self.Ai, self.Ax,
-                                     b, out, tol, REFINEMENTS, self._fwork)
+        solve = kernels.ldlt_solve_panels if self.supernodal else kernels.ldlt_solve_columns
+        res, nb = solve(self.m, self.perm, self.dead_pos, self.ns, self.first, self.Rp, self.Ri, self.Xp,
+                        self.Lx, self.Dinv, self.Ap, self.Ai, self.Ax, b, out, tol, REFINEMENTS, self._fwork)
         return float(res), float(nb)
 
     def forget(self) -> None:

@@ -60,7 +60,8 @@ from .ldlt import (
     ldlt_pattern,
     ldlt_postorder,
     ldlt_schedule,
-    ldlt_solve,
+    ldlt_solve_columns,
+    ldlt_solve_panels,
 )
 from .nbody import nbody_direct, nbody_direct_energy, nbody_tree, nbody_tree_energy
 from .springs import (
@@ -96,7 +97,8 @@ __all__ = [
     "axpy_state", "build_cell_list", "circle_rows", "constraint_pcg", "count_nonfinite", "dual",
     "dual_error_norm", "frame_pass", "gather_derivative", "gather_spring_forces", "gather_spring_scalars",
     "get_threads", "gravity_energy", "implicit_pcg", "ldlt_assemble", "ldlt_etree", "ldlt_factor",
-    "ldlt_factor_columns", "ldlt_pattern", "ldlt_postorder", "ldlt_schedule", "ldlt_solve",
+    "ldlt_factor_columns", "ldlt_pattern", "ldlt_postorder", "ldlt_schedule", "ldlt_solve_columns",
+    "ldlt_solve_panels",
     "implicit_preconditioner",
     "kinetic_energy",
     "nbody_direct", "nbody_direct_energy", "nbody_energy", "nbody_gravity", "nbody_tree", "nbody_tree_energy",

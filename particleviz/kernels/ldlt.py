@@ -20,6 +20,9 @@ thread count.
 
 from __future__ import annotations
 
+import types
+from typing import Any
+
 import numpy as np
 from numba import njit
 
@@ -434,22 +437,23 @@ def _residual_in_place(m, Ap, Ai, Ax, b, x, r):
 
 
 @njit(**_JIT)
-def _apply_inverse(supernodal, ns, first, Rp, Ri, Xp, Lx, Dinv, x, below):
-    if supernodal:
-        _solve_in_place(ns, first, Rp, Ri, Xp, Lx, Dinv, x, below)
-    else:
-        _solve_columns(x.shape[0], Rp, Ri, Lx, Dinv, x)
+def _solve_columns_inverse(ns, first, Rp, Ri, Xp, Lx, Dinv, x, below):
+    """:func:`_solve_columns` called as :func:`_solve_in_place` is (``Rp``, ``Ri``: ``L``'s column
+    starts and rows)."""
+    _solve_columns(x.shape[0], Rp, Ri, Lx, Dinv, x)
 
 
-@njit(**_JIT)
-def ldlt_solve(m, perm, dead, supernodal, ns, first, Rp, Ri, Xp, Lx, Dinv, Ap, Ai, Ax, b, x, tol, refinements,
-               work):
+#: the inverse a variant of :func:`_refined_solve` applies (bound per variant, see :func:`_variant`)
+_INVERSE: Any = None
+
+
+def _refined_solve(m, perm, dead, ns, first, Rp, Ri, Xp, Lx, Dinv, Ap, Ai, Ax, b, x, tol, refinements, work):
     """``x = A^-1 b`` for ``P A P^T = L D L^T``, refined (``x += A^-1 (b - A x)``) up to ``refinements``
     times until ``|b - A x| <= tol |b|`` or a refinement no longer halves the residual. ``perm[i]``: the
     row of ``A`` at position ``i``; rows with ``dead[i]`` get 0. ``L`` is in supernodes as
-    :func:`ldlt_factor` stores it or, with ``supernodal`` False, in compressed columns as
-    :func:`ldlt_factor_columns` does (``Rp``, ``Ri``, ``Lx`` its column starts, rows and values; ``ns``,
-    ``first``, ``Xp`` unused). ``work`` ``(4, m)``.
+    :func:`ldlt_factor` stores it (:data:`ldlt_solve_panels`) or in compressed columns as
+    :func:`ldlt_factor_columns` does (:data:`ldlt_solve_columns`: ``Rp``, ``Ri``, ``Lx`` its column
+    starts, rows and values; ``ns``, ``first``, ``Xp`` unused). ``work`` ``(4, m)``.
     Returns ``(|b - A x|, |b|)`` (2-norms, dead rows' right-hand sides taken as 0)."""
     bh, xh, rh, below = work[0], work[1], work[2], work[3]
     bb = 0.0
@@ -458,13 +462,13 @@ def ldlt_solve(m, perm, dead, supernodal, ns, first, Rp, Ri, Xp, Lx, Dinv, Ap, A
         bh[i] = v
         xh[i] = v
         bb += v * v
-    _apply_inverse(supernodal, ns, first, Rp, Ri, Xp, Lx, Dinv, xh[:m], below)
+    _INVERSE(ns, first, Rp, Ri, Xp, Lx, Dinv, xh[:m], below)
     rr = _residual_in_place(m, Ap, Ai, Ax, bh, xh, rh)
     tol2 = tol * tol * bb
     for _ in range(refinements):
         if rr <= tol2:
             break
-        _apply_inverse(supernodal, ns, first, Rp, Ri, Xp, Lx, Dinv, rh[:m], below)
+        _INVERSE(ns, first, Rp, Ri, Xp, Lx, Dinv, rh[:m], below)
         for i in range(m):
             xh[i] += rh[i]
         before = rr
@@ -474,3 +478,19 @@ def ldlt_solve(m, perm, dead, supernodal, ns, first, Rp, Ri, Xp, Lx, Dinv, Ap, A
     for i in range(m):
         x[perm[i]] = xh[i]
     return np.sqrt(rr), np.sqrt(bb)
+
+
+def _variant(inverse, name: str):
+    """:func:`_refined_solve` compiled with ``inverse`` bound, under its own name (numba caches it so): a
+    scene compiles only the form of L it uses (the supernodal solve alone took 3.6 s to compile for a
+    chain, which never calls it)."""
+    g = dict(_refined_solve.__globals__)
+    g["_INVERSE"] = inverse
+    fn = types.FunctionType(_refined_solve.__code__, g, name, _refined_solve.__defaults__)
+    fn.__qualname__ = name
+    fn.__doc__ = _refined_solve.__doc__
+    return njit(**_JIT)(fn)
+
+
+ldlt_solve_panels = _variant(_solve_in_place, "ldlt_solve_panels")
+ldlt_solve_columns = _variant(_solve_columns_inverse, "ldlt_solve_columns")
