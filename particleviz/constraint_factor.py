@@ -237,15 +237,14 @@ class RowFactor:
         factorisation skips comparing them. Raises :class:`Singular`."""
         Jm, im = J[:m], idx[:m]
         topology = (key, m)
-        if (self._J is not None and self._w is not None and self._version == (key, m)
-                and token is not None and token in self._tokens and np.array_equal(self._w, w)):
-            return self
-        if (self._J is not None and self._idx is not None and self._version == (key, m)
-                and self._J.shape == Jm.shape and np.array_equal(self._idx, im)
-                and self._w is not None and np.array_equal(self._J, Jm) and np.array_equal(self._w, w)):
-            if token is not None:
-                self._tokens.add(token)
-            return self
+        if (self._J is not None and self._idx is not None and self._w is not None
+                and self._version == topology and np.array_equal(self._w, w)):
+            if token is not None and token in self._tokens:
+                return self
+            if self._J.shape == Jm.shape and np.array_equal(self._idx, im) and np.array_equal(self._J, Jm):
+                if token is not None:
+                    self._tokens.add(token)
+                return self
         if topology != self._topology or self._idx is None or not np.array_equal(self._idx, im):
             self._analyse(im, (w > 0.0).astype(np.float64), m)
             self._topology = topology

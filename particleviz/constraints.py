@@ -138,12 +138,12 @@ class Constraint:
         raise NotImplementedError
 
     def fill_values(self, X: np.ndarray, off: int, C: np.ndarray) -> None:
-        """``C[off:off + rows]`` alone, as :meth:`fill` writes it (the projection's Newton iterations need
-        no ``J`` while they hold the Jacobian at the start). Default: :meth:`fill` into scratch rows."""
+        """``C[off:off + rows]`` alone at ``(dim, N)`` positions ``X``, as :meth:`fill` writes it (the
+        projection's Newton iterations need no ``J`` while they hold the Jacobian at the start).
+        Default: :meth:`fill` into scratch rows."""
         m = self.rows
-        idx, J = np.zeros((off + m, 2), np.int64), np.zeros((off + m, 2, X.shape[0]))
-        rhs = np.zeros(off + m)
-        self.fill(X, np.zeros_like(X), off, idx, J, C, rhs)
+        idx, J, rhs = np.zeros((m, 2), np.int64), np.zeros((m, 2, X.shape[0])), np.zeros(m)
+        self.fill(X, np.zeros_like(X), 0, idx, J, C[off:off + m], rhs)
 
     def segments(self) -> np.ndarray | None:
         return None
@@ -156,11 +156,8 @@ class Constraint:
 
     def values(self, positions) -> np.ndarray:
         """``(rows,)`` constraint values C (m) at ``(N, dim)`` positions (m), e.g. ``system.positions``."""
-        X = np.ascontiguousarray(np.asarray(positions, dtype=np.float64).T)
-        m = self.rows
-        idx, J = np.zeros((m, 2), np.int64), np.zeros((m, 2, X.shape[0]))
-        C, rhs = np.zeros(m), np.zeros(m)
-        self.fill(X, np.zeros_like(X), 0, idx, J, C, rhs)
+        C = np.zeros(self.rows)
+        self.fill_values(np.ascontiguousarray(np.asarray(positions, dtype=np.float64).T), 0, C)
         return C
 
 

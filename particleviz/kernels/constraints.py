@@ -21,6 +21,16 @@ from numba import njit
 from ._compile import _JIT
 
 
+@njit(inline="always", **_JIT)
+def _distance(X, i, j):
+    """``|x_i - x_j|`` (m) for ``X`` ``(dim, N)``: the one computation of a rod's length."""
+    dd = 0.0
+    for k in range(X.shape[0]):
+        dk = X[k, i] - X[k, j]
+        dd += dk * dk
+    return math.sqrt(dd)
+
+
 @njit(**_JIT)
 def rod_rows(X, V, a, b, length, ks, kd, off, idx, J, C, rhs):
     """Rows ``off .. off + M`` for rods ``|x_a - x_b| = L``: C = |d| - L, J_a = u = d/|d|, J_b = -u,
@@ -29,11 +39,7 @@ def rod_rows(X, V, a, b, length, ks, kd, off, idx, J, C, rhs):
     for r in range(a.shape[0]):
         i, j = a[r], b[r]
         row = off + r
-        dd = 0.0
-        for k in range(dim):
-            dk = X[k, i] - X[k, j]
-            dd += dk * dk
-        ln = math.sqrt(dd)
+        ln = _distance(X, i, j)
         inv = 1.0 / ln
         cd = 0.0
         vv = 0.0
@@ -54,14 +60,8 @@ def rod_rows(X, V, a, b, length, ks, kd, off, idx, J, C, rhs):
 @njit(**_JIT)
 def rod_values(X, a, b, length, off, C):
     """``C[off + r] = |x_a - x_b| - L`` for rods ``r`` alone (the bits :func:`rod_rows` writes), metres."""
-    dim = X.shape[0]
     for r in range(a.shape[0]):
-        i, j = a[r], b[r]
-        dd = 0.0
-        for k in range(dim):
-            dk = X[k, i] - X[k, j]
-            dd += dk * dk
-        C[off + r] = math.sqrt(dd) - length[r]
+        C[off + r] = _distance(X, a[r], b[r]) - length[r]
 
 
 @njit(**_JIT)

@@ -277,6 +277,39 @@ def ldlt_factor(ns, first, Rp, Xp, Lx, Ax, to_panel, D, Dinv, starts, pair_d, pa
 
 
 @njit(**_JIT)
+def _columns_dot_minus(Lx, vec, n, src, stride, count, out):
+    """``out[k] -= Lx[src + k stride:][:n] . vec[:n]`` for ``k < count``: the transposed block product
+    of a solve, four columns a pass (four running sums; ``vec`` loaded once per four)."""
+    k = 0
+    while k + 4 <= count:
+        o = src + k * stride
+        s0 = s1 = s2 = s3 = 0.0
+        l0 = Lx[o:o + n]
+        l1 = Lx[o + stride:o + stride + n]
+        l2 = Lx[o + 2 * stride:o + 2 * stride + n]
+        l3 = Lx[o + 3 * stride:o + 3 * stride + n]
+        for i in range(n):
+            b = vec[i]
+            s0 += l0[i] * b
+            s1 += l1[i] * b
+            s2 += l2[i] * b
+            s3 += l3[i] * b
+        out[k] -= s0
+        out[k + 1] -= s1
+        out[k + 2] -= s2
+        out[k + 3] -= s3
+        k += 4
+    while k < count:
+        o = src + k * stride
+        s0 = 0.0
+        l0 = Lx[o:o + n]
+        for i in range(n):
+            s0 += l0[i] * vec[i]
+        out[k] -= s0
+        k += 1
+
+
+@njit(**_JIT)
 def _solve_in_place(ns, first, Rp, Ri, Xp, Lx, Dinv, x, below):
     """``x = (L D L^T)^-1 x`` in the permuted order (``L`` as :func:`ldlt_factor` stores it). Per
     supernode: its triangular block, then the rows below it as one dense product through ``below``
@@ -309,33 +342,7 @@ def _solve_in_place(ns, first, Rp, Ri, Xp, Lx, Dinv, x, below):
             rows = Ri[r0 + w:r0 + nr]
             for i in range(nb):
                 below[i] = x[rows[i]]
-            k = 0
-            while k < w:
-                o = base + k * nr + w
-                if k + 4 <= w:
-                    s0 = s1 = s2 = s3 = 0.0
-                    l0 = Lx[o:o + nb]
-                    l1 = Lx[o + nr:o + nr + nb]
-                    l2 = Lx[o + 2 * nr:o + 2 * nr + nb]
-                    l3 = Lx[o + 3 * nr:o + 3 * nr + nb]
-                    for i in range(nb):
-                        b = below[i]
-                        s0 += l0[i] * b
-                        s1 += l1[i] * b
-                        s2 += l2[i] * b
-                        s3 += l3[i] * b
-                    xb[k] -= s0
-                    xb[k + 1] -= s1
-                    xb[k + 2] -= s2
-                    xb[k + 3] -= s3
-                    k += 4
-                else:
-                    s0 = 0.0
-                    l0 = Lx[o:o + nb]
-                    for i in range(nb):
-                        s0 += l0[i] * below[i]
-                    xb[k] -= s0
-                    k += 1
+            _columns_dot_minus(Lx, below, nb, base + w, nr, w, xb)
         for k in range(w - 1, -1, -1):
             sm = xb[k]
             block = Lx[base + k * nr + k + 1:base + k * nr + w]
