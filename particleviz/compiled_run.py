@@ -78,9 +78,10 @@ def pack_forces(system: ParticleSystem, n: int) -> tuple:
 
     ``I`` (int64) starts with a header (``kernels.step_loops.H_*``: where each segment starts, and the
     number of operations), then the segments: operation kinds (0 spring set, 1 mouse spring) and their
-    set or mouse number, spring-set offsets, endpoints ``si``/``sj``, per set (damped, uniform_k), the
-    CSR row pointers (n+1 per set), per-set offsets into the neighbour lists, ``nbr``/``spr`` (3-D) and
-    ``csr_spring`` (2-D) lists, mouse particles. ``Fl`` (float64): ``rest``, ``ks``, ``kd``, per set
+    set or mouse number, spring-set offsets, endpoints ``si``/``sj``, per set (damped, uniform_k,
+    by_runs), the CSR row pointers (n+1 per set), per-set offsets into the neighbour lists, ``nbr``/``spr``
+    (3-D) and ``csr_spring`` (2-D) lists, mouse particles, per-set offsets into the runs and the runs'
+    starts and lengths. ``Fl`` (float64): ``rest``, ``ks``, ``kd``, per set
     (ks0, kd0), ``csr_sign``, per mouse (anchor..., ks, kd). Segment order follows the system's force
     pass, so the compiled pass sums in the same order as the per-step one.
     """
@@ -105,13 +106,15 @@ def pack_forces(system: ParticleSystem, n: int) -> tuple:
             raise TypeError(f"{type(force).__name__}.compiled() returned {type(rec).__name__}")
     soff = np.concatenate([[0], np.cumsum([s.si.size for s in sets], dtype=np.int64)])
     poff = np.concatenate([[0], np.cumsum([s.csr_spring.size for s in sets], dtype=np.int64)])
+    roff = np.concatenate([[0], np.cumsum([s.run_starts.size for s in sets], dtype=np.int64)])
     ints = {
         km.H_OPS: ops, km.H_OARG: oarg, km.H_SOFF: soff,
         km.H_SI: [s.si for s in sets], km.H_SJ: [s.sj for s in sets],
-        km.H_SFLAG: [[int(s.damped), int(s.uniform_k)] for s in sets],
+        km.H_SFLAG: [[int(s.damped), int(s.uniform_k), int(s.by_runs)] for s in sets],
         km.H_PTR: [s.csr_ptr for s in sets], km.H_POFF: poff,
         km.H_NBR: [s.nbr for s in sets], km.H_SPR: [s.spr for s in sets],
         km.H_CSPR: [s.csr_spring for s in sets], km.H_MIDX: [r.particle for r in mice],
+        km.H_ROFF: roff, km.H_RSTART: [s.run_starts for s in sets], km.H_RLEN: [s.run_lengths for s in sets],
     }
     floats = {
         km.H_REST: [s.rest for s in sets], km.H_KS: [s.ks for s in sets], km.H_KD: [s.kd for s in sets],

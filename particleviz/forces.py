@@ -194,6 +194,11 @@ class DampedSprings(Force):
         rest_lengths: r, metres, scalar or ``(M,)`` >= 0; None = the length when added.
 
     ``rest`` may be changed between steps (e.g. muscles): assign a new ``(M,)`` array to ``rest``.
+
+    Speed depends on the order of ``pairs``: where both ends go up by one from one spring to the next (a
+    grid's rows, columns and diagonals listed row by row, as ``np.stack([idx[:-1], idx[1:]], 1)`` gives)
+    the forces are evaluated run by run, in vectorised passes; pairs in no such order take a per-spring
+    pass. The results are the same bits either way.
     """
 
     has_potential = True
@@ -275,6 +280,11 @@ class DampedSprings(Force):
         self._uniform_k = m == 0 or bool(np.all(self.ks == self.ks[0]) and np.all(self.kd == self.kd[0]))
         self._ks0 = float(self.ks[0]) if m else 0.0
         self._kd0 = float(self.kd[0]) if m else 0.0
+        # 3-D springs mostly in runs (a grid cloth's rows and columns): the run-by-run pass
+        self._run_starts, self._run_lengths = kernels.spring_runs(self.si, self.sj)
+        in_runs = int(self._run_lengths[self._run_lengths >= kernels.SHORT_RUN].sum())
+        self._by_runs = m > 0 and in_runs >= kernels.RUN_SHARE * m
+        self._run_sum: np.ndarray | None = None  # (dim, n) scratch when the springs add to other forces
 
     @property
     def pairs(self) -> np.ndarray:
@@ -319,6 +329,9 @@ class DampedSprings(Force):
         if self.csr_ptr.size != n + 1:  # particles were appended after the springs
             self._rebuild(n)
         if X.shape[0] == 3:
+            if self._by_runs:
+                self._forces_by_runs(X, V, F, n, assign)
+                return
             if assign and not kernels.runs_parallel(n):  # the gather would run serially: scatter
                 kernels.scatter_spring_forces[(self._damped, self._uniform_k)].serial(
                     X, V, self.si, self.sj, self._rest, self.ks, self.kd, self._ks0, self._kd0, F, n)
@@ -334,6 +347,22 @@ class DampedSprings(Force):
                                          self._damped)
         kernels.gather_spring_forces(self._fs, F, self.csr_ptr, self.csr_spring, self.csr_sign, n)
 
+    def _forces_by_runs(self, X, V, F, n, assign: bool) -> None:
+        """:func:`kernels.run_spring_forces` into F, or (``assign`` False) into a scratch then added: the
+        springs' sum is formed first, as the CSR gather forms it, so every path gives the same bits."""
+        parallel = kernels.runs_parallel(n)
+        kernel = kernels.run_spring_forces[(self._damped, self._uniform_k)]
+        out = F
+        if not assign:
+            if self._run_sum is None or self._run_sum.shape[1] < n:
+                self._run_sum = np.empty((3, n))
+            out = self._run_sum
+        (kernel.parallel if parallel else kernel.serial)(
+            X, V, self.si, self.sj, self._rest, self.ks, self.kd, self._ks0, self._kd0, self._run_starts,
+            self._run_lengths, out, n, kernels.get_threads() if parallel else 1)
+        if not assign:
+            F[:, :n] += out[:, :n]
+
     def potential_energy(self, X, n, system) -> float:
         return float(kernels.spring_energy(X, self.si, self.sj, self.ks, self.rest))
 
@@ -345,7 +374,7 @@ class DampedSprings(Force):
             self._rebuild(n)
         return SpringSet(self.si, self.sj, self._rest, self.ks, self.kd, self._damped, self._uniform_k,
                          self._ks0, self._kd0, self.csr_ptr, self._nbr, self._spr, self.csr_spring,
-                         self.csr_sign)
+                         self.csr_sign, self._by_runs, self._run_starts, self._run_lengths)
 
     def lengths(self, X) -> np.ndarray:
         """``(M,)`` current spring lengths in metres for a ``(dim, capacity)`` position buffer."""

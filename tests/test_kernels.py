@@ -186,6 +186,7 @@ def test_spring_scatter_equals_the_csr_gather_bit_for_bit(damped, uniform_k):
     X, V = s._y[0], s._y[1]
     springs._rebuild(n)
     assert springs._damped == damped and springs._uniform_k == uniform_k
+    assert not springs._by_runs  # no runs to speak of: the scatter and the gather, not the run pass
     scattered = np.full((3, n), np.nan)
     kernels.scatter_spring_forces[(damped, uniform_k)].serial(
         X, V, springs.si, springs.sj, springs._rest, springs.ks, springs.kd, springs._ks0, springs._kd0,
@@ -197,6 +198,82 @@ def test_spring_scatter_equals_the_csr_gather_bit_for_bit(damped, uniform_k):
     kernels.gather_spring_scalars[(True,)].serial(X, gathered, springs.csr_ptr, springs._nbr, springs._spr,
                                                   S, n)
     assert np.array_equal(scattered, gathered)
+    ref = numpy_spring_forces(s.positions.T, s.velocities.T, springs.si, springs.sj, springs.ks, springs.kd,
+                              springs.rest)
+    np.testing.assert_allclose(scattered, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
+
+
+def mixed_run_network(rng, side: int = 30) -> np.ndarray:
+    """Springs in runs of every kind: a grid cloth's rows, columns, diagonals and bends (runs with
+    b = a + o, o > 0), the same stretch reversed (o < 0, a descending tail that is no run), runs of
+    2-3 springs, and random singletons sharing their particles."""
+    n = side * side
+    g = grid_springs(side, side)
+    grid = np.concatenate([g["structural"], g["shear"], g["bend"]])
+    reversed_ = grid[200:700, ::-1]
+    short = np.concatenate([np.stack([np.arange(k, k + 3), np.arange(k, k + 3) + 5], 1)
+                            for k in (11, 97, 400)])
+    single = rng.integers(0, n, (300, 2))
+    pairs = np.concatenate([grid, reversed_, grid[::-1][:300], short, single])
+    return pairs[pairs[:, 0] != pairs[:, 1]]
+
+
+def test_spring_runs_cover_every_spring_once_in_runs_of_consecutive_ends():
+    rng = np.random.default_rng(5)
+    pairs = mixed_run_network(rng)
+    starts, lengths = kernels.spring_runs(pairs[:, 0], pairs[:, 1])
+    assert starts[0] == 0 and lengths.sum() == len(pairs)
+    assert np.array_equal(starts[1:], np.cumsum(lengths)[:-1])
+    for s0, length in zip(starts, lengths, strict=True):
+        k = np.arange(length)
+        assert np.array_equal(pairs[s0 + k, 0], pairs[s0, 0] + k)
+        assert np.array_equal(pairs[s0 + k, 1], pairs[s0, 1] + k)
+    # maximal: no run continues into the next one
+    ends = starts[1:] - 1
+    assert np.all((pairs[starts[1:], 0] != pairs[ends, 0] + 1) | (pairs[starts[1:], 1] != pairs[ends, 1] + 1))
+
+
+@pytest.mark.parametrize("damped, uniform_k", [(True, True), (True, False), (False, False)])
+def test_spring_runs_pass_gives_the_scatters_bits_for_any_blocks_and_threads(damped, uniform_k):
+    """The run-by-run pass, whatever the particle blocks (1, 2, 3, 7) and threads, gives the serial
+    scatter's bits; added to other forces it gives the CSR gather's (the sum formed first)."""
+    rng = np.random.default_rng(12)
+    side = 30
+    n = side * side
+    pairs = mixed_run_network(rng, side)
+    s = pv.ParticleSystem(capacity=n)
+    s.add_particles(rng.normal(size=(n, 3)), rng.normal(size=(n, 3)))
+    ks = 50.0 if uniform_k else rng.uniform(10.0, 100.0, len(pairs))
+    kd = (0.3 if uniform_k else rng.uniform(0.0, 0.5, len(pairs))) if damped else 0.0
+    springs = s.add_force(pv.DampedSprings(pairs, stiffness=ks, damping=kd, rest_lengths=0.5))
+    springs._rebuild(n)
+    assert springs._by_runs and springs._damped == damped and springs._uniform_k == uniform_k
+    X, V = s._y[0], s._y[1]
+    scattered = np.full((3, n), np.nan)
+    kernels.scatter_spring_forces[(damped, uniform_k)].serial(
+        X, V, springs.si, springs.sj, springs._rest, springs.ks, springs.kd, springs._ks0, springs._kd0,
+        scattered, n)
+    kernel = kernels.run_spring_forces[(damped, uniform_k)]
+    for variant, blocks in [(kernel.serial, 1), (kernel.serial, 3), (kernel.parallel, 2),
+                            (kernel.parallel, 7)]:
+        kernels.set_threads(2 if variant is kernel.parallel else 1)
+        out = np.full((3, n), np.nan)
+        variant(X, V, springs.si, springs.sj, springs._rest, springs.ks, springs.kd, springs._ks0,
+                springs._kd0, springs._run_starts, springs._run_lengths, out, n, blocks)
+        assert np.array_equal(out, scattered), blocks
+    S = np.zeros(len(springs))
+    kernels.spring_scalars[(damped, uniform_k)](X, V, springs.si, springs.sj, springs._rest, springs.ks,
+                                                springs.kd, springs._ks0, springs._kd0, S)
+    base = rng.normal(size=(3, n))
+    gathered = base.copy()
+    kernels.gather_spring_scalars[(False,)].serial(X, gathered, springs.csr_ptr, springs._nbr, springs._spr,
+                                                   S, n)
+    for threads in (1, 2):
+        kernels.set_threads(threads)
+        added = base.copy()
+        springs.accumulate(X, V, 0.0, added, n, s)
+        assert np.array_equal(added, gathered)
+    kernels.set_threads(1)
     ref = numpy_spring_forces(s.positions.T, s.velocities.T, springs.si, springs.sj, springs.ks, springs.kd,
                               springs.rest)
     np.testing.assert_allclose(scattered, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())

@@ -65,11 +65,15 @@ from .ldlt import (
 )
 from .nbody import nbody_direct, nbody_direct_energy, nbody_tree, nbody_tree_energy
 from .springs import (
+    RUN_SHARE,
+    SHORT_RUN,
     gather_spring_forces,
     gather_spring_scalars,
+    run_spring_forces,
     scatter_spring_forces,
     spring_energy,
     spring_forces_per_spring,
+    spring_runs,
     spring_scalars,
 )
 from .state import (
@@ -93,7 +97,8 @@ from .state import (
 from .symplectic import symplectic_euler_step
 
 __all__ = [
-    "PARALLEL_MIN", "accelerations", "accumulate_drag", "accumulate_gravity", "apply_constraint_forces",
+    "PARALLEL_MIN", "RUN_SHARE", "SHORT_RUN", "accelerations", "accumulate_drag", "accumulate_gravity",
+    "apply_constraint_forces",
     "axpy_state", "build_cell_list", "circle_rows", "constraint_pcg", "count_nonfinite", "dual",
     "dual_error_norm", "frame_pass", "gather_derivative", "gather_spring_forces", "gather_spring_scalars",
     "get_threads", "gravity_energy", "implicit_pcg", "ldlt_assemble", "ldlt_etree", "ldlt_factor",
@@ -101,10 +106,10 @@ __all__ = [
     "ldlt_solve_panels", "implicit_preconditioner", "kinetic_energy",
     "nbody_direct", "nbody_direct_energy", "nbody_energy", "nbody_gravity", "nbody_tree", "nbody_tree_energy",
     "pack_points_f32", "pin_rows", "projection_worst", "rk4_combine", "rk_error_norm", "rk_stage", "rod_rows",
-    "rod_values", "runs_parallel",
+    "rod_values", "run_spring_forces", "runs_parallel",
     "hold_on_surface", "mark_sustained", "resolve_contacts", "scatter_spring_forces",
     "sustained_contact_forces", "set_threads", "soft_sphere_forces", "specialised",
-    "spring_energy", "spring_forces_per_spring", "spring_jacobian_cache",
+    "spring_energy", "spring_forces_per_spring", "spring_jacobian_cache", "spring_runs",
     "spring_jacobian_matvec", "spring_scalars",
     "symplectic_euler_step", "thread_limit", "velocity_verlet_kick", "velocity_verlet_kick_drift",
     "apply_correction", "reduced_rhs", "row_velocities",
