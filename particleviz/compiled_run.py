@@ -44,6 +44,11 @@ if TYPE_CHECKING:  # pragma: no cover
 #: particles from which a run steps in Python again: there the per-step kernels (specialised at compile
 #: time, threaded) are faster than the compiled loop's serial ones and Python's per-step cost is small
 MAX_PARTICLES = 20_000
+#: springs of one run-structured set (``SpringSet.by_runs``, 3-D) from which a run steps in Python: the
+#: per-step run-by-run pass vectorises, the compiled loop's gather does not. Measured on grid cloths, one
+#: thread, compiled / per-step time: 0.59 at 502 springs, 0.80 at 1,038, 1.23 at 1,766, 2.24 at 5,826
+#: (symplectic Euler); 0.82, 1.16, 1.43, 2.20 (RK4)
+MAX_RUN_SPRINGS = 1_500
 #: wall-clock seconds a compiled chunk may last before control returns to Python (Ctrl-C, reset
 #: requests, progress)
 MAX_CHUNK_SECONDS = 0.2
@@ -64,8 +69,11 @@ def why_not(system: ParticleSystem, integrator: Integrator, plan: StepPlan, *, c
     if integrator.compiled() is None:
         return f"integrator {integrator.name!r} runs in Python"
     for force in system.plan().accumulating:
-        if force.compiled(system.n) is None:
+        rec = force.compiled(system.n)
+        if rec is None:
             return f"force {type(force).__name__} runs in Python"
+        if isinstance(rec, SpringSet) and rec.by_runs and system.dim == 3 and rec.si.size > MAX_RUN_SPRINGS:
+            return f"{rec.si.size} springs in runs: the per-step run-by-run pass is faster"
     for collider in plan.post_colliders:  # the fused ones run in the step kernel, as step() runs them
         if collider.contact_record() is None:
             return f"collider {type(collider).__name__} runs in Python"
@@ -78,10 +86,9 @@ def pack_forces(system: ParticleSystem, n: int) -> tuple:
 
     ``I`` (int64) starts with a header (``kernels.step_loops.H_*``: where each segment starts, and the
     number of operations), then the segments: operation kinds (0 spring set, 1 mouse spring) and their
-    set or mouse number, spring-set offsets, endpoints ``si``/``sj``, per set (damped, uniform_k,
-    by_runs), the CSR row pointers (n+1 per set), per-set offsets into the neighbour lists, ``nbr``/``spr``
-    (3-D) and ``csr_spring`` (2-D) lists, mouse particles, per-set offsets into the runs and the runs'
-    starts and lengths. ``Fl`` (float64): ``rest``, ``ks``, ``kd``, per set
+    set or mouse number, spring-set offsets, endpoints ``si``/``sj``, per set (damped, uniform_k), the
+    CSR row pointers (n+1 per set), per-set offsets into the neighbour lists, ``nbr``/``spr`` (3-D) and
+    ``csr_spring`` (2-D) lists, mouse particles. ``Fl`` (float64): ``rest``, ``ks``, ``kd``, per set
     (ks0, kd0), ``csr_sign``, per mouse (anchor..., ks, kd). Segment order follows the system's force
     pass, so the compiled pass sums in the same order as the per-step one.
     """
@@ -106,15 +113,13 @@ def pack_forces(system: ParticleSystem, n: int) -> tuple:
             raise TypeError(f"{type(force).__name__}.compiled() returned {type(rec).__name__}")
     soff = np.concatenate([[0], np.cumsum([s.si.size for s in sets], dtype=np.int64)])
     poff = np.concatenate([[0], np.cumsum([s.csr_spring.size for s in sets], dtype=np.int64)])
-    roff = np.concatenate([[0], np.cumsum([s.run_starts.size for s in sets], dtype=np.int64)])
     ints = {
         km.H_OPS: ops, km.H_OARG: oarg, km.H_SOFF: soff,
         km.H_SI: [s.si for s in sets], km.H_SJ: [s.sj for s in sets],
-        km.H_SFLAG: [[int(s.damped), int(s.uniform_k), int(s.by_runs)] for s in sets],
+        km.H_SFLAG: [[int(s.damped), int(s.uniform_k)] for s in sets],
         km.H_PTR: [s.csr_ptr for s in sets], km.H_POFF: poff,
         km.H_NBR: [s.nbr for s in sets], km.H_SPR: [s.spr for s in sets],
         km.H_CSPR: [s.csr_spring for s in sets], km.H_MIDX: [r.particle for r in mice],
-        km.H_ROFF: roff, km.H_RSTART: [s.run_starts for s in sets], km.H_RLEN: [s.run_lengths for s in sets],
     }
     floats = {
         km.H_REST: [s.rest for s in sets], km.H_KS: [s.ks for s in sets], km.H_KD: [s.kd for s in sets],

@@ -374,7 +374,7 @@ class DampedSprings(Force):
             self._rebuild(n)
         return SpringSet(self.si, self.sj, self._rest, self.ks, self.kd, self._damped, self._uniform_k,
                          self._ks0, self._kd0, self.csr_ptr, self._nbr, self._spr, self.csr_spring,
-                         self.csr_sign, self._by_runs, self._run_starts, self._run_lengths)
+                         self.csr_sign, self._by_runs)
 
     def lengths(self, X) -> np.ndarray:
         """``(M,)`` current spring lengths in metres for a ``(dim, capacity)`` position buffer."""

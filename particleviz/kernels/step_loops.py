@@ -64,7 +64,7 @@ from .adaptive import (
     substep_trial,
 )
 from .contact import resolve_contacts
-from .springs import RUN_CHUNK, _runs_into_block, _spring_scalar
+from .springs import _spring_scalar
 from .state import (
     accelerations,
     axpy_state,
@@ -114,34 +114,18 @@ SWITCH_STATUS = 4
 # the header of the packed force program ``I`` (see :func:`particleviz.compiled_run.pack_forces`): offsets of
 # the int64 segments in I, of the float64 segments in Fl, and the number of force operations
 H_OPS, H_OARG, H_SOFF, H_SI, H_SJ, H_SFLAG, H_PTR, H_POFF, H_NBR, H_SPR, H_CSPR, H_MIDX = range(12)
-H_ROFF, H_RSTART, H_RLEN = range(12, 15)
-H_REST, H_KS, H_KD, H_SK0, H_CSGN, H_MPAR = range(15, 21)
-H_NOPS = 21
-HEADER = 22
-#: int64 flags per spring set in the H_SFLAG segment: damped, uniform_k, by_runs
-SET_FLAGS = 3
+H_REST, H_KS, H_KD, H_SK0, H_CSGN, H_MPAR = range(12, 18)
+H_NOPS = 18
+HEADER = 19
 
 
 @salted(springs)
-def _springs3(X, V, F, n, I, Fl, S, a, b, damped, uniform_k, ks0, kd0, p0, q0, first, by_runs, r0, r1):
-    """One spring set in 3-D, the springs ``[a, b)`` of the packed program: with ``by_runs`` (its runs
-    ``[r0, r1)``) ``springs._runs_into_block`` over all particles, else ``springs.spring_scalars`` then
-    ``springs.gather_spring_scalars``; the per-step pass's arithmetic in its order either way (the same
-    inline functions). Not ``first``: the set's sum is formed, then added to F, as the gather adds it."""
+def _springs3(X, V, F, n, I, Fl, S, a, b, damped, uniform_k, ks0, kd0, p0, q0, first):
+    """One spring set in 3-D: ``springs.spring_scalars`` then ``springs.gather_spring_scalars``, the same
+    arithmetic in the same order (the per-spring scalar is the same inline function), over the set's
+    springs ``[a, b)`` of the packed program."""
     o_si, o_sj, o_nbr, o_spr = I[H_SI], I[H_SJ], I[H_NBR], I[H_SPR]
     f_rest, f_ks, f_kd = I[H_REST], I[H_KS], I[H_KD]
-    if by_runs:
-        out = F if first else np.empty((3, n))
-        _runs_into_block(X, V, I[o_si + a:o_si + b], I[o_sj + a:o_sj + b], Fl[f_rest + a:f_rest + b],
-                         Fl[f_ks + a:f_ks + b], Fl[f_kd + a:f_kd + b], ks0, kd0,
-                         I[I[H_RSTART] + r0:I[H_RSTART] + r1], I[I[H_RLEN] + r0:I[H_RLEN] + r1], out, 0, n,
-                         np.empty(RUN_CHUNK), np.empty(RUN_CHUNK), np.empty(RUN_CHUNK), np.empty(RUN_CHUNK),
-                         damped, uniform_k)
-        if not first:
-            for d in range(3):
-                for i in range(n):
-                    F[d, i] += out[d, i]
-        return
     for s in range(a, b):
         S[s] = _spring_scalar(X, V, I[o_si + s], I[o_sj + s], Fl[f_rest + s],
                               ks0 if uniform_k else Fl[f_ks + s], kd0 if uniform_k else Fl[f_kd + s],
@@ -214,14 +198,12 @@ def _forces(Y, F, n, prog):
         if I[I[H_OPS] + o] == 0:
             a = I[I[H_SOFF] + k]
             b = I[I[H_SOFF] + k + 1]
-            flags = I[H_SFLAG] + SET_FLAGS * k
-            damped = I[flags] != 0
+            damped = I[I[H_SFLAG] + 2 * k] != 0
             p0 = I[H_PTR] + k * (n + 1)
             q0 = I[I[H_POFF] + k]
             if dim == 3:
-                _springs3(X, V, F, n, I, Fl, S, a, b, damped, I[flags + 1] != 0, Fl[I[H_SK0] + 2 * k],
-                          Fl[I[H_SK0] + 2 * k + 1], p0, q0, first, I[flags + 2] != 0, I[I[H_ROFF] + k],
-                          I[I[H_ROFF] + k + 1])
+                _springs3(X, V, F, n, I, Fl, S, a, b, damped, I[I[H_SFLAG] + 2 * k + 1] != 0,
+                          Fl[I[H_SK0] + 2 * k], Fl[I[H_SK0] + 2 * k + 1], p0, q0, first)
             else:
                 if first:
                     for d in range(dim):
