@@ -20,6 +20,10 @@ import numba
 import numpy as np
 from numba import njit
 
+from . import _cache_load
+
+_cache_load.install()
+
 
 class _JitSettings(TypedDict):
     """The keyword arguments of :data:`_JIT`, typed as ``njit`` expects them (a plain ``dict[str, object]``
