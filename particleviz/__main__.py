@@ -1,7 +1,5 @@
 """``python -m particleviz`` is the ``particleviz`` command."""
 
-import sys
+from .cli import entry
 
-from .cli import main
-
-sys.exit(main())
+entry()

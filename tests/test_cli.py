@@ -341,6 +341,30 @@ def test_user_scene_file(tmp_path):
     assert frames[-1].positions[:, 1].min() >= -1e-9  # the floor collider is there
 
 
+# a user's scene that leaves a file open: only the interpreter's exit flushes what it wrote
+LOGGING_SCENE = BALL_SCENE.replace(
+    'DESCRIPTION = "balls', 'LOG = open("scene.log", "w")  # never closed\nDESCRIPTION = "balls').replace(
+    "    sim.radius = 0.05", "    LOG.write(f'built with seed {seed}\\n')\n    sim.radius = 0.05")
+
+
+@pytest.mark.parametrize("module", [False, True])
+def test_the_command_ends_with_its_status_and_whole_outputs(tmp_path, module):
+    """The console script and ``python -m particleviz`` end the process right after the command
+    (:func:`particleviz.cli.entry`): status, output and recording as with a normal exit. A user's scene
+    file still gets the normal exit, so a file it left open is flushed."""
+    r = run_cli("run", "rope", "--steps", "40", "--every", "10", "--rrd", "r.rrd", cwd=tmp_path,
+                module=module)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.rstrip().endswith("KB)") and "done: 40 steps" in r.stdout
+    assert len(load_recording(tmp_path / "r.rrd")[1]) == 5
+    bad = run_cli("run", "no_such_scene", cwd=tmp_path, module=module)
+    assert bad.returncode == 2 and "unknown scene" in bad.stderr
+    (tmp_path / "noisy_scene.py").write_text(LOGGING_SCENE)
+    r = run_cli("run", "noisy_scene.py", "--seed", "7", "--rrd", "l.rrd", cwd=tmp_path, module=module)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "scene.log").read_text() == "built with seed 7\n"
+
+
 def run_stiff(tmp_path: Path, out: Path) -> tuple[int, str]:
     scene_file = tmp_path / "stiff.py"
     scene_file.write_text(STIFF_SCENE)

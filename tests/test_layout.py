@@ -135,11 +135,16 @@ def test_the_layers_below_the_simulation_never_import_it_nor_the_recording_nor_t
 _NAMEDTUPLE_API = {"_replace", "_asdict", "_fields", "_make", "_field_defaults"}
 
 
+#: documented, public functions whose names start with an underscore
+_PUBLIC_UNDERSCORED = {"os._exit"}
+
+
 def _private_reaches(text: str) -> list[tuple[int, str]]:
     """``obj._name`` where ``obj`` is not ``self``/``cls``: another object's (or module's) private field."""
     out = []
     for node in ast.walk(ast.parse(text)):
         if (isinstance(node, ast.Attribute) and node.attr.startswith("_") and node.attr not in _NAMEDTUPLE_API
+                and ast.unparse(node) not in _PUBLIC_UNDERSCORED
                 and not (node.attr.startswith("__") and node.attr.endswith("__"))
                 and not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"))):
             out.append((node.lineno, ast.unparse(node)))

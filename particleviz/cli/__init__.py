@@ -30,8 +30,12 @@ building scenes (and ``list``), then one module a command: :mod:`~particleviz.cl
 from __future__ import annotations
 
 import argparse
+import atexit
+import os
 import sys
+import threading
 from collections.abc import Callable
+from typing import NoReturn
 
 from .delegated import cmd_bench, cmd_check, cmd_record_review, cmd_screenshots
 from .errors import CliError, RunFailed, debug_enabled, print_error
@@ -44,7 +48,8 @@ from .view import cmd_view
 from .warm import cmd_warm
 
 __all__ = ["CliError", "RunFailed", "StopRequest", "build_parser", "cmd_bench", "cmd_check", "cmd_list",
-           "cmd_record_review", "cmd_run", "cmd_screenshots", "cmd_sweep", "cmd_view", "cmd_warm", "main"]
+           "cmd_record_review", "cmd_run", "cmd_screenshots", "cmd_sweep", "cmd_view", "cmd_warm", "entry",
+           "main"]
 
 
 #: The commands that parse their own arguments: everything after the command's name is theirs.
@@ -97,3 +102,32 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print_error(f"{type(exc).__name__}: {exc} (PARTICLEVIZ_DEBUG=1 shows the traceback)")
         return 1
+
+
+def entry() -> NoReturn:
+    """The console script and ``python -m particleviz``: :func:`main`, then the process ends at once.
+
+    When the command has returned, every recording is closed and every thread it started has ended; what
+    the interpreter's exit would still do is tear its modules down, which with rerun imported takes
+    ~0.3 s (measured: ``python -c "import rerun"`` 0.89 s, 0.53 s ending with ``os._exit``). So the
+    ``atexit`` handlers run, the standard streams are flushed, and ``os._exit`` ends the process with
+    the command's status. The normal exit runs instead when a user's scene file was loaded (its code may
+    hold files that only the interpreter's teardown flushes), while another non-daemon thread is alive
+    (the normal exit joins it), or when a stream cannot be flushed (a closed pipe, which Python then
+    reports as it does).
+    """
+    status = main()
+    from ..scenes import USER_SCENE_PREFIX
+
+    user_code = any(name.startswith(USER_SCENE_PREFIX) for name in list(sys.modules))
+    others = [t for t in threading.enumerate() if t is not threading.main_thread() and t.is_alive()
+              and not t.daemon]
+    if user_code or others:
+        sys.exit(status)
+    atexit._run_exitfuncs()  # private: what the normal exit runs first (in CPython since 3.0)
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        sys.exit(status)
+    os._exit(status)

@@ -50,6 +50,10 @@ def _discover() -> dict[str, str]:
 SCENES = _discover()
 
 
+#: the module-name prefix of a user's scene file loaded by :func:`load_scene`
+USER_SCENE_PREFIX = "particleviz_user_scene_"
+
+
 class SceneError(ValueError):
     """Unknown scene name or a scene file that does not define a scene."""
 
@@ -64,7 +68,7 @@ def load_scene(spec: str) -> ModuleType:
             raise SceneError(f"scene {spec} is a directory, not a scene file (.py)")
         if not path.is_file():
             raise SceneError(f"scene file not found: {spec}")
-        name = f"particleviz_user_scene_{path.stem}"
+        name = f"{USER_SCENE_PREFIX}{path.stem}"
         module_spec = importlib.util.spec_from_file_location(name, path)
         if module_spec is None or module_spec.loader is None:
             raise SceneError(f"cannot load scene file {spec}")
