@@ -82,12 +82,10 @@ def _spring_scalar(X, V, a, b, rest, k, c, damped):
     d0 = X[0, a] - X[0, b]
     d1 = X[1, a] - X[1, b]
     d2 = X[2, a] - X[2, b]
-    if damped:
-        S = _spring_scalar_of(d0, d1, d2, V[0, a] - V[0, b], V[1, a] - V[1, b], V[2, a] - V[2, b], rest, k,
-                              c, True)
-    else:
-        S = _spring_scalar_of(d0, d1, d2, 0.0, 0.0, 0.0, rest, k, c, False)
-    return S, d0, d1, d2
+    w0 = V[0, a] - V[0, b] if damped else 0.0
+    w1 = V[1, a] - V[1, b] if damped else 0.0
+    w2 = V[2, a] - V[2, b] if damped else 0.0
+    return _spring_scalar_of(d0, d1, d2, w0, w1, w2, rest, k, c, damped), d0, d1, d2
 
 
 @specialised(("DAMPED", "UNIFORM_K"), size="si")
@@ -184,10 +182,11 @@ def spring_runs(si: np.ndarray, sj: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return starts, np.diff(np.append(starts, m)).astype(np.int64)
 
 
-@njit(inline="always", **_JIT)
+@njit(**_JIT)
 def _add_end(F, a, S, D0, D1, D2, lo, hi, sign):
-    """F[:, a + k] += S[k] * sign * D[:, k] for k in [lo, hi): one end of a run's chunk (contiguous, so it
-    vectorises; within one end every particle appears once)."""
+    """F[:, a + k] += S[k] * (sign * D[:, k]) for k in [lo, hi): one end of a run's chunk (contiguous, so
+    it vectorises; within one end every particle appears once). ``sign`` is +1.0 or -1.0, and
+    -1.0 * d is exactly -d: the terms are the scatter's."""
     f0 = F[0, a + lo:a + hi]
     f1 = F[1, a + lo:a + hi]
     f2 = F[2, a + lo:a + hi]
@@ -196,96 +195,9 @@ def _add_end(F, a, S, D0, D1, D2, lo, hi, sign):
     e1 = D1[lo:hi]
     e2 = D2[lo:hi]
     for k in range(hi - lo):
-        if sign > 0:
-            f0[k] += s[k] * e0[k]
-            f1[k] += s[k] * e1[k]
-            f2[k] += s[k] * e2[k]
-        else:
-            f0[k] += s[k] * -e0[k]
-            f1[k] += s[k] * -e1[k]
-            f2[k] += s[k] * -e2[k]
-
-
-@njit(inline="always", **_JIT)
-def _runs_into_block(X, V, si, sj, rest, ks, kd, ks0, kd0, starts, lengths, F, p0, p1, S, D0, D1, D2,
-                     damped, uniform_k):
-    """F[:, p0:p1] = the forces of the springs (in runs, see :func:`spring_runs`) on particles p0..p1-1.
-
-    Each particle receives its springs' terms S (x_i - x_j) in ascending spring order, starting from 0:
-    the order and terms of :func:`scatter_spring_forces` and :func:`gather_spring_scalars`, so the three
-    give the same bits. In a run with b = a + o, a particle meets the run at most once as an a end (spring
-    k) and once as a b end (spring k - o): for o > 0 the b ends of a chunk are added first, for o < 0 the
-    a ends. A spring with an end outside the block is evaluated for the end inside it (both blocks
-    compute its scalar, with the same bits).
-    """
-    for i in range(p0, p1):
-        F[0, i] = 0.0
-        F[1, i] = 0.0
-        F[2, i] = 0.0
-    for r in range(starts.shape[0]):
-        s0 = starts[r]
-        length = lengths[r]
-        a0 = si[s0]
-        b0 = sj[s0]
-        if length < SHORT_RUN:
-            for s in range(s0, s0 + length):
-                a = si[s]
-                b = sj[s]
-                in_a = p0 <= a < p1
-                in_b = p0 <= b < p1
-                if in_a or in_b:
-                    c, d0, d1, d2 = _spring_scalar(X, V, a, b, rest[s], ks0 if uniform_k else ks[s],
-                                                   kd0 if uniform_k else kd[s], damped)
-                    if in_a:
-                        F[0, a] += c * d0
-                        F[1, a] += c * d1
-                        F[2, a] += c * d2
-                    if in_b:
-                        F[0, b] += c * -d0
-                        F[1, b] += c * -d1
-                        F[2, b] += c * -d2
-            continue
-        # the springs k of the run whose a end (b end) lies in the block, and the span covering both
-        ka0, ka1 = max(0, p0 - a0), min(length, p1 - a0)
-        kb0, kb1 = max(0, p0 - b0), min(length, p1 - b0)
-        if ka0 >= ka1 and kb0 >= kb1:
-            continue
-        lo = kb0 if ka0 >= ka1 else (ka0 if kb0 >= kb1 else min(ka0, kb0))
-        hi = kb1 if ka0 >= ka1 else (ka1 if kb0 >= kb1 else max(ka1, kb1))
-        for q in range(lo, hi, RUN_CHUNK):
-            cl = min(RUN_CHUNK, hi - q)
-            a = a0 + q
-            b = b0 + q
-            s = s0 + q
-            xa0, xa1, xa2 = X[0, a:a + cl], X[1, a:a + cl], X[2, a:a + cl]
-            xb0, xb1, xb2 = X[0, b:b + cl], X[1, b:b + cl], X[2, b:b + cl]
-            va0, va1, va2 = V[0, a:a + cl], V[1, a:a + cl], V[2, a:a + cl]
-            vb0, vb1, vb2 = V[0, b:b + cl], V[1, b:b + cl], V[2, b:b + cl]
-            r_ = rest[s:s + cl]
-            k_ = ks[s:s + cl]
-            c_ = kd[s:s + cl]
-            for k in range(cl):
-                d0 = xa0[k] - xb0[k]
-                d1 = xa1[k] - xb1[k]
-                d2 = xa2[k] - xb2[k]
-                if damped:
-                    S[k] = _spring_scalar_of(d0, d1, d2, va0[k] - vb0[k], va1[k] - vb1[k], va2[k] - vb2[k],
-                                             r_[k], ks0 if uniform_k else k_[k], kd0 if uniform_k else c_[k],
-                                             True)
-                else:
-                    S[k] = _spring_scalar_of(d0, d1, d2, 0.0, 0.0, 0.0, r_[k], ks0 if uniform_k else k_[k],
-                                             0.0, False)
-                D0[k] = d0
-                D1[k] = d1
-                D2[k] = d2
-            ja0, ja1 = max(ka0 - q, 0), min(ka1 - q, cl)
-            jb0, jb1 = max(kb0 - q, 0), min(kb1 - q, cl)
-            if b0 > a0:
-                _add_end(F, b, S, D0, D1, D2, jb0, jb1, -1)
-                _add_end(F, a, S, D0, D1, D2, ja0, ja1, 1)
-            else:
-                _add_end(F, a, S, D0, D1, D2, ja0, ja1, 1)
-                _add_end(F, b, S, D0, D1, D2, jb0, jb1, -1)
+        f0[k] += s[k] * (sign * e0[k])
+        f1[k] += s[k] * (sign * e1[k])
+        f2[k] += s[k] * (sign * e2[k])
 
 
 @specialised(("DAMPED", "UNIFORM_K"), size="n")
@@ -293,14 +205,88 @@ def run_spring_forces(X, V, si, sj, rest, ks, kd, ks0, kd0, starts, lengths, F, 
     """F[:, :n] = the springs' forces, evaluated run by run (``starts``, ``lengths`` from
     :func:`spring_runs`): contiguous loads, and each spring's square root and division once, vectorised.
 
-    The particles are cut into ``blocks`` equal ranges, one loop iteration each (in parallel when the
-    variant is); the result does not depend on ``blocks`` (see :func:`_runs_into_block`). Compile-time
-    switches as for :func:`spring_scalars`.
+    The particles are cut into ``blocks`` equal ranges [p0, p1), one loop iteration each (in parallel
+    when the variant is); each sets F[:, p0:p1]. Each particle receives its springs' terms S (x_i - x_j)
+    in ascending spring order, starting from 0: the order and terms of :func:`scatter_spring_forces`
+    and :func:`gather_spring_scalars`, so the three give the same bits, whatever ``blocks``. In a run
+    with b = a + o, a particle meets the run at most once as an a end (spring k) and once as a b end
+    (spring k - o): for o > 0 the b ends of a chunk are added first, for o < 0 the a ends. A spring with
+    an end outside the block is evaluated for the end inside it (both blocks compute its scalar, with
+    the same bits). Compile-time switches as for :func:`spring_scalars`.
     """
     for blk in prange(blocks):
         S = np.empty(RUN_CHUNK)
         D0 = np.empty(RUN_CHUNK)
         D1 = np.empty(RUN_CHUNK)
         D2 = np.empty(RUN_CHUNK)
-        _runs_into_block(X, V, si, sj, rest, ks, kd, ks0, kd0, starts, lengths, F, blk * n // blocks,
-                         (blk + 1) * n // blocks, S, D0, D1, D2, DAMPED, UNIFORM_K)
+        p0 = blk * n // blocks
+        p1 = (blk + 1) * n // blocks
+
+        for i in range(p0, p1):
+            F[0, i] = 0.0
+            F[1, i] = 0.0
+            F[2, i] = 0.0
+        for r in range(starts.shape[0]):
+            s0 = starts[r]
+            length = lengths[r]
+            a0 = si[s0]
+            b0 = sj[s0]
+            if length < SHORT_RUN:
+                for s in range(s0, s0 + length):
+                    a = si[s]
+                    b = sj[s]
+                    in_a = p0 <= a < p1
+                    in_b = p0 <= b < p1
+                    if in_a or in_b:
+                        c, d0, d1, d2 = _spring_scalar(X, V, a, b, rest[s], ks0 if UNIFORM_K else ks[s],
+                                                       kd0 if UNIFORM_K else kd[s], DAMPED)
+                        if in_a:
+                            F[0, a] += c * d0
+                            F[1, a] += c * d1
+                            F[2, a] += c * d2
+                        if in_b:
+                            F[0, b] += c * -d0
+                            F[1, b] += c * -d1
+                            F[2, b] += c * -d2
+                continue
+            # the springs k of the run whose a end (b end) lies in the block, and the span covering both
+            ka0, ka1 = max(0, p0 - a0), min(length, p1 - a0)
+            kb0, kb1 = max(0, p0 - b0), min(length, p1 - b0)
+            if ka0 >= ka1 and kb0 >= kb1:
+                continue
+            lo = kb0 if ka0 >= ka1 else (ka0 if kb0 >= kb1 else min(ka0, kb0))
+            hi = kb1 if ka0 >= ka1 else (ka1 if kb0 >= kb1 else max(ka1, kb1))
+            for q in range(lo, hi, RUN_CHUNK):
+                cl = min(RUN_CHUNK, hi - q)
+                a = a0 + q
+                b = b0 + q
+                s = s0 + q
+                xa0, xa1, xa2 = X[0, a:a + cl], X[1, a:a + cl], X[2, a:a + cl]
+                xb0, xb1, xb2 = X[0, b:b + cl], X[1, b:b + cl], X[2, b:b + cl]
+                va0, va1, va2 = V[0, a:a + cl], V[1, a:a + cl], V[2, a:a + cl]
+                vb0, vb1, vb2 = V[0, b:b + cl], V[1, b:b + cl], V[2, b:b + cl]
+                r_ = rest[s:s + cl]
+                k_ = ks[s:s + cl]
+                c_ = kd[s:s + cl]
+                for k in range(cl):
+                    d0 = xa0[k] - xb0[k]
+                    d1 = xa1[k] - xb1[k]
+                    d2 = xa2[k] - xb2[k]
+                    w0 = va0[k] - vb0[k] if DAMPED else 0.0
+                    w1 = va1[k] - vb1[k] if DAMPED else 0.0
+                    w2 = va2[k] - vb2[k] if DAMPED else 0.0
+                    S[k] = _spring_scalar_of(d0, d1, d2, w0, w1, w2, r_[k], ks0 if UNIFORM_K else k_[k],
+                                             kd0 if UNIFORM_K else c_[k], DAMPED)
+                    D0[k] = d0
+                    D1[k] = d1
+                    D2[k] = d2
+                ja0, ja1 = max(ka0 - q, 0), min(ka1 - q, cl)
+                jb0, jb1 = max(kb0 - q, 0), min(kb1 - q, cl)
+                # the end whose particles meet the run's lower-numbered springs first (b for o > 0)
+                b_first = b0 > a0
+                if b_first:
+                    _add_end(F, b, S, D0, D1, D2, jb0, jb1, -1.0)
+                    _add_end(F, a, S, D0, D1, D2, ja0, ja1, 1.0)
+                else:
+                    _add_end(F, a, S, D0, D1, D2, ja0, ja1, 1.0)
+                    _add_end(F, b, S, D0, D1, D2, jb0, jb1, -1.0)
