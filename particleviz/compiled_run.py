@@ -44,11 +44,11 @@ if TYPE_CHECKING:  # pragma: no cover
 #: particles from which a run steps in Python again: there the per-step kernels (specialised at compile
 #: time, threaded) are faster than the compiled loop's serial ones and Python's per-step cost is small
 MAX_PARTICLES = 20_000
-#: springs of one run-structured set (``SpringSet.by_runs``, 3-D) from which a run steps in Python: the
-#: per-step run-by-run pass vectorises, the compiled loop's gather does not. Measured on grid cloths, one
-#: thread, compiled / per-step time: 0.59 at 502 springs, 0.80 at 1,038, 1.23 at 1,766, 2.24 at 5,826
-#: (symplectic Euler); 0.82, 1.16, 1.43, 2.20 (RK4)
-MAX_RUN_SPRINGS = 1_500
+#: springs (all sets, 3-D) from which a run steps in Python: the per-step spring passes (the scatter,
+#: the run pass) are specialised and vectorised, the compiled loop's gather is not. Measured on grid
+#: cloths under symplectic Euler, one thread, compiled / per-step time, springs listed row by row: 0.90
+#: at 1,038 springs, 1.12 at 1,766, 1.49 at 3,218, 1.79 at 5,826; shuffled: 0.90, 1.18, 1.30, 1.50
+MAX_SPRINGS = 1_500
 #: wall-clock seconds a compiled chunk may last before control returns to Python (Ctrl-C, reset
 #: requests, progress)
 MAX_CHUNK_SECONDS = 0.2
@@ -68,12 +68,14 @@ def why_not(system: ParticleSystem, integrator: Integrator, plan: StepPlan, *, c
         return f"more than {MAX_PARTICLES} particles: the per-step kernels are faster"
     if integrator.compiled() is None:
         return f"integrator {integrator.name!r} runs in Python"
+    springs = 0
     for force in system.plan().accumulating:
         rec = force.compiled(system.n)
         if rec is None:
             return f"force {type(force).__name__} runs in Python"
-        if isinstance(rec, SpringSet) and rec.by_runs and system.dim == 3 and rec.si.size > MAX_RUN_SPRINGS:
-            return f"{rec.si.size} springs in runs: the per-step run-by-run pass is faster"
+        springs += rec.si.size if isinstance(rec, SpringSet) else 0
+    if system.dim == 3 and springs > MAX_SPRINGS:
+        return f"more than {MAX_SPRINGS} springs: the per-step spring pass is faster"
     for collider in plan.post_colliders:  # the fused ones run in the step kernel, as step() runs them
         if collider.contact_record() is None:
             return f"collider {type(collider).__name__} runs in Python"

@@ -283,7 +283,7 @@ class DampedSprings(Force):
         # 3-D springs mostly in runs (a grid cloth's rows and columns): the run-by-run pass
         self._run_starts, self._run_lengths = kernels.spring_runs(self.si, self.sj)
         in_runs = int(self._run_lengths[self._run_lengths >= kernels.SHORT_RUN].sum())
-        self._by_runs = m > 0 and in_runs >= kernels.RUN_SHARE * m
+        self._by_runs = m >= kernels.RUN_MIN_SPRINGS and in_runs >= kernels.RUN_SHARE * m
         self._run_sum: np.ndarray | None = None  # (dim, n) scratch when the springs add to other forces
 
     @property
@@ -374,7 +374,7 @@ class DampedSprings(Force):
             self._rebuild(n)
         return SpringSet(self.si, self.sj, self._rest, self.ks, self.kd, self._damped, self._uniform_k,
                          self._ks0, self._kd0, self.csr_ptr, self._nbr, self._spr, self.csr_spring,
-                         self.csr_sign, self._by_runs)
+                         self.csr_sign)
 
     def lengths(self, X) -> np.ndarray:
         """``(M,)`` current spring lengths in metres for a ``(dim, capacity)`` position buffer."""

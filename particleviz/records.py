@@ -94,8 +94,7 @@ class SpringSet(NamedTuple):
 
     ``si``, ``sj`` (M,) int64 endpoints; ``rest`` m, ``ks`` N/m, ``kd`` kg/s (M,); ``damped`` (any kd > 0),
     ``uniform_k`` with ``ks0``, ``kd0``; the per-particle CSR lists: ``csr_ptr`` (n+1,), ``nbr``/``spr``
-    (int32, 3-D gather), ``csr_spring``/``csr_sign`` (2-D gather); ``by_runs``: the per-step 3-D pass
-    goes run by run (``kernels.run_spring_forces``; the compiled loops gather, with the same bits).
+    (int32, 3-D gather), ``csr_spring``/``csr_sign`` (2-D gather).
     """
 
     si: np.ndarray
@@ -112,7 +111,6 @@ class SpringSet(NamedTuple):
     spr: np.ndarray
     csr_spring: np.ndarray
     csr_sign: np.ndarray
-    by_runs: bool
 
 
 class MouseRecord(NamedTuple):

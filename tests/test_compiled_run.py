@@ -459,36 +459,30 @@ def test_reset_requests_are_honoured_between_chunks():
     assert a.step_count == b.step_count == 150
 
 
-def test_a_large_cloth_in_runs_steps_in_python_where_its_run_pass_is_faster():
-    """A grid cloth's springs listed row by row go run by run in the per-step pass, which beats the
-    compiled loop's gather from ~1,500 springs; the same springs shuffled have no runs and run compiled.
-    Either way ``run`` gives the bits of stepping one step at a time."""
-    from particleviz.compiled_run import MAX_RUN_SPRINGS
+def test_a_cloth_of_many_springs_steps_in_python_where_its_spring_pass_is_faster():
+    """From MAX_SPRINGS springs the per-step spring passes beat the compiled loop's gather, in any order
+    of the pairs; a smaller cloth runs compiled, with the bits of stepping one step at a time."""
+    from particleviz.compiled_run import MAX_SPRINGS
     from particleviz.scenes.cloth import grid_springs
 
-    side = 24
-    g = grid_springs(side, side)
-    pairs = np.concatenate([g["structural"], g["shear"], g["bend"]])
-    assert len(pairs) > MAX_RUN_SPRINGS
-
-    def build(order):
+    def build(side, shuffle):
+        g = grid_springs(side, side)
+        pairs = np.concatenate([g["structural"], g["shear"], g["bend"]])
+        if shuffle:
+            pairs = pairs[np.random.default_rng(2).permutation(len(pairs))]
         s = pv.ParticleSystem()
         u = np.arange(side) * 0.05
         x = np.stack([*np.meshgrid(u, u), np.ones((side, side))], -1).reshape(-1, 3)
         s.add_particles(x + np.random.default_rng(1).normal(0, 1e-3, x.shape), masses=0.01)
-        s.add_force(pv.DampedSprings(pairs[order], stiffness=300.0, damping=0.05))
+        s.add_force(pv.DampedSprings(pairs, stiffness=300.0, damping=0.05))
         s.add_force(pv.Gravity((0, 0, -9.81)))
         s.set_fixed([0, side - 1])
         return s
 
-    in_runs = pv.Simulation(build(np.arange(len(pairs))), "verlet", 1e-3)
-    assert "springs in runs" in in_runs.compiled_reason()
-    shuffled = np.random.default_rng(2).permutation(len(pairs))
-    assert pv.Simulation(build(shuffled), "verlet", 1e-3).compiled_reason() is None
-    a, fa, b, fb = compiled_and_stepped(lambda: build(shuffled), "verlet", 60, 20)
-    assert_same(a, fa, b, fb)
-    stepped = pv.Simulation(build(np.arange(len(pairs))), "verlet", 1e-3)
-    for _ in range(60):
-        stepped.step()
-    in_runs.run(steps=60)
-    assert np.array_equal(in_runs.system.get_state(), stepped.system.get_state())
+    for shuffle in (False, True):
+        big = pv.Simulation(build(24, shuffle), "verlet", 1e-3)
+        assert len(big.system.forces[0]) > MAX_SPRINGS
+        assert f"more than {MAX_SPRINGS} springs" in big.compiled_reason()
+        assert len(build(14, shuffle).forces[0]) < MAX_SPRINGS
+        a, fa, b, fb = compiled_and_stepped(lambda: build(14, shuffle), "verlet", 60, 20)  # noqa: B023
+        assert_same(a, fa, b, fb)

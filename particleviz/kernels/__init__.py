@@ -65,6 +65,7 @@ from .ldlt import (
 )
 from .nbody import nbody_direct, nbody_direct_energy, nbody_tree, nbody_tree_energy
 from .springs import (
+    RUN_MIN_SPRINGS,
     RUN_SHARE,
     SHORT_RUN,
     gather_spring_forces,
@@ -97,7 +98,8 @@ from .state import (
 from .symplectic import symplectic_euler_step
 
 __all__ = [
-    "PARALLEL_MIN", "RUN_SHARE", "SHORT_RUN", "accelerations", "accumulate_drag", "accumulate_gravity",
+    "PARALLEL_MIN", "RUN_MIN_SPRINGS", "RUN_SHARE", "SHORT_RUN", "accelerations", "accumulate_drag",
+    "accumulate_gravity",
     "apply_constraint_forces",
     "axpy_state", "build_cell_list", "circle_rows", "constraint_pcg", "count_nonfinite", "dual",
     "dual_error_norm", "frame_pass", "gather_derivative", "gather_spring_forces", "gather_spring_scalars",

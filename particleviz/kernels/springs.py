@@ -169,6 +169,10 @@ SHORT_RUN = 4
 #: :func:`run_spring_forces` (measured on a 256^2 cloth with every spring in a run: 1.4-2x the scatter on
 #: one thread, 3x the gather on two; with no runs at all it is 0.7x the scatter and 0.5x the gather)
 RUN_SHARE = 0.5
+#: springs from which the run pass is taken at all: below, the set and its particles stay in L1/L2 and
+#: the serial scatter is faster (grid cloths, one thread, scatter / run pass time: 0.60 at 58 springs,
+#: 0.84 at 1,378, 0.91 at 3,218, 1.17 at 5,826, 1.76 at 23,938)
+RUN_MIN_SPRINGS = 4096
 
 
 def spring_runs(si: np.ndarray, sj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
