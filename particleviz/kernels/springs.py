@@ -88,6 +88,19 @@ def _spring_scalar(X, V, a, b, rest, k, c, damped):
     return _spring_scalar_of(d0, d1, d2, w0, w1, w2, rest, k, c, damped), d0, d1, d2
 
 
+@njit(inline="always", **_JIT)
+def _add_spring(F, a, b, S, d0, d1, d2, to_a, to_b):
+    """One spring's force into F: S d at particle a (if ``to_a``), S (-d) at b (if ``to_b``)."""
+    if to_a:
+        F[0, a] += S * d0
+        F[1, a] += S * d1
+        F[2, a] += S * d2
+    if to_b:
+        F[0, b] += S * -d0
+        F[1, b] += S * -d1
+        F[2, b] += S * -d2
+
+
 @specialised(("DAMPED", "UNIFORM_K"), size="si")
 def spring_scalars(X, V, si, sj, rest, ks, kd, ks0, kd0, S):
     """Pass 1, per spring: S[s] with f_a = S[s] (x_a - x_b) and f_b = S[s] (x_b - x_a).
@@ -109,8 +122,9 @@ def scatter_spring_forces(X, V, si, sj, rest, ks, kd, ks0, kd0, F, n):
     receives its springs' terms in ascending spring order, the order of :func:`gather_spring_scalars`
     with ASSIGN over the CSR lists built in ascending spring order, and the same terms (x_b - x_a is
     exactly -(x_a - x_b)): the two give the same bits. One pass with no per-particle lists is faster
-    where one thread does all the work (measured 150 against 100 M springs/s, 256^2 cloth); the gather
-    is what parallelises. Compile-time switches as for :func:`spring_scalars`.
+    where one thread does all the work (measured 150 against 100 M springs/s, 256^2 cloth, before the
+    run pass, :func:`run_spring_forces`, took large grid cloths); the gather is what parallelises.
+    Compile-time switches as for :func:`spring_scalars`.
     """
     for i in range(n):
         F[0, i] = 0.0
@@ -121,12 +135,7 @@ def scatter_spring_forces(X, V, si, sj, rest, ks, kd, ks0, kd0, F, n):
         b = sj[s]
         S, d0, d1, d2 = _spring_scalar(X, V, a, b, rest[s], ks0 if UNIFORM_K else ks[s],
                                        kd0 if UNIFORM_K else kd[s], DAMPED)
-        F[0, a] += S * d0
-        F[1, a] += S * d1
-        F[2, a] += S * d2
-        F[0, b] += S * -d0
-        F[1, b] += S * -d1
-        F[2, b] += S * -d2
+        _add_spring(F, a, b, S, d0, d1, d2, True, True)
 
 
 @specialised(("ASSIGN",), size="n")
@@ -244,14 +253,7 @@ def run_spring_forces(X, V, si, sj, rest, ks, kd, ks0, kd0, starts, lengths, F, 
                     if in_a or in_b:
                         c, d0, d1, d2 = _spring_scalar(X, V, a, b, rest[s], ks0 if UNIFORM_K else ks[s],
                                                        kd0 if UNIFORM_K else kd[s], DAMPED)
-                        if in_a:
-                            F[0, a] += c * d0
-                            F[1, a] += c * d1
-                            F[2, a] += c * d2
-                        if in_b:
-                            F[0, b] += c * -d0
-                            F[1, b] += c * -d1
-                            F[2, b] += c * -d2
+                        _add_spring(F, a, b, c, d0, d1, d2, in_a, in_b)
                 continue
             # the springs k of the run whose a end (b end) lies in the block, and the span covering both
             ka0, ka1 = max(0, p0 - a0), min(length, p1 - a0)
