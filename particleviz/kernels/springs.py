@@ -126,10 +126,7 @@ def scatter_spring_forces(X, V, si, sj, rest, ks, kd, ks0, kd0, F, n):
     run pass, :func:`run_spring_forces`, took large grid cloths); the gather is what parallelises.
     Compile-time switches as for :func:`spring_scalars`.
     """
-    for i in range(n):
-        F[0, i] = 0.0
-        F[1, i] = 0.0
-        F[2, i] = 0.0
+    F[:, :n] = 0.0
     for s in range(si.shape[0]):
         a = si[s]
         b = sj[s]
@@ -234,11 +231,7 @@ def run_spring_forces(X, V, si, sj, rest, ks, kd, ks0, kd0, starts, lengths, F, 
         D2 = np.empty(RUN_CHUNK)
         p0 = blk * n // blocks
         p1 = (blk + 1) * n // blocks
-
-        for i in range(p0, p1):
-            F[0, i] = 0.0
-            F[1, i] = 0.0
-            F[2, i] = 0.0
+        F[:, p0:p1] = 0.0
         for r in range(starts.shape[0]):
             s0 = starts[r]
             length = lengths[r]
