@@ -195,10 +195,11 @@ class DampedSprings(Force):
 
     ``rest`` may be changed between steps (e.g. muscles): assign a new ``(M,)`` array to ``rest``.
 
-    Speed depends on the order of ``pairs``: where both ends go up by one from one spring to the next (a
-    grid's rows, columns and diagonals listed row by row, as ``np.stack([idx[:-1], idx[1:]], 1)`` gives)
-    the forces are evaluated run by run, in vectorised passes; pairs in no such order take a per-spring
-    pass. The results are the same bits either way.
+    Speed depends on the order of ``pairs``: in a set of 4,096 springs or more (3-D), where both ends
+    go up by one from one spring to the next (a grid's rows, columns and diagonals listed row by row, as
+    ``np.stack([idx[:-1], idx[1:]], 1)`` gives), the forces are evaluated run by run, in vectorised
+    passes; smaller sets and pairs in no such order take a per-spring pass. The results are the same
+    bits either way.
     """
 
     has_potential = True
