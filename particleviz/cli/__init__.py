@@ -37,6 +37,7 @@ import threading
 from collections.abc import Callable
 from typing import NoReturn
 
+from ..scenes import USER_SCENE_PREFIX
 from .delegated import cmd_bench, cmd_check, cmd_record_review, cmd_screenshots
 from .errors import CliError, RunFailed, debug_enabled, print_error
 from .parser import build_parser
@@ -117,8 +118,6 @@ def entry() -> NoReturn:
     reports as it does).
     """
     status = main()
-    from ..scenes import USER_SCENE_PREFIX
-
     user_code = any(name.startswith(USER_SCENE_PREFIX) for name in list(sys.modules))
     others = [t for t in threading.enumerate() if t is not threading.main_thread() and t.is_alive()
               and not t.daemon]

@@ -83,12 +83,19 @@ def runs_parallel(work: int) -> bool:
     return _threads[0] > 1 and work >= PARALLEL_MIN
 
 
-def _renamed(fn, suffix: str):
-    """A copy of ``fn`` under another qualified name, so numba's on-disk cache keeps both variants."""
-    g = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__ + suffix, fn.__defaults__, fn.__closure__)
+def copy_function(fn, suffix: str, namespace: dict | None = None):
+    """A copy of ``fn`` named with ``suffix`` appended (so numba's on-disk cache keeps it apart from
+    ``fn``), reading its globals from ``namespace`` (default: ``fn``'s own module globals)."""
+    g = types.FunctionType(fn.__code__, fn.__globals__ if namespace is None else namespace,
+                           fn.__name__ + suffix, fn.__defaults__, fn.__closure__)
     g.__qualname__ = fn.__qualname__ + suffix
     g.__doc__ = fn.__doc__
     return g
+
+
+def _renamed(fn, suffix: str):
+    """A copy of ``fn`` under another qualified name, so numba's on-disk cache keeps both variants."""
+    return copy_function(fn, suffix)
 
 
 def source_salt(modules) -> str:
@@ -179,11 +186,7 @@ class _SpecialisedKernel:
             if self._derive is not None:  # globals that depend on all the switches together
                 consts.update(self._derive(flags))
             tag = "_" + "".join(_DIGITS[f] for f in flags) + self._salt
-            g = dict(self.py_func.__globals__)
-            g.update(consts)
-            fn = types.FunctionType(self.py_func.__code__, g, self.py_func.__name__ + tag,
-                                    self.py_func.__defaults__, self.py_func.__closure__)
-            fn.__qualname__ = self.py_func.__qualname__ + tag
+            fn = copy_function(self.py_func, tag, {**self.py_func.__globals__, **consts})
             kernel = self._variants[flags] = _DualKernel(fn, self._size)
         return kernel
 

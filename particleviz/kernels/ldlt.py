@@ -20,13 +20,12 @@ thread count.
 
 from __future__ import annotations
 
-import types
 from typing import Any
 
 import numpy as np
 from numba import njit
 
-from ._compile import _JIT
+from ._compile import _JIT, copy_function
 
 
 @njit(**_JIT)
@@ -487,17 +486,13 @@ def _refined_solve(m, perm, dead, ns, first, Rp, Ri, Xp, Lx, Dinv, Ap, Ai, Ax, b
     return np.sqrt(rr), np.sqrt(bb)
 
 
-def _variant(inverse, name: str):
+def _variant(inverse, suffix: str):
     """:func:`_refined_solve` compiled with ``inverse`` bound, under its own name (numba caches it so): a
     scene compiles only the form of L it uses (the supernodal solve alone took 3.6 s to compile for a
     chain, which never calls it)."""
-    g = dict(_refined_solve.__globals__)
-    g["_INVERSE"] = inverse
-    fn = types.FunctionType(_refined_solve.__code__, g, name, _refined_solve.__defaults__)
-    fn.__qualname__ = name
-    fn.__doc__ = _refined_solve.__doc__
-    return njit(**_JIT)(fn)
+    return njit(**_JIT)(copy_function(_refined_solve, suffix, {**_refined_solve.__globals__,
+                                                               "_INVERSE": inverse}))
 
 
-ldlt_solve_panels = _variant(_solve_in_place, "ldlt_solve_panels")
-ldlt_solve_columns = _variant(_solve_columns_inverse, "ldlt_solve_columns")
+ldlt_solve_panels = _variant(_solve_in_place, "_panels")
+ldlt_solve_columns = _variant(_solve_columns_inverse, "_columns")

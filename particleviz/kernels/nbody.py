@@ -36,12 +36,10 @@ groups of 16 were the fastest of 8/16/32/64 on a 10^5-body galaxy.
 
 from __future__ import annotations
 
-import types
-
 import numpy as np
 from numba import njit, prange
 
-from ._compile import _JIT, _JitSettings, get_threads
+from ._compile import _JIT, _JitSettings, copy_function, get_threads
 
 #: targets per block of the direct sum; 16 = four ymm registers per value
 LANES = 16
@@ -68,12 +66,8 @@ _PARALLEL_PAIRS = 40_000
 def _with_newton(fn, newton: bool, suffix: str = ""):
     """A copy of ``fn`` whose global ``NEWTON`` is the constant ``newton`` (numba compiles it in), under
     its own name so numba's on-disk cache keeps every variant."""
-    g = dict(fn.__globals__)
-    g["NEWTON"] = bool(newton)
-    tag = ("_newton" if newton else "_exact") + suffix
-    variant = types.FunctionType(fn.__code__, g, fn.__name__ + tag, fn.__defaults__, fn.__closure__)
-    variant.__qualname__ = fn.__qualname__ + tag
-    return variant
+    return copy_function(fn, ("_newton" if newton else "_exact") + suffix,
+                         {**fn.__globals__, "NEWTON": bool(newton)})
 
 
 class _Variants:

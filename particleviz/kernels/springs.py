@@ -251,10 +251,13 @@ def run_spring_forces(X, V, si, sj, rest, ks, kd, ks0, kd0, starts, lengths, F, 
             # the springs k of the run whose a end (b end) lies in the block, and the span covering both
             ka0, ka1 = max(0, p0 - a0), min(length, p1 - a0)
             kb0, kb1 = max(0, p0 - b0), min(length, p1 - b0)
-            if ka0 >= ka1 and kb0 >= kb1:
+            lo, hi = length, 0
+            if ka0 < ka1:
+                lo, hi = ka0, ka1
+            if kb0 < kb1:
+                lo, hi = min(lo, kb0), max(hi, kb1)
+            if lo >= hi:
                 continue
-            lo = kb0 if ka0 >= ka1 else (ka0 if kb0 >= kb1 else min(ka0, kb0))
-            hi = kb1 if ka0 >= ka1 else (ka1 if kb0 >= kb1 else max(ka1, kb1))
             for q in range(lo, hi, RUN_CHUNK):
                 cl = min(RUN_CHUNK, hi - q)
                 a = a0 + q
