@@ -104,3 +104,42 @@ def test_scene_a_colliders_hold_the_rain_on_their_surfaces():
         d = sim.system.colliders[0].signed_distance(x)
         assert d.min() > -1e-9, surface
         assert np.abs(d[settled]).max() < 1e-6, surface
+
+
+def test_touching_state_touches_exactly_its_share_and_keeps_it():
+    """touching_state: the share of drops on the surface is exact, their velocity is tangent to it, and
+    through the bench's run (1 + 10 * rounds steps) none of the others lands: the share holds."""
+    from particleviz.bench import peer_scenes
+
+    n = 4000
+    for surface in ("plane", "sphere", "box"):
+        state = peer_scenes.touching_state(n, 0.1, surface, seed=2)
+        ground = peer_scenes.surface_height(surface, state.x[0], state.x[1])
+        on = np.abs(state.x[2] - ground) < 1e-12
+        assert on.sum() == 400
+        if surface == "sphere":
+            normal = state.x - np.array(peer_scenes.SPHERE_CENTER)[:, None]
+            assert np.abs((state.v * normal).sum(axis=0)[on]).max() < 1e-12
+        sim = peer_scenes.rain_simulation(state, surface)
+        sim.run(steps=1 + 10 * speed.ROUND_ROBIN)
+        x = sim.system.positions
+        height = x[:, 2] - peer_scenes.surface_height(surface, x[:, 0], x[:, 1])
+        assert (height > 0.5).sum() == n - 400  # the falling ones are all still high above
+        assert np.abs(height[on]).max() < 1e-9  # the touching ones still on it
+    with pytest.raises(ValueError, match="share"):
+        peer_scenes.touching_state(10, 1.5, "plane")
+
+
+@pytest.mark.slow
+def test_touching_rows_are_ratios_of_figures_measured_in_the_same_run():
+    rows = speed.bench_touching(3000, (0.0, 0.1), [1], repeats=1, steps=3)
+    assert [(r["share"], r["collider"]) for r in rows] == [
+        (s, c) for s in (0.0, 0.1) for c in speed.SCENE_A_COLLIDERS]
+    for share in (0.0, 0.1):
+        group = {r["collider"]: r for r in rows if r["share"] == share}
+        assert group["none"]["ratio_to_no_collision"] == 1.0
+        for r in group.values():
+            ratio = r["particleviz_per_s"] / group["none"]["particleviz_per_s"]
+            assert r["ratio_to_no_collision"] == pytest.approx(ratio, rel=1e-12)
+    text = speed.touching_markdown(rows)
+    assert "| 3,000 | 1 | 10 % |" in text and "≥ 0.60" in text

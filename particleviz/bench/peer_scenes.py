@@ -127,6 +127,32 @@ def rain_state(n: int, seed: int = 0, masses: bool = True, surface: str = "plane
     return RainState(x, v, m)
 
 
+def touching_state(n: int, share: float, surface: str, seed: int = 1) -> RainState:
+    """Scene A with exactly ``share`` of the ``n`` drops touching ``surface`` (resting on it, sliding
+    along it at ~0.5 m/s, their velocity tangent to it) and the others 1-3 m above it, falling at up to
+    1 m/s, so none lands within ~0.3 s: the share of touching drops stays what it says through a timed
+    run (``rain_state``'s drops land as it runs). Per-particle masses, as rain_state."""
+    if not 0.0 <= share <= 1.0:
+        raise ValueError(f"share must be in [0, 1], got {share!r}")
+    rng = np.random.default_rng(seed)
+    x = np.empty((3, n))
+    v = np.empty((3, n))
+    x[0] = rng.uniform(0.0, 10.0, n)
+    x[1] = rng.uniform(0.0, 10.0, n)
+    ground = surface_height(surface, x[0], x[1])
+    touch = np.zeros(n, bool)
+    touch[rng.permutation(n)[: int(round(share * n))]] = True
+    x[2] = np.where(touch, ground, ground + rng.uniform(1.0, 3.0, n))
+    v[0] = rng.normal(0.0, 0.5, n)
+    v[1] = rng.normal(0.0, 0.5, n)
+    v[2] = np.where(touch, 0.0, -rng.uniform(0.0, 1.0, n))
+    if surface == "sphere":
+        normal = x - np.array(SPHERE_CENTER)[:, None]
+        normal /= np.linalg.norm(normal, axis=0)
+        v = np.where(touch, v - (v * normal).sum(axis=0) * normal, v)
+    return RainState(x, v, rng.uniform(0.5, 1.5, n))
+
+
 def rain_system(state: RainState, surface: str = "plane", masses: bool = True) -> pv.ParticleSystem:
     """Scene A as a particleviz user writes it: particles, gravity, drag and the ground collider."""
     system = pv.ParticleSystem(dim=3, capacity=state.n)

@@ -32,7 +32,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -373,6 +373,63 @@ def bench_scene_a(sizes: list[int], threads: list[int], repeats: int, seed: int 
     return rows
 
 
+#: the shares of touching drops of :func:`bench_touching` (issue 25: 1 %, 10 % and 50 %)
+TOUCHING_SHARES = (0.0, 0.01, 0.1, 0.5)
+#: issue 25's target for a ball and a box at 10 % touching (ratio to the no-collision step)
+TOUCHING_TARGET = 0.60
+
+
+def bench_touching(n: int, shares: Sequence[float], threads: list[int], repeats: int, steps: int = 10
+                   ) -> list[dict]:
+    """The fused step with a lone plane, ball or box where a fixed share of the ``n`` drops touches it
+    (:func:`~particleviz.bench.peer_scenes.touching_state`), against the same drops without a collider,
+    through ``Simulation.run`` of ``steps`` steps (short enough that no falling drop lands). The four
+    scenes of a share are timed round-robin, best of ``ROUND_ROBIN * repeats`` rounds. Each row:
+    ``collider``, ``share``, ``threads``, ``particleviz_per_s`` and ``ratio_to_no_collision``."""
+    from . import peer_scenes as sc
+
+    rows = []
+    for th in threads:
+        kernels.set_threads(th)
+        for share in shares:
+            timers: dict[str, Callable[[], object]] = {}
+            for collider in SCENE_A_COLLIDERS:
+                sim = sc.rain_simulation(sc.touching_state(n, share, collider), collider, True)
+                sim.run(steps=1)  # compile / plan
+                timers[collider] = functools.partial(sim.run, steps=steps)
+            best = dict.fromkeys(timers, np.inf)
+            for _ in range(ROUND_ROBIN * repeats):
+                for name, fn in timers.items():
+                    best[name] = min(best[name], _best(fn, 1))
+            del timers
+            for collider in SCENE_A_COLLIDERS:
+                rows.append({"workload": "touching", "collider": collider, "share": share, "size": n,
+                             "threads": th, "particleviz_per_s": n * steps / best[collider],
+                             "ratio_to_no_collision": best["none"] / best[collider]})
+    kernels.set_threads(1)
+    return rows
+
+
+def touching_markdown(rows: list[dict]) -> str:
+    """:func:`bench_touching`'s table: one line a share and thread count, the colliders' ratios."""
+    lines = [
+        "Drops touching a lone collider (resting and sliding on it; the others 1-3 m above it), "
+        "per-particle masses, `Simulation.run`; the fused step with the collider over the step without "
+        f"one, same run (issue 25's target for the ball and the box at 10 %: ≥ {TOUCHING_TARGET:.2f}):",
+        "",
+        "| size | threads | touching | no collider /s | plane | ball | box |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    groups: dict[tuple, dict[str, dict]] = {}
+    for r in rows:
+        groups.setdefault((r["size"], r["threads"], r["share"]), {})[r["collider"]] = r
+    for (size, th, share), g in groups.items():
+        lines.append(f"| {size:,} | {th} | {100 * share:g} % | {_fmt_rate(g['none']['particleviz_per_s'])} | "
+                     + " | ".join(f"{g[c]['ratio_to_no_collision']:.2f}" for c in ("plane", "sphere", "box"))
+                     + " |")
+    return "\n".join(lines)
+
+
 def bench_cloth(sizes: list[int], threads: list[int], repeats: int) -> list[dict]:
     rows = []
     for n in sizes:
@@ -565,6 +622,8 @@ def markdown(result: dict) -> str:
         )
     if result.get("scene_a"):
         lines += ["", scene_a_markdown(result["scene_a"])]
+    if result.get("touching"):
+        lines += ["", touching_markdown(result["touching"])]
     if result.get("marginal"):
         lines += [
             "",
@@ -650,6 +709,7 @@ def run(
     if scene_a_sizes is None:
         scene_a_sizes = [20_000] if quick else [1_000_000]
     result["scene_a"] = bench_scene_a(scene_a_sizes, threads, repeats)
+    result["touching"] = bench_touching(scene_a_sizes[0], TOUCHING_SHARES, threads, repeats)
     result["cloth"] = bench_cloth(cloth_sizes, threads, repeats)
     result["marginal_n"] = 10_000 if quick else 100_000
     result["marginal"] = bench_marginal(result["marginal_n"], repeats)
@@ -675,6 +735,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cloth-sizes", help="comma-separated grid sides (default 64,128,256)")
     parser.add_argument("--scene-a-sizes",
                         help="comma-separated particle counts of scene A rain (default 1e6)")
+    parser.add_argument("--touching-only", action="store_true",
+                        help="only the rows of drops touching a lone plane, ball or box (at the first of "
+                             "--scene-a-sizes)")
     parser.add_argument("--out", help="folder for speed.json and speed.md")
     args = parser.parse_args(argv)
     threads = [int(t) for t in args.threads.split(",")]
@@ -682,9 +745,14 @@ def main(argv: list[str] | None = None) -> int:
     def sizes(text: str | None) -> list[int] | None:
         return None if text is None else [int(float(x)) for x in text.split(",")]
 
-    result = run(args.quick, threads, args.repeats, not args.no_sinks, not args.no_jit,
-                 sizes(args.rain_sizes), sizes(args.cloth_sizes), sizes(args.scene_a_sizes))
-    text = markdown(result)
+    if args.touching_only:
+        n = (sizes(args.scene_a_sizes) or [20_000 if args.quick else 1_000_000])[0]
+        result: dict[str, Any] = {"touching": bench_touching(n, TOUCHING_SHARES, threads, args.repeats)}
+        text = touching_markdown(result["touching"])
+    else:
+        result = run(args.quick, threads, args.repeats, not args.no_sinks, not args.no_jit,
+                     sizes(args.rain_sizes), sizes(args.cloth_sizes), sizes(args.scene_a_sizes))
+        text = markdown(result)
     print(text)
     if args.out:
         out = Path(args.out)

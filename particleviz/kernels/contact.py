@@ -241,6 +241,25 @@ def quick_box_inside(c, x0, x1, x2, p0, p1, p2):
     return ((x0 < c[0]) | (x0 > c[3]) | (x1 < c[1]) | (x1 > c[4])) | ((x2 < c[2]) | (x2 > c[5]))
 
 
+@njit(inline="always", **_JIT)
+def near_sphere(c, x0, x1, x2, p0, p1, p2):
+    """A cheap superset of :func:`quick_sphere` (no division, no square root): the path's midpoint is
+    nearer the centre than the radius plus half the path's L1 length, which bounds every point of the
+    path's distance from the midpoint. For a pass that then takes the exact test on the few it passes."""
+    m0 = 0.5 * (p0 + x0) - c[0]
+    m1 = 0.5 * (p1 + x1) - c[1]
+    m2 = 0.5 * (p2 + x2) - c[2]
+    reach = c[6] + 0.5 * (abs(x0 - p0) + abs(x1 - p1) + abs(x2 - p2))
+    return m0 * m0 + m1 * m1 + m2 * m2 <= reach * reach * (1.0 + 1e-12)
+
+
+@njit(inline="always", **_JIT)
+def near_box(c, x0, x1, x2, p0, p1, p2):
+    """A cheap superset of :func:`quick_box` (no division): the path's bounding box meets the box."""
+    return (((min(p0, x0) <= c[3]) & (max(p0, x0) >= c[0])) & ((min(p1, x1) <= c[4]) & (max(p1, x1) >= c[1]))
+            & ((min(p2, x2) <= c[5]) & (max(p2, x2) >= c[2])))
+
+
 #: kind code -> its detection, ``(c, x0, x1, x2, p0, p1, p2) -> bool`` (``c`` the row as a tuple)
 QUICK = (quick_none, quick_plane, quick_sphere, quick_sphere_inside, quick_box, quick_box_inside,
          quick_plane_x, quick_plane_y, quick_plane_z, quick_plane_x, quick_plane_y, quick_plane_z,

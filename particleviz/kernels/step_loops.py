@@ -77,7 +77,7 @@ from .state import (
     velocity_verlet_kick,
     velocity_verlet_kick_drift,
 )
-from .symplectic import INLINE_REST, inline_rest_due, symplectic_euler_step
+from .symplectic import INLINE_REST, inline_rest_due, rest_share, symplectic_euler_step
 
 # the serial variants of the per-step kernels (a compiled loop never launches threads)
 _rk4_combine = rk4_combine.serial
@@ -106,6 +106,9 @@ STEP: Any = None
 #: loop then stops (status :data:`SWITCH_STATUS`) when the rested count says the other variant is due
 REST_SWITCH = False
 REST_INLINE = False
+#: the share of resting particles at which the variant's collider takes the inline path (the rule of
+#: ``symplectic.inline_rest_slots``)
+REST_SHARE = INLINE_REST
 #: ``run_symplectic``'s status when it stopped to hand over to the variant with (without) the inline
 #: resting path: the caller continues with the remaining steps
 SWITCH_STATUS = 4
@@ -288,14 +291,15 @@ def _save_start(Y, XP, n, need_prev):
 
 def _step_variant(flags: tuple[int, ...]) -> dict:
     """The globals of the ``run_symplectic`` variant ``flags``: ``STEP``, the step kernel's same variant,
-    and ``REST_SWITCH``/``REST_INLINE`` (whether its only collider can take the inline resting path, and
-    whether this variant does)."""
+    ``REST_SWITCH``/``REST_INLINE`` (whether its only collider can take the inline resting path, and
+    whether this variant does) and ``REST_SHARE`` (:func:`~particleviz.kernels.symplectic.rest_share`)."""
     slots = tuple(flags[3:])
     rest_codes = tuple(contact.INLINE_REST_CODES.values())
     alone = not any(slots[1:])
     inline = alone and slots[0] in rest_codes
     switch = inline or (alone and slots[0] in contact.INLINE_REST_CODES)
-    return {"STEP": symplectic_euler_step[flags].serial, "REST_SWITCH": switch, "REST_INLINE": inline}
+    return {"STEP": symplectic_euler_step[flags].serial, "REST_SWITCH": switch, "REST_INLINE": inline,
+            "REST_SHARE": rest_share(slots[0], INLINE_REST)}
 
 
 @specialised(("DIM3", "UNIFORM", "USE_F", "K0", "K1", "K2", "K3"), size="n", depends=_DEPENDS,
@@ -324,7 +328,7 @@ def run_symplectic(Y, F, inv_mass, free, g, drag_k, n, inv_m0, prog, C, fcodes, 
         if bad:
             return 1
         if REST_SWITCH and k + 1 < steps:  # the rule of symplectic.inline_rest_slots
-            if inline_rest_due(rested[0], n, INLINE_REST, REST_INLINE) != REST_INLINE:
+            if inline_rest_due(rested[0], n, REST_SHARE, REST_INLINE) != REST_INLINE:
                 return SWITCH_STATUS
     return 0
 

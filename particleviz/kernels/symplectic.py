@@ -15,11 +15,12 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 from numba import njit, prange
 from numba.extending import register_jitable
 
 from . import contact
-from ._compile import _JIT, salted, specialised
+from ._compile import _JIT, copy_function, salted, source_salt, specialised
 from .contact import (  # noqa: F401  (the kind codes are this module's names too)
     AXIS_PLANE_CODES,
     AXIS_REST_CODES,
@@ -41,8 +42,12 @@ from .contact import (  # noqa: F401  (the kind codes are this module's names to
     axis_plane_rest_step,
     box_rest_step,
     event_search,
+    near_box,
+    near_sphere,
     plane_rest_step,
     plane_rests,
+    quick_box,
+    quick_sphere,
     resolve_particle,
     rest_short,
     sphere_rest_step,
@@ -60,9 +65,16 @@ K3: Any = None
 
 #: colliders one pass takes (more are resolved after the step)
 FUSED_SLOTS = 4
-#: the inline resting path runs when more than 1/INLINE_REST of the particles rested in the last step
-#: (:func:`inline_rest_slots`)
+#: particles per block of the fused pass: a block's detected particles are resolved right after it, while
+#: its state (6 doubles a particle, ~100 kB here) is still in the L2 cache; resolved after the whole pass
+#: they cost a cache miss each (measured: ~200-750 ns a particle on 10^6 drops, against ~40 ns)
+EVENT_BLOCK = 2048
+#: the inline resting path runs when more than 1/INLINE_REST of the particles rested in the last step on
+#: the only collider, an axis plane (:func:`inline_rest_slots`; a ball or a box: :func:`rest_share`)
 INLINE_REST = 16
+#: a solid ball or box as the only collider takes the inline path at SOLID_SHARE times the plane's share
+#: of resting particles (:func:`rest_share`)
+SOLID_SHARE = 4
 
 
 
@@ -91,8 +103,8 @@ def _row(C, j):
 
 
 @salted(contact)
-def _events(Y, F, inv_mass, free, g0, g1, g2, drag_k, h, n, inv_m0, C, codes, rest_speed, flags, three,
-            uniform, use_f, solo, solid, rested):
+def _events(Y, F, inv_mass, free, g0, g1, g2, drag_k, h, lo, hi, inv_m0, C, codes, rest_speed, flags, three,
+            uniform, use_f, solo, solid):
     """The event pass after :func:`symplectic_euler_step`'s detection: every flagged particle (its start
     state still in ``Y``) takes the same :func:`kick_drift` again, then
     :func:`~particleviz.kernels.contact.resolve_particle`, or, with ``solo`` (the only collider is a
@@ -100,12 +112,15 @@ def _events(Y, F, inv_mass, free, g0, g1, g2, drag_k, h, n, inv_m0, C, codes, re
     which gives the same result bit for bit without the event search (measured on a settled rain of
     10^6 drops: 11 against 60 M particle-steps/s), and with ``solid`` (SPHERE or BOX: the only collider
     is that solid) :func:`~particleviz.kernels.contact.rest_short`, which resolve_particle takes first
-    anyway; those are added to ``rested[0]``, and the others go on to resolve_particle's event search
-    (the short way is not tried twice). Returns the non-finite count among them."""
+    anyway; those are counted as rested, and the others go on to resolve_particle's event search
+    (the short way is not tried twice). Takes the particles ``lo`` to ``hi`` - 1 (one block of the fused
+    pass, still in the cache). Returns ``(bad, rested)``: the non-finite count among them and how many
+    rested."""
     m = codes.shape[0]
     c = (C[0, 0], C[0, 1], C[0, 2], C[0, 3], C[0, 4], C[0, 5], C[0, 6], C[0, 7], C[0, 8], C[0, 9])
     bad = 0
-    for i in range(n):
+    rested = 0
+    for i in range(lo, hi):
         if flags[i] == 0:
             continue
         flags[i] = 0
@@ -134,7 +149,7 @@ def _events(Y, F, inv_mass, free, g0, g1, g2, drag_k, h, n, inv_m0, C, codes, re
             s = (False, x0, x1, x2, w0, w1, w2)
         if s[0]:
             r = (s[1], s[2], s[3], s[4], s[5], s[6], 1)
-            rested[0] += 1
+            rested += 1
         elif solo or solid != NO_COLLIDER:  # the short way was tried above: resolve_particle's other half
             r = event_search(codes, C, m, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, h, rest_speed)
         else:
@@ -142,8 +157,112 @@ def _events(Y, F, inv_mass, free, g0, g1, g2, drag_k, h, n, inv_m0, C, codes, re
         store(Y, i, r, three)
         total = r[0] + r[1] + r[2] + r[3] + r[4] + r[5]
         bad += 0 if total - total == 0.0 else 1
-    return bad
+    return bad, rested
 
+
+#: the collider kind of a :func:`_rest_block` copy (compile time: PLANE, SPHERE or BOX)
+REST_KIND = PLANE
+
+
+def _rest_block(Y, F, inv_mass, g0, g1, g2, drag_k, h, lo, hi, hits, inv_m0, C, rest_speed, flags, three,
+                uniform, use_f):
+    """Resting and sliding on the scene's only collider, row 0 of ``C`` (a plane, a solid ball or a solid
+    box: REST_KIND), for the ``hits`` flagged particles of one block ``lo`` to ``hi`` - 1 of the fused
+    pass: gathered into a compact scratch, stepped there in one vectorised loop (the event pass's kick
+    and drift, then for a ball or box the exact test, :func:`~particleviz.kernels.contact.quick_sphere`
+    or ``quick_box``, the pass having taken the cheap ``near_sphere`` or ``near_box``; then
+    :func:`~particleviz.kernels.contact.plane_rests` and ``plane_rest_step``, or ``sphere_rest_step``,
+    ``box_rest_step``: the operations of the event pass's short way, so the same numbers), and written
+    back; those not detected after all get the collision-free step, and the others stay flagged, with
+    their start state, for the event pass. Only the touching particles pay for the square roots and
+    divisions, and none pays a scalar loop's latency (~40 ns a resting drop on a ball).
+
+    One compiled copy a kind (:data:`REST_BLOCK`), shared by every variant of the fused pass, with the
+    dimension (``three``), mass code (``uniform``) and force switch (``use_f``) as runtime arguments:
+    inlined into each variant it added 4-7 s to each one's compile. Returns ``(done, rested, bad)``: how
+    many were resolved here (unflagged), how many of those rested and how many are not finite."""
+    c = (C[0, 0], C[0, 1], C[0, 2], C[0, 3], C[0, 4], C[0, 5], C[0, 6], C[0, 7], C[0, 8], C[0, 9])
+    idx = np.empty(hits + 1, np.int64)
+    k = 0
+    start = np.int64(lo)
+    words = (np.int64(hi) - start) // 8
+    packed = flags[start:start + 8 * words].view(np.uint64)  # eight flags a word: skip the empty ones
+    for j in range(words):
+        if packed[j] != 0:
+            for i in range(start + 8 * j, start + 8 * j + 8):  # branch-free compaction
+                idx[k] = i
+                k += flags[i]
+    for i in range(start + 8 * words, np.int64(hi)):
+        idx[k] = i
+        k += flags[i]
+    S = np.zeros((10, hits))  # start position and velocity, inverse mass, force
+    for k in range(hits):
+        i = idx[k]
+        S[0, k] = Y[0, 0, i]
+        S[1, k] = Y[0, 1, i]
+        S[3, k] = Y[1, 0, i]
+        S[4, k] = Y[1, 1, i]
+        S[6, k] = inv_m0 if uniform == 1 else inv_mass[i]
+        if three:
+            S[2, k] = Y[0, 2, i]
+            S[5, k] = Y[1, 2, i]
+        if use_f:
+            S[7, k] = F[0, i]
+            S[8, k] = F[1, i]
+            S[9, k] = F[2, i] if three else 0.0
+    O = np.empty((7, hits))
+    for k in range(hits):
+        p0 = S[0, k]
+        p1 = S[1, k]
+        p2 = S[2, k]
+        u0 = S[3, k]
+        u1 = S[4, k]
+        u2 = S[5, k]
+        x0, x1, x2, w0, w1, w2 = kick_drift(p0, p1, p2, u0, u1, u2, S[7, k], S[8, k], S[9, k], g0, g1, g2,
+                                            drag_k, S[6, k], True, h)
+        if REST_KIND == PLANE:  # the pass's test was the exact one
+            hit = True
+            rests, phi_start = plane_rests(c, p0, p1, p2, u0, u1, u2, rest_speed)
+            q = plane_rest_step(c, p0, p1, p2, x0, x1, x2, w0, w1, w2, phi_start, rests)
+        elif REST_KIND == SPHERE:
+            hit = quick_sphere(c, x0, x1, x2, p0, p1, p2)
+            r = sphere_rest_step(c, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, rest_speed, hit)
+            rests = r[0] & hit
+            q = (r[1], r[2], r[3], r[4], r[5], r[6])
+        else:
+            hit = quick_box(c, x0, x1, x2, p0, p1, p2)
+            r = box_rest_step(c, p0, p1, p2, u0, u1, u2, x0, x1, x2, w0, w1, w2, rest_speed, hit)
+            rests = r[0] & hit
+            q = (r[1], r[2], r[3], r[4], r[5], r[6])
+        O[0, k] = q[0]
+        O[1, k] = q[1]
+        O[2, k] = q[2]
+        O[3, k] = q[3]
+        O[4, k] = q[4]
+        O[5, k] = q[5]
+        # 1: rested; 2: not detected after all (the collision-free end, unchanged); 0: to the event pass
+        O[6, k] = 1.0 if rests else (0.0 if hit else 2.0)
+    rested = 0
+    done = 0
+    bad = 0
+    for k in range(hits):  # branch-free: a particle left to the event pass gets its start state back
+        i = idx[k]
+        out = O[6, k] != 0.0
+        y = (O[0, k] if out else S[0, k], O[1, k] if out else S[1, k], O[2, k] if out else S[2, k],
+             O[3, k] if out else S[3, k], O[4, k] if out else S[4, k], O[5, k] if out else S[5, k])
+        store(Y, i, y, three)
+        flags[i] = 0 if out else 1
+        done += 1 if out else 0
+        rested += 1 if O[6, k] == 1.0 else 0
+        total = y[0] + y[1] + y[2] + y[3] + y[4] + y[5]
+        bad += 0 if (total - total == 0.0) | (not out) else 1
+    return done, rested, bad
+
+
+#: kind code -> its compiled :func:`_rest_block` (salted with the sources it inlines, like the pass)
+REST_BLOCKS = {kind: njit(**_JIT)(copy_function(_rest_block, f"_{name}{source_salt((contact,))}",
+                                                {**globals(), "REST_KIND": kind}))
+               for kind, name in ((PLANE, "plane"), (SPHERE, "sphere"), (BOX, "box"))}
 
 def _solo_plane(flags: tuple[int, ...]) -> dict:
     """The globals of a variant that depend on its slots together: ``SOLO_PLANE`` (its only collider is a
@@ -158,7 +277,14 @@ def _solo_plane(flags: tuple[int, ...]) -> dict:
     curved = {SPHERE_REST: SPHERE, BOX_REST: BOX}.get(k[0], NO_COLLIDER) if alone else NO_COLLIDER
     solids = {SPHERE: SPHERE, SPHERE_REST: SPHERE, BOX: BOX, BOX_REST: BOX}
     solid = solids.get(k[0], NO_COLLIDER) if alone else NO_COLLIDER
-    return {"SOLO_PLANE": solo, "SOLO_AXIS": axis, "SOLO_CURVED": curved, "SOLO_SOLID": solid}
+    compact = (PLANE if solo and axis < 0 else NO_COLLIDER) if curved == NO_COLLIDER else NO_COLLIDER
+    compact = solid if solid != NO_COLLIDER and curved == NO_COLLIDER else compact
+    rest: dict[str, Any] = {"COMPACT_REST": compact}
+    if compact != NO_COLLIDER:
+        rest["REST_BLOCK"] = REST_BLOCKS[compact]
+    if compact in (SPHERE, BOX):  # the pass's own test only passes candidates on: the exact one follows
+        rest["K0"] = near_sphere if compact == SPHERE else near_box
+    return {"SOLO_PLANE": solo, "SOLO_AXIS": axis, "SOLO_CURVED": curved, "SOLO_SOLID": solid, **rest}
 
 
 @register_jitable
@@ -170,6 +296,16 @@ def inline_rest_due(count, n, share, on):
     return count * share > n or (on and 2 * count * share > n)
 
 
+def rest_share(code: int, share: int) -> int:
+    """The share for :func:`inline_rest_due` of a scene whose only collider has the slot ``code``:
+    ``share`` (the plane's) for an axis plane, ``share // SOLID_SHARE`` for a solid ball or box, whose
+    resting particles the event pass's compacted step (:func:`_rest_block`) takes for less than the
+    inline step costs every particle up to about a quarter of them resting (measured on 10^6 drops, one
+    thread: at 10 % resting 0.37-0.45 of the collision-free step against 0.28-0.31 inline; at 30 % about
+    even; at 50 % 0.18-0.20 against 0.24-0.30)."""
+    return share // SOLID_SHARE if code in (SPHERE, BOX, SPHERE_REST, BOX_REST) else share
+
+
 def inline_rest_slots(slots: tuple[int, ...], rested: Any, n: int, share: int) -> tuple[int, ...]:
     """The fused pass's slot codes for the next step: where the scene's only collider is an axis plane,
     a solid ball or a solid box (``contact.INLINE_REST_CODES``), its inline-rest code once more than
@@ -179,6 +315,7 @@ def inline_rest_slots(slots: tuple[int, ...], rested: Any, n: int, share: int) -
     step's count, and whether the inline code was chosen (written here). The one rule both the
     per-step and the compiled paths follow (``run_symplectic`` applies it inside its loop)."""
     code = INLINE_REST_CODES.get(slots[0])
+    share = rest_share(slots[0], share)
     on = code is not None and not any(slots[1:]) and inline_rest_due(int(rested[0]), n, share, rested[1] != 0)
     rested[1] = 1 if on else 0
     if code is None or not on:
@@ -198,6 +335,11 @@ SOLO_CURVED = NO_COLLIDER
 #: SPHERE or BOX when the only collider is that solid, with either code (compile time; the event pass
 #: counts the particles resting on it), else NO_COLLIDER
 SOLO_SOLID = NO_COLLIDER
+#: PLANE, SPHERE or BOX when the only collider is that and no inline-rest code is on (compile time): then
+#: each block's detected particles first take :func:`_rest_block`, else NO_COLLIDER
+COMPACT_REST = NO_COLLIDER
+#: the variant's :data:`REST_BLOCKS` function (compile time; None where COMPACT_REST is NO_COLLIDER)
+REST_BLOCK: Any = None
 
 
 @specialised(("DIM3", "UNIFORM", "USE_F", "K0", "K1", "K2", "K3"), size="n",
@@ -237,66 +379,89 @@ def symplectic_euler_step(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, C, code
     c2 = _row(C, 2)
     c3 = _row(C, 3)
     bad = 0
-    hits = 0
     resting = 0
-    for i in prange(n):
-        if UNIFORM == 1:
-            moving = True
-            im = inv_m0
-        elif UNIFORM == 2:  # per-particle masses, none pinned: no free flags to read or select on
-            moving = True
-            im = inv_mass[i]
-        else:
-            moving = free[i] > 0.0
-            im = inv_mass[i]
-        p0 = Y[0, 0, i]
-        p1 = Y[0, 1, i]
-        p2 = Y[0, 2, i] if DIM3 else 0.0
-        v0 = Y[1, 0, i]
-        v1 = Y[1, 1, i]
-        v2 = Y[1, 2, i] if DIM3 else 0.0
-        f0 = F[0, i] if USE_F else 0.0
-        f1 = F[1, i] if USE_F else 0.0
-        f2 = (F[2, i] if DIM3 else 0.0) if USE_F else 0.0
-        x0, x1, x2, w0, w1, w2 = kick_drift(p0, p1, p2, v0, v1, v2, f0, f1, f2, g0, g1, g2, drag_k, im,
-                                            moving, h)
-        hit = (K0(c0, x0, x1, x2, p0, p1, p2) | K1(c1, x0, x1, x2, p0, p1, p2)
-               | K2(c2, x0, x1, x2, p0, p1, p2) | K3(c3, x0, x1, x2, p0, p1, p2)) & moving
-        if SOLO_AXIS >= 0:
-            rests, x0, x1, x2, w0, w1, w2 = axis_plane_rest_step(c0, SOLO_AXIS, p0, p1, p2, v0, v1, v2, x0,
-                                                                 x1, x2, w0, w1, w2, rest_speed, hit)
-            resting += 1 if hit & rests else 0
-            hit = hit & (not rests)
-        elif SOLO_CURVED == SPHERE:
-            rests, x0, x1, x2, w0, w1, w2 = sphere_rest_step(c0, p0, p1, p2, v0, v1, v2, x0, x1, x2, w0, w1,
-                                                             w2, rest_speed, hit)
-            resting += 1 if hit & rests else 0
-            hit = hit & (not rests)
-        elif SOLO_CURVED == BOX:
-            rests, x0, x1, x2, w0, w1, w2 = box_rest_step(c0, p0, p1, p2, v0, v1, v2, x0, x1, x2, w0, w1, w2,
-                                                          rest_speed, hit)
-            resting += 1 if hit & rests else 0
-            hit = hit & (not rests)
-        # a detected particle keeps its start state for the event pass
-        x0 = p0 if hit else x0
-        x1 = p1 if hit else x1
-        x2 = p2 if hit else x2
-        w0 = v0 if hit else w0
-        w1 = v1 if hit else w1
-        w2 = v2 if hit else w2
-        Y[0, 0, i] = x0
-        Y[0, 1, i] = x1
-        Y[1, 0, i] = w0
-        Y[1, 1, i] = w1
-        if DIM3:
-            Y[0, 2, i] = x2
-            Y[1, 2, i] = w2
-        flags[i] = 1 if hit else 0
-        hits += 1 if hit else 0
-        total = x0 + x1 + x2 + w0 + w1 + w2  # inf or nan if any component is
-        bad += 0 if (total - total == 0.0) | hit else 1
+    # the switches as runtime values for REST_BLOCK (one compiled copy for all variants, not one for each)
+    three = Y.shape[1] == 3
+    mass_code = np.int64(inv_mass.shape[0] * 0 + UNIFORM)
+    use_f = F.shape[0] * 0 + USE_F != 0
+    # unsigned indices: numba then adds no negative-index wraparound, which keeps the loop vectorising
+    size = np.uint64(n)
+    block = np.uint64(EVENT_BLOCK)
+    for b in prange((n + EVENT_BLOCK - 1) // EVENT_BLOCK):
+        lo = np.uint64(b) * block
+        hi = min(lo + block, size)
+        hits = 0
+        bad_b = 0
+        rest_b = 0
+        for i in range(lo, hi):
+            if UNIFORM == 1:
+                moving = True
+                im = inv_m0
+            elif UNIFORM == 2:  # per-particle masses, none pinned: no free flags to read or select on
+                moving = True
+                im = inv_mass[i]
+            else:
+                moving = free[i] > 0.0
+                im = inv_mass[i]
+            p0 = Y[0, 0, i]
+            p1 = Y[0, 1, i]
+            p2 = Y[0, 2, i] if DIM3 else 0.0
+            v0 = Y[1, 0, i]
+            v1 = Y[1, 1, i]
+            v2 = Y[1, 2, i] if DIM3 else 0.0
+            f0 = F[0, i] if USE_F else 0.0
+            f1 = F[1, i] if USE_F else 0.0
+            f2 = (F[2, i] if DIM3 else 0.0) if USE_F else 0.0
+            x0, x1, x2, w0, w1, w2 = kick_drift(p0, p1, p2, v0, v1, v2, f0, f1, f2, g0, g1, g2, drag_k, im,
+                                                moving, h)
+            hit = (K0(c0, x0, x1, x2, p0, p1, p2) | K1(c1, x0, x1, x2, p0, p1, p2)
+                   | K2(c2, x0, x1, x2, p0, p1, p2) | K3(c3, x0, x1, x2, p0, p1, p2)) & moving
+            if SOLO_AXIS >= 0:
+                rests, x0, x1, x2, w0, w1, w2 = axis_plane_rest_step(c0, SOLO_AXIS, p0, p1, p2, v0, v1, v2,
+                                                                     x0, x1, x2, w0, w1, w2, rest_speed, hit)
+                rest_b += 1 if hit & rests else 0
+                hit = hit & (not rests)
+            elif SOLO_CURVED == SPHERE:
+                rests, x0, x1, x2, w0, w1, w2 = sphere_rest_step(c0, p0, p1, p2, v0, v1, v2, x0, x1, x2, w0,
+                                                                 w1, w2, rest_speed, hit)
+                rest_b += 1 if hit & rests else 0
+                hit = hit & (not rests)
+            elif SOLO_CURVED == BOX:
+                rests, x0, x1, x2, w0, w1, w2 = box_rest_step(c0, p0, p1, p2, v0, v1, v2, x0, x1, x2, w0, w1,
+                                                              w2, rest_speed, hit)
+                rest_b += 1 if hit & rests else 0
+                hit = hit & (not rests)
+            # a detected particle keeps its start state for the event pass
+            x0 = p0 if hit else x0
+            x1 = p1 if hit else x1
+            x2 = p2 if hit else x2
+            w0 = v0 if hit else w0
+            w1 = v1 if hit else w1
+            w2 = v2 if hit else w2
+            Y[0, 0, i] = x0
+            Y[0, 1, i] = x1
+            Y[1, 0, i] = w0
+            Y[1, 1, i] = w1
+            if DIM3:
+                Y[0, 2, i] = x2
+                Y[1, 2, i] = w2
+            flags[i] = 1 if hit else 0
+            hits += 1 if hit else 0
+            total = x0 + x1 + x2 + w0 + w1 + w2  # inf or nan if any component is
+            bad_b += 0 if (total - total == 0.0) | hit else 1
+        if COMPACT_REST != NO_COLLIDER:  # (nested: numba prunes a branch on constants only)
+            if hits > 0:
+                cr = REST_BLOCK(Y, F, inv_mass, g0, g1, g2, drag_k, h, lo, hi, np.int64(hits), inv_m0, C,
+                                rest_speed, flags, three, mass_code, use_f)
+                hits -= cr[0]
+                rest_b += cr[1]
+                bad_b += cr[2]
+        if hits > 0:  # the block's detected particles, while its data are still in the cache
+            e = _events(Y, F, inv_mass, free, g0, g1, g2, drag_k, h, lo, hi, inv_m0, C, codes, rest_speed,
+                        flags, DIM3, UNIFORM, USE_F, SOLO_PLANE, SOLO_SOLID)
+            bad_b += e[0]
+            rest_b += e[1]
+        bad += bad_b
+        resting += rest_b
     rested[0] = resting
-    if hits > 0:
-        bad += _events(Y, F, inv_mass, free, g0, g1, g2, drag_k, h, n, inv_m0, C, codes, rest_speed, flags,
-                       DIM3, UNIFORM, USE_F, SOLO_PLANE, SOLO_SOLID, rested)
     return bad
