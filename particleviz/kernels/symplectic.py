@@ -186,10 +186,11 @@ def _rest_block(Y, F, inv_mass, g0, g1, g2, drag_k, h, lo, hi, hits, inv_m0, C, 
     k = 0
     start = np.int64(lo)
     words = (np.int64(hi) - start) // 8
-    packed = flags[start:start + 8 * words].view(np.uint64)  # eight flags a word: skip the empty ones
-    for j in range(words):
-        if packed[j] != 0:
-            for i in range(start + 8 * j, start + 8 * j + 8):  # branch-free compaction
+    for j in range(words):  # eight flags at a time (one load, as LLVM combines them): skip the empty ones
+        b = start + 8 * j
+        if (flags[b] | flags[b + 1] | flags[b + 2] | flags[b + 3] | flags[b + 4] | flags[b + 5] | flags[b + 6]
+                | flags[b + 7]) != 0:
+            for i in range(b, b + 8):  # branch-free compaction
                 idx[k] = i
                 k += flags[i]
     for i in range(start + 8 * words, np.int64(hi)):
