@@ -103,6 +103,16 @@ def surface_height(surface: str, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.zeros_like(x)
 
 
+def _over_the_square(rng: np.random.Generator, n: int, surface: str):
+    """``x``, ``v`` (3, n) to fill (x and y already drawn uniform over the 10 m square) and the ground
+    height of ``surface`` under each drop (m)."""
+    x = np.empty((3, n))
+    v = np.empty((3, n))
+    x[0] = rng.uniform(0.0, 10.0, n)
+    x[1] = rng.uniform(0.0, 10.0, n)
+    return x, v, surface_height(surface, x[0], x[1])
+
+
 def rain_state(n: int, seed: int = 0, masses: bool = True, surface: str = "plane") -> RainState:
     """Scene A at mid-fall (see the module docstring): ``n`` particles over the 10 m square [0, 10]².
 
@@ -113,11 +123,7 @@ def rain_state(n: int, seed: int = 0, masses: bool = True, surface: str = "plane
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError(f"n must be a positive integer, got {n!r}")
     rng = np.random.default_rng(seed)
-    x = np.empty((3, n))
-    v = np.empty((3, n))
-    x[0] = rng.uniform(0.0, 10.0, n)
-    x[1] = rng.uniform(0.0, 10.0, n)
-    ground = surface_height(surface, x[0], x[1])
+    x, v, ground = _over_the_square(rng, n, surface)
     settled = rng.random(n) < SETTLED
     x[2] = np.where(settled, ground, ground + rng.uniform(0.0, 2.0, n))
     v[0] = np.where(settled, rng.normal(0.0, 0.5, n), rng.normal(0.0, 1.0, n))
@@ -135,11 +141,7 @@ def touching_state(n: int, share: float, surface: str, seed: int = 1) -> RainSta
     if not 0.0 <= share <= 1.0:
         raise ValueError(f"share must be in [0, 1], got {share!r}")
     rng = np.random.default_rng(seed)
-    x = np.empty((3, n))
-    v = np.empty((3, n))
-    x[0] = rng.uniform(0.0, 10.0, n)
-    x[1] = rng.uniform(0.0, 10.0, n)
-    ground = surface_height(surface, x[0], x[1])
+    x, v, ground = _over_the_square(rng, n, surface)
     touch = np.zeros(n, bool)
     touch[rng.permutation(n)[: int(round(share * n))]] = True
     x[2] = np.where(touch, ground, ground + rng.uniform(1.0, 3.0, n))

@@ -318,6 +318,16 @@ def bench_rain(sizes: list[int], threads: list[int], repeats: int) -> list[dict]
     return rows
 
 
+def _round_robin(timers: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
+    """Each timer's best time (s) over ``ROUND_ROBIN * repeats`` rounds, one call of each a round, so a
+    change in the machine's load between them does not skew their ratios."""
+    best = dict.fromkeys(timers, np.inf)
+    for _ in range(ROUND_ROBIN * repeats):
+        for name, fn in timers.items():
+            best[name] = min(best[name], _best(fn, 1))
+    return best
+
+
 #: scene A's colliders in the order of the table; "none" is the no-collision step the others are against
 SCENE_A_COLLIDERS = ("none", "plane", "sphere", "box")
 #: the issue-10 targets: each collider's rate over the no-collision step's, measured in the same run
@@ -349,10 +359,7 @@ def bench_scene_a(sizes: list[int], threads: list[int], repeats: int, seed: int 
                     sim = sc.rain_simulation(sc.rain_state(n, seed, masses, collider), collider, masses)
                     sim.run(steps=1)  # compile / plan
                     timers[collider] = functools.partial(sim.run, steps=inner)
-                best = dict.fromkeys(timers, np.inf)
-                for _ in range(ROUND_ROBIN * repeats):
-                    for name, fn in timers.items():
-                        best[name] = min(best[name], _best(fn, 1))
+                best = _round_robin(timers, repeats)
                 rates = {name: n * inner / t for name, t in best.items()}
                 del timers
                 for collider in SCENE_A_COLLIDERS:
@@ -397,10 +404,7 @@ def bench_touching(n: int, shares: Sequence[float], threads: list[int], repeats:
                 sim = sc.rain_simulation(sc.touching_state(n, share, collider), collider, True)
                 sim.run(steps=1)  # compile / plan
                 timers[collider] = functools.partial(sim.run, steps=steps)
-            best = dict.fromkeys(timers, np.inf)
-            for _ in range(ROUND_ROBIN * repeats):
-                for name, fn in timers.items():
-                    best[name] = min(best[name], _best(fn, 1))
+            best = _round_robin(timers, repeats)
             del timers
             for collider in SCENE_A_COLLIDERS:
                 rows.append({"workload": "touching", "collider": collider, "share": share, "size": n,

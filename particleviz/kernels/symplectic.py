@@ -98,6 +98,15 @@ def kick_drift(p0, p1, p2, v0, v1, v2, f0, f1, f2, g0, g1, g2, drag_k, im, movin
 
 
 @njit(inline="always", **_JIT)
+def _load(Y, F, i, three, use_f):
+    """Particle ``i``'s position, velocity and accumulated force (0 without ``use_f``; third components
+    0 in 2-D): ``(p0, p1, p2, v0, v1, v2, f0, f1, f2)``."""
+    return (Y[0, 0, i], Y[0, 1, i], Y[0, 2, i] if three else 0.0, Y[1, 0, i], Y[1, 1, i],
+            Y[1, 2, i] if three else 0.0, F[0, i] if use_f else 0.0, F[1, i] if use_f else 0.0,
+            (F[2, i] if three else 0.0) if use_f else 0.0)
+
+
+@njit(inline="always", **_JIT)
 def _row(C, j):
     return (C[j, 0], C[j, 1], C[j, 2], C[j, 3], C[j, 4], C[j, 5], C[j, 6], C[j, 7], C[j, 8], C[j, 9])
 
@@ -125,15 +134,7 @@ def _events(Y, F, inv_mass, free, g0, g1, g2, drag_k, h, lo, hi, inv_m0, C, code
             continue
         flags[i] = 0
         im = inv_m0 if uniform == 1 else inv_mass[i]
-        p0 = Y[0, 0, i]
-        p1 = Y[0, 1, i]
-        p2 = Y[0, 2, i] if three else 0.0
-        u0 = Y[1, 0, i]
-        u1 = Y[1, 1, i]
-        u2 = Y[1, 2, i] if three else 0.0
-        f0 = F[0, i] if use_f else 0.0
-        f1 = F[1, i] if use_f else 0.0
-        f2 = (F[2, i] if three else 0.0) if use_f else 0.0
+        p0, p1, p2, u0, u1, u2, f0, f1, f2 = _load(Y, F, i, three, use_f)
         x0, x1, x2, w0, w1, w2 = kick_drift(p0, p1, p2, u0, u1, u2, f0, f1, f2, g0, g1, g2, drag_k, im, True,
                                             h)
         if solo:
@@ -404,15 +405,7 @@ def symplectic_euler_step(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, C, code
             else:
                 moving = free[i] > 0.0
                 im = inv_mass[i]
-            p0 = Y[0, 0, i]
-            p1 = Y[0, 1, i]
-            p2 = Y[0, 2, i] if DIM3 else 0.0
-            v0 = Y[1, 0, i]
-            v1 = Y[1, 1, i]
-            v2 = Y[1, 2, i] if DIM3 else 0.0
-            f0 = F[0, i] if USE_F else 0.0
-            f1 = F[1, i] if USE_F else 0.0
-            f2 = (F[2, i] if DIM3 else 0.0) if USE_F else 0.0
+            p0, p1, p2, v0, v1, v2, f0, f1, f2 = _load(Y, F, i, DIM3, USE_F)
             x0, x1, x2, w0, w1, w2 = kick_drift(p0, p1, p2, v0, v1, v2, f0, f1, f2, g0, g1, g2, drag_k, im,
                                                 moving, h)
             hit = (K0(c0, x0, x1, x2, p0, p1, p2) | K1(c1, x0, x1, x2, p0, p1, p2)
