@@ -178,7 +178,7 @@ def _rest_block(Y, F, inv_mass, g0, g1, g2, drag_k, h, lo, hi, hits, inv_m0, C, 
     their start state, for the event pass. Only the touching particles pay for the square roots and
     divisions, and none pays a scalar loop's latency (~40 ns a resting drop on a ball).
 
-    One compiled copy a kind (:data:`REST_BLOCK`), shared by every variant of the fused pass, with the
+    One compiled copy a kind (:data:`REST_BLOCKS`), shared by every variant of the fused pass, with the
     dimension (``three``), mass code (``uniform``) and force switch (``use_f``) as runtime arguments:
     inlined into each variant it added 4-7 s to each one's compile. Returns ``(done, rested, bad)``: how
     many were resolved here (unflagged), how many of those rested and how many are not finite."""
@@ -266,6 +266,7 @@ REST_BLOCKS = {kind: njit(**_JIT)(copy_function(_rest_block, f"_{name}{source_sa
                                                 {**globals(), "REST_KIND": kind}))
                for kind, name in ((PLANE, "plane"), (SPHERE, "sphere"), (BOX, "box"))}
 
+
 def _solo_plane(flags: tuple[int, ...]) -> dict:
     """The globals of a variant that depend on its slots together: ``SOLO_PLANE`` (its only collider is a
     plane: the event pass then takes resting and sliding particles the short way,
@@ -351,8 +352,10 @@ def symplectic_euler_step(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, C, code
 
     Per particle: :func:`kick_drift`, then each slot's detection ``QUICK[K0..K3]`` (branch-free, so the
     loop vectorises). An undetected particle's new state is written; a detected one keeps its start
-    state and is flagged in ``flags`` ``(cap,)`` uint8, and a second, serial pass over the flagged ones
-    takes the kick and drift again and resolves its events with the one contact implementation
+    state and is flagged in ``flags`` ``(cap,)`` uint8. The pass runs in blocks of EVENT_BLOCK particles;
+    after each block, while its state is still in the cache, a serial pass over the block's flagged ones
+    (:func:`_events`; first, with a lone plane, ball or box, :func:`_rest_block` for the resting ones)
+    takes the kick and drift again and resolves their events with the one contact implementation
     (:func:`~particleviz.kernels.contact.resolve_particle`, the colliders' rows ``C`` ``(FUSED_SLOTS,
     PARAM_COLUMNS)`` with kind codes ``codes`` ``(k,)``). ``Y`` ``(2, dim, cap)``, ``F`` ``(dim, cap)``
     (read only if USE_F), ``inv_mass``/``free`` ``(cap,)`` (read as UNIFORM says; with 1 every particle
@@ -366,7 +369,10 @@ def symplectic_euler_step(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, C, code
     particle (slot code ``PLANE_X/Y/Z_REST``: SOLO_AXIS), the same numbers either way (up to the sign of
     a zero); likewise a solid ball or box (``SPHERE_REST``, ``BOX_REST``: SOLO_CURVED), whose inline
     step takes the operations of the event pass's short way
-    (:func:`~particleviz.kernels.contact.rest_short`), so the same numbers;
+    (:func:`~particleviz.kernels.contact.rest_short`), so the same numbers. Below that share of resting
+    particles (:func:`rest_share`), a lone plane's, ball's or box's resting ones take
+    :func:`_rest_block` (COMPACT_REST), and a lone ball or box is detected in the pass by the cheap
+    ``near_sphere`` / ``near_box`` (the exact test follows there).
     ``rested[0]`` (int64, out) counts the particles that rested this step, from which the integrator
     picks the next step's code (:func:`inline_rest_slots`).
 
