@@ -236,12 +236,12 @@ def _run_loop(program: Program, system: ParticleSystem, integrator: Any, carried
     kind, prog, cols = program.kind, program.prog, program.cols
     rest_speed = program.rest_speed
     if kind == "symplectic_euler":
-        from .kernels.symplectic import INLINE_REST, inline_rest_slots
+        from .kernels.symplectic import INLINE_REST, compact_flag, inline_rest_slots
 
         done = 0
         while True:  # a variant stops where the rested count calls for the other (SWITCH_STATUS)
             slots = inline_rest_slots(program.flags[3:], carried.rested, n, INLINE_REST)
-            loop = ms.run_symplectic[(*program.flags[:3], *slots)].serial
+            loop = ms.run_symplectic[(*program.flags[:3], *slots, compact_flag(n))].serial
             status = loop(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, n, plan.inv_m0, prog,
                           program.table, program.fcodes, program.flags_buf, carried.rested,
                           program.fused_rest_speed, cols, program.need_prev, program.XP,

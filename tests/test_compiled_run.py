@@ -346,7 +346,7 @@ def test_loop_names_carry_the_sources_of_the_kernels_they_call():
     assert len(salt) == 9
     for loop in (step_loops.run_fixed, step_loops.run_verlet, step_loops.run_embedded):
         assert loop.py_func.__qualname__.endswith(salt)
-    assert step_loops.run_symplectic[(1, 1, 1, 1, 0, 0, 0)].serial.py_func.__qualname__.endswith(salt)
+    assert step_loops.run_symplectic[(1, 1, 1, 1, 0, 0, 0, 0)].serial.py_func.__qualname__.endswith(salt)
     assert _compile.source_salt((step_loops,)) != salt
 
 

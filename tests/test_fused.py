@@ -325,7 +325,7 @@ def test_axis_plane_code_equals_the_general_plane(dim):
             out = []
             for c in (codes, general, (sym.NO_COLLIDER,) * len(codes)):
                 Yc = Y.copy()
-                kernels.symplectic_euler_step[(dim == 3, False, False, *c)](
+                kernels.symplectic_euler_step[(dim == 3, False, False, *c, sym.compact_flag(n))](
                     Yc, np.zeros((dim, n)), inv_mass, free, g, 0.1, 1e-2, n, 1.0, table,
                     filled if c[0] != sym.NO_COLLIDER else filled[:0], 0.05, np.zeros(n, np.uint8),
                     np.zeros(1, np.int64))

@@ -106,7 +106,7 @@ class PostStepEuler(SymplecticEuler):
     fuses_colliders = False
 
 
-def _shell_scene(surface: str, n: int = 5003, seed: int = 4):
+def _shell_scene(surface: str, n: int = 20_011, seed: int = 4):
     """``n`` drops over a lone ball or box, several blocks of the fused pass (and a tail that is not a
     whole word of flags): a tenth resting or sliding on it, a tenth passing just outside it (within a
     path's length: the cheap test lets them through, the exact one does not), a tenth landing within the
@@ -143,13 +143,16 @@ def _shell_scene(surface: str, n: int = 5003, seed: int = 4):
 
 
 @pytest.mark.parametrize("surface", ["sphere", "box"])
-def test_the_compacted_resting_step_against_the_post_step_pass(surface):
+def test_the_compacted_resting_step_against_the_post_step_pass(surface, monkeypatch):
     """Below a quarter resting, a lone ball's or box's resting drops go through the compacted step
-    (gathered per block, stepped in one loop, written back): the same states as the post-step contact
-    pass every other integrator takes (to 1e-12, as tests/test_fused.py checks the fused pass), drops
-    passing just outside keep the collision-free step bit for bit, resting ones stay on the surface."""
+    (gathered per block, stepped in one loop, written back): the same states bit for bit as the variant
+    without it (a scene below COMPACT_MIN takes that one) and as the post-step contact pass every other
+    integrator takes (to 1e-12, as tests/test_fused.py checks the fused pass), drops passing just outside
+    keep the collision-free step bit for bit, resting ones stay on the surface."""
     a, passing = _shell_scene(surface)
+    assert a.system.n >= sym.COMPACT_MIN
     b, _ = _shell_scene(surface)
+    plain, _ = _shell_scene(surface)
     b = pv.Simulation(b.system, PostStepEuler(), sc.RAIN_DT, name="post")
     y0 = a.system.buffers().y[:, :, : a.system.n].copy()
     a.step()
@@ -170,6 +173,12 @@ def test_the_compacted_resting_step_against_the_post_step_pass(surface):
     n = a.system.n
     np.testing.assert_allclose(a.system.buffers().y[:, :, :n], b.system.buffers().y[:, :, :n], rtol=0,
                                atol=1e-12)
+    monkeypatch.setattr(sym, "COMPACT_MIN", 10**9)
+    for _ in range(STEPS + 1):
+        plain.step()
+    assert np.array_equal(a.system.buffers().y[:, :, :n], plain.system.buffers().y[:, :, :n])
+    code = a.integrator._packed[2][0]  # both variants of the pass ran: with the compacted step and without
+    assert {0, 1} <= {flags[7] for flags in sym.symplectic_euler_step._variants if flags[3] == code}
     assert int(a.integrator._rested[1]) == 0  # the inline code was never chosen
     x = a.system.buffers().y[0][:, :n]
     if surface == "sphere":

@@ -525,13 +525,15 @@ def _direct_fused_step(sim: pv.Simulation) -> Callable[[], None]:
     them today. The one place where ``bench speed`` depends on kernel internals (the marginal-cost row
     "direct kernel call"); everything else measures the public API. Update it when the kernel changes."""
     from particleviz.integrators import FusedColliders, SymplecticEuler
+    from particleviz.kernels.symplectic import compact_flag
 
     system, plan = sim.system, sim.system.plan()
     integrator = sim.integrator
     assert isinstance(integrator, SymplecticEuler)  # the scene of this row runs "symplectic_euler"
     colliders = sim.step_plan().fused or FusedColliders.none()  # what SymplecticEuler fuses
     slots, table, codes, flags, rested = integrator.pack(colliders, system.dim, system.capacity)
-    fused = kernels.symplectic_euler_step[(system.dim == 3, plan.mass_code, False, *slots)]
+    fused = kernels.symplectic_euler_step[(system.dim == 3, plan.mass_code, False, *slots,
+                                           compact_flag(system.n))]
     rest = float(colliders.rest_speed)
     b = system.buffers()
 

@@ -89,7 +89,8 @@ class SymplecticEuler(Integrator):
         slots, table, codes, flags, rested = self.pack(planes, system.dim, system.capacity)
         # many particles rest on the only collider (an axis plane, a ball or a box): resolve them inline
         slots = sym.inline_rest_slots(slots, rested, b.n, self.INLINE_REST)
-        kernel = kernels.symplectic_euler_step[(system.dim == 3, plan.mass_code, use_f, *slots)]
+        kernel = kernels.symplectic_euler_step[(system.dim == 3, plan.mass_code, use_f, *slots,
+                                                sym.compact_flag(b.n))]
         bad = kernel(b.y, b.force, b.inv_mass, b.free, plan.g, plan.drag_k, h, b.n, plan.inv_m0, table, codes,
                      float(planes.rest_speed), flags, rested)
         system.time += h

@@ -293,7 +293,7 @@ def _step_variant(flags: tuple[int, ...]) -> dict:
     """The globals of the ``run_symplectic`` variant ``flags``: ``STEP``, the step kernel's same variant,
     ``REST_SWITCH``/``REST_INLINE`` (whether its only collider can take the inline resting path, and
     whether this variant does) and ``REST_SHARE`` (:func:`~particleviz.kernels.symplectic.rest_share`)."""
-    slots = tuple(flags[3:])
+    slots = tuple(flags[3:7])
     rest_codes = tuple(contact.INLINE_REST_CODES.values())
     alone = not any(slots[1:])
     inline = alone and slots[0] in rest_codes
@@ -302,7 +302,7 @@ def _step_variant(flags: tuple[int, ...]) -> dict:
             "REST_SHARE": rest_share(slots[0], INLINE_REST)}
 
 
-@specialised(("DIM3", "UNIFORM", "USE_F", "K0", "K1", "K2", "K3"), size="n", depends=_DEPENDS,
+@specialised(("DIM3", "UNIFORM", "USE_F", "K0", "K1", "K2", "K3", "COMPACT"), size="n", depends=_DEPENDS,
              derive=_step_variant)
 def run_symplectic(Y, F, inv_mass, free, g, drag_k, n, inv_m0, prog, C, fcodes, flags, rested,
                    fused_rest_speed, cols, need_prev, XP, rest_speed, dt, steps, stats):

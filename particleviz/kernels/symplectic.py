@@ -57,6 +57,7 @@ from .contact import (  # noqa: F401  (the kind codes are this module's names to
 # default values of the compile-time switches (only for reading the source; variants override them; the
 # slots K0..K3 become detection functions of contact.QUICK)
 UNIFORM = USE_F = DIM3 = True
+COMPACT = 0
 # Any: a slot holds whichever detection function the variant chose (None only in this source)
 K0: Any = None
 K1: Any = None
@@ -75,6 +76,10 @@ INLINE_REST = 16
 #: a solid ball or box as the only collider takes the inline path at SOLID_SHARE times the plane's share
 #: of resting particles (:func:`rest_share`)
 SOLID_SHARE = 4
+#: particles from which the pass takes the variant with the compacted resting step (switch COMPACT,
+#: :func:`compact_flag`): a smaller state stays in the L2 cache (1 MB here) through the pass, where the
+#: plain event pass is as quick, and the variant need not compile :func:`_rest_block` (3-6 s)
+COMPACT_MIN = 20_000
 
 
 
@@ -272,7 +277,7 @@ def _solo_plane(flags: tuple[int, ...]) -> dict:
     plane: the event pass then takes resting and sliding particles the short way,
     :func:`~particleviz.kernels.contact.plane_rest_step`), ``SOLO_AXIS`` and ``SOLO_CURVED`` (the only
     slot holds an inline-rest code, see below)."""
-    k = flags[3:]
+    k = flags[3:7]
     planes = (PLANE, PLANE_X, PLANE_Y, PLANE_Z, *AXIS_REST_CODES)
     alone = all(c == NO_COLLIDER for c in k[1:])
     solo = k[0] in planes and alone
@@ -282,6 +287,7 @@ def _solo_plane(flags: tuple[int, ...]) -> dict:
     solid = solids.get(k[0], NO_COLLIDER) if alone else NO_COLLIDER
     compact = (PLANE if solo and axis < 0 else NO_COLLIDER) if curved == NO_COLLIDER else NO_COLLIDER
     compact = solid if solid != NO_COLLIDER and curved == NO_COLLIDER else compact
+    compact = compact if flags[7] else NO_COLLIDER  # a small scene: every block in the cache anyway
     rest: dict[str, Any] = {"COMPACT_REST": compact}
     if compact != NO_COLLIDER:
         rest["REST_BLOCK"] = REST_BLOCKS[compact]
@@ -307,6 +313,12 @@ def rest_share(code: int, share: int) -> int:
     thread: at 10 % resting 0.37-0.45 of the collision-free step against 0.28-0.31 inline; at 30 % about
     even; at 50 % 0.18-0.20 against 0.24-0.30)."""
     return share // SOLID_SHARE if code in (SPHERE, BOX, SPHERE_REST, BOX_REST) else share
+
+
+def compact_flag(n: int) -> int:
+    """The fused pass's COMPACT switch for ``n`` particles: 1 from :data:`COMPACT_MIN` (the variant with
+    the compacted resting step; the same numbers either way)."""
+    return 1 if n >= COMPACT_MIN else 0
 
 
 def inline_rest_slots(slots: tuple[int, ...], rested: Any, n: int, share: int) -> tuple[int, ...]:
@@ -345,7 +357,7 @@ COMPACT_REST = NO_COLLIDER
 REST_BLOCK: Any = None
 
 
-@specialised(("DIM3", "UNIFORM", "USE_F", "K0", "K1", "K2", "K3"), size="n",
+@specialised(("DIM3", "UNIFORM", "USE_F", "K0", "K1", "K2", "K3", "COMPACT"), size="n",
              choices={k: QUICK for k in ("K0", "K1", "K2", "K3")}, depends=(contact,), derive=_solo_plane)
 def symplectic_euler_step(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, C, codes, rest_speed, flags, rested):
     """One symplectic-Euler step of the first ``n`` particles with up to four fused colliders, in place.
