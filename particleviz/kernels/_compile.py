@@ -93,11 +93,6 @@ def copy_function(fn, suffix: str, namespace: dict | None = None):
     return g
 
 
-def _renamed(fn, suffix: str):
-    """A copy of ``fn`` under another qualified name, so numba's on-disk cache keeps both variants."""
-    return copy_function(fn, suffix)
-
-
 def source_salt(modules) -> str:
     """``"_"`` and 8 hex digits of a hash of the sources of ``modules`` ("" for none): put into a compiled
     function's name, so numba's on-disk cache (which keys a function on its own file only) sees edits of
@@ -110,7 +105,7 @@ def source_salt(modules) -> str:
 def salted(*depends):
     """Decorator: ``njit`` (with the package's settings) under a name that carries :func:`source_salt` of
     ``depends`` (the modules whose kernels ``fn`` calls), so editing one of them recompiles ``fn``."""
-    return lambda fn: njit(**_JIT)(_renamed(fn, source_salt(depends)))
+    return lambda fn: njit(**_JIT)(copy_function(fn, source_salt(depends)))
 
 
 class _DualKernel:
@@ -119,7 +114,7 @@ class _DualKernel:
     def __init__(self, fn, size) -> None:
         self.py_func = fn
         self.serial = njit(**_JIT)(fn)
-        self.parallel = njit(parallel=True, **_JIT)(_renamed(fn, "_parallel"))
+        self.parallel = njit(parallel=True, **_JIT)(copy_function(fn, "_parallel"))
         self._size = size
         self.__doc__ = fn.__doc__
         self.__name__ = fn.__name__

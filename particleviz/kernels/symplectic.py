@@ -285,9 +285,10 @@ def _solo_plane(flags: tuple[int, ...]) -> dict:
     curved = {SPHERE_REST: SPHERE, BOX_REST: BOX}.get(k[0], NO_COLLIDER) if alone else NO_COLLIDER
     solids = {SPHERE: SPHERE, SPHERE_REST: SPHERE, BOX: BOX, BOX_REST: BOX}
     solid = solids.get(k[0], NO_COLLIDER) if alone else NO_COLLIDER
-    compact = (PLANE if solo and axis < 0 else NO_COLLIDER) if curved == NO_COLLIDER else NO_COLLIDER
-    compact = solid if solid != NO_COLLIDER and curved == NO_COLLIDER else compact
-    compact = compact if flags[7] else NO_COLLIDER  # a small scene: every block in the cache anyway
+    # the compacted resting step: a large scene (a small one stays in the cache anyway) whose lone plane,
+    # ball or box has no inline-rest code on
+    inline = axis >= 0 or curved != NO_COLLIDER
+    compact = NO_COLLIDER if not flags[7] or inline else (PLANE if solo else solid)
     rest: dict[str, Any] = {"COMPACT_REST": compact}
     if compact != NO_COLLIDER:
         rest["REST_BLOCK"] = REST_BLOCKS[compact]
@@ -401,9 +402,9 @@ def symplectic_euler_step(Y, F, inv_mass, free, g, drag_k, h, n, inv_m0, C, code
     bad = 0
     resting = 0
     # the switches as runtime values for REST_BLOCK (one compiled copy for all variants, not one for each)
-    three = Y.shape[1] == 3
-    mass_code = np.int64(inv_mass.shape[0] * 0 + UNIFORM)
-    use_f = F.shape[0] * 0 + USE_F != 0
+    three = np.int64(DIM3) != 0
+    mass_code = np.int64(UNIFORM)
+    use_f = np.int64(USE_F) != 0
     # unsigned indices: numba then adds no negative-index wraparound, which keeps the loop vectorising
     size = np.uint64(n)
     block = np.uint64(EVENT_BLOCK)
