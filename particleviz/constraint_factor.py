@@ -189,7 +189,7 @@ class RowFactor:
         self.to_panel = np.ascontiguousarray((self.Xp[s] + (lo - self.first[s]) * nr[s] + place)
                                              .astype(np.int64))
         self.ns = ns
-        self._C = np.zeros(int(nr.max()))
+        self._C = np.zeros(4 * int(nr.max()))  # (four columns of an update at once)
         # the updates' order and the rows' places, for every numeric factorisation of this topology
         iw, relpos = np.zeros((3, ns), np.int64), np.zeros(m, np.int64)
         self.starts = np.zeros(ns + 1, np.int64)

@@ -164,6 +164,75 @@ def _columns_into(Lx, out, n, src, stride, count, D, d0, sign, scaled):
 
 
 @njit(**_JIT)
+def _columns_into4(Lx, out, n, src, stride, count, D, d0, sign, ostride):
+    """Four columns of :func:`_columns_into` (``scaled``) at once: ``out[t ostride:][:n]`` for ``t < 4``
+    gets the product whose coefficients are row ``src + t`` of the ``count`` columns (the rows below
+    start at ``src`` for all four: column ``t``'s first ``t`` entries lie above its diagonal). Each entry
+    takes the same operations in the same order as in :func:`_columns_into`, so the same bits, but the
+    four source columns are loaded once per four target columns (a factorisation moves half the data)."""
+    o0 = out[0:n]
+    o1 = out[ostride:ostride + n]
+    o2 = out[2 * ostride:2 * ostride + n]
+    o3 = out[3 * ostride:3 * ostride + n]
+    if sign == 0:
+        for i in range(n):
+            o0[i] = 0.0
+            o1[i] = 0.0
+            o2[i] = 0.0
+            o3[i] = 0.0
+        sign = 1.0
+    k = 0
+    while k + 4 <= count:
+        o = src + k * stride
+        p = o + stride
+        q = p + stride
+        r = q + stride
+        e0 = sign * D[d0 + k]
+        e1 = sign * D[d0 + k + 1]
+        e2 = sign * D[d0 + k + 2]
+        e3 = sign * D[d0 + k + 3]
+        a00, a01, a02, a03 = e0 * Lx[o], e0 * Lx[o + 1], e0 * Lx[o + 2], e0 * Lx[o + 3]
+        a10, a11, a12, a13 = e1 * Lx[p], e1 * Lx[p + 1], e1 * Lx[p + 2], e1 * Lx[p + 3]
+        a20, a21, a22, a23 = e2 * Lx[q], e2 * Lx[q + 1], e2 * Lx[q + 2], e2 * Lx[q + 3]
+        a30, a31, a32, a33 = e3 * Lx[r], e3 * Lx[r + 1], e3 * Lx[r + 2], e3 * Lx[r + 3]
+        l0 = Lx[o:o + n]
+        l1 = Lx[p:p + n]
+        l2 = Lx[q:q + n]
+        l3 = Lx[r:r + n]
+        for i in range(n):
+            x0 = l0[i]
+            x1 = l1[i]
+            x2 = l2[i]
+            x3 = l3[i]
+            o0[i] += x0 * a00 + x1 * a10 + x2 * a20 + x3 * a30
+            o1[i] += x0 * a01 + x1 * a11 + x2 * a21 + x3 * a31
+            o2[i] += x0 * a02 + x1 * a12 + x2 * a22 + x3 * a32
+            o3[i] += x0 * a03 + x1 * a13 + x2 * a23 + x3 * a33
+        k += 4
+    while k < count:  # (as _columns_into's last columns: a zero coefficient adds nothing)
+        o = src + k * stride
+        e = sign * D[d0 + k]
+        l0 = Lx[o:o + n]
+        c = e * Lx[o]
+        if c != 0.0:
+            for i in range(n):
+                o0[i] += l0[i] * c
+        c = e * Lx[o + 1]
+        if c != 0.0:
+            for i in range(n):
+                o1[i] += l0[i] * c
+        c = e * Lx[o + 2]
+        if c != 0.0:
+            for i in range(n):
+                o2[i] += l0[i] * c
+        c = e * Lx[o + 3]
+        if c != 0.0:
+            for i in range(n):
+                o3[i] += l0[i] * c
+        k += 1
+
+
+@njit(**_JIT)
 def ldlt_schedule(ns, first, Rp, Ri, super_of, head, link, pos, relpos, starts, pair_d, pair_p1, pair_p2,
                   rel_at, rel, count_only):
     """The updates of the left-looking supernodal factorisation, in its order (symbolic: made once per
@@ -226,15 +295,17 @@ def ldlt_factor(ns, first, Rp, Xp, Lx, Ax, to_panel, D, Dinv, starts, pair_d, pa
     first); its values are a dense column-major panel at ``Lx[Xp[s]:]``, one column per column of ``L``
     and one row per entry of the row list. ``A``'s entry ``e`` goes to ``Lx[to_panel[e]]``.
 
-    Each supernode takes the updates :func:`ldlt_schedule` lists for it, a column at a time into ``C``
-    ``(>= the longest row list,)`` and subtracted at the rows' places the schedule holds; then its panel
-    is factored dense. ``D`` and its inverse ``Dinv`` ``(m,)``.
+    Each supernode takes the updates :func:`ldlt_schedule` lists for it, four columns at a time into
+    ``C`` ``(>= 4 x the longest row list,)`` and subtracted at the rows' places the schedule holds; then
+    its panel is factored dense, in blocks of four columns. Blocked or not, every entry takes the same
+    operations in the same order (:func:`_columns_into4`), so the same bits. ``D`` and its inverse ``Dinv`` ``(m,)``.
     Returns -1 on success, else the (permuted) column whose pivot is not positive: ``A`` is singular or
     not positive definite there."""
     for e in range(Lx.shape[0]):
         Lx[e] = 0.0
     for e in range(Ax.shape[0]):
         Lx[to_panel[e]] = Ax[e]
+    quarter = C.shape[0] // 4
     for s in range(ns):
         f, last = first[s], first[s + 1]
         w = last - f
@@ -251,19 +322,47 @@ def ldlt_factor(ns, first, Rp, Xp, Lx, Ax, to_panel, D, Dinv, starts, pair_d, pa
             nrow = nrd - p1
             places = rel[rel_at[q]:rel_at[q] + nrow]
             # column jj of the update (rows ii >= jj of d from p1): sum_k L[ii, k] D[k] L[jj, k] over d's
-            # columns k, into C, then subtracted from s's column at those rows' places
-            for jj in range(ncol):
+            # columns k, into C, then subtracted from s's column at those rows' places; four columns at
+            # once (C's four parts a quarter of it apart), then one at a time
+            jj = 0
+            while jj + 4 <= ncol:
+                n = nrow - jj
+                _columns_into4(Lx, C, n, bd + p1 + jj, nrd, wd, D, fd, 0.0, quarter)
+                for t in range(4):
+                    tb = base + places[jj + t] * nr  # (the rows of s's own columns are those, in order)
+                    rv = places[jj + t:nrow]
+                    ct = C[t * quarter + t:t * quarter + n]
+                    for ii in range(n - t):
+                        Lx[tb + rv[ii]] -= ct[ii]
+                jj += 4
+            while jj < ncol:
                 n = nrow - jj
                 _columns_into(Lx, C, n, bd + p1 + jj, nrd, wd, D, fd, 0.0, True)
-                tb = base + places[jj] * nr  # (the rows of s's own columns are those columns, in order)
+                tb = base + places[jj] * nr
                 rv = places[jj:nrow]
                 for ii in range(n):
                     Lx[tb + rv[ii]] -= C[ii]
-        for j in range(w):  # the panel itself, dense and left-looking: column j from columns k < j
+                jj += 1
+        block = -4  # the panel itself, dense and left-looking: column j from columns k < j
+        for j in range(w):
             n = nr - j
             cj = base + j * nr + j
             target = Lx[cj:cj + n]
-            _columns_into(Lx, target, n, base + j, nr, j, D, f, -1.0, True)
+            if j % 4 == 0 and 0 < j and j + 4 <= w:
+                # columns j..j+3 from the columns k < j at once (the block also writes the six entries
+                # above its diagonals, which are put back), then each from those of the four before it
+                u1, u2, u3 = Lx[cj + nr], Lx[cj + 2 * nr], Lx[cj + 2 * nr + 1]
+                u4, u5, u6 = Lx[cj + 3 * nr], Lx[cj + 3 * nr + 1], Lx[cj + 3 * nr + 2]
+                _columns_into4(Lx, Lx[cj:], n, base + j, nr, j, D, f, -1.0, nr)
+                Lx[cj + nr], Lx[cj + 2 * nr], Lx[cj + 2 * nr + 1] = u1, u2, u3
+                Lx[cj + 3 * nr], Lx[cj + 3 * nr + 1], Lx[cj + 3 * nr + 2] = u4, u5, u6
+                block = j
+            if j < block + 4:
+                if j > block:
+                    _columns_into(Lx, target, n, base + block * nr + j, nr, j - block, D, f + block, -1.0,
+                                  True)
+            else:
+                _columns_into(Lx, target, n, base + j, nr, j, D, f, -1.0, True)
             dj = target[0]
             if not dj > 0.0:
                 return f + j
@@ -317,6 +416,14 @@ def _solve_in_place(ns, first, Rp, Ri, Xp, Lx, Dinv, x, below):
         f, w = first[s], first[s + 1] - first[s]
         r0, nr, base = Rp[s], Rp[s + 1] - Rp[s], Xp[s]
         nb = nr - w
+        if w == 1:  # a lone column (half the supernodes of a cloth): its entries straight into the rows
+            xk = x[f]
+            if xk != 0.0:
+                col = Lx[base + 1:base + nr]
+                rows = Ri[r0 + 1:r0 + nr]
+                for i in range(nb):
+                    x[rows[i]] -= col[i] * xk
+            continue
         xb = x[f:f + w]
         for k in range(w):
             xk = xb[k]
@@ -336,6 +443,14 @@ def _solve_in_place(ns, first, Rp, Ri, Xp, Lx, Dinv, x, below):
         f, w = first[s], first[s + 1] - first[s]
         r0, nr, base = Rp[s], Rp[s + 1] - Rp[s], Xp[s]
         nb = nr - w
+        if w == 1:
+            col = Lx[base + 1:base + nr]
+            rows = Ri[r0 + 1:r0 + nr]
+            sm = 0.0  # (summed first, then subtracted: the bits of the general path)
+            for i in range(nb):
+                sm += col[i] * x[rows[i]]
+            x[f] -= sm
+            continue
         xb = x[f:f + w]
         if nb > 0:
             rows = Ri[r0 + w:r0 + nr]
@@ -423,19 +538,20 @@ def _solve_columns(m, Lp, Li, Lx, Dinv, x):
 
 @njit(**_JIT)
 def _residual_in_place(m, Ap, Ai, Ax, b, x, r):
-    """``r = b - A x`` (permuted order, ``A`` as its upper triangle); returns ``|r|^2``."""
+    """``r = b - A x`` (permuted order, ``A`` as its upper triangle, each column's diagonal last); returns
+    ``|r|^2``."""
     for i in range(m):
         r[i] = b[i]
-    for j in range(m):
+    for j in range(m):  # the diagonal is the last entry of its column
         xj = x[j]
+        d = Ap[j + 1] - 1
         s = 0.0
-        for p in range(Ap[j], Ap[j + 1]):
+        for p in range(Ap[j], d):
             i = Ai[p]
             a = Ax[p]
             s += a * x[i]
-            if i != j:
-                r[i] -= a * xj
-        r[j] -= s
+            r[i] -= a * xj
+        r[j] -= s + Ax[d] * xj
     rr = 0.0
     for i in range(m):
         rr += r[i] * r[i]
