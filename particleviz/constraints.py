@@ -557,6 +557,10 @@ class ConstraintSolver:
         self.projection_tolerance = as_real(projection_tolerance, "projection_tolerance", positive=True)
         self.projection_max_iterations = as_int(projection_max_iterations, "projection_max_iterations",
                                                 minimum=1)
+        #: the weight of each row's velocity and feedback terms in the multiplier solve's right-hand side
+        #: (1: the constrained dynamics; the simulation sets its integrator's ``shake_rhs_weight`` during
+        #: a step that the SHAKE projection ends, where the multipliers only choose the projection's start)
+        self.rhs_weight = 1.0
         self.iterations = 0
         self.residual = 0.0
         self.max_violation = 0.0
@@ -728,6 +732,8 @@ class ConstraintSolver:
             return
         X, V = Y[0], Y[1]
         self._fill(system, X, V, self._idx, self._J, self._C, self._rhs)
+        if self.rhs_weight != 1.0:
+            self._rhs[:m] *= self.rhs_weight
         stamp = (system.version, system.edits)
         if not (self.warm_start and self._stamp == stamp):
             self._lam[:] = 0.0

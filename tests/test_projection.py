@@ -107,10 +107,17 @@ def test_double_pendulum_defaults_hold_rods_and_energy(integrator):
 @pytest.mark.slow
 @pytest.mark.parametrize("integrator", ["verlet", "symplectic_euler"])
 def test_double_pendulum_over_twenty_seconds_has_no_energy_trend(integrator):
+    """The last 5 s no higher than the first 5 s, to within a tenth of the 1e-3 budget.
+
+    The pendulum is chaotic: which 5 s hold the largest error of a bounded oscillation is chance. Started
+    1e-13 to 1e-10 rad apart, runs gave last-5-s maxima from 0.83 to 1.05 times the first 5 s'
+    (symplectic Euler, 5.4e-4) and 0.78 to 1.22 (Verlet, 1.3e-5); over 100 s their 10-s maxima stayed
+    within 5.4-5.9e-4 and 0.8-1.6e-5. A drift shows as a rise of the order of the budget: Verlet without
+    the projection gains 4e-2 in these 20 s."""
     worst, errors = run_double_pendulum(integrator, 5e-4, 20.0)
     quarter = len(errors) // 4
     assert worst < 1e-9 and np.abs(errors).max() < 1e-3  # measured 1.3e-5 / 5.8e-4
-    assert np.abs(errors[-quarter:]).max() <= np.abs(errors[:quarter]).max()  # last 5 s vs first 5 s
+    assert np.abs(errors[-quarter:]).max() <= np.abs(errors[:quarter]).max() + 1e-4
 
 
 @pytest.mark.parametrize(("integrator", "bound"), [("verlet", 1e-4), ("symplectic_euler", 1e-3)])

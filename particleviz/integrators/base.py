@@ -94,6 +94,12 @@ class Integrator:
     #: RATTLE). Whatever an integrator carries to the next step must be keyed on ``system.edits``, which
     #: the projection bumps
     projection: str = "orthogonal"
+    #: with ``projection = "shake"``: the weight of the velocity term ``-Jdot qdot`` (and the feedback) in
+    #: the multiplier solve's right-hand side during this integrator's steps. The SHAKE projection sets
+    #: the end state whatever the multipliers were (they only choose where it starts), so the weight is
+    #: free; 1/2 suits a drift ``x += h v+``, whose end point then lies on the constraints to second order
+    #: in ``h`` (with 1 it is off by ``h^2/2 Jdot qdot``, which the projection's iterations remove)
+    shake_rhs_weight: float = 1.0
 
     def __init__(self) -> None:
         self._cap = -1

@@ -54,6 +54,7 @@ class SymplecticEuler(Integrator):
     name, order = "symplectic_euler", 1
     fuses_colliders = True
     projection = "shake"
+    shake_rhs_weight = 0.5  # x1 = x0 + h v0 + h^2 a: C(x1) = O(h^3) when J a = -Jdot qdot / 2
     contact_forces = False  # its fused pass resolves contact by impulses (first order either way)
 
     #: the inline resting path runs when more than 1/INLINE_REST of the particles rested in the last step
