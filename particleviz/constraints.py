@@ -916,6 +916,14 @@ class ConstraintSolver:
         kernels.apply_correction(self._J, self._idx, mu, b.inv_mass, b.free, V, 1.0, V, 0.0, m)
         kernels.row_velocities(self._J, self._idx, V, m, cdot)
         self.velocity_violation = float(np.abs(cdot[:m]).max())
+        if not math.isfinite(self.velocity_violation):
+            # J is undefined at the projected positions: a row's linear solve dropped it (no diagonal)
+            rows = np.flatnonzero(~np.isfinite(cdot[:m]))
+            raise self._error(system, "non-finite", rows,
+                              "the velocity projection went non-finite: the row's Jacobian is undefined at "
+                              "the projected positions (e.g. a rod too short for the coordinates to resolve "
+                              "collapsed to zero length)",
+                              "give lengths well above the coordinates' round-off (about 1e-16 of their size)")
         self.projections += 1
         self._edited(system)
 
