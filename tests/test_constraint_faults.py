@@ -26,6 +26,20 @@ def test_collinear_rods_between_two_pins_stop_as_singular_at_the_first_step():
     assert np.abs(s.positions).max() < 3.0  # before: the middle particle 1666 m up
 
 
+@pytest.mark.parametrize("integrator", ["dop853", "symplectic_euler", "verlet"])
+def test_a_rod_too_short_to_resolve_stops_when_its_direction_is_lost(integrator):
+    """A 1e-300 m rod (found by the deep fuzz test): the projection puts both particles on one point, where
+    the rod has no direction; the run stops there instead of returning an undefined constraint velocity."""
+    s = pv.ParticleSystem(dim=2)
+    s.add_particles(np.array([[0.0, 0.0], [0.0, 1.0], [0.0, 0.0]]), masses=0.5)
+    s.add_constraint(pv.Rods([[0, 1]], lengths=1e-300))
+    sim = pv.Simulation(s, integrator, 1e-3)
+    with pytest.raises(ConstraintError, match=r"at step 1 .*rod\(s\) 0 .*Jacobian is undefined") as info:
+        sim.run(steps=3)
+    assert info.value.kind == "non-finite" and info.value.step == 1
+    assert np.all(np.isfinite(s.positions))  # (Verlet's closing kick has already read the undefined row)
+
+
 @pytest.mark.parametrize("lengths", [[1.0, 1.5], None])
 def test_duplicate_rods_are_refused_naming_both(lengths):
     s = pv.ParticleSystem(dim=2)
