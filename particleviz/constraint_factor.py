@@ -91,6 +91,7 @@ class RowFactor:
         self._J: np.ndarray | None = None
         self._idx: np.ndarray | None = None
         self._w: np.ndarray | None = None
+        self._w_token: object = None
         self._version: tuple | None = None
         self._topology: tuple | None = None
         self._tokens: set[tuple] = set()
@@ -230,15 +231,17 @@ class RowFactor:
         return int(self.Lp[-1]) if self.m else 0
 
     def matrix(self, J: np.ndarray, idx: np.ndarray, w: np.ndarray, m: int, key: tuple,
-               token: tuple | None = None) -> RowFactor:
+               token: tuple | None = None, weights_token: object = None) -> RowFactor:
         """The factored matrix for rows ``0..m`` (``w``: ``(capacity,)`` W's diagonal, 0 when fixed; ``key``
         changes whenever the particles or which are fixed do). ``token``: the caller's name for the
         contents of ``J`` and ``idx`` (a new one whenever it writes them): a token seen with the current
-        factorisation skips comparing them. Raises :class:`Singular`."""
+        factorisation skips comparing them; ``weights_token`` likewise for ``w``. Raises
+        :class:`Singular`."""
         Jm, im = J[:m], idx[:m]
         topology = (key, m)
-        if (self._J is not None and self._idx is not None and self._w is not None
-                and self._version == topology and np.array_equal(self._w, w)):
+        same_w = self._w is not None and ((weights_token is not None and weights_token == self._w_token)
+                                          or np.array_equal(self._w, w))
+        if self._J is not None and self._idx is not None and same_w and self._version == topology:
             if token is not None and token in self._tokens:
                 return self
             if self._J.shape == Jm.shape and np.array_equal(self._idx, im) and np.array_equal(self._J, Jm):
@@ -262,6 +265,7 @@ class RowFactor:
             self._J = None
             raise Singular(int(self.perm[bad]))
         self._J, self._idx, self._w, self._version = Jm.copy(), im.copy(), w.copy(), (key, m)
+        self._w_token = weights_token
         self._tokens = {token} if token is not None else set()
         self.factorisations += 1
         return self

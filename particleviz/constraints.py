@@ -577,6 +577,7 @@ class ConstraintSolver:
         self._x_of_J = np.zeros((0, 0))
         self._x_of_J_n = -1
         self._key: tuple | None = None
+        self._w_key: tuple | None = None  # the layout key W's diagonal (self._w) was computed for
         self._stamp: tuple | None = None
         self._lam = np.zeros(0)
         self.force_ratio = 0.0
@@ -614,6 +615,7 @@ class ConstraintSolver:
             self._U = np.zeros((system.dim, system.capacity))
             self._zero_f = np.zeros((system.dim, system.capacity))
             self._w = np.zeros(system.capacity)
+            self._w_key = None
             self._gzero = np.zeros(system.dim)
             self._mu, self._b = np.zeros(m), np.zeros(m)
             self._J0, self._idx0 = np.zeros((m, 2, system.dim)), np.full((m, 2), -1, np.int64)
@@ -649,9 +651,11 @@ class ConstraintSolver:
 
     def _weights(self, system) -> np.ndarray:
         """``(capacity,)`` W's diagonal: 1/m, 0 for a fixed particle (and beyond ``n``)."""
-        b = system.buffers()
-        np.multiply(b.inv_mass, b.free, out=self._w)
-        self._w[b.n:] = 0.0
+        if self._w_key != self._key:  # (masses and fixed flags change only with system.version, in the key)
+            b = system.buffers()
+            np.multiply(b.inv_mass, b.free, out=self._w)
+            self._w[b.n:] = 0.0
+            self._w_key = self._key
         return self._w
 
     def _linear(self, system, J, idx, b: np.ndarray, out: np.ndarray, m: int, what: str) -> int:
@@ -693,7 +697,7 @@ class ConstraintSolver:
         """The L D L^T factorisation of J W J^T (reused at the same state); singular: ConstraintError."""
         try:
             self._factor.matrix(J, idx, self._weights(system), m, (system.version, system.n),
-                                (id(J), self._filled.get(id(J), -1)))
+                                (id(J), self._filled.get(id(J), -1)), weights_token=self._w_key)
         except Singular:
             raise self._error(system, "singular", np.array([0]),
                               f"the {what} is singular: J W J^T has a pivot <= 0 in its L D L^T",
