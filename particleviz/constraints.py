@@ -927,7 +927,7 @@ class ConstraintSolver:
                               "the velocity projection went non-finite: the row's Jacobian is undefined at "
                               "the projected positions (e.g. a rod too short for the coordinates to resolve "
                               "collapsed to zero length)",
-                              "give lengths well above the coordinates' round-off (about 1e-16 of their size)")
+                              "give lengths well above the coordinates' round-off (~1e-16 of their size)")
         self.projections += 1
         self._edited(system)
 

@@ -237,17 +237,17 @@ class Simulation:
         solver = None if self.integrator.projection == "own" else system.projecting_solver()
         shake = solver is not None and self.integrator.projection == "shake"
         x0 = self._constraint_start(b) if shake else None
-        if shake:
-            assert solver is not None
-            solver.rhs_weight = self.integrator.shake_rhs_weight
+        predicting = solver if shake else None  # its multipliers only start the SHAKE projection
+        if predicting is not None:
+            predicting.rhs_weight = self.integrator.shake_rhs_weight
         try:
             bad = self.integrator.step(system, self.dt, plan.fused)
         except (ConstraintError, StepSizeError) as exc:  # the solver does not know the step: name it here
             exc.locate(self.step_count + 1, t0)
             raise
         finally:
-            if shake:
-                solver.rhs_weight = 1.0
+            if predicting is not None:
+                predicting.rhs_weight = 1.0
         contacts = self.integrator.last_contacts if inside else 0
         if cp is not None and not inside:
             assert y0 is not None  # plan.needs_prev holds whenever the contact pass runs after the step

@@ -298,7 +298,8 @@ def ldlt_factor(ns, first, Rp, Xp, Lx, Ax, to_panel, D, Dinv, starts, pair_d, pa
     Each supernode takes the updates :func:`ldlt_schedule` lists for it, four columns at a time into
     ``C`` ``(>= 4 x the longest row list,)`` and subtracted at the rows' places the schedule holds; then
     its panel is factored dense, in blocks of four columns. Blocked or not, every entry takes the same
-    operations in the same order (:func:`_columns_into4`), so the same bits. ``D`` and its inverse ``Dinv`` ``(m,)``.
+    operations in the same order (:func:`_columns_into4`), so the same bits. ``D`` and its inverse
+    ``Dinv`` ``(m,)``.
     Returns -1 on success, else the (permuted) column whose pivot is not positive: ``A`` is singular or
     not positive definite there."""
     for e in range(Lx.shape[0]):
