@@ -50,6 +50,8 @@ def test_solver_sweep_and_drift_tables():
     assert [(c.problem, c.method) for c in costs] == [(p, m) for p in ("cloth", "chain")
                                                       for m in ("cg", "direct", "auto")]
     assert all(c.seconds is not None and c.seconds > 0 and c.superlu_seconds > 0 for c in costs)
+    # a falling cloth leaves its rods by more than the projection's 1e-12 after a step: it iterates
+    assert all(c.projection_iterations >= 1 for c in costs if c.problem == "cloth")
     rows = {(d.integrator, d.projection): d for d in bench.drift(["symplectic_euler"], 0.2)}
     assert rows["symplectic_euler", True].rod_error < 1e-9 < rows["symplectic_euler", False].rod_error
     assert rows["symplectic_euler", True].energy_error < 1e-3

@@ -249,7 +249,9 @@ CG_ROWS_LIMIT = 20_000
 class SolverCost:
     """One symplectic-Euler step (the multiplier solve and the projection) of ``problem`` with ``method``
     (``seconds``: min over the timed steps, None when the method failed: ``note`` says why), and in the
-    same run scipy's SuperLU factorising and solving the same J W J^T (``superlu_seconds``)."""
+    same run scipy's SuperLU factorising and solving the same J W J^T (``superlu_seconds``);
+    ``projection_iterations``: the projection's Newton iterations in the last timed step (each a solve:
+    they are most of a step's cost, and they grow as a cloth gathers speed)."""
 
     problem: str
     constraints: int
@@ -258,6 +260,7 @@ class SolverCost:
     iterations: int
     superlu_seconds: float
     note: str = ""
+    projection_iterations: int = 0
 
 
 def _system_of(problem: Problem, method: str) -> pv.Simulation:
@@ -324,7 +327,7 @@ def solver_costs(problems: list[Problem], methods=("cg", "direct", "auto"),
             if reference is None:
                 reference = min(superlu_reference(sim) for _ in range(2))
             out.append(SolverCost(problem.name, len(problem.pairs), method, best, solver.iterations,
-                                  reference, note))
+                                  reference, note, solver.projection_iterations))
         for cost in out:
             if cost.problem == problem.name and cost.constraints == len(problem.pairs):
                 cost.superlu_seconds = reference or 0.0
@@ -451,11 +454,11 @@ def _plot(runs: list[Run], scale: list[Scaling], out: Path) -> list[Path]:
 def _print_costs(costs: list[SolverCost]) -> None:
     print("\nsolve + projection per symplectic-Euler step, and SuperLU on the same J W J^T:")
     print(f"{'':<6}{'problem':<6} {'constraints':>11} {'method':<7} {'step ms':>10} {'CG its':>7} "
-          f"{'SuperLU ms':>10}")
+          f"{'proj its':>8} {'SuperLU ms':>10}")
     for c in costs:
         ms = f"{c.seconds * 1e3:.2f}" if c.seconds is not None else "failed"
         print(f"solve {c.problem:<6} {c.constraints:>11} {c.method:<7} {ms:>10} {c.iterations:>7} "
-              f"{c.superlu_seconds * 1e3:>10.2f} {c.note}")
+              f"{c.projection_iterations:>8} {c.superlu_seconds * 1e3:>10.2f} {c.note}")
 
 
 def _print_drift(drifts: list[Drift], seconds: float) -> None:
