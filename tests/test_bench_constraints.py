@@ -52,6 +52,10 @@ def test_solver_sweep_and_drift_tables():
     assert all(c.seconds is not None and c.seconds > 0 and c.superlu_seconds > 0 for c in costs)
     # a falling cloth leaves its rods by more than the projection's 1e-12 after a step: it iterates
     assert all(c.projection_iterations >= 1 for c in costs if c.problem == "cloth")
+    # the moving cloth is timed after its fall has begun, where its rods turn further each step
+    early, late = bench.solver_costs([bench.cloth(8, spacing=1 / 8, wave=0.1), bench.moving_cloth(8, 60)],
+                                     methods=("direct",), steps=1)
+    assert late.problem == "moving" and late.projection_iterations > early.projection_iterations
     rows = {(d.integrator, d.projection): d for d in bench.drift(["symplectic_euler"], 0.2)}
     assert rows["symplectic_euler", True].rod_error < 1e-9 < rows["symplectic_euler", False].rod_error
     assert rows["symplectic_euler", True].energy_error < 1e-3

@@ -55,6 +55,8 @@ class Problem:
     fixed: np.ndarray
     mass: float
     duration: float
+    #: symplectic-Euler steps (1 ms) :func:`solver_costs` runs before it times the next ones
+    settle_steps: int = 2
 
 
 def rope(links: int = 20, duration: float = 1.0) -> Problem:
@@ -83,6 +85,13 @@ def cloth(n: int = 10, duration: float = 0.25, spacing: float = 0.1, wave: float
     fixed = np.zeros(n * n, bool)
     fixed[[ids[0, 0], ids[n - 1, n - 1]]] = True
     return Problem("wavy" if wave > 0.0 else "cloth", x, pairs, fixed, 1.0 / (n * n), duration)
+
+
+def moving_cloth(n: int, steps: int = 120) -> Problem:
+    """The wavy ``n`` x ``n`` cloth of :func:`cloth` timed after ``steps`` of its fall (1 ms): its rods
+    then turn further each step, and the projection iterates 3-4x as often as in its first steps."""
+    p = cloth(n, spacing=1.0 / n, wave=0.1)
+    return Problem("moving", p.x, p.pairs, p.fixed, p.mass, p.duration, settle_steps=steps)
 
 
 def build(problem: Problem, model: str, integrator: str, dt: float, ks: float = 0.0) -> pv.Simulation:
@@ -300,7 +309,8 @@ def superlu_reference(sim: pv.Simulation) -> float:
 
 def solver_costs(problems: list[Problem], methods=("cg", "direct", "auto"),
                  steps: int = 3, repeats: int = 1) -> list[SolverCost]:
-    """:class:`SolverCost` of every problem and method (warm: two steps first). With ``repeats`` the same
+    """:class:`SolverCost` of every problem and method (warm: ``problem.settle_steps`` first; CG does not
+    run the :func:`moving_cloth`'s fall). With ``repeats`` the same
     steps from the same start are timed that many times (the min is kept: on a shared machine one
     sequence can run 1.5x slow)."""
     out = []
@@ -309,9 +319,11 @@ def solver_costs(problems: list[Problem], methods=("cg", "direct", "auto"),
         for method in methods:
             sim = _system_of(problem, method)
             solver = sim.system.constraint_solver
-            if method == "cg" and len(problem.pairs) > CG_ROWS_LIMIT:
+            if method == "cg" and (len(problem.pairs) > CG_ROWS_LIMIT or problem.settle_steps > 2):
+                big = len(problem.pairs) > CG_ROWS_LIMIT
+                why = f"> {CG_ROWS_LIMIT} rows" if big else "its fall under CG: minutes"
                 out.append(SolverCost(problem.name, len(problem.pairs), method, None, 0, 0.0,
-                                      f"not run (> {CG_ROWS_LIMIT} rows)"))
+                                      f"not run ({why})"))
                 continue
             try:
                 best = math.inf
@@ -319,7 +331,7 @@ def solver_costs(problems: list[Problem], methods=("cg", "direct", "auto"),
                     if rep:
                         sim = _system_of(problem, method)
                         solver = sim.system.constraint_solver
-                    sim.run(steps=2)
+                    sim.run(steps=problem.settle_steps)
                     best = min(best, min(_timed(sim.step) for _ in range(steps)))
                 note = ""
             except pv.StabilityError as exc:
@@ -506,11 +518,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.only in ("all", "solvers"):
         if args.quick:
             problems = ([cloth(n, spacing=1.0 / n) for n in (8, 23)]
-                        + [cloth(n, spacing=1.0 / n, wave=0.1) for n in (8, 23)]
+                        + [cloth(n, spacing=1.0 / n, wave=0.1) for n in (8, 23)] + [moving_cloth(23, 40)]
                         + [hanging_chain(k) for k in (100, 1000)] + [hanging_tree(6)])
         else:
             problems = ([cloth(n, spacing=1.0 / n) for n in (23, 71, 224)]
-                        + [cloth(n, spacing=1.0 / n, wave=0.1) for n in (23, 71, 224)]
+                        + [cloth(n, spacing=1.0 / n, wave=0.1) for n in (23, 71, 224)] + [moving_cloth(71)]
                         + [hanging_chain(k) for k in (1000, 10_000, 100_000)]
                         + [hanging_tree(d) for d in (9, 12, 16)])
         if args.only == "solvers" and args.chains_only:
