@@ -270,12 +270,15 @@ class RowFactor:
         self.factorisations += 1
         return self
 
-    def solve(self, b: np.ndarray, out: np.ndarray, tol: float) -> tuple[float, float]:
+    def solve(self, b: np.ndarray, out: np.ndarray, tol: float, refine: bool = True) -> tuple[float, float]:
         """``out = (J W J^T)^-1 b`` (rows on fixed particles only: 0), refined up to :data:`REFINEMENTS`
-        times towards the relative residual ``tol``; returns ``(|b - A out|, |b|)``."""
+        times towards the relative residual ``tol``; returns ``(|b - A out|, |b|)``. With ``refine``
+        False the solve alone, for an iteration that corrects its own error (a Newton step): the residual
+        is not formed (a pass over A) and comes back as -1."""
         solve = kernels.ldlt_solve_panels if self.supernodal else kernels.ldlt_solve_columns
         res, nb = solve(self.m, self.perm, self.dead_pos, self.ns, self.first, self.Rp, self.Ri, self.Xp,
-                        self.Lx, self.Dinv, self.Ap, self.Ai, self.Ax, b, out, tol, REFINEMENTS, self._fwork)
+                        self.Lx, self.Dinv, self.Ap, self.Ai, self.Ax, b, out, tol,
+                        REFINEMENTS if refine else -1, self._fwork)
         return float(res), float(nb)
 
     def forget(self) -> None:

@@ -588,6 +588,7 @@ class ConstraintSolver:
         self._factor = RowFactor()
         self._auto_key: tuple | None = None  # the topology for which "auto" chose the direct solve
         self._last_residual = (0.0, 0.0)
+        self._checked_factorisation = -1  # the factorisation (by its count) a checked solve last used
 
     @property
     def method(self) -> str:
@@ -674,7 +675,13 @@ class ConstraintSolver:
             self._unconverged(system, what, float(res), float(nb), int(it), self._work[1], m)
             return int(it)
         self._factored(system, J, idx, m, what)
-        res, nb = self._factor.solve(b, out, self.tolerance)
+        # a projection step corrects its own error: it needs no refinement, and the factorisation's
+        # residual check is made by the first solve with it
+        checked = self._checked_factorisation == self._factor.factorisations
+        refine = not (checked and what == "projection solve")
+        res, nb = self._factor.solve(b, out, self.tolerance, refine)
+        if not refine:
+            return 0
         if not (math.isfinite(res) and math.isfinite(nb)):
             raise self._error(system, "non-finite", np.array([0]), f"the {what} went non-finite",
                               "the state or the feedback gains overflowed: see the step size and (ks, kd)")
@@ -685,6 +692,7 @@ class ConstraintSolver:
                               "the constraints are redundant or cannot hold in this configuration "
                               "(e.g. collinear rods between pins, a particle held twice)")
         self._last_residual = (res, nb)
+        self._checked_factorisation = self._factor.factorisations
         return 0
 
     def _residual(self, m: int, nb: float) -> float:

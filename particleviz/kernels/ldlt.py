@@ -572,7 +572,8 @@ _INVERSE: Any = None
 
 def _refined_solve(m, perm, dead, ns, first, Rp, Ri, Xp, Lx, Dinv, Ap, Ai, Ax, b, x, tol, refinements, work):
     """``x = A^-1 b`` for ``P A P^T = L D L^T``, refined (``x += A^-1 (b - A x)``) up to ``refinements``
-    times until ``|b - A x| <= tol |b|`` or a refinement no longer halves the residual. ``perm[i]``: the
+    times until ``|b - A x| <= tol |b|`` or a refinement no longer halves the residual (``refinements``
+    < 0: the solve alone, its residual not formed, returned as -1). ``perm[i]``: the
     row of ``A`` at position ``i``; rows with ``dead[i]`` get 0. ``L`` is in supernodes as
     :func:`ldlt_factor` stores it (:data:`ldlt_solve_panels`) or in compressed columns as
     :func:`ldlt_factor_columns` does (:data:`ldlt_solve_columns`: ``Rp``, ``Ri``, ``Lx`` its column
@@ -586,6 +587,10 @@ def _refined_solve(m, perm, dead, ns, first, Rp, Ri, Xp, Lx, Dinv, Ap, Ai, Ax, b
         xh[i] = v
         bb += v * v
     _INVERSE(ns, first, Rp, Ri, Xp, Lx, Dinv, xh[:m], below)
+    if refinements < 0:
+        for i in range(m):
+            x[perm[i]] = xh[i]
+        return -1.0, np.sqrt(bb)
     rr = _residual_in_place(m, Ap, Ai, Ax, bh, xh, rh)
     tol2 = tol * tol * bb
     for _ in range(refinements):
