@@ -613,6 +613,7 @@ class ConstraintSolver:
             self._J = np.zeros((m, 2, system.dim))
             self._C, self._rhs = np.zeros(m), np.zeros(m)
             self._work = np.zeros((5, m))
+            self._aa, self._aa_step = np.zeros((5, m)), np.zeros(m)  # (anderson_step's history, its step)
             self._U = np.zeros((system.dim, system.capacity))
             self._zero_f = np.zeros((system.dim, system.capacity))
             self._w = np.zeros(system.capacity)
@@ -808,6 +809,7 @@ class ConstraintSolver:
         inv_scale = 1.0 / np.maximum(self.projection_tolerance * scale, floor)
         newton, previous = 0, math.inf
         movable = None
+        accelerated = 0  # the corrections along J(start) so far (anderson_step's count)
         while True:
             filled = Jd is self._J  # with J held at the start, J here is needed only once converged
             if filled:
@@ -861,7 +863,11 @@ class ConstraintSolver:
             mu[:] = 0.0
             self._linear(system, Jd, idd, live, mu, m, "projection solve")
             v_scale = 1.0 / h if h is not None and start is not None else 0.0
-            kernels.apply_correction(Jd, idd, mu, b.inv_mass, b.free, X, 1.0, V, v_scale, m)
+            step = mu
+            if Jd is self._J0:  # the fixed-point iteration along J(start): accelerated
+                accelerated = kernels.anderson_step(mu, self._aa, accelerated, m, self._aa_step)
+                step = self._aa_step
+            kernels.apply_correction(Jd, idd, step, b.inv_mass, b.free, X, 1.0, V, v_scale, m)
             newton += 1
         self._jacobian_current = filled  # J (self._J) was filled at the projected point
         self.projection_iterations = newton

@@ -38,6 +38,7 @@ from __future__ import annotations
 from . import compile_clock  # noqa: F401  (its listener counts every compile from the first)
 from ._compile import PARALLEL_MIN, dual, get_threads, runs_parallel, set_threads, specialised, thread_limit
 from .constraints import (
+    anderson_step,
     apply_constraint_forces,
     apply_correction,
     circle_rows,
@@ -114,5 +115,5 @@ __all__ = [
     "spring_energy", "spring_forces_per_spring", "spring_jacobian_cache", "spring_runs",
     "spring_jacobian_matvec", "spring_scalars",
     "symplectic_euler_step", "thread_limit", "velocity_verlet_kick", "velocity_verlet_kick_drift",
-    "apply_correction", "reduced_rhs", "row_velocities",
+    "anderson_step", "apply_correction", "reduced_rhs", "row_velocities",
 ]

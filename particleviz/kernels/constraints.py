@@ -353,6 +353,51 @@ def row_velocities(J, idx, V, m, out):
 
 
 @njit(**_JIT)
+def anderson_step(f, work, count, m, step):
+    """Anderson acceleration of depth two (Walker and Ni, 2011) for the SHAKE projection's fixed-point
+    iteration ``mu += f``, ``f = (J0 W J0^T)^-1 C(x(mu))``: ``step`` = the step to take from the newest
+    correction ``f`` and the last two steps and changes of ``f``, kept in ``work`` ``(5, m)`` (rows: the
+    last ``f``, the last step, the change of ``f`` before it, the step before that, scratch); ``count``:
+    how many corrections came before ``f`` in this projection (0: ``step = f``). Returns the count for
+    the next call. The coefficients are the least-squares fit of ``f`` by the changes of ``f`` (normal
+    equations, one column when the two are nearly parallel), summed in row order: the same bits for any
+    thread count. A slow mode that plain iteration leaves at 1/4 a step (a moving cloth late in its
+    fall) is removed in one or two."""
+    if count == 0:
+        for i in range(m):
+            step[i] = f[i]
+            work[0, i] = f[i]
+            work[1, i] = f[i]
+        return 1
+    a11 = a12 = a22 = r1 = r2 = 0.0
+    for i in range(m):
+        d1 = f[i] - work[0, i]
+        work[4, i] = d1
+        a11 += d1 * d1
+        r1 += d1 * f[i]
+        d2 = work[2, i]
+        a12 += d1 * d2
+        a22 += d2 * d2
+        r2 += d2 * f[i]
+    g1 = 0.0
+    g2 = 0.0
+    det = a11 * a22 - a12 * a12
+    if count >= 2 and det > 1e-8 * a11 * a22:
+        g1 = (r1 * a22 - r2 * a12) / det
+        g2 = (r2 * a11 - r1 * a12) / det
+    elif a11 > 0.0:
+        g1 = r1 / a11
+    for i in range(m):
+        st = f[i] - g1 * (work[1, i] + work[4, i]) - g2 * (work[3, i] + work[2, i])
+        work[2, i] = work[4, i]
+        work[3, i] = work[1, i]
+        work[0, i] = f[i]
+        work[1, i] = st
+        step[i] = st
+    return count + 1
+
+
+@njit(**_JIT)
 def apply_correction(J, idx, mu, inv_mass, free, X, scale, V, v_scale, m):
     """X -= scale W J^T mu and, unless ``v_scale`` is 0, V -= v_scale W J^T mu (one pass), row by row in
     order (W = 1/m, 0 for a fixed particle): the mass-weighted step of a projection onto the constraints
