@@ -402,27 +402,8 @@ def apply_correction(J, idx, mu, inv_mass, free, X, scale, V, v_scale, m):
     """X -= scale W J^T mu and, unless ``v_scale`` is 0, V -= v_scale W J^T mu (one pass), row by row in
     order (W = 1/m, 0 for a fixed particle): the mass-weighted step of a projection onto the constraints
     (positions, with the velocities' matching ``v_scale`` 1 / h; or velocities alone, ``X`` = V)."""
-    dim = J.shape[2]
-    if dim == 3:  # spelled out, the same operations (9,940 rods: 90 -> 72 us a call)
-        X0, X1, X2, V0, V1, V2 = X[0], X[1], X[2], V[0], V[1], V[2]
-        for r in range(m):
-            mr = mu[r] * scale
-            mv = mu[r] * v_scale
-            if mr != 0.0 or mv != 0.0:
-                for s in range(2):
-                    i = idx[r, s]
-                    if i >= 0 and free[i] > 0.0:
-                        j0, j1, j2 = J[r, s, 0], J[r, s, 1], J[r, s, 2]
-                        wi = inv_mass[i] * mr
-                        X0[i] -= j0 * wi
-                        X1[i] -= j1 * wi
-                        X2[i] -= j2 * wi
-                        if v_scale != 0.0:
-                            wv = inv_mass[i] * mv
-                            V0[i] -= j0 * wv
-                            V1[i] -= j1 * wv
-                            V2[i] -= j2 * wv
-        return
+    three = J.shape[2] == 3  # (2-D or 3-D: the components spelled out, 90 -> 72 us a call on 9,940 rods)
+    X0, X1, X2, V0, V1, V2 = X[0], X[1], X[-1], V[0], V[1], V[-1]
     for r in range(m):
         mr = mu[r] * scale
         mv = mu[r] * v_scale
@@ -431,9 +412,13 @@ def apply_correction(J, idx, mu, inv_mass, free, X, scale, V, v_scale, m):
                 i = idx[r, s]
                 if i >= 0 and free[i] > 0.0:
                     wi = inv_mass[i] * mr
-                    for k in range(dim):
-                        X[k, i] -= J[r, s, k] * wi
+                    X0[i] -= J[r, s, 0] * wi
+                    X1[i] -= J[r, s, 1] * wi
+                    if three:
+                        X2[i] -= J[r, s, 2] * wi
                     if v_scale != 0.0:
                         wv = inv_mass[i] * mv
-                        for k in range(dim):
-                            V[k, i] -= J[r, s, k] * wv
+                        V0[i] -= J[r, s, 0] * wv
+                        V1[i] -= J[r, s, 1] * wv
+                        if three:
+                            V2[i] -= J[r, s, 2] * wv

@@ -213,22 +213,12 @@ def _columns_into4(Lx, out, n, src, stride, count, D, d0, sign, ostride):
         o = src + k * stride
         e = sign * D[d0 + k]
         l0 = Lx[o:o + n]
-        c = e * Lx[o]
-        if c != 0.0:
-            for i in range(n):
-                o0[i] += l0[i] * c
-        c = e * Lx[o + 1]
-        if c != 0.0:
-            for i in range(n):
-                o1[i] += l0[i] * c
-        c = e * Lx[o + 2]
-        if c != 0.0:
-            for i in range(n):
-                o2[i] += l0[i] * c
-        c = e * Lx[o + 3]
-        if c != 0.0:
-            for i in range(n):
-                o3[i] += l0[i] * c
+        for t in range(4):
+            c = e * Lx[o + t]
+            if c != 0.0:
+                ot = out[t * ostride:t * ostride + n]
+                for i in range(n):
+                    ot[i] += l0[i] * c
         k += 1
 
 
