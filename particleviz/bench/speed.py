@@ -380,6 +380,11 @@ def bench_scene_a(sizes: list[int], threads: list[int], repeats: int, seed: int 
     return rows
 
 
+def scene_a_default(quick: bool) -> list[int]:
+    """Scene A's particle counts when none are given: 20,000 with ``--quick``, else 10^6."""
+    return [20_000] if quick else [1_000_000]
+
+
 #: the shares of touching drops of :func:`bench_touching` (issue 25: 1 %, 10 % and 50 %)
 TOUCHING_SHARES = (0.0, 0.01, 0.1, 0.5)
 #: issue 25's target for a ball and a box at 10 % touching (ratio to the no-collision step)
@@ -713,7 +718,7 @@ def run(
                               "load_average": os.getloadavg()}
     result["rain"] = bench_rain(rain_sizes, threads, repeats)
     if scene_a_sizes is None:
-        scene_a_sizes = [20_000] if quick else [1_000_000]
+        scene_a_sizes = scene_a_default(quick)
     result["scene_a"] = bench_scene_a(scene_a_sizes, threads, repeats)
     result["touching"] = bench_touching(scene_a_sizes[0], TOUCHING_SHARES, threads, repeats)
     result["cloth"] = bench_cloth(cloth_sizes, threads, repeats)
@@ -752,7 +757,7 @@ def main(argv: list[str] | None = None) -> int:
         return None if text is None else [int(float(x)) for x in text.split(",")]
 
     if args.touching_only:
-        n = (sizes(args.scene_a_sizes) or [20_000 if args.quick else 1_000_000])[0]
+        n = (sizes(args.scene_a_sizes) or scene_a_default(args.quick))[0]
         result: dict[str, Any] = {"touching": bench_touching(n, TOUCHING_SHARES, threads, args.repeats)}
         text = touching_markdown(result["touching"])
     else:

@@ -202,21 +202,19 @@ def _rest_block(Y, F, inv_mass, g0, g1, g2, drag_k, h, lo, hi, hits, inv_m0, C, 
     for i in range(start + 8 * words, np.int64(hi)):
         idx[k] = i
         k += flags[i]
-    S = np.zeros((10, hits))  # start position and velocity, inverse mass, force
+    S = np.empty((10, hits))  # start position and velocity, inverse mass, force (every entry written)
     for k in range(hits):
         i = idx[k]
         S[0, k] = Y[0, 0, i]
         S[1, k] = Y[0, 1, i]
+        S[2, k] = Y[0, 2, i] if three else 0.0
         S[3, k] = Y[1, 0, i]
         S[4, k] = Y[1, 1, i]
+        S[5, k] = Y[1, 2, i] if three else 0.0
         S[6, k] = inv_m0 if uniform == 1 else inv_mass[i]
-        if three:
-            S[2, k] = Y[0, 2, i]
-            S[5, k] = Y[1, 2, i]
-        if use_f:
-            S[7, k] = F[0, i]
-            S[8, k] = F[1, i]
-            S[9, k] = F[2, i] if three else 0.0
+        S[7, k] = F[0, i] if use_f else 0.0
+        S[8, k] = F[1, i] if use_f else 0.0
+        S[9, k] = (F[2, i] if three else 0.0) if use_f else 0.0
     O = np.empty((7, hits))
     for k in range(hits):
         p0 = S[0, k]
